@@ -1,0 +1,17 @@
+//! # fathom-tensor
+//!
+//! The tensor core of fathom: a contiguous, row-major [`Tensor`] generic over [`Float`] (`f32` for
+//! training, `f64` for gradient checks), its creation, movement, elementwise, reduction and indexing
+//! ops, and the NCHW CPU kernels every model runs on (convolution, transposed and depthwise
+//! convolution, pooling, interpolation, pixel shuffle, batch-norm statistics), each with the backward
+//! kernels autograd calls and a plain reference implementation it is tested against.
+//!
+//! Threading uses the global rayon pool (`RAYON_NUM_THREADS` sets its size); GEMM runs on faer.
+
+pub mod element;
+pub mod error;
+pub mod kernels;
+pub mod special;
+
+pub use element::{Float, MatLayout};
+pub use error::{Error, Result};
