@@ -11,7 +11,9 @@
 pub mod element;
 pub mod error;
 pub mod kernels;
+pub mod rng;
 pub mod special;
 
 pub use element::{Float, MatLayout};
 pub use error::{Error, Result};
+pub use rng::Rng;

@@ -14,12 +14,12 @@ pub fn erf_f64(x: f64) -> f64 {
         let mut term = x;
         let mut sum = x;
         let mut n = 0.0;
-        loop {
+        while n < 60.0 {
             n += 1.0;
             term *= -x2 / n;
             let add = term / (2.0 * n + 1.0);
             sum += add;
-            if add.abs() < 1e-17 * sum.abs() {
+            if add.abs() <= 1e-17 * sum.abs() {
                 break;
             }
         }
