@@ -8,4 +8,4 @@ pub use fathom_data as data;
 pub use fathom_models as models;
 pub use fathom_nn as nn;
 pub use fathom_tensor as tensor;
-pub use fathom_tensor::Float;
+pub use fathom_tensor::{Float, Tensor};

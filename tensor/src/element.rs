@@ -26,22 +26,39 @@ pub struct MatLayout {
 impl MatLayout {
     /// A dense row-major `rows × cols` matrix.
     pub fn row_major(rows: usize, cols: usize) -> Self {
-        MatLayout { rows, cols, row_stride: cols as isize, col_stride: 1 }
+        MatLayout {
+            rows,
+            cols,
+            row_stride: cols as isize,
+            col_stride: 1,
+        }
     }
     /// A row-major `rows × cols` matrix whose rows are `ld` elements apart.
     pub fn row_major_ld(rows: usize, cols: usize, ld: usize) -> Self {
-        MatLayout { rows, cols, row_stride: ld as isize, col_stride: 1 }
+        MatLayout {
+            rows,
+            cols,
+            row_stride: ld as isize,
+            col_stride: 1,
+        }
     }
     /// The transpose of this view (no data moves).
     pub fn t(self) -> Self {
-        MatLayout { rows: self.cols, cols: self.rows, row_stride: self.col_stride, col_stride: self.row_stride }
+        MatLayout {
+            rows: self.cols,
+            cols: self.rows,
+            row_stride: self.col_stride,
+            col_stride: self.row_stride,
+        }
     }
     /// The largest element offset the view touches, plus one (0 for an empty view).
     pub fn extent(&self) -> usize {
         if self.rows == 0 || self.cols == 0 {
             return 0;
         }
-        ((self.rows - 1) as isize * self.row_stride + (self.cols - 1) as isize * self.col_stride) as usize + 1
+        ((self.rows - 1) as isize * self.row_stride + (self.cols - 1) as isize * self.col_stride)
+            as usize
+            + 1
     }
 }
 
@@ -164,7 +181,14 @@ pub trait Float:
     );
 }
 
-fn check_gemm(dst_len: usize, d: MatLayout, lhs_len: usize, l: MatLayout, rhs_len: usize, r: MatLayout) {
+fn check_gemm(
+    dst_len: usize,
+    d: MatLayout,
+    lhs_len: usize,
+    l: MatLayout,
+    rhs_len: usize,
+    r: MatLayout,
+) {
     assert!(
         d.rows == l.rows && d.cols == r.cols && l.cols == r.rows,
         "gemm: shape mismatch, dst {}x{} = lhs {}x{} · rhs {}x{}",
@@ -176,10 +200,22 @@ fn check_gemm(dst_len: usize, d: MatLayout, lhs_len: usize, l: MatLayout, rhs_le
         r.cols
     );
     assert!(d.row_stride >= 0 && d.col_stride >= 0 && l.row_stride >= 0 && l.col_stride >= 0);
-    assert!(r.row_stride >= 0 && r.col_stride >= 0, "gemm: negative strides are not supported");
-    assert!(d.extent() <= dst_len, "gemm: dst layout {d:?} exceeds its buffer of {dst_len}");
-    assert!(l.extent() <= lhs_len, "gemm: lhs layout {l:?} exceeds its buffer of {lhs_len}");
-    assert!(r.extent() <= rhs_len, "gemm: rhs layout {r:?} exceeds its buffer of {rhs_len}");
+    assert!(
+        r.row_stride >= 0 && r.col_stride >= 0,
+        "gemm: negative strides are not supported"
+    );
+    assert!(
+        d.extent() <= dst_len,
+        "gemm: dst layout {d:?} exceeds its buffer of {dst_len}"
+    );
+    assert!(
+        l.extent() <= lhs_len,
+        "gemm: lhs layout {l:?} exceeds its buffer of {lhs_len}"
+    );
+    assert!(
+        r.extent() <= rhs_len,
+        "gemm: rhs layout {r:?} exceeds its buffer of {rhs_len}"
+    );
 }
 
 macro_rules! impl_float {
@@ -290,13 +326,35 @@ macro_rules! impl_float {
                 // its slice, and `dst` is borrowed mutably so it cannot alias `lhs` or `rhs`.
                 let (dm, lm, rm) = unsafe {
                     (
-                        MatMut::from_raw_parts_mut(dst.as_mut_ptr(), d.rows, d.cols, d.row_stride, d.col_stride),
-                        MatRef::from_raw_parts(lhs.as_ptr(), l.rows, l.cols, l.row_stride, l.col_stride),
-                        MatRef::from_raw_parts(rhs.as_ptr(), r.rows, r.cols, r.row_stride, r.col_stride),
+                        MatMut::from_raw_parts_mut(
+                            dst.as_mut_ptr(),
+                            d.rows,
+                            d.cols,
+                            d.row_stride,
+                            d.col_stride,
+                        ),
+                        MatRef::from_raw_parts(
+                            lhs.as_ptr(),
+                            l.rows,
+                            l.cols,
+                            l.row_stride,
+                            l.col_stride,
+                        ),
+                        MatRef::from_raw_parts(
+                            rhs.as_ptr(),
+                            r.rows,
+                            r.cols,
+                            r.row_stride,
+                            r.col_stride,
+                        ),
                     )
                 };
                 let par = if parallel { Par::rayon(0) } else { Par::Seq };
-                let beta = if accumulate { Accum::Add } else { Accum::Replace };
+                let beta = if accumulate {
+                    Accum::Add
+                } else {
+                    Accum::Replace
+                };
                 faer::linalg::matmul::matmul(dm, beta, lm, rm, alpha, par);
             }
         }

@@ -8,12 +8,19 @@
 //!
 //! Threading uses the global rayon pool (`RAYON_NUM_THREADS` sets its size); GEMM runs on faer.
 
+pub mod convert;
 pub mod element;
 pub mod error;
 pub mod kernels;
+pub mod ops;
 pub mod rng;
 pub mod special;
+pub mod tensor;
 
 pub use element::{Float, MatLayout};
 pub use error::{Error, Result};
+pub use ops::elementwise::where_;
+pub use ops::movement::PadMode;
+pub use ops::reduce::Indices;
 pub use rng::Rng;
+pub use tensor::Tensor;

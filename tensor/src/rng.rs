@@ -18,7 +18,9 @@ pub struct Rng {
 impl Rng {
     /// A generator whose stream is fixed by `seed`.
     pub fn seed(seed: u64) -> Self {
-        Rng { inner: ChaCha8Rng::seed_from_u64(seed) }
+        Rng {
+            inner: ChaCha8Rng::seed_from_u64(seed),
+        }
     }
 
     /// The next raw 64 bits.
@@ -67,7 +69,9 @@ impl Rng {
 
     /// `n` normal values with the given mean and standard deviation.
     pub fn normal_vec<T: Float>(&mut self, n: usize, mean: f64, std: f64) -> Vec<T> {
-        (0..n).map(|_| T::from_f64(mean + std * self.normal())).collect()
+        (0..n)
+            .map(|_| T::from_f64(mean + std * self.normal()))
+            .collect()
     }
 
     /// The generator's full state as bytes (seed, stream and word position), for checkpoints.
@@ -120,6 +124,10 @@ mod tests {
         let g: Vec<f64> = r.normal_vec(n, 2.0, 0.5);
         let m = g.iter().sum::<f64>() / n as f64;
         let v = g.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;
-        assert!((m - 2.0).abs() < 0.01 && (v.sqrt() - 0.5).abs() < 0.01, "normal mean {m} std {}", v.sqrt());
+        assert!(
+            (m - 2.0).abs() < 0.01 && (v.sqrt() - 0.5).abs() < 0.01,
+            "normal mean {m} std {}",
+            v.sqrt()
+        );
     }
 }

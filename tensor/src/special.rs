@@ -98,7 +98,11 @@ mod tests {
             (-1.5, -0.9661051464753108),
         ];
         for (x, want) in cases {
-            assert!((erf_f64(x) - want).abs() < 1e-12, "erf({x}) = {} want {want}", erf_f64(x));
+            assert!(
+                (erf_f64(x) - want).abs() < 1e-12,
+                "erf({x}) = {} want {want}",
+                erf_f64(x)
+            );
         }
     }
 }

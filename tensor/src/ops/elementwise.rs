@@ -1,0 +1,344 @@
+//! Elementwise ops with NumPy broadcasting, comparisons to masks, `where`, and unary activations.
+//!
+//! Broadcasting follows NumPy/PyTorch: shapes are aligned at their last dimension; each pair of
+//! sizes must be equal or one of them 1. Masks are tensors of the same element type holding 0 or 1.
+
+use rayon::prelude::*;
+
+use super::{for_each_offset, par_map, par_zip, PAR_THRESHOLD};
+use crate::tensor::{numel, strides};
+use crate::{Error, Float, Result, Tensor};
+
+/// The broadcast shape of two shapes, or an error naming the op and both shapes.
+pub fn broadcast_shape(op: &'static str, a: &[usize], b: &[usize]) -> Result<Vec<usize>> {
+    let n = a.len().max(b.len());
+    let mut out = vec![0; n];
+    for i in 0..n {
+        let da = if i + a.len() >= n {
+            a[i + a.len() - n]
+        } else {
+            1
+        };
+        let db = if i + b.len() >= n {
+            b[i + b.len() - n]
+        } else {
+            1
+        };
+        out[i] = if da == db || db == 1 {
+            da
+        } else if da == 1 {
+            db
+        } else {
+            return Err(Error::mismatch(
+                op,
+                a,
+                b,
+                format!("dimension {i} of the broadcast: {da} vs {db}"),
+            ));
+        };
+    }
+    Ok(out)
+}
+
+/// Strides of `shape` read as if broadcast to `out` (0 along broadcast dimensions).
+pub fn broadcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
+    let st = strides(shape);
+    let off = out.len() - shape.len();
+    (0..out.len())
+        .map(|i| {
+            if i < off || shape[i - off] == 1 {
+                0
+            } else {
+                st[i - off]
+            }
+        })
+        .collect()
+}
+
+/// Materialises `x` broadcast to `shape` (a copy).
+pub fn broadcast_to<T: Float>(x: &Tensor<T>, shape: &[usize]) -> Result<Tensor<T>> {
+    let out = broadcast_shape("broadcast_to", x.shape(), shape)?;
+    if out != shape {
+        return Err(Error::mismatch(
+            "broadcast_to",
+            x.shape(),
+            shape,
+            "the tensor cannot be expanded to the target",
+        ));
+    }
+    Ok(Tensor::from_parts(
+        gather_broadcast(x.data(), x.shape(), shape),
+        shape.to_vec(),
+    ))
+}
+
+/// Reads `src` (of `shape`) at every index of `out`, row-major.
+fn gather_broadcast<T: Float>(src: &[T], shape: &[usize], out: &[usize]) -> Vec<T> {
+    let bs = broadcast_strides(shape, out);
+    let n = numel(out);
+    let mut dst = Vec::with_capacity(n);
+    for_each_offset(out, &bs, |o| dst.push(src[o]));
+    dst
+}
+
+/// Applies `f` to `a` and `b` broadcast together.
+pub fn zip_broadcast<T: Float>(
+    op: &'static str,
+    a: &Tensor<T>,
+    b: &Tensor<T>,
+    f: impl Fn(T, T) -> T + Sync + Send,
+) -> Result<Tensor<T>> {
+    if a.shape() == b.shape() {
+        return Ok(Tensor::from_parts(
+            par_zip(a.data(), b.data(), f),
+            a.shape().to_vec(),
+        ));
+    }
+    if b.numel() == 1 && b.ndim() <= a.ndim() {
+        let s = b.data()[0];
+        let shape = broadcast_shape(op, a.shape(), b.shape())?;
+        return Ok(Tensor::from_parts(par_map(a.data(), |x| f(x, s)), shape));
+    }
+    if a.numel() == 1 && a.ndim() <= b.ndim() {
+        let s = a.data()[0];
+        let shape = broadcast_shape(op, a.shape(), b.shape())?;
+        return Ok(Tensor::from_parts(par_map(b.data(), |y| f(s, y)), shape));
+    }
+    let out = broadcast_shape(op, a.shape(), b.shape())?;
+    let (sa, sb) = (
+        broadcast_strides(a.shape(), &out),
+        broadcast_strides(b.shape(), &out),
+    );
+    let nd = out.len();
+    let inner = out[nd - 1];
+    let (ia, ib) = (sa[nd - 1], sb[nd - 1]);
+    let mut dst = vec![T::ZERO; numel(&out)];
+    if dst.is_empty() {
+        return Ok(Tensor::from_parts(dst, out));
+    }
+    let outer_shape = &out[..nd - 1];
+    let (ad, bd) = (a.data(), b.data());
+    let row = |r: usize, chunk: &mut [T]| {
+        // Offsets of row `r` in a and b.
+        let (mut oa, mut ob, mut rem) = (0, 0, r);
+        for d in (0..nd - 1).rev() {
+            let i = rem % outer_shape[d];
+            rem /= outer_shape[d];
+            oa += i * sa[d];
+            ob += i * sb[d];
+        }
+        for (j, o) in chunk.iter_mut().enumerate() {
+            *o = f(ad[oa + j * ia], bd[ob + j * ib]);
+        }
+    };
+    if dst.len() >= PAR_THRESHOLD {
+        dst.par_chunks_mut(inner)
+            .enumerate()
+            .for_each(|(r, c)| row(r, c));
+    } else {
+        dst.chunks_mut(inner)
+            .enumerate()
+            .for_each(|(r, c)| row(r, c));
+    }
+    Ok(Tensor::from_parts(dst, out))
+}
+
+macro_rules! binary_ops {
+    ($($(#[$doc:meta])* $name:ident => $f:expr;)*) => {
+        impl<T: Float> Tensor<T> {
+            $(
+                $(#[$doc])*
+                pub fn $name(&self, other: &Self) -> Result<Self> {
+                    zip_broadcast(stringify!($name), self, other, $f)
+                }
+            )*
+        }
+    };
+}
+
+binary_ops! {
+    /// `self + other`, broadcasting.
+    add => |a, b| a + b;
+    /// `self - other`, broadcasting.
+    sub => |a, b| a - b;
+    /// `self * other`, broadcasting.
+    mul => |a, b| a * b;
+    /// `self / other`, broadcasting.
+    div => |a, b| a / b;
+    /// `self ^ other` elementwise (`torch.pow`), broadcasting.
+    pow => |a: T, b| a.powf(b);
+    /// Elementwise maximum (NaN propagates), broadcasting.
+    maximum => |a: T, b| a.max(b);
+    /// Elementwise minimum (NaN propagates), broadcasting.
+    minimum => |a: T, b| a.min(b);
+    /// Mask of `self == other` (1 or 0), broadcasting.
+    eq => |a, b| if a == b { T::ONE } else { T::ZERO };
+    /// Mask of `self != other`.
+    ne => |a, b| if a != b { T::ONE } else { T::ZERO };
+    /// Mask of `self < other`.
+    lt => |a, b| if a < b { T::ONE } else { T::ZERO };
+    /// Mask of `self <= other`.
+    le => |a, b| if a <= b { T::ONE } else { T::ZERO };
+    /// Mask of `self > other`.
+    gt => |a, b| if a > b { T::ONE } else { T::ZERO };
+    /// Mask of `self >= other`.
+    ge => |a, b| if a >= b { T::ONE } else { T::ZERO };
+}
+
+/// `torch.where(mask != 0, a, b)` with all three broadcast together.
+pub fn where_<T: Float>(mask: &Tensor<T>, a: &Tensor<T>, b: &Tensor<T>) -> Result<Tensor<T>> {
+    let s = broadcast_shape("where", mask.shape(), a.shape())?;
+    let s = broadcast_shape("where", &s, b.shape())?;
+    let (m, a, b) = (
+        broadcast_to(mask, &s)?,
+        broadcast_to(a, &s)?,
+        broadcast_to(b, &s)?,
+    );
+    let data = m
+        .data()
+        .iter()
+        .zip(a.data())
+        .zip(b.data())
+        .map(|((&m, &x), &y)| if m != T::ZERO { x } else { y })
+        .collect();
+    Ok(Tensor::from_parts(data, s))
+}
+
+impl<T: Float> Tensor<T> {
+    /// `torch.where(self != 0, a, b)`: `self` is the mask.
+    pub fn select(&self, a: &Self, b: &Self) -> Result<Self> {
+        where_(self, a, b)
+    }
+    /// `self + s`.
+    pub fn add_scalar(&self, s: T) -> Self {
+        self.map(|v| v + s)
+    }
+    /// `self * s`.
+    pub fn mul_scalar(&self, s: T) -> Self {
+        self.map(|v| v * s)
+    }
+    /// `self ^ e` for a scalar exponent.
+    pub fn powf(&self, e: T) -> Self {
+        self.map(|v| v.powf(e))
+    }
+    /// `-self`.
+    pub fn neg(&self) -> Self {
+        self.map(|v| -v)
+    }
+    /// `|self|`.
+    pub fn abs(&self) -> Self {
+        self.map(|v| v.abs())
+    }
+    /// `e^self`.
+    pub fn exp(&self) -> Self {
+        self.map(|v| v.exp())
+    }
+    /// Natural logarithm.
+    pub fn ln(&self) -> Self {
+        self.map(|v| v.ln())
+    }
+    /// Square root.
+    pub fn sqrt(&self) -> Self {
+        self.map(|v| v.sqrt())
+    }
+    /// `1 / sqrt(self)`.
+    pub fn rsqrt(&self) -> Self {
+        self.map(|v| T::ONE / v.sqrt())
+    }
+    /// `self²`.
+    pub fn square(&self) -> Self {
+        self.map(|v| v * v)
+    }
+    /// `1 / self`.
+    pub fn recip(&self) -> Self {
+        self.map(|v| T::ONE / v)
+    }
+    /// Logistic sigmoid `1 / (1 + e^-x)`, computed without overflow for large |x|.
+    pub fn sigmoid(&self) -> Self {
+        self.map(sigmoid)
+    }
+    /// Hyperbolic tangent.
+    pub fn tanh(&self) -> Self {
+        self.map(|v| v.tanh())
+    }
+    /// `max(x, 0)`.
+    pub fn relu(&self) -> Self {
+        self.map(|v| if v > T::ZERO { v } else { T::ZERO })
+    }
+    /// `min(max(x, 0), 6)`.
+    pub fn relu6(&self) -> Self {
+        self.map(|v| {
+            if v <= T::ZERO {
+                T::ZERO
+            } else if v >= T::from_f64(6.0) {
+                T::from_f64(6.0)
+            } else {
+                v
+            }
+        })
+    }
+    /// `x` for `x > 0`, else `slope·x`.
+    pub fn leaky_relu(&self, slope: T) -> Self {
+        self.map(|v| if v > T::ZERO { v } else { v * slope })
+    }
+    /// `x` for `x > 0`, else `alpha·(e^x − 1)`.
+    pub fn elu(&self, alpha: T) -> Self {
+        self.map(|v| if v > T::ZERO { v } else { alpha * v.exp_m1() })
+    }
+    /// Exact GELU `x·Φ(x) = x/2·(1 + erf(x/√2))` (PyTorch's default `approximate='none'`).
+    pub fn gelu(&self) -> Self {
+        self.map(gelu)
+    }
+    /// GELU with PyTorch's `approximate='tanh'`.
+    pub fn gelu_tanh(&self) -> Self {
+        self.map(|x| {
+            let k = T::from_f64((2.0 / std::f64::consts::PI).sqrt());
+            T::from_f64(0.5) * x * (T::ONE + (k * (x + T::from_f64(0.044715) * x * x * x)).tanh())
+        })
+    }
+    /// `softplus(x) = 1/β · ln(1 + e^{βx})`, linear where `βx > threshold` (PyTorch: β=1, threshold=20).
+    pub fn softplus(&self, beta: T, threshold: T) -> Self {
+        self.map(|x| softplus(x, beta, threshold))
+    }
+    /// Clamps into `[lo, hi]`; either bound may be absent (NaN stays NaN).
+    pub fn clamp(&self, lo: Option<T>, hi: Option<T>) -> Self {
+        self.map(|v| {
+            let mut v = v;
+            if let Some(l) = lo {
+                if v < l {
+                    v = l;
+                }
+            }
+            if let Some(h) = hi {
+                if v > h {
+                    v = h;
+                }
+            }
+            v
+        })
+    }
+}
+
+/// Logistic sigmoid of one value, stable for large |x|.
+pub fn sigmoid<T: Float>(v: T) -> T {
+    if v >= T::ZERO {
+        T::ONE / (T::ONE + (-v).exp())
+    } else {
+        let e = v.exp();
+        e / (T::ONE + e)
+    }
+}
+
+/// Exact GELU of one value.
+pub fn gelu<T: Float>(x: T) -> T {
+    T::from_f64(0.5) * x * (T::ONE + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf())
+}
+
+/// Softplus of one value with PyTorch's threshold rule.
+pub fn softplus<T: Float>(x: T, beta: T, threshold: T) -> T {
+    if x * beta > threshold {
+        x
+    } else {
+        (x * beta).exp().ln_1p() / beta
+    }
+}

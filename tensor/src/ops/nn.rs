@@ -1,0 +1,1 @@
+//! Tensor methods wrapping the NCHW kernels of [`crate::kernels`].

@@ -1,0 +1,402 @@
+//! Reductions over any set of axes (sum, mean, max, min, var), arg-reductions along one axis, and
+//! softmax / log-softmax.
+//!
+//! Every reduction is brought to one shape: `outer × reduced × inner` over a contiguous buffer (the
+//! reduced axes are made adjacent by a permute when they are not). Sums of `f32` accumulate in `f64`,
+//! so a mean over a megapixel depth map is as accurate as PyTorch's cascade sum.
+
+use rayon::prelude::*;
+
+use crate::tensor::numel;
+use crate::{ensure, Error, Float, Result, Tensor};
+
+/// A tensor of indices (the result of `argmax`/`argmin`, the input of `gather`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Indices {
+    /// The indices, row-major.
+    pub data: Vec<usize>,
+    /// The shape.
+    pub shape: Vec<usize>,
+}
+
+impl Indices {
+    /// Wraps indices with a shape, checking the element count.
+    pub fn new(data: Vec<usize>, shape: &[usize]) -> Result<Self> {
+        ensure!(
+            data.len() == numel(shape),
+            "Indices::new",
+            "{} indices cannot have shape {shape:?}",
+            data.len()
+        );
+        Ok(Indices {
+            data,
+            shape: shape.to_vec(),
+        })
+    }
+}
+
+/// Resolved reduction layout.
+struct Plan {
+    outer: usize,
+    red: usize,
+    inner: usize,
+    /// The shape with reduced axes kept as 1.
+    keep_shape: Vec<usize>,
+    /// The shape with reduced axes removed.
+    drop_shape: Vec<usize>,
+}
+
+impl<T: Float> Tensor<T> {
+    /// Sorted, deduplicated axes; an empty list means every axis (PyTorch's `dim=None`).
+    fn norm_axes(&self, op: &'static str, axes: &[usize]) -> Result<Vec<usize>> {
+        if axes.is_empty() {
+            return Ok((0..self.ndim()).collect());
+        }
+        let mut a = axes.to_vec();
+        a.sort_unstable();
+        a.dedup();
+        ensure!(
+            *a.last().unwrap() < self.ndim(),
+            op,
+            "axes {axes:?} out of range for shape {:?}",
+            self.shape()
+        );
+        Ok(a)
+    }
+
+    /// Returns the (possibly permuted) data and the plan for reducing `axes`.
+    fn plan(&self, op: &'static str, axes: &[usize]) -> Result<(Tensor<T>, Plan)> {
+        let axes = self.norm_axes(op, axes)?;
+        let shape = self.shape();
+        let keep_shape: Vec<usize> = shape
+            .iter()
+            .enumerate()
+            .map(|(d, &n)| if axes.contains(&d) { 1 } else { n })
+            .collect();
+        let drop_shape: Vec<usize> = shape
+            .iter()
+            .enumerate()
+            .filter(|(d, _)| !axes.contains(d))
+            .map(|(_, &n)| n)
+            .collect();
+        let red: usize = axes.iter().map(|&d| shape[d]).product();
+        let consecutive = axes.windows(2).all(|w| w[1] == w[0] + 1);
+        if axes.is_empty() {
+            let p = Plan {
+                outer: self.numel(),
+                red: 1,
+                inner: 1,
+                keep_shape,
+                drop_shape,
+            };
+            return Ok((self.clone(), p));
+        }
+        if consecutive {
+            let (a, b) = (axes[0], *axes.last().unwrap());
+            let outer = shape[..a].iter().product();
+            let inner = shape[b + 1..].iter().product();
+            return Ok((
+                self.clone(),
+                Plan {
+                    outer,
+                    red,
+                    inner,
+                    keep_shape,
+                    drop_shape,
+                },
+            ));
+        }
+        let mut perm: Vec<usize> = (0..self.ndim()).filter(|d| !axes.contains(d)).collect();
+        perm.extend(&axes);
+        let outer = numel(&drop_shape);
+        Ok((
+            self.permute(&perm)?,
+            Plan {
+                outer,
+                red,
+                inner: 1,
+                keep_shape,
+                drop_shape,
+            },
+        ))
+    }
+
+    fn reduce(
+        &self,
+        op: &'static str,
+        axes: &[usize],
+        keepdim: bool,
+        init: f64,
+        fold: impl Fn(f64, f64) -> f64 + Sync,
+        finish: impl Fn(f64, usize) -> f64 + Sync,
+    ) -> Result<Self> {
+        let (src, p) = self.plan(op, axes)?;
+        let data = src.data();
+        let mut out = vec![T::ZERO; p.outer * p.inner];
+        let (red, inner) = (p.red, p.inner);
+        let body = |o: usize, dst: &mut [T]| {
+            let base = &data[o * red * inner..(o + 1) * red * inner];
+            let mut acc = vec![init; inner];
+            for r in 0..red {
+                for (a, &v) in acc.iter_mut().zip(&base[r * inner..(r + 1) * inner]) {
+                    *a = fold(*a, v.to_f64());
+                }
+            }
+            for (d, a) in dst.iter_mut().zip(acc) {
+                *d = T::from_f64(finish(a, red));
+            }
+        };
+        if inner > 0 {
+            if self.numel() >= super::PAR_THRESHOLD && p.outer > 1 {
+                out.par_chunks_mut(inner)
+                    .enumerate()
+                    .for_each(|(o, d)| body(o, d));
+            } else {
+                out.chunks_mut(inner)
+                    .enumerate()
+                    .for_each(|(o, d)| body(o, d));
+            }
+        }
+        let shape = if keepdim { p.keep_shape } else { p.drop_shape };
+        Ok(Tensor::from_parts(out, shape))
+    }
+
+    /// Sum over `axes` (empty = all), keeping them as size 1 if `keepdim`.
+    pub fn sum(&self, axes: &[usize], keepdim: bool) -> Result<Self> {
+        self.reduce("sum", axes, keepdim, 0.0, |a, v| a + v, |a, _| a)
+    }
+
+    /// Mean over `axes` (empty = all). The mean of zero elements is NaN, as in PyTorch.
+    pub fn mean(&self, axes: &[usize], keepdim: bool) -> Result<Self> {
+        self.reduce(
+            "mean",
+            axes,
+            keepdim,
+            0.0,
+            |a, v| a + v,
+            |a, n| a / n as f64,
+        )
+    }
+
+    /// Maximum over `axes` (empty = all); NaN propagates. Fails on an empty reduction.
+    pub fn max(&self, axes: &[usize], keepdim: bool) -> Result<Self> {
+        self.check_nonempty("max", axes)?;
+        self.reduce(
+            "max",
+            axes,
+            keepdim,
+            f64::NEG_INFINITY,
+            |a, v| {
+                if v.is_nan() || a.is_nan() {
+                    f64::NAN
+                } else {
+                    a.max(v)
+                }
+            },
+            |a, _| a,
+        )
+    }
+
+    /// Minimum over `axes` (empty = all); NaN propagates. Fails on an empty reduction.
+    pub fn min(&self, axes: &[usize], keepdim: bool) -> Result<Self> {
+        self.check_nonempty("min", axes)?;
+        self.reduce(
+            "min",
+            axes,
+            keepdim,
+            f64::INFINITY,
+            |a, v| {
+                if v.is_nan() || a.is_nan() {
+                    f64::NAN
+                } else {
+                    a.min(v)
+                }
+            },
+            |a, _| a,
+        )
+    }
+
+    fn check_nonempty(&self, op: &'static str, axes: &[usize]) -> Result<()> {
+        let axes = self.norm_axes(op, axes)?;
+        let red: usize = axes.iter().map(|&d| self.shape()[d]).product();
+        ensure!(
+            red > 0,
+            op,
+            "cannot reduce zero elements (shape {:?}, axes {axes:?})",
+            self.shape()
+        );
+        Ok(())
+    }
+
+    /// Variance over `axes` (empty = all) with `correction` (1 = unbiased, PyTorch's default; 0 = biased).
+    pub fn var(&self, axes: &[usize], correction: usize, keepdim: bool) -> Result<Self> {
+        let mean = self.mean(axes, true)?;
+        let d = self.sub(&mean)?;
+        let ss = d.mul(&d)?.sum(axes, keepdim)?;
+        let axes = self.norm_axes("var", axes)?;
+        let n: usize = axes.iter().map(|&a| self.shape()[a]).product();
+        let denom = T::from_f64((n as f64 - correction as f64).max(0.0));
+        Ok(ss.map(|v| v / denom))
+    }
+
+    /// Sum of all elements as a scalar value.
+    pub fn sum_all(&self) -> T {
+        T::from_f64(self.data().iter().map(|v| v.to_f64()).sum())
+    }
+
+    /// Mean of all elements as a scalar value (NaN when empty).
+    pub fn mean_all(&self) -> T {
+        T::from_f64(self.data().iter().map(|v| v.to_f64()).sum::<f64>() / self.numel() as f64)
+    }
+
+    /// Sums `self` down to `shape`, the inverse of broadcasting `shape` up to `self.shape()` (the
+    /// gradient of a broadcast operand).
+    pub fn sum_to(&self, shape: &[usize]) -> Result<Self> {
+        if self.shape() == shape {
+            return Ok(self.clone());
+        }
+        let out = super::elementwise::broadcast_shape("sum_to", shape, self.shape())?;
+        if out != self.shape() {
+            return Err(Error::mismatch(
+                "sum_to",
+                self.shape(),
+                shape,
+                "the target does not broadcast to the source",
+            ));
+        }
+        let lead = self.ndim() - shape.len();
+        let axes: Vec<usize> = (0..self.ndim())
+            .filter(|&d| d < lead || (shape[d - lead] == 1 && self.shape()[d] != 1))
+            .collect();
+        if axes.is_empty() {
+            return self.reshape(shape);
+        }
+        self.sum(&axes, true)?.reshape(shape)
+    }
+
+    /// Decomposes around one axis: (outer, n, inner).
+    fn around(&self, op: &'static str, axis: usize) -> Result<(usize, usize, usize)> {
+        ensure!(
+            axis < self.ndim(),
+            op,
+            "axis {axis} out of range for shape {:?}",
+            self.shape()
+        );
+        let s = self.shape();
+        Ok((
+            s[..axis].iter().product(),
+            s[axis],
+            s[axis + 1..].iter().product(),
+        ))
+    }
+
+    fn arg_reduce(
+        &self,
+        op: &'static str,
+        axis: usize,
+        keepdim: bool,
+        better: impl Fn(T, T) -> bool,
+    ) -> Result<(Self, Indices)> {
+        let (outer, n, inner) = self.around(op, axis)?;
+        ensure!(
+            n > 0,
+            op,
+            "axis {axis} of shape {:?} is empty",
+            self.shape()
+        );
+        let d = self.data();
+        let mut vals = Vec::with_capacity(outer * inner);
+        let mut idx = Vec::with_capacity(outer * inner);
+        for o in 0..outer {
+            for i in 0..inner {
+                let at = |k: usize| d[(o * n + k) * inner + i];
+                let (mut best, mut bi) = (at(0), 0);
+                for k in 1..n {
+                    let v = at(k);
+                    if !best.is_nan() && (v.is_nan() || better(v, best)) {
+                        best = v;
+                        bi = k;
+                    }
+                }
+                vals.push(best);
+                idx.push(bi);
+            }
+        }
+        let mut shape = self.shape().to_vec();
+        if keepdim {
+            shape[axis] = 1;
+        } else {
+            shape.remove(axis);
+        }
+        Ok((
+            Tensor::from_parts(vals, shape.clone()),
+            Indices { data: idx, shape },
+        ))
+    }
+
+    /// Maximum along `axis` and its index (first occurrence; NaN counts as the maximum, as PyTorch).
+    pub fn max_dim(&self, axis: usize, keepdim: bool) -> Result<(Self, Indices)> {
+        self.arg_reduce("max_dim", axis, keepdim, |v, b| v > b)
+    }
+
+    /// Minimum along `axis` and its index (first occurrence; NaN counts as the minimum).
+    pub fn min_dim(&self, axis: usize, keepdim: bool) -> Result<(Self, Indices)> {
+        self.arg_reduce("min_dim", axis, keepdim, |v, b| v < b)
+    }
+
+    /// Index of the maximum along `axis`.
+    pub fn argmax(&self, axis: usize, keepdim: bool) -> Result<Indices> {
+        Ok(self.max_dim(axis, keepdim)?.1)
+    }
+
+    /// Index of the minimum along `axis`.
+    pub fn argmin(&self, axis: usize, keepdim: bool) -> Result<Indices> {
+        Ok(self.min_dim(axis, keepdim)?.1)
+    }
+
+    fn softmax_impl(&self, op: &'static str, axis: usize, log: bool) -> Result<Self> {
+        let (_, n, inner) = self.around(op, axis)?;
+        let d = self.data();
+        let mut out = vec![T::ZERO; d.len()];
+        let body = |o: usize, dst: &mut [T]| {
+            for i in 0..inner {
+                let at = |k: usize| d[(o * n + k) * inner + i];
+                let mut m = T::NEG_INFINITY;
+                for k in 0..n {
+                    m = m.max(at(k));
+                }
+                let m = if m.is_finite() { m } else { T::ZERO };
+                let s: T = (0..n).map(|k| (at(k) - m).exp()).sum();
+                for k in 0..n {
+                    dst[k * inner + i] = if log {
+                        at(k) - m - s.ln()
+                    } else {
+                        (at(k) - m).exp() / s
+                    };
+                }
+            }
+        };
+        if n * inner > 0 {
+            if d.len() >= super::PAR_THRESHOLD {
+                out.par_chunks_mut(n * inner)
+                    .enumerate()
+                    .for_each(|(o, c)| body(o, c));
+            } else {
+                out.chunks_mut(n * inner)
+                    .enumerate()
+                    .for_each(|(o, c)| body(o, c));
+            }
+        }
+        Ok(Tensor::from_parts(out, self.shape().to_vec()))
+    }
+
+    /// Softmax along `axis` (max-subtracted for stability).
+    pub fn softmax(&self, axis: usize) -> Result<Self> {
+        self.softmax_impl("softmax", axis, false)
+    }
+
+    /// Log-softmax along `axis`.
+    pub fn log_softmax(&self, axis: usize) -> Result<Self> {
+        self.softmax_impl("log_softmax", axis, true)
+    }
+}
