@@ -17,6 +17,12 @@ on the input side, 2*N*Cin*H*W*(Cout/g)*kh*kw; matmul 2*n^3. GFLOP/s is reported
 the forward only (fwd+bwd is taken as 3x forward FLOPs, shown in the table as well);
 pooling / interpolation have no FLOP count ('-' / null).
 
+Noise: PyTorch's OpenMP parallel regions end in a barrier, so on a machine whose cores
+are busy with other work (e.g. cargo builds) a multi-threaded run can be far slower
+than a single-threaded one (seen: depthwise 3x3 2 ms at 1 thread vs 45 ms at 2 threads
+with load average 6 on 2 cores). Benchmark on an idle machine, and alternate runs
+(run_all.sh --repeat 2).
+
 --json FILE writes
   {"framework":"pytorch","version":...,"threads":N,"cpu":"<model name>",
    "cases":[{"name":...,"fwd_ms":...,"fwdbwd_ms":...,"gflop":<forward GFLOP or null>}]}
