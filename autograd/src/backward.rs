@@ -79,7 +79,9 @@ impl<T: Float> Var<T> {
         // Reverse topological order: every consumer of a node runs before the node itself.
         for slot in order.iter_mut().rev() {
             let node = slot.take().expect("each node is visited once");
-            let Some(g) = pending.remove(&node.id) else { continue };
+            let Some(g) = pending.remove(&node.id) else {
+                continue;
+            };
             let recorded = node.recorded.lock().unwrap().take();
             match recorded {
                 None if !node.from_op => {
@@ -154,6 +156,12 @@ fn children<T: Float>(node: &Arc<Node<T>>) -> Vec<Arc<Node<T>>> {
         .lock()
         .unwrap()
         .as_ref()
-        .map(|r| r.inputs.iter().filter(|v| v.requires_grad()).map(|v| v.node.clone()).collect())
+        .map(|r| {
+            r.inputs
+                .iter()
+                .filter(|v| v.requires_grad())
+                .map(|v| v.node.clone())
+                .collect()
+        })
         .unwrap_or_default()
 }

@@ -26,7 +26,12 @@ pub struct GradcheckOptions {
 
 impl Default for GradcheckOptions {
     fn default() -> Self {
-        GradcheckOptions { eps: 1e-6, atol: 1e-5, rtol: 1e-3, seed: 0 }
+        GradcheckOptions {
+            eps: 1e-6,
+            atol: 1e-5,
+            rtol: 1e-3,
+            seed: 0,
+        }
     }
 }
 
@@ -65,9 +70,17 @@ impl GradcheckReport {
 
 impl fmt::Display for GradcheckReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "gradcheck: {} of {} elements out of tolerance, max |err| {:e}", self.failed, self.checked, self.max_abs_err)?;
+        write!(
+            f,
+            "gradcheck: {} of {} elements out of tolerance, max |err| {:e}",
+            self.failed, self.checked, self.max_abs_err
+        )?;
         for m in &self.mismatches {
-            write!(f, "\n  input {} [{}]: analytic {:e}, numeric {:e}", m.input, m.index, m.analytic, m.numeric)?;
+            write!(
+                f,
+                "\n  input {} [{}]: analytic {:e}, numeric {:e}",
+                m.input, m.index, m.analytic, m.numeric
+            )?;
         }
         Ok(())
     }
@@ -88,14 +101,35 @@ pub fn gradcheck(
         let vars: Vec<Var<f64>> = xs.iter().map(|t| Var::constant(t.clone())).collect();
         let out = f(&vars)?;
         if out.shape() != w.shape() {
-            return Err(Error::invalid("gradcheck", format!("output shape changed from {:?} to {:?}", w.shape(), out.shape())));
+            return Err(Error::invalid(
+                "gradcheck",
+                format!(
+                    "output shape changed from {:?} to {:?}",
+                    w.shape(),
+                    out.shape()
+                ),
+            ));
         }
-        Ok(out.value().data().iter().zip(w.data()).map(|(a, b)| a * b).sum())
+        Ok(out
+            .value()
+            .data()
+            .iter()
+            .zip(w.data())
+            .map(|(a, b)| a * b)
+            .sum())
     };
-    let mut report = GradcheckReport { checked: 0, mismatches: vec![], failed: 0, max_abs_err: 0.0 };
+    let mut report = GradcheckReport {
+        checked: 0,
+        mismatches: vec![],
+        failed: 0,
+        max_abs_err: 0.0,
+    };
     let mut xs: Vec<Tensor<f64>> = inputs.to_vec();
     for i in 0..xs.len() {
-        let analytic = grads.get(&params[i]).cloned().unwrap_or_else(|| Tensor::zeros(inputs[i].shape()));
+        let analytic = grads
+            .get(&params[i])
+            .cloned()
+            .unwrap_or_else(|| Tensor::zeros(inputs[i].shape()));
         for k in 0..xs[i].numel() {
             let orig = xs[i].data()[k];
             xs[i].data_mut()[k] = orig + opts.eps;
@@ -111,7 +145,12 @@ pub fn gradcheck(
             if err > opts.atol + opts.rtol * numeric.abs() || !a.is_finite() {
                 report.failed += 1;
                 if report.mismatches.len() < 8 {
-                    report.mismatches.push(Mismatch { input: i, index: k, analytic: a, numeric });
+                    report.mismatches.push(Mismatch {
+                        input: i,
+                        index: k,
+                        analytic: a,
+                        numeric,
+                    });
                 }
             }
         }

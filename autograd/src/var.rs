@@ -60,20 +60,34 @@ pub struct Var<T: Float = f32> {
 
 impl<T: Float> Clone for Var<T> {
     fn clone(&self) -> Self {
-        Var { node: self.node.clone() }
+        Var {
+            node: self.node.clone(),
+        }
     }
 }
 
 impl<T: Float> std::fmt::Debug for Var<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Var#{}(requires_grad={}, {:?})", self.node.id, self.node.requires_grad, self.node.value)
+        write!(
+            f,
+            "Var#{}(requires_grad={}, {:?})",
+            self.node.id, self.node.requires_grad, self.node.value
+        )
     }
 }
 
 impl<T: Float> Var<T> {
     fn leaf(value: Tensor<T>, requires_grad: bool) -> Self {
         let id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
-        Var { node: Arc::new(Node { id, value, requires_grad, recorded: Mutex::new(None), from_op: false }) }
+        Var {
+            node: Arc::new(Node {
+                id,
+                value,
+                requires_grad,
+                recorded: Mutex::new(None),
+                from_op: false,
+            }),
+        }
     }
 
     /// A leaf that needs no gradient (data, targets, frozen weights).
@@ -94,8 +108,19 @@ impl<T: Float> Var<T> {
     pub fn from_op(op: impl Op<T> + 'static, inputs: &[&Var<T>], value: Tensor<T>) -> Self {
         let requires_grad = grad_enabled() && inputs.iter().any(|v| v.requires_grad());
         let id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
-        let recorded = requires_grad.then(|| Recorded { op: Box::new(op), inputs: inputs.iter().map(|&v| v.clone()).collect() });
-        Var { node: Arc::new(Node { id, value, requires_grad, recorded: Mutex::new(recorded), from_op: requires_grad }) }
+        let recorded = requires_grad.then(|| Recorded {
+            op: Box::new(op),
+            inputs: inputs.iter().map(|&v| v.clone()).collect(),
+        });
+        Var {
+            node: Arc::new(Node {
+                id,
+                value,
+                requires_grad,
+                recorded: Mutex::new(recorded),
+                from_op: requires_grad,
+            }),
+        }
     }
 
     /// The forward value.

@@ -38,25 +38,49 @@ impl<T: Float> Op<T> for BinaryOp {
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let (a, b) = (ctx.input(0), ctx.input(1));
         let (ga, gb): (Option<Tensor<T>>, Option<Tensor<T>>) = match self.0 {
-            Binary::Add => (ctx.needs(0).then(|| g.clone()), ctx.needs(1).then(|| g.clone())),
-            Binary::Sub => (ctx.needs(0).then(|| g.clone()), ctx.needs(1).then(|| g.neg())),
-            Binary::Mul => (opt(ctx.needs(0), || g.mul(b))?, opt(ctx.needs(1), || g.mul(a))?),
+            Binary::Add => (
+                ctx.needs(0).then(|| g.clone()),
+                ctx.needs(1).then(|| g.clone()),
+            ),
+            Binary::Sub => (
+                ctx.needs(0).then(|| g.clone()),
+                ctx.needs(1).then(|| g.neg()),
+            ),
+            Binary::Mul => (
+                opt(ctx.needs(0), || g.mul(b))?,
+                opt(ctx.needs(1), || g.mul(a))?,
+            ),
             // d(a/b)/da = 1/b, d(a/b)/db = -a/b² = -y/b
-            Binary::Div => (opt(ctx.needs(0), || g.div(b))?, opt(ctx.needs(1), || g.mul(&ctx.output().div(b)?.neg()))?),
+            Binary::Div => (
+                opt(ctx.needs(0), || g.div(b))?,
+                opt(ctx.needs(1), || g.mul(&ctx.output().div(b)?.neg()))?,
+            ),
             // d(a^b)/da = b·a^(b-1), d(a^b)/db = a^b·ln a
             Binary::Pow => (
-                opt(ctx.needs(0), || g.mul(&b.mul(&a.pow(&b.add_scalar(-T::ONE))?)?))?,
+                opt(ctx.needs(0), || {
+                    g.mul(&b.mul(&a.pow(&b.add_scalar(-T::ONE))?)?)
+                })?,
                 opt(ctx.needs(1), || g.mul(&ctx.output().mul(&a.ln())?))?,
             ),
             // PyTorch splits the gradient evenly where a == b.
             Binary::Maximum | Binary::Minimum => {
-                let sel = if self.0 == Binary::Maximum { a.gt(b)? } else { a.lt(b)? };
+                let sel = if self.0 == Binary::Maximum {
+                    a.gt(b)?
+                } else {
+                    a.lt(b)?
+                };
                 let tie = a.eq(b)?.mul_scalar(T::from_f64(0.5));
                 let wa = sel.add(&tie)?;
-                (opt(ctx.needs(0), || g.mul(&wa))?, opt(ctx.needs(1), || g.mul(&wa.neg().add_scalar(T::ONE)))?)
+                (
+                    opt(ctx.needs(0), || g.mul(&wa))?,
+                    opt(ctx.needs(1), || g.mul(&wa.neg().add_scalar(T::ONE)))?,
+                )
             }
         };
-        Ok(vec![ga.map(|t| t.sum_to(a.shape())).transpose()?, gb.map(|t| t.sum_to(b.shape())).transpose()?])
+        Ok(vec![
+            ga.map(|t| t.sum_to(a.shape())).transpose()?,
+            gb.map(|t| t.sum_to(b.shape())).transpose()?,
+        ])
     }
 }
 
@@ -77,7 +101,13 @@ impl<T: Float> Op<T> for UnaryOp<T> {
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let (x, y) = (ctx.input(0).data(), ctx.output().data());
-        let d: Vec<T> = g.data().iter().zip(x).zip(y).map(|((&g, &x), &y)| g * (self.deriv)(x, y)).collect();
+        let d: Vec<T> = g
+            .data()
+            .iter()
+            .zip(x)
+            .zip(y)
+            .map(|((&g, &x), &y)| g * (self.deriv)(x, y))
+            .collect();
         Ok(vec![Some(Tensor::from_vec(d, g.shape())?)])
     }
 }
@@ -89,8 +119,20 @@ impl<T: Float> Var<T> {
 
     /// A unary op `y = f(x)` with derivative `deriv(x, y)`; the building block of the activations,
     /// public so users can add their own pointwise functions in one line.
-    pub fn unary(&self, name: &'static str, y: Tensor<T>, deriv: impl Fn(T, T) -> T + Send + Sync + 'static) -> Var<T> {
-        Var::from_op(UnaryOp { name, deriv: Box::new(deriv) }, &[self], y)
+    pub fn unary(
+        &self,
+        name: &'static str,
+        y: Tensor<T>,
+        deriv: impl Fn(T, T) -> T + Send + Sync + 'static,
+    ) -> Var<T> {
+        Var::from_op(
+            UnaryOp {
+                name,
+                deriv: Box::new(deriv),
+            },
+            &[self],
+            y,
+        )
     }
 
     /// `self + other`, broadcasting.
@@ -132,7 +174,9 @@ impl<T: Float> Var<T> {
     }
     /// `self ^ e` for a constant exponent.
     pub fn powf(&self, e: T) -> Var<T> {
-        self.unary("powf", self.value().powf(e), move |x, _| e * x.powf(e - T::ONE))
+        self.unary("powf", self.value().powf(e), move |x, _| {
+            e * x.powf(e - T::ONE)
+        })
     }
     /// `-self`.
     pub fn neg(&self) -> Var<T> {
@@ -156,7 +200,9 @@ impl<T: Float> Var<T> {
     }
     /// `1/sqrt(self)`.
     pub fn rsqrt(&self) -> Var<T> {
-        self.unary("rsqrt", self.value().rsqrt(), |x, y| T::from_f64(-0.5) * y / x)
+        self.unary("rsqrt", self.value().rsqrt(), |x, y| {
+            T::from_f64(-0.5) * y / x
+        })
     }
     /// `self²`.
     pub fn square(&self) -> Var<T> {
@@ -172,37 +218,67 @@ impl<T: Float> Var<T> {
     }
     /// `max(x, 0)` (gradient 0 at 0, as PyTorch).
     pub fn relu(&self) -> Var<T> {
-        self.unary("relu", self.value().relu(), |x, _| if x > T::ZERO { T::ONE } else { T::ZERO })
+        self.unary("relu", self.value().relu(), |x, _| {
+            if x > T::ZERO {
+                T::ONE
+            } else {
+                T::ZERO
+            }
+        })
     }
     /// `min(max(x, 0), 6)` (gradient 1 strictly inside (0, 6)).
     pub fn relu6(&self) -> Var<T> {
-        self.unary("relu6", self.value().relu6(), |x, _| if x > T::ZERO && x < T::from_f64(6.0) { T::ONE } else { T::ZERO })
+        self.unary("relu6", self.value().relu6(), |x, _| {
+            if x > T::ZERO && x < T::from_f64(6.0) {
+                T::ONE
+            } else {
+                T::ZERO
+            }
+        })
     }
     /// Leaky ReLU with negative `slope`.
     pub fn leaky_relu(&self, slope: T) -> Var<T> {
-        self.unary("leaky_relu", self.value().leaky_relu(slope), move |x, _| if x > T::ZERO { T::ONE } else { slope })
+        self.unary("leaky_relu", self.value().leaky_relu(slope), move |x, _| {
+            if x > T::ZERO {
+                T::ONE
+            } else {
+                slope
+            }
+        })
     }
     /// ELU with `alpha`.
     pub fn elu(&self, alpha: T) -> Var<T> {
-        self.unary("elu", self.value().elu(alpha), move |x, y| if x > T::ZERO { T::ONE } else { y + alpha })
+        self.unary("elu", self.value().elu(alpha), move |x, y| {
+            if x > T::ZERO {
+                T::ONE
+            } else {
+                y + alpha
+            }
+        })
     }
     /// Exact (erf) GELU.
     pub fn gelu(&self) -> Var<T> {
         self.unary("gelu", self.value().gelu(), |x, _| {
-            let cdf = T::from_f64(0.5) * (T::ONE + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf());
-            let pdf = (T::from_f64(-0.5) * x * x).exp() * T::from_f64(1.0 / (2.0 * std::f64::consts::PI).sqrt());
+            let cdf = T::from_f64(0.5)
+                * (T::ONE + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf());
+            let pdf = (T::from_f64(-0.5) * x * x).exp()
+                * T::from_f64(1.0 / (2.0 * std::f64::consts::PI).sqrt());
             cdf + x * pdf
         })
     }
     /// Softplus `ln(1 + e^{βx})/β`, linear above `threshold` (PyTorch's rule).
     pub fn softplus(&self, beta: T, threshold: T) -> Var<T> {
-        self.unary("softplus", self.value().softplus(beta, threshold), move |x, _| {
-            if x * beta > threshold {
-                T::ONE
-            } else {
-                fathom_tensor::ops::elementwise::sigmoid(x * beta)
-            }
-        })
+        self.unary(
+            "softplus",
+            self.value().softplus(beta, threshold),
+            move |x, _| {
+                if x * beta > threshold {
+                    T::ONE
+                } else {
+                    fathom_tensor::ops::elementwise::sigmoid(x * beta)
+                }
+            },
+        )
     }
     /// Clamps into `[lo, hi]` (gradient 1 inside, 0 where clamped, as PyTorch).
     pub fn clamp(&self, lo: Option<T>, hi: Option<T>) -> Var<T> {
@@ -245,8 +321,12 @@ impl<T: Float> Op<T> for WhereOp<T> {
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let zero = Tensor::zeros(&[]);
-        let ga = opt(ctx.needs(0), || fathom_tensor::where_(&self.mask, g, &zero)?.sum_to(ctx.input(0).shape()))?;
-        let gb = opt(ctx.needs(1), || fathom_tensor::where_(&self.mask, &zero, g)?.sum_to(ctx.input(1).shape()))?;
+        let ga = opt(ctx.needs(0), || {
+            fathom_tensor::where_(&self.mask, g, &zero)?.sum_to(ctx.input(0).shape())
+        })?;
+        let gb = opt(ctx.needs(1), || {
+            fathom_tensor::where_(&self.mask, &zero, g)?.sum_to(ctx.input(1).shape())
+        })?;
         Ok(vec![ga, gb])
     }
 }

@@ -14,8 +14,16 @@ impl<T: Float> Op<T> for MatmulOp {
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let (a, b) = (ctx.input(0), ctx.input(1));
-        let ga = if ctx.needs(0) { Some(matmul_t(g, false, b, true)?.sum_to(a.shape())?) } else { None };
-        let gb = if ctx.needs(1) { Some(matmul_t(a, true, g, false)?.sum_to(b.shape())?) } else { None };
+        let ga = if ctx.needs(0) {
+            Some(matmul_t(g, false, b, true)?.sum_to(a.shape())?)
+        } else {
+            None
+        };
+        let gb = if ctx.needs(1) {
+            Some(matmul_t(a, true, g, false)?.sum_to(b.shape())?)
+        } else {
+            None
+        };
         Ok(vec![ga, gb])
     }
 }
@@ -24,7 +32,12 @@ impl<T: Float> Var<T> {
     /// Matrix product (`torch.matmul` semantics; 1-D operands are treated as row/column vectors).
     pub fn matmul(&self, other: &Var<T>) -> Result<Var<T>> {
         match (self.shape().len(), other.shape().len()) {
-            (0, _) | (_, 0) => Err(Error::mismatch("matmul", self.shape(), other.shape(), "0-d operands are not allowed")),
+            (0, _) | (_, 0) => Err(Error::mismatch(
+                "matmul",
+                self.shape(),
+                other.shape(),
+                "0-d operands are not allowed",
+            )),
             (1, _) => {
                 let r = self.unsqueeze(0)?.matmul(other)?;
                 let d = r.shape().len() - 2;
@@ -35,7 +48,11 @@ impl<T: Float> Var<T> {
                 let d = r.shape().len() - 1;
                 r.squeeze(d)
             }
-            _ => Ok(Var::from_op(MatmulOp, &[self, other], matmul_t(self.value(), false, other.value(), false)?)),
+            _ => Ok(Var::from_op(
+                MatmulOp,
+                &[self, other],
+                matmul_t(self.value(), false, other.value(), false)?,
+            )),
         }
     }
 }

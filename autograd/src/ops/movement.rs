@@ -59,9 +59,15 @@ impl<T: Float> Op<T> for ConcatOp {
         "concat"
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let sizes: Vec<usize> = (0..ctx.len()).map(|i| ctx.input(i).shape()[self.dim]).collect();
+        let sizes: Vec<usize> = (0..ctx.len())
+            .map(|i| ctx.input(i).shape()[self.dim])
+            .collect();
         let parts = g.split(self.dim, &sizes)?;
-        Ok(parts.into_iter().enumerate().map(|(i, p)| ctx.needs(i).then_some(p)).collect())
+        Ok(parts
+            .into_iter()
+            .enumerate()
+            .map(|(i, p)| ctx.needs(i).then_some(p))
+            .collect())
     }
 }
 
@@ -108,7 +114,10 @@ impl<T: Float> Var<T> {
     /// Entries `start..end` step `step` of `dim`.
     pub fn slice(&self, dim: usize, start: usize, end: usize, step: usize) -> Result<Var<T>> {
         let v = self.value().slice(dim, start, end, step)?;
-        Ok(self.moved(Move::Gather(self.value().slice_maps(dim, start, end, step)), v))
+        Ok(self.moved(
+            Move::Gather(self.value().slice_maps(dim, start, end, step)),
+            v,
+        ))
     }
     /// Pads trailing dimensions (see [`Tensor::pad`]).
     pub fn pad(&self, pads: &[(usize, usize)], mode: PadMode) -> Result<Var<T>> {
@@ -137,11 +146,18 @@ impl<T: Float> Var<T> {
     /// Joins along an existing dimension.
     pub fn concat(vars: &[&Var<T>], dim: usize) -> Result<Var<T>> {
         let values: Vec<&Tensor<T>> = vars.iter().map(|v| v.value()).collect();
-        Ok(Var::from_op(ConcatOp { dim }, vars, Tensor::concat(&values, dim)?))
+        Ok(Var::from_op(
+            ConcatOp { dim },
+            vars,
+            Tensor::concat(&values, dim)?,
+        ))
     }
     /// Joins along a new dimension.
     pub fn stack(vars: &[&Var<T>], dim: usize) -> Result<Var<T>> {
-        let expanded: Vec<Var<T>> = vars.iter().map(|v| v.unsqueeze(dim)).collect::<Result<_>>()?;
+        let expanded: Vec<Var<T>> = vars
+            .iter()
+            .map(|v| v.unsqueeze(dim))
+            .collect::<Result<_>>()?;
         Self::concat(&expanded.iter().collect::<Vec<_>>(), dim)
     }
     /// Splits `dim` into pieces of `sizes`.
@@ -158,7 +174,12 @@ impl<T: Float> Var<T> {
     }
     /// Splits `dim` into `chunks` nearly equal pieces.
     pub fn chunk(&self, chunks: usize, dim: usize) -> Result<Vec<Var<T>>> {
-        let sizes: Vec<usize> = self.value().chunk(chunks, dim)?.iter().map(|t| t.shape()[dim]).collect();
+        let sizes: Vec<usize> = self
+            .value()
+            .chunk(chunks, dim)?
+            .iter()
+            .map(|t| t.shape()[dim])
+            .collect();
         self.split(dim, &sizes)
     }
 }

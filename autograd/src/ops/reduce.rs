@@ -7,11 +7,26 @@ use crate::Var;
 
 /// The input's shape with the reduced axes kept as 1 (empty axes = all).
 fn kept_shape(shape: &[usize], axes: &[usize]) -> Vec<usize> {
-    shape.iter().enumerate().map(|(d, &n)| if axes.is_empty() || axes.contains(&d) { 1 } else { n }).collect()
+    shape
+        .iter()
+        .enumerate()
+        .map(|(d, &n)| {
+            if axes.is_empty() || axes.contains(&d) {
+                1
+            } else {
+                n
+            }
+        })
+        .collect()
 }
 
 fn count(shape: &[usize], axes: &[usize]) -> usize {
-    shape.iter().enumerate().filter(|(d, _)| axes.is_empty() || axes.contains(d)).map(|(_, &n)| n).product()
+    shape
+        .iter()
+        .enumerate()
+        .filter(|(d, _)| axes.is_empty() || axes.contains(d))
+        .map(|(_, &n)| n)
+        .product()
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -43,7 +58,9 @@ impl<T: Float> Op<T> for ReduceOp {
         let n = count(x.shape(), &self.axes);
         let gx = match self.kind {
             Kind::Sum => g.broadcast_to(x.shape())?,
-            Kind::Mean => g.mul_scalar(T::ONE / T::from_usize(n)).broadcast_to(x.shape())?,
+            Kind::Mean => g
+                .mul_scalar(T::ONE / T::from_usize(n))
+                .broadcast_to(x.shape())?,
             Kind::Extreme => {
                 // Split evenly among the positions that attain the extreme (PyTorch's amax/amin rule).
                 let y = ctx.output().reshape(&keep)?;
@@ -113,7 +130,11 @@ impl<T: Float> Var<T> {
     }
     /// Variance over `axes` with `correction` (1 unbiased, 0 biased).
     pub fn var(&self, axes: &[usize], correction: usize, keepdim: bool) -> Result<Var<T>> {
-        Ok(self.reduce(Kind::Var(correction), axes, self.value().var(axes, correction, keepdim)?))
+        Ok(self.reduce(
+            Kind::Var(correction),
+            axes,
+            self.value().var(axes, correction, keepdim)?,
+        ))
     }
     /// Sum of every element, as a 0-d value.
     pub fn sum_all(&self) -> Var<T> {
@@ -127,10 +148,18 @@ impl<T: Float> Var<T> {
     }
     /// Softmax along `axis`.
     pub fn softmax(&self, axis: usize) -> Result<Var<T>> {
-        Ok(Var::from_op(SoftmaxOp { axis, log: false }, &[self], self.value().softmax(axis)?))
+        Ok(Var::from_op(
+            SoftmaxOp { axis, log: false },
+            &[self],
+            self.value().softmax(axis)?,
+        ))
     }
     /// Log-softmax along `axis`.
     pub fn log_softmax(&self, axis: usize) -> Result<Var<T>> {
-        Ok(Var::from_op(SoftmaxOp { axis, log: true }, &[self], self.value().log_softmax(axis)?))
+        Ok(Var::from_op(
+            SoftmaxOp { axis, log: true },
+            &[self],
+            self.value().log_softmax(axis)?,
+        ))
     }
 }

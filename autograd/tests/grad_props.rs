@@ -1,0 +1,189 @@
+//! Every differentiable op of the core (elementwise, reductions, movement, indexing, matmul)
+//! checked against central differences in f64 over random shapes and parameters.
+
+mod common;
+
+use common::{check, config, distinct, rand};
+use fathom_autograd::Var;
+use fathom_tensor::{Indices, PadMode, Rng};
+use proptest::prelude::*;
+
+/// Two shapes that broadcast together.
+fn broadcast_pair() -> impl Strategy<Value = (Vec<usize>, Vec<usize>)> {
+    (prop::collection::vec(1usize..4, 0..4), any::<u64>()).prop_map(|(base, bits)| {
+        let mk = |salt: u32| {
+            let drop = ((bits >> salt) & 3) as usize % (base.len() + 1);
+            base[drop..]
+                .iter()
+                .enumerate()
+                .map(|(i, &d)| {
+                    if (bits >> (salt + 8 + i as u32)) & 1 == 1 {
+                        1
+                    } else {
+                        d
+                    }
+                })
+                .collect::<Vec<_>>()
+        };
+        (mk(0), mk(20))
+    })
+}
+
+proptest! {
+    #![proptest_config(config(24))]
+
+    #[test]
+    fn binary_ops_with_broadcasting((sa, sb) in broadcast_pair(), op in 0usize..7, seed in any::<u64>()) {
+        let a = rand(&sa, 0.5, 2.0, seed);
+        let b = if op >= 5 { distinct(&sb, seed ^ 1).map(|v| v + 1.0) } else { rand(&sb, 0.5, 2.0, seed ^ 1) };
+        let f = move |v: &[Var<f64>]| match op {
+            0 => v[0].add(&v[1]),
+            1 => v[0].sub(&v[1]),
+            2 => v[0].mul(&v[1]),
+            3 => v[0].div(&v[1]),
+            4 => v[0].pow(&v[1]),
+            5 => v[0].maximum(&v[1]),
+            _ => v[0].minimum(&v[1]),
+        };
+        check(&format!("binary op {op} {sa:?} {sb:?}"), f, &[a, b]);
+    }
+
+    #[test]
+    fn unary_ops(shape in prop::collection::vec(1usize..5, 0..3), op in 0usize..20, seed in any::<u64>()) {
+        // Inputs kept away from kinks (0 for relu/abs, 6 for relu6, the clamp bounds) by more than eps.
+        let x = rand(&shape, 0.05, 2.0, seed).mul(&rand(&shape, 0.0, 1.0, seed ^ 2).map(|v| if v < 0.5 { -1.0 } else { 1.0 })).unwrap();
+        let f = move |v: &[Var<f64>]| Ok(match op {
+            0 => v[0].neg(),
+            1 => v[0].abs(),
+            2 => v[0].exp(),
+            3 => v[0].abs().ln(),
+            4 => v[0].abs().sqrt(),
+            5 => v[0].abs().rsqrt(),
+            6 => v[0].sigmoid(),
+            7 => v[0].tanh(),
+            8 => v[0].relu(),
+            9 => v[0].mul_scalar(4.0).relu6(),
+            10 => v[0].leaky_relu(0.1),
+            11 => v[0].elu(1.3),
+            12 => v[0].gelu(),
+            13 => v[0].softplus(1.0, 20.0),
+            14 => v[0].softplus(2.0, 1.0),
+            15 => v[0].clamp(Some(-1.02), Some(0.97)),
+            16 => v[0].square(),
+            17 => v[0].abs().powf(1.7),
+            18 => v[0].add_scalar(3.0).mul_scalar(-0.5),
+            _ => v[0].recip_via_div()?,
+        });
+        check(&format!("unary op {op}"), f, &[x]);
+    }
+
+    #[test]
+    fn reductions(shape in prop::collection::vec(1usize..4, 1..4), mask in any::<u8>(), keep in any::<bool>(), op in 0usize..5, seed in any::<u64>()) {
+        let axes: Vec<usize> = (0..shape.len()).filter(|&d| (mask >> d) & 1 == 1).collect();
+        let n: usize = if axes.is_empty() { shape.iter().product() } else { axes.iter().map(|&a| shape[a]).product() };
+        prop_assume!(op != 4 || n > 1);
+        let x = if op == 2 || op == 3 { distinct(&shape, seed) } else { rand(&shape, -2.0, 2.0, seed) };
+        let axes2 = axes.clone();
+        let f = move |v: &[Var<f64>]| match op {
+            0 => v[0].sum(&axes2, keep),
+            1 => v[0].mean(&axes2, keep),
+            2 => v[0].max(&axes2, keep),
+            3 => v[0].min(&axes2, keep),
+            _ => v[0].var(&axes2, 1, keep),
+        };
+        check(&format!("reduction {op} over {axes:?} of {shape:?}"), f, &[x]);
+    }
+
+    #[test]
+    fn max_with_ties_splits_evenly(n in 2usize..6) {
+        // Not a finite-difference case: at a tie the function is not differentiable; PyTorch's amax
+        // gives each tied position g / (number of ties).
+        let x = Var::param(fathom_tensor::Tensor::<f64>::full(&[n], 1.5));
+        let g = x.max(&[], false).unwrap().backward().unwrap();
+        prop_assert!(g.get(&x).unwrap().data().iter().all(|&v| (v - 1.0 / n as f64).abs() < 1e-15));
+    }
+
+    #[test]
+    fn softmax_log_softmax(shape in prop::collection::vec(1usize..5, 1..4), axis in any::<usize>(), log in any::<bool>(), seed in any::<u64>()) {
+        let axis = axis % shape.len();
+        let x = rand(&shape, -3.0, 3.0, seed);
+        check("softmax", move |v| if log { v[0].log_softmax(axis) } else { v[0].softmax(axis) }, &[x]);
+    }
+
+    #[test]
+    fn movement_ops(d0 in 1usize..4, d1 in 1usize..4, d2 in 1usize..5, op in 0usize..10, seed in any::<u64>()) {
+        let shape = vec![d0, d1, d2];
+        let x = rand(&shape, -2.0, 2.0, seed);
+        let mut r = Rng::seed(seed);
+        let (p0, p1) = (r.below(3) as usize, r.below(3) as usize);
+        let start = r.below(d2 as u64) as usize;
+        let f = move |v: &[Var<f64>]| match op {
+            0 => v[0].reshape(&[d2, d0 * d1]),
+            1 => v[0].permute(&[2, 0, 1]),
+            2 => v[0].narrow(2, start, d2 - start),
+            3 => v[0].slice(2, start, d2, 2),
+            4 => v[0].pad(&[(p0, p1), (p1, p0)], PadMode::Constant(0.7)),
+            5 => v[0].pad(&[(p0.min(d1 - 1), p1.min(d1 - 1)), (p1.min(d2 - 1), p0.min(d2 - 1))], PadMode::Reflect),
+            6 => v[0].pad(&[(p0, p1), (p1, p0)], PadMode::Replicate),
+            7 => v[0].flip(&[0, 2]),
+            8 => {
+                let s = v[0].split(2, &[start, d2 - start])?;
+                Var::concat(&[&s[1].mul_scalar(2.0), &s[0]], 2)
+            }
+            _ => Var::stack(&[&v[0], &v[0].square()], 1),
+        };
+        check(&format!("movement op {op}"), f, &[x]);
+    }
+
+    #[test]
+    fn broadcast_to_and_indexing(d0 in 1usize..4, d1 in 1usize..4, dim in 0usize..2, seed in any::<u64>()) {
+        let x = rand(&[d0, 1, d1], -1.0, 1.0, seed);
+        check("broadcast_to", |v| v[0].broadcast_to(&[2, d0, 3, d1]), &[x.clone()]);
+        let shape = [d0, d1];
+        let mut r = Rng::seed(seed);
+        let idx: Vec<usize> = (0..5).map(|_| r.below(shape[dim] as u64) as usize).collect();
+        let y = rand(&shape, -1.0, 1.0, seed ^ 3);
+        let i2 = idx.clone();
+        check("index_select", move |v| v[0].index_select(dim, &i2), &[y.clone()]);
+        let mut ishape = shape.to_vec();
+        ishape[dim] = 3;
+        let n: usize = ishape.iter().product();
+        let gidx = Indices::new((0..n).map(|k| idx[k % idx.len()]).collect(), &ishape).unwrap();
+        check("gather", move |v| v[0].gather(dim, &gidx), &[y]);
+    }
+
+    #[test]
+    fn matmul_batched_and_vector(m in 1usize..5, k in 1usize..5, n in 1usize..5, case in 0usize..4, seed in any::<u64>()) {
+        let (sa, sb): (Vec<usize>, Vec<usize>) = match case {
+            0 => (vec![m, k], vec![k, n]),
+            1 => (vec![2, m, k], vec![k, n]),
+            2 => (vec![3, 1, m, k], vec![2, k, n]),
+            _ => (vec![k], vec![2, k, n]),
+        };
+        let (a, b) = (rand(&sa, -1.0, 1.0, seed), rand(&sb, -1.0, 1.0, seed ^ 1));
+        check(&format!("matmul {sa:?} {sb:?}"), |v| v[0].matmul(&v[1]), &[a, b]);
+    }
+}
+
+/// `1/x` written as a division by a constant-free path, to exercise div's second operand.
+trait RecipViaDiv {
+    fn recip_via_div(&self) -> fathom_tensor::Result<Var<f64>>;
+}
+impl RecipViaDiv for Var<f64> {
+    fn recip_via_div(&self) -> fathom_tensor::Result<Var<f64>> {
+        Var::constant(fathom_tensor::Tensor::scalar(1.0)).div(&self.abs().add_scalar(0.5))
+    }
+}
+
+#[test]
+fn where_routes_gradients_by_mask() {
+    let a = rand(&[2, 3], -1.0, 1.0, 1);
+    let b = rand(&[3], -1.0, 1.0, 2);
+    let mask =
+        fathom_tensor::Tensor::from_vec(vec![1.0, 0.0, 1.0, 0.0, 0.0, 1.0], &[2, 3]).unwrap();
+    check(
+        "where",
+        move |v| fathom_autograd::where_(&mask, &v[0], &v[1]),
+        &[a, b],
+    );
+}

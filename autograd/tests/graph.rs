@@ -1,0 +1,168 @@
+//! The graph machinery: the checker catches wrong backwards, no_grad/detach, accumulation,
+//! deep graphs, consumption and early release of op state.
+
+mod common;
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use common::rand;
+use fathom_autograd::{gradcheck, no_grad, BackwardCtx, GradcheckOptions, Op, Var};
+use fathom_tensor::{Result, Tensor};
+
+/// y = a + b with b broadcast over rows, and a backward that can be broken on purpose.
+struct BrokenAdd {
+    bug: u8,
+}
+impl Op<f64> for BrokenAdd {
+    fn name(&self) -> &'static str {
+        "broken_add"
+    }
+    fn backward(
+        &self,
+        ctx: &BackwardCtx<f64>,
+        g: &Tensor<f64>,
+    ) -> Result<Vec<Option<Tensor<f64>>>> {
+        let gb_right = g.sum_to(ctx.input(1).shape())?;
+        Ok(match self.bug {
+            0 => vec![Some(g.clone()), Some(gb_right)],
+            1 => vec![Some(g.neg()), Some(gb_right)], // sign
+            2 => vec![Some(g.mul_scalar(2.0)), Some(gb_right)], // factor 2
+            _ => vec![Some(g.clone()), Some(g.narrow(0, 0, 1)?)], // one broadcast axis not summed
+        })
+    }
+}
+
+fn broken_add(a: &Var<f64>, b: &Var<f64>, bug: u8) -> Result<Var<f64>> {
+    let y = a.value().add(b.value())?;
+    Ok(Var::from_op(BrokenAdd { bug }, &[a, b], y))
+}
+
+#[test]
+fn the_checker_catches_each_kind_of_wrong_backward() {
+    let a = rand(&[3, 4], -1.0, 1.0, 1);
+    let b = rand(&[1, 4], -1.0, 1.0, 2);
+    let opts = GradcheckOptions::default();
+    let ok = gradcheck(
+        |v| broken_add(&v[0], &v[1], 0),
+        &[a.clone(), b.clone()],
+        &opts,
+    )
+    .unwrap();
+    assert!(ok.passed(), "the correct backward must pass: {ok}");
+    for bug in 1..=3 {
+        let r = gradcheck(
+            |v| broken_add(&v[0], &v[1], bug),
+            &[a.clone(), b.clone()],
+            &opts,
+        )
+        .unwrap();
+        assert!(!r.passed(), "bug {bug} was not caught: {r}");
+        assert!(r.failed > 0 && !r.mismatches.is_empty());
+    }
+}
+
+#[test]
+fn reused_values_accumulate_and_constants_get_nothing() {
+    let x = Var::param(Tensor::<f64>::from_vec(vec![1.5, -2.0], &[2]).unwrap());
+    let c = Var::constant(Tensor::from_vec(vec![3.0, 4.0], &[2]).unwrap());
+    // L = Σ (x·x + x·c) → dL/dx = 2x + c
+    let l = (&(&x * &x) + &(&x * &c)).sum_all();
+    let g = l.backward().unwrap();
+    assert_eq!(g.get(&x).unwrap().data(), &[6.0, 0.0]);
+    assert!(g.get(&c).is_none(), "constants receive no gradient");
+}
+
+#[test]
+fn no_grad_records_nothing_and_detach_cuts() {
+    let x = Var::param(Tensor::<f64>::ones(&[3]));
+    let y = no_grad(|| x.mul_scalar(2.0).exp());
+    assert!(!y.requires_grad() && y.is_leaf());
+    assert!(fathom_autograd::grad_enabled(), "no_grad restores the flag");
+    let z = (&x.detach() * &x).sum_all();
+    let g = z.backward().unwrap();
+    assert_eq!(
+        g.get(&x).unwrap().data(),
+        &[1.0, 1.0, 1.0],
+        "only the tracked factor contributes"
+    );
+    let e = y.sum_all().backward().unwrap();
+    assert!(e.is_empty());
+}
+
+#[test]
+fn deep_chains_do_not_overflow_the_stack() {
+    let x = Var::param(Tensor::<f64>::from_vec(vec![0.5], &[1]).unwrap());
+    let mut y = x.clone();
+    for _ in 0..200_000 {
+        y = y.add_scalar(1e-6);
+    }
+    let g = y.sum_all().backward().unwrap();
+    assert_eq!(g.get(&x).unwrap().data(), &[1.0]);
+}
+
+#[test]
+fn a_consumed_graph_reports_a_clear_error() {
+    let x = Var::param(Tensor::<f64>::ones(&[2]));
+    let l = x.exp().sum_all();
+    l.backward().unwrap();
+    let e = l.backward().unwrap_err().to_string();
+    assert!(e.contains("already consumed"), "{e}");
+}
+
+static DROPPED: AtomicUsize = AtomicUsize::new(0);
+
+/// Identity whose saved state reports when it is released.
+struct Tracked {
+    #[allow(dead_code)]
+    saved: Tensor<f64>,
+    check_released_before_me: usize,
+}
+impl Drop for Tracked {
+    fn drop(&mut self) {
+        DROPPED.fetch_add(1, Ordering::SeqCst);
+    }
+}
+impl Op<f64> for Tracked {
+    fn name(&self) -> &'static str {
+        "tracked"
+    }
+    fn backward(&self, _: &BackwardCtx<f64>, g: &Tensor<f64>) -> Result<Vec<Option<Tensor<f64>>>> {
+        // Ops nearer the output ran their backward earlier and must be gone already.
+        assert!(
+            DROPPED.load(Ordering::SeqCst) >= self.check_released_before_me,
+            "state of later ops still alive during the backward of an earlier op"
+        );
+        Ok(vec![Some(g.clone())])
+    }
+}
+
+#[test]
+fn op_state_is_released_as_the_backward_pass_proceeds() {
+    DROPPED.store(0, Ordering::SeqCst);
+    let x = Var::param(Tensor::<f64>::ones(&[1000]));
+    let mut y = x.clone();
+    let depth = 10;
+    for i in 0..depth {
+        let v = y.value().clone();
+        // The op made at step i runs its backward after the (depth-1-i) ops made later.
+        y = Var::from_op(
+            Tracked {
+                saved: v.clone(),
+                check_released_before_me: depth - 1 - i,
+            },
+            &[&y],
+            v,
+        );
+    }
+    let g = y.sum_all().backward().unwrap();
+    assert_eq!(DROPPED.load(Ordering::SeqCst), depth);
+    assert_eq!(g.get(&x).unwrap().sum_all(), 1000.0);
+}
+
+#[test]
+#[should_panic(expected = "add: shapes [2] and [3] do not fit")]
+fn operators_panic_with_the_op_and_shapes() {
+    let a = Var::param(Tensor::<f32>::ones(&[2]));
+    let b = Var::param(Tensor::<f32>::ones(&[3]));
+    let _ = &a + &b;
+}
