@@ -1,0 +1,934 @@
+//! 2-D convolution and transposed convolution (NCHW, PyTorch semantics), forward and backward.
+//!
+//! * Forward: tiled im2col + faer GEMM. Each task takes one image, one group and one tile of output
+//!   pixels, unfolds the input patch into a per-thread `K × P` column buffer (`K = C_in/g · kh · kw`)
+//!   and multiplies `W_g (C_out/g × K) · col (K × P)`. The pixel dimension `P` is the long contiguous
+//!   one, which is what faer's column-major micro-kernels want. Bias and activation are applied
+//!   while the output tile is in cache. A 1×1, stride-1, unpadded conv skips im2col entirely.
+//! * Input gradient: `dcol = W_gᵀ · dY_tile`, then col2im (scatter-add). Tiles of one image overlap in
+//!   dX, so tasks own whole `(image, group)` blocks of dX; when there are fewer blocks than threads
+//!   the tiles of a block are split over private dX buffers that are summed afterwards.
+//! * Weight gradient: `dW_g += dY_tile · col_tileᵀ` over all `(image, tile)` pairs, accumulated in
+//!   per-task buffers and then summed.
+//! * Depthwise convs (`groups == C_in`) use the direct kernels of [`super::depthwise`].
+//! * `conv_transpose2d` is the adjoint of the conv returned by [`ConvTranspose2dGeometry::as_conv`]:
+//!   its forward is that conv's input gradient, its input gradient is that conv's forward and its
+//!   weight gradient is that conv's weight gradient with the roles of input and output swapped.
+//!
+//! Every entry point checks slice lengths and geometry and returns an [`Error`](crate::Error) naming the tensor,
+//! the expected and actual lengths and the geometry.
+
+use rayon::prelude::*;
+
+use super::depthwise;
+use super::im2col::{col2im_tile_add, im2col_tile};
+use crate::{ensure, Float, MatLayout, Result};
+
+/// Shapes and parameters of one 2-D convolution (PyTorch semantics).
+///
+/// Input `N × C_in × H × W`, weight `C_out × (C_in/groups) × kh × kw`, output `N × C_out × Ho × Wo`
+/// with `(Ho, Wo)` from [`Conv2dGeometry::out_hw`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Conv2dGeometry {
+    /// Batch size N.
+    pub n: usize,
+    /// Input channels C_in.
+    pub c_in: usize,
+    /// Input height H.
+    pub h: usize,
+    /// Input width W.
+    pub w: usize,
+    /// Output channels C_out.
+    pub c_out: usize,
+    /// Kernel height.
+    pub kh: usize,
+    /// Kernel width.
+    pub kw: usize,
+    /// Stride (vertical, horizontal).
+    pub stride: (usize, usize),
+    /// Zero padding `[top, bottom, left, right]` (asymmetric allowed).
+    pub padding: [usize; 4],
+    /// Dilation (vertical, horizontal).
+    pub dilation: (usize, usize),
+    /// Number of groups; C_in and C_out must both be divisible by it.
+    pub groups: usize,
+}
+
+/// The activation fused into the forward epilogue of [`conv2d_forward_fused`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Activation {
+    /// Identity.
+    #[default]
+    None,
+    /// `max(x, 0)`.
+    Relu,
+    /// `min(max(x, 0), 6)`.
+    Relu6,
+}
+
+impl Activation {
+    /// Applies the activation to every element of `v` in place.
+    #[inline]
+    pub fn apply<T: Float>(self, v: &mut [T]) {
+        match self {
+            Activation::None => {}
+            Activation::Relu => v.iter_mut().for_each(|x| {
+                if *x < T::ZERO {
+                    *x = T::ZERO
+                }
+            }),
+            Activation::Relu6 => {
+                let six = T::from_f64(6.0);
+                v.iter_mut().for_each(|x| {
+                    if *x < T::ZERO {
+                        *x = T::ZERO
+                    } else if *x > six {
+                        *x = six
+                    }
+                })
+            }
+        }
+    }
+}
+
+impl Conv2dGeometry {
+    /// A one-line description of the shapes and parameters, used in error messages.
+    pub fn describe(&self) -> String {
+        format!(
+            "input [{}, {}, {}, {}], weight [{}, {}, {}, {}], stride {:?}, padding [t, b, l, r] {:?}, dilation {:?}, groups {}",
+            self.n,
+            self.c_in,
+            self.h,
+            self.w,
+            self.c_out,
+            if self.groups > 0 { self.c_in / self.groups } else { 0 },
+            self.kh,
+            self.kw,
+            self.stride,
+            self.padding,
+            self.dilation,
+            self.groups
+        )
+    }
+
+    /// Checks that the parameters describe a valid convolution: no zero dimension, stride and
+    /// dilation at least 1, C_in and C_out divisible by groups, the dilated kernel fits the padded
+    /// input. The message names the bad parameter and the shapes.
+    pub fn validate(&self) -> Result<()> {
+        let op = "conv2d";
+        let d = self.describe();
+        ensure!(
+            self.n > 0 && self.c_in > 0 && self.h > 0 && self.w > 0,
+            op,
+            "input has a zero dimension ({d})"
+        );
+        ensure!(self.c_out > 0 && self.kh > 0 && self.kw > 0, op, "weight has a zero dimension ({d})");
+        ensure!(self.groups > 0, op, "groups must be at least 1 ({d})");
+        ensure!(self.stride.0 > 0 && self.stride.1 > 0, op, "stride must be at least 1, got {:?} ({d})", self.stride);
+        ensure!(
+            self.dilation.0 > 0 && self.dilation.1 > 0,
+            op,
+            "dilation must be at least 1, got {:?} ({d})",
+            self.dilation
+        );
+        ensure!(
+            self.c_in % self.groups == 0,
+            op,
+            "c_in {} is not divisible by groups {} ({d})",
+            self.c_in,
+            self.groups
+        );
+        ensure!(
+            self.c_out % self.groups == 0,
+            op,
+            "c_out {} is not divisible by groups {} ({d})",
+            self.c_out,
+            self.groups
+        );
+        let [pt, pb, pl, pr] = self.padding;
+        let eh = self.dilation.0 * (self.kh - 1) + 1;
+        let ew = self.dilation.1 * (self.kw - 1) + 1;
+        ensure!(
+            self.h + pt + pb >= eh,
+            op,
+            "dilated kernel height {eh} exceeds padded input height {} ({d})",
+            self.h + pt + pb
+        );
+        ensure!(
+            self.w + pl + pr >= ew,
+            op,
+            "dilated kernel width {ew} exceeds padded input width {} ({d})",
+            self.w + pl + pr
+        );
+        Ok(())
+    }
+
+    /// Output height and width: `floor((H + pt + pb - dil·(kh-1) - 1) / s) + 1` (and likewise for
+    /// the width). Only meaningful for a geometry that passes [`Conv2dGeometry::validate`].
+    pub fn out_hw(&self) -> (usize, usize) {
+        let [pt, pb, pl, pr] = self.padding;
+        let eh = self.dilation.0 * (self.kh.max(1) - 1) + 1;
+        let ew = self.dilation.1 * (self.kw.max(1) - 1) + 1;
+        let ho = (self.h + pt + pb).saturating_sub(eh) / self.stride.0.max(1) + 1;
+        let wo = (self.w + pl + pr).saturating_sub(ew) / self.stride.1.max(1) + 1;
+        (ho, wo)
+    }
+
+    /// Elements of the input, `N·C_in·H·W`.
+    pub fn input_len(&self) -> usize {
+        self.n * self.c_in * self.h * self.w
+    }
+
+    /// Elements of the weight, `C_out·(C_in/groups)·kh·kw`.
+    pub fn weight_len(&self) -> usize {
+        self.c_out * (self.c_in / self.groups.max(1)) * self.kh * self.kw
+    }
+
+    /// Elements of the output, `N·C_out·Ho·Wo`.
+    pub fn output_len(&self) -> usize {
+        let (ho, wo) = self.out_hw();
+        self.n * self.c_out * ho * wo
+    }
+
+    /// Floating-point operations of the forward pass, `2·N·C_out·Ho·Wo·(C_in/g)·kh·kw`.
+    pub fn flops(&self) -> f64 {
+        let (ho, wo) = self.out_hw();
+        2.0 * (self.n * self.c_out * ho * wo) as f64 * (self.c_in / self.groups.max(1) * self.kh * self.kw) as f64
+    }
+
+    /// True when the direct depthwise kernels handle this conv (`groups == C_in`, one input channel
+    /// per group, any channel multiplier).
+    pub fn is_depthwise(&self) -> bool {
+        self.groups == self.c_in
+    }
+
+    fn plan(&self) -> ConvPlan {
+        let (ho, wo) = self.out_hw();
+        self.plan_with_out(ho, wo)
+    }
+
+    fn plan_with_out(&self, ho: usize, wo: usize) -> ConvPlan {
+        ConvPlan {
+            n: self.n,
+            groups: self.groups,
+            cig: self.c_in / self.groups,
+            cog: self.c_out / self.groups,
+            h: self.h,
+            w: self.w,
+            ho,
+            wo,
+            kh: self.kh,
+            kw: self.kw,
+            sh: self.stride.0,
+            sw: self.stride.1,
+            dh: self.dilation.0,
+            dw: self.dilation.1,
+            pt: self.padding[0],
+            pl: self.padding[2],
+        }
+    }
+}
+
+/// The internal description every kernel works from: a validated geometry with the output size
+/// fixed explicitly (the transposed conv may use fewer output rows than `out_hw` reports, see
+/// [`ConvTranspose2dGeometry::as_conv`]). Input row `ih = oh·sh + ky·dh - pt` (and likewise for
+/// columns); rows outside `0..h` read as zero.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ConvPlan {
+    pub n: usize,
+    pub groups: usize,
+    pub cig: usize,
+    pub cog: usize,
+    pub h: usize,
+    pub w: usize,
+    pub ho: usize,
+    pub wo: usize,
+    pub kh: usize,
+    pub kw: usize,
+    pub sh: usize,
+    pub sw: usize,
+    pub dh: usize,
+    pub dw: usize,
+    pub pt: usize,
+    pub pl: usize,
+}
+
+impl ConvPlan {
+    /// Rows of the column matrix, `cig·kh·kw`.
+    pub fn k(&self) -> usize {
+        self.cig * self.kh * self.kw
+    }
+    pub fn c_in(&self) -> usize {
+        self.cig * self.groups
+    }
+    pub fn c_out(&self) -> usize {
+        self.cog * self.groups
+    }
+    pub fn hw(&self) -> usize {
+        self.h * self.w
+    }
+    pub fn howo(&self) -> usize {
+        self.ho * self.wo
+    }
+    /// 1×1, stride 1, no padding: the column matrix of an image is the image itself.
+    pub fn is_pointwise(&self) -> bool {
+        self.kh == 1 && self.kw == 1 && self.sh == 1 && self.sw == 1 && self.pt == 0 && self.pl == 0
+            && self.ho == self.h
+            && self.wo == self.w
+    }
+}
+
+/// A raw output pointer shared by tasks that write provably disjoint elements.
+#[derive(Clone, Copy)]
+struct SendPtr<T>(*mut T);
+// SAFETY: only used to write disjoint regions from different tasks (see each use).
+unsafe impl<T: Send> Send for SendPtr<T> {}
+// SAFETY: as above.
+unsafe impl<T: Send> Sync for SendPtr<T> {}
+impl<T> SendPtr<T> {
+    fn get(self) -> *mut T {
+        self.0
+    }
+}
+
+/// Pixels per im2col tile: the column tile should stay within ~512 KiB of L2, span 64–1024
+/// pixels, and there should be enough tiles for every thread to get several.
+fn tile_pixels(k: usize, howo: usize, outer: usize, elem: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    let budget = (512 * 1024 / elem) / k.max(1);
+    let mut p = budget.clamp(64, 1024);
+    while p > 128 && outer * howo.div_ceil(p) < 4 * threads {
+        p /= 2;
+    }
+    if p >= howo {
+        return howo.max(1);
+    }
+    // Even out the tiles, keeping a multiple of 16 pixels.
+    let tiles = howo.div_ceil(p);
+    (howo.div_ceil(tiles)).div_ceil(16) * 16
+}
+
+fn check_len<T>(op: &'static str, what: &str, s: &[T], want: usize, geo: &str) -> Result<()> {
+    ensure!(s.len() == want, op, "{what} has {} elements, expected {want} ({geo})", s.len());
+    Ok(())
+}
+
+/// Forward pass of a 2-D convolution: `y = conv(x, w) + bias`, output `N × C_out × Ho × Wo`.
+///
+/// `x` is `N × C_in × H × W`, `w` is `C_out × (C_in/groups) × kh × kw`, `bias` has `C_out` elements.
+pub fn conv2d_forward<T: Float>(g: &Conv2dGeometry, x: &[T], w: &[T], bias: Option<&[T]>) -> Result<Vec<T>> {
+    conv2d_forward_fused(g, x, w, bias, Activation::None)
+}
+
+/// [`conv2d_forward`] followed by an activation, applied while each output tile is in cache.
+pub fn conv2d_forward_fused<T: Float>(
+    g: &Conv2dGeometry,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Result<Vec<T>> {
+    let op = "conv2d_forward";
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "x", x, g.input_len(), &d)?;
+    check_len(op, "weight", w, g.weight_len(), &d)?;
+    if let Some(b) = bias {
+        check_len(op, "bias", b, g.c_out, &d)?;
+    }
+    let plan = g.plan();
+    if g.is_depthwise() {
+        return Ok(depthwise::forward(&plan, x, w, bias, act));
+    }
+    Ok(gemm_forward(&plan, x, w, bias, act))
+}
+
+/// Input gradient of a 2-D convolution: `dL/dx` (`N × C_in × H × W`) from `dy` (`N × C_out × Ho × Wo`).
+pub fn conv2d_backward_input<T: Float>(g: &Conv2dGeometry, dy: &[T], w: &[T]) -> Result<Vec<T>> {
+    let op = "conv2d_backward_input";
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "dy", dy, g.output_len(), &d)?;
+    check_len(op, "weight", w, g.weight_len(), &d)?;
+    let plan = g.plan();
+    if g.is_depthwise() {
+        return Ok(depthwise::backward_input(&plan, dy, w));
+    }
+    Ok(gemm_backward_input(&plan, dy, w))
+}
+
+/// Weight gradient of a 2-D convolution: `dL/dw` (`C_out × (C_in/groups) × kh × kw`).
+pub fn conv2d_backward_weight<T: Float>(g: &Conv2dGeometry, x: &[T], dy: &[T]) -> Result<Vec<T>> {
+    let op = "conv2d_backward_weight";
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "x", x, g.input_len(), &d)?;
+    check_len(op, "dy", dy, g.output_len(), &d)?;
+    let plan = g.plan();
+    if g.is_depthwise() {
+        return Ok(depthwise::backward_weight(&plan, x, dy));
+    }
+    Ok(gemm_backward_weight(&plan, x, dy))
+}
+
+/// Bias gradient of a 2-D convolution: `dy` summed over batch, height and width (`C_out` values).
+///
+/// # Panics
+/// If `dy` is shorter than `g.output_len()`.
+pub fn conv2d_backward_bias<T: Float>(g: &Conv2dGeometry, dy: &[T]) -> Vec<T> {
+    let (ho, wo) = g.out_hw();
+    bias_grad(g.n, g.c_out, ho * wo, dy)
+}
+
+fn bias_grad<T: Float>(n: usize, c: usize, plane: usize, dy: &[T]) -> Vec<T> {
+    assert!(dy.len() >= n * c * plane, "backward_bias: dy has {} elements, expected {}", dy.len(), n * c * plane);
+    (0..c)
+        .into_par_iter()
+        .map(|ci| {
+            let mut acc = T::ZERO;
+            for ni in 0..n {
+                let s = &dy[(ni * c + ci) * plane..][..plane];
+                acc += sum_lanes(s);
+            }
+            acc
+        })
+        .collect()
+}
+
+/// A sum with 8 independent partial sums, so that the loop vectorises.
+fn sum_lanes<T: Float>(s: &[T]) -> T {
+    let mut acc = [T::ZERO; 8];
+    let chunks = s.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..8 {
+            acc[i] += c[i];
+        }
+    }
+    let mut total = rest.iter().fold(T::ZERO, |a, &b| a + b);
+    for a in acc {
+        total += a;
+    }
+    total
+}
+
+// ---------------------------------------------------------------------------------------------
+// GEMM kernels
+// ---------------------------------------------------------------------------------------------
+
+/// The column matrix of pixels `p0..p0+plen` of one image/group: either built in `col`, or (for a
+/// pointwise conv) a view straight into the input.
+fn col_view<'a, T: Float>(
+    p: &ConvPlan,
+    x_img: &'a [T],
+    p0: usize,
+    plen: usize,
+    col: &'a mut [T],
+) -> (&'a [T], MatLayout) {
+    let k = p.k();
+    if p.is_pointwise() {
+        (&x_img[p0..], MatLayout::row_major_ld(k, plen, p.hw()))
+    } else {
+        im2col_tile(p, x_img, p0, plen, &mut col[..k * plen]);
+        (&col[..k * plen], MatLayout::row_major(k, plen))
+    }
+}
+
+pub(crate) fn gemm_forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Option<&[T]>, act: Activation) -> Vec<T> {
+    let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
+    let (c_in, c_out) = (p.c_in(), p.c_out());
+    let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
+    let ntiles = howo.div_ceil(tp);
+    let items = p.n * p.groups * ntiles;
+    let mut y = vec![T::ZERO; p.n * c_out * howo];
+    let yp = SendPtr(y.as_mut_ptr());
+    let pointwise = p.is_pointwise();
+    (0..items).into_par_iter().for_each_init(
+        || (vec![T::ZERO; if pointwise { 0 } else { k * tp }], vec![T::ZERO; cog * tp]),
+        |(col, out), it| {
+            let t = it % ntiles;
+            let ng = it / ntiles;
+            let (ni, gi) = (ng / p.groups, ng % p.groups);
+            let p0 = t * tp;
+            let plen = tp.min(howo - p0);
+            let x_img = &x[(ni * c_in + gi * p.cig) * hw..][..p.cig * hw];
+            let (rhs, rl) = col_view(p, x_img, p0, plen, col);
+            let wg = &w[gi * cog * k..][..cog * k];
+            let out = &mut out[..cog * plen];
+            T::gemm(out, MatLayout::row_major(cog, plen), wg, MatLayout::row_major(cog, k), rhs, rl, T::ONE, false, false);
+            for co in 0..cog {
+                let row = &mut out[co * plen..][..plen];
+                if let Some(b) = bias {
+                    let bv = b[gi * cog + co];
+                    row.iter_mut().for_each(|v| *v += bv);
+                }
+                act.apply(row);
+                let dst = ((ni * c_out + gi * cog + co) * howo + p0) as isize;
+                // SAFETY: `y` has n·c_out·howo elements and `p0 + plen <= howo`, so the destination is
+                // in bounds. Each (image, group, tile) item writes the pixels p0..p0+plen of its own
+                // output channels only, so no two tasks write the same element, and `y` is not
+                // otherwise accessed until the parallel loop has finished.
+                unsafe { std::ptr::copy_nonoverlapping(row.as_ptr(), yp.get().offset(dst), plen) };
+            }
+        },
+    );
+    y
+}
+
+/// Accumulates the input gradient of tiles `tiles` of image `ni`, group `gi` into `dxc`
+/// (`cig × H × W`).
+#[allow(clippy::too_many_arguments)]
+fn dx_tiles<T: Float>(
+    p: &ConvPlan,
+    dy: &[T],
+    w: &[T],
+    ni: usize,
+    gi: usize,
+    tp: usize,
+    tiles: std::ops::Range<usize>,
+    dxc: &mut [T],
+    dcol: &mut [T],
+) {
+    let (k, cog, howo) = (p.k(), p.cog, p.howo());
+    let dy_img = &dy[(ni * p.c_out() + gi * cog) * howo..][..cog * howo];
+    let wg = &w[gi * cog * k..][..cog * k];
+    for t in tiles {
+        let p0 = t * tp;
+        let plen = tp.min(howo - p0);
+        let dcol = &mut dcol[..k * plen];
+        T::gemm(
+            dcol,
+            MatLayout::row_major(k, plen),
+            wg,
+            MatLayout::row_major(cog, k).t(),
+            &dy_img[p0..],
+            MatLayout::row_major_ld(cog, plen, howo),
+            T::ONE,
+            false,
+            false,
+        );
+        col2im_tile_add(p, dcol, p0, plen, dxc);
+    }
+}
+
+pub(crate) fn gemm_backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
+    let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
+    let blocks = p.n * p.groups;
+    let threads = rayon::current_num_threads().max(1);
+    let mut dx = vec![T::ZERO; p.n * p.c_in() * hw];
+    let chunk = p.cig * hw;
+    if p.is_pointwise() {
+        let big = blocks < threads;
+        dx.par_chunks_mut(chunk).enumerate().for_each(|(ng, dxc)| {
+            let (ni, gi) = (ng / p.groups, ng % p.groups);
+            let dy_img = &dy[(ni * p.c_out() + gi * cog) * howo..][..cog * howo];
+            let wg = &w[gi * cog * k..][..cog * k];
+            T::gemm(
+                dxc,
+                MatLayout::row_major(p.cig, hw),
+                wg,
+                MatLayout::row_major(cog, k).t(),
+                dy_img,
+                MatLayout::row_major(cog, howo),
+                T::ONE,
+                false,
+                big,
+            );
+        });
+        return dx;
+    }
+    let tp = tile_pixels(k, howo, blocks, std::mem::size_of::<T>());
+    let ntiles = howo.div_ceil(tp);
+    let parts = if blocks >= threads { 1 } else { threads.div_ceil(blocks).min(ntiles) };
+    dx.par_chunks_mut(chunk).enumerate().for_each(|(ng, dxc)| {
+        let (ni, gi) = (ng / p.groups, ng % p.groups);
+        if parts <= 1 {
+            let mut dcol = vec![T::ZERO; k * tp];
+            dx_tiles(p, dy, w, ni, gi, tp, 0..ntiles, dxc, &mut dcol);
+            return;
+        }
+        let per = ntiles.div_ceil(parts);
+        let bufs: Vec<Vec<T>> = (0..parts)
+            .into_par_iter()
+            .map(|pi| {
+                let mut buf = vec![T::ZERO; chunk];
+                let mut dcol = vec![T::ZERO; k * tp];
+                let lo = (pi * per).min(ntiles);
+                let hi = ((pi + 1) * per).min(ntiles);
+                dx_tiles(p, dy, w, ni, gi, tp, lo..hi, &mut buf, &mut dcol);
+                buf
+            })
+            .collect();
+        for b in &bufs {
+            dxc.iter_mut().zip(b).for_each(|(d, &v)| *d += v);
+        }
+    });
+    dx
+}
+
+pub(crate) fn gemm_backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
+    let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
+    let (c_in, c_out) = (p.c_in(), p.c_out());
+    let threads = rayon::current_num_threads().max(1);
+    let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
+    let ntiles = howo.div_ceil(tp);
+    let items = p.n * p.groups * ntiles;
+    let parts = threads.min(items).max(1);
+    let per = items.div_ceil(parts);
+    let wlen = c_out * k;
+    let pointwise = p.is_pointwise();
+    let bufs: Vec<Vec<T>> = (0..parts)
+        .into_par_iter()
+        .map(|pi| {
+            let mut acc = vec![T::ZERO; wlen];
+            let mut col = vec![T::ZERO; if pointwise { 0 } else { k * tp }];
+            for it in (pi * per).min(items)..((pi + 1) * per).min(items) {
+                // Group-major order keeps one group's accumulator hot.
+                let gi = it / (p.n * ntiles);
+                let ni = (it / ntiles) % p.n;
+                let t = it % ntiles;
+                let p0 = t * tp;
+                let plen = tp.min(howo - p0);
+                let x_img = &x[(ni * c_in + gi * p.cig) * hw..][..p.cig * hw];
+                let (cm, cl) = col_view(p, x_img, p0, plen, &mut col);
+                let dy_t = &dy[(ni * c_out + gi * cog) * howo + p0..];
+                T::gemm(
+                    &mut acc[gi * cog * k..][..cog * k],
+                    MatLayout::row_major(cog, k),
+                    dy_t,
+                    MatLayout::row_major_ld(cog, plen, howo),
+                    cm,
+                    cl.t(),
+                    T::ONE,
+                    true,
+                    parts == 1 && threads > 1,
+                );
+            }
+            acc
+        })
+        .collect();
+    let mut it = bufs.into_iter();
+    let mut dw = it.next().unwrap_or_else(|| vec![T::ZERO; wlen]);
+    for b in it {
+        dw.iter_mut().zip(&b).for_each(|(d, &v)| *d += v);
+    }
+    dw
+}
+
+// ---------------------------------------------------------------------------------------------
+// Transposed convolution
+// ---------------------------------------------------------------------------------------------
+
+/// Shapes and parameters of one 2-D transposed convolution (PyTorch `conv_transpose2d`).
+///
+/// Input `N × C_in × H × W`, weight `C_in × (C_out/groups) × kh × kw`, symmetric padding
+/// `(ph, pw)`, `output_padding (oph, opw)` with each component smaller than `max(stride, dilation)`
+/// of its axis; output `N × C_out × Ho × Wo` with `(Ho, Wo)` from [`ConvTranspose2dGeometry::out_hw`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvTranspose2dGeometry {
+    /// Batch size N.
+    pub n: usize,
+    /// Input channels C_in.
+    pub c_in: usize,
+    /// Input height H.
+    pub h: usize,
+    /// Input width W.
+    pub w: usize,
+    /// Output channels C_out.
+    pub c_out: usize,
+    /// Kernel height.
+    pub kh: usize,
+    /// Kernel width.
+    pub kw: usize,
+    /// Stride (vertical, horizontal).
+    pub stride: (usize, usize),
+    /// Padding (vertical, horizontal), removed from both sides of the output.
+    pub padding: (usize, usize),
+    /// Extra rows/columns added at the bottom/right of the output.
+    pub output_padding: (usize, usize),
+    /// Dilation (vertical, horizontal).
+    pub dilation: (usize, usize),
+    /// Number of groups; C_in and C_out must both be divisible by it.
+    pub groups: usize,
+}
+
+impl ConvTranspose2dGeometry {
+    /// A one-line description of the shapes and parameters, used in error messages.
+    pub fn describe(&self) -> String {
+        format!(
+            "input [{}, {}, {}, {}], weight [{}, {}, {}, {}], stride {:?}, padding {:?}, output_padding {:?}, dilation {:?}, groups {}",
+            self.n,
+            self.c_in,
+            self.h,
+            self.w,
+            self.c_in,
+            if self.groups > 0 { self.c_out / self.groups } else { 0 },
+            self.kh,
+            self.kw,
+            self.stride,
+            self.padding,
+            self.output_padding,
+            self.dilation,
+            self.groups
+        )
+    }
+
+    /// Checks the parameters: no zero dimension, stride and dilation at least 1, C_in and C_out
+    /// divisible by groups, output padding below `max(stride, dilation)`, a non-empty output.
+    pub fn validate(&self) -> Result<()> {
+        let op = "conv_transpose2d";
+        let d = self.describe();
+        ensure!(
+            self.n > 0 && self.c_in > 0 && self.h > 0 && self.w > 0,
+            op,
+            "input has a zero dimension ({d})"
+        );
+        ensure!(self.c_out > 0 && self.kh > 0 && self.kw > 0, op, "weight has a zero dimension ({d})");
+        ensure!(self.groups > 0, op, "groups must be at least 1 ({d})");
+        ensure!(self.stride.0 > 0 && self.stride.1 > 0, op, "stride must be at least 1, got {:?} ({d})", self.stride);
+        ensure!(
+            self.dilation.0 > 0 && self.dilation.1 > 0,
+            op,
+            "dilation must be at least 1, got {:?} ({d})",
+            self.dilation
+        );
+        ensure!(
+            self.c_in % self.groups == 0,
+            op,
+            "c_in {} is not divisible by groups {} ({d})",
+            self.c_in,
+            self.groups
+        );
+        ensure!(
+            self.c_out % self.groups == 0,
+            op,
+            "c_out {} is not divisible by groups {} ({d})",
+            self.c_out,
+            self.groups
+        );
+        ensure!(
+            self.output_padding.0 < self.stride.0.max(self.dilation.0)
+                && self.output_padding.1 < self.stride.1.max(self.dilation.1),
+            op,
+            "output_padding {:?} must be smaller than max(stride, dilation) per axis ({d})",
+            self.output_padding
+        );
+        let full_h = (self.h - 1) * self.stride.0 + self.dilation.0 * (self.kh - 1) + self.output_padding.0 + 1;
+        let full_w = (self.w - 1) * self.stride.1 + self.dilation.1 * (self.kw - 1) + self.output_padding.1 + 1;
+        ensure!(
+            full_h > 2 * self.padding.0 && full_w > 2 * self.padding.1,
+            op,
+            "padding {:?} leaves an empty output (unpadded output {full_h}×{full_w}) ({d})",
+            self.padding
+        );
+        Ok(())
+    }
+
+    /// Output height and width: `(H-1)·s - 2p + d·(k-1) + op + 1` per axis.
+    pub fn out_hw(&self) -> (usize, usize) {
+        let f = |i: usize, s: usize, p: usize, d: usize, k: usize, op: usize| {
+            ((i.max(1) - 1) * s + d * (k.max(1) - 1) + op + 1).saturating_sub(2 * p)
+        };
+        (
+            f(self.h, self.stride.0, self.padding.0, self.dilation.0, self.kh, self.output_padding.0),
+            f(self.w, self.stride.1, self.padding.1, self.dilation.1, self.kw, self.output_padding.1),
+        )
+    }
+
+    /// Elements of the input, `N·C_in·H·W`.
+    pub fn input_len(&self) -> usize {
+        self.n * self.c_in * self.h * self.w
+    }
+
+    /// Elements of the weight, `C_in·(C_out/groups)·kh·kw`.
+    pub fn weight_len(&self) -> usize {
+        self.c_in * (self.c_out / self.groups.max(1)) * self.kh * self.kw
+    }
+
+    /// Elements of the output, `N·C_out·Ho·Wo`.
+    pub fn output_len(&self) -> usize {
+        let (ho, wo) = self.out_hw();
+        self.n * self.c_out * ho * wo
+    }
+
+    /// Floating-point operations of the forward pass, `2·N·C_in·H·W·(C_out/g)·kh·kw`.
+    pub fn flops(&self) -> f64 {
+        2.0 * (self.n * self.c_in * self.h * self.w) as f64 * (self.c_out / self.groups.max(1) * self.kh * self.kw) as f64
+    }
+
+    /// The convolution whose input gradient this transposed convolution is: input `N × C_out × Ho × Wo`
+    /// (this op's output), `C_in` output channels, weight `C_in × (C_out/g) × kh × kw` (this op's
+    /// weight, unchanged), same stride, dilation and groups, padding `[p, pb, p, pr]`.
+    ///
+    /// The bottom/right padding `pb = (p + s - 1).saturating_sub(op)` makes that conv's `out_hw` equal
+    /// `(H, W)` whenever `op < s + p`; otherwise (output padding of at least `s + p`, possible only with
+    /// dilation > stride) its `out_hw` is larger and the transposed kernels use its first `H × W`
+    /// output pixels only.
+    pub fn as_conv(&self) -> Conv2dGeometry {
+        let (ho, wo) = self.out_hw();
+        let pb = (self.padding.0 + self.stride.0 - 1).saturating_sub(self.output_padding.0);
+        let pr = (self.padding.1 + self.stride.1 - 1).saturating_sub(self.output_padding.1);
+        Conv2dGeometry {
+            n: self.n,
+            c_in: self.c_out,
+            h: ho,
+            w: wo,
+            c_out: self.c_in,
+            kh: self.kh,
+            kw: self.kw,
+            stride: self.stride,
+            padding: [self.padding.0, pb, self.padding.1, pr],
+            dilation: self.dilation,
+            groups: self.groups,
+        }
+    }
+
+    fn plan(&self) -> ConvPlan {
+        self.as_conv().plan_with_out(self.h, self.w)
+    }
+}
+
+/// Forward pass of a transposed convolution: output `N × C_out × Ho × Wo`, plus `bias` (`C_out`).
+pub fn conv_transpose2d_forward<T: Float>(
+    g: &ConvTranspose2dGeometry,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+) -> Result<Vec<T>> {
+    let op = "conv_transpose2d_forward";
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "x", x, g.input_len(), &d)?;
+    check_len(op, "weight", w, g.weight_len(), &d)?;
+    if let Some(b) = bias {
+        check_len(op, "bias", b, g.c_out, &d)?;
+    }
+    let plan = g.plan();
+    let mut y = if g.as_conv().is_depthwise() {
+        depthwise::backward_input(&plan, x, w)
+    } else {
+        gemm_backward_input(&plan, x, w)
+    };
+    if let Some(b) = bias {
+        let (ho, wo) = g.out_hw();
+        let plane = ho * wo;
+        y.par_chunks_mut(plane).enumerate().for_each(|(i, pl)| {
+            let bv = b[i % g.c_out];
+            pl.iter_mut().for_each(|v| *v += bv);
+        });
+    }
+    Ok(y)
+}
+
+/// Input gradient of a transposed convolution: `dL/dx` (`N × C_in × H × W`) from `dy`
+/// (`N × C_out × Ho × Wo`).
+pub fn conv_transpose2d_backward_input<T: Float>(g: &ConvTranspose2dGeometry, dy: &[T], w: &[T]) -> Result<Vec<T>> {
+    let op = "conv_transpose2d_backward_input";
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "dy", dy, g.output_len(), &d)?;
+    check_len(op, "weight", w, g.weight_len(), &d)?;
+    let plan = g.plan();
+    if g.as_conv().is_depthwise() {
+        return Ok(depthwise::forward(&plan, dy, w, None, Activation::None));
+    }
+    Ok(gemm_forward(&plan, dy, w, None, Activation::None))
+}
+
+/// Weight gradient of a transposed convolution: `dL/dw` (`C_in × (C_out/groups) × kh × kw`).
+pub fn conv_transpose2d_backward_weight<T: Float>(g: &ConvTranspose2dGeometry, x: &[T], dy: &[T]) -> Result<Vec<T>> {
+    let op = "conv_transpose2d_backward_weight";
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "x", x, g.input_len(), &d)?;
+    check_len(op, "dy", dy, g.output_len(), &d)?;
+    let plan = g.plan();
+    if g.as_conv().is_depthwise() {
+        return Ok(depthwise::backward_weight(&plan, dy, x));
+    }
+    Ok(gemm_backward_weight(&plan, dy, x))
+}
+
+/// Bias gradient of a transposed convolution: `dy` summed over batch, height and width (`C_out`).
+///
+/// # Panics
+/// If `dy` is shorter than `g.output_len()`.
+pub fn conv_transpose2d_backward_bias<T: Float>(g: &ConvTranspose2dGeometry, dy: &[T]) -> Vec<T> {
+    let (ho, wo) = g.out_hw();
+    bias_grad(g.n, g.c_out, ho * wo, dy)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn geo() -> Conv2dGeometry {
+        Conv2dGeometry {
+            n: 2,
+            c_in: 4,
+            h: 7,
+            w: 5,
+            c_out: 6,
+            kh: 3,
+            kw: 2,
+            stride: (2, 1),
+            padding: [1, 0, 2, 1],
+            dilation: (1, 2),
+            groups: 2,
+        }
+    }
+
+    #[test]
+    fn out_hw_lengths_and_flops() {
+        let g = geo();
+        g.validate().unwrap();
+        // (7 + 1 + 0 - 2 - 1) / 2 + 1 = 3; (5 + 3 - 2 - 1) / 1 + 1 = 6
+        assert_eq!(g.out_hw(), (3, 6));
+        assert_eq!(g.input_len(), 2 * 4 * 7 * 5);
+        assert_eq!(g.weight_len(), 6 * 2 * 3 * 2);
+        assert_eq!(g.output_len(), 2 * 6 * 3 * 6);
+        assert_eq!(g.flops(), 2.0 * (2 * 6 * 3 * 6) as f64 * 12.0);
+    }
+
+    #[test]
+    fn validate_names_the_bad_parameter() {
+        let mut g = geo();
+        g.groups = 3;
+        let e = g.validate().unwrap_err().to_string();
+        assert!(e.contains("c_in 4 is not divisible by groups 3"), "{e}");
+        let mut g = geo();
+        g.stride = (0, 1);
+        assert!(g.validate().unwrap_err().to_string().contains("stride"));
+        let mut g = geo();
+        g.kh = 9;
+        g.padding = [0; 4];
+        assert!(g.validate().unwrap_err().to_string().contains("kernel height"));
+    }
+
+    #[test]
+    fn transpose_as_conv_inverts_the_output_size() {
+        for (h, s, p, d, k, op) in [(5, 2, 1, 1, 3, 1), (4, 3, 0, 2, 2, 2), (3, 1, 0, 3, 2, 2), (6, 2, 2, 1, 5, 0)] {
+            let t = ConvTranspose2dGeometry {
+                n: 1,
+                c_in: 2,
+                h,
+                w: h,
+                c_out: 3,
+                kh: k,
+                kw: k,
+                stride: (s, s),
+                padding: (p, p),
+                output_padding: (op, op),
+                dilation: (d, d),
+                groups: 1,
+            };
+            t.validate().unwrap();
+            let c = t.as_conv();
+            c.validate().unwrap();
+            if op < s + p {
+                assert_eq!(c.out_hw(), (h, h), "{t:?}");
+            }
+            assert_eq!(c.weight_len(), t.weight_len());
+        }
+    }
+}

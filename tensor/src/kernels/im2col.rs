@@ -1,0 +1,156 @@
+//! Tiled im2col and col2im for one image and one group.
+//!
+//! A tile is the output pixels `p0..p0+plen` in row-major order over `Ho × Wo` (it may start and end
+//! mid-row). Its column matrix is `K × plen` row-major with `K = cig·kh·kw`, row
+//! `(ci·kh + ky)·kw + kx`, the same order as the flattened weight `C_out/g × K`. Entry
+//! `(row, p)` is `x[ci][oh·sh + ky·dh - pt][ow·sw + kx·dw - pl]`, zero outside the input.
+//!
+//! For every output row and kernel tap the valid `ow` range is computed once ([`valid_range`]); the
+//! copy in between is contiguous for stride 1 and a strided gather otherwise.
+
+use super::conv::ConvPlan;
+use crate::Float;
+
+/// The outputs `o` in `0..out_len` for which `o·stride + offset` lies in `0..in_len`, as a range
+/// `lo..hi` (empty when `lo >= hi`).
+#[inline(always)]
+pub(crate) fn valid_range(out_len: usize, in_len: usize, stride: usize, offset: isize) -> (usize, usize) {
+    let lo = if offset >= 0 { 0 } else { (-offset) as usize }.div_ceil(stride);
+    let last = in_len as isize - 1 - offset;
+    if last < 0 {
+        return (0, 0);
+    }
+    let hi = (last as usize / stride + 1).min(out_len);
+    if lo >= hi {
+        (0, 0)
+    } else {
+        (lo, hi)
+    }
+}
+
+/// Calls `f(oh, ow_start, ow_end, offset_in_tile)` for each output-row segment of the tile.
+#[inline(always)]
+fn for_segments(wo: usize, p0: usize, plen: usize, mut f: impl FnMut(usize, usize, usize, usize)) {
+    let end = p0 + plen;
+    let mut p = p0;
+    while p < end {
+        let oh = p / wo;
+        let ow0 = p % wo;
+        let ow1 = wo.min(ow0 + (end - p));
+        f(oh, ow0, ow1, p - p0);
+        p += ow1 - ow0;
+    }
+}
+
+/// The input row read by output row `oh` at kernel row `ky`, if it lies inside the input.
+#[inline(always)]
+pub(crate) fn input_row(p: &ConvPlan, oh: usize, ky: usize) -> Option<usize> {
+    let ih = (oh * p.sh + ky * p.dh) as isize - p.pt as isize;
+    if ih >= 0 && (ih as usize) < p.h {
+        Some(ih as usize)
+    } else {
+        None
+    }
+}
+
+/// Fills `col` (`K × plen`, row-major) with the column matrix of pixels `p0..p0+plen` of `x_img`
+/// (`cig × H × W`, one image's channels of one group).
+pub(crate) fn im2col_tile<T: Float>(p: &ConvPlan, x_img: &[T], p0: usize, plen: usize, col: &mut [T]) {
+    let (kh, kw, hw) = (p.kh, p.kw, p.hw());
+    debug_assert!(col.len() >= p.k() * plen && x_img.len() >= p.cig * hw);
+    for ci in 0..p.cig {
+        let xc = &x_img[ci * hw..][..hw];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let row = (ci * kh + ky) * kw + kx;
+                let dst = &mut col[row * plen..][..plen];
+                let off = (kx * p.dw) as isize - p.pl as isize;
+                let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
+                for_segments(p.wo, p0, plen, |oh, ow0, ow1, at| {
+                    let seg = &mut dst[at..at + (ow1 - ow0)];
+                    let Some(ih) = input_row(p, oh, ky) else {
+                        seg.fill(T::ZERO);
+                        return;
+                    };
+                    let a = lo.clamp(ow0, ow1);
+                    let b = hi.clamp(a, ow1);
+                    seg[..a - ow0].fill(T::ZERO);
+                    seg[b - ow0..].fill(T::ZERO);
+                    if a < b {
+                        let xr = &xc[ih * p.w..][..p.w];
+                        let start = (a * p.sw) as isize + off;
+                        let out = &mut seg[a - ow0..b - ow0];
+                        if p.sw == 1 {
+                            out.copy_from_slice(&xr[start as usize..][..b - a]);
+                        } else {
+                            for (j, o) in out.iter_mut().enumerate() {
+                                *o = xr[start as usize + j * p.sw];
+                            }
+                        }
+                    }
+                });
+            }
+        }
+    }
+}
+
+/// Adds the column matrix `dcol` (`K × plen`, row-major) of pixels `p0..p0+plen` back into
+/// `dx_img` (`cig × H × W`): the adjoint of [`im2col_tile`].
+pub(crate) fn col2im_tile_add<T: Float>(p: &ConvPlan, dcol: &[T], p0: usize, plen: usize, dx_img: &mut [T]) {
+    let (kh, kw, hw) = (p.kh, p.kw, p.hw());
+    debug_assert!(dcol.len() >= p.k() * plen && dx_img.len() >= p.cig * hw);
+    for ci in 0..p.cig {
+        let xc = &mut dx_img[ci * hw..][..hw];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let row = (ci * kh + ky) * kw + kx;
+                let src = &dcol[row * plen..][..plen];
+                let off = (kx * p.dw) as isize - p.pl as isize;
+                let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
+                for_segments(p.wo, p0, plen, |oh, ow0, ow1, at| {
+                    let Some(ih) = input_row(p, oh, ky) else { return };
+                    let a = lo.clamp(ow0, ow1);
+                    let b = hi.clamp(a, ow1);
+                    if a < b {
+                        let xr = &mut xc[ih * p.w..][..p.w];
+                        let start = ((a * p.sw) as isize + off) as usize;
+                        let s = &src[at + a - ow0..at + b - ow0];
+                        if p.sw == 1 {
+                            xr[start..start + (b - a)].iter_mut().zip(s).for_each(|(d, &v)| *d += v);
+                        } else {
+                            for (j, &v) in s.iter().enumerate() {
+                                xr[start + j * p.sw] += v;
+                            }
+                        }
+                    }
+                });
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn valid_range_matches_brute_force() {
+        for out_len in 0..7 {
+            for in_len in 1..7 {
+                for stride in 1..4 {
+                    for offset in -6isize..6 {
+                        let (lo, hi) = valid_range(out_len, in_len, stride, offset);
+                        let want: Vec<usize> = (0..out_len)
+                            .filter(|&o| {
+                                let i = o as isize * stride as isize + offset;
+                                i >= 0 && i < in_len as isize
+                            })
+                            .collect();
+                        let got: Vec<usize> = (lo..hi).collect();
+                        assert_eq!(got, want, "out {out_len} in {in_len} s {stride} off {offset}");
+                    }
+                }
+            }
+        }
+    }
+}

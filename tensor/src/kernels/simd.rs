@@ -1,0 +1,107 @@
+//! Runtime CPU-feature dispatch for the direct (non-GEMM) kernels.
+//!
+//! The direct kernels are written once as plain generic loops marked `#[inline(always)]`. [`dispatch`]
+//! runs such a loop nest inside a wrapper compiled with `#[target_feature(enable = ...)]`, so LLVM
+//! inlines the loops into the wrapper and auto-vectorises them for the wider registers (AVX-512 or
+//! AVX2), while the portable build keeps the baseline instruction set. The level is detected once
+//! with `is_x86_feature_detected!` and cached; on non-x86 targets the closure just runs.
+//!
+//! No wrapper changes results: without explicit `mul_add`, LLVM never contracts `a * b + c` into an
+//! FMA, so every level computes bit-identical values.
+
+use std::sync::OnceLock;
+
+/// The instruction-set level [`dispatch`] compiles the kernels for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimdLevel {
+    /// x86-64 with AVX-512F (and AVX2/FMA).
+    Avx512,
+    /// x86-64 with AVX2 and FMA.
+    Avx2,
+    /// Baseline instructions of the target.
+    Portable,
+}
+
+/// The best level this CPU supports (detected once, then cached).
+///
+/// Setting the environment variable `FATHOM_SIMD=portable` (or `avx2`) caps the level, which lets
+/// tests and benchmarks compare the paths.
+pub fn level() -> SimdLevel {
+    static LEVEL: OnceLock<SimdLevel> = OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let detected = detect();
+        match std::env::var("FATHOM_SIMD").as_deref() {
+            Ok("portable") => SimdLevel::Portable,
+            Ok("avx2") if detected == SimdLevel::Avx512 => SimdLevel::Avx2,
+            _ => detected,
+        }
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+fn detect() -> SimdLevel {
+    if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        SimdLevel::Avx512
+    } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        SimdLevel::Avx2
+    } else {
+        SimdLevel::Portable
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn detect() -> SimdLevel {
+    SimdLevel::Portable
+}
+
+/// Runs `f` compiled for the best instruction set of this CPU (see the module docs).
+///
+/// `f` should call `#[inline(always)]` kernels so that they are inlined into the feature-enabled
+/// wrapper; anything not inlined runs at the baseline level, which is still correct.
+#[inline]
+pub fn dispatch<R, F: FnOnce() -> R>(f: F) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        match level() {
+            // SAFETY: `level()` only reports a level whose features the running CPU has.
+            SimdLevel::Avx512 => unsafe { run_avx512(f) },
+            // SAFETY: as above.
+            SimdLevel::Avx2 => unsafe { run_avx2(f) },
+            SimdLevel::Portable => f(),
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        f()
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_avx2<R, F: FnOnce() -> R>(f: F) -> R {
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn run_avx512<R, F: FnOnce() -> R>(f: F) -> R {
+    f()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dispatch_runs_the_closure_once_and_returns_its_value() {
+        let mut calls = 0;
+        let v = dispatch(|| {
+            calls += 1;
+            (0..100).map(|i| i as f32 * 0.5).sum::<f32>()
+        });
+        assert_eq!(calls, 1);
+        assert_eq!(v, 2475.0);
+        let l = level();
+        assert!(matches!(l, SimdLevel::Avx512 | SimdLevel::Avx2 | SimdLevel::Portable));
+    }
+}
