@@ -223,7 +223,7 @@ fn check_adjoint(
 }
 
 proptest! {
-    #![proptest_config(config(48))]
+    #![proptest_config(config(256))]
 
     #[test]
     fn conv2d_matches_reference_f64(c in conv_case()) {

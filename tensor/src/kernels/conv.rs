@@ -291,11 +291,11 @@ impl<T> SendPtr<T> {
     }
 }
 
-/// Pixels per im2col tile: the column tile should stay within ~512 KiB of L2, span 64–1024
+/// Pixels per im2col tile: the column tile should stay within ~1 MiB of L2, span 64–1024
 /// pixels, and there should be enough tiles for every thread to get several.
 fn tile_pixels(k: usize, howo: usize, outer: usize, elem: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
-    let budget = (512 * 1024 / elem) / k.max(1);
+    let budget = (1024 * 1024 / elem) / k.max(1);
     let mut p = budget.clamp(64, 1024);
     while p > 128 && outer * howo.div_ceil(p) < 4 * threads {
         p /= 2;

@@ -25,16 +25,16 @@ fn axpy<T: Float>(y: &mut [T], x: &[T], a: T) {
 /// `y[i] += a · x[i·stride]`.
 #[inline(always)]
 fn axpy_strided<T: Float>(y: &mut [T], x: &[T], stride: usize, a: T) {
-    for (i, d) in y.iter_mut().enumerate() {
-        *d += a * x[i * stride];
+    for (d, &v) in y.iter_mut().zip(x.iter().step_by(stride)) {
+        *d += a * v;
     }
 }
 
 /// `y[i·stride] += a · x[i]`.
 #[inline(always)]
 fn scatter_axpy<T: Float>(y: &mut [T], x: &[T], stride: usize, a: T) {
-    for (i, &v) in x.iter().enumerate() {
-        y[i * stride] += a * v;
+    for (d, &v) in y.iter_mut().step_by(stride).zip(x) {
+        *d += a * v;
     }
 }
 
@@ -46,33 +46,45 @@ fn mul_acc<T: Float>(acc: &mut [T], a: &[T], b: &[T], stride: usize) {
             *d += u * v;
         }
     } else {
-        for (i, (d, &u)) in acc.iter_mut().zip(a).enumerate() {
-            *d += u * b[i * stride];
+        for ((d, &u), &v) in acc.iter_mut().zip(a).zip(b.iter().step_by(stride)) {
+            *d += u * v;
         }
     }
 }
 
-/// Column offset of kernel column `kx`: input column `iw = ow·sw + offset`.
-#[inline(always)]
-fn col_offset(p: &ConvPlan, kx: usize) -> isize {
-    (kx * p.dw) as isize - p.pl as isize
+/// For kernel column `kx`: the valid output columns `lo..hi` and the input column `start` read
+/// by output column `lo` (input column `iw = ow·sw + kx·dw - pl`). Computed once per call, so the
+/// plane loops do no integer division.
+#[derive(Clone, Copy, Debug)]
+struct ColTap {
+    lo: usize,
+    hi: usize,
+    start: usize,
+}
+
+fn col_taps(p: &ConvPlan) -> Vec<ColTap> {
+    (0..p.kw)
+        .map(|kx| {
+            let off = (kx * p.dw) as isize - p.pl as isize;
+            let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
+            let start = if lo < hi { ((lo * p.sw) as isize + off) as usize } else { 0 };
+            ColTap { lo, hi, start }
+        })
+        .collect()
 }
 
 /// Adds one output plane's convolution of input plane `xp` with taps `wk` into `yp`.
 #[inline(always)]
-fn forward_plane<T: Float>(p: &ConvPlan, xp: &[T], wk: &[T], yp: &mut [T]) {
+fn forward_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], xp: &[T], wk: &[T], yp: &mut [T]) {
     for oh in 0..p.ho {
         let yr = &mut yp[oh * p.wo..][..p.wo];
         for ky in 0..p.kh {
             let Some(ih) = input_row(p, oh, ky) else { continue };
             let xr = &xp[ih * p.w..][..p.w];
-            for kx in 0..p.kw {
-                let off = col_offset(p, kx);
-                let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
+            for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
                 if lo >= hi {
                     continue;
                 }
-                let start = ((lo * p.sw) as isize + off) as usize;
                 let wv = wk[ky * p.kw + kx];
                 if p.sw == 1 {
                     axpy(&mut yr[lo..hi], &xr[start..start + (hi - lo)], wv);
@@ -86,19 +98,16 @@ fn forward_plane<T: Float>(p: &ConvPlan, xp: &[T], wk: &[T], yp: &mut [T]) {
 
 /// Adds the input gradient of one output plane (`dyp`, taps `wk`) into input plane `dxp`.
 #[inline(always)]
-fn backward_input_plane<T: Float>(p: &ConvPlan, dyp: &[T], wk: &[T], dxp: &mut [T]) {
+fn backward_input_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], dyp: &[T], wk: &[T], dxp: &mut [T]) {
     for oh in 0..p.ho {
         let dyr = &dyp[oh * p.wo..][..p.wo];
         for ky in 0..p.kh {
             let Some(ih) = input_row(p, oh, ky) else { continue };
             let dxr = &mut dxp[ih * p.w..][..p.w];
-            for kx in 0..p.kw {
-                let off = col_offset(p, kx);
-                let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
+            for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
                 if lo >= hi {
                     continue;
                 }
-                let start = ((lo * p.sw) as isize + off) as usize;
                 let wv = wk[ky * p.kw + kx];
                 if p.sw == 1 {
                     axpy(&mut dxr[start..start + (hi - lo)], &dyr[lo..hi], wv);
@@ -112,19 +121,16 @@ fn backward_input_plane<T: Float>(p: &ConvPlan, dyp: &[T], wk: &[T], dxp: &mut [
 
 /// Accumulates, per tap `t`, the products `dy[oh][ow] · x[ih][iw]` into `acc[t·wo + ow]`.
 #[inline(always)]
-fn backward_weight_plane<T: Float>(p: &ConvPlan, xp: &[T], dyp: &[T], acc: &mut [T]) {
+fn backward_weight_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], xp: &[T], dyp: &[T], acc: &mut [T]) {
     for oh in 0..p.ho {
         let dyr = &dyp[oh * p.wo..][..p.wo];
         for ky in 0..p.kh {
             let Some(ih) = input_row(p, oh, ky) else { continue };
             let xr = &xp[ih * p.w..][..p.w];
-            for kx in 0..p.kw {
-                let off = col_offset(p, kx);
-                let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
+            for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
                 if lo >= hi {
                     continue;
                 }
-                let start = ((lo * p.sw) as isize + off) as usize;
                 let a = &mut acc[(ky * p.kw + kx) * p.wo..][..p.wo];
                 mul_acc(&mut a[lo..hi], &dyr[lo..hi], &xr[start..], p.sw);
             }
@@ -135,6 +141,7 @@ fn backward_weight_plane<T: Float>(p: &ConvPlan, xp: &[T], dyp: &[T], acc: &mut 
 /// Depthwise forward: `y[n][co] = bias[co] + x[n][co / m] ⋆ w[co]`, then `act`.
 pub(crate) fn forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Option<&[T]>, act: Activation) -> Vec<T> {
     let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
+    let ct = col_taps(p);
     let mut y = vec![T::ZERO; p.n * c_out * howo];
     y.par_chunks_mut(howo.max(1)).enumerate().for_each(|(i, yp)| {
         let (ni, co) = (i / c_out, i % c_out);
@@ -144,7 +151,7 @@ pub(crate) fn forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Option<&[T
         if let Some(b) = bias {
             yp.fill(b[co]);
         }
-        dispatch(|| forward_plane(p, xp, wk, yp));
+        dispatch(|| forward_plane(p, &ct, xp, wk, yp));
         act.apply(yp);
     });
     y
@@ -153,6 +160,7 @@ pub(crate) fn forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Option<&[T
 /// Depthwise input gradient: `dx[n][g] = Σ_j w[g·m + j] ⋆ᵀ dy[n][g·m + j]`.
 pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
     let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
+    let ct = col_taps(p);
     let mut dx = vec![T::ZERO; p.n * p.groups * hw];
     dx.par_chunks_mut(hw.max(1)).enumerate().for_each(|(i, dxp)| {
         let (ni, g) = (i / p.groups, i % p.groups);
@@ -160,7 +168,7 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
             let co = g * m + j;
             let dyp = &dy[(ni * c_out + co) * howo..][..howo];
             let wk = &w[co * taps..][..taps];
-            dispatch(|| backward_input_plane(p, dyp, wk, dxp));
+            dispatch(|| backward_input_plane(p, &ct, dyp, wk, dxp));
         }
     });
     dx
@@ -169,6 +177,7 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
 /// Depthwise weight gradient: `dw[co][ky][kx] = Σ_n Σ_(oh,ow) dy[n][co][oh][ow] · x[n][co/m][ih][iw]`.
 pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
     let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
+    let ct = col_taps(p);
     let mut dw = vec![T::ZERO; c_out * taps];
     dw.par_chunks_mut(taps).enumerate().for_each(|(co, dwc)| {
         let g = co / m;
@@ -176,7 +185,7 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
         for ni in 0..p.n {
             let xp = &x[(ni * p.groups + g) * hw..][..hw];
             let dyp = &dy[(ni * c_out + co) * howo..][..howo];
-            dispatch(|| backward_weight_plane(p, xp, dyp, &mut acc));
+            dispatch(|| backward_weight_plane(p, &ct, xp, dyp, &mut acc));
         }
         for (t, d) in dwc.iter_mut().enumerate() {
             *d = acc[t * p.wo..][..p.wo].iter().fold(T::ZERO, |a, &b| a + b);
