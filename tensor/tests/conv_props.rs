@@ -21,16 +21,43 @@ struct ConvCase {
 }
 
 fn conv_case() -> impl Strategy<Value = ConvCase> {
-    // mode 0: depthwise, 1: depthwise with multiplier 2, 2..: general grouped conv.
-    let shape = (1usize..=3, 1usize..=3, 1usize..=3, 1usize..=3, 0u8..5);
-    let kernel = (1usize..=5, 1usize..=5, 1usize..=3, 1usize..=3, 1usize..=3, 1usize..=3);
-    let rest = (0usize..=3, 0usize..=3, 0usize..=3, 0usize..=3, 1usize..=12, 1usize..=12, any::<bool>(), 0u8..3, any::<u64>());
+    // mode 0: depthwise, 1: depthwise with multiplier 2, 2: pointwise (1×1, stride 1, no padding),
+    // 3..: general grouped conv.
+    let shape = (1usize..=3, 1usize..=3, 1usize..=3, 1usize..=3, 0u8..6);
+    let kernel = (
+        1usize..=5,
+        1usize..=5,
+        1usize..=3,
+        1usize..=3,
+        1usize..=3,
+        1usize..=3,
+    );
+    let rest = (
+        0usize..=3,
+        0usize..=3,
+        0usize..=3,
+        0usize..=3,
+        1usize..=12,
+        1usize..=12,
+        any::<bool>(),
+        0u8..3,
+        any::<u64>(),
+    );
     (shape, kernel, rest).prop_map(
-        |((n, groups, cig, cog, mode), (kh, kw, sh, sw, dh, dw), (pt, pb, pl, pr, h, w, bias, act, seed))| {
+        |(
+            (n, groups, cig, cog, mode),
+            (kh, kw, sh, sw, dh, dw),
+            (pt, pb, pl, pr, h, w, bias, act, seed),
+        )| {
             let (groups, cig, cog) = match mode {
                 0 => (groups * 2, 1, 1),
                 1 => (groups + 1, 1, 2),
                 _ => (groups, cig, cog),
+            };
+            let (kh, kw, sh, sw, pt, pb, pl, pr) = if mode == 2 {
+                (1, 1, 1, 1, 0, 0, 0, 0)
+            } else {
+                (kh, kw, sh, sw, pt, pb, pl, pr)
             };
             // Grow the input so that the dilated kernel fits the padded input.
             let h = h.max((dh * (kh - 1) + 1).saturating_sub(pt + pb));
@@ -64,10 +91,30 @@ struct TransCase {
 
 fn trans_case() -> impl Strategy<Value = TransCase> {
     let shape = (1usize..=3, 1usize..=3, 1usize..=3, 1usize..=3, 0u8..5);
-    let kernel = (1usize..=5, 1usize..=5, 1usize..=3, 1usize..=3, 1usize..=3, 1usize..=3);
-    let rest = (0usize..=3, 0usize..=3, 0usize..=2, 0usize..=2, 1usize..=8, 1usize..=8, any::<bool>(), any::<u64>());
+    let kernel = (
+        1usize..=5,
+        1usize..=5,
+        1usize..=3,
+        1usize..=3,
+        1usize..=3,
+        1usize..=3,
+    );
+    let rest = (
+        0usize..=3,
+        0usize..=3,
+        0usize..=2,
+        0usize..=2,
+        1usize..=8,
+        1usize..=8,
+        any::<bool>(),
+        any::<u64>(),
+    );
     (shape, kernel, rest).prop_map(
-        |((n, groups, cig, cog, mode), (kh, kw, sh, sw, dh, dw), (ph, pw, oph, opw, h, w, bias, seed))| {
+        |(
+            (n, groups, cig, cog, mode),
+            (kh, kw, sh, sw, dh, dw),
+            (ph, pw, oph, opw, h, w, bias, seed),
+        )| {
             let (groups, cig, cog) = match mode {
                 0 => (groups * 2, 1, 1),
                 1 => (groups + 1, 2, 1),
@@ -146,19 +193,45 @@ fn check_conv<T: Float>(c: &ConvCase) {
     let dx = conv2d_backward_input(g, &dy, &w).unwrap();
     let want = conv2d_backward_input_ref(g, &dyd, &wd);
     let (rt, at) = tol::<T>(cog * g.kh * g.kw, mdy, mw);
-    assert_close(&to_f64(&dx), &want, rt, at, &format!("backward_input {what}"));
+    assert_close(
+        &to_f64(&dx),
+        &want,
+        rt,
+        at,
+        &format!("backward_input {what}"),
+    );
 
     let dw = conv2d_backward_weight(g, &x, &dy).unwrap();
     let want = conv2d_backward_weight_ref(g, &xd, &dyd);
     let (rt, at) = tol::<T>(g.n * ho * wo, mx, mdy);
-    assert_close(&to_f64(&dw), &want, rt, at, &format!("backward_weight {what}"));
+    assert_close(
+        &to_f64(&dw),
+        &want,
+        rt,
+        at,
+        &format!("backward_weight {what}"),
+    );
 
     let db = conv2d_backward_bias(g, &dy);
     let want: Vec<f64> = (0..g.c_out)
-        .map(|co| (0..g.n).map(|n| dyd[(n * g.c_out + co) * ho * wo..][..ho * wo].iter().sum::<f64>()).sum())
+        .map(|co| {
+            (0..g.n)
+                .map(|n| {
+                    dyd[(n * g.c_out + co) * ho * wo..][..ho * wo]
+                        .iter()
+                        .sum::<f64>()
+                })
+                .sum()
+        })
         .collect();
     let (rt, at) = tol::<T>(g.n * ho * wo, mdy, 1.0);
-    assert_close(&to_f64(&db), &want, rt, at, &format!("backward_bias {what}"));
+    assert_close(
+        &to_f64(&db),
+        &want,
+        rt,
+        at,
+        &format!("backward_bias {what}"),
+    );
 }
 
 /// Fast transposed-conv kernels against the scatter-based f64 reference.
@@ -179,24 +252,56 @@ fn check_trans<T: Float>(c: &TransCase) {
     let y = conv_transpose2d_forward(g, &x, &w, bias).unwrap();
     let want = conv_transpose2d_forward_ref(g, &xd, &wd, c.bias.then_some(&bd[..]));
     let (rt, at) = tol::<T>(cig * g.kh * g.kw, mx, mw + mb);
-    assert_close(&to_f64(&y), &want, rt, at, &format!("transpose forward {what}"));
+    assert_close(
+        &to_f64(&y),
+        &want,
+        rt,
+        at,
+        &format!("transpose forward {what}"),
+    );
 
     let dx = conv_transpose2d_backward_input(g, &dy, &w).unwrap();
     let want = conv_transpose2d_backward_input_ref(g, &dyd, &wd);
     let (rt, at) = tol::<T>(cog * g.kh * g.kw, mdy, mw);
-    assert_close(&to_f64(&dx), &want, rt, at, &format!("transpose backward_input {what}"));
+    assert_close(
+        &to_f64(&dx),
+        &want,
+        rt,
+        at,
+        &format!("transpose backward_input {what}"),
+    );
 
     let dw = conv_transpose2d_backward_weight(g, &x, &dy).unwrap();
     let want = conv_transpose2d_backward_weight_ref(g, &xd, &dyd);
     let (rt, at) = tol::<T>(g.n * g.h * g.w, mx, mdy);
-    assert_close(&to_f64(&dw), &want, rt, at, &format!("transpose backward_weight {what}"));
+    assert_close(
+        &to_f64(&dw),
+        &want,
+        rt,
+        at,
+        &format!("transpose backward_weight {what}"),
+    );
 
     let db = conv_transpose2d_backward_bias(g, &dy);
     let want: Vec<f64> = (0..g.c_out)
-        .map(|co| (0..g.n).map(|n| dyd[(n * g.c_out + co) * ho * wo..][..ho * wo].iter().sum::<f64>()).sum())
+        .map(|co| {
+            (0..g.n)
+                .map(|n| {
+                    dyd[(n * g.c_out + co) * ho * wo..][..ho * wo]
+                        .iter()
+                        .sum::<f64>()
+                })
+                .sum()
+        })
         .collect();
     let (rt, at) = tol::<T>(g.n * ho * wo, mdy, 1.0);
-    assert_close(&to_f64(&db), &want, rt, at, &format!("transpose backward_bias {what}"));
+    assert_close(
+        &to_f64(&db),
+        &want,
+        rt,
+        at,
+        &format!("transpose backward_bias {what}"),
+    );
 }
 
 /// `<fwd(x, w), dy> == <x, bwd_input(dy, w)> == <w, bwd_weight(x, dy)>` in f64, using only the fast
@@ -218,12 +323,18 @@ fn check_adjoint(
     let b = dot(&x, &bin(&dy, &w));
     let c = dot(&w, &bw(&x, &dy));
     let t = 1e-12 * (terms as f64 + 1.0);
-    assert!((a - b).abs() <= t, "{what}: <conv(x,w),dy> = {a} but <x,dx> = {b}");
-    assert!((a - c).abs() <= t, "{what}: <conv(x,w),dy> = {a} but <w,dw> = {c}");
+    assert!(
+        (a - b).abs() <= t,
+        "{what}: <conv(x,w),dy> = {a} but <x,dx> = {b}"
+    );
+    assert!(
+        (a - c).abs() <= t,
+        "{what}: <conv(x,w),dy> = {a} but <w,dw> = {c}"
+    );
 }
 
 proptest! {
-    #![proptest_config(config(256))]
+    #![proptest_config(config(512))]
 
     #[test]
     fn conv2d_matches_reference_f64(c in conv_case()) {
@@ -282,7 +393,14 @@ proptest! {
     }
 }
 
-fn geo(n: usize, c_in: usize, hw: (usize, usize), c_out: usize, k: (usize, usize), groups: usize) -> Conv2dGeometry {
+fn geo(
+    n: usize,
+    c_in: usize,
+    hw: (usize, usize),
+    c_out: usize,
+    k: (usize, usize),
+    groups: usize,
+) -> Conv2dGeometry {
     Conv2dGeometry {
         n,
         c_in,
@@ -299,7 +417,12 @@ fn geo(n: usize, c_in: usize, hw: (usize, usize), c_out: usize, k: (usize, usize
 }
 
 fn run_conv_case(g: Conv2dGeometry, seed: u64) {
-    let c = ConvCase { g, bias: true, act: Activation::Relu, seed };
+    let c = ConvCase {
+        g,
+        bias: true,
+        act: Activation::Relu,
+        seed,
+    };
     check_conv::<f64>(&c);
     check_conv::<f32>(&c);
 }
@@ -356,7 +479,11 @@ fn big_transposed_matches_reference() {
             dilation: (1, 1),
             groups,
         };
-        let c = TransCase { g, bias: true, seed };
+        let c = TransCase {
+            g,
+            bias: true,
+            seed,
+        };
         check_trans::<f64>(&c);
         check_trans::<f32>(&c);
     }
@@ -381,14 +508,25 @@ fn transposed_with_large_output_padding() {
         groups: 1,
     };
     assert!(g.as_conv().out_hw().0 > g.h);
-    let c = TransCase { g, bias: true, seed: 12 };
+    let c = TransCase {
+        g,
+        bias: true,
+        seed: 12,
+    };
     check_trans::<f64>(&c);
 }
 
 #[test]
 fn relu6_clamps_both_sides() {
     let g = geo(1, 1, (1, 3), 1, (1, 1), 1);
-    let y = conv2d_forward_fused(&g, &[-1.0f64, 2.0, 9.0], &[1.0], Some(&[0.5]), Activation::Relu6).unwrap();
+    let y = conv2d_forward_fused(
+        &g,
+        &[-1.0f64, 2.0, 9.0],
+        &[1.0],
+        Some(&[0.5]),
+        Activation::Relu6,
+    )
+    .unwrap();
     assert_eq!(y, vec![0.0, 2.5, 6.0]);
     let y = conv2d_forward_fused(&g, &[-1.0f64, 2.0, 9.0], &[1.0], None, Activation::Relu).unwrap();
     assert_eq!(y, vec![0.0, 2.0, 9.0]);
@@ -405,16 +543,28 @@ fn wrong_slice_lengths_are_errors_naming_the_tensor() {
     let w = vec![0.0f32; g.weight_len()];
     let dy = vec![0.0f32; g.output_len()];
     let e = err_msg(conv2d_forward(&g, &x[1..], &w, None));
-    assert!(e.contains("conv2d_forward") && e.contains("x has 199 elements, expected 200"), "{e}");
-    assert!(e.contains("groups 2"), "message should carry the geometry: {e}");
+    assert!(
+        e.contains("conv2d_forward") && e.contains("x has 199 elements, expected 200"),
+        "{e}"
+    );
+    assert!(
+        e.contains("groups 2"),
+        "message should carry the geometry: {e}"
+    );
     let e = err_msg(conv2d_forward(&g, &x, &w[..10], None));
     assert!(e.contains("weight has 10 elements, expected 108"), "{e}");
     let e = err_msg(conv2d_forward(&g, &x, &w, Some(&[1.0; 5])));
     assert!(e.contains("bias has 5 elements, expected 6"), "{e}");
     let e = err_msg(conv2d_backward_input(&g, &dy[2..], &w));
-    assert!(e.contains("conv2d_backward_input") && e.contains("dy has 298 elements, expected 300"), "{e}");
+    assert!(
+        e.contains("conv2d_backward_input") && e.contains("dy has 298 elements, expected 300"),
+        "{e}"
+    );
     let e = err_msg(conv2d_backward_weight(&g, &x, &[]));
-    assert!(e.contains("conv2d_backward_weight") && e.contains("dy has 0 elements"), "{e}");
+    assert!(
+        e.contains("conv2d_backward_weight") && e.contains("dy has 0 elements"),
+        "{e}"
+    );
 
     let t = ConvTranspose2dGeometry {
         n: 1,
@@ -430,9 +580,21 @@ fn wrong_slice_lengths_are_errors_naming_the_tensor() {
         dilation: (1, 1),
         groups: 1,
     };
-    let e = err_msg(conv_transpose2d_forward(&t, &vec![0.0; t.input_len()], &[0.0; 3], None));
-    assert!(e.contains("conv_transpose2d_forward") && e.contains("weight has 3 elements, expected 32"), "{e}");
-    let e = err_msg(conv_transpose2d_backward_input(&t, &[0.0; 4], &vec![0.0; t.weight_len()]));
+    let e = err_msg(conv_transpose2d_forward(
+        &t,
+        &vec![0.0; t.input_len()],
+        &[0.0; 3],
+        None,
+    ));
+    assert!(
+        e.contains("conv_transpose2d_forward") && e.contains("weight has 3 elements, expected 32"),
+        "{e}"
+    );
+    let e = err_msg(conv_transpose2d_backward_input(
+        &t,
+        &[0.0; 4],
+        &vec![0.0; t.weight_len()],
+    ));
     assert!(e.contains("dy has 4 elements, expected 72"), "{e}");
 }
 
@@ -448,14 +610,29 @@ fn bad_geometries_are_errors_naming_the_parameter() {
     g.dilation = (3, 1);
     g.padding = [0; 4];
     let e = g.validate().unwrap_err().to_string();
-    assert!(e.contains("dilated kernel height 7 exceeds padded input height 4"), "{e}");
+    assert!(
+        e.contains("dilated kernel height 7 exceeds padded input height 4"),
+        "{e}"
+    );
     g.dilation = (1, 0);
-    assert!(g.validate().unwrap_err().to_string().contains("dilation must be at least 1"));
+    assert!(g
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("dilation must be at least 1"));
     let mut g = geo(1, 2, (4, 4), 2, (3, 3), 0);
-    assert!(g.validate().unwrap_err().to_string().contains("groups must be at least 1"));
+    assert!(g
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("groups must be at least 1"));
     g.groups = 1;
     g.h = 0;
-    assert!(g.validate().unwrap_err().to_string().contains("zero dimension"));
+    assert!(g
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("zero dimension"));
 
     let t = ConvTranspose2dGeometry {
         n: 1,
@@ -471,9 +648,29 @@ fn bad_geometries_are_errors_naming_the_parameter() {
         dilation: (1, 1),
         groups: 1,
     };
-    assert!(t.validate().unwrap_err().to_string().contains("output_padding"));
-    let t = ConvTranspose2dGeometry { output_padding: (0, 0), groups: 3, ..t };
-    assert!(t.validate().unwrap_err().to_string().contains("c_in 4 is not divisible by groups 3"));
-    let t = ConvTranspose2dGeometry { groups: 1, padding: (3, 0), ..t };
-    assert!(t.validate().unwrap_err().to_string().contains("empty output"));
+    assert!(t
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("output_padding"));
+    let t = ConvTranspose2dGeometry {
+        output_padding: (0, 0),
+        groups: 3,
+        ..t
+    };
+    assert!(t
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("c_in 4 is not divisible by groups 3"));
+    let t = ConvTranspose2dGeometry {
+        groups: 1,
+        padding: (3, 0),
+        ..t
+    };
+    assert!(t
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("empty output"));
 }

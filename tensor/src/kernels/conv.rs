@@ -10,7 +10,7 @@
 //!   the tiles of a block are split over private dX buffers that are summed afterwards.
 //! * Weight gradient: `dW_g += dY_tile · col_tileᵀ` over all `(image, tile)` pairs, accumulated in
 //!   per-task buffers and then summed.
-//! * Depthwise convs (`groups == C_in`) use the direct kernels of [`super::depthwise`].
+//! * Depthwise convs (`groups == C_in`) use direct kernels (module `depthwise`), not GEMM.
 //! * `conv_transpose2d` is the adjoint of the conv returned by [`ConvTranspose2dGeometry::as_conv`]:
 //!   its forward is that conv's input gradient, its input gradient is that conv's forward and its
 //!   weight gradient is that conv's weight gradient with the roles of input and output swapped.
@@ -101,7 +101,7 @@ impl Conv2dGeometry {
             self.h,
             self.w,
             self.c_out,
-            if self.groups > 0 { self.c_in / self.groups } else { 0 },
+            self.c_in.checked_div(self.groups).unwrap_or(0),
             self.kh,
             self.kw,
             self.stride,
@@ -122,9 +122,18 @@ impl Conv2dGeometry {
             op,
             "input has a zero dimension ({d})"
         );
-        ensure!(self.c_out > 0 && self.kh > 0 && self.kw > 0, op, "weight has a zero dimension ({d})");
+        ensure!(
+            self.c_out > 0 && self.kh > 0 && self.kw > 0,
+            op,
+            "weight has a zero dimension ({d})"
+        );
         ensure!(self.groups > 0, op, "groups must be at least 1 ({d})");
-        ensure!(self.stride.0 > 0 && self.stride.1 > 0, op, "stride must be at least 1, got {:?} ({d})", self.stride);
+        ensure!(
+            self.stride.0 > 0 && self.stride.1 > 0,
+            op,
+            "stride must be at least 1, got {:?} ({d})",
+            self.stride
+        );
         ensure!(
             self.dilation.0 > 0 && self.dilation.1 > 0,
             op,
@@ -193,7 +202,8 @@ impl Conv2dGeometry {
     /// Floating-point operations of the forward pass, `2·N·C_out·Ho·Wo·(C_in/g)·kh·kw`.
     pub fn flops(&self) -> f64 {
         let (ho, wo) = self.out_hw();
-        2.0 * (self.n * self.c_out * ho * wo) as f64 * (self.c_in / self.groups.max(1) * self.kh * self.kw) as f64
+        2.0 * (self.n * self.c_out * ho * wo) as f64
+            * (self.c_in / self.groups.max(1) * self.kh * self.kw) as f64
     }
 
     /// True when the direct depthwise kernels handle this conv (`groups == C_in`, one input channel
@@ -272,7 +282,12 @@ impl ConvPlan {
     }
     /// 1×1, stride 1, no padding: the column matrix of an image is the image itself.
     pub fn is_pointwise(&self) -> bool {
-        self.kh == 1 && self.kw == 1 && self.sh == 1 && self.sw == 1 && self.pt == 0 && self.pl == 0
+        self.kh == 1
+            && self.kw == 1
+            && self.sh == 1
+            && self.sw == 1
+            && self.pt == 0
+            && self.pl == 0
             && self.ho == self.h
             && self.wo == self.w
     }
@@ -309,14 +324,24 @@ fn tile_pixels(k: usize, howo: usize, outer: usize, elem: usize) -> usize {
 }
 
 fn check_len<T>(op: &'static str, what: &str, s: &[T], want: usize, geo: &str) -> Result<()> {
-    ensure!(s.len() == want, op, "{what} has {} elements, expected {want} ({geo})", s.len());
+    ensure!(
+        s.len() == want,
+        op,
+        "{what} has {} elements, expected {want} ({geo})",
+        s.len()
+    );
     Ok(())
 }
 
 /// Forward pass of a 2-D convolution: `y = conv(x, w) + bias`, output `N × C_out × Ho × Wo`.
 ///
 /// `x` is `N × C_in × H × W`, `w` is `C_out × (C_in/groups) × kh × kw`, `bias` has `C_out` elements.
-pub fn conv2d_forward<T: Float>(g: &Conv2dGeometry, x: &[T], w: &[T], bias: Option<&[T]>) -> Result<Vec<T>> {
+pub fn conv2d_forward<T: Float>(
+    g: &Conv2dGeometry,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+) -> Result<Vec<T>> {
     conv2d_forward_fused(g, x, w, bias, Activation::None)
 }
 
@@ -381,7 +406,12 @@ pub fn conv2d_backward_bias<T: Float>(g: &Conv2dGeometry, dy: &[T]) -> Vec<T> {
 }
 
 fn bias_grad<T: Float>(n: usize, c: usize, plane: usize, dy: &[T]) -> Vec<T> {
-    assert!(dy.len() >= n * c * plane, "backward_bias: dy has {} elements, expected {}", dy.len(), n * c * plane);
+    assert!(
+        dy.len() >= n * c * plane,
+        "backward_bias: dy has {} elements, expected {}",
+        dy.len(),
+        n * c * plane
+    );
     (0..c)
         .into_par_iter()
         .map(|ci| {
@@ -434,7 +464,13 @@ fn col_view<'a, T: Float>(
     }
 }
 
-pub(crate) fn gemm_forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Option<&[T]>, act: Activation) -> Vec<T> {
+pub(crate) fn gemm_forward<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
     let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
@@ -444,7 +480,12 @@ pub(crate) fn gemm_forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Optio
     let yp = SendPtr(y.as_mut_ptr());
     let pointwise = p.is_pointwise();
     (0..items).into_par_iter().for_each_init(
-        || (vec![T::ZERO; if pointwise { 0 } else { k * tp }], vec![T::ZERO; cog * tp]),
+        || {
+            (
+                vec![T::ZERO; if pointwise { 0 } else { k * tp }],
+                vec![T::ZERO; cog * tp],
+            )
+        },
         |(col, out), it| {
             let t = it % ntiles;
             let ng = it / ntiles;
@@ -455,7 +496,17 @@ pub(crate) fn gemm_forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Optio
             let (rhs, rl) = col_view(p, x_img, p0, plen, col);
             let wg = &w[gi * cog * k..][..cog * k];
             let out = &mut out[..cog * plen];
-            T::gemm(out, MatLayout::row_major(cog, plen), wg, MatLayout::row_major(cog, k), rhs, rl, T::ONE, false, false);
+            T::gemm(
+                out,
+                MatLayout::row_major(cog, plen),
+                wg,
+                MatLayout::row_major(cog, k),
+                rhs,
+                rl,
+                T::ONE,
+                false,
+                false,
+            );
             for co in 0..cog {
                 let row = &mut out[co * plen..][..plen];
                 if let Some(b) = bias {
@@ -539,7 +590,11 @@ pub(crate) fn gemm_backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> 
     }
     let tp = tile_pixels(k, howo, blocks, std::mem::size_of::<T>());
     let ntiles = howo.div_ceil(tp);
-    let parts = if blocks >= threads { 1 } else { threads.div_ceil(blocks).min(ntiles) };
+    let parts = if blocks >= threads {
+        1
+    } else {
+        threads.div_ceil(blocks).min(ntiles)
+    };
     dx.par_chunks_mut(chunk).enumerate().for_each(|(ng, dxc)| {
         let (ni, gi) = (ng / p.groups, ng % p.groups);
         if parts <= 1 {
@@ -662,7 +717,7 @@ impl ConvTranspose2dGeometry {
             self.h,
             self.w,
             self.c_in,
-            if self.groups > 0 { self.c_out / self.groups } else { 0 },
+            self.c_out.checked_div(self.groups).unwrap_or(0),
             self.kh,
             self.kw,
             self.stride,
@@ -683,9 +738,18 @@ impl ConvTranspose2dGeometry {
             op,
             "input has a zero dimension ({d})"
         );
-        ensure!(self.c_out > 0 && self.kh > 0 && self.kw > 0, op, "weight has a zero dimension ({d})");
+        ensure!(
+            self.c_out > 0 && self.kh > 0 && self.kw > 0,
+            op,
+            "weight has a zero dimension ({d})"
+        );
         ensure!(self.groups > 0, op, "groups must be at least 1 ({d})");
-        ensure!(self.stride.0 > 0 && self.stride.1 > 0, op, "stride must be at least 1, got {:?} ({d})", self.stride);
+        ensure!(
+            self.stride.0 > 0 && self.stride.1 > 0,
+            op,
+            "stride must be at least 1, got {:?} ({d})",
+            self.stride
+        );
         ensure!(
             self.dilation.0 > 0 && self.dilation.1 > 0,
             op,
@@ -713,8 +777,14 @@ impl ConvTranspose2dGeometry {
             "output_padding {:?} must be smaller than max(stride, dilation) per axis ({d})",
             self.output_padding
         );
-        let full_h = (self.h - 1) * self.stride.0 + self.dilation.0 * (self.kh - 1) + self.output_padding.0 + 1;
-        let full_w = (self.w - 1) * self.stride.1 + self.dilation.1 * (self.kw - 1) + self.output_padding.1 + 1;
+        let full_h = (self.h - 1) * self.stride.0
+            + self.dilation.0 * (self.kh - 1)
+            + self.output_padding.0
+            + 1;
+        let full_w = (self.w - 1) * self.stride.1
+            + self.dilation.1 * (self.kw - 1)
+            + self.output_padding.1
+            + 1;
         ensure!(
             full_h > 2 * self.padding.0 && full_w > 2 * self.padding.1,
             op,
@@ -730,8 +800,22 @@ impl ConvTranspose2dGeometry {
             ((i.max(1) - 1) * s + d * (k.max(1) - 1) + op + 1).saturating_sub(2 * p)
         };
         (
-            f(self.h, self.stride.0, self.padding.0, self.dilation.0, self.kh, self.output_padding.0),
-            f(self.w, self.stride.1, self.padding.1, self.dilation.1, self.kw, self.output_padding.1),
+            f(
+                self.h,
+                self.stride.0,
+                self.padding.0,
+                self.dilation.0,
+                self.kh,
+                self.output_padding.0,
+            ),
+            f(
+                self.w,
+                self.stride.1,
+                self.padding.1,
+                self.dilation.1,
+                self.kw,
+                self.output_padding.1,
+            ),
         )
     }
 
@@ -753,7 +837,8 @@ impl ConvTranspose2dGeometry {
 
     /// Floating-point operations of the forward pass, `2·N·C_in·H·W·(C_out/g)·kh·kw`.
     pub fn flops(&self) -> f64 {
-        2.0 * (self.n * self.c_in * self.h * self.w) as f64 * (self.c_out / self.groups.max(1) * self.kh * self.kw) as f64
+        2.0 * (self.n * self.c_in * self.h * self.w) as f64
+            * (self.c_out / self.groups.max(1) * self.kh * self.kw) as f64
     }
 
     /// The convolution whose input gradient this transposed convolution is: input `N × C_out × Ho × Wo`
@@ -822,7 +907,11 @@ pub fn conv_transpose2d_forward<T: Float>(
 
 /// Input gradient of a transposed convolution: `dL/dx` (`N × C_in × H × W`) from `dy`
 /// (`N × C_out × Ho × Wo`).
-pub fn conv_transpose2d_backward_input<T: Float>(g: &ConvTranspose2dGeometry, dy: &[T], w: &[T]) -> Result<Vec<T>> {
+pub fn conv_transpose2d_backward_input<T: Float>(
+    g: &ConvTranspose2dGeometry,
+    dy: &[T],
+    w: &[T],
+) -> Result<Vec<T>> {
     let op = "conv_transpose2d_backward_input";
     g.validate()?;
     let d = g.describe();
@@ -836,7 +925,11 @@ pub fn conv_transpose2d_backward_input<T: Float>(g: &ConvTranspose2dGeometry, dy
 }
 
 /// Weight gradient of a transposed convolution: `dL/dw` (`C_in × (C_out/groups) × kh × kw`).
-pub fn conv_transpose2d_backward_weight<T: Float>(g: &ConvTranspose2dGeometry, x: &[T], dy: &[T]) -> Result<Vec<T>> {
+pub fn conv_transpose2d_backward_weight<T: Float>(
+    g: &ConvTranspose2dGeometry,
+    x: &[T],
+    dy: &[T],
+) -> Result<Vec<T>> {
     let op = "conv_transpose2d_backward_weight";
     g.validate()?;
     let d = g.describe();
@@ -902,12 +995,21 @@ mod tests {
         let mut g = geo();
         g.kh = 9;
         g.padding = [0; 4];
-        assert!(g.validate().unwrap_err().to_string().contains("kernel height"));
+        assert!(g
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("kernel height"));
     }
 
     #[test]
     fn transpose_as_conv_inverts_the_output_size() {
-        for (h, s, p, d, k, op) in [(5, 2, 1, 1, 3, 1), (4, 3, 0, 2, 2, 2), (3, 1, 0, 3, 2, 2), (6, 2, 2, 1, 5, 0)] {
+        for (h, s, p, d, k, op) in [
+            (5, 2, 1, 1, 3, 1),
+            (4, 3, 0, 2, 2, 2),
+            (3, 1, 0, 3, 2, 2),
+            (6, 2, 2, 1, 5, 0),
+        ] {
             let t = ConvTranspose2dGeometry {
                 n: 1,
                 c_in: 2,

@@ -17,7 +17,12 @@ fn tap(o: usize, s: usize, k: usize, d: usize, p: usize, len: usize) -> Option<u
 }
 
 /// Reference conv2d forward: `y[n][co][oh][ow] = b[co] + Σ x[n][ci][ih][iw] · w[co][ci'][ky][kx]`.
-pub fn conv2d_forward_ref<T: Float>(g: &Conv2dGeometry, x: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
+pub fn conv2d_forward_ref<T: Float>(
+    g: &Conv2dGeometry,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+) -> Vec<T> {
     let (ho, wo) = g.out_hw();
     let (cig, cog) = (g.c_in / g.groups, g.c_out / g.groups);
     let [pt, _, pl, _] = g.padding;
@@ -31,9 +36,14 @@ pub fn conv2d_forward_ref<T: Float>(g: &Conv2dGeometry, x: &[T], w: &[T], bias: 
                     for cl in 0..cig {
                         let ci = grp * cig + cl;
                         for ky in 0..g.kh {
-                            let Some(ih) = tap(oh, g.stride.0, ky, g.dilation.0, pt, g.h) else { continue };
+                            let Some(ih) = tap(oh, g.stride.0, ky, g.dilation.0, pt, g.h) else {
+                                continue;
+                            };
                             for kx in 0..g.kw {
-                                let Some(iw) = tap(ow, g.stride.1, kx, g.dilation.1, pl, g.w) else { continue };
+                                let Some(iw) = tap(ow, g.stride.1, kx, g.dilation.1, pl, g.w)
+                                else {
+                                    continue;
+                                };
                                 acc += x[((n * g.c_in + ci) * g.h + ih) * g.w + iw]
                                     * w[((co * cig + cl) * g.kh + ky) * g.kw + kx];
                             }
@@ -63,9 +73,14 @@ pub fn conv2d_backward_input_ref<T: Float>(g: &Conv2dGeometry, dy: &[T], w: &[T]
                     for cl in 0..cig {
                         let ci = grp * cig + cl;
                         for ky in 0..g.kh {
-                            let Some(ih) = tap(oh, g.stride.0, ky, g.dilation.0, pt, g.h) else { continue };
+                            let Some(ih) = tap(oh, g.stride.0, ky, g.dilation.0, pt, g.h) else {
+                                continue;
+                            };
                             for kx in 0..g.kw {
-                                let Some(iw) = tap(ow, g.stride.1, kx, g.dilation.1, pl, g.w) else { continue };
+                                let Some(iw) = tap(ow, g.stride.1, kx, g.dilation.1, pl, g.w)
+                                else {
+                                    continue;
+                                };
                                 dx[((n * g.c_in + ci) * g.h + ih) * g.w + iw] +=
                                     d * w[((co * cig + cl) * g.kh + ky) * g.kw + kx];
                             }
@@ -93,9 +108,14 @@ pub fn conv2d_backward_weight_ref<T: Float>(g: &Conv2dGeometry, x: &[T], dy: &[T
                     for cl in 0..cig {
                         let ci = grp * cig + cl;
                         for ky in 0..g.kh {
-                            let Some(ih) = tap(oh, g.stride.0, ky, g.dilation.0, pt, g.h) else { continue };
+                            let Some(ih) = tap(oh, g.stride.0, ky, g.dilation.0, pt, g.h) else {
+                                continue;
+                            };
                             for kx in 0..g.kw {
-                                let Some(iw) = tap(ow, g.stride.1, kx, g.dilation.1, pl, g.w) else { continue };
+                                let Some(iw) = tap(ow, g.stride.1, kx, g.dilation.1, pl, g.w)
+                                else {
+                                    continue;
+                                };
                                 dw[((co * cig + cl) * g.kh + ky) * g.kw + kx] +=
                                     d * x[((n * g.c_in + ci) * g.h + ih) * g.w + iw];
                             }
@@ -133,9 +153,15 @@ pub fn conv_transpose2d_forward_ref<T: Float>(
                     for j in 0..cog {
                         let co = grp * cog + j;
                         for ky in 0..g.kh {
-                            let Some(oh) = scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho) else { continue };
+                            let Some(oh) =
+                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho)
+                            else {
+                                continue;
+                            };
                             for kx in 0..g.kw {
-                                let Some(ow) = scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo) else {
+                                let Some(ow) =
+                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo)
+                                else {
                                     continue;
                                 };
                                 y[((n * g.c_out + co) * ho + oh) * wo + ow] +=
@@ -161,7 +187,11 @@ pub fn conv_transpose2d_forward_ref<T: Float>(
 
 /// Reference transposed conv input gradient: `dx[n][ci][ih][iw] = Σ dy[n][co][oh][ow] · w[ci][j][ky][kx]`
 /// over the output pixels `(oh, ow)` that input pixel scattered to.
-pub fn conv_transpose2d_backward_input_ref<T: Float>(g: &ConvTranspose2dGeometry, dy: &[T], w: &[T]) -> Vec<T> {
+pub fn conv_transpose2d_backward_input_ref<T: Float>(
+    g: &ConvTranspose2dGeometry,
+    dy: &[T],
+    w: &[T],
+) -> Vec<T> {
     let (ho, wo) = g.out_hw();
     let (cig, cog) = (g.c_in / g.groups, g.c_out / g.groups);
     let mut dx = vec![T::ZERO; g.input_len()];
@@ -174,9 +204,15 @@ pub fn conv_transpose2d_backward_input_ref<T: Float>(g: &ConvTranspose2dGeometry
                     for j in 0..cog {
                         let co = grp * cog + j;
                         for ky in 0..g.kh {
-                            let Some(oh) = scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho) else { continue };
+                            let Some(oh) =
+                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho)
+                            else {
+                                continue;
+                            };
                             for kx in 0..g.kw {
-                                let Some(ow) = scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo) else {
+                                let Some(ow) =
+                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo)
+                                else {
                                     continue;
                                 };
                                 acc += dy[((n * g.c_out + co) * ho + oh) * wo + ow]
@@ -193,7 +229,11 @@ pub fn conv_transpose2d_backward_input_ref<T: Float>(g: &ConvTranspose2dGeometry
 }
 
 /// Reference transposed conv weight gradient: `dw[ci][j][ky][kx] = Σ_(n,ih,iw) x[n][ci][ih][iw] · dy[n][co][oh][ow]`.
-pub fn conv_transpose2d_backward_weight_ref<T: Float>(g: &ConvTranspose2dGeometry, x: &[T], dy: &[T]) -> Vec<T> {
+pub fn conv_transpose2d_backward_weight_ref<T: Float>(
+    g: &ConvTranspose2dGeometry,
+    x: &[T],
+    dy: &[T],
+) -> Vec<T> {
     let (ho, wo) = g.out_hw();
     let (cig, cog) = (g.c_in / g.groups, g.c_out / g.groups);
     let mut dw = vec![T::ZERO; g.weight_len()];
@@ -206,9 +246,15 @@ pub fn conv_transpose2d_backward_weight_ref<T: Float>(g: &ConvTranspose2dGeometr
                     for j in 0..cog {
                         let co = grp * cog + j;
                         for ky in 0..g.kh {
-                            let Some(oh) = scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho) else { continue };
+                            let Some(oh) =
+                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho)
+                            else {
+                                continue;
+                            };
                             for kx in 0..g.kw {
-                                let Some(ow) = scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo) else {
+                                let Some(ow) =
+                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo)
+                                else {
                                     continue;
                                 };
                                 dw[((ci * cog + j) * g.kh + ky) * g.kw + kx] +=

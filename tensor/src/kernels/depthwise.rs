@@ -67,7 +67,11 @@ fn col_taps(p: &ConvPlan) -> Vec<ColTap> {
         .map(|kx| {
             let off = (kx * p.dw) as isize - p.pl as isize;
             let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
-            let start = if lo < hi { ((lo * p.sw) as isize + off) as usize } else { 0 };
+            let start = if lo < hi {
+                ((lo * p.sw) as isize + off) as usize
+            } else {
+                0
+            };
             ColTap { lo, hi, start }
         })
         .collect()
@@ -79,7 +83,9 @@ fn forward_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], xp: &[T], wk: &[T], yp
     for oh in 0..p.ho {
         let yr = &mut yp[oh * p.wo..][..p.wo];
         for ky in 0..p.kh {
-            let Some(ih) = input_row(p, oh, ky) else { continue };
+            let Some(ih) = input_row(p, oh, ky) else {
+                continue;
+            };
             let xr = &xp[ih * p.w..][..p.w];
             for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
                 if lo >= hi {
@@ -98,11 +104,19 @@ fn forward_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], xp: &[T], wk: &[T], yp
 
 /// Adds the input gradient of one output plane (`dyp`, taps `wk`) into input plane `dxp`.
 #[inline(always)]
-fn backward_input_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], dyp: &[T], wk: &[T], dxp: &mut [T]) {
+fn backward_input_plane<T: Float>(
+    p: &ConvPlan,
+    taps: &[ColTap],
+    dyp: &[T],
+    wk: &[T],
+    dxp: &mut [T],
+) {
     for oh in 0..p.ho {
         let dyr = &dyp[oh * p.wo..][..p.wo];
         for ky in 0..p.kh {
-            let Some(ih) = input_row(p, oh, ky) else { continue };
+            let Some(ih) = input_row(p, oh, ky) else {
+                continue;
+            };
             let dxr = &mut dxp[ih * p.w..][..p.w];
             for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
                 if lo >= hi {
@@ -121,11 +135,19 @@ fn backward_input_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], dyp: &[T], wk: 
 
 /// Accumulates, per tap `t`, the products `dy[oh][ow] · x[ih][iw]` into `acc[t·wo + ow]`.
 #[inline(always)]
-fn backward_weight_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], xp: &[T], dyp: &[T], acc: &mut [T]) {
+fn backward_weight_plane<T: Float>(
+    p: &ConvPlan,
+    taps: &[ColTap],
+    xp: &[T],
+    dyp: &[T],
+    acc: &mut [T],
+) {
     for oh in 0..p.ho {
         let dyr = &dyp[oh * p.wo..][..p.wo];
         for ky in 0..p.kh {
-            let Some(ih) = input_row(p, oh, ky) else { continue };
+            let Some(ih) = input_row(p, oh, ky) else {
+                continue;
+            };
             let xr = &xp[ih * p.w..][..p.w];
             for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
                 if lo >= hi {
@@ -139,21 +161,29 @@ fn backward_weight_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], xp: &[T], dyp:
 }
 
 /// Depthwise forward: `y[n][co] = bias[co] + x[n][co / m] ⋆ w[co]`, then `act`.
-pub(crate) fn forward<T: Float>(p: &ConvPlan, x: &[T], w: &[T], bias: Option<&[T]>, act: Activation) -> Vec<T> {
+pub(crate) fn forward<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
     let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
     let ct = col_taps(p);
     let mut y = vec![T::ZERO; p.n * c_out * howo];
-    y.par_chunks_mut(howo.max(1)).enumerate().for_each(|(i, yp)| {
-        let (ni, co) = (i / c_out, i % c_out);
-        let g = co / m;
-        let xp = &x[(ni * p.groups + g) * hw..][..hw];
-        let wk = &w[co * taps..][..taps];
-        if let Some(b) = bias {
-            yp.fill(b[co]);
-        }
-        dispatch(|| forward_plane(p, &ct, xp, wk, yp));
-        act.apply(yp);
-    });
+    y.par_chunks_mut(howo.max(1))
+        .enumerate()
+        .for_each(|(i, yp)| {
+            let (ni, co) = (i / c_out, i % c_out);
+            let g = co / m;
+            let xp = &x[(ni * p.groups + g) * hw..][..hw];
+            let wk = &w[co * taps..][..taps];
+            if let Some(b) = bias {
+                yp.fill(b[co]);
+            }
+            dispatch(|| forward_plane(p, &ct, xp, wk, yp));
+            act.apply(yp);
+        });
     y
 }
 
@@ -162,15 +192,17 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
     let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
     let ct = col_taps(p);
     let mut dx = vec![T::ZERO; p.n * p.groups * hw];
-    dx.par_chunks_mut(hw.max(1)).enumerate().for_each(|(i, dxp)| {
-        let (ni, g) = (i / p.groups, i % p.groups);
-        for j in 0..m {
-            let co = g * m + j;
-            let dyp = &dy[(ni * c_out + co) * howo..][..howo];
-            let wk = &w[co * taps..][..taps];
-            dispatch(|| backward_input_plane(p, &ct, dyp, wk, dxp));
-        }
-    });
+    dx.par_chunks_mut(hw.max(1))
+        .enumerate()
+        .for_each(|(i, dxp)| {
+            let (ni, g) = (i / p.groups, i % p.groups);
+            for j in 0..m {
+                let co = g * m + j;
+                let dyp = &dy[(ni * c_out + co) * howo..][..howo];
+                let wk = &w[co * taps..][..taps];
+                dispatch(|| backward_input_plane(p, &ct, dyp, wk, dxp));
+            }
+        });
     dx
 }
 

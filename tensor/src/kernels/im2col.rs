@@ -14,7 +14,12 @@ use crate::Float;
 /// The outputs `o` in `0..out_len` for which `o·stride + offset` lies in `0..in_len`, as a range
 /// `lo..hi` (empty when `lo >= hi`).
 #[inline(always)]
-pub(crate) fn valid_range(out_len: usize, in_len: usize, stride: usize, offset: isize) -> (usize, usize) {
+pub(crate) fn valid_range(
+    out_len: usize,
+    in_len: usize,
+    stride: usize,
+    offset: isize,
+) -> (usize, usize) {
     let lo = if offset >= 0 { 0 } else { (-offset) as usize }.div_ceil(stride);
     let last = in_len as isize - 1 - offset;
     if last < 0 {
@@ -55,7 +60,13 @@ pub(crate) fn input_row(p: &ConvPlan, oh: usize, ky: usize) -> Option<usize> {
 
 /// Fills `col` (`K × plen`, row-major) with the column matrix of pixels `p0..p0+plen` of `x_img`
 /// (`cig × H × W`, one image's channels of one group).
-pub(crate) fn im2col_tile<T: Float>(p: &ConvPlan, x_img: &[T], p0: usize, plen: usize, col: &mut [T]) {
+pub(crate) fn im2col_tile<T: Float>(
+    p: &ConvPlan,
+    x_img: &[T],
+    p0: usize,
+    plen: usize,
+    col: &mut [T],
+) {
     let (kh, kw, hw) = (p.kh, p.kw, p.hw());
     debug_assert!(col.len() >= p.k() * plen && x_img.len() >= p.cig * hw);
     for ci in 0..p.cig {
@@ -96,7 +107,13 @@ pub(crate) fn im2col_tile<T: Float>(p: &ConvPlan, x_img: &[T], p0: usize, plen: 
 
 /// Adds the column matrix `dcol` (`K × plen`, row-major) of pixels `p0..p0+plen` back into
 /// `dx_img` (`cig × H × W`): the adjoint of [`im2col_tile`].
-pub(crate) fn col2im_tile_add<T: Float>(p: &ConvPlan, dcol: &[T], p0: usize, plen: usize, dx_img: &mut [T]) {
+pub(crate) fn col2im_tile_add<T: Float>(
+    p: &ConvPlan,
+    dcol: &[T],
+    p0: usize,
+    plen: usize,
+    dx_img: &mut [T],
+) {
     let (kh, kw, hw) = (p.kh, p.kw, p.hw());
     debug_assert!(dcol.len() >= p.k() * plen && dx_img.len() >= p.cig * hw);
     for ci in 0..p.cig {
@@ -108,7 +125,9 @@ pub(crate) fn col2im_tile_add<T: Float>(p: &ConvPlan, dcol: &[T], p0: usize, ple
                 let off = (kx * p.dw) as isize - p.pl as isize;
                 let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
                 for_segments(p.wo, p0, plen, |oh, ow0, ow1, at| {
-                    let Some(ih) = input_row(p, oh, ky) else { return };
+                    let Some(ih) = input_row(p, oh, ky) else {
+                        return;
+                    };
                     let a = lo.clamp(ow0, ow1);
                     let b = hi.clamp(a, ow1);
                     if a < b {
@@ -116,7 +135,10 @@ pub(crate) fn col2im_tile_add<T: Float>(p: &ConvPlan, dcol: &[T], p0: usize, ple
                         let start = ((a * p.sw) as isize + off) as usize;
                         let s = &src[at + a - ow0..at + b - ow0];
                         if p.sw == 1 {
-                            xr[start..start + (b - a)].iter_mut().zip(s).for_each(|(d, &v)| *d += v);
+                            xr[start..start + (b - a)]
+                                .iter_mut()
+                                .zip(s)
+                                .for_each(|(d, &v)| *d += v);
                         } else {
                             for (j, &v) in s.iter().enumerate() {
                                 xr[start + j * p.sw] += v;
@@ -147,7 +169,10 @@ mod tests {
                             })
                             .collect();
                         let got: Vec<usize> = (lo..hi).collect();
-                        assert_eq!(got, want, "out {out_len} in {in_len} s {stride} off {offset}");
+                        assert_eq!(
+                            got, want,
+                            "out {out_len} in {in_len} s {stride} off {offset}"
+                        );
                     }
                 }
             }

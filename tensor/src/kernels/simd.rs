@@ -40,7 +40,10 @@ pub fn level() -> SimdLevel {
 
 #[cfg(target_arch = "x86_64")]
 fn detect() -> SimdLevel {
-    if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+    if is_x86_feature_detected!("avx512f")
+        && is_x86_feature_detected!("avx2")
+        && is_x86_feature_detected!("fma")
+    {
         SimdLevel::Avx512
     } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
         SimdLevel::Avx2
@@ -102,6 +105,9 @@ mod tests {
         assert_eq!(calls, 1);
         assert_eq!(v, 2475.0);
         let l = level();
-        assert!(matches!(l, SimdLevel::Avx512 | SimdLevel::Avx2 | SimdLevel::Portable));
+        assert!(matches!(
+            l,
+            SimdLevel::Avx512 | SimdLevel::Avx2 | SimdLevel::Portable
+        ));
     }
 }
