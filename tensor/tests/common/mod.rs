@@ -11,30 +11,16 @@ pub fn config(default_cases: u32) -> Config {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(default_cases);
-    Config {
-        cases,
-        failure_persistence: None,
-        ..Config::default()
-    }
+    Config { cases, failure_persistence: None, ..Config::default() }
 }
 
 /// Asserts `|got - want| <= atol + rtol * |want|` elementwise, naming the first offending index.
 pub fn assert_close<T: Float>(got: &[T], want: &[T], rtol: f64, atol: f64, what: &str) {
-    assert_eq!(
-        got.len(),
-        want.len(),
-        "{what}: length {} vs {}",
-        got.len(),
-        want.len()
-    );
+    assert_eq!(got.len(), want.len(), "{what}: length {} vs {}", got.len(), want.len());
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
         let (g, w) = (g.to_f64(), w.to_f64());
         let ok = (g - w).abs() <= atol + rtol * w.abs() || (g.is_nan() && w.is_nan()) || g == w;
-        assert!(
-            ok,
-            "{what}: element {i}: got {g}, want {w} (|diff| {:e}, rtol {rtol}, atol {atol})",
-            (g - w).abs()
-        );
+        assert!(ok, "{what}: element {i}: got {g}, want {w} (|diff| {:e}, rtol {rtol}, atol {atol})", (g - w).abs());
     }
 }
 
