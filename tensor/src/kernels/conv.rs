@@ -21,7 +21,7 @@
 use rayon::prelude::*;
 
 use super::depthwise;
-use super::im2col::{col2im_tile_add, im2col_tile};
+use super::im2col::{col2im_tile_add, im2col_tile, with_scratch};
 use crate::{ensure, Float, MatLayout, Result};
 
 /// Shapes and parameters of one 2-D convolution (PyTorch semantics).
@@ -479,14 +479,10 @@ pub(crate) fn gemm_forward<T: Float>(
     let mut y = vec![T::ZERO; p.n * c_out * howo];
     let yp = SendPtr(y.as_mut_ptr());
     let pointwise = p.is_pointwise();
-    (0..items).into_par_iter().for_each_init(
-        || {
-            (
-                vec![T::ZERO; if pointwise { 0 } else { k * tp }],
-                vec![T::ZERO; cog * tp],
-            )
-        },
-        |(col, out), it| {
+    let col_len = if pointwise { 0 } else { k * tp };
+    (0..items).into_par_iter().for_each(|it| {
+        with_scratch(col_len + cog * tp, |buf: &mut [T]| {
+            let (col, out) = buf.split_at_mut(col_len);
             let t = it % ntiles;
             let ng = it / ntiles;
             let (ni, gi) = (ng / p.groups, ng % p.groups);
@@ -521,8 +517,8 @@ pub(crate) fn gemm_forward<T: Float>(
                 // otherwise accessed until the parallel loop has finished.
                 unsafe { std::ptr::copy_nonoverlapping(row.as_ptr(), yp.get().offset(dst), plen) };
             }
-        },
-    );
+        })
+    });
     y
 }
 
@@ -598,8 +594,9 @@ pub(crate) fn gemm_backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> 
     dx.par_chunks_mut(chunk).enumerate().for_each(|(ng, dxc)| {
         let (ni, gi) = (ng / p.groups, ng % p.groups);
         if parts <= 1 {
-            let mut dcol = vec![T::ZERO; k * tp];
-            dx_tiles(p, dy, w, ni, gi, tp, 0..ntiles, dxc, &mut dcol);
+            with_scratch(k * tp, |dcol: &mut [T]| {
+                dx_tiles(p, dy, w, ni, gi, tp, 0..ntiles, dxc, dcol)
+            });
             return;
         }
         let per = ntiles.div_ceil(parts);
@@ -607,10 +604,11 @@ pub(crate) fn gemm_backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> 
             .into_par_iter()
             .map(|pi| {
                 let mut buf = vec![T::ZERO; chunk];
-                let mut dcol = vec![T::ZERO; k * tp];
                 let lo = (pi * per).min(ntiles);
                 let hi = ((pi + 1) * per).min(ntiles);
-                dx_tiles(p, dy, w, ni, gi, tp, lo..hi, &mut buf, &mut dcol);
+                with_scratch(k * tp, |dcol: &mut [T]| {
+                    dx_tiles(p, dy, w, ni, gi, tp, lo..hi, &mut buf, dcol)
+                });
                 buf
             })
             .collect();
@@ -636,29 +634,30 @@ pub(crate) fn gemm_backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) ->
         .into_par_iter()
         .map(|pi| {
             let mut acc = vec![T::ZERO; wlen];
-            let mut col = vec![T::ZERO; if pointwise { 0 } else { k * tp }];
-            for it in (pi * per).min(items)..((pi + 1) * per).min(items) {
-                // Group-major order keeps one group's accumulator hot.
-                let gi = it / (p.n * ntiles);
-                let ni = (it / ntiles) % p.n;
-                let t = it % ntiles;
-                let p0 = t * tp;
-                let plen = tp.min(howo - p0);
-                let x_img = &x[(ni * c_in + gi * p.cig) * hw..][..p.cig * hw];
-                let (cm, cl) = col_view(p, x_img, p0, plen, &mut col);
-                let dy_t = &dy[(ni * c_out + gi * cog) * howo + p0..];
-                T::gemm(
-                    &mut acc[gi * cog * k..][..cog * k],
-                    MatLayout::row_major(cog, k),
-                    dy_t,
-                    MatLayout::row_major_ld(cog, plen, howo),
-                    cm,
-                    cl.t(),
-                    T::ONE,
-                    true,
-                    parts == 1 && threads > 1,
-                );
-            }
+            with_scratch(if pointwise { 0 } else { k * tp }, |col: &mut [T]| {
+                for it in (pi * per).min(items)..((pi + 1) * per).min(items) {
+                    // Group-major order keeps one group's accumulator hot.
+                    let gi = it / (p.n * ntiles);
+                    let ni = (it / ntiles) % p.n;
+                    let t = it % ntiles;
+                    let p0 = t * tp;
+                    let plen = tp.min(howo - p0);
+                    let x_img = &x[(ni * c_in + gi * p.cig) * hw..][..p.cig * hw];
+                    let (cm, cl) = col_view(p, x_img, p0, plen, col);
+                    let dy_t = &dy[(ni * c_out + gi * cog) * howo + p0..];
+                    T::gemm(
+                        &mut acc[gi * cog * k..][..cog * k],
+                        MatLayout::row_major(cog, k),
+                        dy_t,
+                        MatLayout::row_major_ld(cog, plen, howo),
+                        cm,
+                        cl.t(),
+                        T::ONE,
+                        true,
+                        parts == 1 && threads > 1,
+                    );
+                }
+            });
             acc
         })
         .collect();

@@ -8,8 +8,35 @@
 //! For every output row and kernel tap the valid `ow` range is computed once ([`valid_range`]); the
 //! copy in between is contiguous for stride 1 and a strided gather otherwise.
 
+use std::cell::Cell;
+
 use super::conv::ConvPlan;
 use crate::Float;
+
+thread_local! {
+    /// Per-thread scratch memory for column tiles, kept between calls so that repeated convs do
+    /// not pay for fresh (page-faulting) allocations. Stored as `f64` words, which are aligned for
+    /// every [`Float`].
+    static SCRATCH: Cell<Vec<f64>> = const { Cell::new(Vec::new()) };
+}
+
+/// Runs `f` on a per-thread scratch slice of `len` elements with unspecified contents.
+///
+/// The buffer is taken out of the thread-local slot for the duration of `f`, so a nested or
+/// re-entrant call (e.g. a rayon job stolen while `f` waits) just allocates its own buffer.
+pub(crate) fn with_scratch<T: Float, R>(len: usize, f: impl FnOnce(&mut [T]) -> R) -> R {
+    let mut buf = SCRATCH.with(|c| c.take());
+    let words = (len * std::mem::size_of::<T>()).div_ceil(8);
+    if buf.len() < words {
+        buf.resize(words, 0.0);
+    }
+    let r = f(&mut bytemuck::cast_slice_mut::<f64, T>(&mut buf[..words])[..len]);
+    SCRATCH.with(|c| {
+        let other = c.take();
+        c.set(if other.len() > buf.len() { other } else { buf });
+    });
+    r
+}
 
 /// The outputs `o` in `0..out_len` for which `o·stride + offset` lies in `0..in_len`, as a range
 /// `lo..hi` (empty when `lo >= hi`).
