@@ -21,6 +21,11 @@ struct ConvCase {
 }
 
 fn conv_case() -> impl Strategy<Value = ConvCase> {
+    conv_case_sized(1, 12)
+}
+
+/// Random conv2d problems with input height and width in `lo..=hi`.
+fn conv_case_sized(lo: usize, hi: usize) -> impl Strategy<Value = ConvCase> {
     // mode 0: depthwise, 1: depthwise with multiplier 2, 2: pointwise (1×1, stride 1, no padding),
     // 3..: general grouped conv.
     let shape = (1usize..=3, 1usize..=3, 1usize..=3, 1usize..=3, 0u8..6);
@@ -37,8 +42,8 @@ fn conv_case() -> impl Strategy<Value = ConvCase> {
         0usize..=3,
         0usize..=3,
         0usize..=3,
-        1usize..=12,
-        1usize..=12,
+        lo..=hi,
+        lo..=hi,
         any::<bool>(),
         0u8..3,
         any::<u64>(),
@@ -90,6 +95,11 @@ struct TransCase {
 }
 
 fn trans_case() -> impl Strategy<Value = TransCase> {
+    trans_case_sized(1, 8)
+}
+
+/// Random conv_transpose2d problems with input height and width in `lo..=hi`.
+fn trans_case_sized(lo: usize, hi: usize) -> impl Strategy<Value = TransCase> {
     let shape = (1usize..=3, 1usize..=3, 1usize..=3, 1usize..=3, 0u8..5);
     let kernel = (
         1usize..=5,
@@ -104,8 +114,8 @@ fn trans_case() -> impl Strategy<Value = TransCase> {
         0usize..=3,
         0usize..=2,
         0usize..=2,
-        1usize..=8,
-        1usize..=8,
+        lo..=hi,
+        lo..=hi,
         any::<bool>(),
         any::<u64>(),
     );
@@ -390,6 +400,24 @@ proptest! {
             |x, dy| conv_transpose2d_backward_weight(&g, x, dy).unwrap(),
             &format!("{g:?}"),
         );
+    }
+}
+
+proptest! {
+    #![proptest_config(config(12))]
+
+    /// Larger images: several im2col tiles per image, tiles starting and ending mid-row, and the
+    /// split of one image's input gradient over private buffers.
+    #[test]
+    fn conv2d_big_images_match_reference(c in conv_case_sized(20, 44)) {
+        prop_assume!(c.g.validate().is_ok());
+        check_conv::<f64>(&c);
+    }
+
+    #[test]
+    fn conv_transpose2d_big_images_match_reference(c in trans_case_sized(12, 24)) {
+        prop_assume!(c.g.validate().is_ok());
+        check_trans::<f64>(&c);
     }
 }
 
