@@ -1,0 +1,490 @@
+//! 2-D pooling over NCHW planes: max (with argmax indices), min, average, adaptive average and global
+//! average pooling, forward and backward, with PyTorch's shape and divisor rules.
+//!
+//! Every kernel works on contiguous row-major slices and runs in parallel (rayon) over the `n · c`
+//! planes. Window bounds are computed once per output row and once per output column, so the inner
+//! loops carry no bounds arithmetic. [`super::pool_reference`] holds the obvious loops these kernels
+//! are tested against.
+
+use rayon::prelude::*;
+
+use crate::{ensure, Float, Result};
+
+/// Checks that a slice has the length its shape implies.
+pub(crate) fn check_len(op: &'static str, what: &str, got: usize, want: usize) -> Result<()> {
+    ensure!(got == want, op, "{what} has {got} elements, expected {want}");
+    Ok(())
+}
+
+/// PyTorch's `pooling_output_shape` for one spatial dimension:
+/// `out = floor((in + 2p - d(k-1) - 1 + (ceil_mode ? s-1 : 0)) / s) + 1`, and with `ceil_mode`, when
+/// the last window would start at or past `in + p` (entirely in the right padding), `out -= 1`.
+///
+/// The division rounds towards negative infinity (`div_rtn`), so the result can be zero or negative
+/// for a kernel larger than the padded input; [`Pool2dGeometry::validate`] rejects those.
+pub fn pooling_output_size(input: usize, k: usize, s: usize, p: usize, d: usize, ceil_mode: bool) -> i64 {
+    let (input, k, s, p, d) = (input as i64, k as i64, s as i64, p as i64, d as i64);
+    let num = input + 2 * p - d * (k - 1) - 1 + if ceil_mode { s - 1 } else { 0 };
+    let mut out = num.div_euclid(s) + 1;
+    if ceil_mode && (out - 1) * s >= input + p {
+        out -= 1;
+    }
+    out
+}
+
+/// The shape and parameters of a 2-D pooling over an `n × c × h × w` input, as PyTorch's
+/// `max_pool2d` / `avg_pool2d` take them: kernel `kh × kw`, `stride`, symmetric zero `padding`,
+/// `dilation` (max pooling only) and `ceil_mode`. Pairs are `(height, width)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Pool2dGeometry {
+    /// Batch size.
+    pub n: usize,
+    /// Channels.
+    pub c: usize,
+    /// Input height.
+    pub h: usize,
+    /// Input width.
+    pub w: usize,
+    /// Kernel height.
+    pub kh: usize,
+    /// Kernel width.
+    pub kw: usize,
+    /// Stride `(sh, sw)`.
+    pub stride: (usize, usize),
+    /// Padding `(ph, pw)` on each side.
+    pub padding: (usize, usize),
+    /// Dilation `(dh, dw)`; must be `(1, 1)` for average pooling.
+    pub dilation: (usize, usize),
+    /// Round the output size up instead of down (PyTorch `ceil_mode`).
+    pub ceil_mode: bool,
+}
+
+impl Pool2dGeometry {
+    /// A geometry with PyTorch's defaults: stride equal to the kernel, no padding, dilation 1,
+    /// `ceil_mode = false`.
+    pub fn new(n: usize, c: usize, h: usize, w: usize, kh: usize, kw: usize) -> Self {
+        Pool2dGeometry { n, c, h, w, kh, kw, stride: (kh, kw), padding: (0, 0), dilation: (1, 1), ceil_mode: false }
+    }
+
+    /// Checks the parameters as PyTorch's `pool2d_shape_check` does: kernel, stride and dilation
+    /// positive, input height and width positive, padding at most half the kernel
+    /// (`padding <= kernel / 2`, integer division) and an output of at least 1 × 1.
+    pub fn validate(&self) -> Result<()> {
+        self.validate_for("pool2d")
+    }
+
+    pub(crate) fn validate_for(&self, op: &'static str) -> Result<()> {
+        let g = self;
+        ensure!(g.kh > 0 && g.kw > 0, op, "kernel_size must be positive, got ({}, {})", g.kh, g.kw);
+        ensure!(
+            g.stride.0 > 0 && g.stride.1 > 0,
+            op,
+            "stride must be positive, got ({}, {})",
+            g.stride.0,
+            g.stride.1
+        );
+        ensure!(
+            g.dilation.0 > 0 && g.dilation.1 > 0,
+            op,
+            "dilation must be positive, got ({}, {})",
+            g.dilation.0,
+            g.dilation.1
+        );
+        ensure!(g.h > 0 && g.w > 0, op, "input height and width must be positive, got {} × {}", g.h, g.w);
+        ensure!(
+            g.padding.0 <= g.kh / 2 && g.padding.1 <= g.kw / 2,
+            op,
+            "padding ({}, {}) must be at most half the kernel_size ({}, {})",
+            g.padding.0,
+            g.padding.1,
+            g.kh,
+            g.kw
+        );
+        let oh = pooling_output_size(g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0, g.ceil_mode);
+        let ow = pooling_output_size(g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1, g.ceil_mode);
+        ensure!(
+            oh >= 1 && ow >= 1,
+            op,
+            "output size is too small: input {} × {}, kernel_size ({}, {}), stride ({}, {}), padding ({}, {}), \
+             dilation ({}, {}) give an output of {oh} × {ow}",
+            g.h,
+            g.w,
+            g.kh,
+            g.kw,
+            g.stride.0,
+            g.stride.1,
+            g.padding.0,
+            g.padding.1,
+            g.dilation.0,
+            g.dilation.1
+        );
+        Ok(())
+    }
+
+    /// Output height and width by [`pooling_output_size`]; a non-positive size is reported as 0
+    /// (such geometries fail [`Pool2dGeometry::validate`]).
+    pub fn out_hw(&self) -> (usize, usize) {
+        let g = self;
+        let oh = pooling_output_size(g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0, g.ceil_mode);
+        let ow = pooling_output_size(g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1, g.ceil_mode);
+        (oh.max(0) as usize, ow.max(0) as usize)
+    }
+
+    /// Number of input elements, `n · c · h · w`.
+    pub fn input_len(&self) -> usize {
+        self.n * self.c * self.h * self.w
+    }
+
+    /// Number of output elements, `n · c · out_h · out_w`.
+    pub fn output_len(&self) -> usize {
+        let (oh, ow) = self.out_hw();
+        self.n * self.c * oh * ow
+    }
+}
+
+/// The valid taps of one max-pool window along one axis: the first in-bounds input position and the
+/// number of taps (`dilation` apart) inside `[0, input)`. As in PyTorch, `first` is the window start
+/// advanced by `dilation` until it is non-negative, even when no tap is in bounds.
+#[derive(Clone, Copy)]
+struct Taps {
+    first: usize,
+    count: usize,
+}
+
+fn max_taps(out: usize, input: usize, k: usize, s: usize, p: usize, d: usize) -> Vec<Taps> {
+    (0..out)
+        .map(|o| {
+            let mut start = (o * s) as i64 - p as i64;
+            let end = (start + ((k - 1) * d) as i64 + 1).min(input as i64);
+            while start < 0 {
+                start += d as i64;
+            }
+            let count = if start < end { ((end - start) as usize).div_ceil(d) } else { 0 };
+            Taps { first: start as usize, count }
+        })
+        .collect()
+}
+
+/// Max pooling forward, as PyTorch's `max_pool2d(..., return_indices=True)` on CPU.
+///
+/// Returns the pooled values (`n × c × out_h × out_w`) and, for each, the flat index `ih · w + iw` of
+/// the chosen input inside its `h × w` plane. Padding is never chosen (it acts as −∞). Windows are
+/// scanned row by row and a value replaces the running maximum when `val > max || isnan(val)`: the
+/// first maximum wins ties, and a NaN in the window is the result (the last NaN in scan order gives
+/// the index). A window of only −∞ reports its first in-bounds position.
+pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<T>, Vec<u32>)> {
+    const OP: &str = "max_pool2d";
+    g.validate_for(OP)?;
+    check_len(OP, "input", x.len(), g.input_len())?;
+    ensure!(g.h * g.w <= u32::MAX as usize, OP, "plane of {} × {} is too large for u32 indices", g.h, g.w);
+    let (oh, ow) = g.out_hw();
+    let (w, ohw) = (g.w, oh * ow);
+    let rows = max_taps(oh, g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0);
+    let cols = max_taps(ow, g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1);
+    let (dh, dw) = g.dilation;
+    let mut out = vec![T::ZERO; g.output_len()];
+    let mut idx = vec![0u32; g.output_len()];
+    if ohw == 0 {
+        return Ok((out, idx));
+    }
+    out.par_chunks_mut(ohw).zip(idx.par_chunks_mut(ohw)).zip(x.par_chunks(g.h * w)).for_each(|((o, id), plane)| {
+        for (r, (orow, irow)) in rows.iter().zip(o.chunks_exact_mut(ow).zip(id.chunks_exact_mut(ow))) {
+            for ((c, ov), iv) in cols.iter().zip(orow.iter_mut()).zip(irow.iter_mut()) {
+                let mut best = T::NEG_INFINITY;
+                let mut bi = r.first * w + c.first;
+                for t in 0..r.count {
+                    let base = (r.first + t * dh) * w + c.first;
+                    let line = &plane[base..];
+                    if dw == 1 {
+                        for (u, &v) in line[..c.count].iter().enumerate() {
+                            let take = v > best || v.is_nan();
+                            best = if take { v } else { best };
+                            bi = if take { base + u } else { bi };
+                        }
+                    } else {
+                        for (u, &v) in line.iter().step_by(dw).take(c.count).enumerate() {
+                            let take = v > best || v.is_nan();
+                            best = if take { v } else { best };
+                            bi = if take { base + u * dw } else { bi };
+                        }
+                    }
+                }
+                *ov = best;
+                *iv = bi as u32;
+            }
+        }
+    });
+    Ok((out, idx))
+}
+
+/// Max pooling backward, as PyTorch's `max_pool2d_with_indices_backward`: each output gradient is
+/// added to the input position its index names (`dx[plane][indices[i]] += dy[i]`), so positions
+/// chosen by several overlapping windows accumulate.
+///
+/// A window with no in-bounds tap (possible with dilation, e.g. `w = 1, k = 2, p = 1, d = 2`) has
+/// the constant output −∞ and its gradient is dropped; PyTorch reports an index past the plane for
+/// such windows, which this kernel accepts and ignores. Any other index outside the `h × w` plane is
+/// an error.
+pub fn max_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], indices: &[u32]) -> Result<Vec<T>> {
+    const OP: &str = "max_pool2d_backward";
+    g.validate_for(OP)?;
+    check_len(OP, "grad_output", dy.len(), g.output_len())?;
+    check_len(OP, "indices", indices.len(), g.output_len())?;
+    let hw = g.h * g.w;
+    let (oh, ow) = g.out_hw();
+    let ohw = oh * ow;
+    let rows = max_taps(oh, g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0);
+    let cols = max_taps(ow, g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1);
+    let mut dx = vec![T::ZERO; g.input_len()];
+    if ohw == 0 || hw == 0 {
+        return Ok(dx);
+    }
+    dx.par_chunks_mut(hw).zip(dy.par_chunks(ohw).zip(indices.par_chunks(ohw))).try_for_each(|(d, (gy, id))| {
+        for (r, (grow, irow)) in rows.iter().zip(gy.chunks_exact(ow).zip(id.chunks_exact(ow))) {
+            for (c, (&v, &i)) in cols.iter().zip(grow.iter().zip(irow)) {
+                if r.count == 0 || c.count == 0 {
+                    continue;
+                }
+                let i = i as usize;
+                ensure!(i < hw, OP, "index {i} is outside the {} × {} input plane", g.h, g.w);
+                d[i] += v;
+            }
+        }
+        Ok(())
+    })?;
+    Ok(dx)
+}
+
+/// Min pooling forward, defined as `-max_pool2d(-x)`: the values are the window minima and the
+/// indices the argmin positions under the same scan rule (first minimum wins ties, NaN propagates;
+/// padding acts as +∞ and is never chosen).
+pub fn min_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<T>, Vec<u32>)> {
+    let neg: Vec<T> = x.iter().map(|&v| -v).collect();
+    let (mut y, idx) = max_pool2d_forward(g, &neg)?;
+    y.iter_mut().for_each(|v| *v = -*v);
+    Ok((y, idx))
+}
+
+/// Min pooling backward: the derivative of `-max_pool2d(-x)` is the scatter-add of `dy` at the
+/// argmin indices, i.e. [`max_pool2d_backward`] with the indices of [`min_pool2d_forward`].
+pub fn min_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], indices: &[u32]) -> Result<Vec<T>> {
+    max_pool2d_backward(g, dy, indices)
+}
+
+/// One average-pool window along one axis: the clamped input range `[lo, hi)` and PyTorch's
+/// unclamped extent (the window clipped to `[-p, in + p)`) used by `count_include_pad`.
+#[derive(Clone, Copy)]
+struct AvgSpan {
+    lo: usize,
+    hi: usize,
+    padded: usize,
+}
+
+fn avg_spans(out: usize, input: usize, k: usize, s: usize, p: usize) -> Vec<AvgSpan> {
+    (0..out)
+        .map(|o| {
+            let start = (o * s) as i64 - p as i64;
+            let end = (start + k as i64).min((input + p) as i64);
+            let padded = (end - start) as usize;
+            let lo = start.max(0) as usize;
+            let hi = (end.min(input as i64)).max(lo as i64) as usize;
+            AvgSpan { lo, hi, padded }
+        })
+        .collect()
+}
+
+fn check_avg(op: &'static str, g: &Pool2dGeometry) -> Result<()> {
+    g.validate_for(op)?;
+    ensure!(
+        g.dilation == (1, 1),
+        op,
+        "average pooling has no dilation, got dilation ({}, {})",
+        g.dilation.0,
+        g.dilation.1
+    );
+    Ok(())
+}
+
+/// Average pooling forward, as PyTorch's `avg_pool2d` (no `divisor_override`) on CPU.
+///
+/// For output `(oh, ow)`: `hstart = oh·s - p`, `hend = min(hstart + k, h + p)`, the pool size
+/// `(hend - hstart)·(wend - wstart)` is taken *before* clamping the window to the input, then the
+/// window is clamped to `[0, h) × [0, w)`. The sum over the clamped window (scanned row by row) is
+/// divided by the pool size when `count_include_pad`, otherwise by the clamped window's area. An
+/// empty clamped window gives 0. Dilation must be `(1, 1)`.
+pub fn avg_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T], count_include_pad: bool) -> Result<Vec<T>> {
+    const OP: &str = "avg_pool2d";
+    check_avg(OP, g)?;
+    check_len(OP, "input", x.len(), g.input_len())?;
+    let (oh, ow) = g.out_hw();
+    let (w, ohw) = (g.w, oh * ow);
+    let rows = avg_spans(oh, g.h, g.kh, g.stride.0, g.padding.0);
+    let cols = avg_spans(ow, g.w, g.kw, g.stride.1, g.padding.1);
+    let mut out = vec![T::ZERO; g.output_len()];
+    if ohw == 0 {
+        return Ok(out);
+    }
+    out.par_chunks_mut(ohw).zip(x.par_chunks(g.h * w)).for_each(|(o, plane)| {
+        for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+            for (c, ov) in cols.iter().zip(orow.iter_mut()) {
+                if r.lo >= r.hi || c.lo >= c.hi {
+                    *ov = T::ZERO;
+                    continue;
+                }
+                let mut sum = T::ZERO;
+                for ih in r.lo..r.hi {
+                    for &v in &plane[ih * w + c.lo..ih * w + c.hi] {
+                        sum += v;
+                    }
+                }
+                let div = if count_include_pad { r.padded * c.padded } else { (r.hi - r.lo) * (c.hi - c.lo) };
+                *ov = sum / T::from_usize(div);
+            }
+        }
+    });
+    Ok(out)
+}
+
+/// Average pooling backward, as PyTorch's `avg_pool2d_backward`: each output gradient divided by the
+/// same divisor as in [`avg_pool2d_forward`] is added to every input of its clamped window.
+pub fn avg_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], count_include_pad: bool) -> Result<Vec<T>> {
+    const OP: &str = "avg_pool2d_backward";
+    check_avg(OP, g)?;
+    check_len(OP, "grad_output", dy.len(), g.output_len())?;
+    let (oh, ow) = g.out_hw();
+    let (w, ohw, hw) = (g.w, oh * ow, g.h * g.w);
+    let rows = avg_spans(oh, g.h, g.kh, g.stride.0, g.padding.0);
+    let cols = avg_spans(ow, g.w, g.kw, g.stride.1, g.padding.1);
+    let mut dx = vec![T::ZERO; g.input_len()];
+    if ohw == 0 || hw == 0 {
+        return Ok(dx);
+    }
+    dx.par_chunks_mut(hw).zip(dy.par_chunks(ohw)).for_each(|(d, gy)| {
+        for (r, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
+            for (c, &gv) in cols.iter().zip(grow) {
+                if r.lo >= r.hi || c.lo >= c.hi {
+                    continue;
+                }
+                let div = if count_include_pad { r.padded * c.padded } else { (r.hi - r.lo) * (c.hi - c.lo) };
+                let share = gv / T::from_usize(div);
+                for ih in r.lo..r.hi {
+                    for v in &mut d[ih * w + c.lo..ih * w + c.hi] {
+                        *v += share;
+                    }
+                }
+            }
+        }
+    });
+    Ok(dx)
+}
+
+/// PyTorch's adaptive-pool `start_index`: `floor(o · in / out)`.
+pub fn adaptive_start(o: usize, out: usize, input: usize) -> usize {
+    (o * input) / out
+}
+
+/// PyTorch's adaptive-pool `end_index`: `ceil((o + 1) · in / out)`.
+pub fn adaptive_end(o: usize, out: usize, input: usize) -> usize {
+    ((o + 1) * input).div_ceil(out)
+}
+
+fn check_adaptive(op: &'static str, len: usize, n: usize, c: usize, h: usize, w: usize, oh: usize, ow: usize) -> Result<()> {
+    ensure!(h > 0 && w > 0, op, "input height and width must be positive, got {h} × {w}");
+    ensure!(oh > 0 && ow > 0, op, "output_size must be positive, got ({oh}, {ow})");
+    check_len(op, "input", len, n * c * h * w)
+}
+
+/// Adaptive average pooling forward, as PyTorch's `adaptive_avg_pool2d` on CPU: output `(i, j)`
+/// averages rows `[floor(i·h/oh), ceil((i+1)·h/oh))` and columns `[floor(j·w/ow), ceil((j+1)·w/ow))`;
+/// the sum is divided by the window height and then by its width (`sum / kh / kw`), as PyTorch does.
+#[allow(clippy::too_many_arguments)]
+pub fn adaptive_avg_pool2d_forward<T: Float>(
+    x: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    oh: usize,
+    ow: usize,
+) -> Result<Vec<T>> {
+    const OP: &str = "adaptive_avg_pool2d";
+    check_adaptive(OP, x.len(), n, c, h, w, oh, ow)?;
+    let rows: Vec<(usize, usize)> = (0..oh).map(|i| (adaptive_start(i, oh, h), adaptive_end(i, oh, h))).collect();
+    let cols: Vec<(usize, usize)> = (0..ow).map(|j| (adaptive_start(j, ow, w), adaptive_end(j, ow, w))).collect();
+    let mut out = vec![T::ZERO; n * c * oh * ow];
+    if out.is_empty() {
+        return Ok(out);
+    }
+    out.par_chunks_mut(oh * ow).zip(x.par_chunks(h * w)).for_each(|(o, plane)| {
+        for (&(h0, h1), orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+            for (&(w0, w1), ov) in cols.iter().zip(orow.iter_mut()) {
+                let mut sum = T::ZERO;
+                for ih in h0..h1 {
+                    for &v in &plane[ih * w + w0..ih * w + w1] {
+                        sum += v;
+                    }
+                }
+                *ov = sum / T::from_usize(h1 - h0) / T::from_usize(w1 - w0);
+            }
+        }
+    });
+    Ok(out)
+}
+
+/// Adaptive average pooling backward, as PyTorch's `adaptive_avg_pool2d_backward` on CPU: each output
+/// gradient, divided by the window height and then its width, is added to every input of its window
+/// (windows overlap when `h` is not a multiple of `oh`, and the contributions accumulate).
+#[allow(clippy::too_many_arguments)]
+pub fn adaptive_avg_pool2d_backward<T: Float>(
+    dy: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    oh: usize,
+    ow: usize,
+) -> Result<Vec<T>> {
+    const OP: &str = "adaptive_avg_pool2d_backward";
+    ensure!(h > 0 && w > 0, OP, "input height and width must be positive, got {h} × {w}");
+    ensure!(oh > 0 && ow > 0, OP, "output_size must be positive, got ({oh}, {ow})");
+    check_len(OP, "grad_output", dy.len(), n * c * oh * ow)?;
+    let rows: Vec<(usize, usize)> = (0..oh).map(|i| (adaptive_start(i, oh, h), adaptive_end(i, oh, h))).collect();
+    let cols: Vec<(usize, usize)> = (0..ow).map(|j| (adaptive_start(j, ow, w), adaptive_end(j, ow, w))).collect();
+    let mut dx = vec![T::ZERO; n * c * h * w];
+    if dx.is_empty() {
+        return Ok(dx);
+    }
+    dx.par_chunks_mut(h * w).zip(dy.par_chunks(oh * ow)).for_each(|(d, gy)| {
+        for (&(h0, h1), grow) in rows.iter().zip(gy.chunks_exact(ow)) {
+            for (&(w0, w1), &gv) in cols.iter().zip(grow) {
+                let share = gv / T::from_usize(h1 - h0) / T::from_usize(w1 - w0);
+                for ih in h0..h1 {
+                    for v in &mut d[ih * w + w0..ih * w + w1] {
+                        *v += share;
+                    }
+                }
+            }
+        }
+    });
+    Ok(dx)
+}
+
+/// Global average pooling forward: `adaptive_avg_pool2d(x, (1, 1))`, one value per `(n, c)` plane,
+/// computed directly as `sum / h / w` (the same rounding as the adaptive kernel).
+pub fn global_avg_pool2d_forward<T: Float>(x: &[T], n: usize, c: usize, h: usize, w: usize) -> Result<Vec<T>> {
+    const OP: &str = "global_avg_pool2d";
+    check_adaptive(OP, x.len(), n, c, h, w, 1, 1)?;
+    let (fh, fw) = (T::from_usize(h), T::from_usize(w));
+    Ok(x.par_chunks(h * w).map(|p| p.iter().copied().sum::<T>() / fh / fw).collect())
+}
+
+/// Global average pooling backward: every input of plane `p` receives `dy[p] / h / w`.
+pub fn global_avg_pool2d_backward<T: Float>(dy: &[T], n: usize, c: usize, h: usize, w: usize) -> Result<Vec<T>> {
+    const OP: &str = "global_avg_pool2d_backward";
+    ensure!(h > 0 && w > 0, OP, "input height and width must be positive, got {h} × {w}");
+    check_len(OP, "grad_output", dy.len(), n * c)?;
+    let (fh, fw) = (T::from_usize(h), T::from_usize(w));
+    let mut dx = vec![T::ZERO; n * c * h * w];
+    dx.par_chunks_mut(h * w).zip(dy.par_iter()).for_each(|(d, &g)| d.fill(g / fh / fw));
+    Ok(dx)
+}
