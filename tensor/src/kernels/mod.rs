@@ -2,3 +2,10 @@
 //!
 //! Kernels work on slices and a geometry struct that describes the shapes; the [`Tensor`] methods
 //! (crate::Tensor) validate their operands and call in here.
+
+pub mod batch_norm;
+pub mod interp;
+pub mod interp_reference;
+pub mod pixel_shuffle;
+pub mod pool;
+pub mod pool_reference;
