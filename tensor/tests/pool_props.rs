@@ -112,6 +112,12 @@ proptest! {
         for (a, b) in y.iter().zip(&yr) {
             prop_assert!(a == b || (a.is_nan() && b.is_nan()), "{} vs {}", a, b);
         }
+        let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        let (yf, ifa) = max_pool2d_forward(&g, &xf).unwrap();
+        prop_assert_eq!(&ifa, &ir);
+        for (a, b) in yf.iter().zip(&yr) {
+            prop_assert!(*a as f64 == *b || (a.is_nan() && b.is_nan()), "{} vs {}", a, b);
+        }
     }
 
     #[test]

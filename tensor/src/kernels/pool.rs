@@ -165,6 +165,46 @@ fn max_taps(out: usize, input: usize, k: usize, s: usize, p: usize, d: usize) ->
         .collect()
 }
 
+/// One tap over a run of outputs: PyTorch's update `if (val > max || isnan(val))` for output `k`
+/// reading `src[k]`, whose flat index is `base + offs[k]`. For `f32` and `f64` the selects are
+/// written as bit masks so that the loop vectorises (LLVM turns the plain form into branches).
+#[inline(always)]
+fn max_run<T: Float>(ov: &mut [T], iv: &mut [u32], src: &[T], base: u32, offs: &[u32]) {
+    use std::any::TypeId;
+    if TypeId::of::<T>() == TypeId::of::<f32>() {
+        let (ov, src): (&mut [f32], &[f32]) = (bytemuck::cast_slice_mut(ov), bytemuck::cast_slice(src));
+        let len = ov.len();
+        let (iv, src, offs) = (&mut iv[..len], &src[..len], &offs[..len]);
+        for k in 0..len {
+            let (v, cur) = (src[k], ov[k]);
+            #[allow(clippy::eq_op)]
+            let m = 0u32.wrapping_sub(((v > cur) | (v != v)) as u32);
+            ov[k] = f32::from_bits((v.to_bits() & m) | (cur.to_bits() & !m));
+            let idx = base.wrapping_add(offs[k]);
+            iv[k] = (idx & m) | (iv[k] & !m);
+        }
+    } else if TypeId::of::<T>() == TypeId::of::<f64>() {
+        let (ov, src): (&mut [f64], &[f64]) = (bytemuck::cast_slice_mut(ov), bytemuck::cast_slice(src));
+        let len = ov.len();
+        let (iv, src, offs) = (&mut iv[..len], &src[..len], &offs[..len]);
+        for k in 0..len {
+            let (v, cur) = (src[k], ov[k]);
+            #[allow(clippy::eq_op)]
+            let m = 0u64.wrapping_sub(((v > cur) | (v != v)) as u64);
+            ov[k] = f64::from_bits((v.to_bits() & m) | (cur.to_bits() & !m));
+            let idx = base.wrapping_add(offs[k]);
+            iv[k] = (idx & m as u32) | (iv[k] & !(m as u32));
+        }
+    } else {
+        for (((o, i), &v), &off) in ov.iter_mut().zip(iv.iter_mut()).zip(src).zip(offs) {
+            if v > *o || v.is_nan() {
+                *o = v;
+                *i = base + off;
+            }
+        }
+    }
+}
+
 /// Max pooling forward, as PyTorch's `max_pool2d(..., return_indices=True)` on CPU.
 ///
 /// Returns the pooled values (`n × c × out_h × out_w`) and, for each, the flat index `ih · w + iw` of
@@ -187,33 +227,90 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
     if ohw == 0 {
         return Ok((out, idx));
     }
-    out.par_chunks_mut(ohw).zip(idx.par_chunks_mut(ohw)).zip(x.par_chunks(g.h * w)).for_each(|((o, id), plane)| {
-        for (r, (orow, irow)) in rows.iter().zip(o.chunks_exact_mut(ow).zip(id.chunks_exact_mut(ow))) {
-            for ((c, ov), iv) in cols.iter().zip(orow.iter_mut()).zip(irow.iter_mut()) {
-                let mut best = T::NEG_INFINITY;
-                let mut bi = r.first * w + c.first;
-                for t in 0..r.count {
-                    let base = (r.first + t * dh) * w + c.first;
-                    let line = &plane[base..];
-                    if dw == 1 {
-                        for (u, &v) in line[..c.count].iter().enumerate() {
-                            let take = v > best || v.is_nan();
-                            best = if take { v } else { best };
-                            bi = if take { base + u } else { bi };
+    // Output columns whose window lies fully inside the input form one contiguous run [lo, hi):
+    // there every tap is valid, so the taps can be applied to the whole run at once (independent
+    // outputs in the inner loop instead of one long dependency chain per output).
+    let (sw, kw) = (g.stride.1, g.kw);
+    let full = |j: usize| j * sw >= g.padding.1 && cols[j].count == kw;
+    let lo = (0..ow).find(|&j| full(j)).unwrap_or(ow);
+    let hi = (lo..ow).find(|&j| !full(j)).unwrap_or(ow);
+    // With a stride s > 1 each plane is first split into s column phases (phase q holds columns
+    // q, q + s, q + 2s, ...), so that one tap over a run of outputs reads a contiguous slice and
+    // the compare-and-select loop vectorises.
+    let (h, pl) = (g.h, w.div_ceil(sw));
+    let offs: Vec<u32> = (0..hi - lo).map(|k| (k * sw) as u32).collect();
+    out.par_chunks_mut(ohw).zip(idx.par_chunks_mut(ohw)).zip(x.par_chunks(h * w)).for_each_init(
+        Vec::new,
+        |phases: &mut Vec<T>, ((o, id), plane)| {
+            if sw > 1 && lo < hi {
+                // Every element a run reads is rewritten for each plane, so stale data is harmless.
+                phases.resize(sw * h * pl, T::ZERO);
+                for ih in 0..h {
+                    let line = &plane[ih * w..ih * w + w];
+                    if sw == 2 {
+                        let (even, odd) = phases.split_at_mut(h * pl);
+                        let (e, o) = (&mut even[ih * pl..(ih + 1) * pl], &mut odd[ih * pl..(ih + 1) * pl]);
+                        for ((pair, a), b) in line.chunks_exact(2).zip(e.iter_mut()).zip(o.iter_mut()) {
+                            *a = pair[0];
+                            *b = pair[1];
+                        }
+                        if w % 2 == 1 {
+                            e[pl - 1] = line[w - 1];
                         }
                     } else {
-                        for (u, &v) in line.iter().step_by(dw).take(c.count).enumerate() {
+                        for q in 0..sw.min(w) {
+                            let dst = &mut phases[(q * h + ih) * pl..(q * h + ih + 1) * pl];
+                            for (d, &v) in dst.iter_mut().zip(line[q..].iter().step_by(sw)) {
+                                *d = v;
+                            }
+                        }
+                    }
+                }
+            }
+            for (r, (orow, irow)) in rows.iter().zip(o.chunks_exact_mut(ow).zip(id.chunks_exact_mut(ow))) {
+                for j in (0..lo).chain(hi..ow) {
+                    let c = cols[j];
+                    let mut best = T::NEG_INFINITY;
+                    let mut bi = r.first * w + c.first;
+                    for t in 0..r.count {
+                        let base = (r.first + t * dh) * w + c.first;
+                        for (u, &v) in plane[base..].iter().step_by(dw).take(c.count).enumerate() {
                             let take = v > best || v.is_nan();
                             best = if take { v } else { best };
                             bi = if take { base + u * dw } else { bi };
                         }
                     }
+                    orow[j] = best;
+                    irow[j] = bi as u32;
                 }
-                *ov = best;
-                *iv = bi as u32;
+                if lo >= hi {
+                    continue;
+                }
+                let (ob, ib) = (&mut orow[lo..hi], &mut irow[lo..hi]);
+                let len = ob.len();
+                ob.fill(T::NEG_INFINITY);
+                for (iv, c) in ib.iter_mut().zip(&cols[lo..hi]) {
+                    *iv = (r.first * w + c.first) as u32;
+                }
+                for t in 0..r.count {
+                    let ih = r.first + t * dh;
+                    for kj in 0..kw {
+                        // Input column of the run's first output for this tap; output lo + k reads
+                        // column off + k·s, i.e. element off / s + k of phase off % s.
+                        let off = cols[lo].first + kj * dw;
+                        let base = (ih * w + off) as u32;
+                        let src = if sw == 1 {
+                            &plane[ih * w + off..ih * w + off + len]
+                        } else {
+                            let row = ((off % sw) * h + ih) * pl + off / sw;
+                            &phases[row..row + len]
+                        };
+                        max_run(ob, ib, src, base, &offs);
+                    }
+                }
             }
-        }
-    });
+        },
+    );
     Ok((out, idx))
 }
 
