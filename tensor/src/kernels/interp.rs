@@ -167,8 +167,7 @@ pub fn linear_scale<T: Float>(input: usize, output: usize, align_corners: bool, 
 /// when `out == in` the tap is the identity (`i0 = i1 = dst`, weights 1 and 0); otherwise
 /// `src = scale · dst` with `align_corners`, else `src = max(scale · (dst + 0.5) - 0.5, 0)`;
 /// `i0 = min(floor(src), in - 1)`, `i1 = i0 + 1` unless `i0 = in - 1`, `l1 = clamp(src - i0, 0, 1)`,
-/// `l0 = 1 - l1`. (PyTorch floors with `floorf`, which for `f64` inputs rounds `src` to `f32`
-/// first; this floors in `T`.)
+/// `l0 = 1 - l1` (PyTorch truncates `src` to an integer, the same as the floor since `src >= 0`).
 pub fn linear_tap<T: Float>(dst: usize, input: usize, output: usize, align_corners: bool, scale: Option<f64>) -> LinearTap<T> {
     if output == input {
         return LinearTap { i0: dst, i1: dst, l0: T::ONE, l1: T::ZERO };

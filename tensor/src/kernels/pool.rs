@@ -485,6 +485,7 @@ pub fn adaptive_end(o: usize, out: usize, input: usize) -> usize {
     ((o + 1) * input).div_ceil(out)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn check_adaptive(op: &'static str, len: usize, n: usize, c: usize, h: usize, w: usize, oh: usize, ow: usize) -> Result<()> {
     ensure!(h > 0 && w > 0, op, "input height and width must be positive, got {h} × {w}");
     ensure!(oh > 0 && ow > 0, op, "output_size must be positive, got ({oh}, {ow})");
