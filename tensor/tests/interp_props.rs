@@ -26,17 +26,20 @@ fn geometry() -> impl Strategy<Value = (InterpGeometry, u64)> {
         prop_oneof![Just(None), (0.3f64..3.2, 0.3f64..3.2).prop_map(Some)],
         any::<u64>(),
     )
-        .prop_filter_map("output size ≥ 1", |((n, c, h, w), (oh, ow), scale, seed)| {
-            let g = match scale {
-                None => InterpGeometry::with_size(n, c, h, w, oh, ow),
-                Some((sh, sw)) => InterpGeometry::with_scale(n, c, h, w, sh, sw).ok()?,
-            };
-            Some((g, seed))
-        })
+        .prop_filter_map(
+            "output size ≥ 1",
+            |((n, c, h, w), (oh, ow), scale, seed)| {
+                let g = match scale {
+                    None => InterpGeometry::with_size(n, c, h, w, oh, ow),
+                    Some((sh, sw)) => InterpGeometry::with_scale(n, c, h, w, sh, sw).ok()?,
+                };
+                Some((g, seed))
+            },
+        )
 }
 
 proptest! {
-    #![proptest_config(config(128))]
+    #![proptest_config(config(256))]
 
     #[test]
     fn nearest_matches_reference_and_adjoint((g, seed) in geometry()) {
@@ -105,7 +108,9 @@ proptest! {
 }
 
 fn nearest_row(input: usize, output: usize, scale: Option<f64>) -> Vec<usize> {
-    (0..output).map(|d| nearest_source_index(d, input, output, scale)).collect()
+    (0..output)
+        .map(|d| nearest_source_index(d, input, output, scale))
+        .collect()
 }
 
 #[test]
@@ -121,8 +126,14 @@ fn nearest_indices_pytorch_cases() {
     // scale_factor 1.15 on 10 → 11 outputs: with the scale factor the coordinates use 1/1.15, with
     // the size they use 10/11, and the last two indices differ.
     assert_eq!(output_size_from_scale(10, 1.15), 11);
-    assert_eq!(nearest_row(10, 11, Some(1.15)), vec![0, 0, 1, 2, 3, 4, 5, 6, 6, 7, 8]);
-    assert_eq!(nearest_row(10, 11, None), vec![0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9]);
+    assert_eq!(
+        nearest_row(10, 11, Some(1.15)),
+        vec![0, 0, 1, 2, 3, 4, 5, 6, 6, 7, 8]
+    );
+    assert_eq!(
+        nearest_row(10, 11, None),
+        vec![0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    );
     // Forward through the kernel: 1×1×1×5 → 1×1×1×3.
     let g = InterpGeometry::with_size(1, 1, 1, 5, 1, 3);
     let y = upsample_nearest2d_forward(&g, &[10.0f32, 11.0, 12.0, 13.0, 14.0]).unwrap();
@@ -140,20 +151,44 @@ fn bilinear_pytorch_cases() {
     let g = InterpGeometry::with_scale(1, 1, 1, 3, 1.0, 2.0).unwrap();
     assert_eq!((g.out_h, g.out_w), (1, 6));
     let y = upsample_bilinear2d_forward(&g, &x, false).unwrap();
-    assert_close(&y, &[0.0, 0.25, 0.75, 1.25, 1.75, 2.0], 0.0, 1e-15, "bilinear x2");
+    assert_close(
+        &y,
+        &[0.0, 0.25, 0.75, 1.25, 1.75, 2.0],
+        0.0,
+        1e-15,
+        "bilinear x2",
+    );
     // 3 → 5, align_corners=True: [0, .5, 1, 1.5, 2].
     let g = InterpGeometry::with_size(1, 1, 1, 3, 1, 5);
     let y = upsample_bilinear2d_forward(&g, &x, true).unwrap();
-    assert_close(&y, &[0.0, 0.5, 1.0, 1.5, 2.0], 0.0, 1e-15, "bilinear align 3→5");
+    assert_close(
+        &y,
+        &[0.0, 0.5, 1.0, 1.5, 2.0],
+        0.0,
+        1e-15,
+        "bilinear align 3→5",
+    );
     // 1-pixel output: align_corners=True takes in[0]; False samples src = 4·0.5 - 0.5 = 1.5.
     let x4 = [0.0f64, 1.0, 2.0, 3.0];
     let g = InterpGeometry::with_size(1, 1, 1, 4, 1, 1);
-    assert_eq!(upsample_bilinear2d_forward(&g, &x4, true).unwrap(), vec![0.0]);
-    assert_eq!(upsample_bilinear2d_forward(&g, &x4, false).unwrap(), vec![1.5]);
+    assert_eq!(
+        upsample_bilinear2d_forward(&g, &x4, true).unwrap(),
+        vec![0.0]
+    );
+    assert_eq!(
+        upsample_bilinear2d_forward(&g, &x4, false).unwrap(),
+        vec![1.5]
+    );
     // 2-D: 2×2 → 3×3 align_corners=True gives the midpoints.
     let g = InterpGeometry::with_size(1, 1, 2, 2, 3, 3);
     let y = upsample_bilinear2d_forward(&g, &[0.0f64, 1.0, 2.0, 3.0], true).unwrap();
-    assert_close(&y, &[0.0, 0.5, 1.0, 1.0, 1.5, 2.0, 2.0, 2.5, 3.0], 0.0, 1e-15, "bilinear 2x2→3x3");
+    assert_close(
+        &y,
+        &[0.0, 0.5, 1.0, 1.0, 1.5, 2.0, 2.0, 2.5, 3.0],
+        0.0,
+        1e-15,
+        "bilinear 2x2→3x3",
+    );
     // Tap table: ×2 align_corners=False at the right border clamps i1 to the last pixel.
     let t = linear_tap::<f32>(5, 3, 6, false, Some(2.0));
     assert_eq!((t.i0, t.i1, t.l0, t.l1), (2, 2, 0.75, 0.25));
@@ -162,24 +197,57 @@ fn bilinear_pytorch_cases() {
 #[test]
 fn interp_and_shuffle_errors() {
     let g = InterpGeometry::with_size(1, 1, 2, 2, 4, 4);
-    let e = upsample_bilinear2d_forward(&g, &[0.0f32; 3], false).unwrap_err().to_string();
-    assert!(e.contains("upsample_bilinear2d") && e.contains("input") && e.contains('4'), "{e}");
-    let e = upsample_nearest2d_backward(&g, &[0.0f32; 4]).unwrap_err().to_string();
-    assert!(e.contains("upsample_nearest2d_backward") && e.contains("grad_output"), "{e}");
+    let e = upsample_bilinear2d_forward(&g, &[0.0f32; 3], false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("upsample_bilinear2d") && e.contains("input") && e.contains('4'),
+        "{e}"
+    );
+    let e = upsample_nearest2d_backward(&g, &[0.0f32; 4])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("upsample_nearest2d_backward") && e.contains("grad_output"),
+        "{e}"
+    );
     let bad = InterpGeometry::with_size(1, 1, 2, 2, 0, 4);
-    let e = upsample_nearest2d_forward(&bad, &[0.0f32; 4]).unwrap_err().to_string();
-    assert!(e.contains("upsample_nearest2d") && e.contains("output size"), "{e}");
-    let e = InterpGeometry::with_scale(1, 1, 2, 2, -1.0, 2.0).unwrap_err().to_string();
+    let e = upsample_nearest2d_forward(&bad, &[0.0f32; 4])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("upsample_nearest2d") && e.contains("output size"),
+        "{e}"
+    );
+    let e = InterpGeometry::with_scale(1, 1, 2, 2, -1.0, 2.0)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("scale_factor"), "{e}");
-    let e = InterpGeometry::with_scale(1, 1, 2, 2, 0.4, 2.0).unwrap_err().to_string();
+    let e = InterpGeometry::with_scale(1, 1, 2, 2, 0.4, 2.0)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("output size"), "{e}");
-    let e = pixel_shuffle(&[0.0f32; 12], 1, 3, 2, 2, 2).unwrap_err().to_string();
-    assert!(e.contains("pixel_shuffle") && e.contains("divisible"), "{e}");
-    let e = pixel_shuffle(&[0.0f32; 15], 1, 4, 2, 2, 2).unwrap_err().to_string();
+    let e = pixel_shuffle(&[0.0f32; 12], 1, 3, 2, 2, 2)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pixel_shuffle") && e.contains("divisible"),
+        "{e}"
+    );
+    let e = pixel_shuffle(&[0.0f32; 15], 1, 4, 2, 2, 2)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("pixel_shuffle") && e.contains("16"), "{e}");
-    let e = pixel_unshuffle(&[0.0f32; 6], 1, 1, 2, 3, 2).unwrap_err().to_string();
-    assert!(e.contains("pixel_unshuffle") && e.contains("divisible"), "{e}");
-    let e = pixel_shuffle(&[0.0f32; 4], 1, 1, 2, 2, 0).unwrap_err().to_string();
+    let e = pixel_unshuffle(&[0.0f32; 6], 1, 1, 2, 3, 2)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pixel_unshuffle") && e.contains("divisible"),
+        "{e}"
+    );
+    let e = pixel_shuffle(&[0.0f32; 4], 1, 1, 2, 2, 0)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("upscale_factor"), "{e}");
 }
 

@@ -15,15 +15,30 @@ fn naive_stats(x: &[f64], n: usize, c: usize, hw: usize) -> (Vec<f64>, Vec<f64>)
     let mut mean = vec![0.0; c];
     let mut var = vec![0.0; c];
     for ch in 0..c {
-        let vals: Vec<f64> = (0..n).flat_map(|ni| (0..hw).map(move |k| (ni, k))).map(|(ni, k)| x[(ni * c + ch) * hw + k]).collect();
+        let vals: Vec<f64> = (0..n)
+            .flat_map(|ni| (0..hw).map(move |k| (ni, k)))
+            .map(|(ni, k)| x[(ni * c + ch) * hw + k])
+            .collect();
         mean[ch] = vals.iter().sum::<f64>() / m;
-        var[ch] = vals.iter().map(|v| (v - mean[ch]) * (v - mean[ch])).sum::<f64>() / m;
+        var[ch] = vals
+            .iter()
+            .map(|v| (v - mean[ch]) * (v - mean[ch]))
+            .sum::<f64>()
+            / m;
     }
     (mean, var)
 }
 
 /// Training-mode forward with batch statistics, the function whose derivative the backward returns.
-fn train_forward(x: &[f64], n: usize, c: usize, hw: usize, gamma: &[f64], beta: &[f64], eps: f64) -> Vec<f64> {
+fn train_forward(
+    x: &[f64],
+    n: usize,
+    c: usize,
+    hw: usize,
+    gamma: &[f64],
+    beta: &[f64],
+    eps: f64,
+) -> Vec<f64> {
     let (mean, var) = channel_mean_var(x, n, c, hw).unwrap();
     batch_norm_forward(x, n, c, hw, &mean, &var, Some(gamma), Some(beta), eps).unwrap()
 }
@@ -43,7 +58,9 @@ fn chain_rule_backward(
     let mut dx = vec![0.0; x.len()];
     let (mut dg, mut db) = (vec![0.0; c], vec![0.0; c]);
     for ch in 0..c {
-        let idx: Vec<usize> = (0..n).flat_map(|ni| (0..hw).map(move |k| (ni * c + ch) * hw + k)).collect();
+        let idx: Vec<usize> = (0..n)
+            .flat_map(|ni| (0..hw).map(move |k| (ni * c + ch) * hw + k))
+            .collect();
         let inv = 1.0 / (var[ch] + eps).sqrt();
         let mut dvar = 0.0;
         let mut dmean = 0.0;
@@ -70,7 +87,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(config(48))]
+    #![proptest_config(config(128))]
 
     #[test]
     fn stats_and_forward_match_direct_formula(
@@ -180,12 +197,21 @@ fn stats_are_sound_for_large_offsets_in_f32() {
     // Values 1e4 + small noise: a naive E[x²] - E[x]² in f32 would lose every digit of the variance.
     let mut rng = Rng::seed(11);
     let (n, c, hw) = (4, 2, 1000);
-    let x64: Vec<f64> = rng.normal_vec::<f64>(n * c * hw, 1e4, 0.01).iter().map(|&v| v as f32 as f64).collect();
+    let x64: Vec<f64> = rng
+        .normal_vec::<f64>(n * c * hw, 1e4, 0.01)
+        .iter()
+        .map(|&v| v as f32 as f64)
+        .collect();
     let x32: Vec<f32> = x64.iter().map(|&v| v as f32).collect();
     let (_, v32) = channel_mean_var(&x32, n, c, hw).unwrap();
     let (_, v64) = naive_stats(&x64, n, c, hw);
     for ch in 0..c {
-        assert!(((v32[ch] as f64) - v64[ch]).abs() < 1e-3 * v64[ch], "channel {ch}: {} vs {}", v32[ch], v64[ch]);
+        assert!(
+            ((v32[ch] as f64) - v64[ch]).abs() < 1e-3 * v64[ch],
+            "channel {ch}: {} vs {}",
+            v32[ch],
+            v64[ch]
+        );
     }
 }
 
@@ -196,7 +222,18 @@ fn n_by_c_inputs_and_eval_mode() {
     let (mean, var) = channel_mean_var(&x, 2, 2, 1).unwrap();
     assert_eq!(mean, vec![2.0, 4.0]);
     assert_eq!(var, vec![1.0, 4.0]);
-    let y = batch_norm_forward(&x, 2, 2, 1, &mean, &var, Some(&[2.0, 1.0]), Some(&[0.5, 0.0]), 0.0).unwrap();
+    let y = batch_norm_forward(
+        &x,
+        2,
+        2,
+        1,
+        &mean,
+        &var,
+        Some(&[2.0, 1.0]),
+        Some(&[0.5, 0.0]),
+        0.0,
+    )
+    .unwrap();
     assert_close(&y, &[-1.5, -1.0, 2.5, 1.0], 1e-15, 1e-15, "N×C forward");
     // Eval mode with running statistics: a plain affine map.
     let y = batch_norm_forward(&x, 2, 2, 1, &[0.0, 0.0], &[3.0, 3.0], None, None, 1.0).unwrap();
@@ -210,7 +247,13 @@ fn running_stats_use_unbiased_variance() {
     // count = 4: unbiased = biased · 4/3.
     update_running_stats(&mut rm, &mut rv, &[2.0, 3.0], &[3.0, 0.75], 4, 0.1).unwrap();
     assert_close(&rm, &[0.2, 1.2], 1e-15, 1e-15, "running_mean");
-    assert_close(&rv, &[0.9 + 0.1 * 4.0, 0.9 + 0.1 * 1.0], 1e-15, 1e-15, "running_var");
+    assert_close(
+        &rv,
+        &[0.9 + 0.1 * 4.0, 0.9 + 0.1 * 1.0],
+        1e-15,
+        1e-15,
+        "running_var",
+    );
     // momentum 1 replaces, momentum 0 keeps.
     let mut rm = vec![5.0f32];
     let mut rv = vec![5.0f32];
@@ -222,21 +265,77 @@ fn running_stats_use_unbiased_variance() {
 
 #[test]
 fn batch_norm_errors() {
-    let e = channel_mean_var(&[0.0f32; 5], 1, 2, 3).unwrap_err().to_string();
-    assert!(e.contains("batch_norm_stats") && e.contains("input") && e.contains('6'), "{e}");
+    let e = channel_mean_var(&[0.0f32; 5], 1, 2, 3)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("batch_norm_stats") && e.contains("input") && e.contains('6'),
+        "{e}"
+    );
     let x = [0.0f32; 6];
-    let e = batch_norm_forward(&x, 1, 2, 3, &[0.0; 1], &[1.0; 2], None, None, 1e-5).unwrap_err().to_string();
+    let e = batch_norm_forward(&x, 1, 2, 3, &[0.0; 1], &[1.0; 2], None, None, 1e-5)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("batch_norm") && e.contains("mean"), "{e}");
-    let e = batch_norm_forward(&x, 1, 2, 3, &[0.0; 2], &[1.0; 2], Some(&[1.0; 3]), None, 1e-5).unwrap_err().to_string();
+    let e = batch_norm_forward(
+        &x,
+        1,
+        2,
+        3,
+        &[0.0; 2],
+        &[1.0; 2],
+        Some(&[1.0; 3]),
+        None,
+        1e-5,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("weight"), "{e}");
-    let e = batch_norm_forward(&x, 1, 2, 3, &[0.0; 2], &[1.0; 2], None, Some(&[1.0; 1]), 1e-5).unwrap_err().to_string();
+    let e = batch_norm_forward(
+        &x,
+        1,
+        2,
+        3,
+        &[0.0; 2],
+        &[1.0; 2],
+        None,
+        Some(&[1.0; 1]),
+        1e-5,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("bias"), "{e}");
-    let e = batch_norm_forward(&x, 1, 2, 3, &[0.0; 2], &[1.0; 2], None, None, -1.0).unwrap_err().to_string();
+    let e = batch_norm_forward(&x, 1, 2, 3, &[0.0; 2], &[1.0; 2], None, None, -1.0)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("eps"), "{e}");
-    let e = batch_norm_backward_training(&x, &[0.0; 5], 1, 2, 3, &[0.0; 2], &[1.0; 2], None, 1e-5).unwrap_err().to_string();
-    assert!(e.contains("batch_norm_backward") && e.contains("grad_output"), "{e}");
-    let e = update_running_stats(&mut [0.0f32; 2], &mut [0.0; 2], &[0.0; 2], &[0.0; 2], 1, 0.1).unwrap_err().to_string();
+    let e = batch_norm_backward_training(&x, &[0.0; 5], 1, 2, 3, &[0.0; 2], &[1.0; 2], None, 1e-5)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("batch_norm_backward") && e.contains("grad_output"),
+        "{e}"
+    );
+    let e = update_running_stats(
+        &mut [0.0f32; 2],
+        &mut [0.0; 2],
+        &[0.0; 2],
+        &[0.0; 2],
+        1,
+        0.1,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("more than 1 value per channel"), "{e}");
-    let e = update_running_stats(&mut [0.0f32; 2], &mut [0.0; 1], &[0.0; 2], &[0.0; 2], 4, 0.1).unwrap_err().to_string();
+    let e = update_running_stats(
+        &mut [0.0f32; 2],
+        &mut [0.0; 1],
+        &[0.0; 2],
+        &[0.0; 2],
+        4,
+        0.1,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("running_var"), "{e}");
 }

@@ -19,25 +19,32 @@ fn geometry(max_dilation: usize) -> impl Strategy<Value = Case> {
     (
         (1usize..=2, 1usize..=3, 1usize..=13, 1usize..=13),
         (1usize..=4, 1usize..=4, 1usize..=3, 1usize..=3),
-        (0usize..=2, 0usize..=2, 1usize..=max_dilation, 1usize..=max_dilation),
+        (
+            0usize..=2,
+            0usize..=2,
+            1usize..=max_dilation,
+            1usize..=max_dilation,
+        ),
         any::<bool>(),
         any::<u64>(),
     )
-        .prop_map(|((n, c, h, w), (kh, kw, sh, sw), (ph, pw, dh, dw), ceil_mode, seed)| Case {
-            g: Pool2dGeometry {
-                n,
-                c,
-                h,
-                w,
-                kh,
-                kw,
-                stride: (sh, sw),
-                padding: (ph.min(kh / 2), pw.min(kw / 2)),
-                dilation: (dh, dw),
-                ceil_mode,
+        .prop_map(
+            |((n, c, h, w), (kh, kw, sh, sw), (ph, pw, dh, dw), ceil_mode, seed)| Case {
+                g: Pool2dGeometry {
+                    n,
+                    c,
+                    h,
+                    w,
+                    kh,
+                    kw,
+                    stride: (sh, sw),
+                    padding: (ph.min(kh / 2), pw.min(kw / 2)),
+                    dilation: (dh, dw),
+                    ceil_mode,
+                },
+                seed,
             },
-            seed,
-        })
+        )
         .prop_filter("valid geometry", |c| c.g.validate().is_ok())
 }
 
@@ -62,11 +69,15 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// `<dy, y>` over the finite outputs (windows without an in-bounds tap give ±inf, a constant).
 fn finite_dot(dy: &[f64], y: &[f64]) -> f64 {
-    dy.iter().zip(y).filter(|(_, v)| v.is_finite()).map(|(d, v)| d * v).sum()
+    dy.iter()
+        .zip(y)
+        .filter(|(_, v)| v.is_finite())
+        .map(|(d, v)| d * v)
+        .sum()
 }
 
 proptest! {
-    #![proptest_config(config(96))]
+    #![proptest_config(config(256))]
 
     #[test]
     fn max_pool_matches_reference(case in geometry(2)) {
@@ -249,7 +260,12 @@ proptest! {
 }
 
 fn geom(h: usize, w: usize, k: usize, s: usize, p: usize, ceil_mode: bool) -> Pool2dGeometry {
-    Pool2dGeometry { stride: (s, s), padding: (p, p), ceil_mode, ..Pool2dGeometry::new(1, 1, h, w, k, k) }
+    Pool2dGeometry {
+        stride: (s, s),
+        padding: (p, p),
+        ceil_mode,
+        ..Pool2dGeometry::new(1, 1, h, w, k, k)
+    }
 }
 
 #[test]
@@ -341,12 +357,20 @@ fn max_pool_window_without_in_bounds_taps() {
     // w = 1, kw = 2, pw = 1, dw = 2: the one window per row has taps at -1 and 1, both outside.
     // PyTorch returns -inf with the index of the first tap advanced past the padding (row·w + 1),
     // which for rows above the last aliases a real element; the backward drops these gradients.
-    let g = Pool2dGeometry { padding: (0, 1), dilation: (1, 2), stride: (1, 1), ..Pool2dGeometry::new(1, 1, 3, 1, 1, 2) };
+    let g = Pool2dGeometry {
+        padding: (0, 1),
+        dilation: (1, 2),
+        stride: (1, 1),
+        ..Pool2dGeometry::new(1, 1, 3, 1, 1, 2)
+    };
     assert_eq!(g.out_hw(), (3, 1));
     let (y, i) = max_pool2d_forward(&g, &[1.0f64, 2.0, 3.0]).unwrap();
     assert_eq!(y, vec![f64::NEG_INFINITY; 3]);
     assert_eq!(i, vec![1, 2, 3]);
-    assert_eq!(max_pool2d_backward(&g, &[1.0, 1.0, 1.0], &i).unwrap(), vec![0.0; 3]);
+    assert_eq!(
+        max_pool2d_backward(&g, &[1.0, 1.0, 1.0], &i).unwrap(),
+        vec![0.0; 3]
+    );
 }
 
 fn msg(e: Error) -> String {
@@ -357,7 +381,10 @@ fn msg(e: Error) -> String {
 fn errors_name_op_and_parameter() {
     let g = geom(5, 5, 3, 1, 1, false);
     let e = msg(max_pool2d_forward(&g, &[0.0f32; 24]).unwrap_err());
-    assert!(e.contains("max_pool2d") && e.contains("input") && e.contains("25"), "{e}");
+    assert!(
+        e.contains("max_pool2d") && e.contains("input") && e.contains("25"),
+        "{e}"
+    );
     let e = msg(max_pool2d_forward(&geom(5, 5, 3, 1, 2, false), &[0.0f32; 25]).unwrap_err());
     assert!(e.contains("max_pool2d") && e.contains("padding"), "{e}");
     let e = msg(max_pool2d_forward(&geom(5, 5, 3, 0, 0, false), &[0.0f32; 25]).unwrap_err());
@@ -366,25 +393,41 @@ fn errors_name_op_and_parameter() {
     assert!(e.contains("kernel_size"), "{e}");
     let e = msg(max_pool2d_forward(&geom(2, 2, 4, 1, 0, false), &[0.0f32; 4]).unwrap_err());
     assert!(e.contains("output size is too small"), "{e}");
-    let gd = Pool2dGeometry { dilation: (2, 1), ..geom(5, 5, 3, 1, 1, false) };
+    let gd = Pool2dGeometry {
+        dilation: (2, 1),
+        ..geom(5, 5, 3, 1, 1, false)
+    };
     let e = msg(avg_pool2d_forward(&gd, &[0.0f32; 25], true).unwrap_err());
     assert!(e.contains("avg_pool2d") && e.contains("dilation"), "{e}");
     let e = msg(avg_pool2d_backward(&g, &[0.0f32; 3], true).unwrap_err());
-    assert!(e.contains("avg_pool2d_backward") && e.contains("grad_output"), "{e}");
+    assert!(
+        e.contains("avg_pool2d_backward") && e.contains("grad_output"),
+        "{e}"
+    );
     let e = msg(max_pool2d_backward(&g, &[0.0f32; 25], &[99u32; 25]).unwrap_err());
     assert!(e.contains("max_pool2d_backward") && e.contains("99"), "{e}");
     let e = msg(max_pool2d_backward(&g, &[0.0f32; 25], &[0u32; 2]).unwrap_err());
     assert!(e.contains("indices"), "{e}");
     let e = msg(adaptive_avg_pool2d_forward(&[0.0f32; 25], 1, 1, 5, 5, 0, 2).unwrap_err());
-    assert!(e.contains("adaptive_avg_pool2d") && e.contains("output_size"), "{e}");
+    assert!(
+        e.contains("adaptive_avg_pool2d") && e.contains("output_size"),
+        "{e}"
+    );
     let e = msg(global_avg_pool2d_forward(&[0.0f32; 24], 1, 1, 5, 5).unwrap_err());
-    assert!(e.contains("global_avg_pool2d") && e.contains("input"), "{e}");
+    assert!(
+        e.contains("global_avg_pool2d") && e.contains("input"),
+        "{e}"
+    );
 }
 
 #[test]
 fn max_pool_resnet_stem_shape_runs_fast() {
     // 8×64×112×112, k3 s2 p1 (PyTorch: ~5–10 ms). Only a loose bound here: test machines are shared.
-    let g = Pool2dGeometry { stride: (2, 2), padding: (1, 1), ..Pool2dGeometry::new(8, 64, 112, 112, 3, 3) };
+    let g = Pool2dGeometry {
+        stride: (2, 2),
+        padding: (1, 1),
+        ..Pool2dGeometry::new(8, 64, 112, 112, 3, 3)
+    };
     let x: Vec<f32> = data(g.input_len(), 9);
     let t = std::time::Instant::now();
     let (y, _) = max_pool2d_forward(&g, &x).unwrap();
@@ -392,4 +435,28 @@ fn max_pool_resnet_stem_shape_runs_fast() {
     assert_eq!(y.len(), 8 * 64 * 56 * 56);
     eprintln!("max_pool2d 8x64x112x112 k3s2p1: {dt:?}");
     assert!(dt.as_secs_f64() < 2.0, "max_pool2d took {dt:?}");
+}
+
+#[test]
+fn empty_batch_gives_empty_outputs() {
+    let g = Pool2dGeometry {
+        stride: (2, 2),
+        padding: (1, 1),
+        ..Pool2dGeometry::new(0, 3, 5, 5, 3, 3)
+    };
+    let (y, i) = max_pool2d_forward::<f32>(&g, &[]).unwrap();
+    assert!(y.is_empty() && i.is_empty());
+    assert!(max_pool2d_backward::<f32>(&g, &[], &[]).unwrap().is_empty());
+    assert!(avg_pool2d_forward::<f32>(&g, &[], false)
+        .unwrap()
+        .is_empty());
+    assert!(avg_pool2d_backward::<f32>(&g, &[], true)
+        .unwrap()
+        .is_empty());
+    assert!(adaptive_avg_pool2d_forward::<f32>(&[], 0, 3, 5, 5, 2, 2)
+        .unwrap()
+        .is_empty());
+    assert!(global_avg_pool2d_forward::<f32>(&[], 2, 0, 5, 5)
+        .unwrap()
+        .is_empty());
 }

@@ -12,7 +12,11 @@ use crate::{ensure, Float, Result};
 
 fn check_shape(op: &'static str, len: usize, n: usize, c: usize, hw: usize) -> Result<()> {
     ensure!(c > 0, op, "channels must be positive, got {c}");
-    ensure!(n * hw > 0, op, "need at least one value per channel, got n = {n}, hw = {hw}");
+    ensure!(
+        n * hw > 0,
+        op,
+        "need at least one value per channel, got n = {n}, hw = {hw}"
+    );
     check_len(op, "input", len, n * c * hw)
 }
 
@@ -24,7 +28,14 @@ fn check_param<T>(op: &'static str, what: &str, v: Option<&[T]>, c: usize) -> Re
 }
 
 /// Visits every element of channel `ch` in memory order (sample by sample).
-fn channel_fold<T: Float>(x: &[T], n: usize, c: usize, hw: usize, ch: usize, mut f: impl FnMut(usize, T)) {
+fn channel_fold<T: Float>(
+    x: &[T],
+    n: usize,
+    c: usize,
+    hw: usize,
+    ch: usize,
+    mut f: impl FnMut(usize, T),
+) {
     for ni in 0..n {
         let base = (ni * c + ch) * hw;
         for (k, &v) in x[base..base + hw].iter().enumerate() {
@@ -35,9 +46,16 @@ fn channel_fold<T: Float>(x: &[T], n: usize, c: usize, hw: usize, ch: usize, mut
 
 /// Runs `f(channel, plane)` over every `(n, c)` plane of `out` in parallel (whole samples at a time
 /// when planes are small, so that `N × C` inputs do not spawn one task per element).
-fn for_each_plane<T: Float>(out: &mut [T], c: usize, hw: usize, f: impl Fn(usize, usize, &mut [T]) + Sync) {
+fn for_each_plane<T: Float>(
+    out: &mut [T],
+    c: usize,
+    hw: usize,
+    f: impl Fn(usize, usize, &mut [T]) + Sync,
+) {
     if hw >= 512 {
-        out.par_chunks_mut(hw).enumerate().for_each(|(p, o)| f(p % c, p * hw, o));
+        out.par_chunks_mut(hw)
+            .enumerate()
+            .for_each(|(p, o)| f(p % c, p * hw, o));
     } else {
         out.par_chunks_mut(c * hw).enumerate().for_each(|(ni, o)| {
             for (ch, plane) in o.chunks_mut(hw).enumerate() {
@@ -50,7 +68,12 @@ fn for_each_plane<T: Float>(out: &mut [T], c: usize, hw: usize, f: impl Fn(usize
 /// Per-channel batch mean and *biased* variance (divisor `n · hw`), as PyTorch's training-mode
 /// `batch_norm` collects them: a two-pass computation (mean, then the mean of squared deviations)
 /// accumulated in `f64`, parallel over channels.
-pub fn channel_mean_var<T: Float>(x: &[T], n: usize, c: usize, hw: usize) -> Result<(Vec<T>, Vec<T>)> {
+pub fn channel_mean_var<T: Float>(
+    x: &[T],
+    n: usize,
+    c: usize,
+    hw: usize,
+) -> Result<(Vec<T>, Vec<T>)> {
     const OP: &str = "batch_norm_stats";
     check_shape(OP, x.len(), n, c, hw)?;
     let count = (n * hw) as f64;
@@ -93,7 +116,11 @@ pub fn batch_norm_forward<T: Float>(
     check_len(OP, "var", var.len(), c)?;
     check_param(OP, "weight", gamma, c)?;
     check_param(OP, "bias", beta, c)?;
-    ensure!(eps >= 0.0 && eps.is_finite(), OP, "eps must be finite and non-negative, got {eps}");
+    ensure!(
+        eps >= 0.0 && eps.is_finite(),
+        OP,
+        "eps must be finite and non-negative, got {eps}"
+    );
     let eps_t = T::from_f64(eps);
     let coef: Vec<(T, T)> = (0..c)
         .map(|ch| {
@@ -141,7 +168,11 @@ pub fn batch_norm_backward_training<T: Float>(
     check_len(OP, "mean", mean.len(), c)?;
     check_len(OP, "var", var.len(), c)?;
     check_param(OP, "weight", gamma, c)?;
-    ensure!(eps >= 0.0 && eps.is_finite(), OP, "eps must be finite and non-negative, got {eps}");
+    ensure!(
+        eps >= 0.0 && eps.is_finite(),
+        OP,
+        "eps must be finite and non-negative, got {eps}"
+    );
     let m = (n * hw) as f64;
     // Per channel: (invstd, Σ dy, Σ (x - mean) · dy).
     let sums: Vec<(f64, f64, f64)> = (0..c)
@@ -158,21 +189,33 @@ pub fn batch_norm_backward_training<T: Float>(
             (invstd, sdy, dot)
         })
         .collect();
-    let dgamma: Vec<T> = sums.iter().map(|&(is, _, dot)| T::from_f64(dot * is)).collect();
+    let dgamma: Vec<T> = sums
+        .iter()
+        .map(|&(is, _, dot)| T::from_f64(dot * is))
+        .collect();
     let dbeta: Vec<T> = sums.iter().map(|&(_, sdy, _)| T::from_f64(sdy)).collect();
     // dx = (dy - mean_dy - (x - mean) · proj) · (invstd · γ), proj = dot · invstd² / m.
     let coef: Vec<(T, T, T, T)> = (0..c)
         .map(|ch| {
             let (is, sdy, dot) = sums[ch];
             let g = gamma.map_or(1.0, |g| g[ch].to_f64());
-            (T::from_f64(sdy / m), T::from_f64(dot * is * is / m), T::from_f64(is * g), mean[ch])
+            (
+                T::from_f64(sdy / m),
+                T::from_f64(dot * is * is / m),
+                T::from_f64(is * g),
+                mean[ch],
+            )
         })
         .collect();
     let mut dx = vec![T::ZERO; x.len()];
     for_each_plane(&mut dx, c, hw, |ch, off, o| {
         let (mdy, proj, scale, mu) = coef[ch];
         let len = o.len();
-        for ((d, &xv), &g) in o.iter_mut().zip(&x[off..off + len]).zip(&dy[off..off + len]) {
+        for ((d, &xv), &g) in o
+            .iter_mut()
+            .zip(&x[off..off + len])
+            .zip(&dy[off..off + len])
+        {
             *d = (g - mdy - (xv - mu) * proj) * scale;
         }
     });
@@ -197,14 +240,23 @@ pub fn update_running_stats<T: Float>(
     check_len(OP, "running_var", running_var.len(), c)?;
     check_len(OP, "mean", mean.len(), c)?;
     check_len(OP, "var", biased_var.len(), c)?;
-    ensure!(count >= 2, OP, "expected more than 1 value per channel when training, got count = {count}");
-    ensure!(momentum.is_finite(), OP, "momentum must be finite, got {momentum}");
+    ensure!(
+        count >= 2,
+        OP,
+        "expected more than 1 value per channel when training, got count = {count}"
+    );
+    ensure!(
+        momentum.is_finite(),
+        OP,
+        "momentum must be finite, got {momentum}"
+    );
     let bessel = count as f64 / (count - 1) as f64;
     for ch in 0..c {
         let rm = running_mean[ch].to_f64();
         let rv = running_var[ch].to_f64();
         running_mean[ch] = T::from_f64((1.0 - momentum) * rm + momentum * mean[ch].to_f64());
-        running_var[ch] = T::from_f64((1.0 - momentum) * rv + momentum * biased_var[ch].to_f64() * bessel);
+        running_var[ch] =
+            T::from_f64((1.0 - momentum) * rv + momentum * biased_var[ch].to_f64() * bessel);
     }
     Ok(())
 }

@@ -48,7 +48,16 @@ impl InterpGeometry {
     /// Resampling to an explicit output size (`interpolate(size=(out_h, out_w))`): coordinates map
     /// with `in / out`.
     pub fn with_size(n: usize, c: usize, h: usize, w: usize, out_h: usize, out_w: usize) -> Self {
-        InterpGeometry { n, c, h, w, out_h, out_w, scale_h: None, scale_w: None }
+        InterpGeometry {
+            n,
+            c,
+            h,
+            w,
+            out_h,
+            out_w,
+            scale_h: None,
+            scale_w: None,
+        }
     }
 
     /// Resampling by scale factors (`interpolate(scale_factor=(sh, sw))`, `recompute_scale_factor`
@@ -80,7 +89,13 @@ impl InterpGeometry {
     }
 
     fn validate_for(&self, op: &'static str) -> Result<()> {
-        ensure!(self.h > 0 && self.w > 0, op, "input height and width must be positive, got {} × {}", self.h, self.w);
+        ensure!(
+            self.h > 0 && self.w > 0,
+            op,
+            "input height and width must be positive, got {} × {}",
+            self.h,
+            self.w
+        );
         ensure!(
             self.out_h > 0 && self.out_w > 0,
             op,
@@ -93,7 +108,11 @@ impl InterpGeometry {
             self.scale_w
         );
         for s in [self.scale_h, self.scale_w].into_iter().flatten() {
-            ensure!(s.is_finite() && s > 0.0, op, "scale_factor must be positive and finite, got {s}");
+            ensure!(
+                s.is_finite() && s > 0.0,
+                op,
+                "scale_factor must be positive and finite, got {s}"
+            );
         }
         Ok(())
     }
@@ -148,7 +167,12 @@ pub struct LinearTap<T> {
 /// PyTorch's `area_pixel_compute_scale` in the accumulator type (`T` here; PyTorch's `opmath_t` is
 /// `f32` for `f32` inputs): with `align_corners`, `(in - 1) / (out - 1)` (0 when `out == 1`; the scale
 /// factor is ignored); otherwise `1 / scale` when a scale factor is given, else `in / out`.
-pub fn linear_scale<T: Float>(input: usize, output: usize, align_corners: bool, scale: Option<f64>) -> T {
+pub fn linear_scale<T: Float>(
+    input: usize,
+    output: usize,
+    align_corners: bool,
+    scale: Option<f64>,
+) -> T {
     if align_corners {
         if output > 1 {
             T::from_usize(input - 1) / T::from_usize(output - 1)
@@ -168,9 +192,20 @@ pub fn linear_scale<T: Float>(input: usize, output: usize, align_corners: bool, 
 /// `src = scale · dst` with `align_corners`, else `src = max(scale · (dst + 0.5) - 0.5, 0)`;
 /// `i0 = min(floor(src), in - 1)`, `i1 = i0 + 1` unless `i0 = in - 1`, `l1 = clamp(src - i0, 0, 1)`,
 /// `l0 = 1 - l1` (PyTorch truncates `src` to an integer, the same as the floor since `src >= 0`).
-pub fn linear_tap<T: Float>(dst: usize, input: usize, output: usize, align_corners: bool, scale: Option<f64>) -> LinearTap<T> {
+pub fn linear_tap<T: Float>(
+    dst: usize,
+    input: usize,
+    output: usize,
+    align_corners: bool,
+    scale: Option<f64>,
+) -> LinearTap<T> {
     if output == input {
-        return LinearTap { i0: dst, i1: dst, l0: T::ONE, l1: T::ZERO };
+        return LinearTap {
+            i0: dst,
+            i1: dst,
+            l0: T::ONE,
+            l1: T::ZERO,
+        };
     }
     let ratio = linear_scale::<T>(input, output, align_corners, scale);
     let src = if align_corners {
@@ -186,11 +221,23 @@ pub fn linear_tap<T: Float>(dst: usize, input: usize, output: usize, align_corne
     let i0 = (src.floor().to_f64() as usize).min(input - 1);
     let l1 = (src - T::from_usize(i0)).max(T::ZERO).min(T::ONE);
     let i1 = if i0 < input - 1 { i0 + 1 } else { i0 };
-    LinearTap { i0, i1, l0: T::ONE - l1, l1 }
+    LinearTap {
+        i0,
+        i1,
+        l0: T::ONE - l1,
+        l1,
+    }
 }
 
-fn linear_table<T: Float>(input: usize, output: usize, align_corners: bool, scale: Option<f64>) -> Vec<LinearTap<T>> {
-    (0..output).map(|o| linear_tap(o, input, output, align_corners, scale)).collect()
+fn linear_table<T: Float>(
+    input: usize,
+    output: usize,
+    align_corners: bool,
+    scale: Option<f64>,
+) -> Vec<LinearTap<T>> {
+    (0..output)
+        .map(|o| linear_tap(o, input, output, align_corners, scale))
+        .collect()
 }
 
 /// Nearest upsampling/downsampling forward, as PyTorch's `upsample_nearest2d`:
@@ -199,21 +246,27 @@ pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Resu
     const OP: &str = "upsample_nearest2d";
     g.validate_for(OP)?;
     check_len(OP, "input", x.len(), g.input_len())?;
-    let rows: Vec<usize> = (0..g.out_h).map(|i| nearest_source_index(i, g.h, g.out_h, g.scale_h)).collect();
-    let cols: Vec<usize> = (0..g.out_w).map(|j| nearest_source_index(j, g.w, g.out_w, g.scale_w)).collect();
+    let rows: Vec<usize> = (0..g.out_h)
+        .map(|i| nearest_source_index(i, g.h, g.out_h, g.scale_h))
+        .collect();
+    let cols: Vec<usize> = (0..g.out_w)
+        .map(|j| nearest_source_index(j, g.w, g.out_w, g.scale_w))
+        .collect();
     let mut out = vec![T::ZERO; g.output_len()];
     if out.is_empty() {
         return Ok(out);
     }
     let (w, ow) = (g.w, g.out_w);
-    out.par_chunks_mut(g.out_h * ow).zip(x.par_chunks(g.h * w)).for_each(|(o, plane)| {
-        for (&ih, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-            let src = &plane[ih * w..ih * w + w];
-            for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
-                *v = src[iw];
+    out.par_chunks_mut(g.out_h * ow)
+        .zip(x.par_chunks(g.h * w))
+        .for_each(|(o, plane)| {
+            for (&ih, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                let src = &plane[ih * w..ih * w + w];
+                for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
+                    *v = src[iw];
+                }
             }
-        }
-    });
+        });
     Ok(out)
 }
 
@@ -223,21 +276,27 @@ pub fn upsample_nearest2d_backward<T: Float>(g: &InterpGeometry, dy: &[T]) -> Re
     const OP: &str = "upsample_nearest2d_backward";
     g.validate_for(OP)?;
     check_len(OP, "grad_output", dy.len(), g.output_len())?;
-    let rows: Vec<usize> = (0..g.out_h).map(|i| nearest_source_index(i, g.h, g.out_h, g.scale_h)).collect();
-    let cols: Vec<usize> = (0..g.out_w).map(|j| nearest_source_index(j, g.w, g.out_w, g.scale_w)).collect();
+    let rows: Vec<usize> = (0..g.out_h)
+        .map(|i| nearest_source_index(i, g.h, g.out_h, g.scale_h))
+        .collect();
+    let cols: Vec<usize> = (0..g.out_w)
+        .map(|j| nearest_source_index(j, g.w, g.out_w, g.scale_w))
+        .collect();
     let mut dx = vec![T::ZERO; g.input_len()];
     if dx.is_empty() {
         return Ok(dx);
     }
     let (w, ow) = (g.w, g.out_w);
-    dx.par_chunks_mut(g.h * w).zip(dy.par_chunks(g.out_h * ow)).for_each(|(d, gy)| {
-        for (&ih, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
-            let dst = &mut d[ih * w..ih * w + w];
-            for (&iw, &v) in cols.iter().zip(grow) {
-                dst[iw] += v;
+    dx.par_chunks_mut(g.h * w)
+        .zip(dy.par_chunks(g.out_h * ow))
+        .for_each(|(d, gy)| {
+            for (&ih, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
+                let dst = &mut d[ih * w..ih * w + w];
+                for (&iw, &v) in cols.iter().zip(grow) {
+                    dst[iw] += v;
+                }
             }
-        }
-    });
+        });
     Ok(dx)
 }
 
@@ -252,7 +311,11 @@ fn hinterp<T: Float>(src: &[T], cols: &[LinearTap<T>], dst: &mut [T]) {
 /// `out = a0 · (b0 · in[i0, j0] + b1 · in[i0, j1]) + a1 · (b0 · in[i1, j0] + b1 · in[i1, j1])`,
 /// evaluated in that order in `T` (PyTorch's order; coordinates in PyTorch's `opmath_t`, which is
 /// `T` for `f32` and `f64`).
-pub fn upsample_bilinear2d_forward<T: Float>(g: &InterpGeometry, x: &[T], align_corners: bool) -> Result<Vec<T>> {
+pub fn upsample_bilinear2d_forward<T: Float>(
+    g: &InterpGeometry,
+    x: &[T],
+    align_corners: bool,
+) -> Result<Vec<T>> {
     const OP: &str = "upsample_bilinear2d";
     g.validate_for(OP)?;
     check_len(OP, "input", x.len(), g.input_len())?;
@@ -263,32 +326,38 @@ pub fn upsample_bilinear2d_forward<T: Float>(g: &InterpGeometry, x: &[T], align_
         return Ok(out);
     }
     let (w, ow) = (g.w, g.out_w);
-    out.par_chunks_mut(g.out_h * ow).zip(x.par_chunks(g.h * w)).for_each(|(o, plane)| {
-        // Two cached horizontally interpolated input rows, keyed by input row index.
-        let mut keys = [usize::MAX; 2];
-        let mut bufs = [vec![T::ZERO; ow], vec![T::ZERO; ow]];
-        for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-            for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
-                if keys[0] != key && keys[1] != key {
-                    let victim = if keys[0] == other { 1 } else { 0 };
-                    hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
-                    keys[victim] = key;
+    out.par_chunks_mut(g.out_h * ow)
+        .zip(x.par_chunks(g.h * w))
+        .for_each(|(o, plane)| {
+            // Two cached horizontally interpolated input rows, keyed by input row index.
+            let mut keys = [usize::MAX; 2];
+            let mut bufs = [vec![T::ZERO; ow], vec![T::ZERO; ow]];
+            for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
+                    if keys[0] != key && keys[1] != key {
+                        let victim = if keys[0] == other { 1 } else { 0 };
+                        hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
+                        keys[victim] = key;
+                    }
+                }
+                let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
+                let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
+                for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
+                    *v = r.l0 * p + r.l1 * q;
                 }
             }
-            let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
-            let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
-            for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
-                *v = r.l0 * p + r.l1 * q;
-            }
-        }
-    });
+        });
     Ok(out)
 }
 
 /// Bilinear interpolation backward, as PyTorch's `upsample_bilinear2d_backward`: each output gradient
 /// `g` adds `a0·b0·g`, `a0·b1·g`, `a1·b0·g`, `a1·b1·g` to its four taps (the adjoint of
 /// [`upsample_bilinear2d_forward`]).
-pub fn upsample_bilinear2d_backward<T: Float>(g: &InterpGeometry, dy: &[T], align_corners: bool) -> Result<Vec<T>> {
+pub fn upsample_bilinear2d_backward<T: Float>(
+    g: &InterpGeometry,
+    dy: &[T],
+    align_corners: bool,
+) -> Result<Vec<T>> {
     const OP: &str = "upsample_bilinear2d_backward";
     g.validate_for(OP)?;
     check_len(OP, "grad_output", dy.len(), g.output_len())?;
@@ -299,16 +368,18 @@ pub fn upsample_bilinear2d_backward<T: Float>(g: &InterpGeometry, dy: &[T], alig
         return Ok(dx);
     }
     let (w, ow) = (g.w, g.out_w);
-    dx.par_chunks_mut(g.h * w).zip(dy.par_chunks(g.out_h * ow)).for_each(|(d, gy)| {
-        for (r, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
-            for (c, &v) in cols.iter().zip(grow) {
-                let (t0, t1) = (r.l0 * v, r.l1 * v);
-                d[r.i0 * w + c.i0] += t0 * c.l0;
-                d[r.i0 * w + c.i1] += t0 * c.l1;
-                d[r.i1 * w + c.i0] += t1 * c.l0;
-                d[r.i1 * w + c.i1] += t1 * c.l1;
+    dx.par_chunks_mut(g.h * w)
+        .zip(dy.par_chunks(g.out_h * ow))
+        .for_each(|(d, gy)| {
+            for (r, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
+                for (c, &v) in cols.iter().zip(grow) {
+                    let (t0, t1) = (r.l0 * v, r.l1 * v);
+                    d[r.i0 * w + c.i0] += t0 * c.l0;
+                    d[r.i0 * w + c.i1] += t0 * c.l1;
+                    d[r.i1 * w + c.i0] += t1 * c.l0;
+                    d[r.i1 * w + c.i1] += t1 * c.l1;
+                }
             }
-        }
-    });
+        });
     Ok(dx)
 }

@@ -39,7 +39,13 @@ pub fn upsample_nearest2d_forward_ref<T: Float>(g: &InterpGeometry, x: &[T]) -> 
     out
 }
 
-fn linear_ref<T: Float>(dst: usize, input: usize, output: usize, align: bool, scale: Option<f64>) -> (usize, usize, T, T) {
+fn linear_ref<T: Float>(
+    dst: usize,
+    input: usize,
+    output: usize,
+    align: bool,
+    scale: Option<f64>,
+) -> (usize, usize, T, T) {
     if input == output {
         return (dst, dst, T::ONE, T::ZERO);
     }
@@ -78,7 +84,11 @@ fn linear_ref<T: Float>(dst: usize, input: usize, output: usize, align: bool, sc
 
 /// Reference bilinear interpolation, one output element at a time with the four taps gathered
 /// directly. Panics on a wrong input length.
-pub fn upsample_bilinear2d_forward_ref<T: Float>(g: &InterpGeometry, x: &[T], align_corners: bool) -> Vec<T> {
+pub fn upsample_bilinear2d_forward_ref<T: Float>(
+    g: &InterpGeometry,
+    x: &[T],
+    align_corners: bool,
+) -> Vec<T> {
     assert_eq!(x.len(), g.input_len());
     let mut out = Vec::with_capacity(g.output_len());
     for p in 0..g.n * g.c {

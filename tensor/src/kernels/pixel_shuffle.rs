@@ -9,10 +9,22 @@ use crate::{ensure, Float, Result};
 /// `pixel_shuffle(x, r)`: `(n, c, h, w) → (n, c / r², h·r, w·r)` with
 /// `out[n, k, i·r + a, j·r + b] = in[n, k·r² + a·r + b, i, j]` (PyTorch's rule). Fails unless
 /// `r > 0` and `c` is divisible by `r²`.
-pub fn pixel_shuffle<T: Float>(x: &[T], n: usize, c: usize, h: usize, w: usize, r: usize) -> Result<Vec<T>> {
+pub fn pixel_shuffle<T: Float>(
+    x: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    r: usize,
+) -> Result<Vec<T>> {
     const OP: &str = "pixel_shuffle";
     ensure!(r > 0, OP, "upscale_factor must be positive, got {r}");
-    ensure!(c % (r * r) == 0, OP, "channels {c} must be divisible by upscale_factor² = {}", r * r);
+    ensure!(
+        c % (r * r) == 0,
+        OP,
+        "channels {c} must be divisible by upscale_factor² = {}",
+        r * r
+    );
     check_len(OP, "input", x.len(), n * c * h * w)?;
     let (oh, ow) = (h * r, w * r);
     let mut out = vec![T::ZERO; x.len()];
@@ -21,26 +33,35 @@ pub fn pixel_shuffle<T: Float>(x: &[T], n: usize, c: usize, h: usize, w: usize, 
         return Ok(out);
     }
     // One output plane per (n, k); its source is the r² consecutive input planes k·r² ...
-    out.par_chunks_mut(plane).zip(x.par_chunks(r * r * h * w)).for_each(|(o, src)| {
-        for a in 0..r {
-            for b in 0..r {
-                let s = &src[(a * r + b) * h * w..(a * r + b + 1) * h * w];
-                for i in 0..h {
-                    let orow = &mut o[(i * r + a) * ow..(i * r + a + 1) * ow];
-                    for (j, &v) in s[i * w..(i + 1) * w].iter().enumerate() {
-                        orow[j * r + b] = v;
+    out.par_chunks_mut(plane)
+        .zip(x.par_chunks(r * r * h * w))
+        .for_each(|(o, src)| {
+            for a in 0..r {
+                for b in 0..r {
+                    let s = &src[(a * r + b) * h * w..(a * r + b + 1) * h * w];
+                    for i in 0..h {
+                        let orow = &mut o[(i * r + a) * ow..(i * r + a + 1) * ow];
+                        for (j, &v) in s[i * w..(i + 1) * w].iter().enumerate() {
+                            orow[j * r + b] = v;
+                        }
                     }
                 }
             }
-        }
-    });
+        });
     Ok(out)
 }
 
 /// `pixel_unshuffle(x, r)`: `(n, c, h, w) → (n, c·r², h / r, w / r)`, the inverse of
 /// [`pixel_shuffle`]: `out[n, k·r² + a·r + b, i, j] = in[n, k, i·r + a, j·r + b]`. Fails unless
 /// `r > 0` and `h` and `w` are divisible by `r`.
-pub fn pixel_unshuffle<T: Float>(x: &[T], n: usize, c: usize, h: usize, w: usize, r: usize) -> Result<Vec<T>> {
+pub fn pixel_unshuffle<T: Float>(
+    x: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    r: usize,
+) -> Result<Vec<T>> {
     const OP: &str = "pixel_unshuffle";
     ensure!(r > 0, OP, "downscale_factor must be positive, got {r}");
     ensure!(
@@ -54,34 +75,55 @@ pub fn pixel_unshuffle<T: Float>(x: &[T], n: usize, c: usize, h: usize, w: usize
     if h * w == 0 || out.is_empty() {
         return Ok(out);
     }
-    out.par_chunks_mut(r * r * oh * ow).zip(x.par_chunks(h * w)).for_each(|(o, src)| {
-        for a in 0..r {
-            for b in 0..r {
-                let d = &mut o[(a * r + b) * oh * ow..(a * r + b + 1) * oh * ow];
-                for i in 0..oh {
-                    let srow = &src[(i * r + a) * w..(i * r + a + 1) * w];
-                    for (j, v) in d[i * ow..(i + 1) * ow].iter_mut().enumerate() {
-                        *v = srow[j * r + b];
+    out.par_chunks_mut(r * r * oh * ow)
+        .zip(x.par_chunks(h * w))
+        .for_each(|(o, src)| {
+            for a in 0..r {
+                for b in 0..r {
+                    let d = &mut o[(a * r + b) * oh * ow..(a * r + b + 1) * oh * ow];
+                    for i in 0..oh {
+                        let srow = &src[(i * r + a) * w..(i * r + a + 1) * w];
+                        for (j, v) in d[i * ow..(i + 1) * ow].iter_mut().enumerate() {
+                            *v = srow[j * r + b];
+                        }
                     }
                 }
             }
-        }
-    });
+        });
     Ok(out)
 }
 
 /// Backward of [`pixel_shuffle`] for a forward input of shape `(n, c, h, w)`: `dy` has shape
 /// `(n, c / r², h·r, w·r)` and the gradient is `pixel_unshuffle(dy, r)`.
-pub fn pixel_shuffle_backward<T: Float>(dy: &[T], n: usize, c: usize, h: usize, w: usize, r: usize) -> Result<Vec<T>> {
+pub fn pixel_shuffle_backward<T: Float>(
+    dy: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    r: usize,
+) -> Result<Vec<T>> {
     const OP: &str = "pixel_shuffle_backward";
     ensure!(r > 0, OP, "upscale_factor must be positive, got {r}");
-    ensure!(c % (r * r) == 0, OP, "channels {c} must be divisible by upscale_factor² = {}", r * r);
+    ensure!(
+        c % (r * r) == 0,
+        OP,
+        "channels {c} must be divisible by upscale_factor² = {}",
+        r * r
+    );
     pixel_unshuffle(dy, n, c / (r * r), h * r, w * r, r)
 }
 
 /// Backward of [`pixel_unshuffle`] for a forward input of shape `(n, c, h, w)`: `dy` has shape
 /// `(n, c·r², h / r, w / r)` and the gradient is `pixel_shuffle(dy, r)`.
-pub fn pixel_unshuffle_backward<T: Float>(dy: &[T], n: usize, c: usize, h: usize, w: usize, r: usize) -> Result<Vec<T>> {
+pub fn pixel_unshuffle_backward<T: Float>(
+    dy: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    r: usize,
+) -> Result<Vec<T>> {
     const OP: &str = "pixel_unshuffle_backward";
     ensure!(r > 0, OP, "downscale_factor must be positive, got {r}");
     ensure!(

@@ -12,7 +12,11 @@ use crate::{ensure, Float, Result};
 
 /// Checks that a slice has the length its shape implies.
 pub(crate) fn check_len(op: &'static str, what: &str, got: usize, want: usize) -> Result<()> {
-    ensure!(got == want, op, "{what} has {got} elements, expected {want}");
+    ensure!(
+        got == want,
+        op,
+        "{what} has {got} elements, expected {want}"
+    );
     Ok(())
 }
 
@@ -22,7 +26,14 @@ pub(crate) fn check_len(op: &'static str, what: &str, got: usize, want: usize) -
 ///
 /// The division rounds towards negative infinity (`div_rtn`), so the result can be zero or negative
 /// for a kernel larger than the padded input; [`Pool2dGeometry::validate`] rejects those.
-pub fn pooling_output_size(input: usize, k: usize, s: usize, p: usize, d: usize, ceil_mode: bool) -> i64 {
+pub fn pooling_output_size(
+    input: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    d: usize,
+    ceil_mode: bool,
+) -> i64 {
     let (input, k, s, p, d) = (input as i64, k as i64, s as i64, p as i64, d as i64);
     let num = input + 2 * p - d * (k - 1) - 1 + if ceil_mode { s - 1 } else { 0 };
     let mut out = num.div_euclid(s) + 1;
@@ -63,7 +74,18 @@ impl Pool2dGeometry {
     /// A geometry with PyTorch's defaults: stride equal to the kernel, no padding, dilation 1,
     /// `ceil_mode = false`.
     pub fn new(n: usize, c: usize, h: usize, w: usize, kh: usize, kw: usize) -> Self {
-        Pool2dGeometry { n, c, h, w, kh, kw, stride: (kh, kw), padding: (0, 0), dilation: (1, 1), ceil_mode: false }
+        Pool2dGeometry {
+            n,
+            c,
+            h,
+            w,
+            kh,
+            kw,
+            stride: (kh, kw),
+            padding: (0, 0),
+            dilation: (1, 1),
+            ceil_mode: false,
+        }
     }
 
     /// Checks the parameters as PyTorch's `pool2d_shape_check` does: kernel, stride and dilation
@@ -75,7 +97,13 @@ impl Pool2dGeometry {
 
     pub(crate) fn validate_for(&self, op: &'static str) -> Result<()> {
         let g = self;
-        ensure!(g.kh > 0 && g.kw > 0, op, "kernel_size must be positive, got ({}, {})", g.kh, g.kw);
+        ensure!(
+            g.kh > 0 && g.kw > 0,
+            op,
+            "kernel_size must be positive, got ({}, {})",
+            g.kh,
+            g.kw
+        );
         ensure!(
             g.stride.0 > 0 && g.stride.1 > 0,
             op,
@@ -90,7 +118,13 @@ impl Pool2dGeometry {
             g.dilation.0,
             g.dilation.1
         );
-        ensure!(g.h > 0 && g.w > 0, op, "input height and width must be positive, got {} × {}", g.h, g.w);
+        ensure!(
+            g.h > 0 && g.w > 0,
+            op,
+            "input height and width must be positive, got {} × {}",
+            g.h,
+            g.w
+        );
         ensure!(
             g.padding.0 <= g.kh / 2 && g.padding.1 <= g.kw / 2,
             op,
@@ -100,8 +134,22 @@ impl Pool2dGeometry {
             g.kh,
             g.kw
         );
-        let oh = pooling_output_size(g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0, g.ceil_mode);
-        let ow = pooling_output_size(g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1, g.ceil_mode);
+        let oh = pooling_output_size(
+            g.h,
+            g.kh,
+            g.stride.0,
+            g.padding.0,
+            g.dilation.0,
+            g.ceil_mode,
+        );
+        let ow = pooling_output_size(
+            g.w,
+            g.kw,
+            g.stride.1,
+            g.padding.1,
+            g.dilation.1,
+            g.ceil_mode,
+        );
         ensure!(
             oh >= 1 && ow >= 1,
             op,
@@ -125,8 +173,22 @@ impl Pool2dGeometry {
     /// (such geometries fail [`Pool2dGeometry::validate`]).
     pub fn out_hw(&self) -> (usize, usize) {
         let g = self;
-        let oh = pooling_output_size(g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0, g.ceil_mode);
-        let ow = pooling_output_size(g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1, g.ceil_mode);
+        let oh = pooling_output_size(
+            g.h,
+            g.kh,
+            g.stride.0,
+            g.padding.0,
+            g.dilation.0,
+            g.ceil_mode,
+        );
+        let ow = pooling_output_size(
+            g.w,
+            g.kw,
+            g.stride.1,
+            g.padding.1,
+            g.dilation.1,
+            g.ceil_mode,
+        );
         (oh.max(0) as usize, ow.max(0) as usize)
     }
 
@@ -159,8 +221,15 @@ fn max_taps(out: usize, input: usize, k: usize, s: usize, p: usize, d: usize) ->
             while start < 0 {
                 start += d as i64;
             }
-            let count = if start < end { ((end - start) as usize).div_ceil(d) } else { 0 };
-            Taps { first: start as usize, count }
+            let count = if start < end {
+                ((end - start) as usize).div_ceil(d)
+            } else {
+                0
+            };
+            Taps {
+                first: start as usize,
+                count,
+            }
         })
         .collect()
 }
@@ -172,7 +241,8 @@ fn max_taps(out: usize, input: usize, k: usize, s: usize, p: usize, d: usize) ->
 fn max_run<T: Float>(ov: &mut [T], iv: &mut [u32], src: &[T], base: u32, offs: &[u32]) {
     use std::any::TypeId;
     if TypeId::of::<T>() == TypeId::of::<f32>() {
-        let (ov, src): (&mut [f32], &[f32]) = (bytemuck::cast_slice_mut(ov), bytemuck::cast_slice(src));
+        let (ov, src): (&mut [f32], &[f32]) =
+            (bytemuck::cast_slice_mut(ov), bytemuck::cast_slice(src));
         let len = ov.len();
         let (iv, src, offs) = (&mut iv[..len], &src[..len], &offs[..len]);
         for k in 0..len {
@@ -184,7 +254,8 @@ fn max_run<T: Float>(ov: &mut [T], iv: &mut [u32], src: &[T], base: u32, offs: &
             iv[k] = (idx & m) | (iv[k] & !m);
         }
     } else if TypeId::of::<T>() == TypeId::of::<f64>() {
-        let (ov, src): (&mut [f64], &[f64]) = (bytemuck::cast_slice_mut(ov), bytemuck::cast_slice(src));
+        let (ov, src): (&mut [f64], &[f64]) =
+            (bytemuck::cast_slice_mut(ov), bytemuck::cast_slice(src));
         let len = ov.len();
         let (iv, src, offs) = (&mut iv[..len], &src[..len], &offs[..len]);
         for k in 0..len {
@@ -216,7 +287,13 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
     const OP: &str = "max_pool2d";
     g.validate_for(OP)?;
     check_len(OP, "input", x.len(), g.input_len())?;
-    ensure!(g.h * g.w <= u32::MAX as usize, OP, "plane of {} × {} is too large for u32 indices", g.h, g.w);
+    ensure!(
+        g.h * g.w <= u32::MAX as usize,
+        OP,
+        "plane of {} × {} is too large for u32 indices",
+        g.h,
+        g.w
+    );
     let (oh, ow) = g.out_hw();
     let (w, ohw) = (g.w, oh * ow);
     let rows = max_taps(oh, g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0);
@@ -239,9 +316,10 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
     // the compare-and-select loop vectorises.
     let (h, pl) = (g.h, w.div_ceil(sw));
     let offs: Vec<u32> = (0..hi - lo).map(|k| (k * sw) as u32).collect();
-    out.par_chunks_mut(ohw).zip(idx.par_chunks_mut(ohw)).zip(x.par_chunks(h * w)).for_each_init(
-        Vec::new,
-        |phases: &mut Vec<T>, ((o, id), plane)| {
+    out.par_chunks_mut(ohw)
+        .zip(idx.par_chunks_mut(ohw))
+        .zip(x.par_chunks(h * w))
+        .for_each_init(Vec::new, |phases: &mut Vec<T>, ((o, id), plane)| {
             if sw > 1 && lo < hi {
                 // Every element a run reads is rewritten for each plane, so stale data is harmless.
                 phases.resize(sw * h * pl, T::ZERO);
@@ -249,8 +327,13 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
                     let line = &plane[ih * w..ih * w + w];
                     if sw == 2 {
                         let (even, odd) = phases.split_at_mut(h * pl);
-                        let (e, o) = (&mut even[ih * pl..(ih + 1) * pl], &mut odd[ih * pl..(ih + 1) * pl]);
-                        for ((pair, a), b) in line.chunks_exact(2).zip(e.iter_mut()).zip(o.iter_mut()) {
+                        let (e, o) = (
+                            &mut even[ih * pl..(ih + 1) * pl],
+                            &mut odd[ih * pl..(ih + 1) * pl],
+                        );
+                        for ((pair, a), b) in
+                            line.chunks_exact(2).zip(e.iter_mut()).zip(o.iter_mut())
+                        {
                             *a = pair[0];
                             *b = pair[1];
                         }
@@ -267,7 +350,10 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
                     }
                 }
             }
-            for (r, (orow, irow)) in rows.iter().zip(o.chunks_exact_mut(ow).zip(id.chunks_exact_mut(ow))) {
+            for (r, (orow, irow)) in rows
+                .iter()
+                .zip(o.chunks_exact_mut(ow).zip(id.chunks_exact_mut(ow)))
+            {
                 for j in (0..lo).chain(hi..ow) {
                     let c = cols[j];
                     let mut best = T::NEG_INFINITY;
@@ -309,8 +395,7 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
                     }
                 }
             }
-        },
-    );
+        });
     Ok((out, idx))
 }
 
@@ -322,7 +407,11 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
 /// the constant output −∞ and its gradient is dropped; PyTorch reports an index past the plane for
 /// such windows, which this kernel accepts and ignores. Any other index outside the `h × w` plane is
 /// an error.
-pub fn max_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], indices: &[u32]) -> Result<Vec<T>> {
+pub fn max_pool2d_backward<T: Float>(
+    g: &Pool2dGeometry,
+    dy: &[T],
+    indices: &[u32],
+) -> Result<Vec<T>> {
     const OP: &str = "max_pool2d_backward";
     g.validate_for(OP)?;
     check_len(OP, "grad_output", dy.len(), g.output_len())?;
@@ -336,19 +425,30 @@ pub fn max_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], indices: &[u3
     if ohw == 0 || hw == 0 {
         return Ok(dx);
     }
-    dx.par_chunks_mut(hw).zip(dy.par_chunks(ohw).zip(indices.par_chunks(ohw))).try_for_each(|(d, (gy, id))| {
-        for (r, (grow, irow)) in rows.iter().zip(gy.chunks_exact(ow).zip(id.chunks_exact(ow))) {
-            for (c, (&v, &i)) in cols.iter().zip(grow.iter().zip(irow)) {
-                if r.count == 0 || c.count == 0 {
-                    continue;
+    dx.par_chunks_mut(hw)
+        .zip(dy.par_chunks(ohw).zip(indices.par_chunks(ohw)))
+        .try_for_each(|(d, (gy, id))| {
+            for (r, (grow, irow)) in rows
+                .iter()
+                .zip(gy.chunks_exact(ow).zip(id.chunks_exact(ow)))
+            {
+                for (c, (&v, &i)) in cols.iter().zip(grow.iter().zip(irow)) {
+                    if r.count == 0 || c.count == 0 {
+                        continue;
+                    }
+                    let i = i as usize;
+                    ensure!(
+                        i < hw,
+                        OP,
+                        "index {i} is outside the {} × {} input plane",
+                        g.h,
+                        g.w
+                    );
+                    d[i] += v;
                 }
-                let i = i as usize;
-                ensure!(i < hw, OP, "index {i} is outside the {} × {} input plane", g.h, g.w);
-                d[i] += v;
             }
-        }
-        Ok(())
-    })?;
+            Ok(())
+        })?;
     Ok(dx)
 }
 
@@ -364,7 +464,11 @@ pub fn min_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
 
 /// Min pooling backward: the derivative of `-max_pool2d(-x)` is the scatter-add of `dy` at the
 /// argmin indices, i.e. [`max_pool2d_backward`] with the indices of [`min_pool2d_forward`].
-pub fn min_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], indices: &[u32]) -> Result<Vec<T>> {
+pub fn min_pool2d_backward<T: Float>(
+    g: &Pool2dGeometry,
+    dy: &[T],
+    indices: &[u32],
+) -> Result<Vec<T>> {
     max_pool2d_backward(g, dy, indices)
 }
 
@@ -409,7 +513,11 @@ fn check_avg(op: &'static str, g: &Pool2dGeometry) -> Result<()> {
 /// window is clamped to `[0, h) × [0, w)`. The sum over the clamped window (scanned row by row) is
 /// divided by the pool size when `count_include_pad`, otherwise by the clamped window's area. An
 /// empty clamped window gives 0. Dilation must be `(1, 1)`.
-pub fn avg_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T], count_include_pad: bool) -> Result<Vec<T>> {
+pub fn avg_pool2d_forward<T: Float>(
+    g: &Pool2dGeometry,
+    x: &[T],
+    count_include_pad: bool,
+) -> Result<Vec<T>> {
     const OP: &str = "avg_pool2d";
     check_avg(OP, g)?;
     check_len(OP, "input", x.len(), g.input_len())?;
@@ -421,30 +529,40 @@ pub fn avg_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T], count_include_p
     if ohw == 0 {
         return Ok(out);
     }
-    out.par_chunks_mut(ohw).zip(x.par_chunks(g.h * w)).for_each(|(o, plane)| {
-        for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-            for (c, ov) in cols.iter().zip(orow.iter_mut()) {
-                if r.lo >= r.hi || c.lo >= c.hi {
-                    *ov = T::ZERO;
-                    continue;
-                }
-                let mut sum = T::ZERO;
-                for ih in r.lo..r.hi {
-                    for &v in &plane[ih * w + c.lo..ih * w + c.hi] {
-                        sum += v;
+    out.par_chunks_mut(ohw)
+        .zip(x.par_chunks(g.h * w))
+        .for_each(|(o, plane)| {
+            for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                for (c, ov) in cols.iter().zip(orow.iter_mut()) {
+                    if r.lo >= r.hi || c.lo >= c.hi {
+                        *ov = T::ZERO;
+                        continue;
                     }
+                    let mut sum = T::ZERO;
+                    for ih in r.lo..r.hi {
+                        for &v in &plane[ih * w + c.lo..ih * w + c.hi] {
+                            sum += v;
+                        }
+                    }
+                    let div = if count_include_pad {
+                        r.padded * c.padded
+                    } else {
+                        (r.hi - r.lo) * (c.hi - c.lo)
+                    };
+                    *ov = sum / T::from_usize(div);
                 }
-                let div = if count_include_pad { r.padded * c.padded } else { (r.hi - r.lo) * (c.hi - c.lo) };
-                *ov = sum / T::from_usize(div);
             }
-        }
-    });
+        });
     Ok(out)
 }
 
 /// Average pooling backward, as PyTorch's `avg_pool2d_backward`: each output gradient divided by the
 /// same divisor as in [`avg_pool2d_forward`] is added to every input of its clamped window.
-pub fn avg_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], count_include_pad: bool) -> Result<Vec<T>> {
+pub fn avg_pool2d_backward<T: Float>(
+    g: &Pool2dGeometry,
+    dy: &[T],
+    count_include_pad: bool,
+) -> Result<Vec<T>> {
     const OP: &str = "avg_pool2d_backward";
     check_avg(OP, g)?;
     check_len(OP, "grad_output", dy.len(), g.output_len())?;
@@ -456,22 +574,28 @@ pub fn avg_pool2d_backward<T: Float>(g: &Pool2dGeometry, dy: &[T], count_include
     if ohw == 0 || hw == 0 {
         return Ok(dx);
     }
-    dx.par_chunks_mut(hw).zip(dy.par_chunks(ohw)).for_each(|(d, gy)| {
-        for (r, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
-            for (c, &gv) in cols.iter().zip(grow) {
-                if r.lo >= r.hi || c.lo >= c.hi {
-                    continue;
-                }
-                let div = if count_include_pad { r.padded * c.padded } else { (r.hi - r.lo) * (c.hi - c.lo) };
-                let share = gv / T::from_usize(div);
-                for ih in r.lo..r.hi {
-                    for v in &mut d[ih * w + c.lo..ih * w + c.hi] {
-                        *v += share;
+    dx.par_chunks_mut(hw)
+        .zip(dy.par_chunks(ohw))
+        .for_each(|(d, gy)| {
+            for (r, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
+                for (c, &gv) in cols.iter().zip(grow) {
+                    if r.lo >= r.hi || c.lo >= c.hi {
+                        continue;
+                    }
+                    let div = if count_include_pad {
+                        r.padded * c.padded
+                    } else {
+                        (r.hi - r.lo) * (c.hi - c.lo)
+                    };
+                    let share = gv / T::from_usize(div);
+                    for ih in r.lo..r.hi {
+                        for v in &mut d[ih * w + c.lo..ih * w + c.hi] {
+                            *v += share;
+                        }
                     }
                 }
             }
-        }
-    });
+        });
     Ok(dx)
 }
 
@@ -486,9 +610,26 @@ pub fn adaptive_end(o: usize, out: usize, input: usize) -> usize {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn check_adaptive(op: &'static str, len: usize, n: usize, c: usize, h: usize, w: usize, oh: usize, ow: usize) -> Result<()> {
-    ensure!(h > 0 && w > 0, op, "input height and width must be positive, got {h} × {w}");
-    ensure!(oh > 0 && ow > 0, op, "output_size must be positive, got ({oh}, {ow})");
+fn check_adaptive(
+    op: &'static str,
+    len: usize,
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    oh: usize,
+    ow: usize,
+) -> Result<()> {
+    ensure!(
+        h > 0 && w > 0,
+        op,
+        "input height and width must be positive, got {h} × {w}"
+    );
+    ensure!(
+        oh > 0 && ow > 0,
+        op,
+        "output_size must be positive, got ({oh}, {ow})"
+    );
     check_len(op, "input", len, n * c * h * w)
 }
 
@@ -507,25 +648,31 @@ pub fn adaptive_avg_pool2d_forward<T: Float>(
 ) -> Result<Vec<T>> {
     const OP: &str = "adaptive_avg_pool2d";
     check_adaptive(OP, x.len(), n, c, h, w, oh, ow)?;
-    let rows: Vec<(usize, usize)> = (0..oh).map(|i| (adaptive_start(i, oh, h), adaptive_end(i, oh, h))).collect();
-    let cols: Vec<(usize, usize)> = (0..ow).map(|j| (adaptive_start(j, ow, w), adaptive_end(j, ow, w))).collect();
+    let rows: Vec<(usize, usize)> = (0..oh)
+        .map(|i| (adaptive_start(i, oh, h), adaptive_end(i, oh, h)))
+        .collect();
+    let cols: Vec<(usize, usize)> = (0..ow)
+        .map(|j| (adaptive_start(j, ow, w), adaptive_end(j, ow, w)))
+        .collect();
     let mut out = vec![T::ZERO; n * c * oh * ow];
     if out.is_empty() {
         return Ok(out);
     }
-    out.par_chunks_mut(oh * ow).zip(x.par_chunks(h * w)).for_each(|(o, plane)| {
-        for (&(h0, h1), orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-            for (&(w0, w1), ov) in cols.iter().zip(orow.iter_mut()) {
-                let mut sum = T::ZERO;
-                for ih in h0..h1 {
-                    for &v in &plane[ih * w + w0..ih * w + w1] {
-                        sum += v;
+    out.par_chunks_mut(oh * ow)
+        .zip(x.par_chunks(h * w))
+        .for_each(|(o, plane)| {
+            for (&(h0, h1), orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                for (&(w0, w1), ov) in cols.iter().zip(orow.iter_mut()) {
+                    let mut sum = T::ZERO;
+                    for ih in h0..h1 {
+                        for &v in &plane[ih * w + w0..ih * w + w1] {
+                            sum += v;
+                        }
                     }
+                    *ov = sum / T::from_usize(h1 - h0) / T::from_usize(w1 - w0);
                 }
-                *ov = sum / T::from_usize(h1 - h0) / T::from_usize(w1 - w0);
             }
-        }
-    });
+        });
     Ok(out)
 }
 
@@ -543,46 +690,80 @@ pub fn adaptive_avg_pool2d_backward<T: Float>(
     ow: usize,
 ) -> Result<Vec<T>> {
     const OP: &str = "adaptive_avg_pool2d_backward";
-    ensure!(h > 0 && w > 0, OP, "input height and width must be positive, got {h} × {w}");
-    ensure!(oh > 0 && ow > 0, OP, "output_size must be positive, got ({oh}, {ow})");
+    ensure!(
+        h > 0 && w > 0,
+        OP,
+        "input height and width must be positive, got {h} × {w}"
+    );
+    ensure!(
+        oh > 0 && ow > 0,
+        OP,
+        "output_size must be positive, got ({oh}, {ow})"
+    );
     check_len(OP, "grad_output", dy.len(), n * c * oh * ow)?;
-    let rows: Vec<(usize, usize)> = (0..oh).map(|i| (adaptive_start(i, oh, h), adaptive_end(i, oh, h))).collect();
-    let cols: Vec<(usize, usize)> = (0..ow).map(|j| (adaptive_start(j, ow, w), adaptive_end(j, ow, w))).collect();
+    let rows: Vec<(usize, usize)> = (0..oh)
+        .map(|i| (adaptive_start(i, oh, h), adaptive_end(i, oh, h)))
+        .collect();
+    let cols: Vec<(usize, usize)> = (0..ow)
+        .map(|j| (adaptive_start(j, ow, w), adaptive_end(j, ow, w)))
+        .collect();
     let mut dx = vec![T::ZERO; n * c * h * w];
     if dx.is_empty() {
         return Ok(dx);
     }
-    dx.par_chunks_mut(h * w).zip(dy.par_chunks(oh * ow)).for_each(|(d, gy)| {
-        for (&(h0, h1), grow) in rows.iter().zip(gy.chunks_exact(ow)) {
-            for (&(w0, w1), &gv) in cols.iter().zip(grow) {
-                let share = gv / T::from_usize(h1 - h0) / T::from_usize(w1 - w0);
-                for ih in h0..h1 {
-                    for v in &mut d[ih * w + w0..ih * w + w1] {
-                        *v += share;
+    dx.par_chunks_mut(h * w)
+        .zip(dy.par_chunks(oh * ow))
+        .for_each(|(d, gy)| {
+            for (&(h0, h1), grow) in rows.iter().zip(gy.chunks_exact(ow)) {
+                for (&(w0, w1), &gv) in cols.iter().zip(grow) {
+                    let share = gv / T::from_usize(h1 - h0) / T::from_usize(w1 - w0);
+                    for ih in h0..h1 {
+                        for v in &mut d[ih * w + w0..ih * w + w1] {
+                            *v += share;
+                        }
                     }
                 }
             }
-        }
-    });
+        });
     Ok(dx)
 }
 
 /// Global average pooling forward: `adaptive_avg_pool2d(x, (1, 1))`, one value per `(n, c)` plane,
 /// computed directly as `sum / h / w` (the same rounding as the adaptive kernel).
-pub fn global_avg_pool2d_forward<T: Float>(x: &[T], n: usize, c: usize, h: usize, w: usize) -> Result<Vec<T>> {
+pub fn global_avg_pool2d_forward<T: Float>(
+    x: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+) -> Result<Vec<T>> {
     const OP: &str = "global_avg_pool2d";
     check_adaptive(OP, x.len(), n, c, h, w, 1, 1)?;
     let (fh, fw) = (T::from_usize(h), T::from_usize(w));
-    Ok(x.par_chunks(h * w).map(|p| p.iter().copied().sum::<T>() / fh / fw).collect())
+    Ok(x.par_chunks(h * w)
+        .map(|p| p.iter().copied().sum::<T>() / fh / fw)
+        .collect())
 }
 
 /// Global average pooling backward: every input of plane `p` receives `dy[p] / h / w`.
-pub fn global_avg_pool2d_backward<T: Float>(dy: &[T], n: usize, c: usize, h: usize, w: usize) -> Result<Vec<T>> {
+pub fn global_avg_pool2d_backward<T: Float>(
+    dy: &[T],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+) -> Result<Vec<T>> {
     const OP: &str = "global_avg_pool2d_backward";
-    ensure!(h > 0 && w > 0, OP, "input height and width must be positive, got {h} × {w}");
+    ensure!(
+        h > 0 && w > 0,
+        OP,
+        "input height and width must be positive, got {h} × {w}"
+    );
     check_len(OP, "grad_output", dy.len(), n * c)?;
     let (fh, fw) = (T::from_usize(h), T::from_usize(w));
     let mut dx = vec![T::ZERO; n * c * h * w];
-    dx.par_chunks_mut(h * w).zip(dy.par_iter()).for_each(|(d, &g)| d.fill(g / fh / fw));
+    dx.par_chunks_mut(h * w)
+        .zip(dy.par_iter())
+        .for_each(|(d, &g)| d.fill(g / fh / fw));
     Ok(dx)
 }

@@ -55,7 +55,11 @@ pub fn max_pool2d_forward_ref<T: Float>(g: &Pool2dGeometry, x: &[T]) -> (Vec<T>,
 
 /// Reference average pooling: PyTorch's divisor rule written out per output element (pool size from
 /// the window clipped to `[-p, in + p)`, then clamping to the input). Panics on invalid input.
-pub fn avg_pool2d_forward_ref<T: Float>(g: &Pool2dGeometry, x: &[T], count_include_pad: bool) -> Vec<T> {
+pub fn avg_pool2d_forward_ref<T: Float>(
+    g: &Pool2dGeometry,
+    x: &[T],
+    count_include_pad: bool,
+) -> Vec<T> {
     g.validate().expect("valid geometry");
     assert_eq!(g.dilation, (1, 1));
     assert_eq!(x.len(), g.input_len());
@@ -86,7 +90,11 @@ pub fn avg_pool2d_forward_ref<T: Float>(g: &Pool2dGeometry, x: &[T], count_inclu
                         sum += x[base + (ih * w + iw) as usize];
                     }
                 }
-                let div = if count_include_pad { pool_size } else { (he - hs) * (we - ws) };
+                let div = if count_include_pad {
+                    pool_size
+                } else {
+                    (he - hs) * (we - ws)
+                };
                 out.push(sum / T::from_usize(div as usize));
             }
         }
