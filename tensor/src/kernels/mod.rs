@@ -1,10 +1,16 @@
 //! NCHW CPU kernels, forward and backward, each next to a plain reference implementation.
 //!
-//! Kernels work on slices and a geometry struct that describes the shapes; the [`Tensor`] methods
-//! (crate::Tensor) validate their operands and call in here.
+//! Kernels work on slices and a geometry struct that describes the shapes; the
+//! [`Tensor`](crate::Tensor) methods in [`crate::ops::nn`] validate their operands and call in here.
 
+pub mod batch_norm;
 pub mod conv;
 pub mod conv_reference;
 mod depthwise;
 mod im2col;
+pub mod interp;
+pub mod interp_reference;
+pub mod pixel_shuffle;
+pub mod pool;
+pub mod pool_reference;
 pub mod simd;
