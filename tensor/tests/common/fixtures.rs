@@ -1,0 +1,87 @@
+//! Reader of the PyTorch fixtures in `tensor/tests/fixtures/` (format: its README.md).
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use fathom_tensor::{Float, Tensor};
+use safetensors::{Dtype, SafeTensors};
+use serde_json::Value;
+
+/// One fixture file: its tensors by name and its per-case parameters.
+pub struct Fixture {
+    bytes: Vec<u8>,
+    /// Case name → parameters.
+    pub cases: BTreeMap<String, Value>,
+    pub family: String,
+}
+
+fn dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tensor/tests/fixtures")
+}
+
+impl Fixture {
+    /// Loads `<family>.safetensors`.
+    pub fn load(family: &str) -> Fixture {
+        let path = dir().join(format!("{family}.safetensors"));
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+        let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let cases = meta
+            .metadata()
+            .as_ref()
+            .expect("fixture without __metadata__")
+            .iter()
+            .map(|(k, v)| (k.clone(), serde_json::from_str(v).unwrap_or_else(|e| panic!("{family}/{k}: bad JSON {v}: {e}"))))
+            .collect();
+        Fixture { bytes, cases, family: family.to_string() }
+    }
+
+    fn view(&self) -> SafeTensors<'_> {
+        SafeTensors::deserialize(&self.bytes).unwrap()
+    }
+
+    /// True when tensor `<case>.<role>` exists.
+    pub fn has(&self, case: &str, role: &str) -> bool {
+        self.view().tensor(&format!("{case}.{role}")).is_ok()
+    }
+
+    /// Tensor `<case>.<role>` converted to `T` (F64, F32 and I64 are read).
+    pub fn get<T: Float>(&self, case: &str, role: &str) -> Tensor<T> {
+        let name = format!("{case}.{role}");
+        let st = self.view();
+        let t = st.tensor(&name).unwrap_or_else(|_| panic!("{}: no tensor {name}", self.family));
+        let d = t.data();
+        let vals: Vec<f64> = match t.dtype() {
+            Dtype::F64 => d.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(),
+            Dtype::F32 => d.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+            Dtype::I64 => d.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+            other => panic!("{name}: unexpected dtype {other:?}"),
+        };
+        // f64 inputs are rounded to f32 by `T::from_f64`, as the fixture README specifies.
+        Tensor::from_vec(vals.into_iter().map(T::from_f64).collect(), t.shape()).unwrap()
+    }
+
+    /// The expected output for precision `T`: `<role>` for f64, `<role>_f32` for f32.
+    pub fn want<T: Float>(&self, case: &str, role: &str) -> Tensor<T> {
+        if T::NAME == "f64" {
+            self.get(case, role)
+        } else {
+            self.get(case, &format!("{role}_f32"))
+        }
+    }
+}
+
+/// `[a, b]` of a JSON array of two integers.
+pub fn pair(v: &Value, key: &str) -> (usize, usize) {
+    let a = v[key].as_array().unwrap_or_else(|| panic!("missing {key} in {v}"));
+    (a[0].as_u64().unwrap() as usize, a[1].as_u64().unwrap() as usize)
+}
+
+/// Tolerances of fixture comparisons: (rtol, atol) for f64 and for f32.
+pub fn tol<T: Float>() -> (f64, f64) {
+    if T::NAME == "f64" {
+        (1e-10, 1e-12)
+    } else {
+        (1e-5, 1e-5)
+    }
+}
