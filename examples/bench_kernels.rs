@@ -30,19 +30,58 @@ struct Case {
     kind: Kind,
 }
 
-fn conv(n: usize, c_in: usize, hw: usize, c_out: usize, k: usize, s: usize, p: usize, groups: usize) -> Kind {
-    Kind::Conv(Conv2dGeometry { n, c_in, h: hw, w: hw, c_out, kh: k, kw: k, stride: (s, s), padding: [p; 4], dilation: (1, 1), groups })
+fn conv(
+    n: usize,
+    c_in: usize,
+    hw: usize,
+    c_out: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    groups: usize,
+) -> Kind {
+    Kind::Conv(Conv2dGeometry {
+        n,
+        c_in,
+        h: hw,
+        w: hw,
+        c_out,
+        kh: k,
+        kw: k,
+        stride: (s, s),
+        padding: [p; 4],
+        dilation: (1, 1),
+        groups,
+    })
 }
 
 fn cases(n: usize, quick: bool) -> Vec<Case> {
     let mm = |s: usize| if quick { s / 8 } else { s };
     vec![
-        Case { name: "stem", kind: conv(n, 3, 224, 64, 7, 2, 3, 1) },
-        Case { name: "conv3x3_64", kind: conv(n, 64, 56, 64, 3, 1, 1, 1) },
-        Case { name: "conv3x3_128", kind: conv(n, 128, 28, 128, 3, 1, 1, 1) },
-        Case { name: "dw3x3_256", kind: conv(n, 256, 28, 256, 3, 1, 1, 256) },
-        Case { name: "pw_256", kind: conv(n, 256, 28, 256, 1, 1, 0, 1) },
-        Case { name: "dw5x5_512", kind: conv(n, 512, 14, 512, 5, 1, 2, 512) },
+        Case {
+            name: "stem",
+            kind: conv(n, 3, 224, 64, 7, 2, 3, 1),
+        },
+        Case {
+            name: "conv3x3_64",
+            kind: conv(n, 64, 56, 64, 3, 1, 1, 1),
+        },
+        Case {
+            name: "conv3x3_128",
+            kind: conv(n, 128, 28, 128, 3, 1, 1, 1),
+        },
+        Case {
+            name: "dw3x3_256",
+            kind: conv(n, 256, 28, 256, 3, 1, 1, 256),
+        },
+        Case {
+            name: "pw_256",
+            kind: conv(n, 256, 28, 256, 1, 1, 0, 1),
+        },
+        Case {
+            name: "dw5x5_512",
+            kind: conv(n, 512, 14, 512, 5, 1, 2, 512),
+        },
         Case {
             name: "convT_256",
             kind: Kind::ConvT(ConvTranspose2dGeometry {
@@ -75,9 +114,18 @@ fn cases(n: usize, quick: bool) -> Vec<Case> {
                 ceil_mode: false,
             }),
         },
-        Case { name: "bilinear2x", kind: Kind::Bilinear(InterpGeometry::with_scale(n, 64, 56, 56, 2.0, 2.0).unwrap()) },
-        Case { name: "matmul_1024", kind: Kind::Matmul(mm(1024)) },
-        Case { name: "matmul_2048", kind: Kind::Matmul(mm(2048)) },
+        Case {
+            name: "bilinear2x",
+            kind: Kind::Bilinear(InterpGeometry::with_scale(n, 64, 56, 56, 2.0, 2.0).unwrap()),
+        },
+        Case {
+            name: "matmul_1024",
+            kind: Kind::Matmul(mm(1024)),
+        },
+        Case {
+            name: "matmul_2048",
+            kind: Kind::Matmul(mm(2048)),
+        },
     ]
 }
 
@@ -180,7 +228,11 @@ fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
 fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_else(|| "unknown".into())
 }
 
@@ -190,7 +242,11 @@ fn main() {
     let (mut runs, mut warmup, mut quick, mut only) = (15usize, 3usize, false, None::<Vec<String>>);
     let mut i = 0;
     while i < args.len() {
-        let val = |i: usize| args.get(i + 1).cloned().unwrap_or_else(|| panic!("{} needs a value", args[i]));
+        let val = |i: usize| {
+            args.get(i + 1)
+                .cloned()
+                .unwrap_or_else(|| panic!("{} needs a value", args[i]))
+        };
         match args[i].as_str() {
             "--json" => {
                 json = Some(val(i));
@@ -228,7 +284,10 @@ fn main() {
     let batch = if quick { 1 } else { 8 };
     println!("fathom bench_kernels: {} threads, batch {batch}, f32, median of {runs} runs after {warmup} warm-up", threads);
     println!("cpu: {}", cpu_model());
-    println!("{:<13} {:>10} {:>13} {:>11} {:>14}", "case", "fwd ms", "fwd+bwd ms", "fwd GFLOP/s", "f+b GFLOP/s");
+    println!(
+        "{:<13} {:>10} {:>13} {:>11} {:>14}",
+        "case", "fwd ms", "fwd+bwd ms", "fwd GFLOP/s", "f+b GFLOP/s"
+    );
     let mut rows = vec![];
     for case in cases(batch, quick) {
         if let Some(o) = &only {
@@ -237,8 +296,17 @@ fn main() {
             }
         }
         let (f, fb, gflop) = run(&case, warmup, runs);
-        let rate = |ms: f64, mult: f64| gflop.map_or("-".to_string(), |g| format!("{:.1}", g * mult / (ms / 1e3)));
-        println!("{:<13} {:>10.3} {:>13.3} {:>11} {:>14}", case.name, f, fb, rate(f, 1.0), rate(fb, 3.0));
+        let rate = |ms: f64, mult: f64| {
+            gflop.map_or("-".to_string(), |g| format!("{:.1}", g * mult / (ms / 1e3)))
+        };
+        println!(
+            "{:<13} {:>10.3} {:>13.3} {:>11} {:>14}",
+            case.name,
+            f,
+            fb,
+            rate(f, 1.0),
+            rate(fb, 3.0)
+        );
         rows.push(format!(
             "{{\"name\":\"{}\",\"fwd_ms\":{f:.4},\"fwdbwd_ms\":{fb:.4},\"gflop\":{}}}",
             case.name,

@@ -7,7 +7,9 @@ mod fixtures;
 
 use common::assert_close;
 use fathom_tensor::kernels::{batch_norm, conv, interp, pixel_shuffle, pool};
-use fathom_tensor::ops::nn::{Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions};
+use fathom_tensor::ops::nn::{
+    Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
+};
 use fathom_tensor::{Float, Tensor};
 use fixtures::{pair, tol, Fixture};
 
@@ -20,20 +22,43 @@ fn close<T: Float>(got: &Tensor<T>, want: &Tensor<T>, what: &str) {
 fn conv2d_cases<T: Float>() {
     let fx = Fixture::load("conv2d");
     for (case, p) in &fx.cases {
-        let (x, w, gy) = (fx.get::<T>(case, "x"), fx.get::<T>(case, "w"), fx.get::<T>(case, "gy"));
+        let (x, w, gy) = (
+            fx.get::<T>(case, "x"),
+            fx.get::<T>(case, "w"),
+            fx.get::<T>(case, "gy"),
+        );
         let b = p["bias"].as_bool().unwrap().then(|| fx.get::<T>(case, "b"));
-        let pad: Vec<usize> = p["padding"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
-        let o = Conv2dOptions { stride: pair(p, "stride"), padding: [pad[0], pad[1], pad[2], pad[3]], dilation: pair(p, "dilation"), groups: p["groups"].as_u64().unwrap() as usize };
+        let pad: Vec<usize> = p["padding"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as usize)
+            .collect();
+        let o = Conv2dOptions {
+            stride: pair(p, "stride"),
+            padding: [pad[0], pad[1], pad[2], pad[3]],
+            dilation: pair(p, "dilation"),
+            groups: p["groups"].as_u64().unwrap() as usize,
+        };
         let y = x.conv2d(&w, b.as_ref(), &o).unwrap();
         let what = format!("conv2d/{case} ({})", T::NAME);
         close(&y, &fx.want(case, "y"), &format!("{what} y"));
         let g = x.conv2d_geometry(&w, &o).unwrap();
-        let gx = Tensor::from_vec(conv::conv2d_backward_input(&g, gy.data(), w.data()).unwrap(), x.shape()).unwrap();
+        let gx = Tensor::from_vec(
+            conv::conv2d_backward_input(&g, gy.data(), w.data()).unwrap(),
+            x.shape(),
+        )
+        .unwrap();
         close(&gx, &fx.want(case, "gx"), &format!("{what} gx"));
-        let gw = Tensor::from_vec(conv::conv2d_backward_weight(&g, x.data(), gy.data()).unwrap(), w.shape()).unwrap();
+        let gw = Tensor::from_vec(
+            conv::conv2d_backward_weight(&g, x.data(), gy.data()).unwrap(),
+            w.shape(),
+        )
+        .unwrap();
         close(&gw, &fx.want(case, "gw"), &format!("{what} gw"));
         if b.is_some() {
-            let gb = Tensor::from_vec(conv::conv2d_backward_bias(&g, gy.data()), &[g.c_out]).unwrap();
+            let gb =
+                Tensor::from_vec(conv::conv2d_backward_bias(&g, gy.data()), &[g.c_out]).unwrap();
             close(&gb, &fx.want(case, "gb"), &format!("{what} gb"));
         }
     }
@@ -42,7 +67,11 @@ fn conv2d_cases<T: Float>() {
 fn conv_transpose2d_cases<T: Float>() {
     let fx = Fixture::load("conv_transpose2d");
     for (case, p) in &fx.cases {
-        let (x, w, gy) = (fx.get::<T>(case, "x"), fx.get::<T>(case, "w"), fx.get::<T>(case, "gy"));
+        let (x, w, gy) = (
+            fx.get::<T>(case, "x"),
+            fx.get::<T>(case, "w"),
+            fx.get::<T>(case, "gy"),
+        );
         let b = p["bias"].as_bool().unwrap().then(|| fx.get::<T>(case, "b"));
         let o = ConvTranspose2dOptions {
             stride: pair(p, "stride"),
@@ -55,12 +84,24 @@ fn conv_transpose2d_cases<T: Float>() {
         let y = x.conv_transpose2d(&w, b.as_ref(), &o).unwrap();
         close(&y, &fx.want(case, "y"), &format!("{what} y"));
         let g = x.conv_transpose2d_geometry(&w, &o).unwrap();
-        let gx = Tensor::from_vec(conv::conv_transpose2d_backward_input(&g, gy.data(), w.data()).unwrap(), x.shape()).unwrap();
+        let gx = Tensor::from_vec(
+            conv::conv_transpose2d_backward_input(&g, gy.data(), w.data()).unwrap(),
+            x.shape(),
+        )
+        .unwrap();
         close(&gx, &fx.want(case, "gx"), &format!("{what} gx"));
-        let gw = Tensor::from_vec(conv::conv_transpose2d_backward_weight(&g, x.data(), gy.data()).unwrap(), w.shape()).unwrap();
+        let gw = Tensor::from_vec(
+            conv::conv_transpose2d_backward_weight(&g, x.data(), gy.data()).unwrap(),
+            w.shape(),
+        )
+        .unwrap();
         close(&gw, &fx.want(case, "gw"), &format!("{what} gw"));
         if b.is_some() {
-            let gb = Tensor::from_vec(conv::conv_transpose2d_backward_bias(&g, gy.data()), &[g.c_out]).unwrap();
+            let gb = Tensor::from_vec(
+                conv::conv_transpose2d_backward_bias(&g, gy.data()),
+                &[g.c_out],
+            )
+            .unwrap();
             close(&gb, &fx.want(case, "gb"), &format!("{what} gb"));
         }
     }
@@ -71,7 +112,11 @@ fn pool_opts(p: &serde_json::Value) -> Pool2dOptions {
         kernel: pair(p, "kernel"),
         stride: Some(pair(p, "stride")),
         padding: pair(p, "padding"),
-        dilation: if p.get("dilation").is_some() { pair(p, "dilation") } else { (1, 1) },
+        dilation: if p.get("dilation").is_some() {
+            pair(p, "dilation")
+        } else {
+            (1, 1)
+        },
         ceil_mode: p["ceil_mode"].as_bool().unwrap(),
     }
 }
@@ -84,11 +129,28 @@ fn max_pool_cases<T: Float>() {
         let what = format!("max_pool2d/{case} ({})", T::NAME);
         let (y, idx) = x.max_pool2d(&o).unwrap();
         close(&y, &fx.want(case, "y"), &format!("{what} y"));
-        let want_idx: Vec<u32> = fx.want::<f64>(case, "indices").data().iter().map(|&v| v as u32).collect();
-        let want_idx = if T::NAME == "f64" { want_idx } else { fx.get::<f64>(case, "indices_f32").data().iter().map(|&v| v as u32).collect() };
+        let want_idx: Vec<u32> = fx
+            .want::<f64>(case, "indices")
+            .data()
+            .iter()
+            .map(|&v| v as u32)
+            .collect();
+        let want_idx = if T::NAME == "f64" {
+            want_idx
+        } else {
+            fx.get::<f64>(case, "indices_f32")
+                .data()
+                .iter()
+                .map(|&v| v as u32)
+                .collect()
+        };
         assert_eq!(idx, want_idx, "{what} indices");
         let g = x.pool2d_geometry("max_pool2d", &o).unwrap();
-        let gx = Tensor::from_vec(pool::max_pool2d_backward(&g, gy.data(), &idx).unwrap(), x.shape()).unwrap();
+        let gx = Tensor::from_vec(
+            pool::max_pool2d_backward(&g, gy.data(), &idx).unwrap(),
+            x.shape(),
+        )
+        .unwrap();
         close(&gx, &fx.want(case, "gx"), &format!("{what} gx"));
     }
 }
@@ -100,9 +162,17 @@ fn avg_pool_cases<T: Float>() {
         let o = pool_opts(p);
         let cip = p["count_include_pad"].as_bool().unwrap();
         let what = format!("avg_pool2d/{case} ({})", T::NAME);
-        close(&x.avg_pool2d(&o, cip).unwrap(), &fx.want(case, "y"), &format!("{what} y"));
+        close(
+            &x.avg_pool2d(&o, cip).unwrap(),
+            &fx.want(case, "y"),
+            &format!("{what} y"),
+        );
         let g = x.pool2d_geometry("avg_pool2d", &o).unwrap();
-        let gx = Tensor::from_vec(pool::avg_pool2d_backward(&g, gy.data(), cip).unwrap(), x.shape()).unwrap();
+        let gx = Tensor::from_vec(
+            pool::avg_pool2d_backward(&g, gy.data(), cip).unwrap(),
+            x.shape(),
+        )
+        .unwrap();
         close(&gx, &fx.want(case, "gx"), &format!("{what} gx"));
     }
 }
@@ -113,9 +183,17 @@ fn adaptive_cases<T: Float>() {
         let (x, gy) = (fx.get::<T>(case, "x"), fx.get::<T>(case, "gy"));
         let (oh, ow) = pair(p, "output_size");
         let what = format!("adaptive_avg_pool2d/{case} ({})", T::NAME);
-        close(&x.adaptive_avg_pool2d(oh, ow).unwrap(), &fx.want(case, "y"), &format!("{what} y"));
+        close(
+            &x.adaptive_avg_pool2d(oh, ow).unwrap(),
+            &fx.want(case, "y"),
+            &format!("{what} y"),
+        );
         let s = x.shape();
-        let gx = Tensor::from_vec(pool::adaptive_avg_pool2d_backward(gy.data(), s[0], s[1], s[2], s[3], oh, ow).unwrap(), s).unwrap();
+        let gx = Tensor::from_vec(
+            pool::adaptive_avg_pool2d_backward(gy.data(), s[0], s[1], s[2], s[3], oh, ow).unwrap(),
+            s,
+        )
+        .unwrap();
         close(&gx, &fx.want(case, "gx"), &format!("{what} gx"));
     }
 }
@@ -133,16 +211,28 @@ fn interp_cases<T: Float>() {
         };
         let mode = match p["mode"].as_str().unwrap() {
             "nearest" => InterpMode::Nearest,
-            _ => InterpMode::Bilinear { align_corners: p["align_corners"].as_bool().unwrap() },
+            _ => InterpMode::Bilinear {
+                align_corners: p["align_corners"].as_bool().unwrap(),
+            },
         };
         let what = format!("interpolate/{case} ({})", T::NAME);
-        close(&x.interpolate(target, mode).unwrap(), &fx.want(case, "y"), &format!("{what} y"));
+        close(
+            &x.interpolate(target, mode).unwrap(),
+            &fx.want(case, "y"),
+            &format!("{what} y"),
+        );
         let g = x.interp_geometry(target).unwrap();
         let gx = match mode {
             InterpMode::Nearest => interp::upsample_nearest2d_backward(&g, gy.data()).unwrap(),
-            InterpMode::Bilinear { align_corners } => interp::upsample_bilinear2d_backward(&g, gy.data(), align_corners).unwrap(),
+            InterpMode::Bilinear { align_corners } => {
+                interp::upsample_bilinear2d_backward(&g, gy.data(), align_corners).unwrap()
+            }
         };
-        close(&Tensor::from_vec(gx, x.shape()).unwrap(), &fx.want(case, "gx"), &format!("{what} gx"));
+        close(
+            &Tensor::from_vec(gx, x.shape()).unwrap(),
+            &fx.want(case, "gx"),
+            &format!("{what} gx"),
+        );
     }
 }
 
@@ -154,12 +244,24 @@ fn pixel_shuffle_cases<T: Float>() {
         let s = x.shape().to_vec();
         let what = format!("pixel_shuffle/{case} ({})", T::NAME);
         let (y, gx) = if p["op"] == "shuffle" {
-            (x.pixel_shuffle(r).unwrap(), pixel_shuffle::pixel_shuffle_backward(gy.data(), s[0], s[1], s[2], s[3], r).unwrap())
+            (
+                x.pixel_shuffle(r).unwrap(),
+                pixel_shuffle::pixel_shuffle_backward(gy.data(), s[0], s[1], s[2], s[3], r)
+                    .unwrap(),
+            )
         } else {
-            (x.pixel_unshuffle(r).unwrap(), pixel_shuffle::pixel_unshuffle_backward(gy.data(), s[0], s[1], s[2], s[3], r).unwrap())
+            (
+                x.pixel_unshuffle(r).unwrap(),
+                pixel_shuffle::pixel_unshuffle_backward(gy.data(), s[0], s[1], s[2], s[3], r)
+                    .unwrap(),
+            )
         };
         close(&y, &fx.want(case, "y"), &format!("{what} y"));
-        close(&Tensor::from_vec(gx, &s).unwrap(), &fx.want(case, "gx"), &format!("{what} gx"));
+        close(
+            &Tensor::from_vec(gx, &s).unwrap(),
+            &fx.want(case, "gx"),
+            &format!("{what} gx"),
+        );
     }
 }
 
@@ -173,15 +275,54 @@ fn batch_norm_cases<T: Float>() {
         let (y, mean, var) = x.batch_norm_train(Some(&gamma), Some(&beta), eps).unwrap();
         close(&y, &fx.want(case, "y"), &format!("{what} y"));
         let (n, c, hw) = x.batch_norm_dims().unwrap();
-        let (gx, gg, gb) = batch_norm::batch_norm_backward_training(x.data(), gy.data(), n, c, hw, &mean, &var, Some(gamma.data()), eps).unwrap();
-        close(&Tensor::from_vec(gx, x.shape()).unwrap(), &fx.want(case, "gx"), &format!("{what} gx"));
-        close(&Tensor::from_vec(gg, &[c]).unwrap(), &fx.want(case, "gweight"), &format!("{what} gweight"));
-        close(&Tensor::from_vec(gb, &[c]).unwrap(), &fx.want(case, "gbias"), &format!("{what} gbias"));
+        let (gx, gg, gb) = batch_norm::batch_norm_backward_training(
+            x.data(),
+            gy.data(),
+            n,
+            c,
+            hw,
+            &mean,
+            &var,
+            Some(gamma.data()),
+            eps,
+        )
+        .unwrap();
+        close(
+            &Tensor::from_vec(gx, x.shape()).unwrap(),
+            &fx.want(case, "gx"),
+            &format!("{what} gx"),
+        );
+        close(
+            &Tensor::from_vec(gg, &[c]).unwrap(),
+            &fx.want(case, "gweight"),
+            &format!("{what} gweight"),
+        );
+        close(
+            &Tensor::from_vec(gb, &[c]).unwrap(),
+            &fx.want(case, "gbias"),
+            &format!("{what} gbias"),
+        );
         let mut rm = fx.get::<T>(case, "running_mean_in").to_vec();
         let mut rv = fx.get::<T>(case, "running_var_in").to_vec();
-        batch_norm::update_running_stats(&mut rm, &mut rv, &mean, &var, n * hw, p["momentum"].as_f64().unwrap()).unwrap();
-        close(&Tensor::from_vec(rm, &[c]).unwrap(), &fx.want(case, "running_mean_out"), &format!("{what} running_mean"));
-        close(&Tensor::from_vec(rv, &[c]).unwrap(), &fx.want(case, "running_var_out"), &format!("{what} running_var"));
+        batch_norm::update_running_stats(
+            &mut rm,
+            &mut rv,
+            &mean,
+            &var,
+            n * hw,
+            p["momentum"].as_f64().unwrap(),
+        )
+        .unwrap();
+        close(
+            &Tensor::from_vec(rm, &[c]).unwrap(),
+            &fx.want(case, "running_mean_out"),
+            &format!("{what} running_mean"),
+        );
+        close(
+            &Tensor::from_vec(rv, &[c]).unwrap(),
+            &fx.want(case, "running_var_out"),
+            &format!("{what} running_var"),
+        );
     }
 }
 
@@ -208,7 +349,16 @@ both! {
 
 #[test]
 fn every_fixture_file_has_cases() {
-    for f in ["conv2d", "conv_transpose2d", "max_pool2d", "avg_pool2d", "adaptive_avg_pool2d", "interpolate", "pixel_shuffle", "batch_norm"] {
+    for f in [
+        "conv2d",
+        "conv_transpose2d",
+        "max_pool2d",
+        "avg_pool2d",
+        "adaptive_avg_pool2d",
+        "interpolate",
+        "pixel_shuffle",
+        "batch_norm",
+    ] {
         assert!(Fixture::load(f).cases.len() >= 3, "{f} has too few cases");
     }
 }

@@ -35,7 +35,9 @@ impl<T: Float> Op<T> for PoolOp {
             Pool::Max(g, idx) => pool::max_pool2d_backward(g, dy.data(), idx)?,
             Pool::Min(g, idx) => pool::min_pool2d_backward(g, dy.data(), idx)?,
             Pool::Avg(g, cip) => pool::avg_pool2d_backward(g, dy.data(), *cip)?,
-            Pool::Adaptive(oh, ow) => pool::adaptive_avg_pool2d_backward(dy.data(), n, c, h, w, *oh, *ow)?,
+            Pool::Adaptive(oh, ow) => {
+                pool::adaptive_avg_pool2d_backward(dy.data(), n, c, h, w, *oh, *ow)?
+            }
             Pool::Global => pool::global_avg_pool2d_backward(dy.data(), n, c, h, w)?,
         };
         Ok(vec![Some(Tensor::from_vec(dx, x.shape())?)])
@@ -59,7 +61,11 @@ impl<T: Float> Var<T> {
     pub fn avg_pool2d(&self, o: &Pool2dOptions, count_include_pad: bool) -> Result<Var<T>> {
         let g = self.value().pool2d_geometry("avg_pool2d", o)?;
         let y = self.value().avg_pool2d(o, count_include_pad)?;
-        Ok(Var::from_op(PoolOp(Pool::Avg(g, count_include_pad)), &[self], y))
+        Ok(Var::from_op(
+            PoolOp(Pool::Avg(g, count_include_pad)),
+            &[self],
+            y,
+        ))
     }
     /// Adaptive average pooling to `oh × ow`.
     pub fn adaptive_avg_pool2d(&self, oh: usize, ow: usize) -> Result<Var<T>> {

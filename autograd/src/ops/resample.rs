@@ -20,7 +20,9 @@ impl<T: Float> Op<T> for InterpOp {
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let dx = match self.mode {
             InterpMode::Nearest => interp::upsample_nearest2d_backward(&self.g, dy.data())?,
-            InterpMode::Bilinear { align_corners } => interp::upsample_bilinear2d_backward(&self.g, dy.data(), align_corners)?,
+            InterpMode::Bilinear { align_corners } => {
+                interp::upsample_bilinear2d_backward(&self.g, dy.data(), align_corners)?
+            }
         };
         Ok(vec![Some(Tensor::from_vec(dx, ctx.input(0).shape())?)])
     }
@@ -61,7 +63,14 @@ impl<T: Float> Var<T> {
     /// `F.pixel_shuffle`.
     pub fn pixel_shuffle(&self, r: usize) -> Result<Var<T>> {
         let y = self.value().pixel_shuffle(r)?;
-        Ok(Var::from_op(ShuffleOp { r, unshuffle: false }, &[self], y))
+        Ok(Var::from_op(
+            ShuffleOp {
+                r,
+                unshuffle: false,
+            },
+            &[self],
+            y,
+        ))
     }
     /// `F.pixel_unshuffle`.
     pub fn pixel_unshuffle(&self, r: usize) -> Result<Var<T>> {

@@ -26,7 +26,12 @@ pub struct Conv2dOptions {
 
 impl Default for Conv2dOptions {
     fn default() -> Self {
-        Conv2dOptions { stride: (1, 1), padding: [0; 4], dilation: (1, 1), groups: 1 }
+        Conv2dOptions {
+            stride: (1, 1),
+            padding: [0; 4],
+            dilation: (1, 1),
+            groups: 1,
+        }
     }
 }
 
@@ -84,7 +89,13 @@ pub struct ConvTranspose2dOptions {
 
 impl Default for ConvTranspose2dOptions {
     fn default() -> Self {
-        ConvTranspose2dOptions { stride: (1, 1), padding: (0, 0), output_padding: (0, 0), dilation: (1, 1), groups: 1 }
+        ConvTranspose2dOptions {
+            stride: (1, 1),
+            padding: (0, 0),
+            output_padding: (0, 0),
+            dilation: (1, 1),
+            groups: 1,
+        }
     }
 }
 
@@ -138,7 +149,13 @@ pub struct Pool2dOptions {
 impl Pool2dOptions {
     /// A square `k × k` window with PyTorch's defaults.
     pub fn new(k: usize) -> Self {
-        Pool2dOptions { kernel: (k, k), stride: None, padding: (0, 0), dilation: (1, 1), ceil_mode: false }
+        Pool2dOptions {
+            kernel: (k, k),
+            stride: None,
+            padding: (0, 0),
+            dilation: (1, 1),
+            ceil_mode: false,
+        }
     }
     /// The same stride in both directions.
     pub fn stride(mut self, s: usize) -> Self {
@@ -185,7 +202,12 @@ pub enum InterpTarget {
 
 /// Checks `x` is N×C×H×W and returns its dims.
 pub fn nchw<T: Float>(op: &'static str, name: &str, x: &Tensor<T>) -> Result<[usize; 4]> {
-    ensure!(x.ndim() == 4, op, "{name} must be 4-D (N, C, H, W), got shape {:?}", x.shape());
+    ensure!(
+        x.ndim() == 4,
+        op,
+        "{name} must be 4-D (N, C, H, W), got shape {:?}",
+        x.shape()
+    );
     let s = x.shape();
     Ok([s[0], s[1], s[2], s[3]])
 }
@@ -205,18 +227,41 @@ impl<T: Float> Tensor<T> {
             o.groups,
             cpg * o.groups
         );
-        let g = Conv2dGeometry { n, c_in, h, w: wd, c_out, kh, kw, stride: o.stride, padding: o.padding, dilation: o.dilation, groups: o.groups };
+        let g = Conv2dGeometry {
+            n,
+            c_in,
+            h,
+            w: wd,
+            c_out,
+            kh,
+            kw,
+            stride: o.stride,
+            padding: o.padding,
+            dilation: o.dilation,
+            groups: o.groups,
+        };
         g.validate()?;
         Ok(g)
     }
 
     /// 2-D convolution (`F.conv2d`): input N×C_in×H×W, weight C_out×(C_in/groups)×kh×kw, bias C_out.
-    pub fn conv2d(&self, w: &Tensor<T>, bias: Option<&Tensor<T>>, o: &Conv2dOptions) -> Result<Tensor<T>> {
+    pub fn conv2d(
+        &self,
+        w: &Tensor<T>,
+        bias: Option<&Tensor<T>>,
+        o: &Conv2dOptions,
+    ) -> Result<Tensor<T>> {
         self.conv2d_fused(w, bias, o, Activation::None)
     }
 
     /// [`Tensor::conv2d`] with a ReLU/ReLU6 fused into the output epilogue (inference).
-    pub fn conv2d_fused(&self, w: &Tensor<T>, bias: Option<&Tensor<T>>, o: &Conv2dOptions, act: Activation) -> Result<Tensor<T>> {
+    pub fn conv2d_fused(
+        &self,
+        w: &Tensor<T>,
+        bias: Option<&Tensor<T>>,
+        o: &Conv2dOptions,
+        act: Activation,
+    ) -> Result<Tensor<T>> {
         let g = self.conv2d_geometry(w, o)?;
         let y = conv::conv2d_forward_fused(&g, self.data(), w.data(), bias.map(|b| b.data()), act)?;
         let (ho, wo) = g.out_hw();
@@ -224,7 +269,11 @@ impl<T: Float> Tensor<T> {
     }
 
     /// The kernel geometry of `self.conv_transpose2d(w, …)`.
-    pub fn conv_transpose2d_geometry(&self, w: &Tensor<T>, o: &ConvTranspose2dOptions) -> Result<ConvTranspose2dGeometry> {
+    pub fn conv_transpose2d_geometry(
+        &self,
+        w: &Tensor<T>,
+        o: &ConvTranspose2dOptions,
+    ) -> Result<ConvTranspose2dGeometry> {
         let [n, c_in, h, wd] = nchw("conv_transpose2d", "input", self)?;
         let [wc_in, opg, kh, kw] = nchw("conv_transpose2d", "weight", w)?;
         ensure!(
@@ -253,7 +302,12 @@ impl<T: Float> Tensor<T> {
     }
 
     /// Transposed 2-D convolution (`F.conv_transpose2d`): weight C_in×(C_out/groups)×kh×kw.
-    pub fn conv_transpose2d(&self, w: &Tensor<T>, bias: Option<&Tensor<T>>, o: &ConvTranspose2dOptions) -> Result<Tensor<T>> {
+    pub fn conv_transpose2d(
+        &self,
+        w: &Tensor<T>,
+        bias: Option<&Tensor<T>>,
+        o: &ConvTranspose2dOptions,
+    ) -> Result<Tensor<T>> {
         let g = self.conv_transpose2d_geometry(w, o)?;
         let y = conv::conv_transpose2d_forward(&g, self.data(), w.data(), bias.map(|b| b.data()))?;
         let (ho, wo) = g.out_hw();
@@ -314,7 +368,10 @@ impl<T: Float> Tensor<T> {
     /// Global average pooling to N×C×1×1.
     pub fn global_avg_pool2d(&self) -> Result<Tensor<T>> {
         let [n, c, h, w] = nchw("global_avg_pool2d", "input", self)?;
-        Tensor::from_vec(pool::global_avg_pool2d_forward(self.data(), n, c, h, w)?, &[n, c, 1, 1])
+        Tensor::from_vec(
+            pool::global_avg_pool2d_forward(self.data(), n, c, h, w)?,
+            &[n, c, 1, 1],
+        )
     }
 
     /// The interpolation geometry of this N×C×H×W tensor.
@@ -333,7 +390,9 @@ impl<T: Float> Tensor<T> {
         let g = self.interp_geometry(target)?;
         let y = match mode {
             InterpMode::Nearest => interp::upsample_nearest2d_forward(&g, self.data())?,
-            InterpMode::Bilinear { align_corners } => interp::upsample_bilinear2d_forward(&g, self.data(), align_corners)?,
+            InterpMode::Bilinear { align_corners } => {
+                interp::upsample_bilinear2d_forward(&g, self.data(), align_corners)?
+            }
         };
         Tensor::from_vec(y, &[g.n, g.c, g.out_h, g.out_w])
     }
@@ -341,37 +400,90 @@ impl<T: Float> Tensor<T> {
     /// `F.pixel_shuffle`: N×(C·r²)×H×W → N×C×(H·r)×(W·r).
     pub fn pixel_shuffle(&self, r: usize) -> Result<Tensor<T>> {
         let [n, c, h, w] = nchw("pixel_shuffle", "input", self)?;
-        ensure!(r > 0 && c % (r * r) == 0, "pixel_shuffle", "channels {c} of shape {:?} are not divisible by r² = {}", self.shape(), r * r);
-        Tensor::from_vec(pixel_shuffle::pixel_shuffle(self.data(), n, c, h, w, r)?, &[n, c / (r * r), h * r, w * r])
+        ensure!(
+            r > 0 && c % (r * r) == 0,
+            "pixel_shuffle",
+            "channels {c} of shape {:?} are not divisible by r² = {}",
+            self.shape(),
+            r * r
+        );
+        Tensor::from_vec(
+            pixel_shuffle::pixel_shuffle(self.data(), n, c, h, w, r)?,
+            &[n, c / (r * r), h * r, w * r],
+        )
     }
 
     /// `F.pixel_unshuffle`: N×C×(H·r)×(W·r) → N×(C·r²)×H×W.
     pub fn pixel_unshuffle(&self, r: usize) -> Result<Tensor<T>> {
         let [n, c, h, w] = nchw("pixel_unshuffle", "input", self)?;
-        ensure!(r > 0 && h % r == 0 && w % r == 0, "pixel_unshuffle", "spatial size of shape {:?} is not divisible by r = {r}", self.shape());
-        Tensor::from_vec(pixel_shuffle::pixel_unshuffle(self.data(), n, c, h, w, r)?, &[n, c * r * r, h / r, w / r])
+        ensure!(
+            r > 0 && h % r == 0 && w % r == 0,
+            "pixel_unshuffle",
+            "spatial size of shape {:?} is not divisible by r = {r}",
+            self.shape()
+        );
+        Tensor::from_vec(
+            pixel_shuffle::pixel_unshuffle(self.data(), n, c, h, w, r)?,
+            &[n, c * r * r, h / r, w / r],
+        )
     }
 
     /// (N, C, H·W) of an N×C×H×W or N×C tensor, for batch norm.
     pub fn batch_norm_dims(&self) -> Result<(usize, usize, usize)> {
         let s = self.shape();
-        ensure!(s.len() >= 2, "batch_norm", "input must be at least 2-D (N, C, …), got shape {s:?}");
+        ensure!(
+            s.len() >= 2,
+            "batch_norm",
+            "input must be at least 2-D (N, C, …), got shape {s:?}"
+        );
         Ok((s[0], s[1], s[2..].iter().product()))
     }
 
     /// Training-mode batch norm: normalises with the batch statistics and returns
     /// `(y, batch mean, biased batch variance)`.
-    pub fn batch_norm_train(&self, gamma: Option<&Tensor<T>>, beta: Option<&Tensor<T>>, eps: f64) -> Result<(Tensor<T>, Vec<T>, Vec<T>)> {
+    pub fn batch_norm_train(
+        &self,
+        gamma: Option<&Tensor<T>>,
+        beta: Option<&Tensor<T>>,
+        eps: f64,
+    ) -> Result<(Tensor<T>, Vec<T>, Vec<T>)> {
         let (n, c, hw) = self.batch_norm_dims()?;
         let (mean, var) = batch_norm::channel_mean_var(self.data(), n, c, hw)?;
-        let y = batch_norm::batch_norm_forward(self.data(), n, c, hw, &mean, &var, gamma.map(|g| g.data()), beta.map(|b| b.data()), eps)?;
+        let y = batch_norm::batch_norm_forward(
+            self.data(),
+            n,
+            c,
+            hw,
+            &mean,
+            &var,
+            gamma.map(|g| g.data()),
+            beta.map(|b| b.data()),
+            eps,
+        )?;
         Ok((Tensor::from_vec(y, self.shape())?, mean, var))
     }
 
     /// Evaluation-mode batch norm with given (running) statistics.
-    pub fn batch_norm_eval(&self, mean: &[T], var: &[T], gamma: Option<&Tensor<T>>, beta: Option<&Tensor<T>>, eps: f64) -> Result<Tensor<T>> {
+    pub fn batch_norm_eval(
+        &self,
+        mean: &[T],
+        var: &[T],
+        gamma: Option<&Tensor<T>>,
+        beta: Option<&Tensor<T>>,
+        eps: f64,
+    ) -> Result<Tensor<T>> {
         let (n, c, hw) = self.batch_norm_dims()?;
-        let y = batch_norm::batch_norm_forward(self.data(), n, c, hw, mean, var, gamma.map(|g| g.data()), beta.map(|b| b.data()), eps)?;
+        let y = batch_norm::batch_norm_forward(
+            self.data(),
+            n,
+            c,
+            hw,
+            mean,
+            var,
+            gamma.map(|g| g.data()),
+            beta.map(|b| b.data()),
+            eps,
+        )?;
         Tensor::from_vec(y, self.shape())
     }
 }

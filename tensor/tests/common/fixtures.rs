@@ -24,16 +24,28 @@ impl Fixture {
     /// Loads `<family>.safetensors`.
     pub fn load(family: &str) -> Fixture {
         let path = dir().join(format!("{family}.safetensors"));
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-        let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let bytes =
+            std::fs::read(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+        let (_, meta) = SafeTensors::read_metadata(&bytes)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let cases = meta
             .metadata()
             .as_ref()
             .expect("fixture without __metadata__")
             .iter()
-            .map(|(k, v)| (k.clone(), serde_json::from_str(v).unwrap_or_else(|e| panic!("{family}/{k}: bad JSON {v}: {e}"))))
+            .map(|(k, v)| {
+                (
+                    k.clone(),
+                    serde_json::from_str(v)
+                        .unwrap_or_else(|e| panic!("{family}/{k}: bad JSON {v}: {e}")),
+                )
+            })
             .collect();
-        Fixture { bytes, cases, family: family.to_string() }
+        Fixture {
+            bytes,
+            cases,
+            family: family.to_string(),
+        }
     }
 
     fn view(&self) -> SafeTensors<'_> {
@@ -49,12 +61,23 @@ impl Fixture {
     pub fn get<T: Float>(&self, case: &str, role: &str) -> Tensor<T> {
         let name = format!("{case}.{role}");
         let st = self.view();
-        let t = st.tensor(&name).unwrap_or_else(|_| panic!("{}: no tensor {name}", self.family));
+        let t = st
+            .tensor(&name)
+            .unwrap_or_else(|_| panic!("{}: no tensor {name}", self.family));
         let d = t.data();
         let vals: Vec<f64> = match t.dtype() {
-            Dtype::F64 => d.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(),
-            Dtype::F32 => d.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
-            Dtype::I64 => d.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+            Dtype::F64 => d
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .collect(),
+            Dtype::F32 => d
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
+                .collect(),
+            Dtype::I64 => d
+                .chunks_exact(8)
+                .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64)
+                .collect(),
             other => panic!("{name}: unexpected dtype {other:?}"),
         };
         // f64 inputs are rounded to f32 by `T::from_f64`, as the fixture README specifies.
@@ -73,8 +96,13 @@ impl Fixture {
 
 /// `[a, b]` of a JSON array of two integers.
 pub fn pair(v: &Value, key: &str) -> (usize, usize) {
-    let a = v[key].as_array().unwrap_or_else(|| panic!("missing {key} in {v}"));
-    (a[0].as_u64().unwrap() as usize, a[1].as_u64().unwrap() as usize)
+    let a = v[key]
+        .as_array()
+        .unwrap_or_else(|| panic!("missing {key} in {v}"));
+    (
+        a[0].as_u64().unwrap() as usize,
+        a[1].as_u64().unwrap() as usize,
+    )
 }
 
 /// Tolerances of fixture comparisons: (rtol, atol) for f64 and for f32.
