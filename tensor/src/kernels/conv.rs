@@ -15,8 +15,8 @@
 //!   its forward is that conv's input gradient, its input gradient is that conv's forward and its
 //!   weight gradient is that conv's weight gradient with the roles of input and output swapped.
 //!
-//! Every entry point checks slice lengths and geometry and returns an [`Error`](crate::Error) naming the tensor,
-//! the expected and actual lengths and the geometry.
+//! Every entry point checks slice lengths and geometry and returns an [`Error`](crate::Error)
+//! naming the tensor, the expected and actual lengths and the geometry.
 
 use rayon::prelude::*;
 
@@ -268,15 +268,19 @@ impl ConvPlan {
     pub fn k(&self) -> usize {
         self.cig * self.kh * self.kw
     }
+    /// Input channels.
     pub fn c_in(&self) -> usize {
         self.cig * self.groups
     }
+    /// Output channels.
     pub fn c_out(&self) -> usize {
         self.cog * self.groups
     }
+    /// Pixels of one input plane.
     pub fn hw(&self) -> usize {
         self.h * self.w
     }
+    /// Pixels of one output plane.
     pub fn howo(&self) -> usize {
         self.ho * self.wo
     }

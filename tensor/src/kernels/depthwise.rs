@@ -181,7 +181,10 @@ pub(crate) fn forward<T: Float>(
             if let Some(b) = bias {
                 yp.fill(b[co]);
             }
-            dispatch(|| forward_plane(p, &ct, xp, wk, yp));
+            dispatch(
+                #[inline(always)]
+                || forward_plane(p, &ct, xp, wk, yp),
+            );
             act.apply(yp);
         });
     y
@@ -200,7 +203,10 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
                 let co = g * m + j;
                 let dyp = &dy[(ni * c_out + co) * howo..][..howo];
                 let wk = &w[co * taps..][..taps];
-                dispatch(|| backward_input_plane(p, &ct, dyp, wk, dxp));
+                dispatch(
+                    #[inline(always)]
+                    || backward_input_plane(p, &ct, dyp, wk, dxp),
+                );
             }
         });
     dx
@@ -217,7 +223,10 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
         for ni in 0..p.n {
             let xp = &x[(ni * p.groups + g) * hw..][..hw];
             let dyp = &dy[(ni * c_out + co) * howo..][..howo];
-            dispatch(|| backward_weight_plane(p, &ct, xp, dyp, &mut acc));
+            dispatch(
+                #[inline(always)]
+                || backward_weight_plane(p, &ct, xp, dyp, &mut acc),
+            );
         }
         for (t, d) in dwc.iter_mut().enumerate() {
             *d = acc[t * p.wo..][..p.wo].iter().fold(T::ZERO, |a, &b| a + b);

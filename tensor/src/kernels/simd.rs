@@ -59,8 +59,16 @@ fn detect() -> SimdLevel {
 
 /// Runs `f` compiled for the best instruction set of this CPU (see the module docs).
 ///
-/// `f` should call `#[inline(always)]` kernels so that they are inlined into the feature-enabled
-/// wrapper; anything not inlined runs at the baseline level, which is still correct.
+/// Mark the closure `#[inline(always)]` and have it call `#[inline(always)]` kernels, so that the
+/// whole loop nest is inlined into the feature-enabled wrapper (a plain closure is usually not
+/// inlined, and then runs at the baseline level, which is still correct but narrower):
+///
+/// ```
+/// # use fathom_tensor::kernels::simd::dispatch;
+/// let x = vec![1.0f32; 64];
+/// let s: f32 = dispatch(#[inline(always)] || x.iter().map(|v| v * 2.0).sum());
+/// assert_eq!(s, 128.0);
+/// ```
 #[inline]
 pub fn dispatch<R, F: FnOnce() -> R>(f: F) -> R {
     #[cfg(target_arch = "x86_64")]
