@@ -562,10 +562,52 @@ fn dx_tiles<T: Float>(
     }
 }
 
+/// For a stride-1 conv whose padding does not exceed the dilated kernel extent, the input gradient
+/// is itself a stride-1 convolution of `dy` with the spatially flipped, per-group transposed weight
+/// and padding `d·(k-1) - p`: `dx[ih] = Σ dy[ih + ky'·d - p'] · w[kh-1-ky']`. Returns that plan and
+/// weight, so the gradient runs on the (faster, scatter-free) forward kernel.
+fn backward_input_as_forward<T: Float>(p: &ConvPlan, w: &[T]) -> Option<(ConvPlan, Vec<T>)> {
+    let (eh, ew) = (p.dh * (p.kh - 1), p.dw * (p.kw - 1));
+    if p.sh != 1 || p.sw != 1 || p.pt > eh || p.pl > ew {
+        return None;
+    }
+    let q = ConvPlan {
+        cig: p.cog,
+        cog: p.cig,
+        h: p.ho,
+        w: p.wo,
+        ho: p.h,
+        wo: p.w,
+        pt: eh - p.pt,
+        pl: ew - p.pl,
+        ..*p
+    };
+    let taps = p.kh * p.kw;
+    let mut wt = vec![T::ZERO; w.len()];
+    // wt[g·cig + ci][co][ky][kx] = w[g·cog + co][ci][kh-1-ky][kw-1-kx]
+    for g in 0..p.groups {
+        for ci in 0..p.cig {
+            for co in 0..p.cog {
+                let src = &w[((g * p.cog + co) * p.cig + ci) * taps..][..taps];
+                let dst = &mut wt[((g * p.cig + ci) * p.cog + co) * taps..][..taps];
+                for (t, d) in dst.iter_mut().enumerate() {
+                    *d = src[taps - 1 - t];
+                }
+            }
+        }
+    }
+    Some((q, wt))
+}
+
 pub(crate) fn gemm_backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
     let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
     let blocks = p.n * p.groups;
     let threads = rayon::current_num_threads().max(1);
+    if !p.is_pointwise() {
+        if let Some((q, wt)) = backward_input_as_forward(p, w) {
+            return gemm_forward(&q, dy, &wt, None, Activation::None);
+        }
+    }
     let mut dx = vec![T::ZERO; p.n * p.c_in() * hw];
     let chunk = p.cig * hw;
     if p.is_pointwise() {
