@@ -5,9 +5,11 @@
 //!   and multiplies `W_g (C_out/g × K) · col (K × P)`. The pixel dimension `P` is the long contiguous
 //!   one, which is what faer's column-major micro-kernels want. Bias and activation are applied
 //!   while the output tile is in cache. A 1×1, stride-1, unpadded conv skips im2col entirely.
-//! * Input gradient: `dcol = W_gᵀ · dY_tile`, then col2im (scatter-add). Tiles of one image overlap in
-//!   dX, so tasks own whole `(image, group)` blocks of dX; when there are fewer blocks than threads
-//!   the tiles of a block are split over private dX buffers that are summed afterwards.
+//! * Input gradient: for stride 1 (and padding within the dilated kernel extent) it is a forward
+//!   conv of dY with the flipped, per-group transposed weight, run on the forward kernel. Otherwise
+//!   `dcol = W_gᵀ · dY_tile`, then col2im (scatter-add). Tiles of one image overlap in dX, so tasks
+//!   own whole `(image, group)` blocks of dX; when there are fewer blocks than threads the tiles of
+//!   a block are split over private dX buffers that are summed afterwards.
 //! * Weight gradient: `dW_g += dY_tile · col_tileᵀ` over all `(image, tile)` pairs, accumulated in
 //!   per-task buffers and then summed.
 //! * Depthwise convs (`groups == C_in`) use direct kernels (module `depthwise`), not GEMM.
