@@ -85,6 +85,42 @@ pub(crate) fn input_row(p: &ConvPlan, oh: usize, ky: usize) -> Option<usize> {
     }
 }
 
+/// `out[j] = src[j·stride]` (`stride >= 2`); stride 2 gets a loop LLVM vectorises.
+#[inline(always)]
+fn gather<T: Float>(out: &mut [T], src: &[T], stride: usize) {
+    if stride == 2 {
+        let full = (src.len() / 2).min(out.len());
+        for (o, c) in out[..full].iter_mut().zip(src.chunks_exact(2)) {
+            *o = c[0];
+        }
+        if full < out.len() {
+            out[full] = src[2 * full];
+        }
+    } else {
+        for (o, &v) in out.iter_mut().zip(src.iter().step_by(stride)) {
+            *o = v;
+        }
+    }
+}
+
+/// `dst[j·stride] += v[j]` (`stride >= 2`); stride 2 gets a loop LLVM vectorises.
+#[inline(always)]
+fn scatter_add<T: Float>(dst: &mut [T], v: &[T], stride: usize) {
+    if stride == 2 {
+        let full = (dst.len() / 2).min(v.len());
+        for (c, &x) in dst.chunks_exact_mut(2).zip(&v[..full]) {
+            c[0] += x;
+        }
+        if full < v.len() {
+            dst[2 * full] += v[full];
+        }
+    } else {
+        for (d, &x) in dst.iter_mut().step_by(stride).zip(v) {
+            *d += x;
+        }
+    }
+}
+
 /// Fills `col` (`K × plen`, row-major) with the column matrix of pixels `p0..p0+plen` of `x_img`
 /// (`cig × H × W`, one image's channels of one group).
 pub(crate) fn im2col_tile<T: Float>(
@@ -121,9 +157,7 @@ pub(crate) fn im2col_tile<T: Float>(
                         if p.sw == 1 {
                             out.copy_from_slice(&xr[start as usize..][..b - a]);
                         } else {
-                            for (j, o) in out.iter_mut().enumerate() {
-                                *o = xr[start as usize + j * p.sw];
-                            }
+                            gather(out, &xr[start as usize..], p.sw);
                         }
                     }
                 });
@@ -167,9 +201,7 @@ pub(crate) fn col2im_tile_add<T: Float>(
                                 .zip(s)
                                 .for_each(|(d, &v)| *d += v);
                         } else {
-                            for (j, &v) in s.iter().enumerate() {
-                                xr[start + j * p.sw] += v;
-                            }
+                            scatter_add(&mut xr[start..], s, p.sw);
                         }
                     }
                 });
