@@ -5,9 +5,11 @@
 //!   and multiplies `W_g (C_out/g × K) · col (K × P)`. The pixel dimension `P` is the long contiguous
 //!   one, which is what faer's column-major micro-kernels want. Bias and activation are applied
 //!   while the output tile is in cache. A 1×1, stride-1, unpadded conv skips im2col entirely.
-//! * Input gradient: `dcol = W_gᵀ · dY_tile`, then col2im (scatter-add). Tiles of one image overlap in
-//!   dX, so tasks own whole `(image, group)` blocks of dX; when there are fewer blocks than threads
-//!   the tiles of a block are split over private dX buffers that are summed afterwards.
+//! * Input gradient: for stride 1 (and padding within the dilated kernel extent) it is a forward
+//!   conv of dY with the flipped, per-group transposed weight, run on the forward kernel. Otherwise
+//!   `dcol = W_gᵀ · dY_tile`, then col2im (scatter-add). Tiles of one image overlap in dX, so tasks
+//!   own whole `(image, group)` blocks of dX; when there are fewer blocks than threads the tiles of
+//!   a block are split over private dX buffers that are summed afterwards.
 //! * Weight gradient: `dW_g += dY_tile · col_tileᵀ` over all `(image, tile)` pairs, accumulated in
 //!   per-task buffers and then summed.
 //! * Depthwise convs (`groups == C_in`) use direct kernels (module `depthwise`), not GEMM.
@@ -15,8 +17,8 @@
 //!   its forward is that conv's input gradient, its input gradient is that conv's forward and its
 //!   weight gradient is that conv's weight gradient with the roles of input and output swapped.
 //!
-//! Every entry point checks slice lengths and geometry and returns an [`Error`](crate::Error) naming the tensor,
-//! the expected and actual lengths and the geometry.
+//! Every entry point checks slice lengths and geometry and returns an [`Error`](crate::Error)
+//! naming the tensor, the expected and actual lengths and the geometry.
 
 use rayon::prelude::*;
 
@@ -268,15 +270,19 @@ impl ConvPlan {
     pub fn k(&self) -> usize {
         self.cig * self.kh * self.kw
     }
+    /// Input channels.
     pub fn c_in(&self) -> usize {
         self.cig * self.groups
     }
+    /// Output channels.
     pub fn c_out(&self) -> usize {
         self.cog * self.groups
     }
+    /// Pixels of one input plane.
     pub fn hw(&self) -> usize {
         self.h * self.w
     }
+    /// Pixels of one output plane.
     pub fn howo(&self) -> usize {
         self.ho * self.wo
     }
@@ -558,10 +564,52 @@ fn dx_tiles<T: Float>(
     }
 }
 
+/// For a stride-1 conv whose padding does not exceed the dilated kernel extent, the input gradient
+/// is itself a stride-1 convolution of `dy` with the spatially flipped, per-group transposed weight
+/// and padding `d·(k-1) - p`: `dx[ih] = Σ dy[ih + ky'·d - p'] · w[kh-1-ky']`. Returns that plan and
+/// weight, so the gradient runs on the (faster, scatter-free) forward kernel.
+fn backward_input_as_forward<T: Float>(p: &ConvPlan, w: &[T]) -> Option<(ConvPlan, Vec<T>)> {
+    let (eh, ew) = (p.dh * (p.kh - 1), p.dw * (p.kw - 1));
+    if p.sh != 1 || p.sw != 1 || p.pt > eh || p.pl > ew {
+        return None;
+    }
+    let q = ConvPlan {
+        cig: p.cog,
+        cog: p.cig,
+        h: p.ho,
+        w: p.wo,
+        ho: p.h,
+        wo: p.w,
+        pt: eh - p.pt,
+        pl: ew - p.pl,
+        ..*p
+    };
+    let taps = p.kh * p.kw;
+    let mut wt = vec![T::ZERO; w.len()];
+    // wt[g·cig + ci][co][ky][kx] = w[g·cog + co][ci][kh-1-ky][kw-1-kx]
+    for g in 0..p.groups {
+        for ci in 0..p.cig {
+            for co in 0..p.cog {
+                let src = &w[((g * p.cog + co) * p.cig + ci) * taps..][..taps];
+                let dst = &mut wt[((g * p.cig + ci) * p.cog + co) * taps..][..taps];
+                for (t, d) in dst.iter_mut().enumerate() {
+                    *d = src[taps - 1 - t];
+                }
+            }
+        }
+    }
+    Some((q, wt))
+}
+
 pub(crate) fn gemm_backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
     let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
     let blocks = p.n * p.groups;
     let threads = rayon::current_num_threads().max(1);
+    if !p.is_pointwise() {
+        if let Some((q, wt)) = backward_input_as_forward(p, w) {
+            return gemm_forward(&q, dy, &wt, None, Activation::None);
+        }
+    }
     let mut dx = vec![T::ZERO; p.n * p.c_in() * hw];
     let chunk = p.cig * hw;
     if p.is_pointwise() {
