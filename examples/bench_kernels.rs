@@ -9,6 +9,7 @@
 //! numbers from `tools/bench/bench_torch.py` (`tools/bench/run_all.sh` runs both).
 //! `--quick` runs every case once at batch 1 — a smoke test, not a measurement.
 
+use std::hint::black_box;
 use std::time::Instant;
 
 use fathom::tensor::kernels::conv::{self, Conv2dGeometry, ConvTranspose2dGeometry};
@@ -151,18 +152,17 @@ fn time(warmup: usize, runs: usize, mut f: impl FnMut()) -> f64 {
 
 /// (forward ms, forward+backward ms, forward GFLOP or None).
 fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
-    let bb = std::hint::black_box;
     match &case.kind {
         Kind::Conv(g) => {
             let (x, w) = (rand(g.input_len(), 1), rand(g.weight_len(), 2));
             let dy = rand(g.output_len(), 3);
             let f = time(warmup, runs, || {
-                bb(conv::conv2d_forward(g, &x, &w, None).unwrap());
+                black_box(conv::conv2d_forward(g, &x, &w, None).unwrap());
             });
             let fb = time(warmup, runs, || {
-                bb(conv::conv2d_forward(g, &x, &w, None).unwrap());
-                bb(conv::conv2d_backward_input(g, &dy, &w).unwrap());
-                bb(conv::conv2d_backward_weight(g, &x, &dy).unwrap());
+                black_box(conv::conv2d_forward(g, &x, &w, None).unwrap());
+                black_box(conv::conv2d_backward_input(g, &dy, &w).unwrap());
+                black_box(conv::conv2d_backward_weight(g, &x, &dy).unwrap());
             });
             (f, fb, Some(g.flops() / 1e9))
         }
@@ -170,12 +170,12 @@ fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
             let (x, w) = (rand(g.input_len(), 1), rand(g.weight_len(), 2));
             let dy = rand(g.output_len(), 3);
             let f = time(warmup, runs, || {
-                bb(conv::conv_transpose2d_forward(g, &x, &w, None).unwrap());
+                black_box(conv::conv_transpose2d_forward(g, &x, &w, None).unwrap());
             });
             let fb = time(warmup, runs, || {
-                bb(conv::conv_transpose2d_forward(g, &x, &w, None).unwrap());
-                bb(conv::conv_transpose2d_backward_input(g, &dy, &w).unwrap());
-                bb(conv::conv_transpose2d_backward_weight(g, &x, &dy).unwrap());
+                black_box(conv::conv_transpose2d_forward(g, &x, &w, None).unwrap());
+                black_box(conv::conv_transpose2d_backward_input(g, &dy, &w).unwrap());
+                black_box(conv::conv_transpose2d_backward_weight(g, &x, &dy).unwrap());
             });
             (f, fb, Some(g.flops() / 1e9))
         }
@@ -183,12 +183,12 @@ fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
             let x = rand(g.input_len(), 1);
             let dy = rand(g.output_len(), 3);
             let f = time(warmup, runs, || {
-                bb(pool::max_pool2d_forward(g, &x).unwrap());
+                black_box(pool::max_pool2d_forward(g, &x).unwrap());
             });
             let fb = time(warmup, runs, || {
                 let (y, idx) = pool::max_pool2d_forward(g, &x).unwrap();
-                bb(y);
-                bb(pool::max_pool2d_backward(g, &dy, &idx).unwrap());
+                black_box(y);
+                black_box(pool::max_pool2d_backward(g, &dy, &idx).unwrap());
             });
             (f, fb, None)
         }
@@ -196,11 +196,11 @@ fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
             let x = rand(g.input_len(), 1);
             let dy = rand(g.output_len(), 3);
             let f = time(warmup, runs, || {
-                bb(interp::upsample_bilinear2d_forward(g, &x, false).unwrap());
+                black_box(interp::upsample_bilinear2d_forward(g, &x, false).unwrap());
             });
             let fb = time(warmup, runs, || {
-                bb(interp::upsample_bilinear2d_forward(g, &x, false).unwrap());
-                bb(interp::upsample_bilinear2d_backward(g, &dy, false).unwrap());
+                black_box(interp::upsample_bilinear2d_forward(g, &x, false).unwrap());
+                black_box(interp::upsample_bilinear2d_backward(g, &dy, false).unwrap());
             });
             (f, fb, None)
         }
@@ -212,13 +212,13 @@ fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
             let (mut da, mut db) = (vec![0f32; n * n], vec![0f32; n * n]);
             let f = time(warmup, runs, || {
                 f32::gemm(&mut c, l, &a, l, &b, l, 1.0, false, true);
-                bb(&c);
+                black_box(&c);
             });
             let fb = time(warmup, runs, || {
                 f32::gemm(&mut c, l, &a, l, &b, l, 1.0, false, true);
                 f32::gemm(&mut da, l, &dy, l, &b, l.t(), 1.0, false, true);
                 f32::gemm(&mut db, l, &a, l.t(), &dy, l, 1.0, false, true);
-                bb((&c, &da, &db));
+                black_box((&c, &da, &db));
             });
             (f, fb, Some(2.0 * (n as f64).powi(3) / 1e9))
         }

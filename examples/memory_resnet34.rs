@@ -36,16 +36,30 @@ impl Params {
         v
     }
     fn bn(&mut self, c: usize) -> (Var<f32>, Var<f32>) {
-        let (g, b) = (Var::param(Tensor::ones(&[c])), Var::param(Tensor::zeros(&[c])));
+        let (g, b) = (
+            Var::param(Tensor::ones(&[c])),
+            Var::param(Tensor::zeros(&[c])),
+        );
         self.all.extend([g.clone(), b.clone()]);
         (g, b)
     }
 }
 
-fn conv_bn(p: &mut Params, x: &Var<f32>, c_out: usize, k: usize, stride: usize, relu: bool) -> Result<Var<f32>> {
+fn conv_bn(
+    p: &mut Params,
+    x: &Var<f32>,
+    c_out: usize,
+    k: usize,
+    stride: usize,
+    relu: bool,
+) -> Result<Var<f32>> {
     let w = p.conv(c_out, x.shape()[1], k);
     let (g, b) = p.bn(c_out);
-    let y = x.conv2d(&w, None, &Conv2dOptions::new().stride(stride).padding(k / 2))?;
+    let y = x.conv2d(
+        &w,
+        None,
+        &Conv2dOptions::new().stride(stride).padding(k / 2),
+    )?;
     let y = y.batch_norm_train(Some((&g, &b)), 1e-5)?.0;
     Ok(if relu { y.relu() } else { y })
 }
@@ -54,14 +68,26 @@ fn conv_bn(p: &mut Params, x: &Var<f32>, c_out: usize, k: usize, stride: usize, 
 fn block(p: &mut Params, x: &Var<f32>, c_out: usize, stride: usize) -> Result<Var<f32>> {
     let h = conv_bn(p, x, c_out, 3, stride, true)?;
     let h = conv_bn(p, &h, c_out, 3, 1, false)?;
-    let skip = if stride != 1 || x.shape()[1] != c_out { conv_bn(p, x, c_out, 1, stride, false)? } else { x.clone() };
+    let skip = if stride != 1 || x.shape()[1] != c_out {
+        conv_bn(p, x, c_out, 1, stride, false)?
+    } else {
+        x.clone()
+    };
     Ok(h.add(&skip)?.relu())
 }
 
 fn main() -> Result<()> {
     let before = status_kb("VmRSS:");
-    let mut p = Params { rng: Rng::seed(0), all: vec![] };
-    let x = Var::constant(Tensor::rand_uniform(&[8, 3, 224, 224], 0.0, 1.0, &mut Rng::seed(1)));
+    let mut p = Params {
+        rng: Rng::seed(0),
+        all: vec![],
+    };
+    let x = Var::constant(Tensor::rand_uniform(
+        &[8, 3, 224, 224],
+        0.0,
+        1.0,
+        &mut Rng::seed(1),
+    ));
     let t = Instant::now();
     let mut h = conv_bn(&mut p, &x, 64, 7, 2, true)?;
     h = h.max_pool2d(&Pool2dOptions::new(3).stride(2).padding(1))?;
@@ -78,10 +104,23 @@ fn main() -> Result<()> {
     let grads = loss.backward()?;
     let total = t.elapsed().as_secs_f64();
     let n_params: usize = p.all.iter().map(|v| v.value().numel()).sum();
-    assert_eq!(grads.len(), p.all.len(), "every parameter receives a gradient");
-    println!("fathom resnet34-sized fwd+bwd, batch 8, 224x224, f32: {n_params} parameters, {} threads", rayon::current_num_threads());
+    assert_eq!(
+        grads.len(),
+        p.all.len(),
+        "every parameter receives a gradient"
+    );
+    println!(
+        "fathom resnet34-sized fwd+bwd, batch 8, 224x224, f32: {n_params} parameters, {} threads",
+        rayon::current_num_threads()
+    );
     println!("rss before: {:.0} MiB", before as f64 / 1024.0);
-    println!("peak rss (VmHWM): {:.0} MiB", status_kb("VmHWM:") as f64 / 1024.0);
-    println!("forward {fwd:.2} s, forward+backward {total:.2} s, loss {:.5}", loss.value().item()?);
+    println!(
+        "peak rss (VmHWM): {:.0} MiB",
+        status_kb("VmHWM:") as f64 / 1024.0
+    );
+    println!(
+        "forward {fwd:.2} s, forward+backward {total:.2} s, loss {:.5}",
+        loss.value().item()?
+    );
     Ok(())
 }
