@@ -123,6 +123,9 @@ impl<T: Float> Var<T> {
     }
 }
 
+/// A node on the depth-first stack: the node, its gradient-requiring inputs, the next to visit.
+type Frame<T> = (Arc<Node<T>>, Vec<Arc<Node<T>>>, usize);
+
 /// Nodes reachable from `root` through gradient-requiring edges, inputs before consumers
 /// (iterative depth-first search: no recursion to overflow on deep networks).
 fn topological_order<T: Float>(root: &Arc<Node<T>>) -> Vec<Option<Arc<Node<T>>>> {
@@ -132,7 +135,7 @@ fn topological_order<T: Float>(root: &Arc<Node<T>>) -> Vec<Option<Arc<Node<T>>>>
     }
     let mut visited = std::collections::HashSet::new();
     // Stack of (node, its inputs that need grad, next input to visit).
-    let mut stack: Vec<(Arc<Node<T>>, Vec<Arc<Node<T>>>, usize)> = Vec::new();
+    let mut stack: Vec<Frame<T>> = Vec::new();
     visited.insert(root.id);
     stack.push((root.clone(), children(root), 0));
     while let Some((_, kids, next)) = stack.last_mut() {

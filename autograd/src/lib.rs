@@ -21,6 +21,8 @@
 //! assert_eq!(grads.get(&w).unwrap().data(), &[3.0, 0.0]);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod backward;
 pub mod gradcheck;
 pub mod op;

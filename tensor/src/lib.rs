@@ -8,6 +8,8 @@
 //!
 //! Threading uses the global rayon pool (`RAYON_NUM_THREADS` sets its size); GEMM runs on faer.
 
+#![warn(missing_docs)]
+
 pub mod convert;
 pub mod element;
 pub mod error;

@@ -33,6 +33,7 @@ pub fn erf_f64(x: f64) -> f64 {
     }
 }
 
+#[allow(clippy::excessive_precision)]
 /// erfc(z) for z >= 0 by the Chebyshev fit of Numerical Recipes 3rd ed. (`Erf::erfccheb`).
 fn erfc_cheb(z: f64) -> f64 {
     const COF: [f64; 28] = [

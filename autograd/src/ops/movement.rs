@@ -100,12 +100,10 @@ impl<T: Float> Var<T> {
     }
     /// Swaps two dimensions.
     pub fn transpose(&self, a: usize, b: usize) -> Result<Var<T>> {
+        let v = self.value().transpose(a, b)?;
         let mut p: Vec<usize> = (0..self.shape().len()).collect();
-        if a >= p.len() || b >= p.len() {
-            return Ok(self.moved(Move::Reshape, self.value().transpose(a, b)?));
-        }
         p.swap(a, b);
-        self.permute(&p)
+        Ok(self.moved(Move::Permute(p), v))
     }
     /// `len` entries of `dim` from `start`.
     pub fn narrow(&self, dim: usize, start: usize, len: usize) -> Result<Var<T>> {

@@ -137,10 +137,10 @@ impl GatherPlan {
         for (k, &ix) in index.data.iter().enumerate() {
             let mut off = 0;
             let mut rem = k;
-            for d in 0..ist.len() {
-                let i = rem / ist[d];
-                rem %= ist[d];
-                off += if d == self.dim { ix } else { i } * self.strides[d];
+            for (d, (&st_i, &st_big)) in ist.iter().zip(&self.strides).enumerate() {
+                let i = rem / st_i;
+                rem %= st_i;
+                off += if d == self.dim { ix } else { i } * st_big;
             }
             f(off, k);
         }

@@ -40,10 +40,35 @@ pub fn par_zip<T: Float>(a: &[T], b: &[T], f: impl Fn(T, T) -> T + Sync + Send) 
     }
 }
 
+/// `f(a[i], b[i], c[i])` for every `i` into a new `Vec`, in parallel for large inputs (the shape of
+/// a pointwise backward: gradient, input, output).
+pub fn par_zip3<T: Float>(
+    a: &[T],
+    b: &[T],
+    c: &[T],
+    f: impl Fn(T, T, T) -> T + Sync + Send,
+) -> Vec<T> {
+    debug_assert!(a.len() == b.len() && b.len() == c.len());
+    if a.len() >= PAR_THRESHOLD {
+        a.par_iter()
+            .zip(b.par_iter())
+            .zip(c.par_iter())
+            .with_min_len(4096)
+            .map(|((&x, &y), &z)| f(x, y, z))
+            .collect()
+    } else {
+        a.iter()
+            .zip(b)
+            .zip(c)
+            .map(|((&x, &y), &z)| f(x, y, z))
+            .collect()
+    }
+}
+
 /// Calls `f(offset)` for each index of `shape` in row-major order, where offset = Σ index·strides.
 /// With broadcast strides (0 along expanded dims) or permuted strides this reads any strided view.
 pub fn for_each_offset(shape: &[usize], st: &[usize], mut f: impl FnMut(usize)) {
-    if shape.iter().any(|&d| d == 0) {
+    if shape.contains(&0) {
         return;
     }
     let nd = shape.len();

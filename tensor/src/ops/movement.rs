@@ -54,7 +54,7 @@ fn visit_axes(in_shape: &[usize], maps: &AxisMaps, mut f: impl FnMut(Option<usiz
         return;
     }
     let out_shape: Vec<usize> = maps.iter().map(|m| m.len()).collect();
-    if out_shape.iter().any(|&d| d == 0) {
+    if out_shape.contains(&0) {
         return;
     }
     let last: Vec<Option<usize>> = maps[nd - 1]
