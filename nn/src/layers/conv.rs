@@ -1,0 +1,58 @@
+//! `Conv2d` (PyTorch's `nn.Conv2d`): weight `[C_out, C_in/groups, kh, kw]`, optional bias `[C_out]`.
+
+use fathom_autograd::Var;
+use fathom_tensor::ops::nn::Conv2dOptions;
+use fathom_tensor::{Float, Result, Rng};
+
+use crate::init;
+use crate::module::{Entry, Forward, Module};
+use crate::param::Param;
+
+/// A 2-D convolution layer with PyTorch's default initialisation.
+pub struct Conv2d<T: Float = f32> {
+    /// `[C_out, C_in/groups, kh, kw]`.
+    pub weight: Param<T>,
+    /// `[C_out]`, if the layer has a bias.
+    pub bias: Option<Param<T>>,
+    /// Stride, padding, dilation, groups.
+    pub options: Conv2dOptions,
+}
+
+impl<T: Float> Conv2d<T> {
+    /// `nn.Conv2d(c_in, c_out, k, …)` with a square kernel; `options` carries stride, padding,
+    /// dilation and groups.
+    pub fn new(
+        c_in: usize,
+        c_out: usize,
+        k: usize,
+        options: Conv2dOptions,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> Self {
+        let shape = [c_out, c_in / options.groups.max(1), k, k];
+        let weight = Param::new(init::torch_default_weight(&shape, rng));
+        let fan_in = init::fans(&shape).0;
+        let bias = bias.then(|| Param::new(init::torch_default_bias(c_out, fan_in, rng)));
+        Conv2d {
+            weight,
+            bias,
+            options,
+        }
+    }
+}
+
+impl<T: Float> Module<T> for Conv2d<T> {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        f(&format!("{prefix}weight"), Entry::Param(&self.weight));
+        if let Some(b) = &self.bias {
+            f(&format!("{prefix}bias"), Entry::Param(b));
+        }
+    }
+}
+
+impl<T: Float> Forward<T> for Conv2d<T> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        let b = self.bias.as_ref().map(|b| b.var());
+        x.conv2d(&self.weight.var(), b.as_ref(), &self.options)
+    }
+}

@@ -1,0 +1,93 @@
+//! `Sequential` and the activation layers.
+
+use fathom_autograd::Var;
+use fathom_tensor::{Float, Result};
+
+use crate::module::{Entry, Forward, Module};
+
+/// Layers applied in order; children are named `"0"`, `"1"`, … as in `nn.Sequential`.
+#[derive(Default)]
+pub struct Sequential<T: Float = f32> {
+    layers: Vec<Box<dyn Forward<T>>>,
+}
+
+impl<T: Float> Sequential<T> {
+    /// An empty sequence.
+    pub fn new() -> Self {
+        Sequential { layers: vec![] }
+    }
+    /// Appends a layer (builder style).
+    pub fn push(mut self, layer: impl Forward<T> + 'static) -> Self {
+        self.layers.push(Box::new(layer));
+        self
+    }
+    /// Number of layers.
+    pub fn len(&self) -> usize {
+        self.layers.len()
+    }
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.layers.is_empty()
+    }
+}
+
+impl<T: Float> Module<T> for Sequential<T> {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        for (i, l) in self.layers.iter().enumerate() {
+            l.visit(&format!("{prefix}{i}."), f);
+        }
+    }
+    fn set_training(&self, on: bool) {
+        self.layers.iter().for_each(|l| l.set_training(on));
+    }
+}
+
+impl<T: Float> Forward<T> for Sequential<T> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        let mut h = x.clone();
+        for l in &self.layers {
+            h = l.forward(&h)?;
+        }
+        Ok(h)
+    }
+}
+
+/// Parameter-free activations as layers (they still take an index in a `Sequential`, as in PyTorch).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Activation {
+    /// `nn.ReLU`.
+    Relu,
+    /// `nn.ReLU6`.
+    Relu6,
+    /// `nn.LeakyReLU(slope)`.
+    LeakyRelu(f64),
+    /// `nn.ELU(alpha)`.
+    Elu(f64),
+    /// `nn.GELU()`.
+    Gelu,
+    /// `nn.Sigmoid`.
+    Sigmoid,
+    /// `nn.Tanh`.
+    Tanh,
+    /// `nn.Softplus()` (β = 1, threshold 20).
+    Softplus,
+}
+
+impl<T: Float> Module<T> for Activation {
+    fn visit(&self, _: &str, _: &mut dyn FnMut(&str, Entry<'_, T>)) {}
+}
+
+impl<T: Float> Forward<T> for Activation {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        Ok(match *self {
+            Activation::Relu => x.relu(),
+            Activation::Relu6 => x.relu6(),
+            Activation::LeakyRelu(s) => x.leaky_relu(T::from_f64(s)),
+            Activation::Elu(a) => x.elu(T::from_f64(a)),
+            Activation::Gelu => x.gelu(),
+            Activation::Sigmoid => x.sigmoid(),
+            Activation::Tanh => x.tanh(),
+            Activation::Softplus => x.softplus(T::ONE, T::from_f64(20.0)),
+        })
+    }
+}

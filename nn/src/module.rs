@@ -1,0 +1,83 @@
+//! The [`Module`] trait: a tree of named parameters, buffers and counters whose names follow
+//! PyTorch's `state_dict` convention (`layer1.0.conv1.weight`, `bn1.running_mean`).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use fathom_autograd::Var;
+use fathom_tensor::{Float, Result};
+
+use crate::param::{Buffer, Counter, Param};
+
+/// One named entry of a module's state.
+pub enum Entry<'a, T: Float> {
+    /// A trainable parameter.
+    Param(&'a Param<T>),
+    /// A tensor buffer.
+    Buffer(&'a Buffer<T>),
+    /// An integer counter (saved as an int64 scalar).
+    Counter(&'a Counter),
+}
+
+/// A node of a network: it names its state and can be switched between training and evaluation.
+pub trait Module<T: Float = f32> {
+    /// Calls `f(name, entry)` for every parameter, buffer and counter, with names prefixed by
+    /// `prefix` (empty at the root; children are visited with `"{prefix}{child}."`).
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>));
+
+    /// Switches training mode (`true`) or evaluation mode (`false`) for this module and its children.
+    fn set_training(&self, _training: bool) {}
+}
+
+/// A module that maps one input to one output.
+pub trait Forward<T: Float = f32>: Module<T> {
+    /// The forward pass.
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>>;
+}
+
+/// A shared training flag (PyTorch's `module.training`).
+#[derive(Clone)]
+pub struct Training(Arc<AtomicBool>);
+
+impl Default for Training {
+    fn default() -> Self {
+        Training(Arc::new(AtomicBool::new(true)))
+    }
+}
+
+impl Training {
+    /// True in training mode.
+    pub fn get(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+    /// Sets the mode.
+    pub fn set(&self, on: bool) {
+        self.0.store(on, Ordering::Relaxed);
+    }
+}
+
+/// Every parameter of `m` with its full name, in visiting order.
+pub fn named_parameters<T: Float>(m: &dyn Module<T>) -> Vec<(String, Param<T>)> {
+    let mut out = vec![];
+    m.visit("", &mut |name, e| {
+        if let Entry::Param(p) = e {
+            out.push((name.to_string(), p.clone()));
+        }
+    });
+    out
+}
+
+/// Total number of parameter elements (PyTorch's `sum(p.numel() for p in m.parameters())`).
+pub fn parameter_count<T: Float>(m: &dyn Module<T>) -> usize {
+    named_parameters(m).iter().map(|(_, p)| p.numel()).sum()
+}
+
+/// Freezes or unfreezes every parameter whose name starts with `prefix` ("" = all); returns how
+/// many were changed.
+pub fn set_trainable<T: Float>(m: &dyn Module<T>, prefix: &str, on: bool) -> usize {
+    let ps = named_parameters(m);
+    ps.iter()
+        .filter(|(n, _)| n.starts_with(prefix))
+        .map(|(_, p)| p.set_trainable(on))
+        .count()
+}

@@ -1,0 +1,242 @@
+//! Modules: PyTorch state_dict names, loading a real PyTorch state_dict strictly, checkpoint round
+//! trips and their error reports, BatchNorm running statistics, freezing, initialiser bounds.
+
+#[path = "../../tensor/tests/common/fixtures.rs"]
+mod fixtures;
+
+use std::path::PathBuf;
+
+use fathom_autograd::Var;
+use fathom_nn::checkpoint::{self, DiskDtype};
+use fathom_nn::layers::{Activation, BatchNorm2d, Conv2d, Linear, Sequential};
+use fathom_nn::{init, named_parameters, parameter_count, set_trainable, Forward, Module};
+use fathom_tensor::ops::nn::Conv2dOptions;
+use fathom_tensor::{Rng, Tensor};
+
+/// The fathom twin of the Sequential in tools/fixtures/make_nn_fixtures.py.
+fn model(rng: &mut Rng) -> Sequential<f32> {
+    Sequential::new()
+        .push(Conv2d::new(
+            3,
+            4,
+            3,
+            Conv2dOptions::new().padding(1),
+            true,
+            rng,
+        ))
+        .push(BatchNorm2d::new(4))
+        .push(Activation::Relu)
+        .push(Conv2d::new(4, 2, 1, Conv2dOptions::new(), false, rng))
+}
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn keys(m: &dyn Module<f32>) -> Vec<String> {
+    let mut k = vec![];
+    m.visit("", &mut |n, _| k.push(n.to_string()));
+    k
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fathom-nn-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn names_follow_the_pytorch_state_dict() {
+    let m = model(&mut Rng::seed(0));
+    assert_eq!(
+        keys(&m),
+        [
+            "0.weight",
+            "0.bias",
+            "1.weight",
+            "1.bias",
+            "1.running_mean",
+            "1.running_var",
+            "1.num_batches_tracked",
+            "3.weight"
+        ]
+    );
+    assert_eq!(parameter_count(&m), 4 * 3 * 9 + 4 + 4 + 4 + 2 * 4);
+}
+
+#[test]
+fn a_pytorch_state_dict_loads_strictly_and_reproduces_the_output() {
+    let m = model(&mut Rng::seed(0));
+    let report = checkpoint::load(&m, &fixture("sequential_state_dict.safetensors"), true).unwrap();
+    assert!(report.is_clean() && report.loaded == 8, "{report}");
+    let bn_count = {
+        let mut c = 0;
+        m.visit("", &mut |n, e| {
+            if let (true, fathom_nn::Entry::Counter(k)) = (n == "1.num_batches_tracked", e) {
+                c = k.get();
+            }
+        });
+        c
+    };
+    assert_eq!(bn_count, 2, "num_batches_tracked comes from the file");
+    m.set_training(false);
+    let io = std::fs::read(fixture("sequential_io.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&io).unwrap();
+    let get = |n: &str| {
+        let t = st.tensor(n).unwrap();
+        let v: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        Tensor::from_vec(v, t.shape()).unwrap()
+    };
+    let y = m.forward(&Var::constant(get("x"))).unwrap();
+    assert!(
+        y.value().all_close(&get("y"), 1e-5, 1e-5),
+        "eval-mode output differs from PyTorch: {:?} vs {:?}",
+        y.value(),
+        get("y")
+    );
+}
+
+#[test]
+fn checkpoints_round_trip_and_report_mismatches() {
+    let dir = tmpdir("ckpt");
+    let a = model(&mut Rng::seed(1));
+    let path = dir.join("w.safetensors");
+    checkpoint::save(&a, &path, DiskDtype::F32).unwrap();
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
+    assert!(
+        leftovers.is_empty(),
+        "the atomic write leaves no temporary file"
+    );
+    let b = model(&mut Rng::seed(2));
+    checkpoint::load(&b, &path, true).unwrap();
+    for ((na, pa), (_, pb)) in named_parameters(&a).iter().zip(named_parameters(&b).iter()) {
+        assert_eq!(pa.value(), pb.value(), "{na} round-trips exactly in f32");
+    }
+    // f16 on disk: values round to half precision.
+    checkpoint::save(&a, &path, DiskDtype::F16).unwrap();
+    checkpoint::load(&b, &path, true).unwrap();
+    let (wa, wb) = (
+        named_parameters(&a)[0].1.value(),
+        named_parameters(&b)[0].1.value(),
+    );
+    assert!(wa.all_close(&wb, 1e-3, 1e-4) && wa != wb);
+    // A different architecture: strict fails naming every problem; non-strict loads the rest.
+    let other = Sequential::<f32>::new()
+        .push(Conv2d::new(
+            3,
+            4,
+            3,
+            Conv2dOptions::new().padding(1),
+            true,
+            &mut Rng::seed(3),
+        ))
+        .push(BatchNorm2d::new(5))
+        .push(Activation::Relu)
+        .push(Linear::new(4, 2, true, &mut Rng::seed(3)));
+    let e = checkpoint::load(&other, &path, true)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("w.safetensors")
+            && e.contains("missing keys: 3.bias")
+            && e.contains("shape mismatch for 1.weight"),
+        "{e}"
+    );
+    let r = checkpoint::load(&other, &path, false).unwrap();
+    assert!(
+        r.missing == ["3.bias"]
+            && r.mismatched.len() == 5
+            && r.unexpected.is_empty()
+            && r.loaded == 3,
+        "{r}"
+    );
+    // A corrupt file names the file.
+    std::fs::write(&path, b"not a safetensors file").unwrap();
+    let e = checkpoint::load(&b, &path, true).unwrap_err().to_string();
+    assert!(
+        e.contains("w.safetensors") && e.contains("not a readable safetensors file"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn batch_norm_running_statistics_match_pytorch() {
+    let fx = fixtures::Fixture::load("batch_norm");
+    for case in fx.cases.keys() {
+        let x: Tensor<f32> = fx.get(case, "x");
+        let bn = BatchNorm2d::<f32>::new(x.shape()[1]);
+        bn.weight.set(fx.get(case, "weight")).unwrap();
+        bn.bias.set(fx.get(case, "bias")).unwrap();
+        bn.running_mean
+            .set(fx.get(case, "running_mean_in"))
+            .unwrap();
+        bn.running_var.set(fx.get(case, "running_var_in")).unwrap();
+        let y = bn.forward(&Var::constant(x)).unwrap();
+        assert!(
+            y.value().all_close(&fx.want(case, "y"), 1e-5, 1e-5),
+            "{case}: y"
+        );
+        assert!(
+            bn.running_mean
+                .value()
+                .all_close(&fx.want(case, "running_mean_out"), 1e-5, 1e-6),
+            "{case}: running_mean"
+        );
+        assert!(
+            bn.running_var
+                .value()
+                .all_close(&fx.want(case, "running_var_out"), 1e-5, 1e-6),
+            "{case}: running_var"
+        );
+        assert_eq!(bn.num_batches_tracked.get(), 1);
+    }
+}
+
+#[test]
+fn frozen_parameters_receive_no_gradient() {
+    let m = model(&mut Rng::seed(4));
+    assert_eq!(set_trainable(&m, "0.", false), 2);
+    let x = Var::constant(Tensor::rand_uniform(
+        &[2, 3, 5, 5],
+        -1.0,
+        1.0,
+        &mut Rng::seed(5),
+    ));
+    let g = m.forward(&x).unwrap().mean_all().backward().unwrap();
+    let ps = named_parameters(&m);
+    for (name, p) in &ps {
+        assert_eq!(p.grad(&g).is_some(), !name.starts_with("0."), "{name}");
+    }
+}
+
+#[test]
+fn default_initialisers_follow_pytorch_bounds() {
+    let mut rng = Rng::seed(6);
+    let w: Tensor<f64> = init::torch_default_weight(&[64, 32, 3, 3], &mut rng);
+    let bound = 1.0 / (32.0f64 * 9.0).sqrt();
+    assert!(w.data().iter().all(|v| v.abs() <= bound));
+    let var = w.var(&[], 0, false).unwrap().item().unwrap();
+    assert!(
+        (var - bound * bound / 3.0).abs() < 0.05 * bound * bound / 3.0,
+        "variance {var}"
+    );
+    let k: Tensor<f64> =
+        init::kaiming_normal(&[256, 128, 3, 3], 0.0, init::FanMode::FanOut, &mut rng);
+    let std = k.var(&[], 0, false).unwrap().item().unwrap().sqrt();
+    assert!(
+        (std - (2.0f64 / (256.0 * 9.0)).sqrt()).abs() < 0.01 * std,
+        "kaiming std {std}"
+    );
+    assert_eq!(init::fans(&[8, 4, 3, 5]), (60, 120));
+}
