@@ -26,6 +26,16 @@ impl<T: Float> Grads<T> {
         self.map.remove(&v.id())
     }
 
+    /// Mutable access to the gradient of `v` (for clipping or scaling in place).
+    pub fn get_mut(&mut self, v: &Var<T>) -> Option<&mut Tensor<T>> {
+        self.map.get_mut(&v.id())
+    }
+
+    /// Every gradient held, in no particular order.
+    pub fn values_mut(&mut self) -> impl Iterator<Item = &mut Tensor<T>> {
+        self.map.values_mut()
+    }
+
     /// Number of gradients held.
     pub fn len(&self) -> usize {
         self.map.len()

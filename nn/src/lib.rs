@@ -11,7 +11,9 @@ pub mod checkpoint;
 pub mod init;
 pub mod layers;
 pub mod module;
+pub mod optim;
 pub mod param;
+pub mod schedule;
 
 pub use fathom_tensor as tensor;
 pub use module::{named_parameters, parameter_count, set_trainable, Entry, Forward, Module};

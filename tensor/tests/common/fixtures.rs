@@ -21,9 +21,13 @@ fn dir() -> PathBuf {
 }
 
 impl Fixture {
-    /// Loads `<family>.safetensors`.
+    /// Loads `<family>.safetensors` from the tensor crate's fixtures.
     pub fn load(family: &str) -> Fixture {
-        let path = dir().join(format!("{family}.safetensors"));
+        Self::load_path(&dir().join(format!("{family}.safetensors")), family)
+    }
+
+    /// Loads a fixture file at `path`.
+    pub fn load_path(path: &std::path::Path, family: &str) -> Fixture {
         let bytes =
             std::fs::read(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
         let (_, meta) = SafeTensors::read_metadata(&bytes)
@@ -57,9 +61,14 @@ impl Fixture {
         self.view().tensor(&format!("{case}.{role}")).is_ok()
     }
 
-    /// Tensor `<case>.<role>` converted to `T` (F64, F32 and I64 are read).
+    /// Tensor `<case>.<role>` (or `<case>` when `role` is empty) converted to `T` (F64, F32 and
+    /// I64 are read).
     pub fn get<T: Float>(&self, case: &str, role: &str) -> Tensor<T> {
-        let name = format!("{case}.{role}");
+        let name = if role.is_empty() {
+            case.to_string()
+        } else {
+            format!("{case}.{role}")
+        };
         let st = self.view();
         let t = st
             .tensor(&name)

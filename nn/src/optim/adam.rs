@@ -1,0 +1,206 @@
+//! Adam, AdamW and fastai's Adam, each with its source's exact arithmetic.
+
+use fathom_autograd::Grads;
+use fathom_tensor::{Float, Result, Tensor};
+
+use super::{find_state, Optimizer, ParamGroup};
+use crate::param::Param;
+
+/// Which Adam.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AdamFlavor {
+    /// `torch.optim.Adam`: weight decay is an L2 term added to the gradient.
+    Adam,
+    /// `torch.optim.AdamW`: decoupled decay `p *= 1 − lr·wd` before the Adam update.
+    AdamW,
+    /// fastai's `Adam` (decoupled decay; `p -= lr/(1−β1ᵗ) · m / (√(v/(1−β2ᵗ)) + eps)`), used with
+    /// β2 = 0.99 and eps = 1e-5 by [`AdamConfig::fastai`].
+    Fastai,
+}
+
+/// Settings of [`Adam`].
+#[derive(Clone, Copy, Debug)]
+pub struct AdamConfig {
+    /// Learning rate.
+    pub lr: f64,
+    /// β1 (the group's `momentum`).
+    pub beta1: f64,
+    /// β2.
+    pub beta2: f64,
+    /// Added to the denominator.
+    pub eps: f64,
+    /// Weight decay (L2 for Adam, decoupled otherwise).
+    pub weight_decay: f64,
+    /// Which update rule.
+    pub flavor: AdamFlavor,
+}
+
+impl AdamConfig {
+    /// `torch.optim.Adam(lr)` defaults: β = (0.9, 0.999), eps 1e-8, no decay.
+    pub fn adam(lr: f64) -> Self {
+        AdamConfig {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            flavor: AdamFlavor::Adam,
+        }
+    }
+    /// `torch.optim.AdamW(lr)` defaults: β = (0.9, 0.999), eps 1e-8, weight decay 0.01.
+    pub fn adamw(lr: f64) -> Self {
+        AdamConfig {
+            weight_decay: 0.01,
+            flavor: AdamFlavor::AdamW,
+            ..Self::adam(lr)
+        }
+    }
+    /// fastai's `Adam(lr)` defaults: mom 0.9, sqr_mom 0.99, eps 1e-5, wd 0.01 decoupled.
+    pub fn fastai(lr: f64) -> Self {
+        AdamConfig {
+            lr,
+            beta1: 0.9,
+            beta2: 0.99,
+            eps: 1e-5,
+            weight_decay: 0.01,
+            flavor: AdamFlavor::Fastai,
+        }
+    }
+}
+
+/// Per-parameter moments.
+#[derive(Clone)]
+struct Moments<T: Float> {
+    m: Vec<T>,
+    v: Vec<T>,
+    step: u64,
+}
+
+/// Adam / AdamW / fastai Adam over parameter groups.
+pub struct Adam<T: Float> {
+    groups: Vec<ParamGroup<T>>,
+    c: AdamConfig,
+    state: Vec<Vec<Option<Moments<T>>>>,
+}
+
+impl<T: Float> Adam<T> {
+    /// One group of `params` with the config's lr, β1 and weight decay.
+    pub fn new(params: Vec<Param<T>>, c: AdamConfig) -> Self {
+        let mut g = ParamGroup::new(params, c.lr);
+        g.weight_decay = c.weight_decay;
+        g.momentum = c.beta1;
+        Self::with_groups(vec![g], c)
+    }
+
+    /// Explicit groups; each group's `lr`, `weight_decay` and `momentum` (β1) are used as given.
+    pub fn with_groups(groups: Vec<ParamGroup<T>>, c: AdamConfig) -> Self {
+        let state = groups.iter().map(|g| vec![None; g.params.len()]).collect();
+        Adam { groups, c, state }
+    }
+}
+
+impl<T: Float> Optimizer<T> for Adam<T> {
+    fn step(&mut self, grads: &Grads<T>) -> Result<()> {
+        let (b2, eps) = (T::from_f64(self.c.beta2), T::from_f64(self.c.eps));
+        for (gi, group) in self.groups.iter().enumerate() {
+            let (lr, wd, b1) = (group.lr, group.weight_decay, group.momentum);
+            for (pi, p) in group.params.iter().enumerate() {
+                let Some(g) = p.grad(grads) else { continue };
+                let w = p.value();
+                let st = self.state[gi][pi].get_or_insert_with(|| Moments {
+                    m: vec![T::ZERO; w.numel()],
+                    v: vec![T::ZERO; w.numel()],
+                    step: 0,
+                });
+                st.step += 1;
+                let t = st.step as i32;
+                let bc1 = 1.0 - b1.powi(t);
+                let bc2 = 1.0 - self.c.beta2.powi(t);
+                let mut wv = w.to_vec();
+                if self.c.flavor != AdamFlavor::Adam && wd != 0.0 {
+                    let f = T::from_f64(1.0 - lr * wd);
+                    wv.iter_mut().for_each(|x| *x *= f);
+                }
+                let (b1t, one_m_b1, one_m_b2) = (
+                    T::from_f64(b1),
+                    T::from_f64(1.0 - b1),
+                    T::from_f64(1.0 - self.c.beta2),
+                );
+                let step_size = T::from_f64(lr / bc1);
+                for i in 0..wv.len() {
+                    let mut gi_ = g.data()[i];
+                    if self.c.flavor == AdamFlavor::Adam && wd != 0.0 {
+                        gi_ += T::from_f64(wd) * w.data()[i];
+                    }
+                    // v = β2·v + (1−β2)·g·g in both sources (mul_ then addcmul_).
+                    st.v[i] = b2 * st.v[i] + one_m_b2 * gi_ * gi_;
+                    let denom = match self.c.flavor {
+                        AdamFlavor::Adam | AdamFlavor::AdamW => {
+                            // PyTorch: m.lerp_(g, 1−β1) = m + (1−β1)(g − m); denom = √v / √bc2 + eps.
+                            st.m[i] = st.m[i] + one_m_b1 * (gi_ - st.m[i]);
+                            st.v[i].sqrt() / T::from_f64(bc2.sqrt()) + eps
+                        }
+                        AdamFlavor::Fastai => {
+                            // fastai: m = m·β1 + (1−β1)·g (dampened average); denom = √(v / bc2) + eps.
+                            st.m[i] = st.m[i] * b1t + one_m_b1 * gi_;
+                            (st.v[i] / T::from_f64(bc2)).sqrt() + eps
+                        }
+                    };
+                    // param.addcdiv_(m, denom, value = −lr/bc1)
+                    wv[i] = wv[i] - step_size * (st.m[i] / denom);
+                }
+                p.set(Tensor::from_vec(wv, w.shape())?)?;
+            }
+        }
+        Ok(())
+    }
+    fn groups(&self) -> &[ParamGroup<T>] {
+        &self.groups
+    }
+    fn groups_mut(&mut self) -> &mut [ParamGroup<T>] {
+        &mut self.groups
+    }
+    fn state(&self) -> Vec<(String, Tensor<T>)> {
+        let mut out = vec![];
+        for (gi, (states, group)) in self.state.iter().zip(&self.groups).enumerate() {
+            for (pi, (s, p)) in states.iter().zip(&group.params).enumerate() {
+                if let Some(s) = s {
+                    let shape = p.shape();
+                    out.push((
+                        format!("{gi}.{pi}.exp_avg"),
+                        Tensor::from_vec(s.m.clone(), &shape)
+                            .expect("state has the parameter's shape"),
+                    ));
+                    out.push((
+                        format!("{gi}.{pi}.exp_avg_sq"),
+                        Tensor::from_vec(s.v.clone(), &shape)
+                            .expect("state has the parameter's shape"),
+                    ));
+                    out.push((
+                        format!("{gi}.{pi}.step"),
+                        Tensor::scalar(T::from_f64(s.step as f64)),
+                    ));
+                }
+            }
+        }
+        out
+    }
+    fn load_state(&mut self, state: &[(String, Tensor<T>)]) -> Result<()> {
+        for (gi, group) in self.groups.iter().enumerate() {
+            for (pi, p) in group.params.iter().enumerate() {
+                let key = format!("{gi}.{pi}.step");
+                self.state[gi][pi] = if state.iter().any(|(n, _)| *n == key) {
+                    let shape = p.shape();
+                    Some(Moments {
+                        m: find_state(state, &format!("{gi}.{pi}.exp_avg"), &shape)?.into_vec(),
+                        v: find_state(state, &format!("{gi}.{pi}.exp_avg_sq"), &shape)?.into_vec(),
+                        step: find_state(state, &key, &[])?.item()?.to_f64() as u64,
+                    })
+                } else {
+                    None
+                };
+            }
+        }
+        Ok(())
+    }
+}
