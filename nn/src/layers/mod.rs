@@ -1,11 +1,24 @@
-//! Layers, each in its own file and named after its PyTorch counterpart.
+//! Layers, each in a small file and named after its PyTorch counterpart; state names follow the
+//! PyTorch module's `state_dict`.
 
+pub mod attention;
 pub mod batch_norm;
 pub mod conv;
+pub mod dropout;
 pub mod linear;
+pub mod misc;
+pub mod norm;
 pub mod sequential;
+pub mod shape;
+pub mod spectral_norm;
 
+pub use attention::{MultiheadAttention, TransformerEncoderLayer};
 pub use batch_norm::BatchNorm2d;
 pub use conv::Conv2d;
+pub use dropout::Dropout;
 pub use linear::Linear;
+pub use misc::{ConvTranspose2d, GatedConv2d, PRelu, SqueezeExcitation};
+pub use norm::{GroupNorm, InstanceNorm2d, LayerNorm};
 pub use sequential::{Activation, Sequential};
+pub use shape::Spatial;
+pub use spectral_norm::SpectralNormConv2d;

@@ -1,0 +1,167 @@
+//! `ConvTranspose2d`, `PReLU`, the squeeze-excitation block and gated convolution.
+
+use fathom_autograd::Var;
+use fathom_tensor::ops::nn::{Conv2dOptions, ConvTranspose2dOptions};
+use fathom_tensor::{Float, Result, Rng, Tensor};
+
+use super::{Conv2d, Linear};
+use crate::init;
+use crate::module::{Entry, Forward, Module};
+use crate::param::Param;
+
+/// `nn.ConvTranspose2d`: weight `[C_in, C_out/groups, kh, kw]`; PyTorch's default init (fan_in is
+/// computed from the weight's dim 1, as `torch.nn.init` does for this layout).
+pub struct ConvTranspose2d<T: Float = f32> {
+    /// `[C_in, C_out/groups, kh, kw]`.
+    pub weight: Param<T>,
+    /// `[C_out]`.
+    pub bias: Option<Param<T>>,
+    /// Stride, padding, output padding, dilation, groups.
+    pub options: ConvTranspose2dOptions,
+}
+
+impl<T: Float> ConvTranspose2d<T> {
+    /// `nn.ConvTranspose2d(c_in, c_out, k, …)` with a square kernel.
+    pub fn new(
+        c_in: usize,
+        c_out: usize,
+        k: usize,
+        options: ConvTranspose2dOptions,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> Self {
+        let shape = [c_in, c_out / options.groups.max(1), k, k];
+        let weight = Param::new(init::torch_default_weight(&shape, rng));
+        let fan_in = init::fans(&shape).0;
+        let bias = bias.then(|| Param::new(init::torch_default_bias(c_out, fan_in, rng)));
+        ConvTranspose2d {
+            weight,
+            bias,
+            options,
+        }
+    }
+}
+
+impl<T: Float> Module<T> for ConvTranspose2d<T> {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        f(&format!("{prefix}weight"), Entry::Param(&self.weight));
+        if let Some(b) = &self.bias {
+            f(&format!("{prefix}bias"), Entry::Param(b));
+        }
+    }
+}
+
+impl<T: Float> Forward<T> for ConvTranspose2d<T> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        let b = self.bias.as_ref().map(|b| b.var());
+        x.conv_transpose2d(&self.weight.var(), b.as_ref(), &self.options)
+    }
+}
+
+/// `nn.PReLU(num_parameters)`: `max(0, x) + a·min(0, x)` with a learned slope per channel
+/// (or one shared slope), initialised to 0.25.
+pub struct PRelu<T: Float = f32> {
+    /// `[num_parameters]`.
+    pub weight: Param<T>,
+}
+
+impl<T: Float> PRelu<T> {
+    /// `nn.PReLU(n)`.
+    pub fn new(n: usize) -> Self {
+        PRelu {
+            weight: Param::new(Tensor::full(&[n], T::from_f64(0.25))),
+        }
+    }
+}
+
+impl<T: Float> Module<T> for PRelu<T> {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        f(&format!("{prefix}weight"), Entry::Param(&self.weight));
+    }
+}
+
+impl<T: Float> Forward<T> for PRelu<T> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        let n = self.weight.shape()[0];
+        let mut s = vec![1; x.shape().len().max(1)];
+        if n > 1 {
+            let channel_dim = 1.min(s.len() - 1);
+            s[channel_dim] = n;
+        }
+        let a = self.weight.var().reshape(&s)?;
+        let zero = Var::constant(Tensor::zeros(&[]));
+        x.maximum(&zero)?.add(&a.mul(&x.minimum(&zero)?)?)
+    }
+}
+
+/// The squeeze-excitation block of GuideDepth (reduction 1, no biases): global mean → Linear ·
+/// ReLU · Linear · Sigmoid → per-channel scale of the input. Children `fc.0`, `fc.2` as in the
+/// original `nn.Sequential`.
+pub struct SqueezeExcitation<T: Float = f32> {
+    /// First linear layer (`fc.0`).
+    pub fc1: Linear<T>,
+    /// Second linear layer (`fc.2`).
+    pub fc2: Linear<T>,
+}
+
+impl<T: Float> SqueezeExcitation<T> {
+    /// An SE block over `c` channels with hidden width `c / reduction`.
+    pub fn new(c: usize, reduction: usize, rng: &mut Rng) -> Self {
+        let h = (c / reduction.max(1)).max(1);
+        SqueezeExcitation {
+            fc1: Linear::new(c, h, false, rng),
+            fc2: Linear::new(h, c, false, rng),
+        }
+    }
+}
+
+impl<T: Float> Module<T> for SqueezeExcitation<T> {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        self.fc1.visit(&format!("{prefix}fc.0."), f);
+        self.fc2.visit(&format!("{prefix}fc.2."), f);
+    }
+}
+
+impl<T: Float> Forward<T> for SqueezeExcitation<T> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        let (n, c) = (x.shape()[0], x.shape()[1]);
+        let s = x.mean(&[2, 3], false)?;
+        let w = self.fc2.forward(&self.fc1.forward(&s)?.relu())?.sigmoid();
+        x.mul(&w.reshape(&[n, c, 1, 1])?)
+    }
+}
+
+/// Gated convolution (Yu et al., free-form inpainting; used by SRNet-Trans): `φ(conv_f(x)) ·
+/// σ(conv_g(x))` with φ = ELU (the usual choice; configurable by composing your own).
+pub struct GatedConv2d<T: Float = f32> {
+    /// The feature branch.
+    pub feature: Conv2d<T>,
+    /// The gating branch.
+    pub gate: Conv2d<T>,
+}
+
+impl<T: Float> GatedConv2d<T> {
+    /// A gated conv `c_in → c_out` with a square kernel.
+    pub fn new(c_in: usize, c_out: usize, k: usize, options: Conv2dOptions, rng: &mut Rng) -> Self {
+        GatedConv2d {
+            feature: Conv2d::new(c_in, c_out, k, options, true, rng),
+            gate: Conv2d::new(c_in, c_out, k, options, true, rng),
+        }
+    }
+}
+
+impl<T: Float> Module<T> for GatedConv2d<T> {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        self.feature.visit(&format!("{prefix}feature."), f);
+        self.gate.visit(&format!("{prefix}gate."), f);
+    }
+}
+
+impl<T: Float> Forward<T> for GatedConv2d<T> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        self.feature
+            .forward(x)?
+            .elu(T::ONE)
+            .mul(&self.gate.forward(x)?.sigmoid())
+    }
+}
