@@ -92,6 +92,7 @@ fn encode<T: Float>(
     };
     m.visit("", &mut |name, e| {
         let entry = match e {
+            Entry::Rng(_) => return,
             Entry::Param(p) => {
                 let t = p.value();
                 let (d, b) = float(&t);
@@ -207,8 +208,12 @@ pub fn load_bytes<T: Float>(
     let mut report = LoadReport::default();
     let mut module_keys = BTreeSet::new();
     m.visit("", &mut |name, e| {
+        if matches!(e, Entry::Rng(_)) {
+            return;
+        }
         module_keys.insert(name.to_string());
         let want = match &e {
+            Entry::Rng(_) => unreachable!("skipped above"),
             Entry::Param(p) => p.shape(),
             Entry::Buffer(b) => b.value().shape().to_vec(),
             Entry::Counter(_) => vec![],
@@ -242,11 +247,12 @@ pub fn load_bytes<T: Float>(
         .collect();
     let mut failure = None;
     m.visit("", &mut |name, e| {
-        if bad.contains(name) || failure.is_some() {
+        if bad.contains(name) || failure.is_some() || matches!(e, Entry::Rng(_)) {
             return;
         }
         let t = st.tensor(name).expect("checked above");
         let r = match e {
+            Entry::Rng(_) => unreachable!("skipped above"),
             Entry::Counter(c) => match t.dtype() {
                 Dtype::I64 => {
                     c.set(i64::from_le_bytes(t.data()[..8].try_into().unwrap()).max(0) as u64);

@@ -14,7 +14,8 @@ pub mod module;
 pub mod optim;
 pub mod param;
 pub mod schedule;
+pub mod train_state;
 
 pub use fathom_tensor as tensor;
 pub use module::{named_parameters, parameter_count, set_trainable, Entry, Forward, Module};
-pub use param::{Buffer, Counter, Param};
+pub use param::{Buffer, Counter, Param, RngState};

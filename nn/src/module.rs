@@ -7,7 +7,7 @@ use std::sync::Arc;
 use fathom_autograd::Var;
 use fathom_tensor::{Float, Result};
 
-use crate::param::{Buffer, Counter, Param};
+use crate::param::{Buffer, Counter, Param, RngState};
 
 /// One named entry of a module's state.
 pub enum Entry<'a, T: Float> {
@@ -17,6 +17,9 @@ pub enum Entry<'a, T: Float> {
     Buffer(&'a Buffer<T>),
     /// An integer counter (saved as an int64 scalar).
     Counter(&'a Counter),
+    /// A random generator (dropout masks): part of the training state, not of the weights, so a
+    /// PyTorch `state_dict` never lists it.
+    Rng(&'a RngState),
 }
 
 /// A node of a network: it names its state and can be switched between training and evaluation.

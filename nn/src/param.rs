@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use fathom_autograd::{Grads, Var};
-use fathom_tensor::{Error, Float, Result, Tensor};
+use fathom_tensor::{Error, Float, Result, Rng, Tensor};
 
 /// A trainable tensor. `var()` gives the graph leaf for a forward pass; after `backward`,
 /// `grad(&grads)` finds its gradient; an optimizer writes the new value with `set`.
@@ -133,5 +133,32 @@ impl Counter {
     /// Adds one.
     pub fn incr(&self) {
         self.value.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// A module's random generator, shared and lockable, saved in training checkpoints.
+#[derive(Clone)]
+pub struct RngState {
+    rng: Arc<Mutex<Rng>>,
+}
+
+impl RngState {
+    /// A generator seeded with `seed`.
+    pub fn new(seed: u64) -> Self {
+        RngState {
+            rng: Arc::new(Mutex::new(Rng::seed(seed))),
+        }
+    }
+    /// Runs `f` with the generator.
+    pub fn with<R>(&self, f: impl FnOnce(&mut Rng) -> R) -> R {
+        f(&mut self.rng.lock().unwrap())
+    }
+    /// The generator's state bytes.
+    pub fn state(&self) -> [u8; 48] {
+        self.rng.lock().unwrap().state()
+    }
+    /// Restores state bytes.
+    pub fn restore(&self, s: &[u8; 48]) {
+        *self.rng.lock().unwrap() = Rng::from_state(s);
     }
 }

@@ -27,6 +27,9 @@ fn fixture() -> Fixture {
 /// Sets every parameter and buffer of `m` from `<case>.sd.<name>`; every name must exist.
 fn load(fx: &Fixture, case: &str, m: &dyn Module<f32>) {
     m.visit("", &mut |name, e| {
+        if matches!(e, Entry::Rng(_)) {
+            return; // generators are training state, not part of a state_dict
+        }
         let role = format!("sd.{name}");
         assert!(
             fx.has(case, &role),
@@ -36,7 +39,7 @@ fn load(fx: &Fixture, case: &str, m: &dyn Module<f32>) {
         match e {
             Entry::Param(p) => p.set(t).unwrap_or_else(|e| panic!("{case}/{name}: {e}")),
             Entry::Buffer(b) => b.set(t).unwrap_or_else(|e| panic!("{case}/{name}: {e}")),
-            Entry::Counter(_) => {}
+            Entry::Counter(_) | Entry::Rng(_) => {}
         }
     });
 }

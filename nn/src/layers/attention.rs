@@ -131,6 +131,11 @@ impl<T: Float> Module<T> for TransformerEncoderLayer<T> {
         self.linear2.visit(&format!("{prefix}linear2."), f);
         self.norm1.visit(&format!("{prefix}norm1."), f);
         self.norm2.visit(&format!("{prefix}norm2."), f);
+        for (i, d) in self.dropout.iter().enumerate() {
+            // PyTorch names the three dropouts `dropout1`, `dropout`, `dropout2`; they have no weights.
+            let name = ["dropout1", "dropout", "dropout2"][i];
+            Module::<T>::visit(d, &format!("{prefix}{name}."), f);
+        }
     }
     fn set_training(&self, on: bool) {
         self.dropout

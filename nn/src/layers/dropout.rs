@@ -2,12 +2,11 @@
 //! and scale the rest by `1/(1 − p)`; the identity in evaluation mode. Masks come from the layer's
 //! own seeded generator, so runs are reproducible.
 
-use std::sync::Mutex;
-
 use fathom_autograd::Var;
-use fathom_tensor::{ensure, Float, Result, Rng, Tensor};
+use fathom_tensor::{ensure, Float, Result, Tensor};
 
 use crate::module::{Entry, Forward, Module, Training};
+use crate::param::RngState;
 
 /// Dropout of single elements (`channels = false`) or of whole channels (`Dropout2d`).
 pub struct Dropout {
@@ -17,7 +16,8 @@ pub struct Dropout {
     pub channels: bool,
     /// Training or evaluation.
     pub training: Training,
-    rng: Mutex<Rng>,
+    /// The mask generator (saved in training checkpoints under `<name>rng`).
+    pub rng: RngState,
 }
 
 impl Dropout {
@@ -27,7 +27,7 @@ impl Dropout {
             p,
             channels: false,
             training: Training::default(),
-            rng: Mutex::new(Rng::seed(seed)),
+            rng: RngState::new(seed),
         }
     }
     /// `nn.Dropout2d(p)`.
@@ -40,7 +40,9 @@ impl Dropout {
 }
 
 impl<T: Float> Module<T> for Dropout {
-    fn visit(&self, _: &str, _: &mut dyn FnMut(&str, Entry<'_, T>)) {}
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        f(&format!("{prefix}rng"), Entry::Rng(&self.rng));
+    }
     fn set_training(&self, on: bool) {
         self.training.set(on);
     }
@@ -73,10 +75,11 @@ impl<T: Float> Forward<T> for Dropout {
         } else {
             1.0 / (1.0 - self.p)
         };
-        let mut rng = self.rng.lock().unwrap();
-        let mask: Vec<T> = (0..n)
-            .map(|_| T::from_f64(if rng.next_f64() < self.p { 0.0 } else { keep }))
-            .collect();
+        let mask: Vec<T> = self.rng.with(|rng| {
+            (0..n)
+                .map(|_| T::from_f64(if rng.next_f64() < self.p { 0.0 } else { keep }))
+                .collect()
+        });
         x.mul(&Var::constant(Tensor::from_vec(mask, &mask_shape)?))
     }
 }

@@ -1,0 +1,105 @@
+//! A run interrupted at a checkpoint and resumed reproduces the loss sequence of an uninterrupted
+//! run exactly (weights, AdamW moments, BatchNorm statistics, dropout generator, data generator).
+
+use fathom_autograd::Var;
+use fathom_nn::layers::{Activation, BatchNorm2d, Conv2d, Dropout, Sequential};
+use fathom_nn::optim::{Adam, AdamConfig, Optimizer};
+use fathom_nn::train_state::{load_training, save_training, Progress};
+use fathom_nn::{named_parameters, Forward};
+use fathom_tensor::ops::nn::Conv2dOptions;
+use fathom_tensor::{Rng, Tensor};
+
+fn net() -> Sequential<f32> {
+    let mut rng = Rng::seed(11);
+    Sequential::new()
+        .push(Conv2d::new(
+            2,
+            4,
+            3,
+            Conv2dOptions::new().padding(1),
+            true,
+            &mut rng,
+        ))
+        .push(BatchNorm2d::new(4))
+        .push(Activation::Relu)
+        .push(Dropout::new_2d(0.3, 99))
+        .push(Conv2d::new(4, 1, 1, Conv2dOptions::new(), true, &mut rng))
+}
+
+fn optimizer(m: &Sequential<f32>) -> Adam<f32> {
+    Adam::new(
+        named_parameters(m).into_iter().map(|(_, p)| p).collect(),
+        AdamConfig::adamw(1e-2),
+    )
+}
+
+/// One step on a batch drawn from `rng`; returns the loss.
+fn step(m: &Sequential<f32>, opt: &mut Adam<f32>, rng: &mut Rng) -> f32 {
+    let x = Tensor::rand_uniform(&[3, 2, 6, 6], -1.0, 1.0, rng);
+    let target = x.narrow(1, 0, 1).unwrap().mul_scalar(0.5);
+    let y = m.forward(&Var::constant(x)).unwrap();
+    let loss = y.sub(&Var::constant(target)).unwrap().square().mean_all();
+    let g = loss.backward().unwrap();
+    opt.step(&g).unwrap();
+    loss.value().item().unwrap()
+}
+
+#[test]
+fn a_resumed_run_reproduces_the_uninterrupted_losses_exactly() {
+    let m = net();
+    let (mut opt, mut rng) = (optimizer(&m), Rng::seed(5));
+    let straight: Vec<f32> = (0..8).map(|_| step(&m, &mut opt, &mut rng)).collect();
+
+    let dir = std::env::temp_dir().join(format!("fathom-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ckpt = dir.join("state.safetensors");
+    let first = net();
+    let mut o1 = optimizer(&first);
+    let mut r1 = Rng::seed(5);
+    let mut resumed: Vec<f32> = (0..5).map(|_| step(&first, &mut o1, &mut r1)).collect();
+    save_training(
+        &ckpt,
+        &first,
+        &o1,
+        &Progress {
+            epoch: 0,
+            step: 5,
+            rng: r1,
+        },
+    )
+    .unwrap();
+    drop((first, o1));
+
+    // A fresh process would build the model from another seed; loading must overwrite everything.
+    let second = net();
+    for (_, p) in named_parameters(&second) {
+        p.set(p.value().map(|v| v + 1.0)).unwrap();
+    }
+    let mut o2 = optimizer(&second);
+    let progress = load_training(&ckpt, &second, &mut o2).unwrap();
+    assert_eq!(progress.step, 5);
+    let mut r2 = progress.rng;
+    resumed.extend((0..3).map(|_| step(&second, &mut o2, &mut r2)));
+    assert_eq!(resumed, straight, "loss sequence after resume");
+    assert!(
+        straight.last().unwrap() < straight.first().unwrap(),
+        "the loss falls: {straight:?}"
+    );
+
+    // A checkpoint of another architecture is refused, naming the key and the file.
+    let bad = Sequential::<f32>::new().push(Conv2d::new(
+        2,
+        8,
+        3,
+        Conv2dOptions::new(),
+        true,
+        &mut Rng::seed(0),
+    ));
+    let mut o4 = optimizer(&bad);
+    let e = load_training(&ckpt, &bad, &mut o4).unwrap_err().to_string();
+    assert!(
+        e.contains("model.0.weight") && e.contains("state.safetensors"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
