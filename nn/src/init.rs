@@ -89,3 +89,25 @@ pub fn torch_default_bias<T: Float>(n: usize, fan_in: usize, rng: &mut Rng) -> T
     };
     uniform(&[n], -bound, bound, rng)
 }
+
+/// ICNR (Aitken et al. 2017; fastai's `icnr_init`) for a convolution feeding `pixel_shuffle(r)`:
+/// weight `[C·r², C_in, kh, kw]` where each group of r² consecutive output channels (the r²
+/// sub-pixels of one output channel) shares one kernel drawn with `kaiming_normal` (fan_in), so
+/// the upsampled output starts free of checkerboard artefacts. Same structure and distribution as
+/// fastai's.
+pub fn icnr<T: Float>(shape: &[usize], r: usize, rng: &mut Rng) -> Tensor<T> {
+    assert!(
+        shape.len() == 4 && r > 0 && shape[0] % (r * r) == 0,
+        "icnr: shape {shape:?} must be [C·r², C_in, kh, kw] for r = {r}"
+    );
+    let base_shape = [shape[0] / (r * r), shape[1], shape[2], shape[3]];
+    let base: Tensor<T> = kaiming_normal(&base_shape, 0.0, FanMode::FanIn, rng);
+    let k: usize = base_shape[1..].iter().product();
+    let mut out = Vec::with_capacity(shape.iter().product());
+    for c in 0..base_shape[0] {
+        for _ in 0..r * r {
+            out.extend_from_slice(&base.data()[c * k..(c + 1) * k]);
+        }
+    }
+    Tensor::from_vec(out, shape).expect("sizes match")
+}

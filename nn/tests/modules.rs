@@ -240,3 +240,39 @@ fn default_initialisers_follow_pytorch_bounds() {
     );
     assert_eq!(init::fans(&[8, 4, 3, 5]), (60, 120));
 }
+
+#[test]
+fn icnr_gives_each_subpixel_group_one_kernel() {
+    let w: Tensor<f64> = init::icnr(&[12, 5, 3, 3], 2, &mut Rng::seed(9));
+    let k = 5 * 9;
+    for c in 0..3 {
+        for i in 1..4 {
+            assert_eq!(
+                w.data()[(c * 4) * k..(c * 4 + 1) * k],
+                w.data()[(c * 4 + i) * k..(c * 4 + i + 1) * k]
+            );
+        }
+    }
+    assert_ne!(
+        w.data()[..k],
+        w.data()[4 * k..5 * k],
+        "groups differ from each other"
+    );
+}
+
+#[test]
+fn dropout_keeps_the_expected_fraction_and_is_identity_in_eval() {
+    use fathom_nn::layers::Dropout;
+    let d = Dropout::new(0.25, 3);
+    let x = Var::constant(Tensor::<f64>::ones(&[100_000]));
+    let y = Forward::<f64>::forward(&d, &x).unwrap();
+    let kept = y.value().data().iter().filter(|&&v| v != 0.0).count() as f64 / 1e5;
+    assert!((kept - 0.75).abs() < 0.01, "kept {kept}");
+    assert!(y
+        .value()
+        .data()
+        .iter()
+        .all(|&v| v == 0.0 || (v - 1.0 / 0.75).abs() < 1e-12));
+    Module::<f64>::set_training(&d, false);
+    assert_eq!(Forward::<f64>::forward(&d, &x).unwrap().value(), x.value());
+}

@@ -109,3 +109,6 @@ impl<T: Float> Forward<T> for BatchNorm2d<T> {
         }
     }
 }
+
+/// `nn.BatchNorm1d` on N×C (or N×C×L) input: the same computation over dimension 1.
+pub type BatchNorm1d<T = f32> = BatchNorm2d<T>;

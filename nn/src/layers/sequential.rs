@@ -71,6 +71,8 @@ pub enum Activation {
     Tanh,
     /// `nn.Softplus()` (β = 1, threshold 20).
     Softplus,
+    /// `nn.Softmax(dim)`.
+    Softmax(usize),
 }
 
 impl<T: Float> Module<T> for Activation {
@@ -88,6 +90,7 @@ impl<T: Float> Forward<T> for Activation {
             Activation::Sigmoid => x.sigmoid(),
             Activation::Tanh => x.tanh(),
             Activation::Softplus => x.softplus(T::ONE, T::from_f64(20.0)),
+            Activation::Softmax(d) => return x.softmax(d),
         })
     }
 }
