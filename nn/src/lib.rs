@@ -10,6 +10,7 @@
 pub mod checkpoint;
 pub mod init;
 pub mod layers;
+pub mod loss;
 pub mod module;
 pub mod param;
 
