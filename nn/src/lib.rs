@@ -11,6 +11,7 @@ pub mod checkpoint;
 pub mod init;
 pub mod layers;
 pub mod loss;
+pub mod metrics;
 pub mod module;
 pub mod param;
 

@@ -1,0 +1,178 @@
+//! Depth metrics against numpy references (per image, image mean, pixel pooled), crops and masks.
+
+mod common;
+
+use common::{assert_close, Fixture};
+use fathom_nn::metrics::*;
+use fathom_tensor::Tensor;
+
+#[test]
+fn metrics_match_numpy_reference() {
+    let fx = Fixture::load();
+    let mut n = 0;
+    for (case, q) in &fx.cases {
+        if q["kind"] != "metrics" {
+            continue;
+        }
+        n += 1;
+        let names: Vec<String> = q["names"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .collect();
+        let mut o = EvalOptions::kitti().with_thresholds(&[1.05, 1.10]);
+        o.min_depth = q["min_depth"].as_f64().unwrap();
+        o.max_depth = q["max_depth"].as_f64().unwrap();
+        let pred = fx.get::<f64>(case, "pred");
+        let gt = fx.get::<f64>(case, "gt");
+        let (k, h, w) = (gt.shape()[0], gt.shape()[1], gt.shape()[2]);
+        let crop = (!q["crop"].is_null()).then(|| {
+            let c: Vec<usize> = q["crop"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap() as usize)
+                .collect();
+            assert_eq!(
+                garg_crop_bounds(h, w).to_vec(),
+                c,
+                "{case}: Garg crop bounds"
+            );
+            garg_crop::<f64>(h, w)
+        });
+        let mut acc = MetricAccumulator::new(o.clone());
+        let per = fx.get::<f64>(case, "per_image");
+        for i in 0..k {
+            let p = pred.narrow(0, i, 1).unwrap().reshape(&[h, w]).unwrap();
+            let g = gt.narrow(0, i, 1).unwrap().reshape(&[h, w]).unwrap();
+            let m = acc.add(&p, &g, crop.as_ref()).unwrap().unwrap();
+            let got: Vec<f64> = m.named().iter().map(|x| x.1).collect();
+            let got_names: Vec<String> = m.named().into_iter().map(|x| x.0).collect();
+            assert_eq!(got_names, names);
+            let want = per
+                .narrow(0, i, 1)
+                .unwrap()
+                .reshape(&[names.len()])
+                .unwrap();
+            assert_close(
+                &format!("{case} image {i}"),
+                &Tensor::from_vec(got, &[names.len()]).unwrap(),
+                &want,
+                1e-10,
+                1e-12,
+            );
+            // The one-image function agrees with the accumulator.
+            assert_eq!(compute(&p, &g, crop.as_ref(), &o).unwrap().unwrap(), m);
+        }
+        let s = acc.summary();
+        assert_eq!((s.images, s.skipped), (k, 0));
+        for (role, m) in [
+            ("image_mean", s.image_mean.unwrap()),
+            ("pixel_pooled", s.pixel_pooled.unwrap()),
+        ] {
+            let got: Vec<f64> = m.named().iter().map(|x| x.1).collect();
+            assert_close(
+                &format!("{case} {role}"),
+                &Tensor::from_vec(got, &[names.len()]).unwrap(),
+                &fx.get::<f64>(case, role),
+                1e-10,
+                1e-12,
+            );
+        }
+        // add_batch over the [K, H, W] stack gives the same per-image values.
+        let mut acc2 = MetricAccumulator::new(o.clone());
+        acc2.add_batch(&pred, &gt, crop.as_ref()).unwrap();
+        assert_eq!(acc2.per_image(), acc.per_image());
+    }
+    assert_eq!(n, 2);
+}
+
+#[test]
+fn known_values_by_hand() {
+    // g = [1, 2, 4], p = [2, 2, 2].
+    let g = Tensor::from_vec(vec![1.0f64, 2.0, 4.0], &[3]).unwrap();
+    let p = Tensor::from_vec(vec![2.0f64, 2.0, 2.0], &[3]).unwrap();
+    let o = EvalOptions::kitti();
+    let m = compute(&p, &g, None, &o).unwrap().unwrap();
+    assert_eq!(m.pixels, 3);
+    assert_eq!(m.delta(1.25), Some(1.0 / 3.0)); // only p = g
+    assert_eq!(m.get("delta3"), Some(1.0 / 3.0)); // ratio 2 > 1.953
+    assert!((m.abs_rel - (1.0 + 0.0 + 0.5) / 3.0).abs() < 1e-15);
+    assert!((m.sq_rel - (1.0 + 0.0 + 1.0) / 3.0).abs() < 1e-15);
+    assert!((m.sq_rel_kitti - (1.0 + 0.0 + 0.25) / 3.0).abs() < 1e-15);
+    assert!((m.rmse - (5.0f64 / 3.0).sqrt()).abs() < 1e-15);
+    assert!((m.mae - 1.0).abs() < 1e-15);
+    // d = ln g − ln p = [−ln2, 0, ln2]: mean 0, so SILog = 100·rmse_log.
+    let l2 = 2f64.ln();
+    assert!((m.rmse_log - (2.0 * l2 * l2 / 3.0).sqrt()).abs() < 1e-15);
+    assert!((m.silog - 100.0 * m.rmse_log).abs() < 1e-12);
+    // iRMSE in 1/km: 1000·[1 − 1/2, 0, 1/4 − 1/2].
+    assert!((m.irmse - (1000.0f64.powi(2) * (0.25 + 0.0625) / 3.0).sqrt()).abs() < 1e-9);
+    // Capped out: g = 100 m is beyond KITTI's 80 m and skipped; the prediction 500 is clipped.
+    let g = Tensor::from_vec(vec![100.0f64, 10.0], &[2]).unwrap();
+    let p = Tensor::from_vec(vec![1.0f64, 500.0], &[2]).unwrap();
+    let m = compute(&p, &g, None, &o).unwrap().unwrap();
+    assert_eq!(m.pixels, 1);
+    assert!((m.mae - 70.0).abs() < 1e-12);
+}
+
+#[test]
+fn image_mean_differs_from_pixel_pooled_and_empty_images_are_skipped() {
+    let o = EvalOptions::nyu();
+    let mut acc = MetricAccumulator::new(o);
+    // Image 1: one pixel, error 1. Image 2: three pixels, error 0.
+    acc.add(
+        &Tensor::from_vec(vec![2.0f64], &[1]).unwrap(),
+        &Tensor::from_vec(vec![1.0], &[1]).unwrap(),
+        None,
+    )
+    .unwrap();
+    acc.add(
+        &Tensor::from_vec(vec![3.0f64; 3], &[3]).unwrap(),
+        &Tensor::from_vec(vec![3.0; 3], &[3]).unwrap(),
+        None,
+    )
+    .unwrap();
+    // Image 3: every ground-truth pixel invalid (0) → skipped.
+    assert!(acc
+        .add(
+            &Tensor::from_vec(vec![3.0f64; 2], &[2]).unwrap(),
+            &Tensor::zeros(&[2]),
+            None
+        )
+        .unwrap()
+        .is_none());
+    let s = acc.summary();
+    assert_eq!((s.images, s.skipped), (2, 1));
+    assert!((s.image_mean.unwrap().mae - 0.5).abs() < 1e-15);
+    assert!((s.pixel_pooled.unwrap().mae - 0.25).abs() < 1e-15);
+    assert!(MetricAccumulator::new(EvalOptions::nyu())
+        .summary()
+        .image_mean
+        .is_none());
+}
+
+#[test]
+fn crop_masks() {
+    let m = nyu_eigen_crop::<f64>(480, 640);
+    assert_eq!(m.sum_all(), (426 * 560) as f64);
+    assert_eq!(m.get(&[45, 41]).unwrap(), 1.0);
+    assert_eq!(m.get(&[44, 41]).unwrap(), 0.0);
+    assert_eq!(m.get(&[470, 600]).unwrap(), 1.0);
+    assert_eq!(m.get(&[471, 600]).unwrap(), 0.0);
+    assert_eq!(m.get(&[470, 601]).unwrap(), 0.0);
+    // KITTI 375×1242: monodepth2's integer bounds.
+    assert_eq!(garg_crop_bounds(375, 1242), [153, 371, 44, 1197]);
+    assert_eq!(kitti_eigen_crop_bounds(375, 1242), [124, 342, 44, 1197]);
+    let g = garg_crop::<f32>(375, 1242);
+    assert_eq!(g.sum_all(), ((371 - 153) * (1197 - 44)) as f32);
+    let r = depth_range_mask(
+        &Tensor::from_vec(vec![0.0f64, 1e-3, 5.0, 80.0, f64::NAN], &[5]).unwrap(),
+        1e-3,
+        80.0,
+    );
+    assert_eq!(r.data(), &[0.0, 0.0, 1.0, 0.0, 0.0]);
+    assert_eq!(delta_name(1.05), "delta_1.05");
+    assert_eq!(delta_name(1.25 * 1.25), "delta2");
+}
