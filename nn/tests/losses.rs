@@ -306,6 +306,22 @@ fn scale_invariance_and_single_pixel() {
 }
 
 #[test]
+fn uwdepth_inverted_mask_term_is_zero_when_every_pixel_is_valid() {
+    let g = rand(&[1, 1, 3, 3], 1.0, 5.0, 9);
+    let p = Var::param(rand(&[1, 1, 3, 3], 1.0, 5.0, 10));
+    let all = Tensor::ones(&[1, 1, 3, 3]);
+    let inv = loss::invert_mask(&all);
+    assert!(inv.data().iter().all(|&v| v == 0.0));
+    let o = SilogOptions::uwdepth();
+    let main = silog(&p, &g, Some(&all), &o).unwrap();
+    let extra = silog(&p, &g, Some(&inv), &o).unwrap().mul_scalar(0.02);
+    let total = main.add(&extra).unwrap();
+    assert_eq!(total.value().item().unwrap(), main.value().item().unwrap());
+    let gp = total.backward().unwrap().get(&p).unwrap().clone();
+    assert!(gp.data().iter().all(|v| v.is_finite()) && gp.data().iter().any(|&v| v != 0.0));
+}
+
+#[test]
 fn shape_errors_are_reported() {
     let p = Var::constant(Tensor::<f64>::ones(&[1, 1, 3, 3]));
     assert!(rmse(&p, &Tensor::ones(&[1, 1, 3, 4]), None).is_err());
@@ -348,16 +364,16 @@ proptest! {
         let p = rand(&shape, 0.5, 5.0, seed + 1);
         let m = mask(&shape, seed + 2);
         let img = rand(&[2, 3, 4, 5], 0.0, 1.0, seed + 3);
-        check("silog_eigen", |v| silog_eigen(&v[0], &g, Some(&m), 0.5), &[p.clone()]);
-        check("silog_uw", |v| silog(&v[0], &g, Some(&m), &SilogOptions::uwdepth()), &[p.clone()]);
-        check("rmse", |v| rmse(&v[0], &g, Some(&m)), &[p.clone()]);
-        check("mse", |v| mse(&v[0], &g, Some(&m)), &[p.clone()]);
-        check("l1", |v| l1(&v[0], &g, Some(&m)), &[p.clone()]);
+        check("silog_eigen", |v| silog_eigen(&v[0], &g, Some(&m), 0.5), std::slice::from_ref(&p));
+        check("silog_uw", |v| silog(&v[0], &g, Some(&m), &SilogOptions::uwdepth()), std::slice::from_ref(&p));
+        check("rmse", |v| rmse(&v[0], &g, Some(&m)), std::slice::from_ref(&p));
+        check("mse", |v| mse(&v[0], &g, Some(&m)), std::slice::from_ref(&p));
+        check("l1", |v| l1(&v[0], &g, Some(&m)), std::slice::from_ref(&p));
         // c fixed: berhu's own c is detached, so finite differences through it would not match.
-        check("berhu", |v| berhu_with_threshold(&v[0], &g, Some(&m), 0.8), &[p.clone()]);
-        check("grad_l1", |v| gradient_l1_loss(&v[0], &g, Some(&m)), &[p.clone()]);
-        check("smooth", |v| edge_aware_smoothness(&v[0], &img, Some(&m)), &[p.clone()]);
-        check("normal", |v| normal_cosine_loss(&v[0], &g, Some(&m)), &[p.clone()]);
+        check("berhu", |v| berhu_with_threshold(&v[0], &g, Some(&m), 0.8), std::slice::from_ref(&p));
+        check("grad_l1", |v| gradient_l1_loss(&v[0], &g, Some(&m)), std::slice::from_ref(&p));
+        check("smooth", |v| edge_aware_smoothness(&v[0], &img, Some(&m)), std::slice::from_ref(&p));
+        check("normal", |v| normal_cosine_loss(&v[0], &g, Some(&m)), std::slice::from_ref(&p));
     }
 
     #[test]
@@ -365,17 +381,17 @@ proptest! {
         let x = rand(&[1, 2, 6, 6], 0.0, 1.0, seed);
         let y = rand(&[1, 2, 6, 6], 0.0, 1.0, seed + 1);
         let yc = Var::constant(y.clone());
-        check("ssim gaussian", |v| ssim_loss(&v[0], &yc, None, &SsimOptions::gaussian(1.0)), &[x.clone()]);
-        check("ssim box3", |v| ssim_loss(&v[0], &yc, None, &SsimOptions::box3(1.0)), &[x.clone()]);
+        check("ssim gaussian", |v| ssim_loss(&v[0], &yc, None, &SsimOptions::gaussian(1.0)), std::slice::from_ref(&x));
+        check("ssim box3", |v| ssim_loss(&v[0], &yc, None, &SsimOptions::box3(1.0)), std::slice::from_ref(&x));
         // SSIM w.r.t. both inputs.
         check("ssim both", |v| ssim(&v[0], &v[1], None, &SsimOptions::box3(2.0)), &[x.clone(), y.clone()]);
         let logits = rand(&[2, 1, 3, 3], -4.0, 4.0, seed + 2);
         let labels = rand(&[2, 1, 3, 3], 0.0, 1.0, seed + 3);
-        check("bce", |v| bce_with_logits(&v[0], &labels), &[logits.clone()]);
-        check("gan vanilla", |v| gan_loss(&v[0], true, GanMode::Vanilla), &[logits.clone()]);
-        check("gan lsgan", |v| gan_loss(&v[0], false, GanMode::Lsgan), &[logits.clone()]);
+        check("bce", |v| bce_with_logits(&v[0], &labels), std::slice::from_ref(&logits));
+        check("gan vanilla", |v| gan_loss(&v[0], true, GanMode::Vanilla), std::slice::from_ref(&logits));
+        check("gan lsgan", |v| gan_loss(&v[0], false, GanMode::Lsgan), std::slice::from_ref(&logits));
         check("cycle", |v| cycle_loss(&v[0], &v[1], 10.0), &[x.clone(), y.clone()]);
-        check("identity", |v| identity_loss(&v[0], &yc, 5.0), &[x.clone()]);
+        check("identity", |v| identity_loss(&v[0], &yc, 5.0), std::slice::from_ref(&x));
     }
 
     #[test]
@@ -393,7 +409,7 @@ proptest! {
         let g = rand(&[2, 1, 4, 4], 1.0, 9.0, seed + 6);
         let m = mask(&[2, 1, 4, 4], seed + 7);
         let c = distinct(&[2, 6], seed + 8).map(|v| v * 20.0 + 5.0);
-        check("chamfer uw", |v| bins_chamfer_loss(&v[0], &g, Some(&m), &ChamferOptions::uwdepth()), &[c.clone()]);
-        check("chamfer adabins", |v| bins_chamfer_loss(&v[0], &g, None, &ChamferOptions::adabins()), &[c.clone()]);
+        check("chamfer uw", |v| bins_chamfer_loss(&v[0], &g, Some(&m), &ChamferOptions::uwdepth()), std::slice::from_ref(&c));
+        check("chamfer adabins", |v| bins_chamfer_loss(&v[0], &g, None, &ChamferOptions::adabins()), std::slice::from_ref(&c));
     }
 }

@@ -51,6 +51,13 @@ pub fn safe_sqrt<T: Float>(v: &Var<T>, eps: f64) -> Var<T> {
     })
 }
 
+/// The complement of a validity mask: 1 where `mask` is 0, else 0. UwDepth adds `0.02×` its SILog
+/// and RMSE over `~mask` (where its targets hold the image's max valid depth); with the
+/// zero-valid convention that term is exactly 0 — not UwDepth's NaN — when every pixel is valid.
+pub fn invert_mask<T: Float>(mask: &Tensor<T>) -> Tensor<T> {
+    mask.map(|v| if v == T::ZERO { T::ONE } else { T::ZERO })
+}
+
 /// Checks `pred` and `target` have one shape.
 pub(crate) fn check_same(op: &'static str, pred: &[usize], target: &[usize]) -> Result<()> {
     if pred != target {
