@@ -13,6 +13,23 @@
 //!   derivative `0.5/√(v + ε)` with ε = 1e-12, so the loss is exactly 0 at `p == g` and its
 //!   gradient finite (0) there, while PyTorch's `sqrt` would give `0·∞ = NaN`.
 //!
+//! ```
+//! use fathom_autograd::Var;
+//! use fathom_nn::loss::{mae_kd_loss, rmse, silog, KdOptions, SilogOptions};
+//! use fathom_tensor::Tensor;
+//! // The KD paper's objective: 0.3·RMSE + 0.7·SILog(λ = 0.85, α = 10) + 0.2·L_kd.
+//! let pred = Var::param(Tensor::<f32>::full(&[1, 1, 4, 4], 2.0));
+//! let gt = Tensor::full(&[1, 1, 4, 4], 2.5);
+//! let valid = gt.gt(&Tensor::scalar(0.0)).unwrap();
+//! let teacher = Var::constant(Tensor::zeros(&[1, 2, 8, 8]));
+//! let student = Var::param(Tensor::ones(&[1, 2, 4, 4]));
+//! let loss = rmse(&pred, &gt, Some(&valid)).unwrap().mul_scalar(0.3)
+//!     + silog(&pred, &gt, Some(&valid), &SilogOptions::uwdepth()).unwrap().mul_scalar(0.7)
+//!     + mae_kd_loss(&teacher, &student, &KdOptions::default()).unwrap().mul_scalar(0.2);
+//! let grads = loss.backward().unwrap();
+//! assert!(grads.get(&pred).unwrap().data().iter().all(|g| *g < 0.0)); // push pred up to 2.5
+//! ```
+//!
 //! Families: [`depth`] (SILog, RMSE, L1, MSE, BerHu), [`structure`] (SSIM, image-gradient L1,
 //! edge-aware smoothness, surface-normal cosine), [`kd`] (MAE-KD, perceptual feature loss),
 //! [`gan`] (BCE-with-logits, least squares, cycle/identity L1) and [`bins`] (adaptive-bins chamfer).
