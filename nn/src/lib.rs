@@ -10,6 +10,8 @@
 pub mod checkpoint;
 pub mod init;
 pub mod layers;
+pub mod loss;
+pub mod metrics;
 pub mod module;
 pub mod optim;
 pub mod param;
