@@ -1,9 +1,13 @@
 //! # fathom-nn
 //!
-//! The toolbox models are built from. So far: [`Module`] (named parameters, buffers and counters
-//! following PyTorch's `state_dict` names, train/eval mode, freezing), the first layers
-//! ([`layers`]), PyTorch's initialisers ([`init`]) and safetensors checkpoints ([`checkpoint`]).
-//! Losses, metrics, optimizers and schedules arrive with the nn issue.
+//! The toolbox models are built from, matching PyTorch (and fastai where the seeds use it):
+//! - [`Module`]: named parameters, buffers and counters following PyTorch's `state_dict` names,
+//!   train/eval mode, freezing; [`layers`] named after their PyTorch counterparts; [`init`]ialisers.
+//! - [`loss`]: masked depth losses (SILog, RMSE, BerHu, …), MAE-KD, SSIM, smoothness, cGAN, chamfer.
+//! - [`metrics`]: the benchmark depth metrics with caps, crops and both averaging protocols.
+//! - [`optim`]: SGD, Adam, AdamW, fastai's Adam, parameter groups, clipping, the LR finder;
+//!   [`schedule`]: one-cycle and PyTorch's schedules.
+//! - [`checkpoint`]: weights in safetensors (strict/non-strict); [`train_state`]: exact resume.
 
 #![warn(missing_docs)]
 
