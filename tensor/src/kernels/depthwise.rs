@@ -22,33 +22,11 @@ fn axpy<T: Float>(y: &mut [T], x: &[T], a: T) {
     }
 }
 
-/// `y[i] += a · x[i·stride]`.
-#[inline(always)]
-fn axpy_strided<T: Float>(y: &mut [T], x: &[T], stride: usize, a: T) {
-    for (d, &v) in y.iter_mut().zip(x.iter().step_by(stride)) {
-        *d += a * v;
-    }
-}
-
 /// `y[i·stride] += a · x[i]`.
 #[inline(always)]
 fn scatter_axpy<T: Float>(y: &mut [T], x: &[T], stride: usize, a: T) {
     for (d, &v) in y.iter_mut().step_by(stride).zip(x) {
         *d += a * v;
-    }
-}
-
-/// `acc[i] += a[i] · b[i·stride]`.
-#[inline(always)]
-fn mul_acc<T: Float>(acc: &mut [T], a: &[T], b: &[T], stride: usize) {
-    if stride == 1 {
-        for ((d, &u), &v) in acc.iter_mut().zip(a).zip(b) {
-            *d += u * v;
-        }
-    } else {
-        for ((d, &u), &v) in acc.iter_mut().zip(a).zip(b.iter().step_by(stride)) {
-            *d += u * v;
-        }
     }
 }
 
@@ -75,31 +53,6 @@ fn col_taps(p: &ConvPlan) -> Vec<ColTap> {
             ColTap { lo, hi, start }
         })
         .collect()
-}
-
-/// Adds one output plane's convolution of input plane `xp` with taps `wk` into `yp`.
-#[inline(always)]
-fn forward_plane<T: Float>(p: &ConvPlan, taps: &[ColTap], xp: &[T], wk: &[T], yp: &mut [T]) {
-    for oh in 0..p.ho {
-        let yr = &mut yp[oh * p.wo..][..p.wo];
-        for ky in 0..p.kh {
-            let Some(ih) = input_row(p, oh, ky) else {
-                continue;
-            };
-            let xr = &xp[ih * p.w..][..p.w];
-            for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
-                if lo >= hi {
-                    continue;
-                }
-                let wv = wk[ky * p.kw + kx];
-                if p.sw == 1 {
-                    axpy(&mut yr[lo..hi], &xr[start..start + (hi - lo)], wv);
-                } else {
-                    axpy_strided(&mut yr[lo..hi], &xr[start..], p.sw, wv);
-                }
-            }
-        }
-    }
 }
 
 /// Adds the input gradient of one output plane (`dyp`, taps `wk`) into input plane `dxp`.
@@ -133,65 +86,9 @@ fn backward_input_plane<T: Float>(
     }
 }
 
-/// Accumulates, per tap `t`, the products `dy[oh][ow] · x[ih][iw]` into `acc[t·wo + ow]`.
-#[inline(always)]
-fn backward_weight_plane<T: Float>(
-    p: &ConvPlan,
-    taps: &[ColTap],
-    xp: &[T],
-    dyp: &[T],
-    acc: &mut [T],
-) {
-    for oh in 0..p.ho {
-        let dyr = &dyp[oh * p.wo..][..p.wo];
-        for ky in 0..p.kh {
-            let Some(ih) = input_row(p, oh, ky) else {
-                continue;
-            };
-            let xr = &xp[ih * p.w..][..p.w];
-            for (kx, &ColTap { lo, hi, start }) in taps.iter().enumerate() {
-                if lo >= hi {
-                    continue;
-                }
-                let a = &mut acc[(ky * p.kw + kx) * p.wo..][..p.wo];
-                mul_acc(&mut a[lo..hi], &dyr[lo..hi], &xr[start..], p.sw);
-            }
-        }
-    }
-}
-
-/// Depthwise forward: `y[n][co] = bias[co] + x[n][co / m] ⋆ w[co]`, then `act`.
-pub(crate) fn forward<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-) -> Vec<T> {
-    let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
-    let ct = col_taps(p);
-    let mut y = vec![T::ZERO; p.n * c_out * howo];
-    y.par_chunks_mut(howo.max(1))
-        .enumerate()
-        .for_each(|(i, yp)| {
-            let (ni, co) = (i / c_out, i % c_out);
-            let g = co / m;
-            let xp = &x[(ni * p.groups + g) * hw..][..hw];
-            let wk = &w[co * taps..][..taps];
-            if let Some(b) = bias {
-                yp.fill(b[co]);
-            }
-            dispatch(
-                #[inline(always)]
-                || forward_plane(p, &ct, xp, wk, yp),
-            );
-            act.apply(yp);
-        });
-    y
-}
-
-/// Depthwise input gradient: `dx[n][g] = Σ_j w[g·m + j] ⋆ᵀ dy[n][g·m + j]`.
-pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
+/// Direct (scatter) depthwise input gradient: `dx[n][g] = Σ_j w[g·m + j] ⋆ᵀ dy[n][g·m + j]`,
+/// parallel over input planes. Used when the gradient is not a stride-1 forward conv.
+fn backward_input_direct<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
     let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
     let ct = col_taps(p);
     let mut dx = vec![T::ZERO; p.n * p.groups * hw];
@@ -212,25 +109,371 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
     dx
 }
 
-/// Depthwise weight gradient: `dw[co][ky][kx] = Σ_n Σ_(oh,ow) dy[n][co][oh][ow] · x[n][co/m][ih][iw]`.
-pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
-    let (c_out, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
-    let ct = col_taps(p);
-    let mut dw = vec![T::ZERO; c_out * taps];
-    dw.par_chunks_mut(taps).enumerate().for_each(|(co, dwc)| {
-        let g = co / m;
-        let mut acc = vec![T::ZERO; taps * p.wo];
-        for ni in 0..p.n {
-            let xp = &x[(ni * p.groups + g) * hw..][..hw];
-            let dyp = &dy[(ni * c_out + co) * howo..][..howo];
-            dispatch(
-                #[inline(always)]
-                || backward_weight_plane(p, &ct, xp, dyp, &mut acc),
-            );
+
+// ---------------------------------------------------------------------------------------------
+// Channel-blocked kernels.
+//
+// A task takes one image and one block of `L` channels (`L` = 64 bytes of `T`: 16 f32 or 8 f64,
+// one AVX-512 register). It repacks the block's input planes into a zero-padded, channel-last
+// scratch `[Hp][Wp][L]` (borders written once per thread, so the inner loops have no bounds
+// logic), and every output pixel is then `acc[L] += w[ky][kx][L] · in[ih][iw][L]` over the taps:
+// fixed-size lane loops that LLVM turns into full-width vector multiply-adds under
+// [`dispatch`]. `R` output pixels along a row are computed together so each weight vector is
+// loaded once per `R` pixels. Results are transposed back to NCHW one output row at a time.
+// Channels past the last full block are lanes whose results are dropped.
+// ---------------------------------------------------------------------------------------------
+
+/// Lanes per channel block for `T`: 64 bytes.
+const fn lanes<T>() -> usize {
+    64 / std::mem::size_of::<T>()
+}
+
+/// Padded scratch extent of a plan: `(Hp, Wp)`, enough for every `ih + pt`, `iw + pl` that any
+/// output pixel reads, and for the whole input plane.
+fn padded_hw(p: &ConvPlan) -> (usize, usize) {
+    let hp = (p.h + p.pt).max((p.ho - 1) * p.sh + (p.kh - 1) * p.dh + 1);
+    let wp = (p.w + p.pl).max((p.wo - 1) * p.sw + (p.kw - 1) * p.dw + 1);
+    (hp, wp)
+}
+
+/// Copies up to `L` planes (`planes[l]`, each `h × w`) into the channel-last scratch `dst`
+/// (`[hp][wp][L]`) at offset `(pt, pl)`. Lanes past `planes.len()` and the borders are untouched.
+#[inline(always)]
+fn pack_block<T: Float, const L: usize>(
+    planes: &[&[T]],
+    h: usize,
+    w: usize,
+    pt: usize,
+    pl: usize,
+    wp: usize,
+    dst: &mut [T],
+) {
+    for ih in 0..h {
+        let drow = &mut dst[((ih + pt) * wp + pl) * L..][..w * L];
+        for (l, src) in planes.iter().enumerate() {
+            let srow = &src[ih * w..][..w];
+            for (d, &v) in drow.chunks_exact_mut(L).zip(srow) {
+                d[l] = v;
+            }
         }
-        for (t, d) in dwc.iter_mut().enumerate() {
-            *d = acc[t * p.wo..][..p.wo].iter().fold(T::ZERO, |a, &b| a + b);
+    }
+}
+
+/// Writes lane `l` of the channel-last row `row` (`[wo][L]`) into `out[l]` at `off`.
+#[inline(always)]
+fn unpack_row<T: Float, const L: usize>(row: &[T], out: &mut [&mut [T]], off: usize, wo: usize) {
+    for (l, o) in out.iter_mut().enumerate() {
+        let o = &mut o[off..][..wo];
+        for (d, s) in o.iter_mut().zip(row.chunks_exact(L)) {
+            *d = s[l];
         }
-    });
+    }
+}
+
+/// `R` consecutive output pixels `ow0..ow0+R` of padded output row `oh` into `orow`.
+#[inline(always)]
+fn fwd_pixels<T: Float, const L: usize, const R: usize>(
+    p: &ConvPlan,
+    wp: usize,
+    xb: &[T],
+    wb: &[T],
+    bias: &[T; L],
+    oh: usize,
+    ow0: usize,
+    orow: &mut [T],
+) {
+    let mut acc = [*bias; R];
+    for ky in 0..p.kh {
+        let xr = &xb[(oh * p.sh + ky * p.dh) * wp * L..][..wp * L];
+        for kx in 0..p.kw {
+            let wv: &[T; L] = wb[(ky * p.kw + kx) * L..][..L].try_into().unwrap();
+            for (r, a) in acc.iter_mut().enumerate() {
+                let xi: &[T; L] = xr[((ow0 + r) * p.sw + kx * p.dw) * L..][..L]
+                    .try_into()
+                    .unwrap();
+                for l in 0..L {
+                    a[l] += wv[l] * xi[l];
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        orow[(ow0 + r) * L..][..L].copy_from_slice(a);
+    }
+}
+
+/// One output row of a channel block.
+#[inline(always)]
+fn fwd_row<T: Float, const L: usize, const R: usize>(
+    p: &ConvPlan,
+    wp: usize,
+    xb: &[T],
+    wb: &[T],
+    bias: &[T; L],
+    oh: usize,
+    orow: &mut [T],
+) {
+    let mut ow = 0;
+    while ow + R <= p.wo {
+        fwd_pixels::<T, L, R>(p, wp, xb, wb, bias, oh, ow, orow);
+        ow += R;
+    }
+    while ow < p.wo {
+        fwd_pixels::<T, L, 1>(p, wp, xb, wb, bias, oh, ow, orow);
+        ow += 1;
+    }
+}
+
+/// Per-thread scratch: the padded input block and one output row.
+struct Scratch<T> {
+    xb: Vec<T>,
+    row: Vec<T>,
+}
+
+/// Blocked forward over `c` channels: output channel `oc` of image `ni` is
+/// `bias[oc] + src[ni][src_ch(oc)] ⋆ w[oc]` (`w` flipped spatially when `flip`), written as
+/// `N × c × ho × wo`.
+#[allow(clippy::too_many_arguments)]
+fn blocked_forward<T: Float, const L: usize, const R: usize>(
+    p: &ConvPlan,
+    c: usize,
+    src: &[T],
+    src_c: usize,
+    src_ch: impl Fn(usize) -> usize + Sync,
+    w: &[T],
+    flip: bool,
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
+    let (hw, howo, taps) = (p.hw(), p.howo(), p.kh * p.kw);
+    let cb = c.div_ceil(L);
+    let (hp, wp) = padded_hw(p);
+    // Weights and bias, channel-last per block: wb[b][tap][l], bb[b][l].
+    let mut wb = vec![T::ZERO; cb * taps * L];
+    let mut bb = vec![[T::ZERO; L]; cb];
+    for oc in 0..c {
+        let (b, l) = (oc / L, oc % L);
+        for t in 0..taps {
+            let st = if flip { taps - 1 - t } else { t };
+            wb[(b * taps + t) * L + l] = w[oc * taps + st];
+        }
+        if let Some(bs) = bias {
+            bb[b][l] = bs[oc];
+        }
+    }
+    let mut y = vec![T::ZERO; p.n * c * howo];
+    y.par_chunks_mut((c * howo).max(1))
+        .enumerate()
+        .flat_map(|(ni, yi)| {
+            yi.par_chunks_mut((L * howo).max(1))
+                .enumerate()
+                .map(move |(b, yb)| (ni, b, yb))
+        })
+        .for_each_init(
+            || Scratch {
+                xb: vec![T::ZERO; hp * wp * L],
+                row: vec![T::ZERO; p.wo * L],
+            },
+            |s, (ni, b, yb)| {
+                let lc = (c - b * L).min(L);
+                let planes: Vec<&[T]> = (0..lc)
+                    .map(|l| &src[(ni * src_c + src_ch(b * L + l)) * hw..][..hw])
+                    .collect();
+                let mut outs: Vec<&mut [T]> = yb.chunks_mut(howo).collect();
+                let wk = &wb[b * taps * L..][..taps * L];
+                let bk = &bb[b];
+                let Scratch { xb, row } = s;
+                dispatch(
+                    #[inline(always)]
+                    || {
+                        pack_block::<T, L>(&planes, p.h, p.w, p.pt, p.pl, wp, xb);
+                        for oh in 0..p.ho {
+                            fwd_row::<T, L, R>(p, wp, xb, wk, bk, oh, row);
+                            unpack_row::<T, L>(row, &mut outs, oh * p.wo, p.wo);
+                        }
+                    },
+                );
+                for o in outs {
+                    act.apply(o);
+                }
+            },
+        );
+    y
+}
+
+/// Runs `blocked_forward` with the lane count of `T` and the row blocking of the SIMD level.
+#[allow(clippy::too_many_arguments)]
+fn blocked_forward_any<T: Float>(
+    p: &ConvPlan,
+    c: usize,
+    src: &[T],
+    src_c: usize,
+    src_ch: impl Fn(usize) -> usize + Sync,
+    w: &[T],
+    flip: bool,
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
+    // 8 accumulators fill half of AVX-512's 32 registers; with 16 registers (AVX2, two per
+    // 64-byte block) 4 pixels leave room for the weights and inputs.
+    let wide = super::simd::level() == super::simd::SimdLevel::Avx512;
+    match (lanes::<T>(), wide) {
+        (16, true) => blocked_forward::<T, 16, 8>(p, c, src, src_c, src_ch, w, flip, bias, act),
+        (16, false) => blocked_forward::<T, 16, 4>(p, c, src, src_c, src_ch, w, flip, bias, act),
+        (8, true) => blocked_forward::<T, 8, 8>(p, c, src, src_c, src_ch, w, flip, bias, act),
+        _ => blocked_forward::<T, 8, 4>(p, c, src, src_c, src_ch, w, flip, bias, act),
+    }
+}
+
+/// Blocked weight gradient over the `c_out` (virtual input) channels: a task owns one channel
+/// block and loops over the batch, accumulating `dw[tap][L] += Σ dy[oh][ow][L] · x[ih][iw][L]`.
+fn blocked_backward_weight<T: Float, const L: usize>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
+    let (c, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
+    let cb = c.div_ceil(L);
+    let (hp, wp) = padded_hw(p);
+    let mut dwb = vec![T::ZERO; cb * taps * L];
+    dwb.par_chunks_mut(taps * L)
+        .enumerate()
+        .for_each_init(
+            || {
+                (
+                    vec![T::ZERO; hp * wp * L],
+                    vec![T::ZERO; howo.max(1) * L],
+                )
+            },
+            |(xb, db), (b, acc)| {
+                let lc = (c - b * L).min(L);
+                for ni in 0..p.n {
+                    let xs: Vec<&[T]> = (0..lc)
+                        .map(|l| &x[(ni * p.groups + (b * L + l) / m) * hw..][..hw])
+                        .collect();
+                    let ds: Vec<&[T]> = (0..lc)
+                        .map(|l| &dy[(ni * c + b * L + l) * howo..][..howo])
+                        .collect();
+                    dispatch(
+                        #[inline(always)]
+                        || {
+                            pack_block::<T, L>(&xs, p.h, p.w, p.pt, p.pl, wp, xb);
+                            pack_block::<T, L>(&ds, p.ho, p.wo, 0, 0, p.wo, db);
+                            bw_block::<T, L>(p, wp, xb, db, acc);
+                        },
+                    );
+                }
+            },
+        );
+    let mut dw = vec![T::ZERO; c * taps];
+    for oc in 0..c {
+        let (b, l) = (oc / L, oc % L);
+        for t in 0..taps {
+            dw[oc * taps + t] = dwb[(b * taps + t) * L + l];
+        }
+    }
     dw
+}
+
+/// Adds one image's weight gradient of a channel block into `acc` (`[tap][L]`).
+#[inline(always)]
+fn bw_block<T: Float, const L: usize>(p: &ConvPlan, wp: usize, xb: &[T], db: &[T], acc: &mut [T]) {
+    const P: usize = 4;
+    for ky in 0..p.kh {
+        for kx in 0..p.kw {
+            // P independent partial sums break the add dependency chain.
+            let mut s = [[T::ZERO; L]; P];
+            for oh in 0..p.ho {
+                let xr = &xb[((oh * p.sh + ky * p.dh) * wp + kx * p.dw) * L..];
+                let dr = &db[oh * p.wo * L..][..p.wo * L];
+                let mut ow = 0;
+                while ow + P <= p.wo {
+                    for (r, sr) in s.iter_mut().enumerate() {
+                        let d: &[T; L] = dr[(ow + r) * L..][..L].try_into().unwrap();
+                        let xi: &[T; L] = xr[(ow + r) * p.sw * L..][..L].try_into().unwrap();
+                        for l in 0..L {
+                            sr[l] += d[l] * xi[l];
+                        }
+                    }
+                    ow += P;
+                }
+                while ow < p.wo {
+                    let d: &[T; L] = dr[ow * L..][..L].try_into().unwrap();
+                    let xi: &[T; L] = xr[ow * p.sw * L..][..L].try_into().unwrap();
+                    for l in 0..L {
+                        s[0][l] += d[l] * xi[l];
+                    }
+                    ow += 1;
+                }
+            }
+            let a = &mut acc[(ky * p.kw + kx) * L..][..L];
+            for l in 0..L {
+                a[l] += (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]);
+            }
+        }
+    }
+}
+
+/// Depthwise forward: `y[n][co] = bias[co] + x[n][co / m] ⋆ w[co]`, then `act`. Always the
+/// channel-blocked kernel (input channels are expanded by the multiplier while packing).
+pub(crate) fn forward<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
+    let (c_out, m) = (p.c_out(), p.cog);
+    if p.ho == 0 || p.wo == 0 {
+        return vec![T::ZERO; p.n * c_out * p.howo()];
+    }
+    blocked_forward_any(p, c_out, x, p.groups, |oc| oc / m, w, false, bias, act)
+}
+
+/// Depthwise input gradient: `dx[n][g] = Σ_j w[g·m + j] ⋆ᵀ dy[n][g·m + j]`.
+///
+/// Rule: at stride 1 with padding within the dilated kernel extent (`pt ≤ dh·(kh-1)`,
+/// `pl ≤ dw·(kw-1)`) the gradient is a stride-1 depthwise forward of `dy` with the spatially
+/// flipped kernel and padding `d·(k-1) - p`, run on the channel-blocked forward kernel (for a
+/// multiplier `m > 1` it produces one plane per output channel, and the `m` planes of each input
+/// channel are summed). Otherwise (stride > 1, or larger padding) the direct scatter kernel runs.
+pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
+    let (c_out, m, hw) = (p.c_out(), p.cog, p.hw());
+    let (eh, ew) = (p.dh * (p.kh - 1), p.dw * (p.kw - 1));
+    if p.sh != 1 || p.sw != 1 || p.pt > eh || p.pl > ew || p.ho == 0 || p.wo == 0 {
+        return backward_input_direct(p, dy, w);
+    }
+    let q = ConvPlan {
+        h: p.ho,
+        w: p.wo,
+        ho: p.h,
+        wo: p.w,
+        pt: eh - p.pt,
+        pl: ew - p.pl,
+        ..*p
+    };
+    let v = blocked_forward_any(&q, c_out, dy, c_out, |oc| oc, w, true, None, Activation::None);
+    if m == 1 {
+        return v;
+    }
+    let mut dx = vec![T::ZERO; p.n * p.groups * hw];
+    dx.par_chunks_mut(hw.max(1))
+        .enumerate()
+        .for_each(|(i, dxp)| {
+            let (ni, g) = (i / p.groups, i % p.groups);
+            for j in 0..m {
+                let vp = &v[(ni * c_out + g * m + j) * hw..][..hw];
+                dxp.iter_mut().zip(vp).for_each(|(d, &s)| *d += s);
+            }
+        });
+    dx
+}
+
+/// Depthwise weight gradient: `dw[co][ky][kx] = Σ_n Σ_(oh,ow) dy[n][co][oh][ow] · x[n][co/m][ih][iw]`.
+/// Always the channel-blocked kernel.
+pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
+    if p.ho == 0 || p.wo == 0 {
+        return vec![T::ZERO; p.c_out() * p.kh * p.kw];
+    }
+    if lanes::<T>() == 16 {
+        blocked_backward_weight::<T, 16>(p, x, dy)
+    } else {
+        blocked_backward_weight::<T, 8>(p, x, dy)
+    }
 }
