@@ -371,40 +371,43 @@ fn blocked_backward_weight<T: Float, const L: usize>(p: &ConvPlan, x: &[T], dy: 
     dw
 }
 
+/// `a + b · c` lane-wise (`b`, `c` of length `L`); by value so the accumulators stay in registers.
+#[inline(always)]
+fn madd<T: Float, const L: usize>(a: [T; L], b: &[T], c: &[T]) -> [T; L] {
+    let b: &[T; L] = b.try_into().unwrap();
+    let c: &[T; L] = c.try_into().unwrap();
+    std::array::from_fn(|l| a[l] + b[l] * c[l])
+}
+
 /// Adds one image's weight gradient of a channel block into `acc` (`[tap][L]`).
 #[inline(always)]
 fn bw_block<T: Float, const L: usize>(p: &ConvPlan, wp: usize, xb: &[T], db: &[T], acc: &mut [T]) {
-    const P: usize = 4;
+    let st = p.sw * L;
     for ky in 0..p.kh {
         for kx in 0..p.kw {
-            // P independent partial sums break the add dependency chain.
-            let mut s = [[T::ZERO; L]; P];
+            // Four independent partial sums break the add dependency chain.
+            let z = [T::ZERO; L];
+            let (mut s0, mut s1, mut s2, mut s3) = (z, z, z, z);
             for oh in 0..p.ho {
                 let xr = &xb[((oh * p.sh + ky * p.dh) * wp + kx * p.dw) * L..];
                 let dr = &db[oh * p.wo * L..][..p.wo * L];
                 let mut ow = 0;
-                while ow + P <= p.wo {
-                    for (r, sr) in s.iter_mut().enumerate() {
-                        let d: &[T; L] = dr[(ow + r) * L..][..L].try_into().unwrap();
-                        let xi: &[T; L] = xr[(ow + r) * p.sw * L..][..L].try_into().unwrap();
-                        for l in 0..L {
-                            sr[l] += d[l] * xi[l];
-                        }
-                    }
-                    ow += P;
+                while ow + 4 <= p.wo {
+                    let (d, x) = (&dr[ow * L..], &xr[ow * st..]);
+                    s0 = madd(s0, &d[..L], &x[..L]);
+                    s1 = madd(s1, &d[L..2 * L], &x[st..st + L]);
+                    s2 = madd(s2, &d[2 * L..3 * L], &x[2 * st..2 * st + L]);
+                    s3 = madd(s3, &d[3 * L..4 * L], &x[3 * st..3 * st + L]);
+                    ow += 4;
                 }
                 while ow < p.wo {
-                    let d: &[T; L] = dr[ow * L..][..L].try_into().unwrap();
-                    let xi: &[T; L] = xr[ow * p.sw * L..][..L].try_into().unwrap();
-                    for l in 0..L {
-                        s[0][l] += d[l] * xi[l];
-                    }
+                    s0 = madd(s0, &dr[ow * L..][..L], &xr[ow * st..][..L]);
                     ow += 1;
                 }
             }
             let a = &mut acc[(ky * p.kw + kx) * L..][..L];
             for l in 0..L {
-                a[l] += (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]);
+                a[l] += (s0[l] + s1[l]) + (s2[l] + s3[l]);
             }
         }
     }
