@@ -702,3 +702,119 @@ fn bad_geometries_are_errors_naming_the_parameter() {
         .to_string()
         .contains("empty output"));
 }
+
+/// Random depthwise problems for the channel-blocked kernels: channel counts around and past the
+/// 16-lane (f32) and 8-lane (f64) blocks, multipliers 1–3, strides 1–2, dilation, asymmetric
+/// padding, and planes from 1×1 up to `hi`.
+fn dw_case(hi: usize) -> impl Strategy<Value = ConvCase> {
+    let shape = (1usize..=2, 1usize..=40, 1usize..=3, 1usize..=hi, 1usize..=hi);
+    let kernel = (
+        1usize..=5,
+        1usize..=5,
+        1usize..=2,
+        1usize..=2,
+        1usize..=2,
+        1usize..=2,
+    );
+    let rest = (
+        [0usize..=3, 0usize..=3, 0usize..=3, 0usize..=3],
+        any::<bool>(),
+        0u8..3,
+        any::<u64>(),
+    );
+    (shape, kernel, rest).prop_map(
+        |((n, c, m, h, w), (kh, kw, sh, sw, dh, dw), (padding, bias, act, seed))| {
+            let [pt, pb, pl, pr] = padding;
+            let h = h.max((dh * (kh - 1) + 1).saturating_sub(pt + pb));
+            let w = w.max((dw * (kw - 1) + 1).saturating_sub(pl + pr));
+            let g = Conv2dGeometry {
+                n,
+                c_in: c,
+                h,
+                w,
+                c_out: c * m,
+                kh,
+                kw,
+                stride: (sh, sw),
+                padding,
+                dilation: (dh, dw),
+                groups: c,
+            };
+            let act = [Activation::None, Activation::Relu, Activation::Relu6][act as usize];
+            ConvCase { g, bias, act, seed }
+        },
+    )
+}
+
+/// Random depthwise transposed convs (`groups == C_in == C_out / m`) with many channels.
+fn dw_trans_case() -> impl Strategy<Value = TransCase> {
+    (
+        (1usize..=2, 1usize..=40, 1usize..=2, 1usize..=12, 1usize..=12),
+        (1usize..=5, 1usize..=5, 1usize..=2, 1usize..=2, 1usize..=2),
+        (0usize..=2, 0usize..=2, 0usize..=1, 0usize..=1, any::<bool>(), any::<u64>()),
+    )
+        .prop_map(
+            |((n, c, m, h, w), (kh, kw, sh, sw, d), (ph, pw, oph, opw, bias, seed))| {
+                let oph = oph % sh.max(d);
+                let opw = opw % sw.max(d);
+                let full_h = (h - 1) * sh + d * (kh - 1) + oph + 1;
+                let full_w = (w - 1) * sw + d * (kw - 1) + opw + 1;
+                let g = ConvTranspose2dGeometry {
+                    n,
+                    c_in: c,
+                    h,
+                    w,
+                    c_out: c * m,
+                    kh,
+                    kw,
+                    stride: (sh, sw),
+                    padding: (ph.min((full_h - 1) / 2), pw.min((full_w - 1) / 2)),
+                    output_padding: (oph, opw),
+                    dilation: (d, d),
+                    groups: c,
+                };
+                TransCase { g, bias, seed }
+            },
+        )
+}
+
+proptest! {
+    #![proptest_config(config(256))]
+
+    #[test]
+    fn depthwise_blocked_matches_reference(c in dw_case(14)) {
+        prop_assume!(c.g.validate().is_ok());
+        check_conv::<f32>(&c);
+        check_conv::<f64>(&c);
+    }
+
+    #[test]
+    fn depthwise_transposed_blocked_matches_reference(c in dw_trans_case()) {
+        prop_assume!(c.g.validate().is_ok());
+        check_trans::<f32>(&c);
+        check_trans::<f64>(&c);
+    }
+}
+
+proptest! {
+    #![proptest_config(config(16))]
+
+    #[test]
+    fn depthwise_blocked_large_planes_match_reference(c in dw_case(40)) {
+        prop_assume!(c.g.validate().is_ok());
+        check_conv::<f32>(&c);
+    }
+}
+
+/// The benchmark shapes (scaled down in batch), 33 channels (two full f32 blocks plus one lane),
+/// a multiplier of 2 with an odd channel count, and a stride-2 layer.
+#[test]
+fn depthwise_blocked_fixed_shapes_match_reference() {
+    run_conv_case(geo(1, 33, (28, 28), 33, (3, 3), 33), 21);
+    run_conv_case(geo(2, 48, (14, 14), 48, (5, 5), 48), 22);
+    run_conv_case(geo(1, 17, (9, 13), 34, (3, 5), 17), 23);
+    let mut g = geo(2, 24, (29, 31), 24, (3, 3), 24);
+    g.stride = (2, 2);
+    g.padding = [1, 0, 0, 1];
+    run_conv_case(g, 24);
+}
