@@ -128,6 +128,13 @@ const fn lanes<T>() -> usize {
     64 / std::mem::size_of::<T>()
 }
 
+/// True when the AVX-512 transposes may run (the CPU has AVX-512F and `FATHOM_SIMD` does not
+/// cap the level).
+#[inline]
+fn avx512_enabled() -> bool {
+    super::simd::level() == super::simd::SimdLevel::Avx512
+}
+
 /// Padded scratch extent of a plan: `(Hp, Wp)`, enough for every `ih + pt`, `iw + pl` that any
 /// output pixel reads, and for the whole input plane.
 fn padded_hw(p: &ConvPlan) -> (usize, usize) {
@@ -148,6 +155,20 @@ fn pack_block<T: Float, const L: usize>(
     wp: usize,
     dst: &mut [T],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if L == 16 && std::mem::size_of::<T>() == 4 && avx512_enabled() {
+        // SAFETY: T is f32 (the only 4-byte Float), so the casts reinterpret f32 slices as
+        // themselves; AVX-512F was detected; `pack` checks the lengths.
+        unsafe {
+            let planes: Vec<&[f32]> = planes
+                .iter()
+                .map(|s| std::slice::from_raw_parts(s.as_ptr().cast::<f32>(), s.len()))
+                .collect();
+            let dst = std::slice::from_raw_parts_mut(dst.as_mut_ptr().cast::<f32>(), dst.len());
+            avx512::pack(&planes, h, w, pt, pl, wp, dst);
+        }
+        return;
+    }
     for ih in 0..h {
         let drow = &mut dst[((ih + pt) * wp + pl) * L..][..w * L];
         for (l, src) in planes.iter().enumerate() {
@@ -162,6 +183,19 @@ fn pack_block<T: Float, const L: usize>(
 /// Writes lane `l` of the channel-last row `row` (`[wo][L]`) into `out[l]` at `off`.
 #[inline(always)]
 fn unpack_row<T: Float, const L: usize>(row: &[T], out: &mut [&mut [T]], off: usize, wo: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if L == 16 && std::mem::size_of::<T>() == 4 && avx512_enabled() {
+        // SAFETY: as in `pack_block`.
+        unsafe {
+            let row = std::slice::from_raw_parts(row.as_ptr().cast::<f32>(), row.len());
+            let mut outs: Vec<&mut [f32]> = out
+                .iter_mut()
+                .map(|o| std::slice::from_raw_parts_mut(o.as_mut_ptr().cast::<f32>(), o.len()))
+                .collect();
+            avx512::unpack(row, &mut outs, off, wo);
+        }
+        return;
+    }
     for (l, o) in out.iter_mut().enumerate() {
         let o = &mut o[off..][..wo];
         for (d, s) in o.iter_mut().zip(row.chunks_exact(L)) {
@@ -478,5 +512,148 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
         blocked_backward_weight::<T, 16>(p, x, dy)
     } else {
         blocked_backward_weight::<T, 8>(p, x, dy)
+    }
+}
+
+/// AVX-512 16×16 f32 transposes for packing and unpacking the 16-lane blocks (the portable lane
+/// loops compile to gathers and scatters, which cost more than the convolution itself).
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    /// Transposes the 16×16 matrix whose rows are `r[0..16]`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn tr16(r: &mut [__m512; 16]) {
+        let mut t = [_mm512_setzero_ps(); 16];
+        for i in 0..8 {
+            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+        }
+        for i in 0..4 {
+            let b = 4 * i;
+            r[b] = _mm512_shuffle_ps::<0x44>(t[b], t[b + 2]);
+            r[b + 1] = _mm512_shuffle_ps::<0xEE>(t[b], t[b + 2]);
+            r[b + 2] = _mm512_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
+            r[b + 3] = _mm512_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
+        }
+        for h in 0..2 {
+            let b = 8 * h;
+            for i in 0..4 {
+                t[b + i] = _mm512_shuffle_f32x4::<0x88>(r[b + i], r[b + 4 + i]);
+                t[b + 4 + i] = _mm512_shuffle_f32x4::<0xDD>(r[b + i], r[b + 4 + i]);
+            }
+        }
+        for i in 0..8 {
+            r[i] = _mm512_shuffle_f32x4::<0x88>(t[i], t[8 + i]);
+            r[8 + i] = _mm512_shuffle_f32x4::<0xDD>(t[i], t[8 + i]);
+        }
+    }
+
+    fn mask(n: usize) -> __mmask16 {
+        if n >= 16 {
+            0xFFFF
+        } else {
+            ((1u32 << n) - 1) as __mmask16
+        }
+    }
+
+    /// [`super::pack_block`] for f32 and 16 lanes. Lanes past `planes.len()` are zeroed.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F, every plane must hold `h·w` elements and `dst` must hold
+    /// the padded block (checked).
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn pack(
+        planes: &[&[f32]],
+        h: usize,
+        w: usize,
+        pt: usize,
+        pl: usize,
+        wp: usize,
+        dst: &mut [f32],
+    ) {
+        assert!(planes.len() <= 16 && planes.iter().all(|s| s.len() >= h * w));
+        assert!(h == 0 || dst.len() >= ((h - 1 + pt) * wp + pl + w) * 16);
+        let d = dst.as_mut_ptr();
+        for ih in 0..h {
+            let base = ((ih + pt) * wp + pl) * 16;
+            let mut iw = 0;
+            while iw < w {
+                let n = (w - iw).min(16);
+                let k = mask(n);
+                let mut r = [_mm512_setzero_ps(); 16];
+                for (l, s) in planes.iter().enumerate() {
+                    r[l] = _mm512_maskz_loadu_ps(k, s.as_ptr().add(ih * w + iw));
+                }
+                tr16(&mut r);
+                for (j, v) in r.iter().enumerate().take(n) {
+                    _mm512_storeu_ps(d.add(base + (iw + j) * 16), *v);
+                }
+                iw += 16;
+            }
+        }
+    }
+
+    /// [`super::unpack_row`] for f32 and 16 lanes.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F; lengths are checked.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn unpack(row: &[f32], out: &mut [&mut [f32]], off: usize, wo: usize) {
+        assert!(out.len() <= 16 && row.len() >= wo * 16);
+        assert!(out.iter().all(|o| o.len() >= off + wo));
+        let mut ow = 0;
+        while ow < wo {
+            let n = (wo - ow).min(16);
+            let k = mask(n);
+            let mut r = [_mm512_setzero_ps(); 16];
+            for (j, v) in r.iter_mut().enumerate().take(n) {
+                *v = _mm512_loadu_ps(row.as_ptr().add((ow + j) * 16));
+            }
+            tr16(&mut r);
+            for (l, o) in out.iter_mut().enumerate() {
+                _mm512_mask_storeu_ps(o.as_mut_ptr().add(off + ow), k, r[l]);
+            }
+            ow += 16;
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[test]
+        fn pack_and_unpack_transpose() {
+            if !is_x86_feature_detected!("avx512f") {
+                return;
+            }
+            // 11 planes of 3 × 21: a full and a partial 16-column chunk, 5 missing lanes.
+            let (h, w, pt, pl, wp) = (3, 21, 1, 2, 25);
+            let planes: Vec<Vec<f32>> = (0..11)
+                .map(|l| (0..h * w).map(|i| (l * 1000 + i) as f32).collect())
+                .collect();
+            let refs: Vec<&[f32]> = planes.iter().map(|p| &p[..]).collect();
+            let mut dst = vec![-1.0f32; (h + pt) * wp * 16];
+            unsafe { super::pack(&refs, h, w, pt, pl, wp, &mut dst) };
+            for ih in 0..h {
+                for iw in 0..w {
+                    for l in 0..16 {
+                        let want = if l < 11 { planes[l][ih * w + iw] } else { 0.0 };
+                        assert_eq!(dst[((ih + pt) * wp + pl + iw) * 16 + l], want);
+                    }
+                }
+            }
+            assert_eq!(dst[0], -1.0);
+            let row: Vec<f32> = (0..w * 16).map(|i| i as f32).collect();
+            let mut outs: Vec<Vec<f32>> = vec![vec![-1.0; w + 3]; 11];
+            let mut o: Vec<&mut [f32]> = outs.iter_mut().map(|v| &mut v[..]).collect();
+            unsafe { super::unpack(&row, &mut o, 2, w) };
+            for (l, v) in outs.iter().enumerate() {
+                assert_eq!(v[..2], [-1.0, -1.0]);
+                assert_eq!(v[w + 2], -1.0);
+                for ow in 0..w {
+                    assert_eq!(v[2 + ow], row[ow * 16 + l]);
+                }
+            }
+        }
     }
 }
