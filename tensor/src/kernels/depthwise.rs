@@ -252,9 +252,24 @@ fn fwd_row<T: Float, const L: usize, const R: usize>(
         fwd_pixels::<T, L, R>(p, wp, xb, wb, bias, oh, ow, orow);
         ow += R;
     }
-    while ow < p.wo {
-        fwd_pixels::<T, L, 1>(p, wp, xb, wb, bias, oh, ow, orow);
-        ow += 1;
+    // The remainder in one pass with as many accumulators as pixels (a one-pixel loop would be
+    // bound by the latency of its single add chain).
+    macro_rules! tail {
+        ($($k:literal)*) => {
+            match p.wo - ow {
+                $($k => fwd_pixels::<T, L, $k>(p, wp, xb, wb, bias, oh, ow, orow),)*
+                _ => {
+                    for o in ow..p.wo {
+                        fwd_pixels::<T, L, 1>(p, wp, xb, wb, bias, oh, o, orow);
+                    }
+                }
+            }
+        };
+    }
+    if R > 4 {
+        tail!(0 1 2 3 4 5 6 7);
+    } else {
+        tail!(0 1 2 3);
     }
 }
 
