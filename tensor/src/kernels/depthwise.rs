@@ -157,16 +157,9 @@ fn pack_block<T: Float, const L: usize>(
 ) {
     #[cfg(target_arch = "x86_64")]
     if L == 16 && std::mem::size_of::<T>() == 4 && avx512_enabled() {
-        // SAFETY: T is f32 (the only 4-byte Float), so the casts reinterpret f32 slices as
-        // themselves; AVX-512F was detected; `pack` checks the lengths.
-        unsafe {
-            let planes: Vec<&[f32]> = planes
-                .iter()
-                .map(|s| std::slice::from_raw_parts(s.as_ptr().cast::<f32>(), s.len()))
-                .collect();
-            let dst = std::slice::from_raw_parts_mut(dst.as_mut_ptr().cast::<f32>(), dst.len());
-            avx512::pack(&planes, h, w, pt, pl, wp, dst);
-        }
+        // SAFETY: T is f32 (the only 4-byte Float; `pack` reinterprets it as f32), AVX-512F
+        // was detected, and `pack` checks the lengths.
+        unsafe { avx512::pack(planes, h, w, pt, pl, wp, dst) };
         return;
     }
     for ih in 0..h {
@@ -186,14 +179,7 @@ fn unpack_row<T: Float, const L: usize>(row: &[T], out: &mut [&mut [T]], off: us
     #[cfg(target_arch = "x86_64")]
     if L == 16 && std::mem::size_of::<T>() == 4 && avx512_enabled() {
         // SAFETY: as in `pack_block`.
-        unsafe {
-            let row = std::slice::from_raw_parts(row.as_ptr().cast::<f32>(), row.len());
-            let mut outs: Vec<&mut [f32]> = out
-                .iter_mut()
-                .map(|o| std::slice::from_raw_parts_mut(o.as_mut_ptr().cast::<f32>(), o.len()))
-                .collect();
-            avx512::unpack(row, &mut outs, off, wo);
-        }
+        unsafe { avx512::unpack(row, out, off, wo) };
         return;
     }
     for (l, o) in out.iter_mut().enumerate() {
@@ -579,18 +565,19 @@ mod avx512 {
     /// The CPU must support AVX-512F, every plane must hold `h·w` elements and `dst` must hold
     /// the padded block (checked).
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn pack(
-        planes: &[&[f32]],
+    pub unsafe fn pack<T: Copy>(
+        planes: &[&[T]],
         h: usize,
         w: usize,
         pt: usize,
         pl: usize,
         wp: usize,
-        dst: &mut [f32],
+        dst: &mut [T],
     ) {
+        assert_eq!(std::mem::size_of::<T>(), 4);
         assert!(planes.len() <= 16 && planes.iter().all(|s| s.len() >= h * w));
         assert!(h == 0 || dst.len() >= ((h - 1 + pt) * wp + pl + w) * 16);
-        let d = dst.as_mut_ptr();
+        let d = dst.as_mut_ptr().cast::<f32>();
         for ih in 0..h {
             let base = ((ih + pt) * wp + pl) * 16;
             let mut iw = 0;
@@ -599,7 +586,7 @@ mod avx512 {
                 let k = mask(n);
                 let mut r = [_mm512_setzero_ps(); 16];
                 for (l, s) in planes.iter().enumerate() {
-                    r[l] = _mm512_maskz_loadu_ps(k, s.as_ptr().add(ih * w + iw));
+                    r[l] = _mm512_maskz_loadu_ps(k, s.as_ptr().add(ih * w + iw).cast::<f32>());
                 }
                 tr16(&mut r);
                 for (j, v) in r.iter().enumerate().take(n) {
@@ -615,7 +602,8 @@ mod avx512 {
     /// # Safety
     /// The CPU must support AVX-512F; lengths are checked.
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn unpack(row: &[f32], out: &mut [&mut [f32]], off: usize, wo: usize) {
+    pub unsafe fn unpack<T: Copy>(row: &[T], out: &mut [&mut [T]], off: usize, wo: usize) {
+        assert_eq!(std::mem::size_of::<T>(), 4);
         assert!(out.len() <= 16 && row.len() >= wo * 16);
         assert!(out.iter().all(|o| o.len() >= off + wo));
         let mut ow = 0;
@@ -624,11 +612,11 @@ mod avx512 {
             let k = mask(n);
             let mut r = [_mm512_setzero_ps(); 16];
             for (j, v) in r.iter_mut().enumerate().take(n) {
-                *v = _mm512_loadu_ps(row.as_ptr().add((ow + j) * 16));
+                *v = _mm512_loadu_ps(row.as_ptr().add((ow + j) * 16).cast::<f32>());
             }
             tr16(&mut r);
             for (l, o) in out.iter_mut().enumerate() {
-                _mm512_mask_storeu_ps(o.as_mut_ptr().add(off + ow), k, r[l]);
+                _mm512_mask_storeu_ps(o.as_mut_ptr().add(off + ow).cast::<f32>(), k, r[l]);
             }
             ow += 16;
         }
