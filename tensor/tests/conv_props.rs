@@ -707,7 +707,13 @@ fn bad_geometries_are_errors_naming_the_parameter() {
 /// 16-lane (f32) and 8-lane (f64) blocks, multipliers 1–3, strides 1–2, dilation, asymmetric
 /// padding, and planes from 1×1 up to `hi`.
 fn dw_case(hi: usize) -> impl Strategy<Value = ConvCase> {
-    let shape = (1usize..=2, 1usize..=40, 1usize..=3, 1usize..=hi, 1usize..=hi);
+    let shape = (
+        1usize..=2,
+        1usize..=40,
+        1usize..=3,
+        1usize..=hi,
+        1usize..=hi,
+    );
     let kernel = (
         1usize..=5,
         1usize..=5,
@@ -749,9 +755,22 @@ fn dw_case(hi: usize) -> impl Strategy<Value = ConvCase> {
 /// Random depthwise transposed convs (`groups == C_in == C_out / m`) with many channels.
 fn dw_trans_case() -> impl Strategy<Value = TransCase> {
     (
-        (1usize..=2, 1usize..=40, 1usize..=2, 1usize..=12, 1usize..=12),
+        (
+            1usize..=2,
+            1usize..=40,
+            1usize..=2,
+            1usize..=12,
+            1usize..=12,
+        ),
         (1usize..=5, 1usize..=5, 1usize..=2, 1usize..=2, 1usize..=2),
-        (0usize..=2, 0usize..=2, 0usize..=1, 0usize..=1, any::<bool>(), any::<u64>()),
+        (
+            0usize..=2,
+            0usize..=2,
+            0usize..=1,
+            0usize..=1,
+            any::<bool>(),
+            any::<u64>(),
+        ),
     )
         .prop_map(
             |((n, c, m, h, w), (kh, kw, sh, sw, d), (ph, pw, oph, opw, bias, seed))| {

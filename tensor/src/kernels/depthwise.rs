@@ -1,11 +1,28 @@
 //! Direct depthwise convolution (`groups == C_in`, one input channel per group, channel
 //! multiplier `m = C_out / groups`), forward and backward, without GEMM.
 //!
-//! Output channel `co = g·m + j` reads input channel `g` only. Each kernel works on whole planes:
-//! for every output row and kernel tap the valid output-column range is computed once, and the
-//! multiply-add over that range is a contiguous loop (contiguous on the input too at stride 1) that
-//! LLVM vectorises; [`super::simd::dispatch`] compiles the plane loops for the widest instruction set
-//! of the CPU. Work is parallel over planes, so every task writes only its own plane.
+//! Output channel `co = g·m + j` reads input channel `g` only.
+//!
+//! **Channel-blocked kernels** (vectorised across channels, as oneDNN's nChw16c depthwise): a
+//! task packs one image's block of `L` channels (`L` = 64 bytes of `T`: 16 f32 / 8 f64) into a
+//! zero-padded channel-last scratch `[Hp][Wp][L]`, computes `acc[L] += w[ky][kx][L] · in[..][L]`
+//! for several output pixels at a time, and transposes the result back to NCHW row by row. For a
+//! multiplier `m > 1` the packing expands the input channels (`oc` reads `oc / m`), so all blocks
+//! run over the `C_out` output channels; the last block is partial (its extra lanes are
+//! computed and dropped). With AVX2 (or AVX-512) the f32 packing and unpacking use 8×8 register
+//! transposes.
+//!
+//! Which path runs:
+//! * forward: always the blocked kernel (any stride, dilation, padding, multiplier);
+//! * input gradient: the blocked forward kernel on `dy` with the flipped kernel and padding
+//!   `d·(k-1) - p` when the stride is 1 and `p ≤ d·(k-1)` on both axes (for `m > 1` one plane
+//!   per output channel, summed over each input channel's `m` planes); otherwise (stride > 1,
+//!   or larger padding) the direct per-plane scatter kernel `backward_input_direct`;
+//! * weight gradient: always the blocked kernel, parallel over channel blocks (each task loops
+//!   over the batch, so no reduction across tasks is needed).
+//!
+//! The plane loops run under [`super::simd::dispatch`], compiled for the widest instruction set
+//! of the CPU. Forward and input-gradient tasks are `(image, channel block)` pairs.
 
 use rayon::prelude::*;
 
@@ -109,7 +126,6 @@ fn backward_input_direct<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
     dx
 }
 
-
 // ---------------------------------------------------------------------------------------------
 // Channel-blocked kernels.
 //
@@ -128,11 +144,11 @@ const fn lanes<T>() -> usize {
     64 / std::mem::size_of::<T>()
 }
 
-/// True when the AVX-512 transposes may run (the CPU has AVX-512F and `FATHOM_SIMD` does not
-/// cap the level).
+/// True when the AVX2 transposes may run (the CPU has AVX2 and `FATHOM_SIMD` is not
+/// `portable`).
 #[inline]
-fn avx512_enabled() -> bool {
-    super::simd::level() == super::simd::SimdLevel::Avx512
+fn avx2_enabled() -> bool {
+    super::simd::level() != super::simd::SimdLevel::Portable
 }
 
 /// Padded scratch extent of a plan: `(Hp, Wp)`, enough for every `ih + pt`, `iw + pl` that any
@@ -156,10 +172,10 @@ fn pack_block<T: Float, const L: usize>(
     dst: &mut [T],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if L == 16 && std::mem::size_of::<T>() == 4 && avx512_enabled() {
-        // SAFETY: T is f32 (the only 4-byte Float; `pack` reinterprets it as f32), AVX-512F
+    if L == 16 && std::mem::size_of::<T>() == 4 && avx2_enabled() {
+        // SAFETY: T is f32 (the only 4-byte Float; `pack` reinterprets it as f32), AVX2
         // was detected, and `pack` checks the lengths.
-        unsafe { avx512::pack(planes, h, w, pt, pl, wp, dst) };
+        unsafe { avx2::pack(planes, h, w, pt, pl, wp, dst) };
         return;
     }
     for ih in 0..h {
@@ -177,9 +193,9 @@ fn pack_block<T: Float, const L: usize>(
 #[inline(always)]
 fn unpack_row<T: Float, const L: usize>(row: &[T], out: &mut [&mut [T]], off: usize, wo: usize) {
     #[cfg(target_arch = "x86_64")]
-    if L == 16 && std::mem::size_of::<T>() == 4 && avx512_enabled() {
+    if L == 16 && std::mem::size_of::<T>() == 4 && avx2_enabled() {
         // SAFETY: as in `pack_block`.
-        unsafe { avx512::unpack(row, out, off, wo) };
+        unsafe { avx2::unpack(row, out, off, wo) };
         return;
     }
     for (l, o) in out.iter_mut().enumerate() {
@@ -192,6 +208,7 @@ fn unpack_row<T: Float, const L: usize>(row: &[T], out: &mut [&mut [T]], off: us
 
 /// `R` consecutive output pixels `ow0..ow0+R` of padded output row `oh` into `orow`.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn fwd_pixels<T: Float, const L: usize, const R: usize>(
     p: &ConvPlan,
     wp: usize,
@@ -367,35 +384,28 @@ fn blocked_backward_weight<T: Float, const L: usize>(p: &ConvPlan, x: &[T], dy: 
     let cb = c.div_ceil(L);
     let (hp, wp) = padded_hw(p);
     let mut dwb = vec![T::ZERO; cb * taps * L];
-    dwb.par_chunks_mut(taps * L)
-        .enumerate()
-        .for_each_init(
-            || {
-                (
-                    vec![T::ZERO; hp * wp * L],
-                    vec![T::ZERO; howo.max(1) * L],
-                )
-            },
-            |(xb, db), (b, acc)| {
-                let lc = (c - b * L).min(L);
-                for ni in 0..p.n {
-                    let xs: Vec<&[T]> = (0..lc)
-                        .map(|l| &x[(ni * p.groups + (b * L + l) / m) * hw..][..hw])
-                        .collect();
-                    let ds: Vec<&[T]> = (0..lc)
-                        .map(|l| &dy[(ni * c + b * L + l) * howo..][..howo])
-                        .collect();
-                    dispatch(
-                        #[inline(always)]
-                        || {
-                            pack_block::<T, L>(&xs, p.h, p.w, p.pt, p.pl, wp, xb);
-                            pack_block::<T, L>(&ds, p.ho, p.wo, 0, 0, p.wo, db);
-                            bw_block::<T, L>(p, wp, xb, db, acc);
-                        },
-                    );
-                }
-            },
-        );
+    dwb.par_chunks_mut(taps * L).enumerate().for_each_init(
+        || (vec![T::ZERO; hp * wp * L], vec![T::ZERO; howo.max(1) * L]),
+        |(xb, db), (b, acc)| {
+            let lc = (c - b * L).min(L);
+            for ni in 0..p.n {
+                let xs: Vec<&[T]> = (0..lc)
+                    .map(|l| &x[(ni * p.groups + (b * L + l) / m) * hw..][..hw])
+                    .collect();
+                let ds: Vec<&[T]> = (0..lc)
+                    .map(|l| &dy[(ni * c + b * L + l) * howo..][..howo])
+                    .collect();
+                dispatch(
+                    #[inline(always)]
+                    || {
+                        pack_block::<T, L>(&xs, p.h, p.w, p.pt, p.pl, wp, xb);
+                        pack_block::<T, L>(&ds, p.ho, p.wo, 0, 0, p.wo, db);
+                        bw_block::<T, L>(p, wp, xb, db, acc);
+                    },
+                );
+            }
+        },
+    );
     let mut dw = vec![T::ZERO; c * taps];
     for oc in 0..c {
         let (b, l) = (oc / L, oc % L);
@@ -486,7 +496,17 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
         pl: ew - p.pl,
         ..*p
     };
-    let v = blocked_forward_any(&q, c_out, dy, c_out, |oc| oc, w, true, None, Activation::None);
+    let v = blocked_forward_any(
+        &q,
+        c_out,
+        dy,
+        c_out,
+        |oc| oc,
+        w,
+        true,
+        None,
+        Activation::None,
+    );
     if m == 1 {
         return v;
     }
@@ -516,55 +536,53 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
     }
 }
 
-/// AVX-512 16×16 f32 transposes for packing and unpacking the 16-lane blocks (the portable lane
-/// loops compile to gathers and scatters, which cost more than the convolution itself).
+/// AVX2 8×8 f32 transposes for packing and unpacking the 16-lane f32 blocks (the portable lane
+/// loops compile to gathers and scatters, which cost more than the convolution itself). AVX2
+/// rather than AVX-512 intrinsics keeps the crate within its MSRV; a 16-lane block is two 8×8
+/// halves.
 #[cfg(target_arch = "x86_64")]
-mod avx512 {
+mod avx2 {
     use std::arch::x86_64::*;
 
-    /// Transposes the 16×16 matrix whose rows are `r[0..16]`.
-    #[target_feature(enable = "avx512f")]
+    /// Transposes the 8×8 matrix whose rows are `r[0..8]`.
+    #[target_feature(enable = "avx2")]
     #[inline]
-    unsafe fn tr16(r: &mut [__m512; 16]) {
-        let mut t = [_mm512_setzero_ps(); 16];
-        for i in 0..8 {
-            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
-            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+    unsafe fn tr8(r: &mut [__m256; 8]) {
+        let mut t = [_mm256_setzero_ps(); 8];
+        for i in 0..4 {
+            t[2 * i] = _mm256_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm256_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+        }
+        for i in 0..2 {
+            let b = 4 * i;
+            r[b] = _mm256_shuffle_ps::<0x44>(t[b], t[b + 2]);
+            r[b + 1] = _mm256_shuffle_ps::<0xEE>(t[b], t[b + 2]);
+            r[b + 2] = _mm256_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
+            r[b + 3] = _mm256_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
         }
         for i in 0..4 {
-            let b = 4 * i;
-            r[b] = _mm512_shuffle_ps::<0x44>(t[b], t[b + 2]);
-            r[b + 1] = _mm512_shuffle_ps::<0xEE>(t[b], t[b + 2]);
-            r[b + 2] = _mm512_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
-            r[b + 3] = _mm512_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
+            t[i] = _mm256_permute2f128_ps::<0x20>(r[i], r[4 + i]);
+            t[4 + i] = _mm256_permute2f128_ps::<0x31>(r[i], r[4 + i]);
         }
-        for h in 0..2 {
-            let b = 8 * h;
-            for i in 0..4 {
-                t[b + i] = _mm512_shuffle_f32x4::<0x88>(r[b + i], r[b + 4 + i]);
-                t[b + 4 + i] = _mm512_shuffle_f32x4::<0xDD>(r[b + i], r[b + 4 + i]);
-            }
-        }
-        for i in 0..8 {
-            r[i] = _mm512_shuffle_f32x4::<0x88>(t[i], t[8 + i]);
-            r[8 + i] = _mm512_shuffle_f32x4::<0xDD>(t[i], t[8 + i]);
-        }
+        *r = t;
     }
 
-    fn mask(n: usize) -> __mmask16 {
-        if n >= 16 {
-            0xFFFF
-        } else {
-            ((1u32 << n) - 1) as __mmask16
-        }
+    /// Lane mask selecting the first `n` of 8 elements.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn mask(n: usize) -> __m256i {
+        _mm256_cmpgt_epi32(
+            _mm256_set1_epi32(n.min(8) as i32),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        )
     }
 
-    /// [`super::pack_block`] for f32 and 16 lanes. Lanes past `planes.len()` are zeroed.
+    /// [`super::pack_block`] for 4-byte `T` (f32) and 16 lanes. Lanes past `planes.len()` are
+    /// zeroed.
     ///
     /// # Safety
-    /// The CPU must support AVX-512F, every plane must hold `h·w` elements and `dst` must hold
-    /// the padded block (checked).
-    #[target_feature(enable = "avx512f")]
+    /// The CPU must support AVX2 and `T` must be f32; lengths are checked.
+    #[target_feature(enable = "avx2")]
     pub unsafe fn pack<T: Copy>(
         planes: &[&[T]],
         h: usize,
@@ -582,43 +600,52 @@ mod avx512 {
             let base = ((ih + pt) * wp + pl) * 16;
             let mut iw = 0;
             while iw < w {
-                let n = (w - iw).min(16);
+                let n = (w - iw).min(8);
                 let k = mask(n);
-                let mut r = [_mm512_setzero_ps(); 16];
-                for (l, s) in planes.iter().enumerate() {
-                    r[l] = _mm512_maskz_loadu_ps(k, s.as_ptr().add(ih * w + iw).cast::<f32>());
+                for half in 0..2 {
+                    let mut r = [_mm256_setzero_ps(); 8];
+                    for (j, v) in r.iter_mut().enumerate() {
+                        if let Some(s) = planes.get(8 * half + j) {
+                            *v = _mm256_maskload_ps(s.as_ptr().add(ih * w + iw).cast::<f32>(), k);
+                        }
+                    }
+                    tr8(&mut r);
+                    for (j, v) in r.iter().enumerate().take(n) {
+                        _mm256_storeu_ps(d.add(base + (iw + j) * 16 + 8 * half), *v);
+                    }
                 }
-                tr16(&mut r);
-                for (j, v) in r.iter().enumerate().take(n) {
-                    _mm512_storeu_ps(d.add(base + (iw + j) * 16), *v);
-                }
-                iw += 16;
+                iw += 8;
             }
         }
     }
 
-    /// [`super::unpack_row`] for f32 and 16 lanes.
+    /// [`super::unpack_row`] for 4-byte `T` (f32) and 16 lanes.
     ///
     /// # Safety
-    /// The CPU must support AVX-512F; lengths are checked.
-    #[target_feature(enable = "avx512f")]
+    /// The CPU must support AVX2 and `T` must be f32; lengths are checked.
+    #[target_feature(enable = "avx2")]
     pub unsafe fn unpack<T: Copy>(row: &[T], out: &mut [&mut [T]], off: usize, wo: usize) {
         assert_eq!(std::mem::size_of::<T>(), 4);
         assert!(out.len() <= 16 && row.len() >= wo * 16);
         assert!(out.iter().all(|o| o.len() >= off + wo));
+        let src = row.as_ptr().cast::<f32>();
         let mut ow = 0;
         while ow < wo {
-            let n = (wo - ow).min(16);
+            let n = (wo - ow).min(8);
             let k = mask(n);
-            let mut r = [_mm512_setzero_ps(); 16];
-            for (j, v) in r.iter_mut().enumerate().take(n) {
-                *v = _mm512_loadu_ps(row.as_ptr().add((ow + j) * 16).cast::<f32>());
+            for half in 0..2 {
+                let mut r = [_mm256_setzero_ps(); 8];
+                for (j, v) in r.iter_mut().enumerate().take(n) {
+                    *v = _mm256_loadu_ps(src.add((ow + j) * 16 + 8 * half));
+                }
+                tr8(&mut r);
+                for (j, v) in r.iter().enumerate() {
+                    if let Some(o) = out.get_mut(8 * half + j) {
+                        _mm256_maskstore_ps(o.as_mut_ptr().add(off + ow).cast::<f32>(), k, *v);
+                    }
+                }
             }
-            tr16(&mut r);
-            for (l, o) in out.iter_mut().enumerate() {
-                _mm512_mask_storeu_ps(o.as_mut_ptr().add(off + ow).cast::<f32>(), k, r[l]);
-            }
-            ow += 16;
+            ow += 8;
         }
     }
 
@@ -626,7 +653,7 @@ mod avx512 {
     mod tests {
         #[test]
         fn pack_and_unpack_transpose() {
-            if !is_x86_feature_detected!("avx512f") {
+            if !is_x86_feature_detected!("avx2") {
                 return;
             }
             // 11 planes of 3 × 21: a full and a partial 16-column chunk, 5 missing lanes.
