@@ -18,8 +18,9 @@
 //!   `d·(k-1) - p` when the stride is 1 and `p ≤ d·(k-1)` on both axes (for `m > 1` one plane
 //!   per output channel, summed over each input channel's `m` planes); otherwise (stride > 1,
 //!   or larger padding) the direct per-plane scatter kernel `backward_input_direct`;
-//! * weight gradient: always the blocked kernel, parallel over channel blocks (each task loops
-//!   over the batch, so no reduction across tasks is needed).
+//! * weight gradient: always the blocked kernel, parallel over channel blocks, each task looping
+//!   over the batch; with fewer blocks than threads the batch is split as well and the partial
+//!   sums of each block are added at the end.
 //!
 //! The plane loops run under [`super::simd::dispatch`], compiled for the widest instruction set
 //! of the CPU. Forward and input-gradient tasks are `(image, channel block)` pairs.
@@ -383,12 +384,22 @@ fn blocked_backward_weight<T: Float, const L: usize>(p: &ConvPlan, x: &[T], dy: 
     let (c, m, hw, howo, taps) = (p.c_out(), p.cog, p.hw(), p.howo(), p.kh * p.kw);
     let cb = c.div_ceil(L);
     let (hp, wp) = padded_hw(p);
-    let mut dwb = vec![T::ZERO; cb * taps * L];
-    dwb.par_chunks_mut(taps * L).enumerate().for_each_init(
+    // With fewer channel blocks than threads, the batch of each block is split too; the
+    // partial sums of a block's splits are added afterwards (in split order, so the result does
+    // not depend on scheduling).
+    let threads = rayon::current_num_threads().max(1);
+    let splits = if cb >= threads {
+        1
+    } else {
+        threads.div_ceil(cb).min(p.n)
+    };
+    let mut parts = vec![T::ZERO; cb * splits * taps * L];
+    parts.par_chunks_mut(taps * L).enumerate().for_each_init(
         || (vec![T::ZERO; hp * wp * L], vec![T::ZERO; howo.max(1) * L]),
-        |(xb, db), (b, acc)| {
+        |(xb, db), (task, acc)| {
+            let (b, sp) = (task / splits, task % splits);
             let lc = (c - b * L).min(L);
-            for ni in 0..p.n {
+            for ni in sp * p.n / splits..(sp + 1) * p.n / splits {
                 let xs: Vec<&[T]> = (0..lc)
                     .map(|l| &x[(ni * p.groups + (b * L + l) / m) * hw..][..hw])
                     .collect();
@@ -406,6 +417,12 @@ fn blocked_backward_weight<T: Float, const L: usize>(p: &ConvPlan, x: &[T], dy: 
             }
         },
     );
+    let mut dwb = vec![T::ZERO; cb * taps * L];
+    for (b, d) in dwb.chunks_mut(taps * L).enumerate() {
+        for part in parts[b * splits * taps * L..][..splits * taps * L].chunks(taps * L) {
+            d.iter_mut().zip(part).for_each(|(a, &v)| *a += v);
+        }
+    }
     let mut dw = vec![T::ZERO; c * taps];
     for oc in 0..c {
         let (b, l) = (oc / L, oc % L);
