@@ -23,6 +23,7 @@
 use rayon::prelude::*;
 
 use super::depthwise;
+use super::winograd;
 use super::im2col::{col2im_tile_add, im2col_tile, with_scratch};
 use crate::{ensure, Float, MatLayout, Result};
 
@@ -93,7 +94,60 @@ impl Activation {
     }
 }
 
+/// The algorithm for convolutions that can run either way (3×3, stride 1, dilation 1, not
+/// depthwise): tiled im2col + GEMM, or Winograd F(2×2, 3×3) (module `winograd`).
+///
+/// The entry points without an explicit algorithm use [`ConvAlgo::from_env`]. `Auto` picks Winograd
+/// when `C_in/g ≥ 16`, `C_out/g ≥ 16` and the output is at least 4×4 (of the conv itself, or of
+/// the forward conv that computes a stride-1 input gradient); `Winograd` forces it wherever it
+/// applies (3×3, stride 1, dilation 1, not depthwise; the input gradient additionally needs padding
+/// at most 2 per side) and falls back to im2col elsewhere; `Im2col` never uses it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ConvAlgo {
+    /// The documented size rule.
+    #[default]
+    Auto,
+    /// Always tiled im2col + GEMM.
+    Im2col,
+    /// Winograd wherever it applies.
+    Winograd,
+}
+
+impl ConvAlgo {
+    /// The algorithm named by the environment variable `FATHOM_CONV_ALGO` (`im2col`, `winograd` or
+    /// `auto`; anything else or unset means `auto`), read once per process.
+    pub fn from_env() -> ConvAlgo {
+        static ALGO: std::sync::OnceLock<ConvAlgo> = std::sync::OnceLock::new();
+        *ALGO.get_or_init(|| {
+            match std::env::var("FATHOM_CONV_ALGO")
+                .unwrap_or_default()
+                .to_ascii_lowercase()
+                .as_str()
+            {
+                "im2col" => ConvAlgo::Im2col,
+                "winograd" => ConvAlgo::Winograd,
+                _ => ConvAlgo::Auto,
+            }
+        })
+    }
+
+    /// Whether a non-depthwise conv with this plan runs on the Winograd kernel.
+    fn winograd(self, p: &ConvPlan) -> bool {
+        match self {
+            ConvAlgo::Im2col => false,
+            ConvAlgo::Winograd => winograd::applicable(p),
+            ConvAlgo::Auto => winograd::preferred(p),
+        }
+    }
+}
+
 impl Conv2dGeometry {
+    /// Whether `algo` runs this conv's forward pass and weight gradient on the Winograd
+    /// F(2×2, 3×3) kernel (the input gradient is decided on its own equivalent forward conv).
+    pub fn uses_winograd(&self, algo: ConvAlgo) -> bool {
+        self.validate().is_ok() && !self.is_depthwise() && algo.winograd(&self.plan())
+    }
+
     /// A one-line description of the shapes and parameters, used in error messages.
     pub fn describe(&self) -> String {
         format!(
@@ -301,13 +355,13 @@ impl ConvPlan {
 
 /// A raw output pointer shared by tasks that write provably disjoint elements.
 #[derive(Clone, Copy)]
-struct SendPtr<T>(*mut T);
+pub(crate) struct SendPtr<T>(pub(crate) *mut T);
 // SAFETY: only used to write disjoint regions from different tasks (see each use).
 unsafe impl<T: Send> Send for SendPtr<T> {}
 // SAFETY: as above.
 unsafe impl<T: Send> Sync for SendPtr<T> {}
 impl<T> SendPtr<T> {
-    fn get(self) -> *mut T {
+    pub(crate) fn get(self) -> *mut T {
         self.0
     }
 }
@@ -359,6 +413,18 @@ pub fn conv2d_forward_fused<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Result<Vec<T>> {
+    conv2d_forward_with_algo(g, x, w, bias, act, ConvAlgo::from_env())
+}
+
+/// [`conv2d_forward_fused`] with an explicit choice of algorithm.
+pub fn conv2d_forward_with_algo<T: Float>(
+    g: &Conv2dGeometry,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    algo: ConvAlgo,
+) -> Result<Vec<T>> {
     let op = "conv2d_forward";
     g.validate()?;
     let d = g.describe();
@@ -371,11 +437,21 @@ pub fn conv2d_forward_fused<T: Float>(
     if g.is_depthwise() {
         return Ok(depthwise::forward(&plan, x, w, bias, act));
     }
-    Ok(gemm_forward(&plan, x, w, bias, act))
+    Ok(forward_plan(&plan, x, w, bias, act, algo))
 }
 
 /// Input gradient of a 2-D convolution: `dL/dx` (`N × C_in × H × W`) from `dy` (`N × C_out × Ho × Wo`).
 pub fn conv2d_backward_input<T: Float>(g: &Conv2dGeometry, dy: &[T], w: &[T]) -> Result<Vec<T>> {
+    conv2d_backward_input_with_algo(g, dy, w, ConvAlgo::from_env())
+}
+
+/// [`conv2d_backward_input`] with an explicit choice of algorithm.
+pub fn conv2d_backward_input_with_algo<T: Float>(
+    g: &Conv2dGeometry,
+    dy: &[T],
+    w: &[T],
+    algo: ConvAlgo,
+) -> Result<Vec<T>> {
     let op = "conv2d_backward_input";
     g.validate()?;
     let d = g.describe();
@@ -385,11 +461,21 @@ pub fn conv2d_backward_input<T: Float>(g: &Conv2dGeometry, dy: &[T], w: &[T]) ->
     if g.is_depthwise() {
         return Ok(depthwise::backward_input(&plan, dy, w));
     }
-    Ok(gemm_backward_input(&plan, dy, w))
+    Ok(gemm_backward_input(&plan, dy, w, algo))
 }
 
 /// Weight gradient of a 2-D convolution: `dL/dw` (`C_out × (C_in/groups) × kh × kw`).
 pub fn conv2d_backward_weight<T: Float>(g: &Conv2dGeometry, x: &[T], dy: &[T]) -> Result<Vec<T>> {
+    conv2d_backward_weight_with_algo(g, x, dy, ConvAlgo::from_env())
+}
+
+/// [`conv2d_backward_weight`] with an explicit choice of algorithm.
+pub fn conv2d_backward_weight_with_algo<T: Float>(
+    g: &Conv2dGeometry,
+    x: &[T],
+    dy: &[T],
+    algo: ConvAlgo,
+) -> Result<Vec<T>> {
     let op = "conv2d_backward_weight";
     g.validate()?;
     let d = g.describe();
@@ -399,7 +485,7 @@ pub fn conv2d_backward_weight<T: Float>(g: &Conv2dGeometry, x: &[T], dy: &[T]) -
     if g.is_depthwise() {
         return Ok(depthwise::backward_weight(&plan, x, dy));
     }
-    Ok(gemm_backward_weight(&plan, x, dy))
+    Ok(backward_weight_plan(&plan, x, dy, algo))
 }
 
 /// Bias gradient of a 2-D convolution: `dy` summed over batch, height and width (`C_out` values).
@@ -467,6 +553,31 @@ fn col_view<'a, T: Float>(
     } else {
         im2col_tile(p, x_img, p0, plen, &mut col[..k * plen]);
         (&col[..k * plen], MatLayout::row_major(k, plen))
+    }
+}
+
+/// Forward conv of a non-depthwise plan on the kernel `algo` picks.
+fn forward_plan<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    algo: ConvAlgo,
+) -> Vec<T> {
+    if algo.winograd(p) {
+        winograd::forward(p, x, w, bias, act)
+    } else {
+        gemm_forward(p, x, w, bias, act)
+    }
+}
+
+/// Weight gradient of a non-depthwise plan on the kernel `algo` picks.
+fn backward_weight_plan<T: Float>(p: &ConvPlan, x: &[T], dy: &[T], algo: ConvAlgo) -> Vec<T> {
+    if algo.winograd(p) {
+        winograd::backward_weight(p, x, dy)
+    } else {
+        gemm_backward_weight(p, x, dy)
     }
 }
 
@@ -601,13 +712,18 @@ fn backward_input_as_forward<T: Float>(p: &ConvPlan, w: &[T]) -> Option<(ConvPla
     Some((q, wt))
 }
 
-pub(crate) fn gemm_backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
+pub(crate) fn gemm_backward_input<T: Float>(
+    p: &ConvPlan,
+    dy: &[T],
+    w: &[T],
+    algo: ConvAlgo,
+) -> Vec<T> {
     let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
     let blocks = p.n * p.groups;
     let threads = rayon::current_num_threads().max(1);
     if !p.is_pointwise() {
         if let Some((q, wt)) = backward_input_as_forward(p, w) {
-            return gemm_forward(&q, dy, &wt, None, Activation::None);
+            return forward_plan(&q, dy, &wt, None, Activation::None, algo);
         }
     }
     let mut dx = vec![T::ZERO; p.n * p.c_in() * hw];
@@ -939,7 +1055,7 @@ pub fn conv_transpose2d_forward<T: Float>(
     let mut y = if g.as_conv().is_depthwise() {
         depthwise::backward_input(&plan, x, w)
     } else {
-        gemm_backward_input(&plan, x, w)
+        gemm_backward_input(&plan, x, w, ConvAlgo::from_env())
     };
     if let Some(b) = bias {
         let (ho, wo) = g.out_hw();
@@ -968,7 +1084,14 @@ pub fn conv_transpose2d_backward_input<T: Float>(
     if g.as_conv().is_depthwise() {
         return Ok(depthwise::forward(&plan, dy, w, None, Activation::None));
     }
-    Ok(gemm_forward(&plan, dy, w, None, Activation::None))
+    Ok(forward_plan(
+        &plan,
+        dy,
+        w,
+        None,
+        Activation::None,
+        ConvAlgo::from_env(),
+    ))
 }
 
 /// Weight gradient of a transposed convolution: `dL/dw` (`C_in × (C_out/groups) × kh × kw`).
@@ -986,7 +1109,7 @@ pub fn conv_transpose2d_backward_weight<T: Float>(
     if g.as_conv().is_depthwise() {
         return Ok(depthwise::backward_weight(&plan, dy, x));
     }
-    Ok(gemm_backward_weight(&plan, dy, x))
+    Ok(backward_weight_plan(&plan, dy, x, ConvAlgo::from_env()))
 }
 
 /// Bias gradient of a transposed convolution: `dy` summed over batch, height and width (`C_out`).

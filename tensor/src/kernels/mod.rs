@@ -14,3 +14,4 @@ pub mod pixel_shuffle;
 pub mod pool;
 pub mod pool_reference;
 pub mod simd;
+mod winograd;

@@ -1,0 +1,303 @@
+//! Property tests of the Winograd F(2×2, 3×3) kernels: forced onto random 3×3, stride-1 geometries
+//! (odd sizes, asymmetric padding, groups, batch, bias, activation), the forward pass, input gradient
+//! and weight gradient agree with the reference loops at the tolerances of `conv_props.rs` (f64
+//! ~1e-10); the automatic rule picks Winograd for wide convs (and for the stride-1 transposed conv
+//! built on them) and still matches; the f32 error at C_in = 64/128/256 is bounded against f64.
+
+mod common;
+
+use common::{assert_close, config, max_abs};
+use fathom_tensor::kernels::conv::*;
+use fathom_tensor::kernels::conv_reference::*;
+use fathom_tensor::{Float, Rng};
+use proptest::prelude::*;
+
+#[derive(Clone, Debug)]
+struct Case {
+    g: Conv2dGeometry,
+    bias: bool,
+    act: Activation,
+    seed: u64,
+}
+
+/// Random 3×3, stride-1, dilation-1 convs with H, W in 1..=20, padding 0..=2 per side, 1–3 groups of
+/// 2–5 input channels (never depthwise) and 1–5 output channels.
+fn case() -> impl Strategy<Value = Case> {
+    (
+        (1usize..=2, 1usize..=3, 2usize..=5, 1usize..=5),
+        (0usize..=2, 0usize..=2, 0usize..=2, 0usize..=2),
+        (1usize..=20, 1usize..=20, any::<bool>(), 0u8..3, any::<u64>()),
+    )
+        .prop_map(
+            |((n, groups, cig, cog), (pt, pb, pl, pr), (h, w, bias, act, seed))| {
+                let g = Conv2dGeometry {
+                    n,
+                    c_in: groups * cig,
+                    h: h.max(3usize.saturating_sub(pt + pb)),
+                    w: w.max(3usize.saturating_sub(pl + pr)),
+                    c_out: groups * cog,
+                    kh: 3,
+                    kw: 3,
+                    stride: (1, 1),
+                    padding: [pt, pb, pl, pr],
+                    dilation: (1, 1),
+                    groups,
+                };
+                let act = [Activation::None, Activation::Relu, Activation::Relu6][act as usize];
+                Case { g, bias, act, seed }
+            },
+        )
+}
+
+fn to_f64<T: Float>(v: &[T]) -> Vec<f64> {
+    v.iter().map(|x| x.to_f64()).collect()
+}
+
+/// The tolerances of `conv_props.rs`: relative, plus an absolute part scaled by a bound on the sum
+/// of the magnitudes of the terms.
+fn tol<T: Float>(terms: usize, ma: f64, mb: f64) -> (f64, f64) {
+    let scale = terms as f64 * ma * mb + 1.0;
+    if T::NAME == "f64" {
+        (1e-10, 1e-12 * scale)
+    } else {
+        (1e-4, 1e-5 * scale)
+    }
+}
+
+/// Forward, input gradient and weight gradient with `algo` against the f64 reference.
+fn check<T: Float>(c: &Case, algo: ConvAlgo) {
+    let g = &c.g;
+    let mut rng = Rng::seed(c.seed);
+    let x: Vec<T> = rng.uniform_vec(g.input_len(), -1.0, 1.0);
+    let w: Vec<T> = rng.uniform_vec(g.weight_len(), -1.0, 1.0);
+    let b: Vec<T> = rng.uniform_vec(g.c_out, -1.0, 1.0);
+    let dy: Vec<T> = rng.uniform_vec(g.output_len(), -1.0, 1.0);
+    let (xd, wd, bd, dyd) = (to_f64(&x), to_f64(&w), to_f64(&b), to_f64(&dy));
+    let (ho, wo) = g.out_hw();
+    let (cig, cog) = (g.c_in / g.groups, g.c_out / g.groups);
+    let what = format!("{} {algo:?} {c:?}", T::NAME);
+    let (mx, mw, mb, mdy) = (max_abs(&x), max_abs(&w), max_abs(&b), max_abs(&dy));
+
+    let y = conv2d_forward_with_algo(g, &x, &w, c.bias.then_some(&b[..]), c.act, algo).unwrap();
+    let mut want = conv2d_forward_ref(g, &xd, &wd, c.bias.then_some(&bd[..]));
+    c.act.apply(&mut want);
+    let (rt, at) = tol::<T>(cig * 9, mx, mw + mb);
+    assert_close(&to_f64(&y), &want, rt, at, &format!("forward {what}"));
+
+    let dx = conv2d_backward_input_with_algo(g, &dy, &w, algo).unwrap();
+    let want = conv2d_backward_input_ref(g, &dyd, &wd);
+    let (rt, at) = tol::<T>(cog * 9, mdy, mw);
+    assert_close(&to_f64(&dx), &want, rt, at, &format!("backward_input {what}"));
+
+    let dw = conv2d_backward_weight_with_algo(g, &x, &dy, algo).unwrap();
+    let want = conv2d_backward_weight_ref(g, &xd, &dyd);
+    let (rt, at) = tol::<T>(g.n * ho * wo, mx, mdy);
+    assert_close(&to_f64(&dw), &want, rt, at, &format!("backward_weight {what}"));
+}
+
+proptest! {
+    #![proptest_config(config(256))]
+
+    #[test]
+    fn forced_winograd_matches_reference_f64(c in case()) {
+        prop_assert!(c.g.validate().is_ok());
+        prop_assert!(c.g.uses_winograd(ConvAlgo::Winograd), "{:?}", c.g);
+        prop_assert!(!c.g.uses_winograd(ConvAlgo::Im2col));
+        check::<f64>(&c, ConvAlgo::Winograd);
+    }
+
+    #[test]
+    fn forced_winograd_matches_reference_f32(c in case()) {
+        prop_assert!(c.g.uses_winograd(ConvAlgo::Winograd), "{:?}", c.g);
+        check::<f32>(&c, ConvAlgo::Winograd);
+    }
+
+    /// Winograd and im2col agree with each other on the same data, to f64 rounding.
+    #[test]
+    fn winograd_agrees_with_im2col_f64(c in case()) {
+        let g = &c.g;
+        let mut rng = Rng::seed(c.seed);
+        let x: Vec<f64> = rng.uniform_vec(g.input_len(), -1.0, 1.0);
+        let w: Vec<f64> = rng.uniform_vec(g.weight_len(), -1.0, 1.0);
+        let dy: Vec<f64> = rng.uniform_vec(g.output_len(), -1.0, 1.0);
+        for (a, b, what) in [
+            (
+                conv2d_forward_with_algo(g, &x, &w, None, Activation::None, ConvAlgo::Winograd).unwrap(),
+                conv2d_forward_with_algo(g, &x, &w, None, Activation::None, ConvAlgo::Im2col).unwrap(),
+                "forward",
+            ),
+            (
+                conv2d_backward_input_with_algo(g, &dy, &w, ConvAlgo::Winograd).unwrap(),
+                conv2d_backward_input_with_algo(g, &dy, &w, ConvAlgo::Im2col).unwrap(),
+                "backward_input",
+            ),
+            (
+                conv2d_backward_weight_with_algo(g, &x, &dy, ConvAlgo::Winograd).unwrap(),
+                conv2d_backward_weight_with_algo(g, &x, &dy, ConvAlgo::Im2col).unwrap(),
+                "backward_weight",
+            ),
+        ] {
+            let scale = 1e-12 * (g.n * g.h * g.w * g.c_in.max(g.c_out) * 9) as f64;
+            assert_close(&a, &b, 1e-10, scale, &format!("{what} {g:?}"));
+        }
+    }
+}
+
+fn geo(n: usize, c_in: usize, hw: (usize, usize), c_out: usize, groups: usize) -> Conv2dGeometry {
+    Conv2dGeometry {
+        n,
+        c_in,
+        h: hw.0,
+        w: hw.1,
+        c_out,
+        kh: 3,
+        kw: 3,
+        stride: (1, 1),
+        padding: [1, 1, 1, 1],
+        dilation: (1, 1),
+        groups,
+    }
+}
+
+/// The automatic rule: Winograd for wide 3×3 stride-1 convs, im2col for narrow, strided, dilated,
+/// non-3×3 and depthwise ones, and for tiny outputs.
+#[test]
+fn auto_rule_picks_winograd_for_wide_3x3_stride_1() {
+    let a = ConvAlgo::Auto;
+    assert!(geo(8, 64, (56, 56), 64, 1).uses_winograd(a));
+    assert!(geo(1, 32, (7, 9), 48, 2).uses_winograd(a));
+    assert!(!geo(1, 8, (56, 56), 8, 1).uses_winograd(a));
+    assert!(!geo(1, 64, (3, 3), 64, 1).uses_winograd(a));
+    assert!(!geo(1, 64, (56, 56), 64, 64).uses_winograd(a));
+    assert!(!geo(1, 64, (56, 56), 64, 64).uses_winograd(ConvAlgo::Winograd));
+    let mut g = geo(1, 64, (56, 56), 64, 1);
+    g.stride = (2, 2);
+    assert!(!g.uses_winograd(a) && !g.uses_winograd(ConvAlgo::Winograd));
+    let mut g = geo(1, 64, (56, 56), 64, 1);
+    g.dilation = (1, 2);
+    assert!(!g.uses_winograd(ConvAlgo::Winograd));
+    let mut g = geo(1, 64, (56, 56), 64, 1);
+    g.kw = 5;
+    assert!(!g.uses_winograd(ConvAlgo::Winograd));
+    assert!(!geo(8, 64, (56, 56), 64, 1).uses_winograd(ConvAlgo::Im2col));
+}
+
+/// The default entry points (automatic rule) on convs that take the Winograd path, including several
+/// tile blocks per image, odd sizes and groups.
+#[test]
+fn auto_winograd_matches_reference() {
+    for (i, (g, act)) in [
+        (geo(2, 16, (21, 19), 16, 1), Activation::Relu),
+        (geo(1, 32, (33, 40), 32, 2), Activation::None),
+        (geo(1, 24, (64, 5), 20, 1), Activation::Relu6),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        assert!(g.uses_winograd(ConvAlgo::Auto) || ConvAlgo::from_env() != ConvAlgo::Auto);
+        let c = Case {
+            g,
+            bias: true,
+            act,
+            seed: i as u64,
+        };
+        check::<f64>(&c, ConvAlgo::Auto);
+        check::<f32>(&c, ConvAlgo::Auto);
+        // The default entry points use the same rule unless FATHOM_CONV_ALGO says otherwise.
+        let mut rng = Rng::seed(9);
+        let x: Vec<f64> = rng.uniform_vec(g.input_len(), -1.0, 1.0);
+        let w: Vec<f64> = rng.uniform_vec(g.weight_len(), -1.0, 1.0);
+        let y = conv2d_forward(&g, &x, &w, None).unwrap();
+        let want = conv2d_forward_ref(&g, &x, &w, None);
+        assert_close(&y, &want, 1e-10, 1e-9, &format!("default forward {g:?}"));
+    }
+}
+
+/// A stride-1 3×3 transposed conv with wide channels: its forward (conv2d's input gradient), input
+/// gradient (a conv2d forward) and weight gradient all reach the Winograd kernels under the default
+/// rule.
+#[test]
+fn stride_1_transposed_conv_matches_reference() {
+    let g = ConvTranspose2dGeometry {
+        n: 2,
+        c_in: 24,
+        h: 11,
+        w: 14,
+        c_out: 16,
+        kh: 3,
+        kw: 3,
+        stride: (1, 1),
+        padding: (1, 0),
+        output_padding: (0, 0),
+        dilation: (1, 1),
+        groups: 1,
+    };
+    g.validate().unwrap();
+    assert!(g.as_conv().uses_winograd(ConvAlgo::Auto));
+    let mut rng = Rng::seed(5);
+    let x: Vec<f64> = rng.uniform_vec(g.input_len(), -1.0, 1.0);
+    let w: Vec<f64> = rng.uniform_vec(g.weight_len(), -1.0, 1.0);
+    let b: Vec<f64> = rng.uniform_vec(g.c_out, -1.0, 1.0);
+    let dy: Vec<f64> = rng.uniform_vec(g.output_len(), -1.0, 1.0);
+    let y = conv_transpose2d_forward(&g, &x, &w, Some(&b)).unwrap();
+    let want = conv_transpose2d_forward_ref(&g, &x, &w, Some(&b));
+    assert_close(&y, &want, 1e-10, 1e-9, "transpose forward");
+    let dx = conv_transpose2d_backward_input(&g, &dy, &w).unwrap();
+    let want = conv_transpose2d_backward_input_ref(&g, &dy, &w);
+    assert_close(&dx, &want, 1e-10, 1e-9, "transpose backward_input");
+    let dw = conv_transpose2d_backward_weight(&g, &x, &dy).unwrap();
+    let want = conv_transpose2d_backward_weight_ref(&g, &x, &dy);
+    assert_close(&dw, &want, 1e-10, 1e-9, "transpose backward_weight");
+}
+
+/// Largest `|got - want| / max|want|` and largest elementwise `|got - want| / (|want| + 1e-3·max|want|)`.
+fn rel_errors(got: &[f32], want: &[f64]) -> (f64, f64) {
+    let m = want.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let mut norm = 0.0f64;
+    let mut elem = 0.0f64;
+    for (&g, &w) in got.iter().zip(want) {
+        let d = (g as f64 - w).abs();
+        norm = norm.max(d / m);
+        elem = elem.max(d / (w.abs() + 1e-3 * m));
+    }
+    (norm, elem)
+}
+
+/// f32 Winograd against the f64 reference at C_in = 64, 128, 256: the forward, input gradient and
+/// weight gradient stay within the f32 tolerances of `conv_props.rs`, and the forward's error relative
+/// to the output's magnitude stays within 3× that of im2col (plus f32 rounding).
+#[test]
+fn f32_error_at_wide_channels_is_bounded() {
+    for (c_in, hw) in [(64usize, 14usize), (128, 10), (256, 8)] {
+        let g = geo(1, c_in, (hw, hw + 1), 32, 1);
+        let mut rng = Rng::seed(c_in as u64);
+        let x: Vec<f32> = rng.uniform_vec(g.input_len(), -1.0, 1.0);
+        let w: Vec<f32> = rng.uniform_vec(g.weight_len(), -1.0, 1.0);
+        let dy: Vec<f32> = rng.uniform_vec(g.output_len(), -1.0, 1.0);
+        let (xd, wd, dyd) = (to_f64(&x), to_f64(&w), to_f64(&dy));
+        let want = conv2d_forward_ref(&g, &xd, &wd, None);
+        let fw = |algo| conv2d_forward_with_algo(&g, &x, &w, None, Activation::None, algo).unwrap();
+        let (wino, im2col) = (fw(ConvAlgo::Winograd), fw(ConvAlgo::Im2col));
+        let (ew, eew) = rel_errors(&wino, &want);
+        let (ei, eei) = rel_errors(&im2col, &want);
+        let (rt, at) = tol::<f32>(c_in * 9, 1.0, 1.0);
+        assert_close(&to_f64(&wino), &want, rt, at, &format!("forward C_in {c_in}"));
+        assert!(ew <= 3.0 * ei + 1e-6, "C_in {c_in}: winograd {ew:e} vs im2col {ei:e}");
+
+        let dx = conv2d_backward_input_with_algo(&g, &dy, &w, ConvAlgo::Winograd).unwrap();
+        let want_dx = conv2d_backward_input_ref(&g, &dyd, &wd);
+        let (edx, _) = rel_errors(&dx, &want_dx);
+        let (rt, at) = tol::<f32>(32 * 9, 1.0, 1.0);
+        assert_close(&to_f64(&dx), &want_dx, rt, at, &format!("backward_input C_in {c_in}"));
+
+        let dw = conv2d_backward_weight_with_algo(&g, &x, &dy, ConvAlgo::Winograd).unwrap();
+        let want_dw = conv2d_backward_weight_ref(&g, &xd, &dyd);
+        let (edw, _) = rel_errors(&dw, &want_dw);
+        let (rt, at) = tol::<f32>(hw * (hw + 1), 1.0, 1.0);
+        assert_close(&to_f64(&dw), &want_dw, rt, at, &format!("backward_weight C_in {c_in}"));
+        println!(
+            "C_in {c_in}: forward max rel err (vs max|y|) winograd {ew:.2e} im2col {ei:.2e}, \
+             elementwise {eew:.2e} / {eei:.2e}; dx {edx:.2e}; dw {edw:.2e}"
+        );
+    }
+}
