@@ -31,6 +31,7 @@ use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan, SendPtr};
 use super::im2col::with_scratch;
+use super::simd::dispatch;
 use crate::{Float, MatLayout};
 
 /// Smallest `C_in/g` and `C_out/g` for which the automatic choice picks Winograd: below it the
@@ -102,13 +103,69 @@ fn transform_weight<T: Float>(p: &ConvPlan, w: &[T]) -> Vec<T> {
 }
 
 /// Scratch elements of one task: `V`, `M` and the row buffers.
-fn scratch_len(p: &ConvPlan, nt: usize, tw: usize) -> usize {
-    16 * (p.cig + p.cog) * nt + 8 * (2 * tw + 2)
+fn scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
+    16 * (p.cig + p.cog) * rows * tw + input_rows_len(rows, tw)
+}
+
+/// Splits one padded row into even and odd columns: `e[k] = row[2k]`, `o[k] = row[2k + 1]` where
+/// `row[j] = src[j - pl]` (zero outside `src`), for `k` in `0..e.len()`.
+#[inline(always)]
+fn deinterleave<T: Float>(src: &[T], pl: usize, e: &mut [T], o: &mut [T]) {
+    let n2 = e.len();
+    let o = &mut o[..n2];
+    let w = src.len();
+    // Full pairs: 0 <= 2k - pl and 2k - pl + 1 < w.
+    let klo = pl.div_ceil(2).min(n2);
+    let khi = if w + pl >= 2 {
+        ((w + pl - 2) / 2 + 1).min(n2).max(klo)
+    } else {
+        klo
+    };
+    let at = |j: isize| -> T {
+        if j >= 0 && (j as usize) < w {
+            src[j as usize]
+        } else {
+            T::ZERO
+        }
+    };
+    for k in (0..klo).chain(khi..n2) {
+        let j = 2 * k as isize - pl as isize;
+        e[k] = at(j);
+        o[k] = at(j + 1);
+    }
+    let cnt = khi - klo;
+    if cnt > 0 {
+        let s = &src[2 * klo - pl..][..2 * cnt];
+        let (e, o) = (&mut e[klo..khi], &mut o[klo..khi]);
+        for (k, pair) in s.chunks_exact(2).enumerate() {
+            e[k] = pair[0];
+            o[k] = pair[1];
+        }
+    }
+}
+
+/// Four consecutive transform-element rows `e0..e0+4` of `v` (each `es` long), each sliced to
+/// `off..off + len`.
+#[inline(always)]
+fn four_mut<T>(v: &mut [T], es: usize, e0: usize, off: usize, len: usize) -> [&mut [T]; 4] {
+    let mut it = v[e0 * es..(e0 + 4) * es].chunks_exact_mut(es);
+    let mut next = || &mut it.next().unwrap()[off..off + len];
+    [next(), next(), next(), next()]
+}
+
+/// Scratch elements `input_transform` needs for `rows` tile rows of `tw` tiles.
+fn input_rows_len(rows: usize, tw: usize) -> usize {
+    (2 * rows + 2 + 4) * 2 * (tw + 1)
 }
 
 /// `V[e][ci][t] = (Bᵀ d B)[e]` for the tiles of tile rows `ty0..ty1` of one image and group
 /// (`x_img` is `cig × H × W`); `v` holds `16 × cig × nt` with `nt = (ty1 - ty0)·tw`, the tile
-/// index `t = (ty - ty0)·tw + tx`. `rows` is scratch of `8·(2·tw + 2)` elements.
+/// index `t = (ty - ty0)·tw + tx`. `rows` is scratch of `input_rows_len(ty1 - ty0, tw)` elements.
+///
+/// The input rows of a channel are first split into even and odd (padded) columns, so that tile
+/// `tx` reads columns `(even[tx], odd[tx], even[tx+1], odd[tx+1])` and every loop over `tx` is
+/// contiguous.
+#[inline(always)]
 fn input_transform<T: Float>(
     p: &ConvPlan,
     x_img: &[T],
@@ -119,37 +176,38 @@ fn input_transform<T: Float>(
     rows: &mut [T],
 ) {
     let nt = (ty1 - ty0) * tw;
-    let wp = 2 * tw + 2;
+    let n2 = tw + 1;
+    let rl = 2 * n2;
+    let nrows = 2 * (ty1 - ty0) + 2;
     let (h, w) = (p.h, p.w);
     let es = p.cig * nt;
-    let mut vs: Vec<&mut [T]> = v[..16 * es].chunks_mut(es).collect();
-    let (d, t) = rows[..8 * wp].split_at_mut(4 * wp);
-    // Columns j of a padded row hold input column j - pl.
-    let lo = p.pl.min(wp);
-    let hi = (p.pl + w).min(wp);
+    let (d, t) = rows[..(nrows + 4) * rl].split_at_mut(nrows * rl);
     for ci in 0..p.cig {
         let plane = &x_img[ci * h * w..][..h * w];
-        for ty in ty0..ty1 {
-            for (r, dr) in d.chunks_exact_mut(wp).enumerate() {
-                let ih = (2 * ty + r) as isize - p.pt as isize;
-                if ih < 0 || ih >= h as isize {
-                    dr.fill(T::ZERO);
-                    continue;
-                }
-                let src = &plane[ih as usize * w..][..w];
-                dr[..lo].fill(T::ZERO);
-                dr[lo..hi].copy_from_slice(&src[..hi - lo]);
-                dr[hi..].fill(T::ZERO);
+        // d row r: input row 2·ty0 + r - pt, even columns then odd columns.
+        for (r, dr) in d.chunks_exact_mut(rl).enumerate() {
+            let ih = (2 * ty0 + r) as isize - p.pt as isize;
+            let (de, dd) = dr.split_at_mut(n2);
+            if ih < 0 || ih >= h as isize {
+                de.fill(T::ZERO);
+                dd.fill(T::ZERO);
+            } else {
+                deinterleave(&plane[ih as usize * w..][..w], p.pl, de, dd);
             }
-            // t = Bᵀ d, row by row.
+        }
+        for ty in ty0..ty1 {
+            let r0 = 2 * (ty - ty0);
+            // t = Bᵀ d, row by row (on even and odd halves alike).
             {
-                let (d0, rest) = d.split_at(wp);
-                let (d1, rest) = rest.split_at(wp);
-                let (d2, d3) = rest.split_at(wp);
-                let (t0, rest) = t.split_at_mut(wp);
-                let (t1, rest) = rest.split_at_mut(wp);
-                let (t2, t3) = rest.split_at_mut(wp);
-                for j in 0..wp {
+                let d0 = &d[r0 * rl..][..rl];
+                let d1 = &d[(r0 + 1) * rl..][..rl];
+                let d2 = &d[(r0 + 2) * rl..][..rl];
+                let d3 = &d[(r0 + 3) * rl..][..rl];
+                let (t0, rest) = t.split_at_mut(rl);
+                let (t1, rest) = rest.split_at_mut(rl);
+                let (t2, t3) = rest.split_at_mut(rl);
+                let (t0, t1, t2, t3) = (&mut t0[..rl], &mut t1[..rl], &mut t2[..rl], &mut t3[..rl]);
+                for j in 0..rl {
                     t0[j] = d0[j] - d2[j];
                     t1[j] = d1[j] + d2[j];
                     t2[j] = d2[j] - d1[j];
@@ -158,17 +216,15 @@ fn input_transform<T: Float>(
             }
             // v = t B, tile by tile.
             let off = ci * nt + (ty - ty0) * tw;
-            for (i, tr) in t.chunks_exact(wp).enumerate() {
-                if let [a, b, c, e] = &mut vs[4 * i..4 * i + 4] {
-                    let (a, b) = (&mut a[off..off + tw], &mut b[off..off + tw]);
-                    let (c, e) = (&mut c[off..off + tw], &mut e[off..off + tw]);
-                    for tx in 0..tw {
-                        let q = &tr[2 * tx..2 * tx + 4];
-                        a[tx] = q[0] - q[2];
-                        b[tx] = q[1] + q[2];
-                        c[tx] = q[2] - q[1];
-                        e[tx] = q[1] - q[3];
-                    }
+            for (i, tr) in t.chunks_exact(rl).enumerate() {
+                let (te, to) = tr.split_at(n2);
+                let (e0, e1, o0, o1) = (&te[..tw], &te[1..n2], &to[..tw], &to[1..n2]);
+                let [a, b, c, e] = four_mut(v, es, 4 * i, off, tw);
+                for tx in 0..tw {
+                    a[tx] = e0[tx] - e1[tx];
+                    b[tx] = o0[tx] + e1[tx];
+                    c[tx] = e1[tx] - o0[tx];
+                    e[tx] = o0[tx] - o1[tx];
                 }
             }
         }
@@ -194,7 +250,6 @@ pub(crate) fn forward<T: Float>(
     let items = p.n * p.groups * nblocks;
     let mut y = vec![T::ZERO; p.n * c_out * ho * wo];
     let yp = SendPtr(y.as_mut_ptr());
-    let max_nt = rows_per * tw;
     (0..items).into_par_iter().for_each(|it| {
         let b = it % nblocks;
         let ng = it / nblocks;
@@ -202,11 +257,14 @@ pub(crate) fn forward<T: Float>(
         let ty0 = b * rows_per;
         let ty1 = (ty0 + rows_per).min(th);
         let nt = (ty1 - ty0) * tw;
-        with_scratch(scratch_len(p, max_nt, tw), |buf: &mut [T]| {
+        with_scratch(scratch_len(p, rows_per, tw), |buf: &mut [T]| {
             let (v, rest) = buf.split_at_mut(16 * cig * nt);
             let (m, rows) = rest.split_at_mut(16 * cog * nt);
             let x_img = &x[(ni * c_in + gi * cig) * hw..][..cig * hw];
-            input_transform(p, x_img, ty0, ty1, tw, v, rows);
+            dispatch(
+                #[inline(always)]
+                || input_transform(p, x_img, ty0, ty1, tw, v, rows),
+            );
             let ug = &u[gi * 16 * cog * cig..][..16 * cog * cig];
             for e in 0..16 {
                 T::gemm(
@@ -221,55 +279,92 @@ pub(crate) fn forward<T: Float>(
                     false,
                 );
             }
-            // y = Aᵀ m A per tile, cropped to the output.
-            let es = cog * nt;
-            let (r0, r1) = rows[..4 * tw].split_at_mut(2 * tw);
-            for co in 0..cog {
-                let ms: [&[T]; 16] = std::array::from_fn(|e| &m[e * es + co * nt..][..nt]);
-                let bv = bias.map_or(T::ZERO, |b| b[gi * cog + co]);
-                let ch = ni * c_out + gi * cog + co;
-                for ty in ty0..ty1 {
-                    let base = (ty - ty0) * tw;
-                    for tx in 0..tw {
-                        let k = base + tx;
-                        let mut s0 = [T::ZERO; 4];
-                        let mut s1 = [T::ZERO; 4];
-                        for j in 0..4 {
-                            let (a, b, c, d) = (ms[j][k], ms[4 + j][k], ms[8 + j][k], ms[12 + j][k]);
-                            s0[j] = a + b + c;
-                            s1[j] = b - c - d;
-                        }
-                        r0[2 * tx] = s0[0] + s0[1] + s0[2] + bv;
-                        r0[2 * tx + 1] = s0[1] - s0[2] - s0[3] + bv;
-                        r1[2 * tx] = s1[0] + s1[1] + s1[2] + bv;
-                        r1[2 * tx + 1] = s1[1] - s1[2] - s1[3] + bv;
-                    }
-                    for (i, r) in [&mut *r0, &mut *r1].into_iter().enumerate() {
-                        let oh = 2 * ty + i;
-                        if oh >= ho {
-                            break;
-                        }
-                        let row = &mut r[..wo];
-                        act.apply(row);
-                        let dst = ((ch * ho + oh) * wo) as isize;
-                        // SAFETY: `y` has n·c_out·ho·wo elements, `ch < n·c_out`, `oh < ho`, so the
-                        // row is in bounds. Each (image, group, tile block) task writes the output
-                        // rows 2·ty0..2·ty1 of its own image and group's channels only, so no two
-                        // tasks write the same element, and `y` is not otherwise accessed until
-                        // the parallel loop has finished.
-                        unsafe {
-                            std::ptr::copy_nonoverlapping(row.as_ptr(), yp.get().offset(dst), wo)
-                        };
-                    }
-                }
-            }
+            dispatch(
+                #[inline(always)]
+                || output_transform(p, m, ty0, ty1, tw, ni, gi, bias, act, yp, rows),
+            );
         })
     });
     y
 }
 
+/// `y = Aᵀ m A` per tile for tile rows `ty0..ty1` of image `ni`, group `gi`, plus bias, then the
+/// activation, cropped to the output and written through `yp` (`N × C_out × Ho × Wo`).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn output_transform<T: Float>(
+    p: &ConvPlan,
+    m: &[T],
+    ty0: usize,
+    ty1: usize,
+    tw: usize,
+    ni: usize,
+    gi: usize,
+    bias: Option<&[T]>,
+    act: Activation,
+    yp: SendPtr<T>,
+    rows: &mut [T],
+) {
+    let (cog, ho, wo) = (p.cog, p.ho, p.wo);
+    let c_out = p.c_out();
+    let nt = (ty1 - ty0) * tw;
+    let es = cog * nt;
+    let mut it = rows[..4 * tw].chunks_exact_mut(tw);
+    let mut next = || it.next().unwrap();
+    let (y0e, y0o, y1e, y1o) = (next(), next(), next(), next());
+    for co in 0..cog {
+        let bv = bias.map_or(T::ZERO, |b| b[gi * cog + co]);
+        let ch = ni * c_out + gi * cog + co;
+        for ty in ty0..ty1 {
+            let base = co * nt + (ty - ty0) * tw;
+            let ms: [&[T]; 16] = std::array::from_fn(|e| &m[e * es + base..][..tw]);
+            for tx in 0..tw {
+                let mut s0 = [T::ZERO; 4];
+                let mut s1 = [T::ZERO; 4];
+                for j in 0..4 {
+                    let (a, b, c, d) = (ms[j][tx], ms[4 + j][tx], ms[8 + j][tx], ms[12 + j][tx]);
+                    s0[j] = a + b + c;
+                    s1[j] = b - c - d;
+                }
+                y0e[tx] = s0[0] + s0[1] + s0[2] + bv;
+                y0o[tx] = s0[1] - s0[2] - s0[3] + bv;
+                y1e[tx] = s1[0] + s1[1] + s1[2] + bv;
+                y1o[tx] = s1[1] - s1[2] - s1[3] + bv;
+            }
+            for (i, (ye, yo)) in [(&mut *y0e, &mut *y0o), (&mut *y1e, &mut *y1o)]
+                .into_iter()
+                .enumerate()
+            {
+                let oh = 2 * ty + i;
+                if oh >= ho {
+                    break;
+                }
+                act.apply(ye);
+                act.apply(yo);
+                // SAFETY: `yp` points at n·c_out·ho·wo elements, `ch < n·c_out` and `oh < ho`, so
+                // the row `(ch·ho + oh)·wo .. + wo` is in bounds. Each (image, group, tile block)
+                // task writes the output rows 2·ty0..2·ty1 of its own image and group's channels
+                // only, so no two tasks write the same element, and the output is not otherwise
+                // accessed until the parallel loop has finished.
+                let dst = unsafe {
+                    std::slice::from_raw_parts_mut(yp.get().add((ch * ho + oh) * wo), wo)
+                };
+                let mut pairs = dst.chunks_exact_mut(2);
+                for ((d, &e), &o) in (&mut pairs).zip(ye.iter()).zip(yo.iter()) {
+                    d[0] = e;
+                    d[1] = o;
+                }
+                if let [last] = pairs.into_remainder() {
+                    *last = ye[tw - 1];
+                }
+            }
+        }
+    }
+}
+
 /// `M̄[e][co][t] = (A dY Aᵀ)[e]` for tile rows `ty0..ty1` of one image and group (`dy_img` is
 /// `cog × Ho × Wo`, zero beyond the output); `dm` holds `16 × cog × nt`, `rows` `4·tw` elements.
+#[inline(always)]
 fn output_grad_transform<T: Float>(
     p: &ConvPlan,
     dy_img: &[T],
@@ -282,31 +377,41 @@ fn output_grad_transform<T: Float>(
     let (ho, wo) = (p.ho, p.wo);
     let nt = (ty1 - ty0) * tw;
     let es = p.cog * nt;
-    let mut ds: Vec<&mut [T]> = dm[..16 * es].chunks_mut(es).collect();
-    let (r0, r1) = rows[..4 * tw].split_at_mut(2 * tw);
+    let mut it = rows[..4 * tw].chunks_exact_mut(tw);
+    let mut next = || it.next().unwrap();
+    let (r0e, r0o, r1e, r1o) = (next(), next(), next(), next());
     for co in 0..p.cog {
         let plane = &dy_img[co * ho * wo..][..ho * wo];
         for ty in ty0..ty1 {
-            for (i, r) in [&mut *r0, &mut *r1].into_iter().enumerate() {
+            for (i, (re, ro)) in [(&mut *r0e, &mut *r0o), (&mut *r1e, &mut *r1o)]
+                .into_iter()
+                .enumerate()
+            {
                 let oh = 2 * ty + i;
                 if oh < ho {
-                    r[..wo].copy_from_slice(&plane[oh * wo..][..wo]);
-                    r[wo..].fill(T::ZERO);
+                    deinterleave(&plane[oh * wo..][..wo], 0, re, ro);
                 } else {
-                    r.fill(T::ZERO);
+                    re.fill(T::ZERO);
+                    ro.fill(T::ZERO);
                 }
             }
             let off = co * nt + (ty - ty0) * tw;
-            for tx in 0..tw {
-                let (a, b) = (r0[2 * tx], r0[2 * tx + 1]);
-                let (c, d) = (r1[2 * tx], r1[2 * tx + 1]);
-                // q = A y (4×2), then q Aᵀ per row: (u, v) -> (u, u + v, u - v, -v).
-                let q = [(a, b), (a + c, b + d), (a - c, b - d), (-c, -d)];
-                for (i, &(u, v)) in q.iter().enumerate() {
-                    ds[4 * i][off + tx] = u;
-                    ds[4 * i + 1][off + tx] = u + v;
-                    ds[4 * i + 2][off + tx] = u - v;
-                    ds[4 * i + 3][off + tx] = -v;
+            let (a, b, c, d) = (&r0e[..tw], &r0o[..tw], &r1e[..tw], &r1o[..tw]);
+            // q = A y (4×2) with rows (a, b), (a + c, b + d), (a - c, b - d), (-c, -d); then q Aᵀ
+            // per row: (u, v) -> (u, u + v, u - v, -v).
+            for i in 0..4 {
+                let [o0, o1, o2, o3] = four_mut(dm, es, 4 * i, off, tw);
+                for tx in 0..tw {
+                    let (u, v) = match i {
+                        0 => (a[tx], b[tx]),
+                        1 => (a[tx] + c[tx], b[tx] + d[tx]),
+                        2 => (a[tx] - c[tx], b[tx] - d[tx]),
+                        _ => (-c[tx], -d[tx]),
+                    };
+                    o0[tx] = u;
+                    o1[tx] = u + v;
+                    o2[tx] = u - v;
+                    o3[tx] = -v;
                 }
             }
         }
@@ -327,12 +432,11 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
     let parts = threads.min(items).max(1);
     let per = items.div_ceil(parts);
     let ulen = p.groups * 16 * cog * cig;
-    let max_nt = rows_per * tw;
     let bufs: Vec<Vec<T>> = (0..parts)
         .into_par_iter()
         .map(|pi| {
             let mut acc = vec![T::ZERO; ulen];
-            with_scratch(scratch_len(p, max_nt, tw), |buf: &mut [T]| {
+            with_scratch(scratch_len(p, rows_per, tw), |buf: &mut [T]| {
                 for it in (pi * per).min(items)..((pi + 1) * per).min(items) {
                     // Group-major order keeps one group's accumulator hot.
                     let gi = it / (p.n * nblocks);
@@ -345,8 +449,13 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
                     let (dm, rows) = rest.split_at_mut(16 * cog * nt);
                     let x_img = &x[(ni * c_in + gi * cig) * hw..][..cig * hw];
                     let dy_img = &dy[(ni * c_out + gi * cog) * ho * wo..][..cog * ho * wo];
-                    input_transform(p, x_img, ty0, ty1, tw, v, rows);
-                    output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows);
+                    dispatch(
+                        #[inline(always)]
+                        || {
+                            input_transform(p, x_img, ty0, ty1, tw, v, rows);
+                            output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows);
+                        },
+                    );
                     let ag = &mut acc[gi * 16 * cog * cig..][..16 * cog * cig];
                     for e in 0..16 {
                         T::gemm(
