@@ -26,7 +26,13 @@ fn case() -> impl Strategy<Value = Case> {
     (
         (1usize..=2, 1usize..=3, 2usize..=5, 1usize..=5),
         (0usize..=2, 0usize..=2, 0usize..=2, 0usize..=2),
-        (1usize..=20, 1usize..=20, any::<bool>(), 0u8..3, any::<u64>()),
+        (
+            1usize..=20,
+            1usize..=20,
+            any::<bool>(),
+            0u8..3,
+            any::<u64>(),
+        ),
     )
         .prop_map(
             |((n, groups, cig, cog), (pt, pb, pl, pr), (h, w, bias, act, seed))| {
@@ -87,12 +93,24 @@ fn check<T: Float>(c: &Case, algo: ConvAlgo) {
     let dx = conv2d_backward_input_with_algo(g, &dy, &w, algo).unwrap();
     let want = conv2d_backward_input_ref(g, &dyd, &wd);
     let (rt, at) = tol::<T>(cog * 9, mdy, mw);
-    assert_close(&to_f64(&dx), &want, rt, at, &format!("backward_input {what}"));
+    assert_close(
+        &to_f64(&dx),
+        &want,
+        rt,
+        at,
+        &format!("backward_input {what}"),
+    );
 
     let dw = conv2d_backward_weight_with_algo(g, &x, &dy, algo).unwrap();
     let want = conv2d_backward_weight_ref(g, &xd, &dyd);
     let (rt, at) = tol::<T>(g.n * ho * wo, mx, mdy);
-    assert_close(&to_f64(&dw), &want, rt, at, &format!("backward_weight {what}"));
+    assert_close(
+        &to_f64(&dw),
+        &want,
+        rt,
+        at,
+        &format!("backward_weight {what}"),
+    );
 }
 
 proptest! {
@@ -281,20 +299,41 @@ fn f32_error_at_wide_channels_is_bounded() {
         let (ew, eew) = rel_errors(&wino, &want);
         let (ei, eei) = rel_errors(&im2col, &want);
         let (rt, at) = tol::<f32>(c_in * 9, 1.0, 1.0);
-        assert_close(&to_f64(&wino), &want, rt, at, &format!("forward C_in {c_in}"));
-        assert!(ew <= 3.0 * ei + 1e-6, "C_in {c_in}: winograd {ew:e} vs im2col {ei:e}");
+        assert_close(
+            &to_f64(&wino),
+            &want,
+            rt,
+            at,
+            &format!("forward C_in {c_in}"),
+        );
+        assert!(
+            ew <= 3.0 * ei + 1e-6,
+            "C_in {c_in}: winograd {ew:e} vs im2col {ei:e}"
+        );
 
         let dx = conv2d_backward_input_with_algo(&g, &dy, &w, ConvAlgo::Winograd).unwrap();
         let want_dx = conv2d_backward_input_ref(&g, &dyd, &wd);
         let (edx, _) = rel_errors(&dx, &want_dx);
         let (rt, at) = tol::<f32>(32 * 9, 1.0, 1.0);
-        assert_close(&to_f64(&dx), &want_dx, rt, at, &format!("backward_input C_in {c_in}"));
+        assert_close(
+            &to_f64(&dx),
+            &want_dx,
+            rt,
+            at,
+            &format!("backward_input C_in {c_in}"),
+        );
 
         let dw = conv2d_backward_weight_with_algo(&g, &x, &dy, ConvAlgo::Winograd).unwrap();
         let want_dw = conv2d_backward_weight_ref(&g, &xd, &dyd);
         let (edw, _) = rel_errors(&dw, &want_dw);
         let (rt, at) = tol::<f32>(hw * (hw + 1), 1.0, 1.0);
-        assert_close(&to_f64(&dw), &want_dw, rt, at, &format!("backward_weight C_in {c_in}"));
+        assert_close(
+            &to_f64(&dw),
+            &want_dw,
+            rt,
+            at,
+            &format!("backward_weight C_in {c_in}"),
+        );
         println!(
             "C_in {c_in}: forward max rel err (vs max|y|) winograd {ew:.2e} im2col {ei:.2e}, \
              elementwise {eew:.2e} / {eei:.2e}; dx {edx:.2e}; dw {edw:.2e}"

@@ -13,6 +13,11 @@
 //! * Weight gradient: `dW_g += dY_tile · col_tileᵀ` over all `(image, tile)` pairs, accumulated in
 //!   per-task buffers and then summed.
 //! * Depthwise convs (`groups == C_in`) use direct kernels (module `depthwise`), not GEMM.
+//! * 3×3, stride-1, dilation-1 convs with at least 16 input and output channels per group (and an
+//!   output of at least 4×4) run on Winograd F(2×2, 3×3) instead (module `winograd`): the forward,
+//!   the stride-1 input gradient (through the flipped-weight forward above) and the weight gradient.
+//!   [`ConvAlgo`] documents the rule; `FATHOM_CONV_ALGO=im2col|winograd|auto` overrides it, and the
+//!   `*_with_algo` entry points take the choice explicitly.
 //! * `conv_transpose2d` is the adjoint of the conv returned by [`ConvTranspose2dGeometry::as_conv`]:
 //!   its forward is that conv's input gradient, its input gradient is that conv's forward and its
 //!   weight gradient is that conv's weight gradient with the roles of input and output swapped.
@@ -23,8 +28,8 @@
 use rayon::prelude::*;
 
 use super::depthwise;
-use super::winograd;
 use super::im2col::{col2im_tile_add, im2col_tile, with_scratch};
+use super::winograd;
 use crate::{ensure, Float, MatLayout, Result};
 
 /// Shapes and parameters of one 2-D convolution (PyTorch semantics).

@@ -24,8 +24,9 @@
 //!   tile, zero beyond the output, lifted to 4×4), `Ū_e += M̄_e · V_eᵀ` over all tiles (per-task
 //!   accumulators, summed at the end), and `dW = Gᵀ Ū G`.
 //!
-//! The transforms only add, subtract and halve, so F(2×2, 3×3) loses little accuracy; F(4×4, 3×3)
-//! (larger, non-dyadic transform coefficients) was not used for that reason.
+//! The transforms only add, subtract and halve, so F(2×2, 3×3) loses little accuracy (in f32 its
+//! error is of the order of im2col's, see `tests/winograd_props.rs`). F(4×4, 3×3), with 2.25× fewer
+//! multiplies again but larger, non-dyadic transform coefficients, is not implemented.
 
 use rayon::prelude::*;
 
@@ -57,11 +58,7 @@ pub(crate) fn preferred(p: &ConvPlan) -> bool {
 fn block_rows(p: &ConvPlan, th: usize, tw: usize, elem: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let per_tile = 16 * (p.cig + p.cog) * elem;
-    let bytes = std::env::var("FATHOM_WINO_BLOCK_KB")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-        .map_or(BLOCK_BYTES, |kb| kb * 1024);
-    let mut rows = (bytes / per_tile / tw).clamp(1, th);
+    let mut rows = (BLOCK_BYTES / per_tile / tw).clamp(1, th);
     while rows > 1 && p.n * p.groups * th.div_ceil(rows) < 4 * threads {
         rows = rows.div_ceil(2);
     }
@@ -487,25 +484,27 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
         [u[0] + s, (u[1] - u[2]) * half, s + u[3]]
     };
     let mut dw = vec![T::ZERO; c_out * cig * 9];
-    dw.par_chunks_mut(cig * 9).enumerate().for_each(|(oc, dwo)| {
-        let (gi, co) = (oc / cog, oc % cog);
-        let ug = &du[gi * 16 * cog * cig..][..16 * cog * cig];
-        for ci in 0..cig {
-            let uv = |e: usize| ug[(e * cog + co) * cig + ci];
-            // Rows: r[j] (3 rows × 4 columns) = Gᵀ applied down each column j.
-            let mut r = [[T::ZERO; 4]; 3];
-            for j in 0..4 {
-                let c = gt([uv(j), uv(4 + j), uv(8 + j), uv(12 + j)]);
+    dw.par_chunks_mut(cig * 9)
+        .enumerate()
+        .for_each(|(oc, dwo)| {
+            let (gi, co) = (oc / cog, oc % cog);
+            let ug = &du[gi * 16 * cog * cig..][..16 * cog * cig];
+            for ci in 0..cig {
+                let uv = |e: usize| ug[(e * cog + co) * cig + ci];
+                // Rows: r[j] (3 rows × 4 columns) = Gᵀ applied down each column j.
+                let mut r = [[T::ZERO; 4]; 3];
+                for j in 0..4 {
+                    let c = gt([uv(j), uv(4 + j), uv(8 + j), uv(12 + j)]);
+                    for i in 0..3 {
+                        r[i][j] = c[i];
+                    }
+                }
+                let out = &mut dwo[ci * 9..][..9];
                 for i in 0..3 {
-                    r[i][j] = c[i];
+                    let c = gt(r[i]);
+                    out[i * 3..i * 3 + 3].copy_from_slice(&c);
                 }
             }
-            let out = &mut dwo[ci * 9..][..9];
-            for i in 0..3 {
-                let c = gt(r[i]);
-                out[i * 3..i * 3 + 3].copy_from_slice(&c);
-            }
-        }
-    });
+        });
     dw
 }
