@@ -314,7 +314,10 @@ fn output_transform<T: Float>(
         let ch = ni * c_out + gi * cog + co;
         for ty in ty0..ty1 {
             let base = co * nt + (ty - ty0) * tw;
-            let ms: [&[T]; 16] = std::array::from_fn(|e| &m[e * es + base..][..tw]);
+            let mut ms: [&[T]; 16] = [&m[..0]; 16];
+            for (e, me) in ms.iter_mut().enumerate() {
+                *me = &m[e * es + base..][..tw];
+            }
             for tx in 0..tw {
                 let mut s0 = [T::ZERO; 4];
                 let mut s1 = [T::ZERO; 4];
