@@ -494,18 +494,12 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
             let ug = &du[gi * 16 * cog * cig..][..16 * cog * cig];
             for ci in 0..cig {
                 let uv = |e: usize| ug[(e * cog + co) * cig + ci];
-                // Rows: r[j] (3 rows × 4 columns) = Gᵀ applied down each column j.
-                let mut r = [[T::ZERO; 4]; 3];
-                for j in 0..4 {
-                    let c = gt([uv(j), uv(4 + j), uv(8 + j), uv(12 + j)]);
-                    for i in 0..3 {
-                        r[i][j] = c[i];
-                    }
-                }
+                // cols[j] = Gᵀ applied down column j of Ū (3 values), then Gᵀ along each row.
+                let cols: [[T; 3]; 4] =
+                    std::array::from_fn(|j| gt([uv(j), uv(4 + j), uv(8 + j), uv(12 + j)]));
                 let out = &mut dwo[ci * 9..][..9];
-                for i in 0..3 {
-                    let c = gt(r[i]);
-                    out[i * 3..i * 3 + 3].copy_from_slice(&c);
+                for (i, row) in out.chunks_exact_mut(3).enumerate() {
+                    row.copy_from_slice(&gt([cols[0][i], cols[1][i], cols[2][i], cols[3][i]]));
                 }
             }
         });
