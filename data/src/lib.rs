@@ -2,5 +2,10 @@
 //!
 //! Dataset loaders (KITTI, NYU Depth v2, FLSea, TransCG, AirSim), the synthetic scene generator that is
 //! fathom's embedded default data, augmentation and batching. Filled by the data issue.
+//!
+//! [`io`] reads and writes the file formats those datasets use: 8-bit RGB and 16-bit depth PNG,
+//! 8-bit RGB and float32 depth TIFF, PFM, sparse-point CSV and `.npy` intrinsics.
 
 pub use fathom_tensor as tensor;
+
+pub mod io;
