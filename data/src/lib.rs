@@ -6,6 +6,8 @@
 //! [`io`] reads and writes the file formats those datasets use: 8-bit RGB and 16-bit depth PNG,
 //! 8-bit RGB and float32 depth TIFF, PFM, sparse-point CSV and `.npy` intrinsics.
 
+#![warn(missing_docs)]
+
 pub use fathom_tensor as tensor;
 
 pub mod io;

@@ -618,3 +618,30 @@ fn writers_replace_existing_files() {
     assert_eq!(back.shape(), &[1, 7, 2]);
     assert_only_files(&dir, 1);
 }
+
+#[test]
+fn rgb_tiff_with_lzw_and_horizontal_predictor_like_flsea() {
+    use ::tiff::encoder::{colortype, Compression, Predictor, TiffEncoder};
+    let dir = TempDir::new("flsea_rgb");
+    let p = dir.path("16233051861828957.tiff");
+    let (h, w) = (5, 7);
+    let img = rgb8_image(h, w, 42);
+    let n = h * w;
+    let mut interleaved = Vec::with_capacity(3 * n);
+    for i in 0..n {
+        for c in 0..3 {
+            interleaved.push((img.data()[c * n + i] * 255.0).round() as u8);
+        }
+    }
+    let file = std::fs::File::create(&p).unwrap();
+    let mut enc = TiffEncoder::new(std::io::BufWriter::new(file))
+        .unwrap()
+        .with_compression(Compression::Lzw)
+        .with_predictor(Predictor::Horizontal);
+    enc.write_image::<colortype::RGB8>(w as u32, h as u32, &interleaved)
+        .unwrap();
+    drop(enc);
+    let back = read_rgb_tiff(&p).unwrap();
+    assert_eq!(back.shape(), &[3, h, w]);
+    assert_eq!(back.data(), img.data());
+}
