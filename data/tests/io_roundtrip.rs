@@ -645,3 +645,30 @@ fn rgb_tiff_with_lzw_and_horizontal_predictor_like_flsea() {
     assert_eq!(back.shape(), &[3, h, w]);
     assert_eq!(back.data(), img.data());
 }
+
+#[test]
+fn depth_tiff_reader_masks_non_finite_and_non_positive_values() {
+    use ::tiff::encoder::{colortype, TiffEncoder};
+    // Written by the tiff crate directly, so the file really holds NaN, ±inf, 0 and negatives.
+    let dir = TempDir::new("tiff_raw_invalid");
+    let p = dir.path("raw.tif");
+    let raw = [
+        1.25f32,
+        f32::NAN,
+        0.0,
+        -2.0,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        9.75,
+        1e-30,
+    ];
+    let file = std::fs::File::create(&p).unwrap();
+    let mut enc = TiffEncoder::new(std::io::BufWriter::new(file)).unwrap();
+    enc.write_image::<colortype::Gray32Float>(4, 2, &raw)
+        .unwrap();
+    drop(enc);
+    let (depth, mask) = read_depth_tiff(&p).unwrap();
+    assert_eq!(depth.shape(), &[1, 2, 4]);
+    assert_eq!(mask.data(), &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0]);
+    assert_eq!(depth.data(), &[1.25, 0.0, 0.0, 0.0, 0.0, 0.0, 9.75, 1e-30]);
+}
