@@ -31,6 +31,7 @@ struct Case {
     kind: Kind,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn conv(
     n: usize,
     c_in: usize,

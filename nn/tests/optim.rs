@@ -184,7 +184,7 @@ fn lr_finder_sweeps_stops_on_divergence_and_restores_weights() {
     // The target moves a little each step (like minibatch noise), so w never sits exactly on it.
     let mut i = 0.0f64;
     let r = lr_find(
-        &[p.clone()],
+        std::slice::from_ref(&p),
         &mut opt,
         &LrFindOptions::default(),
         |opt, _lr| {

@@ -9,83 +9,71 @@ use fathom_tensor::{Float, Result, Tensor};
 use crate::op::{BackwardCtx, Op};
 use crate::Var;
 
-struct Conv2dOp {
-    g: Conv2dGeometry,
+/// The three backward kernels of a convolution-like op, so one [`Op`] serves both kinds.
+trait ConvBackward: Send + Sync + 'static {
+    const NAME: &'static str;
+    fn c_out(&self) -> usize;
+    fn dx<T: Float>(&self, dy: &[T], w: &[T]) -> Result<Vec<T>>;
+    fn dw<T: Float>(&self, x: &[T], dy: &[T]) -> Result<Vec<T>>;
+    fn db<T: Float>(&self, dy: &[T]) -> Vec<T>;
 }
 
-impl<T: Float> Op<T> for Conv2dOp {
+impl ConvBackward for Conv2dGeometry {
+    const NAME: &'static str = "conv2d";
+    fn c_out(&self) -> usize {
+        self.c_out
+    }
+    fn dx<T: Float>(&self, dy: &[T], w: &[T]) -> Result<Vec<T>> {
+        conv::conv2d_backward_input(self, dy, w)
+    }
+    fn dw<T: Float>(&self, x: &[T], dy: &[T]) -> Result<Vec<T>> {
+        conv::conv2d_backward_weight(self, x, dy)
+    }
+    fn db<T: Float>(&self, dy: &[T]) -> Vec<T> {
+        conv::conv2d_backward_bias(self, dy)
+    }
+}
+
+impl ConvBackward for ConvTranspose2dGeometry {
+    const NAME: &'static str = "conv_transpose2d";
+    fn c_out(&self) -> usize {
+        self.c_out
+    }
+    fn dx<T: Float>(&self, dy: &[T], w: &[T]) -> Result<Vec<T>> {
+        conv::conv_transpose2d_backward_input(self, dy, w)
+    }
+    fn dw<T: Float>(&self, x: &[T], dy: &[T]) -> Result<Vec<T>> {
+        conv::conv_transpose2d_backward_weight(self, x, dy)
+    }
+    fn db<T: Float>(&self, dy: &[T]) -> Vec<T> {
+        conv::conv_transpose2d_backward_bias(self, dy)
+    }
+}
+
+/// Inputs `(x, w[, bias])`; each gradient is computed only when its input needs it.
+struct ConvOp<G: ConvBackward>(G);
+
+impl<T: Float, G: ConvBackward> Op<T> for ConvOp<G> {
     fn name(&self) -> &'static str {
-        "conv2d"
+        G::NAME
     }
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let (x, w) = (ctx.input(0), ctx.input(1));
-        let dx = if ctx.needs(0) {
-            Some(Tensor::from_vec(
-                conv::conv2d_backward_input(&self.g, dy.data(), w.data())?,
-                x.shape(),
-            )?)
-        } else {
-            None
-        };
-        let dw = if ctx.needs(1) {
-            Some(Tensor::from_vec(
-                conv::conv2d_backward_weight(&self.g, x.data(), dy.data())?,
-                w.shape(),
-            )?)
-        } else {
-            None
-        };
+        let (x, w, g) = (ctx.input(0), ctx.input(1), &self.0);
+        let dx = ctx
+            .needs(0)
+            .then(|| Tensor::from_vec(g.dx(dy.data(), w.data())?, x.shape()))
+            .transpose()?;
+        let dw = ctx
+            .needs(1)
+            .then(|| Tensor::from_vec(g.dw(x.data(), dy.data())?, w.shape()))
+            .transpose()?;
         let mut out = vec![dx, dw];
         if ctx.len() == 3 {
-            out.push(if ctx.needs(2) {
-                Some(Tensor::from_vec(
-                    conv::conv2d_backward_bias(&self.g, dy.data()),
-                    &[self.g.c_out],
-                )?)
-            } else {
-                None
-            });
-        }
-        Ok(out)
-    }
-}
-
-struct ConvTranspose2dOp {
-    g: ConvTranspose2dGeometry,
-}
-
-impl<T: Float> Op<T> for ConvTranspose2dOp {
-    fn name(&self) -> &'static str {
-        "conv_transpose2d"
-    }
-    fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let (x, w) = (ctx.input(0), ctx.input(1));
-        let dx = if ctx.needs(0) {
-            Some(Tensor::from_vec(
-                conv::conv_transpose2d_backward_input(&self.g, dy.data(), w.data())?,
-                x.shape(),
-            )?)
-        } else {
-            None
-        };
-        let dw = if ctx.needs(1) {
-            Some(Tensor::from_vec(
-                conv::conv_transpose2d_backward_weight(&self.g, x.data(), dy.data())?,
-                w.shape(),
-            )?)
-        } else {
-            None
-        };
-        let mut out = vec![dx, dw];
-        if ctx.len() == 3 {
-            out.push(if ctx.needs(2) {
-                Some(Tensor::from_vec(
-                    conv::conv_transpose2d_backward_bias(&self.g, dy.data()),
-                    &[self.g.c_out],
-                )?)
-            } else {
-                None
-            });
+            out.push(
+                ctx.needs(2)
+                    .then(|| Tensor::from_vec(g.db(dy.data()), &[g.c_out()]))
+                    .transpose()?,
+            );
         }
         Ok(out)
     }
@@ -98,7 +86,7 @@ impl<T: Float> Var<T> {
         let y = self.value().conv2d(w.value(), bias.map(|b| b.value()), o)?;
         let mut inputs = vec![self, w];
         inputs.extend(bias);
-        Ok(Var::from_op(Conv2dOp { g }, &inputs, y))
+        Ok(Var::from_op(ConvOp(g), &inputs, y))
     }
 
     /// Transposed 2-D convolution (`F.conv_transpose2d`); weight C_in×(C_out/groups)×kh×kw.
@@ -114,6 +102,6 @@ impl<T: Float> Var<T> {
             .conv_transpose2d(w.value(), bias.map(|b| b.value()), o)?;
         let mut inputs = vec![self, w];
         inputs.extend(bias);
-        Ok(Var::from_op(ConvTranspose2dOp { g }, &inputs, y))
+        Ok(Var::from_op(ConvOp(g), &inputs, y))
     }
 }

@@ -127,6 +127,7 @@ impl<T: Float> Optimizer<T> for Adam<T> {
                     T::from_f64(1.0 - self.c.beta2),
                 );
                 let step_size = T::from_f64(lr / bc1);
+                #[allow(clippy::needless_range_loop)] // four parallel arrays indexed together
                 for i in 0..wv.len() {
                     let mut gi_ = g.data()[i];
                     if self.c.flavor == AdamFlavor::Adam && wd != 0.0 {
@@ -147,7 +148,7 @@ impl<T: Float> Optimizer<T> for Adam<T> {
                         }
                     };
                     // param.addcdiv_(m, denom, value = −lr/bc1)
-                    wv[i] = wv[i] - step_size * (st.m[i] / denom);
+                    wv[i] -= step_size * (st.m[i] / denom);
                 }
                 p.set(Tensor::from_vec(wv, w.shape())?)?;
             }

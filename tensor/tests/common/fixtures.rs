@@ -29,7 +29,7 @@ impl Fixture {
     /// Loads a fixture file at `path`.
     pub fn load_path(path: &std::path::Path, family: &str) -> Fixture {
         let bytes =
-            std::fs::read(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+            std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
         let (_, meta) = SafeTensors::read_metadata(&bytes)
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let cases = meta
