@@ -178,43 +178,19 @@ impl Conv2dGeometry {
     pub fn validate(&self) -> Result<()> {
         let op = "conv2d";
         let d = self.describe();
-        ensure!(
-            self.n > 0 && self.c_in > 0 && self.h > 0 && self.w > 0,
-            op,
-            "input has a zero dimension ({d})"
-        );
-        ensure!(
-            self.c_out > 0 && self.kh > 0 && self.kw > 0,
-            op,
-            "weight has a zero dimension ({d})"
-        );
-        ensure!(self.groups > 0, op, "groups must be at least 1 ({d})");
-        ensure!(
-            self.stride.0 > 0 && self.stride.1 > 0,
-            op,
-            "stride must be at least 1, got {:?} ({d})",
-            self.stride
-        );
-        ensure!(
-            self.dilation.0 > 0 && self.dilation.1 > 0,
-            op,
-            "dilation must be at least 1, got {:?} ({d})",
-            self.dilation
-        );
-        ensure!(
-            self.c_in % self.groups == 0,
-            op,
-            "c_in {} is not divisible by groups {} ({d})",
-            self.c_in,
-            self.groups
-        );
-        ensure!(
-            self.c_out % self.groups == 0,
-            op,
-            "c_out {} is not divisible by groups {} ({d})",
-            self.c_out,
-            self.groups
-        );
+        SharedChecks {
+            n: self.n,
+            c_in: self.c_in,
+            h: self.h,
+            w: self.w,
+            c_out: self.c_out,
+            kh: self.kh,
+            kw: self.kw,
+            stride: self.stride,
+            dilation: self.dilation,
+            groups: self.groups,
+        }
+        .check(op, &d)?;
         let [pt, pb, pl, pr] = self.padding;
         let eh = self.dilation.0 * (self.kh - 1) + 1;
         let ew = self.dilation.1 * (self.kw - 1) + 1;
@@ -901,43 +877,19 @@ impl ConvTranspose2dGeometry {
     pub fn validate(&self) -> Result<()> {
         let op = "conv_transpose2d";
         let d = self.describe();
-        ensure!(
-            self.n > 0 && self.c_in > 0 && self.h > 0 && self.w > 0,
-            op,
-            "input has a zero dimension ({d})"
-        );
-        ensure!(
-            self.c_out > 0 && self.kh > 0 && self.kw > 0,
-            op,
-            "weight has a zero dimension ({d})"
-        );
-        ensure!(self.groups > 0, op, "groups must be at least 1 ({d})");
-        ensure!(
-            self.stride.0 > 0 && self.stride.1 > 0,
-            op,
-            "stride must be at least 1, got {:?} ({d})",
-            self.stride
-        );
-        ensure!(
-            self.dilation.0 > 0 && self.dilation.1 > 0,
-            op,
-            "dilation must be at least 1, got {:?} ({d})",
-            self.dilation
-        );
-        ensure!(
-            self.c_in % self.groups == 0,
-            op,
-            "c_in {} is not divisible by groups {} ({d})",
-            self.c_in,
-            self.groups
-        );
-        ensure!(
-            self.c_out % self.groups == 0,
-            op,
-            "c_out {} is not divisible by groups {} ({d})",
-            self.c_out,
-            self.groups
-        );
+        SharedChecks {
+            n: self.n,
+            c_in: self.c_in,
+            h: self.h,
+            w: self.w,
+            c_out: self.c_out,
+            kh: self.kh,
+            kw: self.kw,
+            stride: self.stride,
+            dilation: self.dilation,
+            groups: self.groups,
+        }
+        .check(op, &d)?;
         ensure!(
             self.output_padding.0 < self.stride.0.max(self.dilation.0)
                 && self.output_padding.1 < self.stride.1.max(self.dilation.1),
@@ -1124,6 +1076,64 @@ pub fn conv_transpose2d_backward_weight<T: Float>(
 pub fn conv_transpose2d_backward_bias<T: Float>(g: &ConvTranspose2dGeometry, dy: &[T]) -> Vec<T> {
     let (ho, wo) = g.out_hw();
     bias_grad(g.n, g.c_out, ho * wo, dy)
+}
+
+/// The checks both convolution geometries share: no zero dimension, stride and dilation at least
+/// 1, channel counts divisible by the groups.
+struct SharedChecks {
+    n: usize,
+    c_in: usize,
+    h: usize,
+    w: usize,
+    c_out: usize,
+    kh: usize,
+    kw: usize,
+    stride: (usize, usize),
+    dilation: (usize, usize),
+    groups: usize,
+}
+
+impl SharedChecks {
+    fn check(&self, op: &'static str, d: &str) -> Result<()> {
+        ensure!(
+            self.n > 0 && self.c_in > 0 && self.h > 0 && self.w > 0,
+            op,
+            "input has a zero dimension ({d})"
+        );
+        ensure!(
+            self.c_out > 0 && self.kh > 0 && self.kw > 0,
+            op,
+            "weight has a zero dimension ({d})"
+        );
+        ensure!(self.groups > 0, op, "groups must be at least 1 ({d})");
+        ensure!(
+            self.stride.0 > 0 && self.stride.1 > 0,
+            op,
+            "stride must be at least 1, got {:?} ({d})",
+            self.stride
+        );
+        ensure!(
+            self.dilation.0 > 0 && self.dilation.1 > 0,
+            op,
+            "dilation must be at least 1, got {:?} ({d})",
+            self.dilation
+        );
+        ensure!(
+            self.c_in % self.groups == 0,
+            op,
+            "c_in {} is not divisible by groups {} ({d})",
+            self.c_in,
+            self.groups
+        );
+        ensure!(
+            self.c_out % self.groups == 0,
+            op,
+            "c_out {} is not divisible by groups {} ({d})",
+            self.c_out,
+            self.groups
+        );
+        Ok(())
+    }
 }
 
 #[cfg(test)]
