@@ -10,4 +10,9 @@
 
 pub use fathom_tensor as tensor;
 
+pub mod dataset;
 pub mod io;
+pub mod sample;
+
+pub use dataset::{Dataset, Split};
+pub use sample::{Intrinsics, Sample};
