@@ -11,6 +11,7 @@
 pub use fathom_tensor as tensor;
 
 pub mod dataset;
+pub mod datasets;
 pub mod io;
 pub mod sample;
 

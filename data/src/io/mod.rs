@@ -12,15 +12,20 @@
 //! [`Error`]: fathom_tensor::Error
 
 pub mod csv_points;
+pub mod jpeg;
 pub mod npy;
 pub mod pfm;
 pub mod png;
 pub mod tiff;
 
 pub use self::csv_points::{read_points_csv, write_points_csv, SparsePoint};
-pub use self::npy::{read_intrinsics_npy, read_npy};
+pub use self::jpeg::read_rgb_jpeg;
+pub use self::npy::{read_intrinsics_npy, read_npy, write_npy_f64};
 pub use self::pfm::{read_pfm, write_pfm, Endian};
-pub use self::png::{read_depth_png, read_rgb_png, write_depth_png, write_rgb_png};
+pub use self::png::{
+    read_depth_png, read_gray_png, read_mask_png, read_rgb_png, write_depth_png, write_gray8_png,
+    write_rgb_png,
+};
 pub use self::tiff::{read_depth_tiff, read_rgb_tiff, write_depth_tiff, write_rgb_tiff};
 
 use std::fs::File;
@@ -29,6 +34,26 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use fathom_tensor::{Error, Result, Tensor};
+
+/// Reads an RGB image by its extension: `.png`, `.jpg`/`.jpeg`, `.tif`/`.tiff`. Any other
+/// extension is an error naming the file.
+pub fn read_rgb(path: impl AsRef<Path>) -> Result<Tensor<f32>> {
+    let path = path.as_ref();
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "png" => read_rgb_png(path),
+        "jpg" | "jpeg" => read_rgb_jpeg(path),
+        "tif" | "tiff" => read_rgb_tiff(path),
+        _ => Err(file_err(
+            "read_rgb",
+            path,
+            "unknown image extension (expected .png, .jpg, .jpeg, .tif or .tiff)",
+        )),
+    }
+}
 
 /// An [`Error`] for `op` whose message starts with the file's path.
 pub(crate) fn file_err(op: &'static str, path: &Path, msg: impl std::fmt::Display) -> Error {

@@ -128,3 +128,39 @@ pub fn read_intrinsics_npy(path: impl AsRef<Path>) -> Result<[[f64; 3]; 3]> {
     let d = t.data();
     Ok([[d[0], d[1], d[2]], [d[3], d[4], d[5]], [d[6], d[7], d[8]]])
 }
+
+/// Writes a C-order little-endian `float64` `.npy` (format 1.0) of `shape`. Atomic.
+pub fn write_npy_f64(path: impl AsRef<Path>, data: &[f64], shape: &[usize]) -> Result<()> {
+    const OP: &str = "write_npy_f64";
+    let path = path.as_ref();
+    if data.len() != shape.iter().product::<usize>() {
+        return Err(file_err(
+            OP,
+            path,
+            format_args!("{} values do not fill shape {shape:?}", data.len()),
+        ));
+    }
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape_text = match dims.len() {
+        1 => format!("({},)", dims[0]),
+        _ => format!("({})", dims.join(", ")),
+    };
+    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape_text}, }}");
+    // Magic (6) + version (2) + length (2) + header + '\n' must be a multiple of 64.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    super::write_atomic(OP, path, |out| {
+        use std::io::Write;
+        let io = |e: std::io::Error| file_err(OP, path, format_args!("cannot write: {e}"));
+        out.write_all(b"\x93NUMPY\x01\x00").map_err(io)?;
+        out.write_all(&(header.len() as u16).to_le_bytes())
+            .map_err(io)?;
+        out.write_all(header.as_bytes()).map_err(io)?;
+        for v in data {
+            out.write_all(&v.to_le_bytes()).map_err(io)?;
+        }
+        Ok(())
+    })
+}

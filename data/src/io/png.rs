@@ -175,3 +175,76 @@ pub fn write_depth_png(path: impl AsRef<Path>, depth: &Tensor<f32>, scale: f32) 
         writer.finish().map_err(png_err)
     })
 }
+
+/// Reads an 8- or 16-bit grayscale PNG as its raw sample values (`1×H×W`, unscaled) and the bit
+/// depth (8 or 16). Used where a dataset's unit depends on the file (DenseDepth's 8-bit training
+/// depth against its 16-bit test depth) and for masks.
+pub fn read_gray_png(path: impl AsRef<Path>) -> Result<(Tensor<f32>, u8)> {
+    const OP: &str = "read_gray_png";
+    let path = path.as_ref();
+    let mut reader = open(OP, path, Transformations::IDENTITY)?;
+    let info = reader.info();
+    let bits = match (info.color_type, info.bit_depth) {
+        (ColorType::Grayscale, BitDepth::Eight) => 8u8,
+        (ColorType::Grayscale, BitDepth::Sixteen) => 16u8,
+        (c, b) => {
+            return Err(file_err(
+                OP,
+                path,
+                format_args!(
+                    "expected an 8- or 16-bit grayscale PNG, found {c:?} at {} bits",
+                    b as u8
+                ),
+            ))
+        }
+    };
+    let (w, h) = (info.width as usize, info.height as usize);
+    let bytes = decode(OP, path, &mut reader, w * bits as usize / 8)?;
+    let values: Vec<f32> = if bits == 8 {
+        bytes.iter().map(|&b| b as f32).collect()
+    } else {
+        bytes
+            .chunks_exact(2)
+            .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32)
+            .collect()
+    };
+    Ok((Tensor::from_vec(values, &[1, h, w])?, bits))
+}
+
+/// Reads a grayscale mask PNG (8- or 16-bit) as a `1×H×W` tensor: `1.0` where the sample is
+/// non-zero, `0.0` where it is zero.
+pub fn read_mask_png(path: impl AsRef<Path>) -> Result<Tensor<f32>> {
+    let (raw, _) = read_gray_png(path)?;
+    Ok(raw.map(|v| if v != 0.0 { 1.0 } else { 0.0 }))
+}
+
+/// Writes a `1×H×W` (or `H×W`) tensor as an 8-bit grayscale PNG: each value becomes
+/// `round(v)` clamped to `[0, 255]` (NaN → 0). Atomic. Masks are written as 0/255 by passing
+/// `mask · 255`.
+pub fn write_gray8_png(path: impl AsRef<Path>, image: &Tensor<f32>) -> Result<()> {
+    const OP: &str = "write_gray8_png";
+    let path = path.as_ref();
+    let (h, w) = image_hw(OP, path, image, 1)?;
+    let (w32, h32) = dims_u32(OP, path, h, w)?;
+    let bytes: Vec<u8> = image
+        .data()
+        .iter()
+        .map(|&v| {
+            if v.is_nan() {
+                0
+            } else {
+                v.round().clamp(0.0, 255.0) as u8
+            }
+        })
+        .collect();
+    write_atomic(OP, path, |out| {
+        let mut enc = Encoder::new(out, w32, h32);
+        enc.set_color(ColorType::Grayscale);
+        enc.set_depth(BitDepth::Eight);
+        let png_err =
+            |e: png::EncodingError| file_err(OP, path, format_args!("PNG encoding failed: {e}"));
+        let mut writer = enc.write_header().map_err(png_err)?;
+        writer.write_image_data(&bytes).map_err(png_err)?;
+        writer.finish().map_err(png_err)
+    })
+}
