@@ -10,10 +10,14 @@
 
 pub use fathom_tensor as tensor;
 
+pub mod batch;
 pub mod dataset;
 pub mod datasets;
 pub mod io;
+pub mod loader;
 pub mod sample;
 
+pub use batch::Batch;
 pub use dataset::{Dataset, Split};
+pub use loader::{scan, Loader, LoaderConfig, SampleTransform};
 pub use sample::{Intrinsics, Sample};

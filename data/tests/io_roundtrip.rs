@@ -672,3 +672,42 @@ fn depth_tiff_reader_masks_non_finite_and_non_positive_values() {
     assert_eq!(mask.data(), &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0]);
     assert_eq!(depth.data(), &[1.25, 0.0, 0.0, 0.0, 0.0, 0.0, 9.75, 1e-30]);
 }
+
+#[test]
+fn jpeg_decodes_within_compression_loss_and_names_corrupt_files() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let img = read_rgb(dir.join("gradient.jpg")).unwrap();
+    let src = std::fs::read(dir.join("gradient.rgb")).unwrap();
+    assert_eq!(img.shape(), &[3, 12, 20]);
+    let n = 12 * 20;
+    let mut worst = 0.0f32;
+    for i in 0..n {
+        for c in 0..3 {
+            let want = src[i * 3 + c] as f32 / 255.0;
+            worst = worst.max((img.data()[c * n + i] - want).abs());
+        }
+    }
+    assert!(worst < 12.0 / 255.0, "worst JPEG error {worst}");
+    let t = TempDir::new("jpeg");
+    let bad = t.path("bad.jpg");
+    let bytes = std::fs::read(dir.join("gradient.jpg")).unwrap();
+    std::fs::write(&bad, &bytes[..40]).unwrap();
+    let err = read_rgb(&bad).err().unwrap().to_string();
+    assert!(err.contains("bad.jpg"), "{err}");
+    let err = read_rgb(t.path("x.bmp")).err().unwrap().to_string();
+    assert!(err.contains("unknown image extension"), "{err}");
+}
+
+#[test]
+fn gray_png_keeps_bit_depth_and_masks_are_binary() {
+    let t = TempDir::new("gray");
+    let img = Tensor::from_vec(vec![0.0, 1.0, 254.6, 255.0, 17.0, 0.0], &[1, 2, 3]).unwrap();
+    write_gray8_png(t.path("g.png"), &img).unwrap();
+    let (back, bits) = read_gray_png(t.path("g.png")).unwrap();
+    assert_eq!(bits, 8);
+    assert_eq!(back.data(), &[0.0, 1.0, 255.0, 255.0, 17.0, 0.0]);
+    let mask = read_mask_png(t.path("g.png")).unwrap();
+    assert_eq!(mask.data(), &[0.0, 1.0, 1.0, 1.0, 1.0, 0.0]);
+    write_depth_png(t.path("d.png"), &img, 1.0).unwrap();
+    assert_eq!(read_gray_png(t.path("d.png")).unwrap().1, 16);
+}
