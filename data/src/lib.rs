@@ -10,6 +10,7 @@
 
 pub use fathom_tensor as tensor;
 
+pub mod augment;
 pub mod dataset;
 pub mod io;
 pub mod sample;
