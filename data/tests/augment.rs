@@ -730,3 +730,54 @@ fn paper_pipelines_produce_their_sizes() {
         ]
     );
 }
+
+/// `data/tests/fixtures/augment_resize.safetensors` (tools/fixtures/make_augment_fixtures.py):
+/// PyTorch `F.interpolate` (bicubic / bilinear with align_corners=False, nearest-exact).
+#[test]
+fn image_resize_matches_pytorch() {
+    use safetensors::{Dtype, SafeTensors};
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/augment_resize.safetensors"
+    );
+    let bytes = std::fs::read(path).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let load = |name: &str| {
+        let v = st.tensor(name).unwrap();
+        assert_eq!(v.dtype(), Dtype::F32, "{name}");
+        let data: Vec<f32> = v
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        Tensor::from_vec(data, v.shape()).unwrap()
+    };
+    let mut cases: Vec<String> = st
+        .names()
+        .iter()
+        .filter_map(|n| n.strip_suffix(".x").map(str::to_string))
+        .collect();
+    cases.sort();
+    assert_eq!(cases.len(), 15);
+    for case in cases {
+        let x = load(&format!("{case}.x"));
+        let y = load(&format!("{case}.y"));
+        let mode = match case.split('_').next().unwrap() {
+            "nearest" => ImageInterp::Nearest,
+            "bilinear" => ImageInterp::Bilinear,
+            "bicubic" => ImageInterp::Bicubic,
+            m => panic!("unknown mode {m}"),
+        };
+        let got = resize_image(&x, y.shape()[1], y.shape()[2], mode).unwrap();
+        let err = got
+            .data()
+            .iter()
+            .zip(y.data())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(err < 2e-6, "{case}: max error {err}");
+        if mode == ImageInterp::Nearest {
+            assert_eq!(got, y, "{case}");
+        }
+    }
+}
