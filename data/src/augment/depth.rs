@@ -30,7 +30,7 @@ fn cap(t: &Tensor<f32>, min: f32, max: f32) -> Tensor<f32> {
 impl Transform for DepthCap {
     fn apply(&self, mut s: Sample, _rng: &mut Rng) -> Result<Sample> {
         check("DepthCap", &s)?;
-        if !(self.min <= self.max) {
+        if self.min.is_nan() || self.max.is_nan() || self.min > self.max {
             return Err(bad("DepthCap", &s.name, format!("bad range {self:?}")));
         }
         let (lo, hi) = (self.min, self.max);
@@ -80,7 +80,7 @@ pub struct DepthClamp {
 impl Transform for DepthClamp {
     fn apply(&self, mut s: Sample, _rng: &mut Rng) -> Result<Sample> {
         check("DepthClamp", &s)?;
-        if !(self.min <= self.max) {
+        if self.min.is_nan() || self.max.is_nan() || self.min > self.max {
             return Err(bad("DepthClamp", &s.name, format!("bad range {self:?}")));
         }
         let (lo, hi) = (self.min, self.max);

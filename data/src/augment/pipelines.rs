@@ -119,10 +119,13 @@ impl GuideDepthData {
     }
 }
 
-/// GuideDepth training (GD `data/transforms.py`): `Resize(size)` (bilinear image, nearest
-/// depth) → `HFlip(0.5)` → `ChannelPermute(p)` with p = 0.5 (NYU) or 0.25 (KITTI). The
-/// inverse-depth target `D / clamp(d, D/100, D)` belongs to the loss, not here (see
-/// [`super::DepthClamp`]).
+/// GuideDepth training (GD `data/nyu_reduced.py`, `data/transforms.py`): `Resize(size)` →
+/// `HFlip(0.5)` → `ChannelPermute(p)` with p = 0.5 (NYU) or 0.25 (KITTI).
+///
+/// Deviation: GD resizes image *and depth* with torchvision's PIL bilinear `Resize`, which
+/// blends invalid zeros into valid depth at edges; fathom uses bilinear for the image and
+/// nearest for depth and masks. The inverse-depth target `D / clamp(d, D/100, D)` of GD's
+/// `ToTensor` belongs to the loss, not here (see [`super::DepthClamp`]).
 pub fn guidedepth_train(data: GuideDepthData, size: Option<(usize, usize)>) -> Compose {
     let (h, w) = size.unwrap_or(data.size());
     let p = match data {
@@ -143,7 +146,9 @@ pub fn guidedepth_val(data: GuideDepthData, size: Option<(usize, usize)>) -> Com
 
 /// UwDepth / FLSea training (UW `data/flsea/dataset.py`): `Resize(size)` (bicubic image,
 /// nearest depth and masks, scattered priors) → `ColorJitter(brightness 0.1, hue 0.05)` →
-/// `HFlip(0.5)` → `DepthScale(U[0.8, 1.2))` of depth and sparse priors.
+/// `HFlip(0.5)` → `DepthScale(U[0.8, 1.2))` of depth and sparse priors (UW's
+/// `MutualRandomFactor`). UW's `ReplaceInvalid("max")` of the target is a loss-side step and is
+/// not done here.
 ///
 /// UwDepth feeds RGB at 480×640 and ground truth at 240×320; a [`crate::Sample`] holds one
 /// grid, so everything is resized to `size` (default the 240×320 ground-truth grid). Upsample
