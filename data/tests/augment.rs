@@ -781,3 +781,28 @@ fn image_resize_matches_pytorch() {
         }
     }
 }
+
+#[test]
+fn bilinear_rotation_keeps_constant_interior() {
+    let (h, w) = (15, 19);
+    let mut s = coded(h, w);
+    s.rgb = Tensor::full(&[3, h, w], 0.7);
+    let o = rotate_sample(s, 23.0, ImageInterp::Bilinear).unwrap();
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    let (sin, cos) = 23f64.to_radians().sin_cos();
+    let mut interior = 0;
+    for y in 0..h {
+        for x in 0..w {
+            let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+            let (ex, ey) = (cx + dx * cos - dy * sin, cy + dx * sin + dy * cos);
+            let v = at(&o.rgb, 1, y, x);
+            if ex >= 0.0 && ey >= 0.0 && ex <= (w - 1) as f64 && ey <= (h - 1) as f64 {
+                interior += 1;
+                assert!((v - 0.7).abs() < 1e-6, "at {y},{x}: {v}");
+            } else {
+                assert!((0.0..0.7 + 1e-6).contains(&v), "at {y},{x}: {v}");
+            }
+        }
+    }
+    assert!(interior > h * w / 2);
+}
