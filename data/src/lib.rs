@@ -10,6 +10,7 @@
 
 pub use fathom_tensor as tensor;
 
+pub mod augment;
 pub mod batch;
 pub mod dataset;
 pub mod datasets;
