@@ -9,3 +9,5 @@ pub use fathom_models as models;
 pub use fathom_nn as nn;
 pub use fathom_tensor as tensor;
 pub use fathom_tensor::{Float, Tensor};
+
+pub mod train;

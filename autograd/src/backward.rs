@@ -47,6 +47,14 @@ impl<T: Float> Grads<T> {
     }
 
     /// Adds `g` into the gradient stored for `id`.
+    /// Adds every gradient of `other` into `self` (gradient accumulation over several batches).
+    pub fn merge(&mut self, other: Grads<T>) -> Result<()> {
+        for (id, g) in other.map {
+            Self::accumulate(&mut self.map, id, g)?;
+        }
+        Ok(())
+    }
+
     fn accumulate(map: &mut HashMap<usize, Tensor<T>>, id: usize, g: Tensor<T>) -> Result<()> {
         match map.remove(&id) {
             None => {

@@ -121,6 +121,13 @@ impl Loader {
         self
     }
 
+    /// Applies an augmentation pipeline (any [`Transform`](crate::augment::Transform)) to every
+    /// sample after decoding.
+    pub fn with_augment(self, t: impl crate::augment::Transform + 'static) -> Self {
+        let t = Arc::new(t);
+        self.with_transform(Arc::new(move |s, rng: &mut Rng| t.apply(s, rng)))
+    }
+
     /// The configuration.
     pub fn config(&self) -> &LoaderConfig {
         &self.config

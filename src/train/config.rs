@@ -1,0 +1,142 @@
+//! The `[train]` section of a run's TOML: every setting of the training loop, with defaults.
+
+use serde::{Deserialize, Serialize};
+
+/// Which optimizer (PyTorch's update rules; `fastai` is fastai's Adam with true weight decay).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OptimizerKind {
+    /// `torch.optim.Adam` (L2 weight decay added to the gradient).
+    Adam,
+    /// `torch.optim.AdamW` (decoupled weight decay).
+    AdamW,
+    /// fastai's `Adam` (decoupled decay, eps 1e-5, β = (0.9, 0.99)).
+    Fastai,
+    /// `torch.optim.SGD` with momentum.
+    Sgd,
+}
+
+/// Learning-rate schedule, evaluated every optimizer step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScheduleKind {
+    /// Constant `lr`.
+    Constant,
+    /// fastai's one-cycle over the whole run (`pct_start`, `div`, `div_final`).
+    OneCycle,
+    /// `StepLR`: multiply by `gamma` every `step_epochs` epochs.
+    Step,
+    /// Cosine annealing from `lr` to 0 over the run.
+    Cosine,
+}
+
+/// What to do when the loss is NaN or infinite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NanPolicy {
+    /// Stop the run, naming the step; the last good checkpoint stays.
+    Stop,
+    /// Skip the batch (no update) and count it.
+    Skip,
+}
+
+/// Settings of the training loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Number of epochs.
+    pub epochs: usize,
+    /// Stop after this many optimizer steps (0 = no limit).
+    pub max_steps: u64,
+    /// Samples per batch.
+    pub batch_size: usize,
+    /// Batches whose gradients are summed before each optimizer step (1 = none).
+    pub accumulate: usize,
+    /// Optimizer.
+    pub optimizer: OptimizerKind,
+    /// Peak / base learning rate.
+    pub lr: f64,
+    /// Weight decay (L2 for `adam` and `sgd`, decoupled for `adamw` and `fastai`).
+    pub weight_decay: f64,
+    /// SGD momentum.
+    pub momentum: f64,
+    /// Learning-rate schedule.
+    pub schedule: ScheduleKind,
+    /// One-cycle: fraction of steps spent warming up.
+    pub pct_start: f64,
+    /// One-cycle: start at `lr / div`.
+    pub div: f64,
+    /// One-cycle: end at `lr / div / div_final`.
+    pub div_final: f64,
+    /// Step schedule: period in epochs.
+    pub step_epochs: usize,
+    /// Step schedule: factor.
+    pub gamma: f64,
+    /// Clip the global gradient norm to this (0 = off).
+    pub clip_grad_norm: f64,
+    /// Validate every this many epochs (0 = only at the end).
+    pub val_every_epochs: usize,
+    /// Also validate every this many steps (0 = off).
+    pub val_every_steps: u64,
+    /// Log the running training loss to `metrics.csv` every this many steps.
+    pub log_every_steps: u64,
+    /// Write the resumable checkpoint every this many steps (0 = only at epoch ends).
+    pub checkpoint_every_steps: u64,
+    /// Validation metric that picks `best.safetensors` (`rmse`, `abs_rel`, `delta1`, …).
+    pub best_metric: String,
+    /// Stop when the best metric has not improved for this many validations (0 = never).
+    pub early_stopping_patience: usize,
+    /// What a NaN/Inf loss does.
+    pub nan_policy: NanPolicy,
+    /// Seed of data order, augmentation and initialisation.
+    pub seed: u64,
+    /// Parameter-name prefixes frozen at the start (e.g. `["encoder."]`).
+    pub freeze: Vec<String>,
+    /// Epoch at which the frozen prefixes are unfrozen (0 = never).
+    pub unfreeze_epoch: usize,
+    /// Validation images drawn in the prediction panel after each validation.
+    pub panel_images: usize,
+    /// Batches decoded ahead of training.
+    pub prefetch: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 10,
+            max_steps: 0,
+            batch_size: 8,
+            accumulate: 1,
+            optimizer: OptimizerKind::Adam,
+            lr: 1e-4,
+            weight_decay: 0.0,
+            momentum: 0.9,
+            schedule: ScheduleKind::Constant,
+            pct_start: 0.25,
+            div: 25.0,
+            div_final: 1e5,
+            step_epochs: 15,
+            gamma: 0.1,
+            clip_grad_norm: 0.0,
+            val_every_epochs: 1,
+            val_every_steps: 0,
+            log_every_steps: 10,
+            checkpoint_every_steps: 0,
+            best_metric: "rmse".into(),
+            early_stopping_patience: 0,
+            nan_policy: NanPolicy::Stop,
+            seed: 0,
+            freeze: vec![],
+            unfreeze_epoch: 0,
+            panel_images: 4,
+            prefetch: 2,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// True when a larger value of `best_metric` is better (the δ accuracies `delta1..3`).
+    pub fn higher_is_better(&self) -> bool {
+        self.best_metric.starts_with("delta")
+    }
+}

@@ -1,0 +1,18 @@
+//! The trainer: one training loop for every model ([`fit`]), its configuration ([`TrainConfig`]),
+//! the run folder it writes ([`RunDir`]), evaluation against ground truth and the constant-depth
+//! baseline ([`evaluate`], [`constant_baseline`]), progress reporting and the curve plot.
+
+pub mod config;
+pub mod evaluate;
+pub mod plot;
+pub mod report;
+pub mod run_dir;
+pub mod task;
+pub mod trainer;
+
+pub use config::{NanPolicy, OptimizerKind, ScheduleKind, TrainConfig};
+pub use evaluate::{constant_baseline, evaluate, mean_depth, Evaluation};
+pub use report::{OutputMode, Reporter};
+pub use run_dir::{MetricRow, RunDir};
+pub use task::{LossOutput, StepOutcome, Task};
+pub use trainer::{fit, install_stop_handler, FitOptions, FitOutcome, FitStatus, TrainData};

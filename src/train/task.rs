@@ -1,0 +1,55 @@
+//! What the trainer needs from a model: its parameters, a training loss, and a prediction in
+//! metres. Each model family (FastDepth, GuideDepth, the KD student, a GAN, …) implements [`Task`]
+//! once; the one training loop in [`super::Trainer`] does the rest.
+
+use fathom_autograd::Var;
+use fathom_data::Batch;
+use fathom_nn::metrics::EvalOptions;
+use fathom_nn::Module;
+use fathom_tensor::{Result, Tensor};
+
+/// A training loss and the named parts it is made of (logged to `metrics.csv`).
+pub struct LossOutput {
+    /// The scalar to minimise, with its graph.
+    pub loss: Var<f32>,
+    /// Named components (e.g. `silog`, `rmse`, `kd`), already weighted or not as the task says.
+    pub parts: Vec<(String, f64)>,
+}
+
+/// The outcome of a custom training step (see [`Task::custom_step`]).
+pub struct StepOutcome {
+    /// The value reported as the batch's loss.
+    pub loss: f64,
+    /// Named components.
+    pub parts: Vec<(String, f64)>,
+}
+
+/// A trainable depth model together with its loss.
+pub trait Task: Send {
+    /// A short name for logs (e.g. `fastdepth`).
+    fn name(&self) -> String;
+
+    /// The module the optimizer trains and checkpoints save (PyTorch `state_dict` names).
+    fn module(&self) -> &dyn Module<f32>;
+
+    /// The training loss of a batch. Called with the module in training mode.
+    fn loss(&mut self, batch: &Batch) -> Result<LossOutput>;
+
+    /// Depth in metres, `N×1×H×W`, at the batch's resolution. Called in evaluation mode inside
+    /// `no_grad`, so no graph is built.
+    fn predict(&self, batch: &Batch) -> Result<Tensor<f32>>;
+
+    /// The evaluation protocol (depth caps, clipping, δ thresholds) of the task's dataset.
+    fn eval_options(&self) -> EvalOptions;
+
+    /// A training step the task runs itself (several optimizers, as a GAN needs). Return `None`
+    /// (the default) to let the trainer run loss → backward → optimizer step.
+    fn custom_step(
+        &mut self,
+        _batch: &Batch,
+        _step: u64,
+        _lr_scale: f64,
+    ) -> Option<Result<StepOutcome>> {
+        None
+    }
+}

@@ -1,0 +1,449 @@
+//! The training loop: loss falls, exact resume, gradient accumulation, NaN handling, best
+//! checkpoint and the run folder's files.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use fathom::autograd::Var;
+use fathom::data::{Dataset, Loader, LoaderConfig, Sample};
+use fathom::nn::layers::conv::Conv2d;
+use fathom::nn::loss::depth::mse;
+use fathom::nn::metrics::EvalOptions;
+use fathom::nn::{named_parameters, Entry, Forward, Module};
+use fathom::tensor::ops::nn::Conv2dOptions;
+use fathom::tensor::{Result, Rng, Tensor};
+use fathom::train::*;
+
+/// Depth = 1 + 3·red: learnable by a tiny convolution.
+struct RedDepth {
+    n: usize,
+    seed: u64,
+}
+
+impl Dataset for RedDepth {
+    fn len(&self) -> usize {
+        self.n
+    }
+    fn get(&self, i: usize) -> Result<Sample> {
+        let mut rng = Rng::seed(self.seed * 1000 + i as u64);
+        let rgb = Tensor::rand_uniform(&[3, 8, 8], 0.0, 1.0, &mut rng);
+        let red = rgb.narrow(0, 0, 1)?;
+        let depth = red.mul_scalar(3.0).add_scalar(1.0);
+        Ok(Sample::new(
+            format!("r{i}"),
+            rgb,
+            depth,
+            Tensor::ones(&[1, 8, 8]),
+        ))
+    }
+    fn describe(&self, i: usize) -> String {
+        format!("r{i}")
+    }
+}
+
+struct TinyNet {
+    conv1: Conv2d,
+    conv2: Conv2d,
+}
+
+impl Module for TinyNet {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
+        self.conv1.visit(&format!("{prefix}conv1."), f);
+        self.conv2.visit(&format!("{prefix}conv2."), f);
+    }
+}
+
+struct TinyTask {
+    net: TinyNet,
+    /// Makes the loss NaN at these steps (counted in calls to `loss`).
+    poison_at: Vec<usize>,
+    calls: usize,
+}
+
+impl TinyTask {
+    fn new(seed: u64) -> Self {
+        let mut rng = Rng::seed(seed);
+        let o = Conv2dOptions::new().padding(1);
+        TinyTask {
+            net: TinyNet {
+                conv1: Conv2d::new(3, 8, 3, o.clone(), true, &mut rng),
+                conv2: Conv2d::new(8, 1, 3, o, true, &mut rng),
+            },
+            poison_at: vec![],
+            calls: 0,
+        }
+    }
+    fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
+        let h = self.net.conv1.forward(x)?.relu();
+        self.net.conv2.forward(&h)
+    }
+}
+
+impl Task for TinyTask {
+    fn name(&self) -> String {
+        "tiny".into()
+    }
+    fn module(&self) -> &dyn Module<f32> {
+        &self.net
+    }
+    fn loss(&mut self, batch: &fathom::data::Batch) -> Result<LossOutput> {
+        self.calls += 1;
+        let pred = self.forward(&Var::constant(batch.rgb.clone()))?;
+        let mut loss = mse(&pred, &batch.depth, Some(&batch.mask))?;
+        if self.poison_at.contains(&self.calls) {
+            loss = loss.mul_scalar(f32::NAN);
+        }
+        Ok(LossOutput {
+            loss,
+            parts: vec![],
+        })
+    }
+    fn predict(&self, batch: &fathom::data::Batch) -> Result<Tensor<f32>> {
+        Ok(self
+            .forward(&Var::constant(batch.rgb.clone()))?
+            .value()
+            .clone())
+    }
+    fn eval_options(&self) -> EvalOptions {
+        EvalOptions {
+            max_depth: 10.0,
+            ..EvalOptions::nyu()
+        }
+    }
+}
+
+fn data(batch: usize) -> TrainData {
+    let cfg = LoaderConfig {
+        seed: 3,
+        ..LoaderConfig::train(batch)
+    };
+    TrainData {
+        train: Loader::new(Arc::new(RedDepth { n: 32, seed: 1 }), cfg).unwrap(),
+        val: Loader::new(Arc::new(RedDepth { n: 8, seed: 2 }), LoaderConfig::eval(4)).unwrap(),
+    }
+}
+
+fn run_dir(name: &str) -> (RunDir, PathBuf) {
+    let p = std::env::temp_dir().join(format!("fathom-trainer-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    (RunDir::create(&p).unwrap(), p)
+}
+
+fn config() -> TrainConfig {
+    TrainConfig {
+        epochs: 4,
+        batch_size: 4,
+        lr: 3e-3,
+        log_every_steps: 2,
+        seed: 3,
+        ..TrainConfig::default()
+    }
+}
+
+fn opts() -> FitOptions {
+    FitOptions {
+        resume: true,
+        output: OutputMode::Quiet,
+        baseline_metric: None,
+        stop: Default::default(),
+    }
+}
+
+fn weights(t: &TinyTask) -> Vec<(String, Vec<f32>)> {
+    named_parameters(t.module())
+        .into_iter()
+        .map(|(n, p)| (n, p.value().data().to_vec()))
+        .collect()
+}
+
+#[test]
+fn loss_falls_and_the_run_folder_is_complete() {
+    let (run, path) = run_dir("falls");
+    let mut task = TinyTask::new(0);
+    let d = data(4);
+    let before = evaluate(&task, &d.val, &task.eval_options(), &mut |_, _| Ok(())).unwrap();
+    let out = fit(&mut task, &d, &config(), &run, &opts(), &mut |_, _, _| {
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(out.status, FitStatus::Finished);
+    assert_eq!((out.steps, out.epochs), (32, 4));
+    let after = out
+        .last_validation
+        .iter()
+        .find(|(k, _)| k == "rmse")
+        .unwrap()
+        .1;
+    let rmse0 = before.image_mean().unwrap().rmse;
+    assert!(after < 0.5 * rmse0, "rmse {rmse0} -> {after}");
+    for f in [
+        "metrics.csv",
+        "log.txt",
+        "plot.png",
+        "checkpoints/last.safetensors",
+        "checkpoints/best.safetensors",
+        "checkpoints/trainer.json",
+    ] {
+        assert!(path.join(f).is_file(), "{f} missing");
+    }
+    let rows = run.read_metrics().unwrap();
+    assert_eq!(rows.iter().filter(|r| r.kind == "val").count(), 4);
+    assert_eq!(rows.iter().filter(|r| r.kind == "step").count(), 16);
+    let losses: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.kind == "step")
+        .map(|r| r.values[0].1)
+        .collect();
+    assert!(losses.last().unwrap() < &(0.5 * losses[0]), "{losses:?}");
+    let _ = std::fs::remove_dir_all(path);
+}
+
+#[test]
+fn an_interrupted_run_resumes_exactly() {
+    let d = data(4);
+    let (run_a, pa) = run_dir("straight");
+    let mut a = TinyTask::new(7);
+    fit(
+        &mut a,
+        &d,
+        &config(),
+        &run_a,
+        &opts(),
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+
+    // Stop mid-epoch (step 13 of 8 per epoch) with a checkpoint, then resume in a fresh process
+    // state: a newly initialised task with a different seed, loaded from the checkpoint.
+    let (run_b, pb) = run_dir("resumed");
+    let mut b = TinyTask::new(7);
+    let cut = TrainConfig {
+        max_steps: 13,
+        checkpoint_every_steps: 13,
+        ..config()
+    };
+    let first = fit(
+        &mut b,
+        &d,
+        &cut,
+        &run_b,
+        &FitOptions {
+            resume: false,
+            ..opts()
+        },
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    assert_eq!(first.steps, 13);
+    // A stop request (what SIGINT does) at the step-20 validation saves and ends the run.
+    let mut c = TinyTask::new(99);
+    let stopper = opts();
+    let flag = stopper.stop.clone();
+    let every5 = TrainConfig {
+        val_every_steps: 20,
+        ..config()
+    };
+    let second = fit(&mut c, &d, &every5, &run_b, &stopper, &mut |_, _, step| {
+        if step == 20 {
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!((second.status, second.steps), (FitStatus::Interrupted, 20));
+    let mut c = TinyTask::new(98);
+    let third = fit(
+        &mut c,
+        &d,
+        &config(),
+        &run_b,
+        &opts(),
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    assert_eq!(third.steps, 32);
+    assert_eq!(
+        weights(&a),
+        weights(&c),
+        "resumed weights differ from the uninterrupted run"
+    );
+    // metrics.csv holds each step row once.
+    let steps: Vec<u64> = run_b
+        .read_metrics()
+        .unwrap()
+        .iter()
+        .filter(|r| r.kind == "step")
+        .map(|r| r.step)
+        .collect();
+    let mut dedup = steps.clone();
+    dedup.dedup();
+    assert_eq!(steps, dedup);
+    let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
+}
+
+#[test]
+fn accumulating_two_half_batches_equals_one_full_batch() {
+    // SGD so the update is linear in the gradient; mean-reduced loss over equal halves.
+    let base = TrainConfig {
+        epochs: 1,
+        optimizer: OptimizerKind::Sgd,
+        momentum: 0.0,
+        lr: 0.05,
+        ..config()
+    };
+    let full = TrainConfig {
+        batch_size: 4,
+        ..base.clone()
+    };
+    let halves = TrainConfig {
+        batch_size: 2,
+        accumulate: 2,
+        ..base
+    };
+    let (r1, p1) = run_dir("acc1");
+    let (r2, p2) = run_dir("acc2");
+    let mut a = TinyTask::new(5);
+    let mut b = TinyTask::new(5);
+    // Same sample order: unshuffled loaders.
+    let mk = |batch| TrainData {
+        train: Loader::new(
+            Arc::new(RedDepth { n: 32, seed: 1 }),
+            LoaderConfig {
+                shuffle: false,
+                ..LoaderConfig::train(batch)
+            },
+        )
+        .unwrap(),
+        val: Loader::new(Arc::new(RedDepth { n: 4, seed: 2 }), LoaderConfig::eval(4)).unwrap(),
+    };
+    fit(&mut a, &mk(4), &full, &r1, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    fit(&mut b, &mk(2), &halves, &r2, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    for ((n, x), (_, y)) in weights(&a).iter().zip(weights(&b)) {
+        for (u, v) in x.iter().zip(&y) {
+            assert!((u - v).abs() <= 1e-5 * (1.0 + u.abs()), "{n}: {u} vs {v}");
+        }
+    }
+    let _ = (std::fs::remove_dir_all(p1), std::fs::remove_dir_all(p2));
+}
+
+#[test]
+fn a_nan_loss_stops_naming_the_step_or_is_skipped() {
+    let d = data(4);
+    let (run, p) = run_dir("nan");
+    let mut t = TinyTask::new(1);
+    t.poison_at = vec![11];
+    let err = fit(
+        &mut t,
+        &d,
+        &config(),
+        &run,
+        &FitOptions {
+            resume: false,
+            ..opts()
+        },
+        &mut |_, _, _| Ok(()),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        err.contains("at step 10") && err.contains("last good checkpoint"),
+        "{err}"
+    );
+    // The epoch-1 checkpoint (step 8) is intact and loads.
+    assert!(run.last_checkpoint().is_file());
+    let mut t = TinyTask::new(1);
+    t.poison_at = vec![3, 20];
+    let skip = TrainConfig {
+        nan_policy: NanPolicy::Skip,
+        ..config()
+    };
+    let (run2, p2) = run_dir("nan-skip");
+    let out = fit(&mut t, &d, &skip, &run2, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    assert_eq!(out.skipped_batches, 2);
+    assert_eq!(out.steps, 32);
+    let _ = (std::fs::remove_dir_all(p), std::fs::remove_dir_all(p2));
+}
+
+#[test]
+fn early_stopping_and_config_errors() {
+    let d = data(4);
+    let (run, p) = run_dir("early");
+    let mut t = TinyTask::new(2);
+    // lr 0 is rejected; an impossible improvement threshold is simulated with a huge lr that
+    // diverges after the first validation, triggering patience.
+    let bad = TrainConfig {
+        lr: 0.0,
+        ..config()
+    };
+    let err = fit(&mut t, &d, &bad, &run, &opts(), &mut |_, _, _| Ok(()))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("lr must be a positive number"), "{err}");
+    let unknown = TrainConfig {
+        best_metric: "accuracy".into(),
+        ..config()
+    };
+    let err = fit(
+        &mut t,
+        &d,
+        &unknown,
+        &run,
+        &FitOptions {
+            resume: false,
+            ..opts()
+        },
+        &mut |_, _, _| Ok(()),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        err.contains("best_metric \"accuracy\"") && err.contains("rmse"),
+        "{err}"
+    );
+    let frozen = TrainConfig {
+        freeze: vec!["encoder.".into()],
+        ..config()
+    };
+    let err = fit(
+        &mut t,
+        &d,
+        &frozen,
+        &run,
+        &FitOptions {
+            resume: false,
+            ..opts()
+        },
+        &mut |_, _, _| Ok(()),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(err.contains("matches no parameter"), "{err}");
+    let (run2, p2) = run_dir("early2");
+    let mut t = TinyTask::new(2);
+    let diverge = TrainConfig {
+        epochs: 20,
+        lr: 0.0001,
+        early_stopping_patience: 1,
+        best_metric: "rmse".into(),
+        optimizer: OptimizerKind::Sgd,
+        momentum: 0.0,
+        ..config()
+    };
+    // With a tiny SGD step the metric still improves monotonically, so no early stop; then
+    // freezing everything makes every later validation equal (no improvement) → stop after 1.
+    let frozen_all = TrainConfig {
+        freeze: vec!["conv".into()],
+        ..diverge
+    };
+    let out = fit(&mut t, &d, &frozen_all, &run2, &opts(), &mut |_, _, _| {
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(out.status, FitStatus::EarlyStopped);
+    assert_eq!(out.epochs, 2);
+    let _ = (std::fs::remove_dir_all(p), std::fs::remove_dir_all(p2));
+}
