@@ -13,6 +13,8 @@ pub use fathom_tensor as tensor;
 pub mod dataset;
 pub mod io;
 pub mod sample;
+pub mod synth;
+pub mod viz;
 
 pub use dataset::{Dataset, Split};
 pub use sample::{Intrinsics, Sample};

@@ -1,0 +1,237 @@
+//! The ray-caster: one primary ray per pixel (rows in parallel), Lambertian shading with optional
+//! shadow rays, see-through shading for transparent objects, and the per-pixel outputs.
+
+use rayon::prelude::*;
+
+use super::geometry::{Ray, Vec3};
+use super::scene::{HitId, Scene};
+
+/// The raw output of rendering one scene, row-major `height × width`.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Image height.
+    pub height: usize,
+    /// Image width.
+    pub width: usize,
+    /// Linear RGB per pixel, before any kind-specific post-processing.
+    pub color: Vec<Vec3>,
+    /// Depth along the optical axis (metres) of the first surface, `0` where nothing was hit.
+    /// Not capped: compare with [`Scene::max_depth`] for validity.
+    pub depth: Vec<f32>,
+    /// Distance along the ray (metres) to the first surface, `0` where nothing was hit.
+    pub range: Vec<f32>,
+    /// What each pixel's primary ray hit.
+    pub id: Vec<HitId>,
+    /// For pixels on a transparent object: depth of the surface seen through it (`0` if none).
+    pub behind: Vec<f32>,
+}
+
+#[derive(Clone, Copy)]
+struct Px {
+    color: Vec3,
+    depth: f32,
+    range: f32,
+    id: HitId,
+    behind: f32,
+}
+
+/// Image-space bounds `(row0, row1, col0, col1)` (inclusive) of every object; unbounded objects
+/// cover the whole image, objects entirely behind the camera cover nothing.
+fn screen_bounds(scene: &Scene, h: usize, w: usize) -> Vec<Option<(i32, i32, i32, i32)>> {
+    let cam = &scene.camera;
+    let full = Some((0, h as i32 - 1, 0, w as i32 - 1));
+    scene
+        .objects
+        .iter()
+        .map(|o| {
+            let Some((c, r)) = o.shape.bound() else {
+                return full;
+            };
+            let cc = cam.to_camera(c);
+            if cc.z < -r {
+                return None;
+            }
+            let (mut r0, mut r1, mut c0, mut c1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+            for k in 0..8 {
+                let sx = if k & 1 == 0 { -r } else { r };
+                let sy = if k & 2 == 0 { -r } else { r };
+                let sz = if k & 4 == 0 { -r } else { r };
+                let p = cc + super::geometry::v3(sx, sy, sz);
+                if p.z <= 1e-3 {
+                    return full;
+                }
+                let row = cam.fy * p.y / p.z + cam.cy;
+                let col = cam.fx * p.x / p.z + cam.cx;
+                r0 = r0.min(row);
+                r1 = r1.max(row);
+                c0 = c0.min(col);
+                c1 = c1.max(col);
+            }
+            let (r0, r1) = ((r0.floor() as i32 - 1).max(0), (r1.ceil() as i32 + 1).min(h as i32 - 1));
+            let (c0, c1) = ((c0.floor() as i32 - 1).max(0), (c1.ceil() as i32 + 1).min(w as i32 - 1));
+            (r0 <= r1 && c0 <= c1).then_some((r0, r1, c0, c1))
+        })
+        .collect()
+}
+
+/// Shaded colour of the first surface along `ray` (no transparency), or the sky.
+fn shade_opaque(scene: &Scene, ray: &Ray, t_max: f32) -> (Vec3, Option<(f32, HitId)>) {
+    match scene.trace(ray, t_max, None, true) {
+        Some((hit, id)) => {
+            let p = ray.at(hit.t);
+            let color = surface(scene, p, hit.n, id);
+            (color, Some((hit.t, id)))
+        }
+        None => (scene.sky(ray.d), None),
+    }
+}
+
+/// Lit colour of the surface `id` at `p` with normal `n`.
+fn surface(scene: &Scene, p: Vec3, n: Vec3, id: HitId) -> Vec3 {
+    let Some(m) = scene.material(id) else {
+        return Vec3::default();
+    };
+    let albedo = m.tex.color(p, n);
+    let light = &scene.light;
+    let mut lit = 1.0;
+    if light.shadows && n.dot(light.sun_dir) > 0.0 {
+        let shadow = Ray {
+            o: p + n * 2e-3,
+            d: light.sun_dir,
+        };
+        if scene.occluded(&shadow, 1e4) {
+            lit = 0.0;
+        }
+    }
+    light.lambert(albedo, n, lit)
+}
+
+/// Renders `scene` at `height × width`.
+pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
+    let bounds = screen_bounds(scene, height, width);
+    let cam = &scene.camera;
+    let mut px = vec![
+        Px {
+            color: Vec3::default(),
+            depth: 0.0,
+            range: 0.0,
+            id: HitId::None,
+            behind: 0.0,
+        };
+        height * width
+    ];
+    px.par_chunks_mut(width.max(1))
+        .enumerate()
+        .for_each(|(row, out)| {
+            let r = row as i32;
+            let row_list: Vec<(u32, i32, i32)> = bounds
+                .iter()
+                .enumerate()
+                .filter_map(|(i, b)| match b {
+                    Some((r0, r1, c0, c1)) if *r0 <= r && r <= *r1 => Some((i as u32, *c0, *c1)),
+                    _ => None,
+                })
+                .collect();
+            let mut cands: Vec<u32> = Vec::with_capacity(row_list.len());
+            for (col, o) in out.iter_mut().enumerate() {
+                let c = col as i32;
+                cands.clear();
+                cands.extend(
+                    row_list
+                        .iter()
+                        .filter(|(_, c0, c1)| *c0 <= c && c <= *c1)
+                        .map(|(i, _, _)| *i),
+                );
+                let ray = cam.ray(row as f32, col as f32);
+                *o = shade_pixel(scene, &ray, &cands);
+            }
+        });
+    let n = height * width;
+    let mut frame = Frame {
+        height,
+        width,
+        color: Vec::with_capacity(n),
+        depth: Vec::with_capacity(n),
+        range: Vec::with_capacity(n),
+        id: Vec::with_capacity(n),
+        behind: Vec::with_capacity(n),
+    };
+    for p in px {
+        frame.color.push(p.color);
+        frame.depth.push(p.depth);
+        frame.range.push(p.range);
+        frame.id.push(p.id);
+        frame.behind.push(p.behind);
+    }
+    frame
+}
+
+fn shade_pixel(scene: &Scene, ray: &Ray, cands: &[u32]) -> Px {
+    let dlen = ray.d.length();
+    let Some((hit, id)) = scene.trace(ray, scene.far, Some(cands), false) else {
+        return Px {
+            color: scene.sky(ray.d),
+            depth: 0.0,
+            range: 0.0,
+            id: HitId::None,
+            behind: 0.0,
+        };
+    };
+    let p = ray.at(hit.t);
+    let range = hit.t * dlen;
+    let transparent = scene.material(id).is_some_and(|m| m.transparent);
+    let mut behind = 0.0;
+    let mut color = if transparent {
+        let (c, b) = see_through(scene, ray, p, hit.n, id);
+        behind = b;
+        c
+    } else {
+        surface(scene, p, hit.n, id)
+    };
+    if let Some(fog) = scene.fog {
+        let k = 1.0 - (-range / fog).exp();
+        color = color.lerp(scene.sky_horizon, k);
+    }
+    Px {
+        color,
+        depth: hit.t,
+        range,
+        id,
+        behind,
+    }
+}
+
+/// Glass-like look of a transparent surface at `p`: the scene behind, seen along a ray bent
+/// towards the silhouette (a cheap stand-in for refraction), tinted, plus Fresnel reflection of
+/// the ambient light and a sun highlight. Returns the colour and the depth of what is behind.
+fn see_through(scene: &Scene, ray: &Ray, p: Vec3, n: Vec3, id: HitId) -> (Vec3, f32) {
+    let d = ray.d.normalize();
+    let cos = -n.dot(d);
+    let tangential = n + d * cos;
+    let bent = (d - tangential * 0.6).normalize();
+    let (bg, hit) = shade_opaque(
+        scene,
+        &Ray {
+            o: p + d * 1e-3,
+            d: bent,
+        },
+        scene.far,
+    );
+    let behind = match hit {
+        Some((t, _)) => {
+            let q = p + bent * t;
+            (q - scene.camera.pos).dot(scene.camera.fwd)
+        }
+        None => 0.0,
+    };
+    let tint = scene
+        .material(id)
+        .map(|m| m.tex.color(p, n))
+        .unwrap_or(Vec3::default());
+    let fresnel = 0.04 + 0.96 * (1.0 - cos.clamp(0.0, 1.0)).powi(5);
+    let spec = scene.light.specular(d, n, 60.0);
+    let color = bg.mul(tint) * (1.0 - fresnel)
+        + scene.light.ambient * (fresnel * 1.2)
+        + scene.light.sun * (spec * 0.9);
+    (color, behind)
+}

@@ -1,0 +1,270 @@
+//! A scene: camera, objects with materials, an optional height-field terrain, light and sky.
+
+use super::camera::Camera;
+use super::geometry::{v3, Hit, Ray, Shape, Vec3, T_MIN};
+use super::lighting::Light;
+use super::texture::Texture;
+
+/// How a surface looks.
+#[derive(Clone, Copy, Debug)]
+pub struct Material {
+    /// Colour texture.
+    pub tex: Texture,
+    /// Transparent (glass-like): the renderer looks through it (TransCG objects).
+    pub transparent: bool,
+}
+
+impl Material {
+    /// An opaque material with texture `tex`.
+    pub fn opaque(tex: Texture) -> Material {
+        Material {
+            tex,
+            transparent: false,
+        }
+    }
+}
+
+/// A shape with a material.
+#[derive(Clone, Copy, Debug)]
+pub struct Object {
+    /// Geometry.
+    pub shape: Shape,
+    /// Appearance.
+    pub material: Material,
+}
+
+/// One sinusoidal component of a terrain: `amp · sin(freq · (dir · (x, z)) + phase)`.
+#[derive(Clone, Copy, Debug)]
+pub struct Wave {
+    /// Unit direction in the ground plane (x, z).
+    pub dir: (f32, f32),
+    /// Angular frequency, radians per metre.
+    pub freq: f32,
+    /// Amplitude, metres.
+    pub amp: f32,
+    /// Phase, radians.
+    pub phase: f32,
+}
+
+/// A height-field terrain `y = base + Σ waves` (plus small bumps), ray-marched.
+#[derive(Clone, Debug)]
+pub struct Terrain {
+    /// Mean height, metres.
+    pub base: f32,
+    /// Sinusoidal components.
+    pub waves: Vec<Wave>,
+    /// Ground texture.
+    pub material: Material,
+    /// Number of march steps through the terrain's height slab.
+    pub steps: u32,
+}
+
+impl Terrain {
+    /// Largest deviation from `base`.
+    pub fn amplitude(&self) -> f32 {
+        self.waves.iter().map(|w| w.amp.abs()).sum()
+    }
+
+    /// Height at ground point `(x, z)`.
+    pub fn height(&self, x: f32, z: f32) -> f32 {
+        let mut h = self.base;
+        for w in &self.waves {
+            h += w.amp * (w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase).sin();
+        }
+        h
+    }
+
+    /// Unit upward normal at `(x, z)`.
+    pub fn normal(&self, x: f32, z: f32) -> Vec3 {
+        let (mut gx, mut gz) = (0.0, 0.0);
+        for w in &self.waves {
+            let c = w.amp * w.freq * (w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase).cos();
+            gx += c * w.dir.0;
+            gz += c * w.dir.1;
+        }
+        v3(-gx, 1.0, -gz).normalize()
+    }
+
+    /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in `steps` steps,
+    /// then refine the crossing by bisection.
+    pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        let amp = self.amplitude();
+        let (lo, hi) = (self.base - amp, self.base + amp);
+        let f = |t: f32| {
+            let p = ray.at(t);
+            p.y - self.height(p.x, p.z)
+        };
+        // Parameter range inside the slab.
+        let (mut t0, mut t1) = if ray.d.y.abs() < 1e-9 {
+            if ray.o.y < lo || ray.o.y > hi {
+                return None;
+            }
+            (T_MIN, t_max)
+        } else {
+            let ta = (hi - ray.o.y) / ray.d.y;
+            let tb = (lo - ray.o.y) / ray.d.y;
+            (ta.min(tb), ta.max(tb))
+        };
+        t0 = t0.max(T_MIN);
+        t1 = t1.min(t_max);
+        if t0 >= t1 {
+            return None;
+        }
+        let mut a = t0;
+        if f(a) < 0.0 {
+            return None; // starts below ground
+        }
+        let steps = self.steps.max(2);
+        let dt = (t1 - t0) / steps as f32;
+        for i in 1..=steps {
+            let b = t0 + dt * i as f32;
+            let fb = f(b);
+            if fb <= 0.0 {
+                let (mut l, mut r) = (a, b);
+                for _ in 0..6 {
+                    let m = 0.5 * (l + r);
+                    if f(m) > 0.0 {
+                        l = m;
+                    } else {
+                        r = m;
+                    }
+                }
+                let t = 0.5 * (l + r);
+                let p = ray.at(t);
+                return Some(Hit {
+                    t,
+                    n: self.normal(p.x, p.z),
+                });
+            }
+            a = b;
+        }
+        None
+    }
+}
+
+/// Everything the renderer needs.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// The camera.
+    pub camera: Camera,
+    /// Bounded and unbounded objects.
+    pub objects: Vec<Object>,
+    /// Optional terrain.
+    pub terrain: Option<Terrain>,
+    /// Lighting.
+    pub light: Light,
+    /// Sky colour at the horizon.
+    pub sky_horizon: Vec3,
+    /// Sky colour at the zenith.
+    pub sky_zenith: Vec3,
+    /// Distance (metres) over which colours fade towards the horizon colour, if any.
+    pub fog: Option<f32>,
+    /// Depths above this are invalid in the ground truth (the dataset's cap).
+    pub max_depth: f32,
+    /// Rays stop at this depth (geometry beyond is sky).
+    pub far: f32,
+}
+
+/// Identifies what a ray hit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HitId {
+    /// Nothing (sky / open water).
+    None,
+    /// The terrain.
+    Terrain,
+    /// Object `i` of [`Scene::objects`].
+    Object(u32),
+}
+
+impl Scene {
+    /// The material of what `id` names (`None` for the sky).
+    pub fn material(&self, id: HitId) -> Option<&Material> {
+        match id {
+            HitId::None => None,
+            HitId::Terrain => self.terrain.as_ref().map(|t| &t.material),
+            HitId::Object(i) => self.objects.get(i as usize).map(|o| &o.material),
+        }
+    }
+
+    /// Nearest hit over all objects (skipping transparent ones if asked) and the terrain. With
+    /// `candidates`, only those object indices are tested (plus the terrain).
+    pub fn trace(
+        &self,
+        ray: &Ray,
+        t_max: f32,
+        candidates: Option<&[u32]>,
+        skip_transparent: bool,
+    ) -> Option<(Hit, HitId)> {
+        let mut best: Option<(Hit, HitId)> = None;
+        let mut limit = t_max;
+        let test = |i: u32, best: &mut Option<(Hit, HitId)>, limit: &mut f32| {
+            let o = &self.objects[i as usize];
+            if skip_transparent && o.material.transparent {
+                return;
+            }
+            if let Some(h) = o.shape.intersect(ray, *limit) {
+                *limit = h.t;
+                *best = Some((h, HitId::Object(i)));
+            }
+        };
+        match candidates {
+            Some(list) => {
+                for &i in list {
+                    test(i, &mut best, &mut limit);
+                }
+            }
+            None => {
+                let dd = ray.d.dot(ray.d);
+                for (i, o) in self.objects.iter().enumerate() {
+                    if let Some((c, r)) = o.shape.bound() {
+                        if misses_sphere(ray, dd, c, r) {
+                            continue;
+                        }
+                    }
+                    test(i as u32, &mut best, &mut limit);
+                }
+            }
+        }
+        if let Some(terrain) = &self.terrain {
+            if let Some(h) = terrain.intersect(ray, limit) {
+                best = Some((h, HitId::Terrain));
+            }
+        }
+        best
+    }
+
+    /// True when a bounded opaque object blocks the ray before `t_max` (shadow rays; planes and
+    /// the terrain do not cast shadows).
+    pub fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
+        let dd = ray.d.dot(ray.d);
+        for o in &self.objects {
+            if o.material.transparent {
+                continue;
+            }
+            let Some((c, r)) = o.shape.bound() else {
+                continue;
+            };
+            if misses_sphere(ray, dd, c, r) {
+                continue;
+            }
+            if o.shape.intersect(ray, t_max).is_some() {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Sky colour along direction `d`.
+    pub fn sky(&self, d: Vec3) -> Vec3 {
+        let e = (d.y / d.length()).clamp(0.0, 1.0);
+        self.sky_horizon.lerp(self.sky_zenith, e.sqrt())
+    }
+}
+
+/// True when the ray (direction squared length `dd`) certainly misses the sphere `(c, r)`.
+fn misses_sphere(ray: &Ray, dd: f32, c: Vec3, r: f32) -> bool {
+    let oc = c - ray.o;
+    let along = oc.dot(ray.d);
+    let oc2 = oc.dot(oc);
+    (along < 0.0 && oc2 > r * r) || oc2 - along * along / dd > r * r
+}

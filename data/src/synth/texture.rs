@@ -1,0 +1,290 @@
+//! Procedural textures: hashed value noise, fractal noise and the pattern textures built on it.
+//!
+//! Every texture is a pure function of the world-space hit point (and normal), so renders do not
+//! depend on thread scheduling.
+
+use super::geometry::{v3, Vec3};
+
+/// A 32-bit integer hash of a lattice point and a seed (a variant of the "lowbias32" mixer).
+fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
+    let mut h = seed
+        ^ (x as u32).wrapping_mul(0x8da6_b343)
+        ^ (y as u32).wrapping_mul(0xd816_3841)
+        ^ (z as u32).wrapping_mul(0xcb1a_b31f);
+    h ^= h >> 16;
+    h = h.wrapping_mul(0x7feb_352d);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x846c_a68b);
+    h ^= h >> 16;
+    h
+}
+
+fn lattice(x: i32, y: i32, z: i32, seed: u32) -> f32 {
+    (hash3(x, y, z, seed) >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
+fn smooth(t: f32) -> f32 {
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// 3-D value noise in `[0, 1]`: hashed lattice values, smoothstep-interpolated.
+pub fn value_noise(p: Vec3, seed: u32) -> f32 {
+    let (fx, fy, fz) = (p.x.floor(), p.y.floor(), p.z.floor());
+    let (ix, iy, iz) = (fx as i32, fy as i32, fz as i32);
+    let (tx, ty, tz) = (smooth(p.x - fx), smooth(p.y - fy), smooth(p.z - fz));
+    let mut acc = [0.0f32; 4];
+    for (k, a) in acc.iter_mut().enumerate() {
+        let (dy, dz) = ((k & 1) as i32, (k >> 1) as i32);
+        let v0 = lattice(ix, iy + dy, iz + dz, seed);
+        let v1 = lattice(ix + 1, iy + dy, iz + dz, seed);
+        *a = v0 + (v1 - v0) * tx;
+    }
+    let y0 = acc[0] + (acc[1] - acc[0]) * ty;
+    let y1 = acc[2] + (acc[3] - acc[2]) * ty;
+    y0 + (y1 - y0) * tz
+}
+
+/// Fractal (fBm) value noise in about `[0, 1]`: `octaves` octaves, each at twice the frequency and
+/// half the amplitude of the previous one.
+pub fn fbm(p: Vec3, octaves: u32, seed: u32) -> f32 {
+    let mut sum = 0.0;
+    let mut amp = 0.5;
+    let mut norm = 0.0;
+    let mut q = p;
+    for o in 0..octaves {
+        sum += amp * value_noise(q, seed.wrapping_add(o * 1013));
+        norm += amp;
+        amp *= 0.5;
+        q = q * 2.03 + v3(1.7, 9.2, 3.1);
+    }
+    sum / norm
+}
+
+/// The two world coordinates spanning the plane most orthogonal to normal `n`.
+fn plane_coords(p: Vec3, n: Vec3) -> (f32, f32) {
+    let (ax, ay, az) = (n.x.abs(), n.y.abs(), n.z.abs());
+    if ay >= ax && ay >= az {
+        (p.x, p.z)
+    } else if ax >= az {
+        (p.z, p.y)
+    } else {
+        (p.x, p.y)
+    }
+}
+
+/// A surface texture: colour as a function of the world position (and normal) of a hit.
+#[derive(Clone, Copy, Debug)]
+pub enum Texture {
+    /// One colour.
+    Solid(Vec3),
+    /// Fractal noise blending two colours; `scale` is the feature size in metres.
+    Noise {
+        /// Colour at noise 0.
+        a: Vec3,
+        /// Colour at noise 1.
+        b: Vec3,
+        /// Feature size, metres.
+        scale: f32,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// Parallel stripes across direction `axis` with the given period (metres) and duty cycle.
+    Stripes {
+        /// Base colour.
+        a: Vec3,
+        /// Stripe colour.
+        b: Vec3,
+        /// Direction across the stripes (unit).
+        axis: Vec3,
+        /// Period, metres.
+        period: f32,
+        /// Fraction of the period in colour `b`.
+        duty: f32,
+    },
+    /// Square tiles of side `size` with grout lines; every tile's shade varies slightly.
+    Tiles {
+        /// Tile colour.
+        a: Vec3,
+        /// Grout colour.
+        grout: Vec3,
+        /// Tile side, metres.
+        size: f32,
+        /// Seed for the per-tile shade.
+        seed: u32,
+    },
+    /// A two-colour checkerboard with squares of side `size`.
+    Checker {
+        /// First colour.
+        a: Vec3,
+        /// Second colour.
+        b: Vec3,
+        /// Square side, metres.
+        size: f32,
+    },
+    /// Wood: noisy growth rings around an axis parallel to z, planks along x.
+    Wood {
+        /// Light wood colour.
+        a: Vec3,
+        /// Dark ring colour.
+        b: Vec3,
+        /// Ring spacing, metres.
+        scale: f32,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// A linear gradient from `a` at `lo` to `b` at `hi` along `axis`.
+    Gradient {
+        /// Colour at `lo`.
+        a: Vec3,
+        /// Colour at `hi`.
+        b: Vec3,
+        /// Unit direction of the gradient.
+        axis: Vec3,
+        /// Start position along `axis`.
+        lo: f32,
+        /// End position along `axis`.
+        hi: f32,
+    },
+    /// Asphalt with lane markings: dashed white lines at `x = lanes[i]` (world x), solid edge
+    /// lines at `x = ±edge`.
+    Road {
+        /// Asphalt colour.
+        asphalt: Vec3,
+        /// Half width of the road (solid edge lines), metres.
+        edge: f32,
+        /// Lane width, metres: dashed lines every `lane` metres from the centre.
+        lane: f32,
+        /// Dash phase along z, metres.
+        phase: f32,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// Ground with a grid of roads every `spacing` metres along x and z (aerial scenes).
+    Roads {
+        /// Ground colour at noise 0.
+        a: Vec3,
+        /// Ground colour at noise 1.
+        b: Vec3,
+        /// Road colour.
+        road: Vec3,
+        /// Block size, metres.
+        spacing: f32,
+        /// Road width, metres.
+        width: f32,
+        /// Noise seed.
+        seed: u32,
+    },
+}
+
+impl Texture {
+    /// Colour (linear RGB in `[0, 1]`) at world point `p` on a surface with unit normal `n`.
+    pub fn color(&self, p: Vec3, n: Vec3) -> Vec3 {
+        match *self {
+            Texture::Solid(c) => c,
+            Texture::Noise { a, b, scale, seed } => a.lerp(b, fbm(p * (1.0 / scale), 3, seed)),
+            Texture::Stripes {
+                a,
+                b,
+                axis,
+                period,
+                duty,
+            } => {
+                let s = (p.dot(axis) / period).rem_euclid(1.0);
+                if s < duty {
+                    b
+                } else {
+                    a
+                }
+            }
+            Texture::Tiles {
+                a,
+                grout,
+                size,
+                seed,
+            } => {
+                // Tile coordinates in the plane facing the dominant normal axis.
+                let q = p * (1.0 / size);
+                let (u, v) = plane_coords(q, n);
+                let (fu, fv) = (u - u.floor(), v - v.floor());
+                let g = 0.04;
+                if fu < g || fv < g {
+                    grout
+                } else {
+                    let shade = 0.85 + 0.3 * lattice(u.floor() as i32, v.floor() as i32, 0, seed);
+                    a * shade
+                }
+            }
+            Texture::Checker { a, b, size } => {
+                let (u, v) = plane_coords(p * (1.0 / size), n);
+                let s = (u.floor() as i64 + v.floor() as i64) & 1;
+                if s == 0 {
+                    a
+                } else {
+                    b
+                }
+            }
+            Texture::Wood { a, b, scale, seed } => {
+                let n = fbm(v3(p.x * 0.3, p.y, p.z) * (4.0 / scale), 2, seed);
+                let r = (p.y * p.y + p.z * p.z).sqrt() / scale + 2.5 * n;
+                let ring = 0.5 + 0.5 * (r * std::f32::consts::TAU).sin();
+                let plank = lattice((p.z / (4.0 * scale)).floor() as i32, 0, 7, seed);
+                a.lerp(b, ring * ring * 0.8) * (0.85 + 0.3 * plank)
+            }
+            Texture::Gradient { a, b, axis, lo, hi } => {
+                let t = ((p.dot(axis) - lo) / (hi - lo)).clamp(0.0, 1.0);
+                a.lerp(b, t)
+            }
+            Texture::Roads {
+                a,
+                b,
+                road,
+                spacing,
+                width,
+                seed,
+            } => {
+                let u = p.x.rem_euclid(spacing);
+                let v = p.z.rem_euclid(spacing);
+                let grain = fbm(p * 0.08, 3, seed);
+                if u < width || v < width {
+                    road * (0.85 + 0.3 * grain)
+                } else {
+                    a.lerp(b, grain) * (0.8 + 0.4 * value_noise(p * 0.9, seed ^ 77))
+                }
+            }
+            Texture::Road {
+                asphalt,
+                edge,
+                lane,
+                phase,
+                seed,
+            } => {
+                let grain = fbm(p * 3.0, 2, seed);
+                let base = asphalt * (0.75 + 0.5 * grain);
+                let white = v3(0.85, 0.85, 0.8);
+                let half_line = 0.075;
+                let ax = p.x.abs();
+                if ax > edge {
+                    return v3(0.32, 0.36, 0.22) * (0.6 + 0.8 * grain);
+                }
+                if (ax - (edge - 0.3)).abs() < half_line {
+                    return white;
+                }
+                let k = (p.x / lane).round();
+                let off = (p.x - k * lane).abs();
+                if k != 0.0 && (k * lane).abs() < edge - 1.0 && off < half_line {
+                    let dash = ((p.z + phase) / 9.0).rem_euclid(1.0);
+                    if dash < 0.35 {
+                        return white;
+                    }
+                }
+                if k == 0.0 && off < half_line && (edge / lane) as i32 % 2 == 0 {
+                    let dash = ((p.z + phase) / 9.0).rem_euclid(1.0);
+                    if dash < 0.35 {
+                        return v3(0.85, 0.75, 0.3);
+                    }
+                }
+                base
+            }
+        }
+    }
+}
