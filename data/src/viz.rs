@@ -54,7 +54,11 @@ pub fn turbo(t: f32) -> [f32; 3] {
 pub fn magma(t: f32) -> [f32; 3] {
     let x = t.clamp(0.0, 1.0) as f64;
     const C: [[f64; 3]; 7] = [
-        [-0.002136485053939582, -0.000749655052795221, -0.005386127855323933],
+        [
+            -0.002136485053939582,
+            -0.000749655052795221,
+            -0.005386127855323933,
+        ],
         [0.2516605407371642, 0.6775232436837668, 2.494026599312351],
         [8.353717279216625, -3.577719514958484, 0.3144679030132573],
         [-27.66873308576866, 14.26473078096533, -13.64921318813922],
@@ -115,13 +119,21 @@ pub fn colorize_depth(
 }
 
 /// Validity per pixel: finite, positive depth where the optional mask is set.
-fn valid_pixels(op: &'static str, depth: &Tensor<f32>, mask: Option<&Tensor<f32>>) -> Result<Vec<bool>> {
+fn valid_pixels(
+    op: &'static str,
+    depth: &Tensor<f32>,
+    mask: Option<&Tensor<f32>>,
+) -> Result<Vec<bool>> {
     let d = depth.data();
     if let Some(m) = mask {
         if m.data().len() != d.len() {
             return Err(Error::invalid(
                 op,
-                format!("mask shape {:?} differs from depth shape {:?}", m.shape(), depth.shape()),
+                format!(
+                    "mask shape {:?} differs from depth shape {:?}",
+                    m.shape(),
+                    depth.shape()
+                ),
             ));
         }
     }
@@ -236,7 +248,10 @@ pub fn tile_grid(
         if t.shape() != [3, h, w] {
             return Err(Error::invalid(
                 OP,
-                format!("tile {i} has shape {:?}, tile 0 is [3, {h}, {w}]", t.shape()),
+                format!(
+                    "tile {i} has shape {:?}, tile 0 is [3, {h}, {w}]",
+                    t.shape()
+                ),
             ));
         }
     }

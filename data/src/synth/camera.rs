@@ -124,7 +124,11 @@ impl Camera {
     /// A camera at `pos` with heading `yaw` (radians about world up, 0 = looking along +z),
     /// `pitch` (radians, positive looks up) and `roll` (radians about the optical axis).
     pub fn from_ypr(k: &Intrinsics, pos: Vec3, yaw: f32, pitch: f32, roll: f32) -> Camera {
-        let fwd = v3(yaw.sin() * pitch.cos(), pitch.sin(), yaw.cos() * pitch.cos());
+        let fwd = v3(
+            yaw.sin() * pitch.cos(),
+            pitch.sin(),
+            yaw.cos() * pitch.cos(),
+        );
         Camera::from_forward(k, pos, fwd, roll)
     }
 

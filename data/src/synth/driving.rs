@@ -148,7 +148,12 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
                     facade(rng),
                 );
             }
-            z += len + if chance(rng, 0.3) { uf(rng, 2.0, 10.0) } else { 0.3 };
+            z += len
+                + if chance(rng, 0.3) {
+                    uf(rng, 2.0, 10.0)
+                } else {
+                    0.3
+                };
         }
         // Trees and poles on the sidewalk.
         let n_trees = int(rng, 0, 7);
@@ -286,18 +291,38 @@ pub fn lidar_scan(
     let returns: Vec<Vec<(usize, f32)>> = (0..beams)
         .into_par_iter()
         .map(|b| {
-            let el_deg = lidar.top_deg
-                + (lidar.bottom_deg - lidar.top_deg) * b as f32 / (beams - 1) as f32;
+            let el_deg =
+                lidar.top_deg + (lidar.bottom_deg - lidar.top_deg) * b as f32 / (beams - 1) as f32;
             let el = el_deg.to_radians();
             let mut out = Vec::new();
             if el + cam.fwd.y.asin() < bottom_row_elev - 0.1 {
                 return out;
             }
+            // Objects whose bounding sphere spans this beam's elevation (planes always).
+            let cands: Vec<u32> = scene
+                .objects
+                .iter()
+                .enumerate()
+                .filter(|(_, o)| match o.shape.bound() {
+                    None => true,
+                    Some((c, r)) => {
+                        let q = c - origin;
+                        let dist = q.length();
+                        if dist <= r {
+                            return true;
+                        }
+                        let horiz = (q.x * q.x + q.z * q.z).sqrt();
+                        let centre = q.y.atan2(horiz);
+                        (centre - el).abs() <= (r / dist).asin() + 1e-3
+                    }
+                })
+                .map(|(i, _)| i as u32)
+                .collect();
             for s in 0..=steps {
                 let az = yaw - half_fov + (s as f32 * lidar.azimuth_step_deg).to_radians();
                 let d = v3(az.sin() * el.cos(), el.sin(), az.cos() * el.cos());
                 let ray = Ray { o: origin, d };
-                let Some((hit, _)) = scene.trace(&ray, lidar.max_range, None, false) else {
+                let Some((hit, _)) = scene.trace(&ray, lidar.max_range, Some(&cands), false) else {
                     continue;
                 };
                 let p = ray.at(hit.t);

@@ -82,6 +82,40 @@ impl Neg for Vec3 {
     }
 }
 
+/// `sin(x)` by range reduction and a degree-9 odd polynomial (abs. error < 4e-6): cheaper than
+/// `f32::sin` and identical on every platform.
+pub fn fast_sin(x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI, TAU};
+    let q = x * (1.0 / TAU);
+    let k = (q + if q >= 0.0 { 0.5 } else { -0.5 }) as i32 as f32;
+    let y = x - k * TAU;
+    let y = if y > FRAC_PI_2 {
+        PI - y
+    } else if y < -FRAC_PI_2 {
+        -PI - y
+    } else {
+        y
+    };
+    let y2 = y * y;
+    y * (1.0
+        + y2 * (-1.0 / 6.0 + y2 * (1.0 / 120.0 + y2 * (-1.0 / 5040.0 + y2 * (1.0 / 362_880.0)))))
+}
+
+/// `floor(x)` as an integer (for |x| < 2³¹), without a libm call.
+pub fn floor_i32(x: f32) -> i32 {
+    let i = x as i32;
+    if (i as f32) > x {
+        i - 1
+    } else {
+        i
+    }
+}
+
+/// `cos(x)` via [`fast_sin`].
+pub fn fast_cos(x: f32) -> f32 {
+    fast_sin(x + std::f32::consts::FRAC_PI_2)
+}
+
 /// A ray `o + t·d`, `t > 0`. `d` need not be unit length.
 #[derive(Clone, Copy, Debug)]
 pub struct Ray {
@@ -198,7 +232,11 @@ impl Shape {
             Shape::Cylinder { base, r, h } => cylinder(ray, base, r, h),
         }?;
         if hit.t < t_max {
-            let n = if hit.n.dot(ray.d) > 0.0 { -hit.n } else { hit.n };
+            let n = if hit.n.dot(ray.d) > 0.0 {
+                -hit.n
+            } else {
+                hit.n
+            };
             Some(Hit { t: hit.t, n })
         } else {
             None

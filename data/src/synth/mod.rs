@@ -22,7 +22,7 @@ pub mod indoor;
 pub mod transparent;
 pub mod underwater;
 
-use fathom_tensor::{Error, Rng, Result, Tensor};
+use fathom_tensor::{Error, Result, Rng, Tensor};
 
 use crate::dataset::Dataset;
 use crate::sample::{Intrinsics, Sample};

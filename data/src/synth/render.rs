@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use super::geometry::{Ray, Vec3};
-use super::scene::{HitId, Scene};
+use super::scene::{HitId, Scene, ShadowGrid};
 
 /// The raw output of rendering one scene, row-major `height × width`.
 #[derive(Clone, Debug)]
@@ -67,19 +67,30 @@ fn screen_bounds(scene: &Scene, h: usize, w: usize) -> Vec<Option<(i32, i32, i32
                 c0 = c0.min(col);
                 c1 = c1.max(col);
             }
-            let (r0, r1) = ((r0.floor() as i32 - 1).max(0), (r1.ceil() as i32 + 1).min(h as i32 - 1));
-            let (c0, c1) = ((c0.floor() as i32 - 1).max(0), (c1.ceil() as i32 + 1).min(w as i32 - 1));
+            let (r0, r1) = (
+                (r0.floor() as i32 - 1).max(0),
+                (r1.ceil() as i32 + 1).min(h as i32 - 1),
+            );
+            let (c0, c1) = (
+                (c0.floor() as i32 - 1).max(0),
+                (c1.ceil() as i32 + 1).min(w as i32 - 1),
+            );
             (r0 <= r1 && c0 <= c1).then_some((r0, r1, c0, c1))
         })
         .collect()
 }
 
 /// Shaded colour of the first surface along `ray` (no transparency), or the sky.
-fn shade_opaque(scene: &Scene, ray: &Ray, t_max: f32) -> (Vec3, Option<(f32, HitId)>) {
+fn shade_opaque(
+    scene: &Scene,
+    grid: Option<&ShadowGrid>,
+    ray: &Ray,
+    t_max: f32,
+) -> (Vec3, Option<(f32, HitId)>) {
     match scene.trace(ray, t_max, None, true) {
         Some((hit, id)) => {
             let p = ray.at(hit.t);
-            let color = surface(scene, p, hit.n, id);
+            let color = surface(scene, grid, p, hit.n, id);
             (color, Some((hit.t, id)))
         }
         None => (scene.sky(ray.d), None),
@@ -87,28 +98,47 @@ fn shade_opaque(scene: &Scene, ray: &Ray, t_max: f32) -> (Vec3, Option<(f32, Hit
 }
 
 /// Lit colour of the surface `id` at `p` with normal `n`.
-fn surface(scene: &Scene, p: Vec3, n: Vec3, id: HitId) -> Vec3 {
+fn surface(scene: &Scene, grid: Option<&ShadowGrid>, p: Vec3, n: Vec3, id: HitId) -> Vec3 {
     let Some(m) = scene.material(id) else {
         return Vec3::default();
     };
     let albedo = m.tex.color(p, n);
     let light = &scene.light;
     let mut lit = 1.0;
-    if light.shadows && n.dot(light.sun_dir) > 0.0 {
-        let shadow = Ray {
-            o: p + n * 2e-3,
-            d: light.sun_dir,
-        };
-        if scene.occluded(&shadow, 1e4) {
-            lit = 0.0;
+    if let Some(grid) = grid {
+        if n.dot(light.sun_dir) > 0.0 {
+            let shadow = Ray {
+                o: p + n * 2e-3,
+                d: light.sun_dir,
+            };
+            if scene.occluded_towards_sun(grid, &shadow) {
+                lit = 0.0;
+            }
         }
     }
     light.lambert(albedo, n, lit)
 }
 
+/// Side of the square screen tiles objects are binned into, pixels.
+const TILE: usize = 8;
+
 /// Renders `scene` at `height × width`.
 pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     let bounds = screen_bounds(scene, height, width);
+    let grid = scene.light.shadows.then(|| ShadowGrid::new(scene, 64));
+    let grid = grid.as_ref();
+    // Bin objects into screen tiles by their projected bounds.
+    let (ty_n, tx_n) = (height.div_ceil(TILE), width.div_ceil(TILE));
+    let mut tiles: Vec<Vec<u32>> = vec![Vec::new(); ty_n * tx_n];
+    for (i, b) in bounds.iter().enumerate() {
+        if let Some((r0, r1, c0, c1)) = *b {
+            for ty in r0 as usize / TILE..=r1 as usize / TILE {
+                for tx in c0 as usize / TILE..=c1 as usize / TILE {
+                    tiles[ty * tx_n + tx].push(i as u32);
+                }
+            }
+        }
+    }
     let cam = &scene.camera;
     let mut px = vec![
         Px {
@@ -123,27 +153,10 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     px.par_chunks_mut(width.max(1))
         .enumerate()
         .for_each(|(row, out)| {
-            let r = row as i32;
-            let row_list: Vec<(u32, i32, i32)> = bounds
-                .iter()
-                .enumerate()
-                .filter_map(|(i, b)| match b {
-                    Some((r0, r1, c0, c1)) if *r0 <= r && r <= *r1 => Some((i as u32, *c0, *c1)),
-                    _ => None,
-                })
-                .collect();
-            let mut cands: Vec<u32> = Vec::with_capacity(row_list.len());
             for (col, o) in out.iter_mut().enumerate() {
-                let c = col as i32;
-                cands.clear();
-                cands.extend(
-                    row_list
-                        .iter()
-                        .filter(|(_, c0, c1)| *c0 <= c && c <= *c1)
-                        .map(|(i, _, _)| *i),
-                );
+                let cands = &tiles[(row / TILE) * tx_n + col / TILE];
                 let ray = cam.ray(row as f32, col as f32);
-                *o = shade_pixel(scene, &ray, &cands);
+                *o = shade_pixel(scene, grid, &ray, cands);
             }
         });
     let n = height * width;
@@ -166,7 +179,7 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     frame
 }
 
-fn shade_pixel(scene: &Scene, ray: &Ray, cands: &[u32]) -> Px {
+fn shade_pixel(scene: &Scene, grid: Option<&ShadowGrid>, ray: &Ray, cands: &[u32]) -> Px {
     let dlen = ray.d.length();
     let Some((hit, id)) = scene.trace(ray, scene.far, Some(cands), false) else {
         return Px {
@@ -182,11 +195,11 @@ fn shade_pixel(scene: &Scene, ray: &Ray, cands: &[u32]) -> Px {
     let transparent = scene.material(id).is_some_and(|m| m.transparent);
     let mut behind = 0.0;
     let mut color = if transparent {
-        let (c, b) = see_through(scene, ray, p, hit.n, id);
+        let (c, b) = see_through(scene, grid, ray, p, hit.n, id);
         behind = b;
         c
     } else {
-        surface(scene, p, hit.n, id)
+        surface(scene, grid, p, hit.n, id)
     };
     if let Some(fog) = scene.fog {
         let k = 1.0 - (-range / fog).exp();
@@ -204,13 +217,21 @@ fn shade_pixel(scene: &Scene, ray: &Ray, cands: &[u32]) -> Px {
 /// Glass-like look of a transparent surface at `p`: the scene behind, seen along a ray bent
 /// towards the silhouette (a cheap stand-in for refraction), tinted, plus Fresnel reflection of
 /// the ambient light and a sun highlight. Returns the colour and the depth of what is behind.
-fn see_through(scene: &Scene, ray: &Ray, p: Vec3, n: Vec3, id: HitId) -> (Vec3, f32) {
+fn see_through(
+    scene: &Scene,
+    grid: Option<&ShadowGrid>,
+    ray: &Ray,
+    p: Vec3,
+    n: Vec3,
+    id: HitId,
+) -> (Vec3, f32) {
     let d = ray.d.normalize();
     let cos = -n.dot(d);
     let tangential = n + d * cos;
     let bent = (d - tangential * 0.6).normalize();
     let (bg, hit) = shade_opaque(
         scene,
+        grid,
         &Ray {
             o: p + d * 1e-3,
             d: bent,

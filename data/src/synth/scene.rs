@@ -1,7 +1,7 @@
 //! A scene: camera, objects with materials, an optional height-field terrain, light and sky.
 
 use super::camera::Camera;
-use super::geometry::{v3, Hit, Ray, Shape, Vec3, T_MIN};
+use super::geometry::{fast_cos, fast_sin, v3, Hit, Ray, Shape, Vec3, T_MIN};
 use super::lighting::Light;
 use super::texture::Texture;
 
@@ -55,7 +55,8 @@ pub struct Terrain {
     pub waves: Vec<Wave>,
     /// Ground texture.
     pub material: Material,
-    /// Number of march steps through the terrain's height slab.
+    /// Most march steps through the terrain's height slab (fewer when the ray crosses the slab
+    /// over less than a few wavelengths).
     pub steps: u32,
 }
 
@@ -69,7 +70,7 @@ impl Terrain {
     pub fn height(&self, x: f32, z: f32) -> f32 {
         let mut h = self.base;
         for w in &self.waves {
-            h += w.amp * (w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase).sin();
+            h += w.amp * fast_sin(w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase);
         }
         h
     }
@@ -78,15 +79,24 @@ impl Terrain {
     pub fn normal(&self, x: f32, z: f32) -> Vec3 {
         let (mut gx, mut gz) = (0.0, 0.0);
         for w in &self.waves {
-            let c = w.amp * w.freq * (w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase).cos();
+            let c = w.amp * w.freq * fast_cos(w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase);
             gx += c * w.dir.0;
             gz += c * w.dir.1;
         }
         v3(-gx, 1.0, -gz).normalize()
     }
 
-    /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in `steps` steps,
-    /// then refine the crossing by bisection.
+    /// Shortest wavelength of the components, metres.
+    pub fn min_wavelength(&self) -> f32 {
+        self.waves
+            .iter()
+            .map(|w| std::f32::consts::TAU / w.freq.abs().max(1e-6))
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in steps of at
+    /// most a third of the shortest wavelength (at most `steps` steps), then refine the
+    /// crossing by bisection and a final linear interpolation.
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let amp = self.amplitude();
         let (lo, hi) = (self.base - amp, self.base + amp);
@@ -114,22 +124,27 @@ impl Terrain {
         if f(a) < 0.0 {
             return None; // starts below ground
         }
-        let steps = self.steps.max(2);
+        let horiz = (ray.d.x * ray.d.x + ray.d.z * ray.d.z).sqrt() * (t1 - t0);
+        let wanted = (horiz / (self.min_wavelength() / 3.0)).ceil();
+        let steps = (wanted.min(self.steps as f32) as u32).max(4);
         let dt = (t1 - t0) / steps as f32;
         for i in 1..=steps {
             let b = t0 + dt * i as f32;
             let fb = f(b);
             if fb <= 0.0 {
-                let (mut l, mut r) = (a, b);
-                for _ in 0..6 {
+                let (mut l, mut r, mut fl, mut fr) = (a, b, f(a), fb);
+                for _ in 0..3 {
                     let m = 0.5 * (l + r);
-                    if f(m) > 0.0 {
+                    let fm = f(m);
+                    if fm > 0.0 {
                         l = m;
+                        fl = fm;
                     } else {
                         r = m;
+                        fr = fm;
                     }
                 }
-                let t = 0.5 * (l + r);
+                let t = l + (r - l) * (fl / (fl - fr).max(1e-12));
                 let p = ray.at(t);
                 return Some(Hit {
                     t,
@@ -209,7 +224,13 @@ impl Scene {
         };
         match candidates {
             Some(list) => {
+                let dd = ray.d.dot(ray.d);
                 for &i in list {
+                    if let Some((c, r)) = self.objects[i as usize].shape.bound() {
+                        if misses_sphere(ray, dd, c, r) {
+                            continue;
+                        }
+                    }
                     test(i, &mut best, &mut limit);
                 }
             }
@@ -238,20 +259,38 @@ impl Scene {
     pub fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
         let dd = ray.d.dot(ray.d);
         for o in &self.objects {
-            if o.material.transparent {
-                continue;
-            }
-            let Some((c, r)) = o.shape.bound() else {
-                continue;
-            };
-            if misses_sphere(ray, dd, c, r) {
-                continue;
-            }
-            if o.shape.intersect(ray, t_max).is_some() {
+            if self.blocks(o, ray, dd, t_max) {
                 return true;
             }
         }
         false
+    }
+
+    /// Like [`Scene::occluded`] for a ray towards the sun, testing only the casters in the cell of
+    /// `grid` the ray starts in.
+    pub fn occluded_towards_sun(&self, grid: &ShadowGrid, ray: &Ray) -> bool {
+        let dd = ray.d.dot(ray.d);
+        for &i in grid.cell(ray.o) {
+            if self.blocks(&self.objects[i as usize], ray, dd, 1e4) {
+                return true;
+            }
+        }
+        false
+    }
+
+    fn blocks(&self, o: &Object, ray: &Ray, dd: f32, t_max: f32) -> bool {
+        {
+            if o.material.transparent {
+                return false;
+            }
+            let Some((c, r)) = o.shape.bound() else {
+                return false;
+            };
+            if misses_sphere(ray, dd, c, r) {
+                return false;
+            }
+            o.shape.intersect(ray, t_max).is_some()
+        }
     }
 
     /// Sky colour along direction `d`.
@@ -267,4 +306,94 @@ fn misses_sphere(ray: &Ray, dd: f32, c: Vec3, r: f32) -> bool {
     let along = oc.dot(ray.d);
     let oc2 = oc.dot(oc);
     (along < 0.0 && oc2 > r * r) || oc2 - along * along / dd > r * r
+}
+
+/// Shadow casters binned on a grid in the plane perpendicular to the sun: a ray towards the sun
+/// can only be blocked by objects whose bounding sphere covers its cell.
+#[derive(Clone, Debug)]
+pub struct ShadowGrid {
+    u: Vec3,
+    v: Vec3,
+    u0: f32,
+    v0: f32,
+    cell: f32,
+    nu: usize,
+    nv: usize,
+    cells: Vec<Vec<u32>>,
+    empty: Vec<u32>,
+}
+
+impl ShadowGrid {
+    /// Bins the bounded opaque objects of `scene` on a grid of at most `res × res` cells.
+    pub fn new(scene: &Scene, res: usize) -> ShadowGrid {
+        let s = scene.light.sun_dir.normalize();
+        let helper = if s.y.abs() < 0.9 {
+            v3(0.0, 1.0, 0.0)
+        } else {
+            v3(1.0, 0.0, 0.0)
+        };
+        let u = s.cross(helper).normalize();
+        let v = s.cross(u);
+        let casters: Vec<(u32, f32, f32, f32)> = scene
+            .objects
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| !o.material.transparent)
+            .filter_map(|(i, o)| {
+                o.shape
+                    .bound()
+                    .map(|(c, r)| (i as u32, c.dot(u), c.dot(v), r))
+            })
+            .collect();
+        let (mut u0, mut u1, mut v0, mut v1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+        for &(_, cu, cv, r) in &casters {
+            u0 = u0.min(cu - r);
+            u1 = u1.max(cu + r);
+            v0 = v0.min(cv - r);
+            v1 = v1.max(cv + r);
+        }
+        let res = res.max(1);
+        let cell = ((u1 - u0).max(v1 - v0) / res as f32).max(1e-3);
+        let (nu, nv) = if casters.is_empty() {
+            (1, 1)
+        } else {
+            (
+                (((u1 - u0) / cell).ceil() as usize).clamp(1, res),
+                (((v1 - v0) / cell).ceil() as usize).clamp(1, res),
+            )
+        };
+        let mut cells = vec![Vec::new(); nu * nv];
+        for &(i, cu, cv, r) in &casters {
+            let a0 = (((cu - r - u0) / cell).floor() as isize).clamp(0, nu as isize - 1) as usize;
+            let a1 = (((cu + r - u0) / cell).floor() as isize).clamp(0, nu as isize - 1) as usize;
+            let b0 = (((cv - r - v0) / cell).floor() as isize).clamp(0, nv as isize - 1) as usize;
+            let b1 = (((cv + r - v0) / cell).floor() as isize).clamp(0, nv as isize - 1) as usize;
+            for b in b0..=b1 {
+                for a in a0..=a1 {
+                    cells[b * nu + a].push(i);
+                }
+            }
+        }
+        ShadowGrid {
+            u,
+            v,
+            u0,
+            v0,
+            cell,
+            nu,
+            nv,
+            cells,
+            empty: Vec::new(),
+        }
+    }
+
+    /// Casters whose shadow column contains point `p`.
+    pub fn cell(&self, p: Vec3) -> &[u32] {
+        let a = ((p.dot(self.u) - self.u0) / self.cell).floor();
+        let b = ((p.dot(self.v) - self.v0) / self.cell).floor();
+        if a < 0.0 || b < 0.0 || a >= self.nu as f32 || b >= self.nv as f32 {
+            return &self.empty;
+        }
+        &self.cells[b as usize * self.nu + a as usize]
+    }
 }

@@ -3,7 +3,7 @@
 //! Every texture is a pure function of the world-space hit point (and normal), so renders do not
 //! depend on thread scheduling.
 
-use super::geometry::{v3, Vec3};
+use super::geometry::{floor_i32, v3, Vec3};
 
 /// A 32-bit integer hash of a lattice point and a seed (a variant of the "lowbias32" mixer).
 fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
@@ -29,9 +29,12 @@ fn smooth(t: f32) -> f32 {
 
 /// 3-D value noise in `[0, 1]`: hashed lattice values, smoothstep-interpolated.
 pub fn value_noise(p: Vec3, seed: u32) -> f32 {
-    let (fx, fy, fz) = (p.x.floor(), p.y.floor(), p.z.floor());
-    let (ix, iy, iz) = (fx as i32, fy as i32, fz as i32);
-    let (tx, ty, tz) = (smooth(p.x - fx), smooth(p.y - fy), smooth(p.z - fz));
+    let (ix, iy, iz) = (floor_i32(p.x), floor_i32(p.y), floor_i32(p.z));
+    let (tx, ty, tz) = (
+        smooth(p.x - ix as f32),
+        smooth(p.y - iy as f32),
+        smooth(p.z - iz as f32),
+    );
     let mut acc = [0.0f32; 4];
     for (k, a) in acc.iter_mut().enumerate() {
         let (dy, dz) = ((k & 1) as i32, (k >> 1) as i32);
