@@ -17,6 +17,8 @@ pub mod datasets;
 pub mod io;
 pub mod loader;
 pub mod sample;
+pub mod synth;
+pub mod viz;
 
 pub use batch::Batch;
 pub use dataset::{Dataset, Split};
