@@ -421,6 +421,40 @@ pub fn conv2d_forward_with_algo<T: Float>(
     Ok(forward_plan(&plan, x, w, bias, act, algo))
 }
 
+/// [`conv2d_forward_with_algo`] into a caller-provided output buffer, for inference engines that
+/// allocate their activations once and reuse them: `y` must have exactly `g.output_len()`
+/// elements, and every one of them is overwritten (its previous contents do not matter). The
+/// kernels are the same as those of [`conv2d_forward_with_algo`] (depthwise direct, Winograd or
+/// tiled im2col + GEMM), so the results are identical.
+pub fn conv2d_forward_into<T: Float>(
+    g: &Conv2dGeometry,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    algo: ConvAlgo,
+    y: &mut [T],
+) -> Result<()> {
+    let op = "conv2d_forward_into";
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "x", x, g.input_len(), &d)?;
+    check_len(op, "weight", w, g.weight_len(), &d)?;
+    check_len(op, "y", y, g.output_len(), &d)?;
+    if let Some(b) = bias {
+        check_len(op, "bias", b, g.c_out, &d)?;
+    }
+    let plan = g.plan();
+    if g.is_depthwise() {
+        depthwise::forward_into(&plan, x, w, bias, act, y);
+    } else if algo.winograd(&plan) {
+        winograd::forward_into(&plan, x, w, bias, act, y);
+    } else {
+        gemm_forward_into(&plan, x, w, bias, act, y);
+    }
+    Ok(())
+}
+
 /// Input gradient of a 2-D convolution: `dL/dx` (`N × C_in × H × W`) from `dy` (`N × C_out × Ho × Wo`).
 pub fn conv2d_backward_input<T: Float>(g: &Conv2dGeometry, dy: &[T], w: &[T]) -> Result<Vec<T>> {
     conv2d_backward_input_with_algo(g, dy, w, ConvAlgo::from_env())
@@ -569,12 +603,30 @@ pub(crate) fn gemm_forward<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Vec<T> {
+    let mut y = vec![T::ZERO; p.n * p.c_out() * p.howo()];
+    gemm_forward_into(p, x, w, bias, act, &mut y);
+    y
+}
+
+/// [`gemm_forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`, fully overwritten).
+pub(crate) fn gemm_forward_into<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    y: &mut [T],
+) {
     let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
     let ntiles = howo.div_ceil(tp);
     let items = p.n * p.groups * ntiles;
-    let mut y = vec![T::ZERO; p.n * c_out * howo];
+    assert_eq!(
+        y.len(),
+        p.n * c_out * howo,
+        "gemm_forward_into: output length"
+    );
     let yp = SendPtr(y.as_mut_ptr());
     let pointwise = p.is_pointwise();
     let col_len = if pointwise { 0 } else { k * tp };
@@ -617,7 +669,6 @@ pub(crate) fn gemm_forward<T: Float>(
             }
         })
     });
-    y
 }
 
 /// Accumulates the input gradient of tiles `tiles` of image `ni`, group `gi` into `dxc`

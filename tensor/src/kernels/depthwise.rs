@@ -28,7 +28,7 @@
 use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan};
-use super::im2col::{input_row, valid_range};
+use super::im2col::{input_row, valid_range, with_scratch};
 use super::simd::dispatch;
 use crate::Float;
 
@@ -277,15 +277,45 @@ fn fwd_row<T: Float, const L: usize, const R: usize>(
     }
 }
 
-/// Per-thread scratch: the padded input block and one output row.
-struct Scratch<T> {
-    xb: Vec<T>,
-    row: Vec<T>,
+/// Zeroes the border of the padded channel-last block `xb` (`[hp][wp][L]`) around the interior
+/// rows `pt..pt+h` and columns `pl..pl+w`; with `all`, the whole block.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn clear_border<T: Float, const L: usize>(
+    xb: &mut [T],
+    hp: usize,
+    wp: usize,
+    h: usize,
+    w: usize,
+    pt: usize,
+    pl: usize,
+    all: bool,
+) {
+    if all {
+        xb.iter_mut().for_each(|v| *v = T::ZERO);
+        return;
+    }
+    let row = wp * L;
+    xb[..pt * row].iter_mut().for_each(|v| *v = T::ZERO);
+    xb[((pt + h) * row).min(hp * row)..hp * row]
+        .iter_mut()
+        .for_each(|v| *v = T::ZERO);
+    for r in pt..(pt + h).min(hp) {
+        let rr = &mut xb[r * row..][..row];
+        rr[..pl * L].iter_mut().for_each(|v| *v = T::ZERO);
+        rr[((pl + w) * L).min(row)..]
+            .iter_mut()
+            .for_each(|v| *v = T::ZERO);
+    }
 }
 
 /// Blocked forward over `c` channels: output channel `oc` of image `ni` is
-/// `bias[oc] + src[ni][src_ch(oc)] ⋆ w[oc]` (`w` flipped spatially when `flip`), written as
-/// `N × c × ho × wo`.
+/// `bias[oc] + src[ni][src_ch(oc)] ⋆ w[oc]` (`w` flipped spatially when `flip`), written into
+/// `y` (`N × c × ho × wo`, every element overwritten).
+///
+/// The padded input block and the output row live in the per-thread scratch of
+/// [`with_scratch`] (reused across calls, so a steady-state call allocates no large buffers);
+/// its border is cleared for every task.
 #[allow(clippy::too_many_arguments)]
 fn blocked_forward<T: Float, const L: usize, const R: usize>(
     p: &ConvPlan,
@@ -297,7 +327,8 @@ fn blocked_forward<T: Float, const L: usize, const R: usize>(
     flip: bool,
     bias: Option<&[T]>,
     act: Activation,
-) -> Vec<T> {
+    y: &mut [T],
+) {
     let (hw, howo, taps) = (p.hw(), p.howo(), p.kh * p.kw);
     let cb = c.div_ceil(L);
     let (hp, wp) = padded_hw(p);
@@ -314,7 +345,8 @@ fn blocked_forward<T: Float, const L: usize, const R: usize>(
             bb[b][l] = bs[oc];
         }
     }
-    let mut y = vec![T::ZERO; p.n * c * howo];
+    assert_eq!(y.len(), p.n * c * howo, "depthwise forward: output length");
+    let xlen = hp * wp * L;
     y.par_chunks_mut((c * howo).max(1))
         .enumerate()
         .flat_map(|(ni, yi)| {
@@ -322,23 +354,20 @@ fn blocked_forward<T: Float, const L: usize, const R: usize>(
                 .enumerate()
                 .map(move |(b, yb)| (ni, b, yb))
         })
-        .for_each_init(
-            || Scratch {
-                xb: vec![T::ZERO; hp * wp * L],
-                row: vec![T::ZERO; p.wo * L],
-            },
-            |s, (ni, b, yb)| {
-                let lc = (c - b * L).min(L);
-                let planes: Vec<&[T]> = (0..lc)
-                    .map(|l| &src[(ni * src_c + src_ch(b * L + l)) * hw..][..hw])
-                    .collect();
-                let mut outs: Vec<&mut [T]> = yb.chunks_mut(howo).collect();
-                let wk = &wb[b * taps * L..][..taps * L];
-                let bk = &bb[b];
-                let Scratch { xb, row } = s;
+        .for_each(|(ni, b, yb)| {
+            let lc = (c - b * L).min(L);
+            let planes: Vec<&[T]> = (0..lc)
+                .map(|l| &src[(ni * src_c + src_ch(b * L + l)) * hw..][..hw])
+                .collect();
+            let mut outs: Vec<&mut [T]> = yb.chunks_mut(howo).collect();
+            let wk = &wb[b * taps * L..][..taps * L];
+            let bk = &bb[b];
+            with_scratch(xlen + p.wo * L, |buf: &mut [T]| {
+                let (xb, row) = buf.split_at_mut(xlen);
                 dispatch(
                     #[inline(always)]
                     || {
+                        clear_border::<T, L>(xb, hp, wp, p.h, p.w, p.pt, p.pl, lc < L);
                         pack_block::<T, L>(&planes, p.h, p.w, p.pt, p.pl, wp, xb);
                         for oh in 0..p.ho {
                             fwd_row::<T, L, R>(p, wp, xb, wk, bk, oh, row);
@@ -346,12 +375,11 @@ fn blocked_forward<T: Float, const L: usize, const R: usize>(
                         }
                     },
                 );
-                for o in outs {
-                    act.apply(o);
-                }
-            },
-        );
-    y
+            });
+            for o in outs {
+                act.apply(o);
+            }
+        });
 }
 
 /// Runs `blocked_forward` with the lane count of `T` and the row blocking of the SIMD level.
@@ -366,15 +394,16 @@ fn blocked_forward_any<T: Float>(
     flip: bool,
     bias: Option<&[T]>,
     act: Activation,
-) -> Vec<T> {
+    y: &mut [T],
+) {
     // 8 accumulators fill half of AVX-512's 32 registers; with 16 registers (AVX2, two per
     // 64-byte block) 4 pixels leave room for the weights and inputs.
     let wide = super::simd::level() == super::simd::SimdLevel::Avx512;
     match (lanes::<T>(), wide) {
-        (16, true) => blocked_forward::<T, 16, 8>(p, c, src, src_c, src_ch, w, flip, bias, act),
-        (16, false) => blocked_forward::<T, 16, 4>(p, c, src, src_c, src_ch, w, flip, bias, act),
-        (8, true) => blocked_forward::<T, 8, 8>(p, c, src, src_c, src_ch, w, flip, bias, act),
-        _ => blocked_forward::<T, 8, 4>(p, c, src, src_c, src_ch, w, flip, bias, act),
+        (16, true) => blocked_forward::<T, 16, 8>(p, c, src, src_c, src_ch, w, flip, bias, act, y),
+        (16, false) => blocked_forward::<T, 16, 4>(p, c, src, src_c, src_ch, w, flip, bias, act, y),
+        (8, true) => blocked_forward::<T, 8, 8>(p, c, src, src_c, src_ch, w, flip, bias, act, y),
+        _ => blocked_forward::<T, 8, 4>(p, c, src, src_c, src_ch, w, flip, bias, act, y),
     }
 }
 
@@ -484,11 +513,25 @@ pub(crate) fn forward<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Vec<T> {
+    let mut y = vec![T::ZERO; p.n * p.c_out() * p.howo()];
+    forward_into(p, x, w, bias, act, &mut y);
+    y
+}
+
+/// [`forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`, fully overwritten).
+pub(crate) fn forward_into<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    y: &mut [T],
+) {
     let (c_out, m) = (p.c_out(), p.cog);
     if p.ho == 0 || p.wo == 0 {
-        return vec![T::ZERO; p.n * c_out * p.howo()];
+        return;
     }
-    blocked_forward_any(p, c_out, x, p.groups, |oc| oc / m, w, false, bias, act)
+    blocked_forward_any(p, c_out, x, p.groups, |oc| oc / m, w, false, bias, act, y)
 }
 
 /// Depthwise input gradient: `dx[n][g] = Σ_j w[g·m + j] ⋆ᵀ dy[n][g·m + j]`.
@@ -513,7 +556,8 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
         pl: ew - p.pl,
         ..*p
     };
-    let v = blocked_forward_any(
+    let mut v = vec![T::ZERO; p.n * c_out * hw];
+    blocked_forward_any(
         &q,
         c_out,
         dy,
@@ -523,6 +567,7 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
         true,
         None,
         Activation::None,
+        &mut v,
     );
     if m == 1 {
         return v;

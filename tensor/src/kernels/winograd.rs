@@ -237,6 +237,21 @@ pub(crate) fn forward<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Vec<T> {
+    let mut y = vec![T::ZERO; p.n * p.c_out() * p.ho * p.wo];
+    forward_into(p, x, w, bias, act, &mut y);
+    y
+}
+
+/// [`forward`] into a caller-provided output `y` of `N × C_out × Ho × Wo` elements, every one of
+/// which is overwritten.
+pub(crate) fn forward_into<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    y: &mut [T],
+) {
     debug_assert!(applicable(p));
     let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
     let (c_in, c_out) = (p.c_in(), p.c_out());
@@ -245,7 +260,11 @@ pub(crate) fn forward<T: Float>(
     let rows_per = block_rows(p, th, tw, std::mem::size_of::<T>());
     let nblocks = th.div_ceil(rows_per);
     let items = p.n * p.groups * nblocks;
-    let mut y = vec![T::ZERO; p.n * c_out * ho * wo];
+    assert_eq!(
+        y.len(),
+        p.n * c_out * ho * wo,
+        "winograd::forward_into: output length"
+    );
     let yp = SendPtr(y.as_mut_ptr());
     (0..items).into_par_iter().for_each(|it| {
         let b = it % nblocks;
@@ -282,7 +301,6 @@ pub(crate) fn forward<T: Float>(
             );
         })
     });
-    y
 }
 
 /// `y = Aᵀ m A` per tile for tile rows `ty0..ty1` of image `ni`, group `gi`, plus bias, then the
