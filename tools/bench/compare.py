@@ -11,6 +11,9 @@ Both files use the schema written by tools/bench/bench_torch.py and by fathom's
 The two files may be given in either order (told apart by "framework"). When several
 pairs are given (repeated runs), each case uses the minimum time over the runs.
 Ratios are torch_ms / fathom_ms: > 1 means fathom is faster.
+The FastDepth latency benchmark (examples/bench_fastdepth.rs and
+tools/bench/bench_fastdepth_torch.py) writes the same schema with "fwdbwd_ms": null; when
+no case of either file has a fwd+bwd time, only the forward columns are printed.
 """
 
 import json
@@ -72,6 +75,16 @@ def main():
     if len(runs["fathom"]) > 1 or len(runs["pytorch"]) > 1:
         print(f"\nbest of {len(runs['fathom'])} fathom / {len(runs['pytorch'])} torch runs")
     print()
+    has_bwd = any(c.get("fwdbwd_ms") is not None for c in list(fa.values()) + list(to.values()))
+    if not has_bwd:
+        print("| case | fathom fwd ms | torch fwd ms | torch/fathom fwd |")
+        print("|---|---:|---:|---:|")
+        for n in order:
+            f = fa.get(n, {})
+            t = to.get(n, {})
+            print(f"| {n} | {fmt(f.get('fwd_ms'))} | {fmt(t.get('fwd_ms'))} | {ratio(t.get('fwd_ms'), f.get('fwd_ms'))} |")
+        print("\nratios > 1: fathom is faster")
+        return
     print("| case | fathom fwd ms | torch fwd ms | torch/fathom fwd | fathom fwd+bwd ms | torch fwd+bwd ms | torch/fathom fwd+bwd |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for n in order:
