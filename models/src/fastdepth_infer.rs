@@ -13,6 +13,9 @@
 //!   `conv0` (3×3 stride 2, 3 input channels) on tiled im2col + GEMM.
 //! - **Upsample + skip fused**: the decoder's nearest ×2 upsample and the additive skip are one
 //!   pass that reads the low-resolution map once and writes the high-resolution sum.
+//! - **Head before the last upsample**: `decode_conv6` (1×1 conv + bias + ReLU, a per-pixel op)
+//!   commutes with the final nearest upsample (which adds no skip), so it runs at half resolution
+//!   and only its 1-channel result is upsampled — bit-identical to the original order.
 //!
 //! Buffers: on the first call for a given input shape a plan is built with two ping-pong
 //! activation buffers (sized for the largest layer), one buffer per skip (`x1`, `x2`, `x3`) and
@@ -273,25 +276,31 @@ impl FastDepthInfer {
             conv(&mut steps, li, cur, d, &mut h, &mut w);
             let p = other(d);
             conv(&mut steps, li + 1, d, p, &mut h, &mut w);
-            let u = other(p);
             let skip = decoder_skip(si).map(|b| SKIP[[0, 2, 4].iter().position(|&s| s == b).unwrap()]);
+            let (mut src, mut c) = (p, self.layers[li + 1].c_out);
+            let last = si == 4;
+            if last {
+                // The head is a per-pixel op (1×1 conv + bias + ReLU) and the last upsample adds
+                // no skip, so the head runs at half resolution and its 1-channel output is
+                // upsampled: bit-identical, 4× fewer head FLOPs, no full-resolution 32-channel map.
+                debug_assert!(skip.is_none());
+                let d = other(p);
+                conv(&mut steps, li + 2, p, d, &mut h, &mut w);
+                (src, c) = (d, self.layers[li + 2].c_out);
+            }
+            let u = if last { OUT } else { other(src) };
             steps.push(Step {
                 name: format!("decode_conv{}.up", si + 1),
-                op: Op::UpAdd {
-                    n,
-                    c: self.layers[li + 1].c_out,
-                    h,
-                    w,
-                    skip,
-                },
-                src: p,
+                op: Op::UpAdd { n, c, h, w, skip },
+                src,
                 dst: u,
             });
             (h, w) = (2 * h, 2 * w);
             cur = u;
             li += 2;
         }
-        conv(&mut steps, li, cur, OUT, &mut h, &mut w);
+        debug_assert_eq!(li + 1, self.layers.len());
+        let _ = cur;
         steps
     }
 
@@ -374,7 +383,9 @@ impl FastDepthInfer {
     /// Per-layer timing: runs the whole network `runs` times (after one untimed warm-up run),
     /// timing every step on its own, and returns `(layer name, median milliseconds)` in execution
     /// order. Names are the folded layers' (`conv0`, `conv1.dw`, `conv1.pw`, …, `decode_conv6`)
-    /// plus `decode_convI.up` for the fused upsample + skip of decoder stage I.
+    /// plus `decode_convI.up` for the fused upsample + skip after decoder stage I; the last two
+    /// steps are `decode_conv6` (at half resolution) and `decode_conv5.up` (of its 1-channel
+    /// output), see the module documentation.
     pub fn profile(&mut self, rgb: &Tensor<f32>, runs: usize) -> Result<Vec<(String, f64)>> {
         self.infer(rgb)?;
         let steps = self.plan.as_ref().expect("prepared").steps.len();

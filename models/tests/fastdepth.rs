@@ -252,7 +252,8 @@ fn profile_names_every_layer() {
     assert_eq!(p[2].0, "conv1.pw");
     assert_eq!(p[27].0, "decode_conv1.dw");
     assert_eq!(p[29].0, "decode_conv1.up");
-    assert_eq!(p[42].0, "decode_conv6");
+    assert_eq!(p[41].0, "decode_conv6");
+    assert_eq!(p[42].0, "decode_conv5.up");
     assert!(p.iter().all(|(_, t)| t.is_finite() && *t >= 0.0));
     assert_eq!(inf.layers().len(), 38);
 }
