@@ -14,6 +14,7 @@ pub mod augment;
 pub mod batch;
 pub mod dataset;
 pub mod datasets;
+pub mod export;
 pub mod io;
 pub mod loader;
 pub mod sample;

@@ -56,7 +56,8 @@ pub const ENCODER_BLOCKS: [(usize, usize, usize); 13] = [
 ];
 
 /// `(c_in, c_out)` of the decoder stages `decode_conv1` … `decode_conv5`.
-pub const DECODER_STAGES: [(usize, usize); 5] = [(1024, 512), (512, 256), (256, 128), (128, 64), (64, 32)];
+pub const DECODER_STAGES: [(usize, usize); 5] =
+    [(1024, 512), (512, 256), (256, 128), (128, 64), (64, 32)];
 
 /// Kernel size of the decoder's depthwise convs.
 pub const DECODER_KERNEL: usize = 5;

@@ -63,7 +63,9 @@ impl FoldedConv {
         let s = w.shape().to_vec();
         let o = unit.conv.options;
         ensure!(
-            s[2] == s[3] && o.stride.0 == o.stride.1 && o.padding.iter().all(|&p| p == o.padding[0]),
+            s[2] == s[3]
+                && o.stride.0 == o.stride.1
+                && o.padding.iter().all(|&p| p == o.padding[0]),
             "FastDepthInfer",
             "{name}: only square kernels, strides and symmetric padding are supported"
         );
@@ -180,7 +182,15 @@ pub struct FastDepthInfer {
 }
 
 /// `n × c × h × w` → `n × c × 2h × 2w` nearest-neighbour, plus `skip` when given.
-fn upsample2_add(n: usize, c: usize, h: usize, w: usize, x: &[f32], skip: Option<&[f32]>, y: &mut [f32]) {
+fn upsample2_add(
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    x: &[f32],
+    skip: Option<&[f32]>,
+    y: &mut [f32],
+) {
     let (hw, ohw, ow) = (h * w, 4 * h * w, 2 * w);
     y[..n * c * ohw]
         .par_chunks_mut(ohw)
@@ -196,7 +206,9 @@ fn upsample2_add(n: usize, c: usize, h: usize, w: usize, x: &[f32], skip: Option
                     match sp {
                         Some(s) => {
                             let sr = &s[o..][..ow];
-                            for ((d, s2), &v) in yr.chunks_exact_mut(2).zip(sr.chunks_exact(2)).zip(xr) {
+                            for ((d, s2), &v) in
+                                yr.chunks_exact_mut(2).zip(sr.chunks_exact(2)).zip(xr)
+                            {
                                 d[0] = v + s2[0];
                                 d[1] = v + s2[1];
                             }
@@ -247,7 +259,12 @@ impl FastDepthInfer {
         let [n, _, mut h, mut w] = shape;
         let other = |s: Slot| if s == A { B } else { A };
         let mut steps = vec![];
-        let conv = |steps: &mut Vec<Step>, li: usize, src: Slot, dst: Slot, h: &mut usize, w: &mut usize| {
+        let conv = |steps: &mut Vec<Step>,
+                    li: usize,
+                    src: Slot,
+                    dst: Slot,
+                    h: &mut usize,
+                    w: &mut usize| {
             let l = &self.layers[li];
             let geo = l.geometry(n, *h, *w);
             let (ho, wo) = geo.out_hw();
@@ -276,7 +293,8 @@ impl FastDepthInfer {
             conv(&mut steps, li, cur, d, &mut h, &mut w);
             let p = other(d);
             conv(&mut steps, li + 1, d, p, &mut h, &mut w);
-            let skip = decoder_skip(si).map(|b| SKIP[[0, 2, 4].iter().position(|&s| s == b).unwrap()]);
+            let skip =
+                decoder_skip(si).map(|b| SKIP[[0, 2, 4].iter().position(|&s| s == b).unwrap()]);
             let (mut src, mut c) = (p, self.layers[li + 1].c_out);
             let last = si == 4;
             if last {
@@ -350,7 +368,15 @@ impl FastDepthInfer {
             Op::Conv { layer, geo } => {
                 let l = &self.layers[*layer];
                 let x = &get(step.src)[..geo.input_len()];
-                conv2d_forward_into(geo, x, &l.weight, Some(&l.bias), l.act, self.algo, &mut out[..len])
+                conv2d_forward_into(
+                    geo,
+                    x,
+                    &l.weight,
+                    Some(&l.bias),
+                    l.act,
+                    self.algo,
+                    &mut out[..len],
+                )
             }
             Op::UpAdd { n, c, h, w, skip } => {
                 let x = &get(step.src)[..n * c * h * w];
