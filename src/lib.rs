@@ -10,4 +10,5 @@ pub use fathom_nn as nn;
 pub use fathom_tensor as tensor;
 pub use fathom_tensor::{Float, Tensor};
 
+pub mod experiment;
 pub mod train;

@@ -185,3 +185,48 @@ pub fn draw_run_plot(
         &Tensor::from_vec(planar, &[3, h as usize, w as usize])?,
     )
 }
+
+/// Draws fastai's LR-finder curve (smoothed loss against a log-scaled learning rate) with the
+/// suggested rate marked.
+pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -> Result<()> {
+    ensure_font();
+    let (w, h) = (640u32, 420u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let pts: Vec<(f64, f64)> =
+            lrs.iter().zip(losses).map(|(&x, &y)| (x, y)).filter(|(x, y)| *x > 0.0 && y.is_finite()).collect();
+        let (x0, x1) = (pts.first().map(|p| p.0).unwrap_or(1e-7), pts.last().map(|p| p.0).unwrap_or(10.0));
+        let (y0, y1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+        let (y0, y1) = if y0 < y1 { (y0, y1) } else { (0.0, 1.0) };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(format!("LR finder (suggestion {suggestion:.2e})"), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d((x0..x1.max(x0 * 1.01)).log_scale(), y0..y1)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("learning rate")
+            .y_desc("loss")
+            .x_label_formatter(&|v| format!("{v:.0e}"))
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(plot_err)?;
+        chart.draw_series(LineSeries::new(pts, BLUE.stroke_width(2))).map_err(plot_err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(suggestion, y0), (suggestion, y1)], RED.stroke_width(1))))
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    let n = (w * h) as usize;
+    let mut planar = vec![0.0f32; 3 * n];
+    for i in 0..n {
+        for c in 0..3 {
+            planar[c * n + i] = buf[i * 3 + c] as f32 / 255.0;
+        }
+    }
+    write_rgb_png(path, &Tensor::from_vec(planar, &[3, h as usize, w as usize])?)
+}

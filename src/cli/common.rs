@@ -1,0 +1,37 @@
+//! Helpers shared by the CLI commands: a task from a model name, and batches from bare tensors.
+
+use fathom::data::Batch;
+use fathom::experiment::data::{protocol, DataInfo};
+use fathom::experiment::{build_task, ExperimentConfig};
+use fathom::tensor::{Result, Tensor};
+use fathom::train::Task;
+
+/// A task for model `name` at `h × w` with optional weights, outside any run.
+pub fn task_for(name: &str, weights: Option<&str>, h: usize, w: usize) -> Result<Box<dyn Task>> {
+    let mut cfg = ExperimentConfig::default();
+    cfg.model.name = name.to_string();
+    cfg.model.weights = weights.unwrap_or_default().to_string();
+    cfg.data.height = h;
+    cfg.data.width = w;
+    let (p, eval) = protocol(&cfg.data)?;
+    let info = DataInfo { max_depth: eval.max_depth, eval, protocol: p, root: Default::default() };
+    build_task(&cfg, &info)
+}
+
+/// A batch holding only `rgb` (`N×3×H×W`; depth and mask are zero), optionally with sparse depth.
+pub fn rgb_batch(rgb: Tensor<f32>, sparse: Option<Tensor<f32>>) -> Result<Batch> {
+    let s = rgb.shape().to_vec();
+    let n = s[0];
+    let map = Tensor::zeros(&[n, 1, s[2], s[3]]);
+    Ok(Batch {
+        indices: (0..n).collect(),
+        names: (0..n).map(|i| format!("input{i}")).collect(),
+        rgb,
+        depth: map.clone(),
+        mask: map,
+        sparse,
+        raw_depth: None,
+        object_mask: None,
+        intrinsics: vec![None; n],
+    })
+}

@@ -1,0 +1,139 @@
+//! `fathom eval`: a run's best weights, a weights file, or predictions made elsewhere, with the
+//! metrics of the chosen protocol as a table or JSON.
+
+use std::path::{Path, PathBuf};
+
+use fathom::data::io::read_depth_png;
+use fathom::data::Split;
+use fathom::experiment::data::{build_val, protocol};
+use fathom::experiment::zoo::load_weights;
+use fathom::experiment::{build_task, ExperimentConfig};
+use fathom::nn::metrics::{EvalOptions, MetricAccumulator};
+use fathom::tensor::{Error, Result, Tensor};
+use fathom::train::{evaluate, RunDir};
+use serde_json::json;
+
+use super::tensors::{has_tensor, read_tensor};
+
+/// Arguments of `fathom eval`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A run folder: evaluates its best weights on its data.
+    #[arg(long, conflicts_with_all = ["pred", "gt"])]
+    run: Option<PathBuf>,
+    /// A weights file (with --config for the model and data).
+    #[arg(long, requires = "config", conflicts_with_all = ["pred", "gt"])]
+    weights: Option<PathBuf>,
+    /// The configuration that goes with --weights.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override a config key (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Split: val or test.
+    #[arg(long, default_value = "val")]
+    split: String,
+    /// Predictions made elsewhere: safetensors with tensor `depth` (N×1×H×W or H×W), or a
+    /// 16-bit PNG.
+    #[arg(long, requires = "gt")]
+    pred: Option<PathBuf>,
+    /// Ground truth for --pred, same formats.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Optional validity mask (safetensors `mask` or PNG, non-zero = valid).
+    #[arg(long)]
+    mask: Option<PathBuf>,
+    /// Protocol for --pred: kitti, nyu, flsea, transcg or uav (caps, clipping, δ thresholds).
+    #[arg(long, default_value = "nyu")]
+    protocol: String,
+    /// Metres per unit of 16-bit PNG inputs (default: 1/256 for kitti, 1/1000 otherwise).
+    #[arg(long)]
+    png_scale: Option<f32>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn print_metrics(title: &str, named: &[(String, f64)], images: usize, json_out: bool) {
+    if json_out {
+        let m: serde_json::Map<String, serde_json::Value> = named.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
+        println!("{}", json!({"what": title, "images": images, "metrics": m}));
+        return;
+    }
+    println!("{title} ({images} images)");
+    for (k, v) in named {
+        println!("  {k:<13} {v:.5}");
+    }
+}
+
+/// Reads a depth map from safetensors (`name`) or a PNG (`scale`), as `N×1×H×W`.
+fn read_map(path: &Path, name: &str, scale: f32) -> Result<Tensor<f32>> {
+    let t = if path.extension().is_some_and(|e| e == "png") {
+        read_depth_png(path, scale)?.0
+    } else if has_tensor(path, name) {
+        read_tensor(path, name)?
+    } else {
+        read_tensor(path, "depth")?
+    };
+    match t.shape().len() {
+        2 => t.reshape(&[1, 1, t.shape()[0], t.shape()[1]]),
+        3 => t.reshape(&[1, t.shape()[0], t.shape()[1], t.shape()[2]]),
+        4 => Ok(t),
+        _ => Err(Error::invalid("eval", format!("{}: depth of shape {:?} is not a map", path.display(), t.shape()))),
+    }
+}
+
+/// Runs `fathom eval`.
+pub fn run(a: Args) -> Result<()> {
+    let split = Split::parse(&a.split)
+        .ok_or_else(|| Error::invalid("eval", format!("unknown --split {:?}; use val or test", a.split)))?;
+    if let (Some(pred), Some(gt)) = (&a.pred, &a.gt) {
+        let mut d = ExperimentConfig::default().data;
+        d.protocol = a.protocol.clone();
+        let (_, opts): (String, EvalOptions) = protocol(&d)?;
+        let scale = a.png_scale.unwrap_or(if a.protocol == "kitti" { 1.0 / 256.0 } else { 1e-3 });
+        let p = read_map(pred, "depth", scale)?;
+        let g = read_map(gt, "depth", scale)?;
+        let m = match &a.mask {
+            Some(mp) => Some(read_map(mp, "mask", 1.0)?.map(|v| if v != 0.0 { 1.0 } else { 0.0 })),
+            None => None,
+        };
+        if p.shape() != g.shape() {
+            return Err(Error::invalid(
+                "eval",
+                format!("prediction {:?} and ground truth {:?} differ in shape", p.shape(), g.shape()),
+            ));
+        }
+        let mut acc = MetricAccumulator::new(opts);
+        acc.add_batch(&p, &g, m.as_ref())?;
+        let s = acc.summary();
+        let named = s.image_mean.map(|m| m.named()).unwrap_or_default();
+        print_metrics(&format!("{} protocol", a.protocol), &named, s.images, a.json);
+        return Ok(());
+    }
+    let (cfg, weights) = match (&a.run, &a.weights) {
+        (Some(dir), _) => {
+            let run = RunDir::open(dir)?;
+            let cfg = ExperimentConfig::load(Some(&run.config_path()), &a.set)?;
+            (cfg, run.best_weights())
+        }
+        (None, Some(w)) => (ExperimentConfig::load(a.config.as_deref(), &a.set)?, w.clone()),
+        _ => {
+            return Err(Error::invalid(
+                "eval",
+                "give --run RUN_DIR, or --weights W --config C, or --pred P --gt G",
+            ))
+        }
+    };
+    let (loader, info) = build_val(&cfg, split, &|m| eprintln!("{m}"))?;
+    let task = build_task(&cfg, &info)?;
+    load_weights(task.module(), &weights.to_string_lossy(), &cfg.model.name)?;
+    let e = evaluate(task.as_ref(), &loader, &info.eval, &mut |_, _| Ok(()))?;
+    print_metrics(
+        &format!("{} on {} {} ({} protocol)", cfg.model.name, cfg.data.dataset, a.split, info.protocol),
+        &e.named(),
+        e.summary.images,
+        a.json,
+    );
+    Ok(())
+}

@@ -1,0 +1,127 @@
+//! `fathom info` (a model's layer table) and `fathom bench` (training-step and inference timings).
+
+use std::time::Instant;
+
+use fathom::autograd::no_grad;
+use fathom::nn::optim::{Adam, AdamConfig, Optimizer};
+use fathom::nn::{named_parameters, parameter_count};
+use fathom::tensor::{Result, Rng, Tensor};
+
+use super::common::{rgb_batch, task_for};
+
+/// Arguments of `fathom info`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Model name (without one, lists the models).
+    model: Option<String>,
+    /// Input height.
+    #[arg(long, default_value_t = 224)]
+    height: usize,
+    /// Input width.
+    #[arg(long, default_value_t = 224)]
+    width: usize,
+}
+
+/// Runs `fathom info`.
+pub fn run(a: Args) -> Result<()> {
+    let Some(name) = a.model else {
+        println!("models:");
+        for (n, d) in fathom::experiment::MODELS {
+            println!("  {n:<14} {d}");
+        }
+        return Ok(());
+    };
+    let task = task_for(&name, None, a.height, a.width)?;
+    // Parameters grouped by their module (the name up to the last dot).
+    let mut rows: Vec<(String, usize, Vec<usize>)> = vec![];
+    for (n, p) in named_parameters(task.module()) {
+        let module = n.rsplit_once('.').map(|(m, _)| m.to_string()).unwrap_or_default();
+        match rows.last_mut() {
+            Some((m, c, _)) if *m == module => *c += p.numel(),
+            _ => rows.push((module, p.numel(), p.shape())),
+        }
+    }
+    println!("{name} at 1×3×{}×{}", a.height, a.width);
+    println!("{:<40} {:>12}   first weight shape", "module", "parameters");
+    for (m, c, s) in &rows {
+        println!("{m:<40} {c:>12}   {s:?}");
+    }
+    task.module().set_training(false);
+    let x = Tensor::<f32>::zeros(&[1, 3, a.height, a.width]);
+    let t = Instant::now();
+    let y = no_grad(|| task.predict(&rgb_batch(x, None)?))?;
+    println!(
+        "total parameters: {}\noutput: {:?} (one forward {:.1} ms)",
+        parameter_count(task.module()),
+        y.shape(),
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    Ok(())
+}
+
+/// Arguments of `fathom bench`.
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Model name.
+    model: String,
+    /// Input height.
+    #[arg(long, default_value_t = 224)]
+    height: usize,
+    /// Input width.
+    #[arg(long, default_value_t = 224)]
+    width: usize,
+    /// Batch size of the training step.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Timed runs (the median is reported).
+    #[arg(long, default_value_t = 10)]
+    runs: usize,
+}
+
+fn median_ms(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2] * 1e3
+}
+
+/// Runs `fathom bench`.
+pub fn bench(a: BenchArgs) -> Result<()> {
+    let mut task = task_for(&a.model, None, a.height, a.width)?;
+    let mut rng = Rng::seed(0);
+    let runs = a.runs.max(1);
+    task.module().set_training(false);
+    let one = rgb_batch(Tensor::rand_uniform(&[1, 3, a.height, a.width], 0.0, 1.0, &mut rng), None)?;
+    let mut inf = vec![];
+    for i in 0..runs + 2 {
+        let t = Instant::now();
+        no_grad(|| task.predict(&one))?;
+        if i >= 2 {
+            inf.push(t.elapsed().as_secs_f64());
+        }
+    }
+    task.module().set_training(true);
+    let mut batch = rgb_batch(Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng), None)?;
+    batch.depth = Tensor::full(&[a.batch, 1, a.height, a.width], 2.0);
+    batch.mask = Tensor::ones(&[a.batch, 1, a.height, a.width]);
+    let params: Vec<_> = named_parameters(task.module()).into_iter().map(|(_, p)| p).collect();
+    let mut opt = Adam::new(params, AdamConfig::adam(1e-5));
+    let mut train = vec![];
+    for i in 0..runs.min(5) + 1 {
+        let t = Instant::now();
+        let out = task.loss(&batch)?;
+        let g = out.loss.backward()?;
+        opt.step(&g)?;
+        if i >= 1 {
+            train.push(t.elapsed().as_secs_f64());
+        }
+    }
+    let threads = rayon::current_num_threads();
+    println!("{} at {}×{} on {threads} threads (medians)", a.model, a.height, a.width);
+    println!("  inference, batch 1, eval mode (graph-free): {:.2} ms", median_ms(inf));
+    let tm = median_ms(train);
+    println!(
+        "  training step, batch {} (forward + backward + Adam): {tm:.1} ms ({:.1} images/s)",
+        a.batch,
+        a.batch as f64 / tm * 1e3
+    );
+    Ok(())
+}

@@ -1,0 +1,52 @@
+//! Subcommands of the `fathom` binary (clap). Each lives in its own file and is a thin layer over
+//! the library (`fathom::experiment`, `fathom::train`, `fathom::data`).
+
+mod common;
+mod eval;
+mod info;
+mod predict;
+mod synth;
+pub mod tensors;
+mod train;
+
+use clap::{Parser, Subcommand};
+use fathom::tensor::Result;
+
+/// Monocular depth estimation and depth completion on fathom's own CPU tensor engine.
+#[derive(Parser, Debug)]
+#[command(name = "fathom", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Generate synthetic scenes in a real dataset's on-disk layout.
+    Synth(synth::Args),
+    /// Train a model from a TOML config (default: FastDepth on synthetic indoor scenes).
+    Train(train::Args),
+    /// Evaluate a run, a weights file, or predictions made elsewhere.
+    Eval(eval::Args),
+    /// Predict depth from tensors or images.
+    Predict(predict::Args),
+    /// Layer table of a model: output shapes and parameter counts at an input size.
+    Info(info::Args),
+    /// fastai's learning-rate finder on a config's model and data, with its plot and suggestion.
+    LrFind(train::LrFindArgs),
+    /// Training-step and inference timings of a model at a size.
+    Bench(info::BenchArgs),
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Synth(a) => synth::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Predict(a) => predict::run(a),
+        Command::Info(a) => info::run(a),
+        Command::LrFind(a) => train::lr_find(a),
+        Command::Bench(a) => info::bench(a),
+    }
+}

@@ -1,0 +1,89 @@
+//! `fathom predict`: depth from tensors (`rgb` in, `depth` out, safetensors) or from image files
+//! (16-bit depth PNG in the dataset's scale plus a colourised PNG).
+
+use std::path::{Path, PathBuf};
+
+use fathom::autograd::no_grad;
+use fathom::data::io::{read_rgb, write_depth_png, write_rgb_png};
+use fathom::data::viz::{colorize_depth, ColorMap};
+use fathom::tensor::ops::nn::{InterpMode, InterpTarget};
+use fathom::tensor::{Error, Result};
+
+use super::common::{rgb_batch, task_for};
+use super::tensors::{has_tensor, read_tensor, write_tensors};
+
+/// Arguments of `fathom predict`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Model name (`fathom info` lists them).
+    #[arg(long)]
+    model: String,
+    /// Weights (safetensors with the model's PyTorch names).
+    #[arg(long)]
+    weights: PathBuf,
+    /// Input: a safetensors file with `rgb` (N×3×H×W in [0,1]; UwDepth also `prior`), or an image
+    /// (.png, .jpg, .tif).
+    #[arg(long)]
+    input: PathBuf,
+    /// Output: `.safetensors` (tensor `depth`, metres) for tensor input; for an image, the 16-bit
+    /// depth PNG (a `_color.png` beside it is written too).
+    #[arg(long)]
+    output: PathBuf,
+    /// Metres per unit of the 16-bit PNG (default 1/1000: millimetres; KITTI uses 1/256).
+    #[arg(long, default_value_t = 1e-3)]
+    png_scale: f32,
+}
+
+/// Runs `fathom predict`.
+pub fn run(a: Args) -> Result<()> {
+    let weights = a.weights.to_string_lossy().into_owned();
+    let is_tensor = a.input.extension().is_some_and(|e| e == "safetensors");
+    if is_tensor {
+        let rgb = read_tensor(&a.input, "rgb")?;
+        if rgb.shape().len() != 4 || rgb.shape()[1] != 3 {
+            return Err(Error::invalid(
+                "predict",
+                format!("{}: `rgb` must be N×3×H×W, got {:?}", a.input.display(), rgb.shape()),
+            ));
+        }
+        let (h, w) = (rgb.shape()[2], rgb.shape()[3]);
+        let task = task_for(&a.model, Some(&weights), h, w)?;
+        let prior = if has_tensor(&a.input, "prior") { Some(read_tensor(&a.input, "prior")?) } else { None };
+        task.module().set_training(false);
+        let depth = no_grad(|| task.predict(&rgb_batch(rgb, prior)?))?;
+        write_tensors(&a.output, &[("depth", &depth)])?;
+        println!("wrote depth {:?} to {}", depth.shape(), a.output.display());
+        return Ok(());
+    }
+    let img = read_rgb(&a.input)?;
+    let (h, w) = (img.shape()[1], img.shape()[2]);
+    // Networks take multiples of 32: resize to the nearest such size, and back afterwards.
+    let round = |v: usize| ((v as f64 / 32.0).round() as usize).max(1) * 32;
+    let (mh, mw) = (round(h), round(w));
+    let task = task_for(&a.model, Some(&weights), mh, mw)?;
+    let x = img.reshape(&[1, 3, h, w])?;
+    let x = if (mh, mw) != (h, w) {
+        x.interpolate(InterpTarget::Size(mh, mw), InterpMode::Bilinear { align_corners: false })?
+    } else {
+        x
+    };
+    task.module().set_training(false);
+    let depth = no_grad(|| task.predict(&rgb_batch(x, None)?))?;
+    let depth = if (mh, mw) != (h, w) {
+        depth.interpolate(InterpTarget::Size(h, w), InterpMode::Bilinear { align_corners: false })?
+    } else {
+        depth
+    };
+    let depth = depth.reshape(&[1, h, w])?;
+    write_depth_png(&a.output, &depth, a.png_scale)?;
+    let color_path = color_path(&a.output);
+    write_rgb_png(&color_path, &colorize_depth(&depth, None, None, ColorMap::Turbo)?)?;
+    println!("wrote {} and {}", a.output.display(), color_path.display());
+    Ok(())
+}
+
+fn color_path(p: &Path) -> PathBuf {
+    let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    p.with_file_name(format!("{stem}_color.png"))
+}
+

@@ -1,0 +1,216 @@
+//! A run's TOML configuration: `name`, `[model]`, `[data]`, `[train]`, `[output]`. Every key has a
+//! default, unknown keys are errors naming the key, and `--set section.key=value` overrides any key.
+
+use std::path::{Path, PathBuf};
+
+use fathom_tensor::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::train::TrainConfig;
+
+/// The model to train.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Registry name (`fathom info` lists them): `fastdepth`, `guidedepth`, `guidedepth-s`,
+    /// `uwdepth`, `kd-student`.
+    pub name: String,
+    /// Initial weights (safetensors with the model's PyTorch names), loaded strictly; empty = none.
+    pub weights: String,
+    /// Model variant where the model has several (the KD student: `baseline`, `kd`, `kd-gtm`,
+    /// `kd-gtm-glfm`).
+    pub variant: String,
+    /// Weight of the distillation term (KD student, eq. 7).
+    pub alpha: f64,
+    /// Teacher weights for distillation (safetensors); empty = none.
+    pub teacher: String,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            name: "fastdepth".into(),
+            weights: String::new(),
+            variant: String::new(),
+            alpha: 0.2,
+            teacher: String::new(),
+        }
+    }
+}
+
+/// Where the data comes from and how it is prepared.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// `synthetic` (the embedded default: generated once into `root` in its real layout), or a
+    /// dataset on disk: `nyu` (DenseDepth CSV), `nyu-h5` (fast-depth HDF5; needs the `hdf5`
+    /// feature), `kitti`, `flsea`, `transcg`, `airsim`.
+    pub dataset: String,
+    /// Scene family for `synthetic`: `indoor`, `driving`, `aerial`, `underwater`, `transparent`.
+    pub kind: String,
+    /// Dataset folder; for `synthetic` the cache folder (empty = `data/synthetic/<kind>-<h>x<w>-s<seed>-<n>`).
+    pub root: String,
+    /// Network input height.
+    pub height: usize,
+    /// Network input width.
+    pub width: usize,
+    /// Synthetic: training samples generated.
+    pub train_samples: usize,
+    /// Synthetic: validation samples generated.
+    pub val_samples: usize,
+    /// Synthetic: render height (0 = `height`).
+    pub render_height: usize,
+    /// Synthetic: render width (0 = `width`).
+    pub render_width: usize,
+    /// Seed of the synthetic scenes and of random splits.
+    pub seed: u64,
+    /// Training augmentation: `basic` (flip + colour jitter + resize), `none` (resize only), or a
+    /// paper pipeline: `fastdepth_nyu`, `fastdepth_kitti`, `guidedepth_nyu`, `guidedepth_kitti`,
+    /// `uwdepth`.
+    pub augment: String,
+    /// Evaluation protocol: `nyu`, `kitti`, `transcg`, `flsea`, `uav`, or `auto` (from the dataset).
+    pub protocol: String,
+    /// Maximum evaluated depth, metres (0 = the protocol's).
+    pub max_depth: f64,
+    /// Skip samples whose files fail to decode (counted in the log) instead of stopping.
+    pub skip_bad: bool,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        DataConfig {
+            dataset: "synthetic".into(),
+            kind: "indoor".into(),
+            root: String::new(),
+            height: 224,
+            width: 224,
+            train_samples: 2000,
+            val_samples: 200,
+            render_height: 0,
+            render_width: 0,
+            seed: 0,
+            augment: "basic".into(),
+            protocol: "auto".into(),
+            max_depth: 0.0,
+            skip_bad: false,
+        }
+    }
+}
+
+/// Where runs go.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    /// Parent folder of run folders.
+    pub runs: String,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig { runs: "runs".into() }
+    }
+}
+
+/// A whole run configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExperimentConfig {
+    /// Run name: the run folder is `<output.runs>/<name>`.
+    pub name: String,
+    /// The model.
+    pub model: ModelConfig,
+    /// The data.
+    pub data: DataConfig,
+    /// The training loop.
+    pub train: TrainConfig,
+    /// Output locations.
+    pub output: OutputConfig,
+}
+
+impl Default for ExperimentConfig {
+    fn default() -> Self {
+        ExperimentConfig {
+            name: "run".into(),
+            model: ModelConfig::default(),
+            data: DataConfig::default(),
+            train: TrainConfig::default(),
+            output: OutputConfig::default(),
+        }
+    }
+}
+
+fn cfg_err(msg: String) -> Error {
+    Error::invalid("config", msg)
+}
+
+/// Parses `value` of a `--set` as TOML (number, bool, string in quotes, array), falling back to a
+/// plain string.
+fn parse_value(value: &str) -> toml::Value {
+    let doc = format!("v = {value}");
+    match doc.parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(value.into())),
+        Err(_) => toml::Value::String(value.into()),
+    }
+}
+
+impl ExperimentConfig {
+    /// Reads a TOML file and applies `overrides` (`section.key=value`). Errors name the file and
+    /// the offending key.
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self> {
+        let (text, src) = match path {
+            Some(p) => (
+                std::fs::read_to_string(p)
+                    .map_err(|e| cfg_err(format!("{}: cannot read config: {e}", p.display())))?,
+                p.display().to_string(),
+            ),
+            None => (String::new(), "(defaults)".to_string()),
+        };
+        let mut table: toml::Table =
+            text.parse().map_err(|e| cfg_err(format!("{src}: not valid TOML: {e}")))?;
+        for o in overrides {
+            let (key, value) = o
+                .split_once('=')
+                .ok_or_else(|| cfg_err(format!("--set {o:?}: expected section.key=value")))?;
+            let mut parts: Vec<&str> = key.trim().split('.').collect();
+            let last = parts.pop().unwrap_or_default();
+            let mut node = &mut table;
+            for p in parts {
+                node = node
+                    .entry(p.to_string())
+                    .or_insert_with(|| toml::Value::Table(Default::default()))
+                    .as_table_mut()
+                    .ok_or_else(|| cfg_err(format!("--set {key}: {p} is not a section")))?;
+            }
+            node.insert(last.to_string(), parse_value(value.trim()));
+        }
+        let cfg: ExperimentConfig = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| cfg_err(format!("{src}: {}", e.message())))?;
+        cfg.check()?;
+        Ok(cfg)
+    }
+
+    /// Sanity checks that need more than one key.
+    pub fn check(&self) -> Result<()> {
+        if self.name.is_empty() || self.name.contains(['/', '\\']) {
+            return Err(cfg_err(format!("name {:?} must be a non-empty folder name", self.name)));
+        }
+        if self.train.batch_size == 0 {
+            return Err(cfg_err("train.batch_size must be at least 1".into()));
+        }
+        if self.data.height == 0 || self.data.width == 0 {
+            return Err(cfg_err("data.height and data.width must be positive".into()));
+        }
+        Ok(())
+    }
+
+    /// The resolved configuration as TOML (what the run folder's `config.toml` holds).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string_pretty(self).map_err(|e| cfg_err(format!("cannot serialise config: {e}")))
+    }
+
+    /// The run folder.
+    pub fn run_dir(&self) -> PathBuf {
+        Path::new(&self.output.runs).join(&self.name)
+    }
+}

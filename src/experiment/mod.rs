@@ -1,0 +1,12 @@
+//! Runs from configuration files: the TOML schema ([`ExperimentConfig`]), building the data
+//! ([`data`]), the model registry ([`zoo`]) and a whole training run ([`train_run`]). The CLI and
+//! the example binaries are thin layers over this module.
+
+pub mod config;
+pub mod data;
+pub mod run;
+pub mod zoo;
+
+pub use config::{DataConfig, ExperimentConfig, ModelConfig, OutputConfig};
+pub use run::{metrics_table, train_run, write_panel, RunSummary};
+pub use zoo::{build_task, MODELS};

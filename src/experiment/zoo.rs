@@ -1,0 +1,80 @@
+//! The model registry: a name in `[model]` becomes a [`Task`] (network + loss + prediction).
+//! Adding a model means adding one arm to [`build_task`] and a small `Task` impl here.
+
+use fathom_autograd::Var;
+use fathom_data::Batch;
+use fathom_models::FastDepth;
+use fathom_nn::loss::depth::l1;
+use fathom_nn::metrics::EvalOptions;
+use fathom_nn::{checkpoint, Forward, Module};
+use fathom_tensor::{Error, Result, Rng, Tensor};
+
+use super::config::ExperimentConfig;
+use super::data::DataInfo;
+use crate::train::{LossOutput, Task};
+
+/// Every model name [`build_task`] knows, with a one-line description.
+pub const MODELS: &[(&str, &str)] = &[(
+    "fastdepth",
+    "FastDepth (Wofk et al. 2019): MobileNet-v1 + NNConv5 decoder with additive skips, 3.96 M params; L1 loss",
+)];
+
+/// FastDepth trained with a masked L1 loss on metres (the original's criterion).
+pub struct FastDepthTask {
+    net: FastDepth,
+    eval: EvalOptions,
+}
+
+impl Task for FastDepthTask {
+    fn name(&self) -> String {
+        "fastdepth".into()
+    }
+    fn module(&self) -> &dyn Module<f32> {
+        &self.net
+    }
+    fn loss(&mut self, batch: &Batch) -> Result<LossOutput> {
+        let pred = self.net.forward(&Var::constant(batch.rgb.clone()))?;
+        let loss = l1(&pred, &batch.depth, Some(&batch.mask))?;
+        Ok(LossOutput { loss, parts: vec![] })
+    }
+    fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
+        Ok(self.net.forward(&Var::constant(batch.rgb.clone()))?.value().clone())
+    }
+    fn eval_options(&self) -> EvalOptions {
+        self.eval.clone()
+    }
+}
+
+/// Loads `path` into `m` strictly, naming the model in the error.
+pub fn load_weights(m: &dyn Module<f32>, path: &str, model: &str) -> Result<()> {
+    let report = checkpoint::load(m, std::path::Path::new(path), true).map_err(|e| {
+        Error::invalid("weights", format!("{path}: cannot load into {model}: {e}"))
+    })?;
+    if !report.is_clean() {
+        return Err(Error::invalid("weights", format!("{path}: does not match {model}: {report:?}")));
+    }
+    Ok(())
+}
+
+/// Builds the task `cfg.model.name` for data described by `info`.
+pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Task>> {
+    let mut rng = Rng::seed(cfg.train.seed ^ 0x5EED);
+    let m = &cfg.model;
+    let task: Box<dyn Task> = match m.name.as_str() {
+        "fastdepth" => {
+            fathom_models::fastdepth::check_input(&[1, 3, cfg.data.height, cfg.data.width])?;
+            Box::new(FastDepthTask { net: FastDepth::new(&mut rng)?, eval: info.eval.clone() })
+        }
+        other => {
+            let names: Vec<&str> = MODELS.iter().map(|(n, _)| *n).collect();
+            return Err(Error::invalid(
+                "model",
+                format!("unknown model {other:?}; known models: {}", names.join(", ")),
+            ));
+        }
+    };
+    if !m.weights.is_empty() {
+        load_weights(task.module(), &m.weights, &m.name)?;
+    }
+    Ok(task)
+}
