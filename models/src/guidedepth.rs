@@ -140,6 +140,8 @@ pub struct GuideDepth {
 
 /// The activations of one GuideDepth pass, for the KD student's taps.
 pub struct GuideDepthTaps {
+    /// `up_1` output, N×up_features[1]×H/4×W/4.
+    pub up_1: Var<f32>,
     /// `up_2` output, N×up_features[2]×H/2×W/2.
     pub up_2: Var<f32>,
     /// `up_3` output, N×1×H×W (the network output).
@@ -167,7 +169,7 @@ impl GuideDepth {
         Self::with_features([32, 8, 4], [32, 8, 4], rng)
     }
 
-    /// The forward pass returning the `up_2` and `up_3` activations (spec §1.1):
+    /// The forward pass returning the `up_1`, `up_2` and `up_3` activations (spec §1.1):
     /// `y = E(x)`, `y = up_1(x/4, bilinear×2(y))`, `up_2(x/2, bilinear×2(y))`,
     /// `up_3(x, bilinear×2(y))`, with the guides `F.interpolate(x, scale_factor=0.5 / 0.25)`
     /// in the default *nearest* mode.
@@ -190,10 +192,14 @@ impl GuideDepth {
         let y = self.feature_extractor.forward(x)?;
         let x_half = x.interpolate(InterpTarget::Scale(0.5, 0.5), InterpMode::Nearest)?;
         let x_quarter = x.interpolate(InterpTarget::Scale(0.25, 0.25), InterpMode::Nearest)?;
-        let y = self.up_1.forward(&x_quarter, &up2(&y)?)?;
-        let y2 = self.up_2.forward(&x_half, &up2(&y)?)?;
+        let y1 = self.up_1.forward(&x_quarter, &up2(&y)?)?;
+        let y2 = self.up_2.forward(&x_half, &up2(&y1)?)?;
         let y3 = self.up_3.forward(x, &up2(&y2)?)?;
-        Ok(GuideDepthTaps { up_2: y2, up_3: y3 })
+        Ok(GuideDepthTaps {
+            up_1: y1,
+            up_2: y2,
+            up_3: y3,
+        })
     }
 }
 

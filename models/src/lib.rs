@@ -14,3 +14,4 @@ pub mod ddrnet23_slim;
 pub mod guidedepth;
 pub mod kd_blocks;
 pub mod uwdepth;
+pub mod kd_student;

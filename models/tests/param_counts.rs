@@ -111,3 +111,25 @@ fn uwdepth_counts_and_keys() {
     let bn = k.iter().filter(|n| n.ends_with("num_batches_tracked")).count();
     assert_eq!(bn, 52);
 }
+
+#[test]
+fn kd_student_counts() {
+    use fathom_models::kd_student::{KdStudent, KdVariant};
+    let mut rng = Rng::seed(0);
+    let mut counts = vec![];
+    for v in [
+        KdVariant::Baseline,
+        KdVariant::Kd,
+        KdVariant::KdGtm,
+        KdVariant::KdGtmGlfm,
+    ] {
+        let m = KdStudent::new(v, &mut rng);
+        let n = parameter_count(&m);
+        println!("{v:?}: {n}");
+        counts.push(n);
+        assert_eq!(count_prefix(&m, "guidedepth."), 5_824_513);
+    }
+    // The paper reports 5.83 / 5.83 / 6.03 / 6.16 M; with the spec's D^S = 32 and layer choices
+    // [ours] GTM adds 53,329 and GLFM 30,226 parameters.
+    assert_eq!(counts, vec![5_824_513, 5_826_097, 5_877_842, 5_908_068]);
+}
