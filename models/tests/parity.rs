@@ -1,0 +1,187 @@
+//! PyTorch parity of GuideDepth, GuideDepth-S and UwDepth (fixture written by
+//! tools/fixtures/make_kd_model_fixtures.py). Weights come from a formula of the state_dict key
+//! and element index on both sides, so the fixture holds only inputs, outputs and key lists.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+use fathom_autograd::{no_grad, Var};
+use fathom_models::guidedepth::GuideDepth;
+use fathom_models::uwdepth::{prior_from_points, PriorPoint, UwDepth};
+use fathom_nn::{Entry, Forward, Module};
+use fathom_tensor::{Rng, Tensor};
+use safetensors::SafeTensors;
+
+struct Fixture {
+    bytes: Vec<u8>,
+    meta: HashMap<String, String>,
+}
+
+impl Fixture {
+    fn load() -> Fixture {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/kd_models.safetensors");
+        let bytes = std::fs::read(&path).expect("fixture");
+        let (_, m) = SafeTensors::read_metadata(&bytes).unwrap();
+        let meta = m.metadata().clone().expect("metadata");
+        Fixture { bytes, meta }
+    }
+    fn get(&self, name: &str) -> Tensor<f32> {
+        let st = SafeTensors::deserialize(&self.bytes).unwrap();
+        let t = st.tensor(name).unwrap_or_else(|_| panic!("no {name}"));
+        let v: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        Tensor::from_vec(v, t.shape()).unwrap()
+    }
+    fn keys(&self, case: &str) -> Vec<String> {
+        serde_json::from_str(&self.meta[case]).unwrap()
+    }
+}
+
+/// The fixture script's `formula_weight`.
+fn formula(name: &str, shape: &[usize]) -> Tensor<f32> {
+    let k = name
+        .bytes()
+        .enumerate()
+        .map(|(j, b)| (j + 1) * b as usize)
+        .sum::<usize>()
+        % 1009;
+    let n: usize = shape.iter().product();
+    let fan_in = if shape.is_empty() { 1 } else { n / shape[0] };
+    let v: Vec<f32> = (0..n)
+        .map(|i| {
+            let s = (i as f64 * 0.37 + k as f64 * 0.61).sin();
+            let v = if name.ends_with("running_var") {
+                1.0 + 0.5 * s
+            } else if name.ends_with("running_mean") {
+                0.1 * s
+            } else if shape.len() == 1 && name.ends_with("weight") {
+                1.0 + 0.2 * s
+            } else if name.ends_with("bias") {
+                0.05 * s
+            } else {
+                1.5 / (fan_in as f64).sqrt() * s
+            };
+            v as f32
+        })
+        .collect();
+    Tensor::from_vec(v, shape).unwrap()
+}
+
+/// Fills every parameter and buffer by the formula and returns the state keys in visiting order.
+fn fill(m: &dyn Module) -> Vec<String> {
+    let mut keys = vec![];
+    m.visit("", &mut |name, e| match e {
+        Entry::Param(p) => {
+            p.set(formula(name, &p.shape())).unwrap();
+            keys.push(name.to_string());
+        }
+        Entry::Buffer(b) => {
+            b.set(formula(name, b.value().shape())).unwrap();
+            keys.push(name.to_string());
+        }
+        Entry::Counter(_) => keys.push(name.to_string()),
+        Entry::Rng(_) => {}
+    });
+    keys
+}
+
+fn assert_close(what: &str, got: &Tensor<f32>, want: &Tensor<f32>, rel: f32) {
+    assert_eq!(got.shape(), want.shape(), "{what}: shape");
+    let scale = want.data().iter().fold(0f32, |a, v| a.max(v.abs())).max(1e-6);
+    let err = got
+        .data()
+        .iter()
+        .zip(want.data())
+        .fold(0f32, |a, (g, w)| a.max((g - w).abs()));
+    println!("{what}: max |Δ| = {err:.3e} (max |y| = {scale:.3e})");
+    assert!(err <= rel * scale, "{what}: max |Δ| {err} > {rel}·{scale}");
+}
+
+fn guidedepth_case(case: &str, m: GuideDepth) {
+    let fx = Fixture::load();
+    let keys = fill(&m);
+    assert_eq!(keys, fx.keys(case), "{case}: state_dict keys and order");
+    m.set_training(false);
+    let y = no_grad(|| m.forward(&Var::constant(fx.get(&format!("{case}.x")))).unwrap());
+    assert_close(case, y.value(), &fx.get(&format!("{case}.y")), 1e-4);
+}
+
+#[test]
+fn guidedepth_s_matches_pytorch() {
+    guidedepth_case("guidedepth_s", GuideDepth::small(&mut Rng::seed(0)));
+}
+
+#[test]
+fn guidedepth_matches_pytorch() {
+    guidedepth_case("guidedepth", GuideDepth::new(&mut Rng::seed(0)));
+}
+
+#[test]
+fn uwdepth_matches_pytorch() {
+    let fx = Fixture::load();
+    let m = UwDepth::new(&mut Rng::seed(0));
+    let keys = fill(&m);
+    assert_eq!(keys, fx.keys("uwdepth"), "state_dict keys and order");
+    m.set_training(false);
+
+    let pts = fx.get("uwdepth.points");
+    let points: Vec<PriorPoint> = pts
+        .data()
+        .chunks_exact(3)
+        .map(|p| PriorPoint {
+            row: p[0],
+            col: p[1],
+            depth: p[2],
+        })
+        .collect();
+    let want_prior = fx.get("uwdepth.prior");
+    let prior = prior_from_points(&points, 112, 144).unwrap();
+    assert_close(
+        "prior",
+        &prior.unsqueeze(0).unwrap(),
+        &want_prior,
+        1e-6,
+    );
+
+    let out = no_grad(|| {
+        m.forward(
+            &Var::constant(fx.get("uwdepth.x")),
+            &Var::constant(want_prior.clone()),
+        )
+        .unwrap()
+    });
+    assert_close("uwdepth depth", out.depth.value(), &fx.get("uwdepth.y"), 1e-4);
+    assert_close("uwdepth bin edges", out.bin_edges.value(), &fx.get("uwdepth.edges"), 1e-4);
+    let r = out.range_attention_maps.value();
+    let r_sub = r
+        .narrow_every4()
+        .unwrap();
+    assert_close("uwdepth range maps", &r_sub, &fx.get("uwdepth.r_sub"), 1e-4);
+}
+
+trait Sub4 {
+    fn narrow_every4(&self) -> Option<Tensor<f32>>;
+}
+
+impl Sub4 for Tensor<f32> {
+    /// `t[:, :, ::4, ::4]`.
+    fn narrow_every4(&self) -> Option<Tensor<f32>> {
+        let s = self.shape();
+        let (n, c, h, w) = (s[0], s[1], s[2], s[3]);
+        let (oh, ow) = (h.div_ceil(4), w.div_ceil(4));
+        let d = self.data();
+        let mut v = Vec::with_capacity(n * c * oh * ow);
+        for p in 0..n * c {
+            for i in 0..oh {
+                for j in 0..ow {
+                    v.push(d[p * h * w + 4 * i * w + 4 * j]);
+                }
+            }
+        }
+        Tensor::from_vec(v, &[n, c, oh, ow]).ok()
+    }
+}
