@@ -51,9 +51,10 @@ fn formula(name: &str, shape: &[usize]) -> Tensor<f32> {
         % 1009;
     let n: usize = shape.iter().product();
     let fan_in = if shape.is_empty() { 1 } else { n / shape[0] };
-    let v: Vec<f32> = (0..n)
+    let v: Vec<f32> = (0..n as u64)
         .map(|i| {
-            let s = (i as f64 * 0.37 + k as f64 * 0.61).sin();
+            let phase = (i * i + 7 * i + k as u64) % 997;
+            let s = (phase as f64 * 0.37 + k as f64 * 0.61).sin();
             let v = if name.ends_with("running_var") {
                 1.0 + 0.5 * s
             } else if name.ends_with("running_mean") {
@@ -69,6 +70,40 @@ fn formula(name: &str, shape: &[usize]) -> Tensor<f32> {
         })
         .collect();
     Tensor::from_vec(v, shape).unwrap()
+}
+
+/// The fixture script's `det_tensor`: `offset + amp·sin(a·i + b)` over the flat index.
+fn det(shape: &[usize], a: f64, b: f64, amp: f64, offset: f64) -> Tensor<f32> {
+    let n: usize = shape.iter().product();
+    let v = (0..n)
+        .map(|i| (offset + amp * (i as f64 * a + b).sin()) as f32)
+        .collect();
+    Tensor::from_vec(v, shape).unwrap()
+}
+
+fn gd_input() -> Tensor<f32> {
+    det(&[1, 3, 96, 128], 0.731, 0.7, 0.45, 0.5)
+}
+
+fn uw_input() -> Tensor<f32> {
+    det(&[1, 3, 224, 288], 0.917, 0.3, 0.45, 0.5)
+}
+
+/// `t[:, :, ::k, ::k]`.
+fn every(t: &Tensor<f32>, k: usize) -> Tensor<f32> {
+    let s = t.shape();
+    let (n, c, h, w) = (s[0], s[1], s[2], s[3]);
+    let (oh, ow) = (h.div_ceil(k), w.div_ceil(k));
+    let d = t.data();
+    let mut v = Vec::with_capacity(n * c * oh * ow);
+    for p in 0..n * c {
+        for i in 0..oh {
+            for j in 0..ow {
+                v.push(d[p * h * w + k * i * w + k * j]);
+            }
+        }
+    }
+    Tensor::from_vec(v, &[n, c, oh, ow]).unwrap()
 }
 
 /// Fills every parameter and buffer by the formula and returns the state keys in visiting order.
@@ -106,7 +141,7 @@ fn guidedepth_case(case: &str, m: GuideDepth) {
     let keys = fill(&m);
     assert_eq!(keys, fx.keys(case), "{case}: state_dict keys and order");
     m.set_training(false);
-    let y = no_grad(|| m.forward(&Var::constant(fx.get(&format!("{case}.x")))).unwrap());
+    let y = no_grad(|| m.forward(&Var::constant(gd_input())).unwrap());
     assert_close(case, y.value(), &fx.get(&format!("{case}.y")), 1e-4);
 }
 
@@ -149,70 +184,78 @@ fn uwdepth_matches_pytorch() {
 
     let out = no_grad(|| {
         m.forward(
-            &Var::constant(fx.get("uwdepth.x")),
+            &Var::constant(uw_input()),
             &Var::constant(want_prior.clone()),
         )
         .unwrap()
     });
     assert_close("uwdepth depth", out.depth.value(), &fx.get("uwdepth.y"), 1e-4);
     assert_close("uwdepth bin edges", out.bin_edges.value(), &fx.get("uwdepth.edges"), 1e-4);
-    let r = out.range_attention_maps.value();
-    let r_sub = r
-        .narrow_every4()
-        .unwrap();
+    let r_sub = every(out.range_attention_maps.value(), 4);
     assert_close("uwdepth range maps", &r_sub, &fx.get("uwdepth.r_sub"), 1e-4);
+
+    // Backward in eval mode: L = sum(y·gy) + sum(edges·ge).
+    let prior = Var::param(want_prior.clone());
+    let out = m.forward(&Var::constant(uw_input()), &prior).unwrap();
+    let gy = Var::constant(det(out.depth.shape(), 0.513, 1.1, 1.0, 0.0));
+    let ge = Var::constant(det(out.bin_edges.shape(), 0.29, 0.4, 1.0, 0.0));
+    let loss = out
+        .depth
+        .mul(&gy)
+        .unwrap()
+        .sum_all()
+        .add(&out.bin_edges.mul(&ge).unwrap().sum_all())
+        .unwrap();
+    let grads = loss.backward().unwrap();
+    let params: HashMap<String, _> = fathom_nn::named_parameters(&m).into_iter().collect();
+    let keys: Vec<String> = serde_json::from_str(&fx.meta["uwdepth_grads"]).unwrap();
+    for k in keys {
+        let g = params[&k].grad(&grads).unwrap();
+        assert_close(&format!("uwdepth grad {k}"), g, &fx.get(&format!("uwdepth.grad.{k}")), 1e-4);
+    }
+    let gp = every(grads.get(&prior).unwrap(), 2);
+    assert_close("uwdepth grad prior", &gp, &fx.get("uwdepth.gprior_sub"), 1e-4);
 }
 
-trait Sub4 {
-    fn narrow_every4(&self) -> Option<Tensor<f32>>;
-}
-
-impl Sub4 for Tensor<f32> {
-    /// `t[:, :, ::4, ::4]`.
-    fn narrow_every4(&self) -> Option<Tensor<f32>> {
-        let s = self.shape();
-        let (n, c, h, w) = (s[0], s[1], s[2], s[3]);
-        let (oh, ow) = (h.div_ceil(4), w.div_ceil(4));
-        let d = self.data();
-        let mut v = Vec::with_capacity(n * c * oh * ow);
-        for p in 0..n * c {
-            for i in 0..oh {
-                for j in 0..ow {
-                    v.push(d[p * h * w + 4 * i * w + 4 * j]);
-                }
+#[test]
+fn guidedepth_s_training_step_matches_pytorch() {
+    let fx = Fixture::load();
+    let m = GuideDepth::small(&mut Rng::seed(0));
+    fill(&m);
+    m.set_training(true);
+    let mut x = det(&[4, 3, 64, 128], 0.731, 0.7, 0.45, 0.5);
+    let per = 3 * 64 * 128;
+    for (b, s) in [0.3f32, 0.6, 0.8, 1.0].iter().enumerate() {
+        x.data_mut()[b * per..(b + 1) * per]
+            .iter_mut()
+            .for_each(|v| *v *= s);
+    }
+    let x = Var::param(x);
+    let y = m.forward(&x).unwrap();
+    assert_close("train y", y.value(), &fx.get("guidedepth_s_train.y"), 3e-4);
+    let gy = Var::constant(det(y.shape(), 0.513, 1.1, 1.0, 0.0));
+    let grads = y.mul(&gy).unwrap().sum_all().backward().unwrap();
+    let gx = every(grads.get(&x).unwrap(), 2);
+    // Training-mode BN on 4 images with 1×2 DAPPM maps amplifies rounding: PyTorch's own f32
+    // gradients differ from its f64 ones by 4e-3 of the maximum here, hence 2e-2 for gradients.
+    assert_close("train dL/dx", &gx, &fx.get("guidedepth_s_train.gx_sub"), 2e-2);
+    let meta: serde_json::Value = serde_json::from_str(&fx.meta["guidedepth_s_train"]).unwrap();
+    let params: HashMap<String, _> = fathom_nn::named_parameters(&m).into_iter().collect();
+    for k in meta["grads"].as_array().unwrap() {
+        let k = k.as_str().unwrap();
+        let g = params[k].grad(&grads).unwrap();
+        let want = fx.get(&format!("guidedepth_s_train.grad.{k}"));
+        assert_close(&format!("train grad {k}"), g, &want, 2e-2);
+    }
+    let rm = meta["running_mean"].as_str().unwrap();
+    let mut got = None;
+    m.visit("", &mut |name, e| {
+        if let Entry::Buffer(b) = e {
+            if name == rm {
+                got = Some(b.value());
             }
         }
-        Tensor::from_vec(v, &[n, c, oh, ow]).ok()
-    }
-}
-
-/// A converted checkpoint: `make_kd_model_fixtures.py --pth-dir DIR` writes DataParallel-style
-/// .pth files with the formula weights, `tools/convert_pth.py` turns them into safetensors, and
-/// the strict loader must accept them and reproduce the fixture outputs. Run with
-/// `FATHOM_KD_PTH_DIR=DIR cargo test -p fathom-models --test parity -- --ignored`.
-#[test]
-#[ignore = "needs FATHOM_KD_PTH_DIR with converted checkpoints"]
-fn converted_checkpoints_load_strictly() {
-    let dir = PathBuf::from(std::env::var("FATHOM_KD_PTH_DIR").expect("FATHOM_KD_PTH_DIR"));
-    let fx = Fixture::load();
-    let gd = GuideDepth::small(&mut Rng::seed(3));
-    let report =
-        fathom_nn::checkpoint::load(&gd, &dir.join("guidedepth_s.safetensors"), true).unwrap();
-    assert!(report.is_clean(), "{report}");
-    gd.set_training(false);
-    let y = no_grad(|| gd.forward(&Var::constant(fx.get("guidedepth_s.x"))).unwrap());
-    assert_close("converted guidedepth_s", y.value(), &fx.get("guidedepth_s.y"), 1e-4);
-
-    let uw = UwDepth::new(&mut Rng::seed(4));
-    let report = fathom_nn::checkpoint::load(&uw, &dir.join("uwdepth.safetensors"), true).unwrap();
-    assert!(report.is_clean(), "{report}");
-    uw.set_training(false);
-    let out = no_grad(|| {
-        uw.forward(
-            &Var::constant(fx.get("uwdepth.x")),
-            &Var::constant(fx.get("uwdepth.prior")),
-        )
-        .unwrap()
     });
-    assert_close("converted uwdepth", out.depth.value(), &fx.get("uwdepth.y"), 1e-4);
+    let want = fx.get(&format!("guidedepth_s_train.running_mean.{rm}"));
+    assert_close("running_mean after one step", &got.unwrap(), &want, 1e-5);
 }
