@@ -259,3 +259,34 @@ fn guidedepth_s_training_step_matches_pytorch() {
     let want = fx.get(&format!("guidedepth_s_train.running_mean.{rm}"));
     assert_close("running_mean after one step", &got.unwrap(), &want, 1e-5);
 }
+
+/// A converted checkpoint: `make_kd_model_fixtures.py --pth-dir DIR` writes DataParallel-style
+/// .pth files with the formula weights, `tools/convert_pth.py` turns them into safetensors, and
+/// the strict loader must accept them and reproduce the fixture outputs. Run with
+/// `FATHOM_KD_PTH_DIR=DIR cargo test -p fathom-models --test parity -- --ignored`.
+#[test]
+#[ignore = "needs FATHOM_KD_PTH_DIR with converted checkpoints"]
+fn converted_checkpoints_load_strictly() {
+    let dir = PathBuf::from(std::env::var("FATHOM_KD_PTH_DIR").expect("FATHOM_KD_PTH_DIR"));
+    let fx = Fixture::load();
+    let gd = GuideDepth::small(&mut Rng::seed(3));
+    let report =
+        fathom_nn::checkpoint::load(&gd, &dir.join("guidedepth_s.safetensors"), true).unwrap();
+    assert!(report.is_clean(), "{report}");
+    gd.set_training(false);
+    let y = no_grad(|| gd.forward(&Var::constant(gd_input())).unwrap());
+    assert_close("converted guidedepth_s", y.value(), &fx.get("guidedepth_s.y"), 1e-4);
+
+    let uw = UwDepth::new(&mut Rng::seed(4));
+    let report = fathom_nn::checkpoint::load(&uw, &dir.join("uwdepth.safetensors"), true).unwrap();
+    assert!(report.is_clean(), "{report}");
+    uw.set_training(false);
+    let out = no_grad(|| {
+        uw.forward(
+            &Var::constant(uw_input()),
+            &Var::constant(fx.get("uwdepth.prior")),
+        )
+        .unwrap()
+    });
+    assert_close("converted uwdepth", out.depth.value(), &fx.get("uwdepth.y"), 1e-4);
+}
