@@ -416,8 +416,10 @@ impl Module for Ddrnet23Slim {
         for (i, l) in self.layers.iter().enumerate() {
             l.visit(&format!("{prefix}layer{}.", i + 1), f);
         }
-        self.compression3.visit(&format!("{prefix}compression3."), f);
-        self.compression4.visit(&format!("{prefix}compression4."), f);
+        self.compression3
+            .visit(&format!("{prefix}compression3."), f);
+        self.compression4
+            .visit(&format!("{prefix}compression4."), f);
         self.down3.visit(&format!("{prefix}down3."), f);
         self.down4.visit(&format!("{prefix}down4."), f);
         self.layer3_.visit(&format!("{prefix}layer3_."), f);
@@ -471,11 +473,7 @@ impl Forward for Ddrnet23Slim {
         let x = l4.add(&self.down4.forward(&x_.relu())?)?;
         let x_ = x_.add(&resize(&self.compression4.forward(&l4.relu())?, ho, wo)?)?;
         let x_ = self.layer5_.forward(&x_.relu())?;
-        let x = resize(
-            &self.spp.forward(&self.layer5.forward(&x.relu())?)?,
-            ho,
-            wo,
-        )?;
+        let x = resize(&self.spp.forward(&self.layer5.forward(&x.relu())?)?, ho, wo)?;
         self.final_layer.forward(&x.add(&x_)?)
     }
 }

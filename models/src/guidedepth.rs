@@ -113,7 +113,8 @@ impl GuidedUpsamplingBlock {
 
 impl Module for GuidedUpsamplingBlock {
     fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.feature_conv.visit(&format!("{prefix}feature_conv."), f);
+        self.feature_conv
+            .visit(&format!("{prefix}feature_conv."), f);
         self.guide_conv.visit(&format!("{prefix}guide_conv."), f);
         self.comb_conv.visit(&format!("{prefix}comb_conv."), f);
         self.reduce.visit(&format!("{prefix}reduce."), f);

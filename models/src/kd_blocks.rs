@@ -58,3 +58,33 @@ pub fn check_input(model: &'static str, x: &Var<f32>, c: usize) -> Result<(usize
     }
     Ok((s[0], s[2], s[3]))
 }
+
+/// A plain-text table of parameter counts grouped by the first `depth` components of the names
+/// (e.g. depth 1: `feature_extractor`, `up_1`, …), in visiting order, with the total, as the
+/// paper's "# Params" column counts them (`sum(p.numel() for p in model.parameters())`).
+pub fn parameter_table(m: &dyn Module<f32>, depth: usize) -> String {
+    let mut rows: Vec<(String, usize)> = vec![];
+    for (name, p) in named_parameters(m) {
+        let group = name
+            .split('.')
+            .take(depth.max(1))
+            .collect::<Vec<_>>()
+            .join(".");
+        match rows.last_mut() {
+            Some((g, n)) if *g == group => *n += p.numel(),
+            _ => rows.push((group, p.numel())),
+        }
+    }
+    let total: usize = rows.iter().map(|r| r.1).sum();
+    let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(0).max(5);
+    let mut out = String::new();
+    for (g, n) in &rows {
+        out.push_str(&format!("{g:<width$}  {n:>12}\n"));
+    }
+    out.push_str(&format!(
+        "{:<width$}  {total:>12}  ({:.2} M)\n",
+        "total",
+        total as f64 / 1e6
+    ));
+    out
+}

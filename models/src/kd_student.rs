@@ -243,8 +243,8 @@ impl KdStudent {
         let guidedepth = GuideDepth::new(rng);
         let kd_align =
             (variant == KdVariant::Kd).then(|| conv(32, TEACHER_DIM, 1, 1, 0, true, rng));
-        let gtm = matches!(variant, KdVariant::KdGtm | KdVariant::KdGtmGlfm)
-            .then(|| Gtm::new(16, rng));
+        let gtm =
+            matches!(variant, KdVariant::KdGtm | KdVariant::KdGtmGlfm).then(|| Gtm::new(16, rng));
         let glfm = (variant == KdVariant::KdGtmGlfm).then(|| Glfm::new(rng));
         KdStudent {
             variant,

@@ -13,5 +13,5 @@ pub use fathom_tensor as tensor;
 pub mod ddrnet23_slim;
 pub mod guidedepth;
 pub mod kd_blocks;
-pub mod uwdepth;
 pub mod kd_student;
+pub mod uwdepth;

@@ -65,14 +65,15 @@ fn guidedepth_rejects_bad_sizes() {
     m.set_training(false);
     let e = m
         .forward(&Var::constant(Tensor::zeros(&[1, 3, 36, 48])))
-        .err()
-        .expect("36 is not a multiple of 8");
+        .expect_err("36 is not a multiple of 8");
     let msg = e.to_string();
-    assert!(msg.contains("GuideDepth") && msg.contains("multiples of 8"), "{msg}");
+    assert!(
+        msg.contains("GuideDepth") && msg.contains("multiples of 8"),
+        "{msg}"
+    );
     let e = m
         .forward(&Var::constant(Tensor::zeros(&[1, 1, 32, 32])))
-        .err()
-        .expect("one channel");
+        .expect_err("one channel");
     assert!(e.to_string().contains("N×3×H×W"), "{e}");
 }
 
@@ -128,7 +129,10 @@ fn uwdepth_trains_and_checks_sizes() {
     let small = Var::constant(Tensor::zeros(&[1, 3, 160, 160]));
     let p = Var::constant(Tensor::zeros(&[1, 2, 80, 80]));
     let err = m.forward(&small, &p).err().expect("25 patches").to_string();
-    assert!(err.contains("UwDepth") && err.contains("49 to 500"), "{err}");
+    assert!(
+        err.contains("UwDepth") && err.contains("49 to 500"),
+        "{err}"
+    );
     let p = Var::constant(Tensor::zeros(&[1, 2, 100, 100]));
     let rgb = Var::constant(Tensor::zeros(&[1, 3, 224, 224]));
     let err = m.forward(&rgb, &p).err().expect("prior size").to_string();
@@ -216,7 +220,10 @@ fn kd_student_variants_train() {
         let x = Var::constant(rand(&[2, 3, 64, 384], 0.0, 1.0, 10));
         let out = m.forward_all(&x).unwrap();
         assert_eq!(out.depth.shape(), &[2, 1, 64, 384]);
-        assert!(out.depth.value().data().iter().all(|&d| d > 0.0), "softplus");
+        assert!(
+            out.depth.value().data().iter().all(|&d| d > 0.0),
+            "softplus"
+        );
         let mut gt = rand(&[2, 1, 64, 384], 0.5, 9.0, 11);
         gt.data_mut()[0] = 0.0; // an invalid pixel
         let teacher = rand(&[2, 48, 32, 192], 0.0, 2.0, 12);
@@ -232,7 +239,10 @@ fn kd_student_variants_train() {
         let total = l.total.value().item().unwrap();
         assert!((total - want).abs() <= 1e-5 * want.abs(), "{v:?}: eq. 7");
         assert_all_grads(&m, &l.total, &[]);
-        assert_eq!(out.global.is_some(), matches!(v, KdVariant::KdGtm | KdVariant::KdGtmGlfm));
+        assert_eq!(
+            out.global.is_some(),
+            matches!(v, KdVariant::KdGtm | KdVariant::KdGtmGlfm)
+        );
         assert_eq!(out.fused.is_some(), v == KdVariant::KdGtmGlfm);
     }
 }
@@ -247,4 +257,29 @@ fn kd_pooling_reconciles_resolutions() {
     assert!(kd_pool_options(&[1, 46, 240, 320], &[1, 48, 120, 160]).is_err());
     let d = Tensor::from_vec(vec![0.01, 5.0, 20.0], &[3]).unwrap();
     assert_eq!(clamp_eval(&d).data(), &[0.1, 5.0, 10.0]);
+}
+
+#[test]
+fn mvit_encoder_layer_has_attention_dropout() {
+    use fathom_models::uwdepth::mvit::EncoderLayer;
+    let l = EncoderLayer::new(48, 4, 1024, 0.1, &mut Rng::seed(13));
+    let x = Var::constant(rand(&[10, 2, 48], -1.0, 1.0, 14));
+    // Eval mode: the same function as fathom_nn's TransformerEncoderLayer with these weights.
+    l.set_training(false);
+    let a = l.forward(&x).unwrap();
+    let b = l.layer.forward(&x).unwrap();
+    let d = a
+        .value()
+        .data()
+        .iter()
+        .zip(b.value().data())
+        .fold(0f32, |m, (p, q)| m.max((p - q).abs()));
+    assert!(d < 1e-6, "eval forward differs by {d}");
+    // Training mode with only the attention dropout active: the output changes.
+    l.set_training(true);
+    for dr in &l.layer.dropout {
+        <fathom_nn::layers::Dropout as Module>::set_training(dr, false);
+    }
+    let c = l.forward(&x).unwrap();
+    assert_ne!(c.value().data(), a.value().data());
 }

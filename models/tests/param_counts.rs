@@ -33,9 +33,17 @@ fn guidedepth_counts_and_keys() {
     assert_eq!(count_prefix(&m, "up_1."), 94_880);
     assert_eq!(count_prefix(&m, "up_2."), 24_400);
     assert_eq!(count_prefix(&m, "up_3."), 6_321);
+    let table = fathom_models::kd_blocks::parameter_table(&m, 1);
+    assert!(
+        table.contains("up_2") && table.contains("5824513"),
+        "{table}"
+    );
     let k = keys(&m);
     assert_eq!(k.len(), 471, "state_dict entries");
-    let bn = k.iter().filter(|n| n.ends_with("num_batches_tracked")).count();
+    let bn = k
+        .iter()
+        .filter(|n| n.ends_with("num_batches_tracked"))
+        .count();
     assert_eq!(bn, 73, "BatchNorm modules");
     assert_eq!(k[0], "feature_extractor.conv1.0.weight");
     assert_eq!(k[k.len() - 1], "up_3.SE_block.fc.2.weight");
@@ -62,8 +70,12 @@ fn guidedepth_counts_and_keys() {
     ] {
         assert!(k.iter().any(|n| n == must), "missing {must}");
     }
-    assert!(!k.iter().any(|n| n.contains("SE_block") && n.ends_with("bias")));
-    assert!(!k.iter().any(|n| n.contains("spp.") && n.ends_with(".2.bias")));
+    assert!(!k
+        .iter()
+        .any(|n| n.contains("SE_block") && n.ends_with("bias")));
+    assert!(!k
+        .iter()
+        .any(|n| n.contains("spp.") && n.ends_with(".2.bias")));
 }
 
 #[test]
@@ -79,7 +91,10 @@ fn uwdepth_counts_and_keys() {
     assert_eq!(parameter_count(&m), 15_594_325);
     // The encoder count includes the classifier (torchvision MobileNetV2: 3,504,872).
     assert_eq!(count_prefix(&m, "encoder."), 3_504_872);
-    assert_eq!(count_prefix(&m, "encoder.original_model.classifier."), 1_281_000);
+    assert_eq!(
+        count_prefix(&m, "encoder.original_model.classifier."),
+        1_281_000
+    );
     assert_eq!(count_prefix(&m, "decoder."), 10_936_604);
     assert_eq!(count_prefix(&m, "mViT."), 1_148_929);
     assert_eq!(count_prefix(&m, "conv_out."), 3_920);
@@ -108,12 +123,16 @@ fn uwdepth_counts_and_keys() {
         assert!(k.iter().any(|n| n == must), "missing {must}");
     }
     // 52 BN modules in torchvision's MobileNetV2 (stem, 17 blocks, last conv).
-    let bn = k.iter().filter(|n| n.ends_with("num_batches_tracked")).count();
+    let bn = k
+        .iter()
+        .filter(|n| n.ends_with("num_batches_tracked"))
+        .count();
     assert_eq!(bn, 52);
 }
 
 #[test]
 fn kd_student_counts() {
+    use fathom_models::kd_blocks::parameter_table;
     use fathom_models::kd_student::{KdStudent, KdVariant};
     let mut rng = Rng::seed(0);
     let mut counts = vec![];
@@ -125,7 +144,7 @@ fn kd_student_counts() {
     ] {
         let m = KdStudent::new(v, &mut rng);
         let n = parameter_count(&m);
-        println!("{v:?}: {n}");
+        println!("{v:?}: {n}\n{}", parameter_table(&m, 1));
         counts.push(n);
         assert_eq!(count_prefix(&m, "guidedepth."), 5_824_513);
     }

@@ -19,8 +19,8 @@ struct Fixture {
 
 impl Fixture {
     fn load() -> Fixture {
-        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/fixtures/kd_models.safetensors");
+        let path =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/kd_models.safetensors");
         let bytes = std::fs::read(&path).expect("fixture");
         let (_, m) = SafeTensors::read_metadata(&bytes).unwrap();
         let meta = m.metadata().clone().expect("metadata");
@@ -126,7 +126,11 @@ fn fill(m: &dyn Module) -> Vec<String> {
 
 fn assert_close(what: &str, got: &Tensor<f32>, want: &Tensor<f32>, rel: f32) {
     assert_eq!(got.shape(), want.shape(), "{what}: shape");
-    let scale = want.data().iter().fold(0f32, |a, v| a.max(v.abs())).max(1e-6);
+    let scale = want
+        .data()
+        .iter()
+        .fold(0f32, |a, v| a.max(v.abs()))
+        .max(1e-6);
     let err = got
         .data()
         .iter()
@@ -175,12 +179,7 @@ fn uwdepth_matches_pytorch() {
         .collect();
     let want_prior = fx.get("uwdepth.prior");
     let prior = prior_from_points(&points, 112, 144).unwrap();
-    assert_close(
-        "prior",
-        &prior.unsqueeze(0).unwrap(),
-        &want_prior,
-        1e-6,
-    );
+    assert_close("prior", &prior.unsqueeze(0).unwrap(), &want_prior, 1e-6);
 
     let out = no_grad(|| {
         m.forward(
@@ -189,8 +188,18 @@ fn uwdepth_matches_pytorch() {
         )
         .unwrap()
     });
-    assert_close("uwdepth depth", out.depth.value(), &fx.get("uwdepth.y"), 1e-4);
-    assert_close("uwdepth bin edges", out.bin_edges.value(), &fx.get("uwdepth.edges"), 1e-4);
+    assert_close(
+        "uwdepth depth",
+        out.depth.value(),
+        &fx.get("uwdepth.y"),
+        1e-4,
+    );
+    assert_close(
+        "uwdepth bin edges",
+        out.bin_edges.value(),
+        &fx.get("uwdepth.edges"),
+        1e-4,
+    );
     let r_sub = every(out.range_attention_maps.value(), 4);
     assert_close("uwdepth range maps", &r_sub, &fx.get("uwdepth.r_sub"), 1e-4);
 
@@ -211,10 +220,20 @@ fn uwdepth_matches_pytorch() {
     let keys: Vec<String> = serde_json::from_str(&fx.meta["uwdepth_grads"]).unwrap();
     for k in keys {
         let g = params[&k].grad(&grads).unwrap();
-        assert_close(&format!("uwdepth grad {k}"), g, &fx.get(&format!("uwdepth.grad.{k}")), 1e-4);
+        assert_close(
+            &format!("uwdepth grad {k}"),
+            g,
+            &fx.get(&format!("uwdepth.grad.{k}")),
+            1e-4,
+        );
     }
     let gp = every(grads.get(&prior).unwrap(), 2);
-    assert_close("uwdepth grad prior", &gp, &fx.get("uwdepth.gprior_sub"), 1e-4);
+    assert_close(
+        "uwdepth grad prior",
+        &gp,
+        &fx.get("uwdepth.gprior_sub"),
+        1e-4,
+    );
 }
 
 #[test]
@@ -238,7 +257,12 @@ fn guidedepth_s_training_step_matches_pytorch() {
     let gx = every(grads.get(&x).unwrap(), 2);
     // Training-mode BN on 4 images with 1×2 DAPPM maps amplifies rounding: PyTorch's own f32
     // gradients differ from its f64 ones by 4e-3 of the maximum here, hence 2e-2 for gradients.
-    assert_close("train dL/dx", &gx, &fx.get("guidedepth_s_train.gx_sub"), 2e-2);
+    assert_close(
+        "train dL/dx",
+        &gx,
+        &fx.get("guidedepth_s_train.gx_sub"),
+        2e-2,
+    );
     let meta: serde_json::Value = serde_json::from_str(&fx.meta["guidedepth_s_train"]).unwrap();
     let params: HashMap<String, _> = fathom_nn::named_parameters(&m).into_iter().collect();
     for k in meta["grads"].as_array().unwrap() {
@@ -275,7 +299,12 @@ fn converted_checkpoints_load_strictly() {
     assert!(report.is_clean(), "{report}");
     gd.set_training(false);
     let y = no_grad(|| gd.forward(&Var::constant(gd_input())).unwrap());
-    assert_close("converted guidedepth_s", y.value(), &fx.get("guidedepth_s.y"), 1e-4);
+    assert_close(
+        "converted guidedepth_s",
+        y.value(),
+        &fx.get("guidedepth_s.y"),
+        1e-4,
+    );
 
     let uw = UwDepth::new(&mut Rng::seed(4));
     let report = fathom_nn::checkpoint::load(&uw, &dir.join("uwdepth.safetensors"), true).unwrap();
@@ -288,5 +317,10 @@ fn converted_checkpoints_load_strictly() {
         )
         .unwrap()
     });
-    assert_close("converted uwdepth", out.depth.value(), &fx.get("uwdepth.y"), 1e-4);
+    assert_close(
+        "converted uwdepth",
+        out.depth.value(),
+        &fx.get("uwdepth.y"),
+        1e-4,
+    );
 }

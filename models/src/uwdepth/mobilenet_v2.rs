@@ -112,7 +112,8 @@ impl MobileNetV2 {
     /// torchvision's initialisation: convs kaiming-normal (fan_out), BN 1/0, the classifier
     /// Linear N(0, 0.01) with a zero bias.
     pub fn new(rng: &mut Rng) -> Self {
-        let mut features: Vec<Box<dyn Forward>> = vec![Box::new(conv_bn_relu6(3, 32, 3, 2, 1, rng))];
+        let mut features: Vec<Box<dyn Forward>> =
+            vec![Box::new(conv_bn_relu6(3, 32, 3, 2, 1, rng))];
         let mut c_in = 32;
         for (t, c, n, s) in INVERTED_RESIDUAL_SETTING {
             for i in 0..n {

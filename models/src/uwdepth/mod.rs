@@ -17,8 +17,10 @@ use fathom_tensor::{Error, Result, Rng, Tensor};
 
 pub use decoder::{CombinedUpsample, UwDecoder};
 pub use mobilenet_v2::MobileNetV2;
-pub use mvit::{MViT, MViTOutput};
-pub use prior::{parse_prior_csv, prior_from_points, prior_from_sparse_map, select_prior_points, PriorPoint};
+pub use mvit::{EncoderLayer, MViT, MViTOutput};
+pub use prior::{
+    parse_prior_csv, prior_from_points, prior_from_sparse_map, select_prior_points, PriorPoint,
+};
 
 use crate::kd_blocks::{check_input, conv};
 

@@ -3,13 +3,81 @@
 //! (Bhat et al. 2021) with a predicted maximum depth.
 
 use fathom_autograd::Var;
-use fathom_nn::layers::{Activation, Conv2d, Linear, Sequential, TransformerEncoderLayer};
+use fathom_nn::layers::{Activation, Conv2d, Dropout, Linear, Sequential, TransformerEncoderLayer};
 use fathom_nn::{Entry, Forward, Module, Param};
 use fathom_tensor::ops::nn::Conv2dOptions;
 use fathom_tensor::{Error, Result, Rng, Tensor};
 
 /// Length of the learned positional-encoding table (`torch.rand(embedding_dim, 500)`).
 pub const MAX_TOKENS: usize = 500;
+
+/// `nn.TransformerEncoderLayer(d_model, nhead, dim_feedforward, dropout=0.1)` as PyTorch runs
+/// it: the post-norm layer of `fathom_nn` plus the **dropout on the attention weights** that
+/// `nn.MultiheadAttention(dropout=0.1)` applies in training mode (spec §5). Same state names.
+pub struct EncoderLayer {
+    /// Parameters, norms and the three block dropouts.
+    pub layer: TransformerEncoderLayer,
+    /// Dropout of the softmax attention weights (training mode only).
+    pub attn_dropout: Dropout,
+}
+
+impl EncoderLayer {
+    /// A layer with `e` features, `heads` heads, a `ff`-wide feed-forward block and dropout `p`.
+    pub fn new(e: usize, heads: usize, ff: usize, p: f64, rng: &mut Rng) -> Self {
+        let layer = TransformerEncoderLayer::new(e, heads, ff, p, rng);
+        EncoderLayer {
+            layer,
+            attn_dropout: Dropout::new(p, rng.next_u64()),
+        }
+    }
+
+    /// Scaled dot-product self-attention (scale 1/√(E/heads)) with attention-weight dropout.
+    fn self_attention(&self, x: &Var<f32>) -> Result<Var<f32>> {
+        let a = &self.layer.self_attn;
+        let (l, n, e) = (x.shape()[0], x.shape()[1], x.shape()[2]);
+        let h = a.heads;
+        let d = e / h;
+        let qkv = x
+            .matmul(&a.in_proj_weight.var().transpose(0, 1)?)?
+            .add(&a.in_proj_bias.var())?;
+        let parts = qkv.split(2, &[e, e, e])?;
+        let heads = |t: &Var<f32>| t.reshape(&[l, n * h, d])?.permute(&[1, 0, 2]);
+        let q = heads(&parts[0])?.mul_scalar(1.0 / (d as f32).sqrt());
+        let (k, v) = (heads(&parts[1])?, heads(&parts[2])?);
+        let attn = q.matmul(&k.transpose(1, 2)?)?.softmax(2)?;
+        let attn = self.attn_dropout.forward(&attn)?;
+        let o = attn.matmul(&v)?.permute(&[1, 0, 2])?.reshape(&[l, n, e])?;
+        a.out_proj.forward(&o)
+    }
+}
+
+impl Module for EncoderLayer {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
+        self.layer.visit(prefix, f);
+        Module::<f32>::visit(
+            &self.attn_dropout,
+            &format!("{prefix}self_attn.dropout."),
+            f,
+        );
+    }
+    fn set_training(&self, on: bool) {
+        self.layer.set_training(on);
+        Module::<f32>::set_training(&self.attn_dropout, on);
+    }
+}
+
+impl Forward for EncoderLayer {
+    /// `x = norm1(x + drop1(attn(x)))`, `x = norm2(x + drop2(linear2(drop(relu(linear1(x))))))`
+    /// on S×N×E.
+    fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
+        let l = &self.layer;
+        let a = l.dropout[0].forward(&self.self_attention(x)?)?;
+        let x = l.norm1.forward(&x.add(&a)?)?;
+        let h = l.dropout[1].forward(&l.linear1.forward(&x)?.relu())?;
+        let h = l.dropout[2].forward(&l.linear2.forward(&h)?)?;
+        l.norm2.forward(&x.add(&h)?)
+    }
+}
 
 /// `PatchTransformerEncoder(in_channels, embedding_dim, patch_size, num_heads)`: a P×P stride-P
 /// patch embedding, plus the first S columns of the positional table, through 4 post-norm
@@ -21,7 +89,7 @@ pub struct PatchTransformerEncoder {
     /// Conv P×P, stride P, bias.
     pub embedding_conv: Conv2d,
     /// `transformer_encoder.layers.0` … `3`.
-    pub layers: Vec<TransformerEncoderLayer>,
+    pub layers: Vec<EncoderLayer>,
 }
 
 impl PatchTransformerEncoder {
@@ -36,11 +104,12 @@ impl PatchTransformerEncoder {
             true,
             rng,
         );
-        let positional_encodings = Param::new(Tensor::rand_uniform(&[e, MAX_TOKENS], 0.0, 1.0, rng));
-        let first = TransformerEncoderLayer::new(e, heads, 1024, 0.1, rng);
+        let positional_encodings =
+            Param::new(Tensor::rand_uniform(&[e, MAX_TOKENS], 0.0, 1.0, rng));
+        let first = EncoderLayer::new(e, heads, 1024, 0.1, rng);
         let mut layers = vec![];
         for _ in 1..4 {
-            let l = TransformerEncoderLayer::new(e, heads, 1024, 0.1, rng);
+            let l = EncoderLayer::new(e, heads, 1024, 0.1, rng);
             let src = fathom_nn::named_parameters(&first);
             for ((_, dst), (_, s)) in fathom_nn::named_parameters(&l).iter().zip(&src) {
                 dst.set(s.value()).expect("same shape");

@@ -26,7 +26,11 @@ pub struct PriorPoint {
 
 /// UwDepth's loading step: drops probes with depth ≤ 0, then keeps a random subset of at most
 /// `max_points` (order preserved otherwise).
-pub fn select_prior_points(points: &[PriorPoint], max_points: usize, rng: &mut Rng) -> Vec<PriorPoint> {
+pub fn select_prior_points(
+    points: &[PriorPoint],
+    max_points: usize,
+    rng: &mut Rng,
+) -> Vec<PriorPoint> {
     let mut valid: Vec<PriorPoint> = points
         .iter()
         .copied()
@@ -130,7 +134,10 @@ pub fn parse_prior_csv(text: &str) -> Result<Vec<PriorPoint>> {
         let v: Vec<&str> = line.split(',').map(str::trim).collect();
         let parse = |s: &str| {
             s.parse::<f32>().map_err(|_| {
-                Error::invalid("parse_prior_csv", format!("line {}: bad number {s:?}", n + 1))
+                Error::invalid(
+                    "parse_prior_csv",
+                    format!("line {}: bad number {s:?}", n + 1),
+                )
             })
         };
         if v.len() != 3 {
