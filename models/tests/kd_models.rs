@@ -283,3 +283,42 @@ fn mvit_encoder_layer_has_attention_dropout() {
     let c = l.forward(&x).unwrap();
     assert_ne!(c.value().data(), a.value().data());
 }
+
+#[test]
+fn nyu_half_resolution_eval() {
+    // 240×320 (NYU "half"): the DAPPM runs on 4×5 maps.
+    let m = KdStudent::new(KdVariant::KdGtmGlfm, &mut Rng::seed(15));
+    m.set_training(false);
+    let x = Var::constant(rand(&[1, 3, 240, 320], 0.0, 1.0, 16));
+    let out = fathom_autograd::no_grad(|| m.forward_all(&x).unwrap());
+    assert_eq!(out.depth.shape(), &[1, 1, 240, 320]);
+    assert_eq!(out.kd_features.unwrap().shape(), &[1, 48, 60, 80]);
+    let d = clamp_eval(out.depth.value());
+    assert!(d.data().iter().all(|v| (0.1..=10.0).contains(v)));
+}
+
+#[test]
+fn uwdepth_native_resolution_teacher_tap() {
+    use fathom_models::kd_student::{teacher_features, TeacherTap};
+    // 480×640 with a 240×320 prior: 300 mViT tokens; F_T = R is 48×240×320, and pools k4 onto
+    // the student's 120×160 F_S pooled k2.
+    let m = UwDepth::new(&mut Rng::seed(17));
+    let rgb = rand(&[1, 3, 480, 640], 0.0, 1.0, 18);
+    let pts: Vec<PriorPoint> = (0..200)
+        .map(|i| PriorPoint {
+            row: (i * 37 % 240) as f32,
+            col: (i * 53 % 320) as f32,
+            depth: 1.0 + (i % 9) as f32,
+        })
+        .collect();
+    let prior = prior_from_points(&pts, 240, 320)
+        .unwrap()
+        .unsqueeze(0)
+        .unwrap();
+    let ft = teacher_features(&m, &rgb, &prior, TeacherTap::RangeMaps).unwrap();
+    assert_eq!(ft.shape(), &[1, 48, 240, 320]);
+    let o = kd_pool_options(ft.shape(), &[1, 48, 120, 160]).unwrap();
+    assert_eq!(o.teacher_pool.kernel, (4, 4));
+    let m_in = teacher_features(&m, &rgb, &prior, TeacherTap::MvitInput).unwrap();
+    assert_eq!(m_in.shape(), &[1, 48, 240, 320]);
+}
