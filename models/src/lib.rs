@@ -5,6 +5,14 @@
 //!
 //! The lightweight underwater knowledge-distillation paper (seed 000): [`ddrnet23_slim`],
 //! [`guidedepth`] (student backbone), [`uwdepth`] (teacher) and [`kd_student`] (GTM + GLFM).
+//! State names equal the original PyTorch `state_dict` keys, so checkpoints converted with
+//! `tools/convert_pth.py` load strictly through `fathom_nn::checkpoint::load`.
+//!
+//! | model | constructor | forward | output |
+//! |---|---|---|---|
+//! | GuideDepth / -S | `GuideDepth::new`, `GuideDepth::small` | `Forward::forward(x)` | N×1×H×W inverse depth D/d |
+//! | UwDepth (80 bins) | `UwDepth::new` | `forward(rgb, prior)` | depth N×1×H/2×W/2 (m), bin edges, M, R |
+//! | KD student | `KdStudent::new(KdVariant)` | `Forward::forward(x)`, `forward_all(x)` | N×1×H×W metres (+ M_l, M_g, M_f, F_S) |
 
 #![warn(missing_docs)]
 

@@ -25,7 +25,7 @@ pub struct PriorPoint {
 }
 
 /// UwDepth's loading step: drops probes with depth ≤ 0, then keeps a random subset of at most
-/// `max_points` (order preserved otherwise).
+/// `max_points` (in list order when there are no more than `max_points`).
 pub fn select_prior_points(
     points: &[PriorPoint],
     max_points: usize,
