@@ -6,8 +6,9 @@
 //! (constant = training median, per-row mean, per-pixel mean), and the rendering throughput. Then
 //! writes a contact sheet (per kind: RGB tiles with their colourised depth below).
 //!
-//! `cargo run --release --example synth_stats -- [N] [H] [W] [SHEET_PATH]`
-//! (defaults: 200 240 320 docs/synth_contact_sheet.png)
+//! `cargo run --release --example synth_stats -- [N] [H] [W] [SHEET_PATH] [KINDS]`
+//! (defaults: 200 240 320 docs/synth_contact_sheet.png, all kinds; KINDS is a comma-separated
+//! list such as `driving,aerial`)
 
 use std::time::Instant;
 
@@ -156,6 +157,10 @@ fn main() -> fathom::tensor::Result<()> {
         .get(4)
         .cloned()
         .unwrap_or_else(|| "docs/synth_contact_sheet.png".into());
+    let kinds: Vec<SceneKind> = match args.get(5) {
+        Some(list) => list.split(',').filter_map(SceneKind::parse).collect(),
+        None => SceneKind::ALL.to_vec(),
+    };
     let held_out = (n / 4).max(1);
     println!(
         "synthetic data: {n} train + {held_out} held-out samples per kind at {h}x{w}, seed {SEED}, {} threads\n",
@@ -167,7 +172,7 @@ fn main() -> fathom::tensor::Result<()> {
     let mut baselines = Vec::new();
     let mut total_time = 0.0;
     let mut total_samples = 0;
-    for kind in SceneKind::ALL {
+    for &kind in &kinds {
         let mut fit = Fit::new(h, w);
         let mut render_time = 0.0;
         let mut cpu_time = 0.0;
@@ -278,7 +283,7 @@ fn main() -> fathom::tensor::Result<()> {
     // Contact sheet: per kind a row of RGB tiles and a row of their depth.
     let (th, tw, per) = (120, 160, 6);
     let mut tiles = Vec::new();
-    for kind in SceneKind::ALL {
+    for &kind in &kinds {
         let idx: Vec<u64> = (0..per as u64).map(|i| 500 + i).collect();
         let batch = render_batch(kind, &idx, th, tw);
         for s in &batch {

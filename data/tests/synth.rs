@@ -236,7 +236,7 @@ fn sphere_depth_at_centre_and_off_centre() {
     // Pixel 5 columns right of centre: ray (x, 0, 1) with x = 0.1 meets x² t² + (t − 4)² = 1.
     let x: f64 = 5.0 / 50.0;
     let (a, b, c) = (x * x + 1.0, -8.0, 15.0);
-    let t = (-b - ((b * b - 4.0 * a * c) as f64).sqrt()) / (2.0 * a);
+    let t = (-b - (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
     assert!(
         (d[23 * W + 36] as f64 - t).abs() < 1e-4,
         "{} vs {t}",

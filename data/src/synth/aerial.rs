@@ -64,11 +64,15 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
             seed: tex_seed(rng),
         }),
         steps: 16,
+        grid: None,
     };
     // Camera above a random point, looking obliquely down.
     let origin = v3(uf(rng, -500.0, 500.0), 0.0, uf(rng, -500.0, 500.0));
     let alt = uf(rng, 10.0, 60.0);
     let pos = v3(origin.x, terrain.height(origin.x, origin.z) + alt, origin.z);
+    let mut terrain = terrain;
+    let cell = terrain.min_wavelength() / 8.0;
+    terrain.bake(origin.x, origin.z, 450.0, cell);
     let yaw = uf(rng, 0.0, std::f32::consts::TAU);
     let pitch = -uf(rng, 20.0f32.to_radians(), 60.0f32.to_radians());
     let camera = Camera::from_ypr(&k, pos, yaw, pitch, uf(rng, -0.05, 0.05));

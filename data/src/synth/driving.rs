@@ -123,11 +123,16 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
         let walk = uf(rng, 1.5, 4.5);
         let (x0, x1) = (edge, edge + walk);
         let (lo, hi) = if side < 0.0 { (-x1, -x0) } else { (x0, x1) };
-        push(
-            &mut objects,
-            aabox(v3(lo, 0.0, -10.0), v3(hi, 0.15, z_end)),
-            pavement,
-        );
+        // In 10 m pieces, so that each has tight screen bounds.
+        let mut z = -10.0;
+        while z < z_end {
+            push(
+                &mut objects,
+                aabox(v3(lo, 0.0, z), v3(hi, 0.15, z + 10.0)),
+                pavement,
+            );
+            z += 10.0;
+        }
         // Buildings.
         let mut z = uf(rng, -12.0, 2.0);
         while z < z_end - 5.0 {

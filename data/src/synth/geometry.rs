@@ -48,7 +48,7 @@ impl Vec3 {
         }
     }
     /// Component-wise product.
-    pub fn mul(self, o: Vec3) -> Vec3 {
+    pub fn hadamard(self, o: Vec3) -> Vec3 {
         v3(self.x * o.x, self.y * o.y, self.z * o.z)
     }
     /// Linear interpolation `self + (o - self)·t`.
@@ -135,6 +135,8 @@ impl Ray {
 /// Smallest accepted ray parameter, so that secondary rays do not hit their own surface.
 pub const T_MIN: f32 = 1e-3;
 
+const UNIT_AXES: [Vec3; 3] = [v3(1.0, 0.0, 0.0), v3(0.0, 1.0, 0.0), v3(0.0, 0.0, 1.0)];
+
 /// A primitive surface.
 #[derive(Clone, Copy, Debug)]
 pub enum Shape {
@@ -220,6 +222,28 @@ impl Shape {
                 Some((base + v3(0.0, h * 0.5, 0.0), (r * r + h * h * 0.25).sqrt()))
             }
         }
+    }
+
+    /// The eight corners of a box enclosing the shape (tighter than the bounding sphere);
+    /// `None` for planes.
+    pub fn corners(&self) -> Option<[Vec3; 8]> {
+        let (c, axes, half) = match *self {
+            Shape::Plane { .. } => return None,
+            Shape::Box { c, axes, half } => (c, axes, half),
+            Shape::Sphere { c, r } => (c, UNIT_AXES, v3(r, r, r)),
+            Shape::Ellipsoid { c, r } => (c, UNIT_AXES, r),
+            Shape::Cylinder { base, r, h } => {
+                (base + v3(0.0, h * 0.5, 0.0), UNIT_AXES, v3(r, h * 0.5, r))
+            }
+        };
+        let mut out = [c; 8];
+        for (k, o) in out.iter_mut().enumerate() {
+            let sx = if k & 1 == 0 { -half.x } else { half.x };
+            let sy = if k & 2 == 0 { -half.y } else { half.y };
+            let sz = if k & 4 == 0 { -half.z } else { half.z };
+            *o = c + axes[0] * sx + axes[1] * sy + axes[2] * sz;
+        }
+        Some(out)
     }
 
     /// The nearest hit with `T_MIN < t < t_max`, if any.
@@ -311,8 +335,8 @@ fn oriented_box(ray: &Ray, c: Vec3, axes: &[Vec3; 3], half: Vec3) -> Option<Hit>
 
 fn ellipsoid(ray: &Ray, c: Vec3, r: Vec3) -> Option<Hit> {
     let inv = v3(1.0 / r.x, 1.0 / r.y, 1.0 / r.z);
-    let o = (ray.o - c).mul(inv);
-    let d = ray.d.mul(inv);
+    let o = (ray.o - c).hadamard(inv);
+    let d = ray.d.hadamard(inv);
     let a = d.dot(d);
     let b = o.dot(d);
     let cc = o.dot(o) - 1.0;
@@ -329,7 +353,7 @@ fn ellipsoid(ray: &Ray, c: Vec3, r: Vec3) -> Option<Hit> {
         }
     }
     let p = o + d * t;
-    let n = p.mul(inv).normalize();
+    let n = p.hadamard(inv).normalize();
     Some(Hit { t, n })
 }
 

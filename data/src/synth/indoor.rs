@@ -190,7 +190,11 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
                     1 => v3(-hx + sd * 0.5, 0.0, pos.z),
                     _ => v3(hx - sd * 0.5, 0.0, pos.z),
                 };
-                let yaw = if foot.z > d - sd { 0.0 } else { 1.5708 };
+                let yaw = if foot.z > d - sd {
+                    0.0
+                } else {
+                    std::f32::consts::FRAC_PI_2
+                };
                 let shelf = Texture::Stripes {
                     a: color(rng, (0.1, 0.8), (0.2, 0.8)),
                     b: v3(0.1, 0.08, 0.06),

@@ -35,7 +35,7 @@ impl Light {
     pub fn lambert(&self, albedo: Vec3, n: Vec3, lit: f32) -> Vec3 {
         let diffuse = n.dot(self.sun_dir).max(0.0) * lit;
         let sky = 0.75 + 0.25 * n.y;
-        albedo.mul(self.ambient * sky + self.sun * diffuse)
+        albedo.hadamard(self.ambient * sky + self.sun * diffuse)
     }
 
     /// Blinn–Phong specular intensity for view direction `view` (unit, from the eye to the

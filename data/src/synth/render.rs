@@ -44,19 +44,15 @@ fn screen_bounds(scene: &Scene, h: usize, w: usize) -> Vec<Option<(i32, i32, i32
         .objects
         .iter()
         .map(|o| {
-            let Some((c, r)) = o.shape.bound() else {
+            let (Some((c, r)), Some(corners)) = (o.shape.bound(), o.shape.corners()) else {
                 return full;
             };
-            let cc = cam.to_camera(c);
-            if cc.z < -r {
+            if cam.to_camera(c).z < -r {
                 return None;
             }
             let (mut r0, mut r1, mut c0, mut c1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-            for k in 0..8 {
-                let sx = if k & 1 == 0 { -r } else { r };
-                let sy = if k & 2 == 0 { -r } else { r };
-                let sz = if k & 4 == 0 { -r } else { r };
-                let p = cc + super::geometry::v3(sx, sy, sz);
+            for p in corners {
+                let p = cam.to_camera(p);
                 if p.z <= 1e-3 {
                     return full;
                 }
@@ -248,10 +244,10 @@ fn see_through(
     let tint = scene
         .material(id)
         .map(|m| m.tex.color(p, n))
-        .unwrap_or(Vec3::default());
+        .unwrap_or_default();
     let fresnel = 0.04 + 0.96 * (1.0 - cos.clamp(0.0, 1.0)).powi(5);
     let spec = scene.light.specular(d, n, 60.0);
-    let color = bg.mul(tint) * (1.0 - fresnel)
+    let color = bg.hadamard(tint) * (1.0 - fresnel)
         + scene.light.ambient * (fresnel * 1.2)
         + scene.light.sun * (spec * 0.9);
     (color, behind)

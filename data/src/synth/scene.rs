@@ -55,6 +55,9 @@ pub struct Terrain {
     pub waves: Vec<Wave>,
     /// Ground texture.
     pub material: Material,
+    /// Heights baked on a grid (see [`Terrain::bake`]); where present, the surface is the
+    /// bilinear interpolation of the grid.
+    pub grid: Option<HeightGrid>,
     /// Most march steps through the terrain's height slab (fewer when the ray crosses the slab
     /// over less than a few wavelengths).
     pub steps: u32,
@@ -66,8 +69,49 @@ impl Terrain {
         self.waves.iter().map(|w| w.amp.abs()).sum()
     }
 
-    /// Height at ground point `(x, z)`.
+    /// Bakes the heights on a grid of spacing `cell` metres over the square of half side `half`
+    /// around `(x, z)`. Inside it the surface becomes the bilinear interpolation of the grid
+    /// (much cheaper to ray-march than the sum of sines); outside it stays analytic.
+    pub fn bake(&mut self, x: f32, z: f32, half: f32, cell: f32) {
+        let cell = cell.max(1e-3);
+        let n = ((2.0 * half / cell).ceil() as usize + 1).clamp(2, 2048);
+        let (x0, z0) = (x - half, z - half);
+        let mut h = Vec::with_capacity(n * n);
+        for j in 0..n {
+            for i in 0..n {
+                h.push(self.analytic_height(x0 + i as f32 * cell, z0 + j as f32 * cell));
+            }
+        }
+        self.grid = Some(HeightGrid {
+            x0,
+            z0,
+            inv_cell: 1.0 / cell,
+            n,
+            h,
+        });
+    }
+
+    /// Height at ground point `(x, z)` (baked grid where present).
     pub fn height(&self, x: f32, z: f32) -> f32 {
+        if let Some(g) = &self.grid {
+            let u = (x - g.x0) * g.inv_cell;
+            let v = (z - g.z0) * g.inv_cell;
+            let m = (g.n - 1) as f32;
+            if u >= 0.0 && v >= 0.0 && u < m && v < m {
+                let (i, j) = (u as usize, v as usize);
+                let (fu, fv) = (u - i as f32, v - j as f32);
+                let k = j * g.n + i;
+                let (h00, h10, h01, h11) = (g.h[k], g.h[k + 1], g.h[k + g.n], g.h[k + g.n + 1]);
+                let a = h00 + (h10 - h00) * fu;
+                let b = h01 + (h11 - h01) * fu;
+                return a + (b - a) * fv;
+            }
+        }
+        self.analytic_height(x, z)
+    }
+
+    /// Height of the sum of sines at `(x, z)`.
+    pub fn analytic_height(&self, x: f32, z: f32) -> f32 {
         let mut h = self.base;
         for w in &self.waves {
             h += w.amp * fast_sin(w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase);
@@ -155,6 +199,16 @@ impl Terrain {
         }
         None
     }
+}
+
+/// Terrain heights sampled on a square grid.
+#[derive(Clone, Debug)]
+pub struct HeightGrid {
+    x0: f32,
+    z0: f32,
+    inv_cell: f32,
+    n: usize,
+    h: Vec<f32>,
 }
 
 /// Everything the renderer needs.

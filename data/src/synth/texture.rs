@@ -184,7 +184,7 @@ impl Texture {
     pub fn color(&self, p: Vec3, n: Vec3) -> Vec3 {
         match *self {
             Texture::Solid(c) => c,
-            Texture::Noise { a, b, scale, seed } => a.lerp(b, fbm(p * (1.0 / scale), 3, seed)),
+            Texture::Noise { a, b, scale, seed } => a.lerp(b, fbm(p * (1.0 / scale), 2, seed)),
             Texture::Stripes {
                 a,
                 b,
@@ -247,7 +247,7 @@ impl Texture {
             } => {
                 let u = p.x.rem_euclid(spacing);
                 let v = p.z.rem_euclid(spacing);
-                let grain = fbm(p * 0.08, 3, seed);
+                let grain = fbm(p * 0.08, 2, seed);
                 if u < width || v < width {
                     road * (0.85 + 0.3 * grain)
                 } else {

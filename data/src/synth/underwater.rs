@@ -20,6 +20,9 @@ use crate::sample::Sample;
 /// Depth cap, metres.
 pub const MAX_DEPTH: f32 = 12.0;
 
+/// Rays stop at this depth, metres (beyond it the water is practically the veiling light).
+const FAR: f32 = 25.0;
+
 /// Water optics of one scene.
 #[derive(Clone, Copy, Debug)]
 pub struct Water {
@@ -106,10 +109,14 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
             seed: tex_seed(rng),
         }),
         steps: 16,
+        grid: None,
     };
     let alt = uf(rng, 0.8, 3.0);
     let (x, z) = (uf(rng, -50.0, 50.0), uf(rng, -50.0, 50.0));
     let pos = v3(x, terrain.height(x, z) + alt, z);
+    let mut terrain = terrain;
+    let cell = terrain.min_wavelength() / 5.0;
+    terrain.bake(x, z, FAR + 2.0, cell);
     let yaw = uf(rng, 0.0, std::f32::consts::TAU);
     let pitch = -uf(rng, 0.25, 1.2);
     let camera = Camera::from_ypr(&k, pos, yaw, pitch, uf(rng, -0.08, 0.08));
@@ -158,7 +165,7 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
         sky_zenith: v3(0.0, 0.0, 0.0),
         fog: None,
         max_depth: MAX_DEPTH,
-        far: 40.0,
+        far: FAR,
     }
 }
 
