@@ -48,10 +48,12 @@ pub const HDL64E: Lidar = Lidar {
 };
 
 /// The HDL-64E with its azimuth step scaled so that an image of focal length `fx` pixels gets
-/// as many returns per pixel column as KITTI at full resolution (fx ≈ 721.5): smaller images
-/// keep KITTI's ~5–7 % density in the lower image instead of becoming dense.
+/// about as many returns per pixel as KITTI at full resolution (fx ≈ 721.5, about 5 % of the
+/// pixels). In a smaller image the 64 scan lines are closer together in pixels by the factor
+/// `s = 721.5 / fx`, so the azimuth step grows by `s²` to keep the density per pixel.
 pub fn lidar_for(fx: f32) -> Lidar {
-    let scale = (KITTI.fx as f32 / fx.max(1.0)).max(1.0);
+    let s = (KITTI.fx as f32 / fx.max(1.0)).max(1.0);
+    let scale = s * s;
     Lidar {
         azimuth_step_deg: HDL64E.azimuth_step_deg * scale,
         ..HDL64E

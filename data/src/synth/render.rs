@@ -135,6 +135,22 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
             }
         }
     }
+    // Nearest possible camera depth of each object; tiles list objects nearest first.
+    let near: Vec<f32> = scene
+        .objects
+        .iter()
+        .map(|o| match o.shape.bound() {
+            Some((c, r)) => (scene.camera.to_camera(c).z - r).max(0.0),
+            None => 0.0,
+        })
+        .collect();
+    for t in tiles.iter_mut() {
+        t.sort_by(|&a, &b| {
+            near[a as usize]
+                .total_cmp(&near[b as usize])
+                .then(a.cmp(&b))
+        });
+    }
     let cam = &scene.camera;
     let mut px = vec![
         Px {
@@ -152,7 +168,7 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
             for (col, o) in out.iter_mut().enumerate() {
                 let cands = &tiles[(row / TILE) * tx_n + col / TILE];
                 let ray = cam.ray(row as f32, col as f32);
-                *o = shade_pixel(scene, grid, &ray, cands);
+                *o = shade_pixel(scene, grid, &ray, cands, &near);
             }
         });
     let n = height * width;
@@ -175,9 +191,15 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     frame
 }
 
-fn shade_pixel(scene: &Scene, grid: Option<&ShadowGrid>, ray: &Ray, cands: &[u32]) -> Px {
+fn shade_pixel(
+    scene: &Scene,
+    grid: Option<&ShadowGrid>,
+    ray: &Ray,
+    cands: &[u32],
+    near: &[f32],
+) -> Px {
     let dlen = ray.d.length();
-    let Some((hit, id)) = scene.trace(ray, scene.far, Some(cands), false) else {
+    let Some((hit, id)) = scene.trace_primary(ray, scene.far, cands, near) else {
         return Px {
             color: scene.sky(ray.d),
             depth: 0.0,

@@ -308,6 +308,42 @@ impl Scene {
         best
     }
 
+    /// Nearest hit of a primary camera ray (whose parameter is depth along the optical axis) over
+    /// the objects `sorted` by increasing `near[i]`, the smallest camera depth any point of object
+    /// `i` can have: the loop stops at the first object that cannot beat the best hit so far.
+    pub fn trace_primary(
+        &self,
+        ray: &Ray,
+        t_max: f32,
+        sorted: &[u32],
+        near: &[f32],
+    ) -> Option<(Hit, HitId)> {
+        let mut best: Option<(Hit, HitId)> = None;
+        let mut limit = t_max;
+        let dd = ray.d.dot(ray.d);
+        for &i in sorted {
+            if near[i as usize] >= limit {
+                break;
+            }
+            let o = &self.objects[i as usize];
+            if let Some((c, r)) = o.shape.bound() {
+                if misses_sphere(ray, dd, c, r) {
+                    continue;
+                }
+            }
+            if let Some(h) = o.shape.intersect(ray, limit) {
+                limit = h.t;
+                best = Some((h, HitId::Object(i)));
+            }
+        }
+        if let Some(terrain) = &self.terrain {
+            if let Some(h) = terrain.intersect(ray, limit) {
+                best = Some((h, HitId::Terrain));
+            }
+        }
+        best
+    }
+
     /// True when a bounded opaque object blocks the ray before `t_max` (shadow rays; planes and
     /// the terrain do not cast shadows).
     pub fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
