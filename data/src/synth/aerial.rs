@@ -183,6 +183,7 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
             }
         }
     }
+    super::clear_camera(&mut objects, pos, 4.0);
     Scene {
         camera,
         objects,

@@ -220,6 +220,15 @@ pub(crate) fn color(rng: &mut Rng, sat: (f32, f32), val: (f32, f32)) -> Vec3 {
     }
 }
 
+/// Removes the bounded objects that come closer than `clearance` metres to the camera position
+/// (a drone inside a tree crown, a rock touching the lens).
+pub(crate) fn clear_camera(objects: &mut Vec<scene::Object>, pos: Vec3, clearance: f32) {
+    objects.retain(|o| match o.shape.bound() {
+        Some((c, r)) => (c - pos).length() > r + clearance,
+        None => true,
+    });
+}
+
 /// A random 32-bit texture seed.
 pub(crate) fn tex_seed(rng: &mut Rng) -> u32 {
     rng.next_u64() as u32

@@ -150,6 +150,7 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
             tex,
         );
     }
+    super::clear_camera(&mut objects, pos, 0.6);
     Scene {
         camera,
         objects,
