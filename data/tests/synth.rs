@@ -412,3 +412,14 @@ fn kinds_parse_their_names() {
     }
     assert_eq!(SceneKind::parse("nyu"), None);
 }
+
+#[test]
+fn tiny_and_odd_sizes_render() {
+    for kind in SceneKind::ALL {
+        for (h, w) in [(1, 1), (2, 3), (7, 50), (50, 7)] {
+            let s = render(kind, 1, 0, h, w);
+            s.validate().unwrap();
+            assert_eq!(s.hw(), (h, w));
+        }
+    }
+}

@@ -139,7 +139,7 @@ impl Terrain {
     }
 
     /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in steps of at
-    /// most a third of the shortest wavelength (at most `steps` steps), then refine the
+    /// most half the shortest wavelength (at most `steps` steps), then refine the
     /// crossing by bisection and a final linear interpolation.
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let amp = self.amplitude();
@@ -169,7 +169,7 @@ impl Terrain {
             return None; // starts below ground
         }
         let horiz = (ray.d.x * ray.d.x + ray.d.z * ray.d.z).sqrt() * (t1 - t0);
-        let wanted = (horiz / (self.min_wavelength() / 3.0)).ceil();
+        let wanted = (horiz / (self.min_wavelength() / 2.0)).ceil();
         let steps = (wanted.min(self.steps as f32) as u32).max(4);
         let dt = (t1 - t0) / steps as f32;
         for i in 1..=steps {

@@ -108,14 +108,14 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
             scale: uf(rng, 0.15, 0.6),
             seed: tex_seed(rng),
         }),
-        steps: 16,
+        steps: 12,
         grid: None,
     };
     let alt = uf(rng, 0.8, 3.0);
     let (x, z) = (uf(rng, -50.0, 50.0), uf(rng, -50.0, 50.0));
     let pos = v3(x, terrain.height(x, z) + alt, z);
     let mut terrain = terrain;
-    let cell = terrain.min_wavelength() / 5.0;
+    let cell = terrain.min_wavelength() / 4.0;
     terrain.bake(x, z, FAR + 2.0, cell);
     let yaw = uf(rng, 0.0, std::f32::consts::TAU);
     let pitch = -uf(rng, 0.25, 1.2);
