@@ -423,3 +423,18 @@ fn tiny_and_odd_sizes_render() {
         }
     }
 }
+
+#[test]
+fn small_driving_images_still_get_lidar_points() {
+    for index in 0..3 {
+        let s = render(SceneKind::Driving, 11, index, 24, 32);
+        let n = s
+            .sparse
+            .unwrap()
+            .data()
+            .iter()
+            .filter(|d| **d > 0.0)
+            .count();
+        assert!(n >= 5, "{n} LiDAR points at 24×32");
+    }
+}

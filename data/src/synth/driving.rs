@@ -50,12 +50,12 @@ pub const HDL64E: Lidar = Lidar {
 /// The HDL-64E with its azimuth step scaled so that an image of focal length `fx` pixels gets
 /// about as many returns per pixel as KITTI at full resolution (fx ≈ 721.5, about 5 % of the
 /// pixels). In a smaller image the 64 scan lines are closer together in pixels by the factor
-/// `s = 721.5 / fx`, so the azimuth step grows by `s²` to keep the density per pixel.
+/// `s = 721.5 / fx`, so the azimuth step grows by `s²` to keep the density per pixel — up to
+/// 1° so that tiny images still get scan lines.
 pub fn lidar_for(fx: f32) -> Lidar {
     let s = (KITTI.fx as f32 / fx.max(1.0)).max(1.0);
-    let scale = s * s;
     Lidar {
-        azimuth_step_deg: HDL64E.azimuth_step_deg * scale,
+        azimuth_step_deg: (HDL64E.azimuth_step_deg * s * s).min(1.0),
         ..HDL64E
     }
 }
