@@ -236,7 +236,7 @@ fn sphere_depth_at_centre_and_off_centre() {
     // Pixel 5 columns right of centre: ray (x, 0, 1) with x = 0.1 meets x² t² + (t − 4)² = 1.
     let x: f64 = 5.0 / 50.0;
     let (a, b, c) = (x * x + 1.0, -8.0, 15.0);
-    let t = (-b - ((b * b - 4.0 * a * c) as f64).sqrt()) / (2.0 * a);
+    let t = (-b - (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
     assert!(
         (d[23 * W + 36] as f64 - t).abs() < 1e-4,
         "{} vs {t}",
@@ -411,4 +411,30 @@ fn kinds_parse_their_names() {
         assert_eq!(SceneKind::parse(kind.name()), Some(kind));
     }
     assert_eq!(SceneKind::parse("nyu"), None);
+}
+
+#[test]
+fn tiny_and_odd_sizes_render() {
+    for kind in SceneKind::ALL {
+        for (h, w) in [(1, 1), (2, 3), (7, 50), (50, 7)] {
+            let s = render(kind, 1, 0, h, w);
+            s.validate().unwrap();
+            assert_eq!(s.hw(), (h, w));
+        }
+    }
+}
+
+#[test]
+fn small_driving_images_still_get_lidar_points() {
+    for index in 0..3 {
+        let s = render(SceneKind::Driving, 11, index, 24, 32);
+        let n = s
+            .sparse
+            .unwrap()
+            .data()
+            .iter()
+            .filter(|d| **d > 0.0)
+            .count();
+        assert!(n >= 5, "{n} LiDAR points at 24×32");
+    }
 }

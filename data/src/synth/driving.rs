@@ -48,12 +48,14 @@ pub const HDL64E: Lidar = Lidar {
 };
 
 /// The HDL-64E with its azimuth step scaled so that an image of focal length `fx` pixels gets
-/// as many returns per pixel column as KITTI at full resolution (fx ≈ 721.5): smaller images
-/// keep KITTI's ~5–7 % density in the lower image instead of becoming dense.
+/// about as many returns per pixel as KITTI at full resolution (fx ≈ 721.5, about 5 % of the
+/// pixels). In a smaller image the 64 scan lines are closer together in pixels by the factor
+/// `s = 721.5 / fx`, so the azimuth step grows by `s²` to keep the density per pixel — up to
+/// 1° so that tiny images still get scan lines.
 pub fn lidar_for(fx: f32) -> Lidar {
-    let scale = (KITTI.fx as f32 / fx.max(1.0)).max(1.0);
+    let s = (KITTI.fx as f32 / fx.max(1.0)).max(1.0);
     Lidar {
-        azimuth_step_deg: HDL64E.azimuth_step_deg * scale,
+        azimuth_step_deg: (HDL64E.azimuth_step_deg * s * s).min(1.0),
         ..HDL64E
     }
 }
@@ -123,11 +125,16 @@ pub fn scene(rng: &mut Rng, height: usize, width: usize) -> Scene {
         let walk = uf(rng, 1.5, 4.5);
         let (x0, x1) = (edge, edge + walk);
         let (lo, hi) = if side < 0.0 { (-x1, -x0) } else { (x0, x1) };
-        push(
-            &mut objects,
-            aabox(v3(lo, 0.0, -10.0), v3(hi, 0.15, z_end)),
-            pavement,
-        );
+        // In 10 m pieces, so that each has tight screen bounds.
+        let mut z = -10.0;
+        while z < z_end {
+            push(
+                &mut objects,
+                aabox(v3(lo, 0.0, z), v3(hi, 0.15, z + 10.0)),
+                pavement,
+            );
+            z += 10.0;
+        }
         // Buildings.
         let mut z = uf(rng, -12.0, 2.0);
         while z < z_end - 5.0 {
