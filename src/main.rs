@@ -12,7 +12,9 @@ fn main() -> ExitCode {
     // No backtraces for users by default: a panic is a bug, reported in one line.
     if std::env::var_os("RUST_BACKTRACE").is_none() {
         std::panic::set_hook(Box::new(|info| {
-            eprintln!("fathom: internal error: {info} (please report; set RUST_BACKTRACE=1 for details)");
+            eprintln!(
+                "fathom: internal error: {info} (please report; set RUST_BACKTRACE=1 for details)"
+            );
         }));
     }
     let args = cli::Cli::parse();

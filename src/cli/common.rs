@@ -14,7 +14,12 @@ pub fn task_for(name: &str, weights: Option<&str>, h: usize, w: usize) -> Result
     cfg.data.height = h;
     cfg.data.width = w;
     let (p, eval) = protocol(&cfg.data)?;
-    let info = DataInfo { max_depth: eval.max_depth, eval, protocol: p, root: Default::default() };
+    let info = DataInfo {
+        max_depth: eval.max_depth,
+        eval,
+        protocol: p,
+        root: Default::default(),
+    };
     build_task(&cfg, &info)
 }
 

@@ -56,7 +56,8 @@ pub struct Args {
 
 fn print_metrics(title: &str, named: &[(String, f64)], images: usize, json_out: bool) {
     if json_out {
-        let m: serde_json::Map<String, serde_json::Value> = named.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
+        let m: serde_json::Map<String, serde_json::Value> =
+            named.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
         println!("{}", json!({"what": title, "images": images, "metrics": m}));
         return;
     }
@@ -79,19 +80,34 @@ fn read_map(path: &Path, name: &str, scale: f32) -> Result<Tensor<f32>> {
         2 => t.reshape(&[1, 1, t.shape()[0], t.shape()[1]]),
         3 => t.reshape(&[1, t.shape()[0], t.shape()[1], t.shape()[2]]),
         4 => Ok(t),
-        _ => Err(Error::invalid("eval", format!("{}: depth of shape {:?} is not a map", path.display(), t.shape()))),
+        _ => Err(Error::invalid(
+            "eval",
+            format!(
+                "{}: depth of shape {:?} is not a map",
+                path.display(),
+                t.shape()
+            ),
+        )),
     }
 }
 
 /// Runs `fathom eval`.
 pub fn run(a: Args) -> Result<()> {
-    let split = Split::parse(&a.split)
-        .ok_or_else(|| Error::invalid("eval", format!("unknown --split {:?}; use val or test", a.split)))?;
+    let split = Split::parse(&a.split).ok_or_else(|| {
+        Error::invalid(
+            "eval",
+            format!("unknown --split {:?}; use val or test", a.split),
+        )
+    })?;
     if let (Some(pred), Some(gt)) = (&a.pred, &a.gt) {
         let mut d = ExperimentConfig::default().data;
         d.protocol = a.protocol.clone();
         let (_, opts): (String, EvalOptions) = protocol(&d)?;
-        let scale = a.png_scale.unwrap_or(if a.protocol == "kitti" { 1.0 / 256.0 } else { 1e-3 });
+        let scale = a.png_scale.unwrap_or(if a.protocol == "kitti" {
+            1.0 / 256.0
+        } else {
+            1e-3
+        });
         let p = read_map(pred, "depth", scale)?;
         let g = read_map(gt, "depth", scale)?;
         let m = match &a.mask {
@@ -101,14 +117,23 @@ pub fn run(a: Args) -> Result<()> {
         if p.shape() != g.shape() {
             return Err(Error::invalid(
                 "eval",
-                format!("prediction {:?} and ground truth {:?} differ in shape", p.shape(), g.shape()),
+                format!(
+                    "prediction {:?} and ground truth {:?} differ in shape",
+                    p.shape(),
+                    g.shape()
+                ),
             ));
         }
         let mut acc = MetricAccumulator::new(opts);
         acc.add_batch(&p, &g, m.as_ref())?;
         let s = acc.summary();
         let named = s.image_mean.map(|m| m.named()).unwrap_or_default();
-        print_metrics(&format!("{} protocol", a.protocol), &named, s.images, a.json);
+        print_metrics(
+            &format!("{} protocol", a.protocol),
+            &named,
+            s.images,
+            a.json,
+        );
         return Ok(());
     }
     let (cfg, weights) = match (&a.run, &a.weights) {
@@ -117,7 +142,10 @@ pub fn run(a: Args) -> Result<()> {
             let cfg = ExperimentConfig::load(Some(&run.config_path()), &a.set)?;
             (cfg, run.best_weights())
         }
-        (None, Some(w)) => (ExperimentConfig::load(a.config.as_deref(), &a.set)?, w.clone()),
+        (None, Some(w)) => (
+            ExperimentConfig::load(a.config.as_deref(), &a.set)?,
+            w.clone(),
+        ),
         _ => {
             return Err(Error::invalid(
                 "eval",
@@ -130,7 +158,10 @@ pub fn run(a: Args) -> Result<()> {
     load_weights(task.module(), &weights.to_string_lossy(), &cfg.model.name)?;
     let e = evaluate(task.as_ref(), &loader, &info.eval, &mut |_, _| Ok(()))?;
     print_metrics(
-        &format!("{} on {} {} ({} protocol)", cfg.model.name, cfg.data.dataset, a.split, info.protocol),
+        &format!(
+            "{} on {} {} ({} protocol)",
+            cfg.model.name, cfg.data.dataset, a.split, info.protocol
+        ),
         &e.named(),
         e.summary.images,
         a.json,

@@ -35,7 +35,10 @@ pub fn run(a: Args) -> Result<()> {
     // Parameters grouped by their module (the name up to the last dot).
     let mut rows: Vec<(String, usize, Vec<usize>)> = vec![];
     for (n, p) in named_parameters(task.module()) {
-        let module = n.rsplit_once('.').map(|(m, _)| m.to_string()).unwrap_or_default();
+        let module = n
+            .rsplit_once('.')
+            .map(|(m, _)| m.to_string())
+            .unwrap_or_default();
         match rows.last_mut() {
             Some((m, c, _)) if *m == module => *c += p.numel(),
             _ => rows.push((module, p.numel(), p.shape())),
@@ -89,7 +92,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     let mut rng = Rng::seed(0);
     let runs = a.runs.max(1);
     task.module().set_training(false);
-    let one = rgb_batch(Tensor::rand_uniform(&[1, 3, a.height, a.width], 0.0, 1.0, &mut rng), None)?;
+    let one = rgb_batch(
+        Tensor::rand_uniform(&[1, 3, a.height, a.width], 0.0, 1.0, &mut rng),
+        None,
+    )?;
     let mut inf = vec![];
     for i in 0..runs + 2 {
         let t = Instant::now();
@@ -99,10 +105,16 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         }
     }
     task.module().set_training(true);
-    let mut batch = rgb_batch(Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng), None)?;
+    let mut batch = rgb_batch(
+        Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng),
+        None,
+    )?;
     batch.depth = Tensor::full(&[a.batch, 1, a.height, a.width], 2.0);
     batch.mask = Tensor::ones(&[a.batch, 1, a.height, a.width]);
-    let params: Vec<_> = named_parameters(task.module()).into_iter().map(|(_, p)| p).collect();
+    let params: Vec<_> = named_parameters(task.module())
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
     let mut opt = Adam::new(params, AdamConfig::adam(1e-5));
     let mut train = vec![];
     for i in 0..runs.min(5) + 1 {
@@ -115,8 +127,14 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         }
     }
     let threads = rayon::current_num_threads();
-    println!("{} at {}×{} on {threads} threads (medians)", a.model, a.height, a.width);
-    println!("  inference, batch 1, eval mode (graph-free): {:.2} ms", median_ms(inf));
+    println!(
+        "{} at {}×{} on {threads} threads (medians)",
+        a.model, a.height, a.width
+    );
+    println!(
+        "  inference, batch 1, eval mode (graph-free): {:.2} ms",
+        median_ms(inf)
+    );
     let tm = median_ms(train);
     println!(
         "  training step, batch {} (forward + backward + Adam): {tm:.1} ms ({:.1} images/s)",

@@ -43,12 +43,20 @@ pub fn run(a: Args) -> Result<()> {
         if rgb.shape().len() != 4 || rgb.shape()[1] != 3 {
             return Err(Error::invalid(
                 "predict",
-                format!("{}: `rgb` must be N×3×H×W, got {:?}", a.input.display(), rgb.shape()),
+                format!(
+                    "{}: `rgb` must be N×3×H×W, got {:?}",
+                    a.input.display(),
+                    rgb.shape()
+                ),
             ));
         }
         let (h, w) = (rgb.shape()[2], rgb.shape()[3]);
         let task = task_for(&a.model, Some(&weights), h, w)?;
-        let prior = if has_tensor(&a.input, "prior") { Some(read_tensor(&a.input, "prior")?) } else { None };
+        let prior = if has_tensor(&a.input, "prior") {
+            Some(read_tensor(&a.input, "prior")?)
+        } else {
+            None
+        };
         task.module().set_training(false);
         let depth = no_grad(|| task.predict(&rgb_batch(rgb, prior)?))?;
         write_tensors(&a.output, &[("depth", &depth)])?;
@@ -63,27 +71,42 @@ pub fn run(a: Args) -> Result<()> {
     let task = task_for(&a.model, Some(&weights), mh, mw)?;
     let x = img.reshape(&[1, 3, h, w])?;
     let x = if (mh, mw) != (h, w) {
-        x.interpolate(InterpTarget::Size(mh, mw), InterpMode::Bilinear { align_corners: false })?
+        x.interpolate(
+            InterpTarget::Size(mh, mw),
+            InterpMode::Bilinear {
+                align_corners: false,
+            },
+        )?
     } else {
         x
     };
     task.module().set_training(false);
     let depth = no_grad(|| task.predict(&rgb_batch(x, None)?))?;
     let depth = if (mh, mw) != (h, w) {
-        depth.interpolate(InterpTarget::Size(h, w), InterpMode::Bilinear { align_corners: false })?
+        depth.interpolate(
+            InterpTarget::Size(h, w),
+            InterpMode::Bilinear {
+                align_corners: false,
+            },
+        )?
     } else {
         depth
     };
     let depth = depth.reshape(&[1, h, w])?;
     write_depth_png(&a.output, &depth, a.png_scale)?;
     let color_path = color_path(&a.output);
-    write_rgb_png(&color_path, &colorize_depth(&depth, None, None, ColorMap::Turbo)?)?;
+    write_rgb_png(
+        &color_path,
+        &colorize_depth(&depth, None, None, ColorMap::Turbo)?,
+    )?;
     println!("wrote {} and {}", a.output.display(), color_path.display());
     Ok(())
 }
 
 fn color_path(p: &Path) -> PathBuf {
-    let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = p
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     p.with_file_name(format!("{stem}_color.png"))
 }
-

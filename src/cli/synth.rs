@@ -39,7 +39,10 @@ pub fn run(a: Args) -> Result<()> {
     let kind = SceneKind::parse(&a.kind).ok_or_else(|| {
         Error::invalid(
             "synth",
-            format!("unknown --kind {:?}; use indoor, driving, aerial, underwater or transparent", a.kind),
+            format!(
+                "unknown --kind {:?}; use indoor, driving, aerial, underwater or transparent",
+                a.kind
+            ),
         )
     })?;
     let spec = SynthSpec {
@@ -51,7 +54,9 @@ pub fn run(a: Args) -> Result<()> {
         width: a.width,
     };
     let t = Instant::now();
-    let n = write_synthetic(&a.out, &spec, &|done, total| eprint!("\r{done}/{total} samples"))?;
+    let n = write_synthetic(&a.out, &spec, &|done, total| {
+        eprint!("\r{done}/{total} samples")
+    })?;
     let s = t.elapsed().as_secs_f64();
     eprintln!();
     println!(

@@ -11,28 +11,48 @@ use safetensors::{Dtype, SafeTensors};
 pub fn read_tensor(path: &Path, name: &str) -> Result<Tensor<f32>> {
     let bytes = std::fs::read(path)
         .map_err(|e| Error::invalid("tensors", format!("{}: cannot read: {e}", path.display())))?;
-    let st = SafeTensors::deserialize(&bytes)
-        .map_err(|e| Error::invalid("tensors", format!("{}: not a safetensors file: {e}", path.display())))?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| {
+        Error::invalid(
+            "tensors",
+            format!("{}: not a safetensors file: {e}", path.display()),
+        )
+    })?;
     let view = st.tensor(name).map_err(|_| {
         let names: Vec<String> = st.names().into_iter().map(|s| s.to_string()).collect();
         Error::invalid(
             "tensors",
-            format!("{}: no tensor named {name:?} (it has: {})", path.display(), names.join(", ")),
+            format!(
+                "{}: no tensor named {name:?} (it has: {})",
+                path.display(),
+                names.join(", ")
+            ),
         )
     })?;
     let data = view.data();
     let values: Vec<f32> = match view.dtype() {
-        Dtype::F32 => data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+        Dtype::F32 => data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect(),
         Dtype::F64 => data
             .chunks_exact(8)
             .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as f32)
             .collect(),
-        Dtype::F16 => data.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
-        Dtype::BF16 => data.chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        Dtype::F16 => data
+            .chunks_exact(2)
+            .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+            .collect(),
+        Dtype::BF16 => data
+            .chunks_exact(2)
+            .map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32())
+            .collect(),
         d => {
             return Err(Error::invalid(
                 "tensors",
-                format!("{}: tensor {name:?} has dtype {d:?}; expected a float type", path.display()),
+                format!(
+                    "{}: tensor {name:?} has dtype {d:?}; expected a float type",
+                    path.display()
+                ),
             ))
         }
     };
@@ -43,7 +63,11 @@ pub fn read_tensor(path: &Path, name: &str) -> Result<Tensor<f32>> {
 pub fn has_tensor(path: &Path, name: &str) -> bool {
     std::fs::read(path)
         .ok()
-        .and_then(|b| SafeTensors::deserialize(&b).ok().map(|st| st.tensor(name).is_ok()))
+        .and_then(|b| {
+            SafeTensors::deserialize(&b)
+                .ok()
+                .map(|st| st.tensor(name).is_ok())
+        })
         .unwrap_or(false)
 }
 

@@ -6,9 +6,9 @@ use fathom::experiment::data::build_data;
 use fathom::experiment::{build_task, metrics_table, train_run, ExperimentConfig};
 use fathom::nn::named_parameters;
 use fathom::nn::optim::{lr_find as sweep, Adam, AdamConfig, LrFindOptions, Optimizer};
+use fathom::tensor::{Error, Result};
 use fathom::train::plot::draw_lr_plot;
 use fathom::train::{FitStatus, OutputMode, RunDir};
-use fathom::tensor::{Error, Result};
 
 /// Arguments of `fathom train`.
 #[derive(clap::Args, Debug)]
@@ -62,8 +62,14 @@ fn load_config(a: &Args) -> Result<ExperimentConfig> {
         let run = RunDir::open(dir)?;
         let mut cfg = ExperimentConfig::load(Some(&run.config_path()), &a.set)?;
         // The run folder is where it is, whatever the copied config says.
-        cfg.output.runs = dir.parent().map(|p| p.display().to_string()).unwrap_or_default();
-        cfg.name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or(cfg.name);
+        cfg.output.runs = dir
+            .parent()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        cfg.name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or(cfg.name);
         return Ok(cfg);
     }
     let mut set = a.set.clone();
@@ -84,7 +90,11 @@ pub fn run(a: Args) -> Result<()> {
     let s = train_run(&cfg, a.resume.is_some(), out)?;
     match s.status {
         FitStatus::Interrupted => {
-            println!("interrupted after {} steps; resume with: fathom train --resume {}", s.steps, s.dir.display());
+            println!(
+                "interrupted after {} steps; resume with: fathom train --resume {}",
+                s.steps,
+                s.dir.display()
+            );
             return Ok(());
         }
         FitStatus::EarlyStopped => println!("early stopping after {} steps", s.steps),
@@ -132,9 +142,17 @@ pub fn lr_find(a: LrFindArgs) -> Result<()> {
     let say = |m: &str| eprintln!("{m}");
     let (data, info) = build_data(&cfg, &say)?;
     let mut task = build_task(&cfg, &info)?;
-    let params: Vec<_> = named_parameters(task.module()).into_iter().map(|(_, p)| p).collect();
+    let params: Vec<_> = named_parameters(task.module())
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
     let mut opt = Adam::new(params.clone(), AdamConfig::adam(a.start));
-    let opts = LrFindOptions { start_lr: a.start, end_lr: a.end, num_it: a.steps, ..LrFindOptions::default() };
+    let opts = LrFindOptions {
+        start_lr: a.start,
+        end_lr: a.end,
+        num_it: a.steps,
+        ..LrFindOptions::default()
+    };
     let mut epoch = 0u64;
     let mut batches = data.train.epoch(epoch);
     task.module().set_training(true);
@@ -144,7 +162,9 @@ pub fn lr_find(a: LrFindArgs) -> Result<()> {
             None => {
                 epoch += 1;
                 batches = data.train.epoch(epoch);
-                batches.next().ok_or_else(|| Error::invalid("lr-find", "the training set is empty"))??
+                batches
+                    .next()
+                    .ok_or_else(|| Error::invalid("lr-find", "the training set is empty"))??
             }
         };
         let out = task.loss(&batch)?;

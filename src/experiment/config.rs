@@ -48,7 +48,7 @@ pub struct DataConfig {
     pub dataset: String,
     /// Scene family for `synthetic`: `indoor`, `driving`, `aerial`, `underwater`, `transparent`.
     pub kind: String,
-    /// Dataset folder; for `synthetic` the cache folder (empty = `data/synthetic/<kind>-<h>x<w>-s<seed>-<n>`).
+    /// Dataset folder; for `synthetic` the cache folder (empty = `synthetic/<kind>-<h>x<w>-s<seed>-<train>+<val>`).
     pub root: String,
     /// Network input height.
     pub height: usize,
@@ -107,7 +107,9 @@ pub struct OutputConfig {
 
 impl Default for OutputConfig {
     fn default() -> Self {
-        OutputConfig { runs: "runs".into() }
+        OutputConfig {
+            runs: "runs".into(),
+        }
     }
 }
 
@@ -148,7 +150,9 @@ fn cfg_err(msg: String) -> Error {
 fn parse_value(value: &str) -> toml::Value {
     let doc = format!("v = {value}");
     match doc.parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(value.into())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(value.into())),
         Err(_) => toml::Value::String(value.into()),
     }
 }
@@ -165,8 +169,9 @@ impl ExperimentConfig {
             ),
             None => (String::new(), "(defaults)".to_string()),
         };
-        let mut table: toml::Table =
-            text.parse().map_err(|e| cfg_err(format!("{src}: not valid TOML: {e}")))?;
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e| cfg_err(format!("{src}: not valid TOML: {e}")))?;
         for o in overrides {
             let (key, value) = o
                 .split_once('=')
@@ -193,13 +198,18 @@ impl ExperimentConfig {
     /// Sanity checks that need more than one key.
     pub fn check(&self) -> Result<()> {
         if self.name.is_empty() || self.name.contains(['/', '\\']) {
-            return Err(cfg_err(format!("name {:?} must be a non-empty folder name", self.name)));
+            return Err(cfg_err(format!(
+                "name {:?} must be a non-empty folder name",
+                self.name
+            )));
         }
         if self.train.batch_size == 0 {
             return Err(cfg_err("train.batch_size must be at least 1".into()));
         }
         if self.data.height == 0 || self.data.width == 0 {
-            return Err(cfg_err("data.height and data.width must be positive".into()));
+            return Err(cfg_err(
+                "data.height and data.width must be positive".into(),
+            ));
         }
         Ok(())
     }

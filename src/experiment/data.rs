@@ -73,8 +73,15 @@ pub fn protocol(d: &DataConfig) -> Result<(String, EvalOptions)> {
         "nyu" => EvalOptions::nyu(),
         "kitti" => EvalOptions::kitti(),
         "transcg" => EvalOptions::transcg(),
-        "flsea" => EvalOptions { max_depth: 12.0, ..EvalOptions::nyu() },
-        "uav" => EvalOptions { max_depth: 200.0, clip_pred: false, ..EvalOptions::kitti() },
+        "flsea" => EvalOptions {
+            max_depth: 12.0,
+            ..EvalOptions::nyu()
+        },
+        "uav" => EvalOptions {
+            max_depth: 200.0,
+            clip_pred: false,
+            ..EvalOptions::kitti()
+        },
         other => {
             return Err(data_err(format!(
                 "unknown data.protocol {other:?}; use auto, nyu, kitti, flsea, transcg or uav"
@@ -130,15 +137,23 @@ pub fn synthetic_root(d: &DataConfig) -> PathBuf {
     }
     let (h, w) = render_size(d);
     PathBuf::from(format!(
-        "data/synthetic/{}-{h}x{w}-s{}-{}+{}",
+        "synthetic/{}-{h}x{w}-s{}-{}+{}",
         d.kind, d.seed, d.train_samples, d.val_samples
     ))
 }
 
 fn render_size(d: &DataConfig) -> (usize, usize) {
     (
-        if d.render_height > 0 { d.render_height } else { d.height },
-        if d.render_width > 0 { d.render_width } else { d.width },
+        if d.render_height > 0 {
+            d.render_height
+        } else {
+            d.height
+        },
+        if d.render_width > 0 {
+            d.render_width
+        } else {
+            d.width
+        },
     )
 }
 
@@ -147,15 +162,26 @@ pub fn ensure_synthetic(d: &DataConfig, say: &dyn Fn(&str)) -> Result<PathBuf> {
     let root = synthetic_root(d);
     let kind = kind_of(d)?;
     let (h, w) = render_size(d);
-    let spec = SynthSpec { kind, train: d.train_samples, val: d.val_samples, seed: d.seed, height: h, width: w };
+    let spec = SynthSpec {
+        kind,
+        train: d.train_samples,
+        val: d.val_samples,
+        seed: d.seed,
+        height: h,
+        width: w,
+    };
     let stamp = format!("{spec:?}");
     let marker = root.join(".fathom-synth");
     if std::fs::read_to_string(&marker).ok().as_deref() == Some(stamp.as_str()) {
         return Ok(root);
     }
     if root.exists() {
-        std::fs::remove_dir_all(&root)
-            .map_err(|e| data_err(format!("{}: cannot clear stale synthetic data: {e}", root.display())))?;
+        std::fs::remove_dir_all(&root).map_err(|e| {
+            data_err(format!(
+                "{}: cannot clear stale synthetic data: {e}",
+                root.display()
+            ))
+        })?;
     }
     say(&format!(
         "generating {} synthetic {} scenes ({h}×{w}) into {}",
@@ -202,22 +228,43 @@ pub fn data_root(d: &DataConfig, say: &dyn Fn(&str)) -> Result<PathBuf> {
     if d.dataset == "synthetic" {
         ensure_synthetic(d, say)
     } else if d.root.is_empty() {
-        Err(data_err(format!("data.root is empty: set it to the {} folder (--set data.root=PATH)", d.dataset)))
+        Err(data_err(format!(
+            "data.root is empty: set it to the {} folder (--set data.root=PATH)",
+            d.dataset
+        )))
     } else {
         Ok(PathBuf::from(&d.root))
     }
 }
 
 /// The validation loader alone (for `fathom eval`).
-pub fn build_val(cfg: &ExperimentConfig, split: Split, say: &dyn Fn(&str)) -> Result<(Loader, DataInfo)> {
+pub fn build_val(
+    cfg: &ExperimentConfig,
+    split: Split,
+    say: &dyn Fn(&str),
+) -> Result<(Loader, DataInfo)> {
     let d = &cfg.data;
     let root = data_root(d, say)?;
     let (name, eval) = protocol(d)?;
     let val = open_split(d, &root, split)?;
-    let loader = Loader::new(val, LoaderConfig { skip_bad: d.skip_bad, ..LoaderConfig::eval(cfg.train.batch_size) })?
-        .with_augment(val_pipeline(d));
+    let loader = Loader::new(
+        val,
+        LoaderConfig {
+            skip_bad: d.skip_bad,
+            ..LoaderConfig::eval(cfg.train.batch_size)
+        },
+    )?
+    .with_augment(val_pipeline(d));
     let max_depth = eval.max_depth;
-    Ok((loader, DataInfo { eval, protocol: name, root, max_depth }))
+    Ok((
+        loader,
+        DataInfo {
+            eval,
+            protocol: name,
+            root,
+            max_depth,
+        },
+    ))
 }
 
 /// Training and validation loaders of a run.
@@ -233,9 +280,20 @@ pub fn build_data(cfg: &ExperimentConfig, say: &dyn Fn(&str)) -> Result<(TrainDa
         skip_bad: d.skip_bad,
         ..LoaderConfig::train(cfg.train.batch_size)
     };
-    let val_cfg = LoaderConfig { skip_bad: d.skip_bad, ..LoaderConfig::eval(cfg.train.batch_size) };
+    let val_cfg = LoaderConfig {
+        skip_bad: d.skip_bad,
+        ..LoaderConfig::eval(cfg.train.batch_size)
+    };
     let train = Loader::new(train, train_cfg)?.with_augment(train_pipeline(d)?);
     let val = Loader::new(val, val_cfg)?.with_augment(val_pipeline(d));
     let max_depth = eval.max_depth;
-    Ok((TrainData { train, val }, DataInfo { eval, protocol: name, root, max_depth }))
+    Ok((
+        TrainData { train, val },
+        DataInfo {
+            eval,
+            protocol: name,
+            root,
+            max_depth,
+        },
+    ))
 }

@@ -13,8 +13,8 @@ use super::config::ExperimentConfig;
 use super::data::build_data;
 use super::zoo::{build_task, load_weights};
 use crate::train::{
-    constant_baseline, evaluate, fit, mean_depth, FitOptions, FitStatus, OutputMode, Reporter, RunDir, Task,
-    TrainData,
+    constant_baseline, evaluate, fit, mean_depth, FitOptions, FitStatus, OutputMode, Reporter,
+    RunDir, Task, TrainData,
 };
 
 /// What a finished (or interrupted) run reports.
@@ -50,8 +50,14 @@ pub fn write_panel(task: &dyn Task, data: &TrainData, n: usize, path: &Path) -> 
             if rows.len() == n {
                 break;
             }
-            let pick = |t: &fathom_tensor::Tensor<f32>| t.narrow(0, i, 1).and_then(|x| x.squeeze(0));
-            rows.push(depth_panel(&pick(&batch.rgb)?, &pick(&pred)?, &pick(&batch.depth)?, Some(&pick(&batch.mask)?))?);
+            let pick =
+                |t: &fathom_tensor::Tensor<f32>| t.narrow(0, i, 1).and_then(|x| x.squeeze(0));
+            rows.push(depth_panel(
+                &pick(&batch.rgb)?,
+                &pick(&pred)?,
+                &pick(&batch.depth)?,
+                Some(&pick(&batch.mask)?),
+            )?);
         }
         if rows.len() == n {
             break;
@@ -63,12 +69,23 @@ pub fn write_panel(task: &dyn Task, data: &TrainData, n: usize, path: &Path) -> 
 
 /// A metrics table of the model beside the baseline.
 pub fn metrics_table(model: &[(String, f64)], baseline: &[(String, f64)]) -> String {
-    let mut s = format!("{:<10} {:>10} {:>14}\n", "metric", "model", "constant depth");
+    let mut s = format!(
+        "{:<10} {:>10} {:>14}\n",
+        "metric", "model", "constant depth"
+    );
     for (k, v) in model {
-        if !["rmse", "abs_rel", "log10", "delta1", "delta2", "delta3", "mae", "rmse_log", "sq_rel"].contains(&k.as_str()) {
+        if ![
+            "rmse", "abs_rel", "log10", "delta1", "delta2", "delta3", "mae", "rmse_log", "sq_rel",
+        ]
+        .contains(&k.as_str())
+        {
             continue;
         }
-        let b = baseline.iter().find(|(n, _)| n == k).map(|(_, b)| *b).unwrap_or(f64::NAN);
+        let b = baseline
+            .iter()
+            .find(|(n, _)| n == k)
+            .map(|(_, b)| *b)
+            .unwrap_or(f64::NAN);
         s.push_str(&format!("{k:<10} {v:>10.4} {b:>14.4}\n"));
     }
     s
@@ -101,17 +118,44 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
     run.log(&format!("model {} with {params} parameters", task.name()))?;
     let baseline_depth = mean_depth(&data.train, 32)?;
     let baseline = constant_baseline(baseline_depth, &data.val, &info.eval)?.named();
-    let baseline_metric = baseline.iter().find(|(k, _)| *k == cfg.train.best_metric).map(|(_, v)| *v);
-    let opts = FitOptions { resume, output, baseline_metric, stop: Default::default() };
+    let fresh = !(resume && run.last_checkpoint().is_file()) && cfg.model.weights.is_empty();
+    if fresh {
+        task.init_output(baseline_depth)?;
+    }
+    let baseline_metric = baseline
+        .iter()
+        .find(|(k, _)| *k == cfg.train.best_metric)
+        .map(|(_, v)| *v);
+    let opts = FitOptions {
+        resume,
+        output,
+        baseline_metric,
+        stop: Default::default(),
+    };
     let panels = cfg.train.panel_images;
-    let outcome = fit(task.as_mut(), &data, &cfg.train, &run, &opts, &mut |t, _, step| {
-        write_panel(t, &data, panels, &run.panel_path(step))
-    })?;
+    let outcome = fit(
+        task.as_mut(),
+        &data,
+        &cfg.train,
+        &run,
+        &opts,
+        &mut |t, _, step| write_panel(t, &data, panels, &run.panel_path(step)),
+    )?;
     // Final numbers: the best weights on the validation split.
-    let final_metrics = if run.best_weights().is_file() && outcome.status != FitStatus::Interrupted {
-        load_weights(task.module(), &run.best_weights().to_string_lossy(), &cfg.model.name)?;
+    let final_metrics = if run.best_weights().is_file() && outcome.status != FitStatus::Interrupted
+    {
+        load_weights(
+            task.module(),
+            &run.best_weights().to_string_lossy(),
+            &cfg.model.name,
+        )?;
         let eval = evaluate(task.as_ref(), &data.val, &info.eval, &mut |_, _| Ok(()))?;
-        write_panel(task.as_ref(), &data, panels, &run.root().join("panel_best.png"))?;
+        write_panel(
+            task.as_ref(),
+            &data,
+            panels,
+            &run.root().join("panel_best.png"),
+        )?;
         eval.named()
     } else {
         outcome.last_validation.clone()
@@ -131,7 +175,8 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
         },
         "skipped_batches": outcome.skipped_batches,
     });
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::invalid("summary", e.to_string()))?;
+    let text = serde_json::to_string_pretty(&summary)
+        .map_err(|e| Error::invalid("summary", e.to_string()))?;
     run.write_text(&run.root().join("summary.json"), &text)?;
     Ok(RunSummary {
         dir: run.root().to_path_buf(),

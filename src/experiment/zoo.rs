@@ -14,10 +14,24 @@ use super::data::DataInfo;
 use crate::train::{LossOutput, Task};
 
 /// Every model name [`build_task`] knows, with a one-line description.
-pub const MODELS: &[(&str, &str)] = &[(
-    "fastdepth",
-    "FastDepth (Wofk et al. 2019): MobileNet-v1 + NNConv5 decoder with additive skips, 3.96 M params; L1 loss",
-)];
+pub const MODELS: &[(&str, &str)] = &[
+    (
+        "fastdepth",
+        "FastDepth (Wofk et al. 2019): MobileNet-v1 + NNConv5 decoder with additive skips, 3.96 M params; L1 loss",
+    ),
+    (
+        "uwdepth",
+        "UwDepth / UDFNet teacher: MobileNetV2 + decoder + mViT adaptive bins (80), sparse priors, 15.59 M; 0.6 SILog + 0.1 chamfer + 0.3 RMSE",
+    ),
+    (
+        "kd-student",
+        "KD student (seed 000): GuideDepth + GTM + GLFM, model.variant = baseline | kd | kd-gtm | kd-gtm-glfm; eq. 7 loss with model.alpha and model.teacher",
+    ),
+    (
+        "guidedepth",
+        "GuideDepth (DDRNet-23-slim + guided upsampling), 5.82 M, metric output as the KD baseline; 0.3 RMSE + 0.7 SILog",
+    ),
+];
 
 /// FastDepth trained with a masked L1 loss on metres (the original's criterion).
 pub struct FastDepthTask {
@@ -35,23 +49,38 @@ impl Task for FastDepthTask {
     fn loss(&mut self, batch: &Batch) -> Result<LossOutput> {
         let pred = self.net.forward(&Var::constant(batch.rgb.clone()))?;
         let loss = l1(&pred, &batch.depth, Some(&batch.mask))?;
-        Ok(LossOutput { loss, parts: vec![] })
+        Ok(LossOutput {
+            loss,
+            parts: vec![],
+        })
     }
     fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
-        Ok(self.net.forward(&Var::constant(batch.rgb.clone()))?.value().clone())
+        Ok(self
+            .net
+            .forward(&Var::constant(batch.rgb.clone()))?
+            .value()
+            .clone())
     }
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
+    }
+    /// The head's BatchNorm shift β starts at the mean depth (the head is conv → BN → ReLU, so
+    /// its output starts near `max(0, x̂ + mean)` instead of `max(0, x̂)`). Our choice; the
+    /// original starts from ImageNet weights and PyTorch's default β = 0.
+    fn init_output(&mut self, mean_depth: f32) -> Result<()> {
+        self.net.head.bn.bias.set(Tensor::full(&[1], mean_depth))
     }
 }
 
 /// Loads `path` into `m` strictly, naming the model in the error.
 pub fn load_weights(m: &dyn Module<f32>, path: &str, model: &str) -> Result<()> {
-    let report = checkpoint::load(m, std::path::Path::new(path), true).map_err(|e| {
-        Error::invalid("weights", format!("{path}: cannot load into {model}: {e}"))
-    })?;
+    let report = checkpoint::load(m, std::path::Path::new(path), true)
+        .map_err(|e| Error::invalid("weights", format!("{path}: cannot load into {model}: {e}")))?;
     if !report.is_clean() {
-        return Err(Error::invalid("weights", format!("{path}: does not match {model}: {report:?}")));
+        return Err(Error::invalid(
+            "weights",
+            format!("{path}: does not match {model}: {report:?}"),
+        ));
     }
     Ok(())
 }
@@ -63,13 +92,30 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
     let task: Box<dyn Task> = match m.name.as_str() {
         "fastdepth" => {
             fathom_models::fastdepth::check_input(&[1, 3, cfg.data.height, cfg.data.width])?;
-            Box::new(FastDepthTask { net: FastDepth::new(&mut rng)?, eval: info.eval.clone() })
+            Box::new(FastDepthTask {
+                net: FastDepth::new(&mut rng)?,
+                eval: info.eval.clone(),
+            })
+        }
+        "uwdepth" => Box::new(super::kd_tasks::UwDepthTask::new(&mut rng, info)?),
+        "kd-student" | "guidedepth" => {
+            let variant = if m.name == "guidedepth" {
+                "baseline"
+            } else {
+                m.variant.as_str()
+            };
+            Box::new(super::kd_tasks::StudentTask::new(
+                variant, m.alpha, &m.teacher, &mut rng, info,
+            )?)
         }
         other => {
             let names: Vec<&str> = MODELS.iter().map(|(n, _)| *n).collect();
             return Err(Error::invalid(
                 "model",
-                format!("unknown model {other:?}; known models: {}", names.join(", ")),
+                format!(
+                    "unknown model {other:?}; known models: {}",
+                    names.join(", ")
+                ),
             ));
         }
     };

@@ -195,13 +195,25 @@ pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
-        let pts: Vec<(f64, f64)> =
-            lrs.iter().zip(losses).map(|(&x, &y)| (x, y)).filter(|(x, y)| *x > 0.0 && y.is_finite()).collect();
-        let (x0, x1) = (pts.first().map(|p| p.0).unwrap_or(1e-7), pts.last().map(|p| p.0).unwrap_or(10.0));
-        let (y0, y1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+        let pts: Vec<(f64, f64)> = lrs
+            .iter()
+            .zip(losses)
+            .map(|(&x, &y)| (x, y))
+            .filter(|(x, y)| *x > 0.0 && y.is_finite())
+            .collect();
+        let (x0, x1) = (
+            pts.first().map(|p| p.0).unwrap_or(1e-7),
+            pts.last().map(|p| p.0).unwrap_or(10.0),
+        );
+        let (y0, y1) = pts
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
         let (y0, y1) = if y0 < y1 { (y0, y1) } else { (0.0, 1.0) };
         let mut chart = ChartBuilder::on(&root)
-            .caption(format!("LR finder (suggestion {suggestion:.2e})"), ("sans-serif", 18))
+            .caption(
+                format!("LR finder (suggestion {suggestion:.2e})"),
+                ("sans-serif", 18),
+            )
             .margin(10)
             .x_label_area_size(36)
             .y_label_area_size(56)
@@ -215,9 +227,14 @@ pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -
             .label_style(("sans-serif", 12))
             .draw()
             .map_err(plot_err)?;
-        chart.draw_series(LineSeries::new(pts, BLUE.stroke_width(2))).map_err(plot_err)?;
         chart
-            .draw_series(std::iter::once(PathElement::new(vec![(suggestion, y0), (suggestion, y1)], RED.stroke_width(1))))
+            .draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
+            .map_err(plot_err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(suggestion, y0), (suggestion, y1)],
+                RED.stroke_width(1),
+            )))
             .map_err(plot_err)?;
         root.present().map_err(plot_err)?;
     }
@@ -228,5 +245,8 @@ pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -
             planar[c * n + i] = buf[i * 3 + c] as f32 / 255.0;
         }
     }
-    write_rgb_png(path, &Tensor::from_vec(planar, &[3, h as usize, w as usize])?)
+    write_rgb_png(
+        path,
+        &Tensor::from_vec(planar, &[3, h as usize, w as usize])?,
+    )
 }

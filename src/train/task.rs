@@ -25,7 +25,7 @@ pub struct StepOutcome {
 }
 
 /// A trainable depth model together with its loss.
-pub trait Task: Send {
+pub trait Task {
     /// A short name for logs (e.g. `fastdepth`).
     fn name(&self) -> String;
 
@@ -41,6 +41,15 @@ pub trait Task: Send {
 
     /// The evaluation protocol (depth caps, clipping, δ thresholds) of the task's dataset.
     fn eval_options(&self) -> EvalOptions;
+
+    /// Data-dependent initialisation of the output layer, called once at the start of a fresh run
+    /// (not on resume, not over loaded weights) with the mean training depth — fastai's practice of
+    /// starting the last layer's bias at the target mean, so training starts from the
+    /// constant-depth predictor instead of spending its first epochs finding the scale. The
+    /// default does nothing.
+    fn init_output(&mut self, _mean_depth: f32) -> Result<()> {
+        Ok(())
+    }
 
     /// A training step the task runs itself (several optimizers, as a GAN needs). Return `None`
     /// (the default) to let the trainer run loss → backward → optimizer step.

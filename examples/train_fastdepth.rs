@@ -1,0 +1,133 @@
+//! FastDepth (seed 003) training, indoor (NYU layout) or outdoor (KITTI layout), through the one
+//! trainer: `cargo run --release --example train_fastdepth -- --data indoor|outdoor|PATH
+//! [--epochs N] [--set key=value]… [--quick]`.
+//!
+//! Defaults are `configs/fastdepth_{nyu,kitti}.toml` with the reduced budget stated below, so that
+//! both runs finish in under 45 minutes on 2 cores; `--paper` keeps the configs' full budget.
+//! `--data PATH` trains on a real dataset folder (NYU DenseDepth layout for indoor, KITTI for
+//! outdoor; pick with `--outdoor`).
+
+use fathom::experiment::{metrics_table, train_run, ExperimentConfig};
+use fathom::train::OutputMode;
+
+/// The reduced budget of the default runs (on top of the paper config).
+const INDOOR_BUDGET: &[&str] = &[
+    "data.render_height=240",
+    "data.render_width=320",
+    "data.augment=\"basic\"",
+    "data.height=160",
+    "data.width=224",
+    "data.train_samples=1200",
+    "data.val_samples=120",
+    "train.epochs=8",
+    "train.lr=1e-3",
+    "train.schedule=\"one_cycle\"",
+];
+const OUTDOOR_BUDGET: &[&str] = &[
+    "data.render_height=192",
+    "data.render_width=640",
+    "data.augment=\"basic\"",
+    "data.height=128",
+    "data.width=416",
+    "data.train_samples=800",
+    "data.val_samples=100",
+    "train.epochs=8",
+    "train.lr=1e-3",
+    "train.schedule=\"one_cycle\"",
+];
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> fathom::tensor::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut data = "indoor".to_string();
+    let mut sets: Vec<String> = vec![];
+    let (mut paper, mut quick, mut outdoor_real) = (false, false, false);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--data" => data = it.next().cloned().unwrap_or_default(),
+            "--epochs" => sets.push(format!("train.epochs={}", it.next().cloned().unwrap_or_default())),
+            "--set" => sets.push(it.next().cloned().unwrap_or_default()),
+            "--paper" => paper = true,
+            "--quick" => quick = true,
+            "--outdoor" => outdoor_real = true,
+            other => {
+                return Err(fathom::tensor::Error::invalid(
+                    "train_fastdepth",
+                    format!("unknown argument {other:?}; use --data indoor|outdoor|PATH, --epochs N, --set k=v, --paper, --quick, --outdoor"),
+                ))
+            }
+        }
+    }
+    let outdoor = data == "outdoor" || outdoor_real;
+    let (config, budget) = if outdoor {
+        (
+            include_str!("../configs/fastdepth_kitti.toml"),
+            OUTDOOR_BUDGET,
+        )
+    } else {
+        (include_str!("../configs/fastdepth_nyu.toml"), INDOOR_BUDGET)
+    };
+    let mut all: Vec<String> = if paper {
+        vec![]
+    } else {
+        budget.iter().map(|s| s.to_string()).collect()
+    };
+    if data != "indoor" && data != "outdoor" {
+        all.push(format!(
+            "data.dataset=\"{}\"",
+            if outdoor { "kitti" } else { "nyu" }
+        ));
+        all.push(format!("data.root=\"{data}\""));
+    }
+    if quick {
+        all.extend(
+            [
+                "data.train_samples=32",
+                "data.val_samples=8",
+                "data.height=64",
+                "data.width=96",
+                "train.epochs=1",
+            ]
+            .iter()
+            .map(|s| s.to_string()),
+        );
+    }
+    all.extend(sets);
+    let path = std::env::temp_dir().join(format!("fathom-fastdepth-{}.toml", std::process::id()));
+    std::fs::write(&path, config)
+        .map_err(|e| fathom::tensor::Error::invalid("train_fastdepth", e.to_string()))?;
+    let mut cfg = ExperimentConfig::load(Some(&path), &all)?;
+    let _ = std::fs::remove_file(&path);
+    if quick {
+        cfg.name.push_str("-quick");
+    }
+    let s = train_run(&cfg, false, OutputMode::Bars)?;
+    println!(
+        "\nFastDepth {} ({}×{}), {} steps in {:.0} s\n",
+        if outdoor { "outdoor" } else { "indoor" },
+        cfg.data.height,
+        cfg.data.width,
+        s.steps,
+        s.seconds
+    );
+    print!("{}", metrics_table(&s.metrics, &s.baseline));
+    let d1 = s
+        .metrics
+        .iter()
+        .find(|(k, _)| k == "delta1")
+        .map(|(_, v)| *v)
+        .unwrap_or(f64::NAN);
+    println!(
+        "\n\"accuracy\" (δ1 < 1.25) as the seed reports it: {:.1} %  | run folder {}",
+        d1 * 100.0,
+        s.dir.display()
+    );
+    Ok(())
+}
