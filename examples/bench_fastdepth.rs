@@ -85,7 +85,11 @@ fn main() {
                 .cloned()
                 .unwrap_or_else(|| panic!("{} needs a value", args[i]))
         };
-        let num = |i: usize| -> usize { val(i).parse().unwrap_or_else(|_| panic!("{} takes a number", args[i])) };
+        let num = |i: usize| -> usize {
+            val(i)
+                .parse()
+                .unwrap_or_else(|_| panic!("{} takes a number", args[i]))
+        };
         match args[i].as_str() {
             "--json" => {
                 json = Some(val(i));
@@ -155,7 +159,9 @@ fn main() {
         });
         let plain_ms = (plain > 0).then(|| {
             time(1, plain, || {
-                black_box(no_grad(|| model.forward(&Var::constant(x.clone())).expect("forward")));
+                black_box(no_grad(|| {
+                    model.forward(&Var::constant(x.clone())).expect("forward")
+                }));
             })
             .0
         });

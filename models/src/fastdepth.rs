@@ -9,9 +9,9 @@
 //! 512→1024 (s2), 1024→1024. The outputs of `conv1`, `conv3` and `conv5` are the skips
 //! `x1` (H/2), `x2` (H/4) and `x3` (H/8).
 //!
-//! **Decoder** (`decode_conv1` … `decode_conv5`): each stage is a depthwise 5×5 conv (pad 2) + BN
-//! + ReLU followed by a pointwise conv + BN + ReLU (channels 1024→512→256→128→64→32), then a
-//! nearest-neighbour ×2 upsample; after stages 2, 3 and 4 the skips `x3`, `x2`, `x1` are added.
+//! **Decoder** (`decode_conv1` … `decode_conv5`): each stage is a depthwise 5×5 conv (pad 2),
+//! BN and ReLU followed by a pointwise conv, BN and ReLU (channels 1024→512→256→128→64→32), then
+//! a nearest-neighbour ×2 upsample; after stages 2, 3 and 4 the skips `x3`, `x2`, `x1` are added.
 //! `decode_conv6` is a pointwise 32→1 conv + BN + ReLU, so the output (N×1×H×W) is non-negative.
 //!
 //! **Names.** [`Module::visit`] yields exactly the keys of the original model's `state_dict`:
@@ -56,7 +56,8 @@ pub const ENCODER_BLOCKS: [(usize, usize, usize); 13] = [
 ];
 
 /// `(c_in, c_out)` of the decoder stages `decode_conv1` … `decode_conv5`.
-pub const DECODER_STAGES: [(usize, usize); 5] = [(1024, 512), (512, 256), (256, 128), (128, 64), (64, 32)];
+pub const DECODER_STAGES: [(usize, usize); 5] =
+    [(1024, 512), (512, 256), (256, 128), (128, 64), (64, 32)];
 
 /// Kernel size of the decoder's depthwise convs.
 pub const DECODER_KERNEL: usize = 5;

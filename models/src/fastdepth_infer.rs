@@ -9,7 +9,9 @@
 //!   ([`conv2d_forward_into`] with [`Activation`]), while the tile is in cache.
 //! - **Kernel choice per layer** (the engine's own kernels, picked by shape): depthwise convs
 //!   (encoder 3×3, decoder 5×5) run on the direct channel-blocked SIMD kernel; the pointwise
-//!   convs run on the 1×1 GEMM path (no im2col, the activation plane is the GEMM operand);
+//!   convs with at most [`DIRECT_POINTWISE_MAX_C_IN`] input channels (the high-resolution ones)
+//!   on the direct register-tiled 1×1 kernel ([`pointwise_forward_into`], no packing), the
+//!   wider ones on the 1×1 GEMM path (no im2col, the activation plane is the GEMM operand);
 //!   `conv0` (3×3 stride 2, 3 input channels) on tiled im2col + GEMM.
 //! - **Upsample + skip fused**: the decoder's nearest ×2 upsample and the additive skip are one
 //!   pass that reads the low-resolution map once and writes the high-resolution sum.
@@ -26,6 +28,7 @@
 use std::time::Instant;
 
 use fathom_tensor::kernels::conv::{conv2d_forward_into, Activation, Conv2dGeometry, ConvAlgo};
+use fathom_tensor::kernels::pointwise::pointwise_forward_into;
 use fathom_tensor::{ensure, Result, Tensor};
 use rayon::prelude::*;
 
@@ -63,7 +66,9 @@ impl FoldedConv {
         let s = w.shape().to_vec();
         let o = unit.conv.options;
         ensure!(
-            s[2] == s[3] && o.stride.0 == o.stride.1 && o.padding.iter().all(|&p| p == o.padding[0]),
+            s[2] == s[3]
+                && o.stride.0 == o.stride.1
+                && o.padding.iter().all(|&p| p == o.padding[0]),
             "FastDepthInfer",
             "{name}: only square kernels, strides and symmetric padding are supported"
         );
@@ -99,6 +104,17 @@ impl FoldedConv {
         })
     }
 
+    /// True when this layer runs on the direct pointwise kernel
+    /// ([`pointwise_forward_into`]) rather than the GEMM path: a 1×1, stride-1, unpadded,
+    /// ungrouped conv with at most [`DIRECT_POINTWISE_MAX_C_IN`] input channels.
+    pub fn direct_pointwise(&self) -> bool {
+        self.k == 1
+            && self.stride == 1
+            && self.pad == 0
+            && self.groups == 1
+            && self.c_in <= DIRECT_POINTWISE_MAX_C_IN
+    }
+
     /// The kernel geometry on an `n × c_in × h × w` input.
     pub fn geometry(&self, n: usize, h: usize, w: usize) -> Conv2dGeometry {
         Conv2dGeometry {
@@ -116,6 +132,14 @@ impl FoldedConv {
         }
     }
 }
+
+/// Pointwise convs with at most this many input channels run on the direct kernel
+/// ([`pointwise_forward_into`]), the others on the packed GEMM. Measured on the 2-core AVX-512
+/// development machine (2 threads, under load, 2026-12-14): direct vs GEMM 0.42 vs 1.36 ms for
+/// 32→64 at 112², 0.38 vs 0.68 ms for 64→128 at 56², 0.79 vs 0.88 ms for 128→128 at 56², but
+/// 0.73 vs 0.79 ms for 256→256 at 28² (GEMM ahead single-threaded) and 0.98 vs 0.59 ms for
+/// 512→512 at 14².
+pub const DIRECT_POINTWISE_MAX_C_IN: usize = 128;
 
 /// Where a step reads or writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -180,7 +204,15 @@ pub struct FastDepthInfer {
 }
 
 /// `n × c × h × w` → `n × c × 2h × 2w` nearest-neighbour, plus `skip` when given.
-fn upsample2_add(n: usize, c: usize, h: usize, w: usize, x: &[f32], skip: Option<&[f32]>, y: &mut [f32]) {
+fn upsample2_add(
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    x: &[f32],
+    skip: Option<&[f32]>,
+    y: &mut [f32],
+) {
     let (hw, ohw, ow) = (h * w, 4 * h * w, 2 * w);
     y[..n * c * ohw]
         .par_chunks_mut(ohw)
@@ -196,7 +228,9 @@ fn upsample2_add(n: usize, c: usize, h: usize, w: usize, x: &[f32], skip: Option
                     match sp {
                         Some(s) => {
                             let sr = &s[o..][..ow];
-                            for ((d, s2), &v) in yr.chunks_exact_mut(2).zip(sr.chunks_exact(2)).zip(xr) {
+                            for ((d, s2), &v) in
+                                yr.chunks_exact_mut(2).zip(sr.chunks_exact(2)).zip(xr)
+                            {
                                 d[0] = v + s2[0];
                                 d[1] = v + s2[1];
                             }
@@ -247,7 +281,12 @@ impl FastDepthInfer {
         let [n, _, mut h, mut w] = shape;
         let other = |s: Slot| if s == A { B } else { A };
         let mut steps = vec![];
-        let conv = |steps: &mut Vec<Step>, li: usize, src: Slot, dst: Slot, h: &mut usize, w: &mut usize| {
+        let conv = |steps: &mut Vec<Step>,
+                    li: usize,
+                    src: Slot,
+                    dst: Slot,
+                    h: &mut usize,
+                    w: &mut usize| {
             let l = &self.layers[li];
             let geo = l.geometry(n, *h, *w);
             let (ho, wo) = geo.out_hw();
@@ -276,7 +315,8 @@ impl FastDepthInfer {
             conv(&mut steps, li, cur, d, &mut h, &mut w);
             let p = other(d);
             conv(&mut steps, li + 1, d, p, &mut h, &mut w);
-            let skip = decoder_skip(si).map(|b| SKIP[[0, 2, 4].iter().position(|&s| s == b).unwrap()]);
+            let skip =
+                decoder_skip(si).map(|b| SKIP[[0, 2, 4].iter().position(|&s| s == b).unwrap()]);
             let (mut src, mut c) = (p, self.layers[li + 1].c_out);
             let last = si == 4;
             if last {
@@ -350,7 +390,23 @@ impl FastDepthInfer {
             Op::Conv { layer, geo } => {
                 let l = &self.layers[*layer];
                 let x = &get(step.src)[..geo.input_len()];
-                conv2d_forward_into(geo, x, &l.weight, Some(&l.bias), l.act, self.algo, &mut out[..len])
+                let y = &mut out[..len];
+                if l.direct_pointwise() {
+                    let hw = geo.h * geo.w;
+                    pointwise_forward_into(
+                        geo.n,
+                        l.c_in,
+                        l.c_out,
+                        hw,
+                        x,
+                        &l.weight,
+                        Some(&l.bias),
+                        l.act,
+                        y,
+                    )
+                } else {
+                    conv2d_forward_into(geo, x, &l.weight, Some(&l.bias), l.act, self.algo, y)
+                }
             }
             Op::UpAdd { n, c, h, w, skip } => {
                 let x = &get(step.src)[..n * c * h * w];

@@ -26,7 +26,11 @@ fn keys(m: &FastDepth) -> Vec<String> {
 /// `max |a − b| / max |b|`.
 fn rel_err(a: &[f32], b: &[f32]) -> f64 {
     assert_eq!(a.len(), b.len());
-    let d = a.iter().zip(b).map(|(x, y)| (x - y).abs() as f64).fold(0.0, f64::max);
+    let d = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() as f64)
+        .fold(0.0, f64::max);
     let s = b.iter().map(|y| y.abs() as f64).fold(0.0, f64::max);
     d / s.max(1e-30)
 }
@@ -132,10 +136,16 @@ fn parameter_count_matches_the_original() {
 fn state_dict_names_follow_mobilenet_skip_add() {
     let k = keys(&model(0));
     let bn = |p: &str| {
-        ["weight", "bias", "running_mean", "running_var", "num_batches_tracked"]
-            .iter()
-            .map(|s| format!("{p}.{s}"))
-            .collect::<Vec<_>>()
+        [
+            "weight",
+            "bias",
+            "running_mean",
+            "running_var",
+            "num_batches_tracked",
+        ]
+        .iter()
+        .map(|s| format!("{p}.{s}"))
+        .collect::<Vec<_>>()
     };
     // The key list, written out: conv0 (conv_bn), convI (conv_dw: dw at 0/1, pw at 3/4, the
     // ReLU6s at 2 and 5), decode_convI (Sequential(depthwise, pointwise)), decode_conv6 (pointwise).
@@ -157,15 +167,18 @@ fn state_dict_names_follow_mobilenet_skip_add() {
     want.extend(bn("decode_conv6.1"));
     assert_eq!(k, want);
     assert_eq!(k.len(), 228);
-    assert_eq!(&k[..7], &[
-        "conv0.0.weight",
-        "conv0.1.weight",
-        "conv0.1.bias",
-        "conv0.1.running_mean",
-        "conv0.1.running_var",
-        "conv0.1.num_batches_tracked",
-        "conv1.0.weight",
-    ]);
+    assert_eq!(
+        &k[..7],
+        &[
+            "conv0.0.weight",
+            "conv0.1.weight",
+            "conv0.1.bias",
+            "conv0.1.running_mean",
+            "conv0.1.running_var",
+            "conv0.1.num_batches_tracked",
+            "conv1.0.weight",
+        ]
+    );
     assert_eq!(k[k.len() - 6], "decode_conv6.0.weight");
     // And exactly the keys (in order) of the PyTorch re-implementation's state_dict.
     let bytes = fixture();
@@ -188,13 +201,19 @@ fn eval_forward_matches_pytorch() {
     assert_eq!(got.shape(), &[1, 1, 64, 64]);
     let e = rel_err(got.data(), y.data());
     eprintln!("autograd eval forward vs PyTorch: relative error {e:e}");
-    assert!(e <= 1e-4, "autograd eval forward vs PyTorch: relative error {e:e}");
+    assert!(
+        e <= 1e-4,
+        "autograd eval forward vs PyTorch: relative error {e:e}"
+    );
     // The fused inference engine as well.
     let mut inf = FastDepthInfer::new(&m).unwrap();
     let fused = inf.infer(&x).unwrap();
     let e = rel_err(fused.data(), y.data());
     eprintln!("inference engine vs PyTorch: relative error {e:e}");
-    assert!(e <= 1e-4, "inference engine vs PyTorch: relative error {e:e}");
+    assert!(
+        e <= 1e-4,
+        "inference engine vs PyTorch: relative error {e:e}"
+    );
 }
 
 #[test]
@@ -211,10 +230,16 @@ fn fused_inference_matches_unfused_eval_forward() {
         assert_eq!(got.shape(), &[n, 1, h, w]);
         let max = want.data().iter().fold(0.0f32, |a, &b| a.max(b));
         let pos = want.data().iter().filter(|&&v| v > 0.0).count();
-        assert!(max > 0.0 && pos * 20 > want.numel(), "degenerate test output ({pos} positive)");
+        assert!(
+            max > 0.0 && pos * 20 > want.numel(),
+            "degenerate test output ({pos} positive)"
+        );
         let e = rel_err(got.data(), want.data());
         eprintln!("{n}x3x{h}x{w}: fused vs unfused relative error {e:e}");
-        assert!(e <= 1e-5, "{n}x3x{h}x{w}: fused vs unfused relative error {e:e}");
+        assert!(
+            e <= 1e-5,
+            "{n}x3x{h}x{w}: fused vs unfused relative error {e:e}"
+        );
         // A second call on the same (reused) buffers gives the same answer.
         let again = inf.infer(&x).unwrap();
         assert_eq!(again.data(), got.data());
@@ -231,12 +256,24 @@ fn fused_inference_matches_unfused_eval_forward() {
 fn sizes_not_divisible_by_32_are_rejected() {
     let m = model(0);
     let x = Tensor::<f32>::zeros(&[1, 3, 48, 64]);
-    let e = m.forward(&Var::constant(x.clone())).unwrap_err().to_string();
-    assert!(e.contains("FastDepth") && e.contains("multiples of 32") && e.contains("48×64"), "{e}");
+    let e = m
+        .forward(&Var::constant(x.clone()))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("FastDepth") && e.contains("multiples of 32") && e.contains("48×64"),
+        "{e}"
+    );
     let mut inf = FastDepthInfer::new(&m).unwrap();
     let e = inf.infer(&x).unwrap_err().to_string();
-    assert!(e.contains("FastDepth") && e.contains("multiples of 32"), "{e}");
-    let e = inf.infer(&Tensor::zeros(&[1, 1, 64, 64])).unwrap_err().to_string();
+    assert!(
+        e.contains("FastDepth") && e.contains("multiples of 32"),
+        "{e}"
+    );
+    let e = inf
+        .infer(&Tensor::zeros(&[1, 1, 64, 64]))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("N×3×H×W"), "{e}");
 }
 
@@ -256,6 +293,22 @@ fn profile_names_every_layer() {
     assert_eq!(p[42].0, "decode_conv5.up");
     assert!(p.iter().all(|(_, t)| t.is_finite() && *t >= 0.0));
     assert_eq!(inf.layers().len(), 38);
+    // Both pointwise kernels are exercised (and so covered by the parity tests): the direct one
+    // for the narrow high-resolution layers, the GEMM for the wide ones.
+    let direct: Vec<&str> = inf
+        .layers()
+        .iter()
+        .filter(|l| l.direct_pointwise())
+        .map(|l| l.name.as_str())
+        .collect();
+    assert!(
+        direct.contains(&"conv1.pw") && direct.contains(&"decode_conv6"),
+        "{direct:?}"
+    );
+    assert!(
+        !direct.contains(&"conv13.pw") && !direct.contains(&"conv0"),
+        "{direct:?}"
+    );
 }
 
 #[test]
@@ -263,7 +316,9 @@ fn training_backward_gives_finite_gradients_for_every_parameter() {
     let m = model(5);
     m.set_training(true);
     let mut rng = Rng::seed(2);
-    let x = Var::constant(Tensor::from_vec(rng.uniform_vec(2 * 3 * 32 * 32, 0.0, 1.0), &[2, 3, 32, 32]).unwrap());
+    let x = Var::constant(
+        Tensor::from_vec(rng.uniform_vec(2 * 3 * 32 * 32, 0.0, 1.0), &[2, 3, 32, 32]).unwrap(),
+    );
     let y = m.forward(&x).unwrap();
     assert_eq!(y.shape(), &[2, 1, 32, 32]);
     let grads = y.mul(&y).unwrap().sum_all().backward().unwrap();
@@ -271,14 +326,22 @@ fn training_backward_gives_finite_gradients_for_every_parameter() {
     assert_eq!(params.len(), 38 * 3);
     let mut nonzero = 0;
     for (name, p) in &params {
-        let g = p.grad(&grads).unwrap_or_else(|| panic!("{name}: no gradient"));
+        let g = p
+            .grad(&grads)
+            .unwrap_or_else(|| panic!("{name}: no gradient"));
         assert_eq!(g.shape(), p.shape().as_slice(), "{name}");
-        assert!(g.data().iter().all(|v| v.is_finite()), "{name}: non-finite gradient");
+        assert!(
+            g.data().iter().all(|v| v.is_finite()),
+            "{name}: non-finite gradient"
+        );
         if g.data().iter().any(|&v| v != 0.0) {
             nonzero += 1;
         }
     }
-    assert!(nonzero > params.len() / 2, "only {nonzero} parameters got a non-zero gradient");
+    assert!(
+        nonzero > params.len() / 2,
+        "only {nonzero} parameters got a non-zero gradient"
+    );
     // Training mode updated the running statistics once.
     let mut tracked = vec![];
     m.visit("", &mut |n, e| {

@@ -97,3 +97,70 @@ fn forward_into_rejects_a_wrong_output_length() {
         .to_string();
     assert!(e.contains("y has"), "{e}");
 }
+
+#[test]
+fn direct_pointwise_matches_reference() {
+    use fathom_tensor::kernels::pointwise::pointwise_forward_into;
+    let mut rng = Rng::seed(9);
+    // Channel counts around the 4-row register tile, pixel counts around the 16/64-pixel tiles
+    // and the 1024-pixel cache tile.
+    for (n, c_in, c_out, h, w) in [
+        (1, 3, 1, 5, 7),
+        (2, 32, 64, 9, 13),
+        (1, 17, 6, 40, 41),
+        (2, 64, 33, 16, 16),
+        (1, 5, 9, 37, 31),
+    ] {
+        let g = geo(c_in, c_out, h, w, 1, 1, 0, 1);
+        let g = Conv2dGeometry { n, ..g };
+        let x = rand(g.input_len(), &mut rng);
+        let wt = rand(g.weight_len(), &mut rng);
+        let b = rand(c_out, &mut rng);
+        for act in [Activation::None, Activation::Relu, Activation::Relu6] {
+            let mut r = conv2d_forward_ref(&g, &x, &wt, Some(&b));
+            act.apply(&mut r);
+            let mut got = vec![f32::NAN; g.output_len()];
+            pointwise_forward_into(n, c_in, c_out, h * w, &x, &wt, Some(&b), act, &mut got)
+                .unwrap();
+            for (i, (a, e)) in got.iter().zip(&r).enumerate() {
+                assert!(
+                    (a - e).abs() <= 1e-5 * (1.0 + e.abs()),
+                    "{n}x{c_in}->{c_out} {h}x{w} {act:?}: element {i}: {a} vs reference {e}"
+                );
+            }
+        }
+        let mut got = vec![f32::NAN; g.output_len()];
+        pointwise_forward_into(
+            n,
+            c_in,
+            c_out,
+            h * w,
+            &x,
+            &wt,
+            None,
+            Activation::None,
+            &mut got,
+        )
+        .unwrap();
+        let r = conv2d_forward_ref(&g, &x, &wt, None);
+        assert!(got
+            .iter()
+            .zip(&r)
+            .all(|(a, e)| (a - e).abs() <= 1e-5 * (1.0 + e.abs())));
+    }
+    let mut y = vec![0.0f32; 3];
+    let e = pointwise_forward_into(
+        1,
+        2,
+        3,
+        2,
+        &[0.0; 4],
+        &[0.0; 6],
+        None,
+        Activation::None,
+        &mut y,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("y has 3 elements, expected 6"), "{e}");
+}

@@ -11,6 +11,7 @@ mod im2col;
 pub mod interp;
 pub mod interp_reference;
 pub mod pixel_shuffle;
+pub mod pointwise;
 pub mod pool;
 pub mod pool_reference;
 pub mod simd;
