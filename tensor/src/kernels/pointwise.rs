@@ -4,8 +4,8 @@
 //! Input rows of NCHW are contiguous pixel runs, so the kernel needs no packing: a register
 //! tile of `CO` output channels × `V` vectors of `L` pixels (`L` = 64 bytes of `T`) accumulates
 //! `w[co][ci] · x[ci][p..p+V·L]` over the input channels (one broadcast weight per channel and
-//! row, `V` vector loads of `x` per channel shared by the `CO` rows), then adds nothing further
-//! and applies the activation while the tile is in registers. For a small reduction dimension
+//! row, `V` vector loads of `x` per channel shared by the `CO` rows), starting from the bias,
+//! and applies the activation as the tile is stored. For a small reduction dimension
 //! (`C_in` ≲ 128) this beats the packed GEMM, whose packing is then a large share of the work
 //! (FastDepth's high-resolution pointwise convs). Tasks are `(image, block of output channels)`
 //! pairs walking the pixels in cache-sized tiles. The summation order is `ci = 0, 1, …` from
@@ -39,10 +39,8 @@ fn tile<T: Float, const L: usize, const CO: usize, const V: usize>(
     act: Activation,
 ) {
     let mut acc = [[[T::ZERO; L]; V]; CO];
-    for r in 0..CO {
-        for v in 0..V {
-            acc[r][v] = [bias[r]; L];
-        }
+    for (a, &b) in acc.iter_mut().zip(bias) {
+        *a = [[b; L]; V];
     }
     for ci in 0..c_in {
         let xr = &x[ci * hw + p0..][..V * L];
