@@ -152,7 +152,10 @@ enum Slot {
 
 const A: Slot = Slot::Buf(0);
 const B: Slot = Slot::Buf(1);
+/// The buffers holding the skips `x1`, `x2`, `x3` …
 const SKIP: [Slot; 3] = [Slot::Buf(2), Slot::Buf(3), Slot::Buf(4)];
+/// … which are the outputs of these encoder blocks (0-based: `conv1`, `conv3`, `conv5`).
+const SKIP_BLOCKS: [usize; 3] = [0, 2, 4];
 const OUT_BUF: usize = 5;
 const OUT: Slot = Slot::Buf(OUT_BUF);
 const NBUF: usize = 6;
@@ -304,7 +307,7 @@ impl FastDepthInfer {
         for bi in 0..13 {
             let d = other(cur);
             conv(&mut steps, li, cur, d, &mut h, &mut w);
-            let skip = [0, 2, 4].iter().position(|&s| s == bi);
+            let skip = SKIP_BLOCKS.iter().position(|&s| s == bi);
             let p = skip.map_or(other(d), |k| SKIP[k]);
             conv(&mut steps, li + 1, d, p, &mut h, &mut w);
             cur = p;
@@ -315,8 +318,12 @@ impl FastDepthInfer {
             conv(&mut steps, li, cur, d, &mut h, &mut w);
             let p = other(d);
             conv(&mut steps, li + 1, d, p, &mut h, &mut w);
-            let skip =
-                decoder_skip(si).map(|b| SKIP[[0, 2, 4].iter().position(|&s| s == b).unwrap()]);
+            let skip = decoder_skip(si).map(|b| {
+                SKIP[SKIP_BLOCKS
+                    .iter()
+                    .position(|&s| s == b)
+                    .expect("a skip block")]
+            });
             let (mut src, mut c) = (p, self.layers[li + 1].c_out);
             let last = si == 4;
             if last {
@@ -340,7 +347,7 @@ impl FastDepthInfer {
             li += 2;
         }
         debug_assert_eq!(li + 1, self.layers.len());
-        let _ = cur;
+        let _ = cur; // the last stage wrote OUT
         steps
     }
 
