@@ -293,6 +293,22 @@ fn profile_names_every_layer() {
     assert_eq!(p[42].0, "decode_conv5.up");
     assert!(p.iter().all(|(_, t)| t.is_finite() && *t >= 0.0));
     assert_eq!(inf.layers().len(), 38);
+    // Both pointwise kernels are exercised (and so covered by the parity tests): the direct one
+    // for the narrow high-resolution layers, the GEMM for the wide ones.
+    let direct: Vec<&str> = inf
+        .layers()
+        .iter()
+        .filter(|l| l.direct_pointwise())
+        .map(|l| l.name.as_str())
+        .collect();
+    assert!(
+        direct.contains(&"conv1.pw") && direct.contains(&"decode_conv6"),
+        "{direct:?}"
+    );
+    assert!(
+        !direct.contains(&"conv13.pw") && !direct.contains(&"conv0"),
+        "{direct:?}"
+    );
 }
 
 #[test]
