@@ -60,7 +60,12 @@ fn parse() -> Result<Opts> {
             "--width" => o.width = num(it.next(), a)?,
             "--set" => o.sets.push(it.next().cloned().unwrap_or_default()),
             "--doc" => o.doc = it.next().map(PathBuf::from),
-            other => return Err(Error::invalid("kd_ablation", format!("unknown argument {other:?}"))),
+            other => {
+                return Err(Error::invalid(
+                    "kd_ablation",
+                    format!("unknown argument {other:?}"),
+                ))
+            }
         }
     }
     if o.quick {
@@ -69,7 +74,13 @@ fn parse() -> Result<Opts> {
     Ok(o)
 }
 
-fn config(base: &str, o: &Opts, name: &str, extra: &[String], epochs: usize) -> Result<ExperimentConfig> {
+fn config(
+    base: &str,
+    o: &Opts,
+    name: &str,
+    extra: &[String],
+    epochs: usize,
+) -> Result<ExperimentConfig> {
     let path = std::env::temp_dir().join(format!("fathom-kd-{}-{name}.toml", std::process::id()));
     std::fs::write(&path, base).map_err(|e| Error::invalid("kd_ablation", e.to_string()))?;
     let mut sets = vec![
@@ -95,17 +106,30 @@ fn summary(dir: &Path) -> Option<Value> {
 fn train(cfg: &ExperimentConfig) -> Result<Value> {
     let dir = cfg.run_dir();
     if let Some(s) = summary(&dir) {
-        eprintln!("{}: already trained (delete {} to retrain)", cfg.name, dir.display());
+        eprintln!(
+            "{}: already trained (delete {} to retrain)",
+            cfg.name,
+            dir.display()
+        );
         return Ok(s);
     }
     let resume = dir.join("checkpoints/last.safetensors").is_file();
     train_run(cfg, resume, OutputMode::Bars)?;
-    summary(&dir).ok_or_else(|| Error::invalid("kd_ablation", format!("{}: no summary.json after training", dir.display())))
+    summary(&dir).ok_or_else(|| {
+        Error::invalid(
+            "kd_ablation",
+            format!("{}: no summary.json after training", dir.display()),
+        )
+    })
 }
 
 fn row(label: &str, s: &Value) -> String {
     let m = &s["metrics"];
-    let f = |k: &str| m[k].as_f64().map(|v| format!("{v:.3}")).unwrap_or_else(|| "–".into());
+    let f = |k: &str| {
+        m[k].as_f64()
+            .map(|v| format!("{v:.3}"))
+            .unwrap_or_else(|| "–".into())
+    };
     let p = s["parameters"].as_f64().unwrap_or(0.0) / 1e6;
     format!(
         "| {label} | {} | {} | {} | {} | {} | {} | {p:.2} M |",
@@ -130,7 +154,13 @@ fn main() {
 fn run() -> Result<()> {
     let o = parse()?;
     let q = if o.quick { "-quick" } else { "" };
-    let teacher_cfg = config(include_str!("../configs/kd_underwater_uwdepth.toml"), &o, &format!("kd_teacher{q}"), &[], o.teacher_epochs)?;
+    let teacher_cfg = config(
+        include_str!("../configs/kd_underwater_uwdepth.toml"),
+        &o,
+        &format!("kd_teacher{q}"),
+        &[],
+        o.teacher_epochs,
+    )?;
     let teacher_weights = teacher_cfg.run_dir().join("checkpoints/best.safetensors");
     let student = |variant: &str, alpha: f64| -> Result<ExperimentConfig> {
         let name = format!("kd_{variant}_a{}{q}", (alpha * 10.0).round() as u32);
@@ -139,14 +169,30 @@ fn run() -> Result<()> {
             format!("model.alpha={alpha}"),
             format!("model.teacher=\"{}\"", teacher_weights.display()),
         ];
-        config(include_str!("../configs/kd_underwater_student.toml"), &o, &name, &extra, o.student_epochs)
+        config(
+            include_str!("../configs/kd_underwater_student.toml"),
+            &o,
+            &name,
+            &extra,
+            o.student_epochs,
+        )
     };
-    let table1 = [("GuideDepth (baseline)", "baseline"), ("+ KD", "kd"), ("+ KD-GTM", "kd-gtm"), ("+ KD-GTM + GLFM", "kd-gtm-glfm")];
+    let table1 = [
+        ("GuideDepth (baseline)", "baseline"),
+        ("+ KD", "kd"),
+        ("+ KD-GTM", "kd-gtm"),
+        ("+ KD-GTM + GLFM", "kd-gtm-glfm"),
+    ];
     let alphas = [0.2, 0.4, 0.6, 0.8];
     let started = std::time::Instant::now();
     let get = |cfg: &ExperimentConfig| -> Result<Value> {
         if o.tables_only {
-            summary(&cfg.run_dir()).ok_or_else(|| Error::invalid("kd_ablation", format!("{}: not trained yet", cfg.run_dir().display())))
+            summary(&cfg.run_dir()).ok_or_else(|| {
+                Error::invalid(
+                    "kd_ablation",
+                    format!("{}: not trained yet", cfg.run_dir().display()),
+                )
+            })
         } else {
             train(cfg)
         }
@@ -175,7 +221,8 @@ fn run() -> Result<()> {
     );
     println!("\n{text}");
     if let Some(doc) = &o.doc {
-        std::fs::write(doc, &text).map_err(|e| Error::invalid("kd_ablation", format!("{}: {e}", doc.display())))?;
+        std::fs::write(doc, &text)
+            .map_err(|e| Error::invalid("kd_ablation", format!("{}: {e}", doc.display())))?;
     }
     Ok(())
 }

@@ -2,8 +2,12 @@
 //! trainer: `cargo run --release --example train_fastdepth -- --data indoor|outdoor|PATH
 //! [--epochs N] [--set key=value]… [--quick]`.
 //!
-//! Defaults are `configs/fastdepth_{nyu,kitti}.toml` with the reduced budget stated below, so that
-//! both runs finish in under 45 minutes on 2 cores; `--paper` keeps the configs' full budget.
+//! `--paper` runs `configs/fastdepth_{nyu,kitti}.toml` as they are: the seed's recipe (Adam, lr 1e-4,
+//! batch 64) with the original augmentation pipelines at 224×224 / 224×896. The defaults replace
+//! that with a short-budget recipe so both runs finish in under 45 minutes on 2 cores (about 7
+//! minutes each here): smaller images and data set, batch 8, and a one-cycle schedule peaking at
+//! 1e-3 — the seed's constant 1e-4 at batch 64 makes only ~15 updates per epoch of 1,000 images,
+//! far too few in that time (see docs/results/fastdepth.md).
 //! `--data PATH` trains on a real dataset folder (NYU DenseDepth layout for indoor, KITTI for
 //! outdoor; pick with `--outdoor`).
 
@@ -15,11 +19,12 @@ const INDOOR_BUDGET: &[&str] = &[
     "data.render_height=240",
     "data.render_width=320",
     "data.augment=\"basic\"",
-    "data.height=160",
-    "data.width=224",
-    "data.train_samples=1200",
-    "data.val_samples=120",
-    "train.epochs=8",
+    "data.height=128",
+    "data.width=160",
+    "data.train_samples=1000",
+    "data.val_samples=100",
+    "train.epochs=6",
+    "train.batch_size=8",
     "train.lr=1e-3",
     "train.schedule=\"one_cycle\"",
 ];
@@ -27,11 +32,12 @@ const OUTDOOR_BUDGET: &[&str] = &[
     "data.render_height=192",
     "data.render_width=640",
     "data.augment=\"basic\"",
-    "data.height=128",
-    "data.width=416",
-    "data.train_samples=800",
-    "data.val_samples=100",
-    "train.epochs=8",
+    "data.height=96",
+    "data.width=320",
+    "data.train_samples=600",
+    "data.val_samples=80",
+    "train.epochs=6",
+    "train.batch_size=8",
     "train.lr=1e-3",
     "train.schedule=\"one_cycle\"",
 ];

@@ -206,3 +206,57 @@ fn user_errors_are_one_clear_line() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn info_lists_models_and_counts_parameters_and_flops() {
+    let dir = workdir("info");
+    let o = fathom(&["info"], &dir);
+    assert!(
+        o.status.success() && text(&o).contains("kd-student"),
+        "{}",
+        text(&o)
+    );
+    let o = fathom(
+        &["info", "fastdepth", "--height", "64", "--width", "64"],
+        &dir,
+    );
+    let out = text(&o);
+    assert!(o.status.success(), "{out}");
+    assert!(out.contains("total parameters: 3960930"), "{out}");
+    // Convolution FLOPs of FastDepth scale with the pixel count: 64² is 1/12.25 of 224², whose
+    // count (conv weights 3,933,088 at their resolutions) is about 1.5 GFLOP.
+    let gflop: f64 = out
+        .lines()
+        .find_map(|l| l.strip_prefix("forward: "))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no forward FLOP line in {out}"));
+    assert!(gflop > 0.08 && gflop < 0.2, "{gflop} GFLOP at 64×64");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn lr_find_writes_its_plot_and_a_suggestion() {
+    let dir = workdir("lrfind");
+    let o = fathom(
+        &[
+            "lr-find",
+            "--steps",
+            "12",
+            "--set",
+            "data.height=64",
+            "--set",
+            "data.width=64",
+            "--set",
+            "data.train_samples=32",
+            "--set",
+            "data.val_samples=8",
+        ],
+        &dir,
+    );
+    let out = text(&o);
+    assert!(o.status.success(), "{out}");
+    assert!(out.contains("suggested learning rates: valley"), "{out}");
+    assert!(dir.join("lr_find.png").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -447,3 +447,87 @@ fn early_stopping_and_config_errors() {
     assert_eq!(out.epochs, 2);
     let _ = (std::fs::remove_dir_all(p), std::fs::remove_dir_all(p2));
 }
+
+/// A task that runs its own step (as a GAN's two optimizers will): plain SGD on its parameters.
+struct ManualStep {
+    inner: TinyTask,
+    steps_seen: Vec<u64>,
+}
+
+impl Task for ManualStep {
+    fn name(&self) -> String {
+        "manual".into()
+    }
+    fn module(&self) -> &dyn Module<f32> {
+        self.inner.module()
+    }
+    fn loss(&mut self, _batch: &fathom::data::Batch) -> Result<LossOutput> {
+        panic!("custom_step replaces loss()");
+    }
+    fn predict(&self, batch: &fathom::data::Batch) -> Result<Tensor<f32>> {
+        self.inner.predict(batch)
+    }
+    fn eval_options(&self) -> EvalOptions {
+        self.inner.eval_options()
+    }
+    fn custom_step(
+        &mut self,
+        batch: &fathom::data::Batch,
+        step: u64,
+        lr_scale: f64,
+    ) -> Option<Result<StepOutcome>> {
+        self.steps_seen.push(step);
+        let mut run = || -> Result<StepOutcome> {
+            let out = self.inner.loss(batch)?;
+            let grads = out.loss.backward()?;
+            for (_, p) in named_parameters(self.inner.module()) {
+                if let Some(g) = p.grad(&grads) {
+                    p.set(p.value().sub(&g.mul_scalar((0.01 * lr_scale) as f32))?)?;
+                }
+            }
+            let loss = out.loss.value().data()[0] as f64;
+            Ok(StepOutcome {
+                loss,
+                parts: vec![("g_loss".into(), loss)],
+            })
+        };
+        Some(run())
+    }
+}
+
+#[test]
+fn a_custom_step_drives_its_own_update() {
+    let d = data(4);
+    let (run, p) = run_dir("custom");
+    let mut t = ManualStep {
+        inner: TinyTask::new(4),
+        steps_seen: vec![],
+    };
+    let before = weights(&t.inner);
+    let out = fit(
+        &mut t,
+        &d,
+        &TrainConfig {
+            epochs: 2,
+            ..config()
+        },
+        &run,
+        &opts(),
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    assert_eq!(out.steps, 16);
+    assert_eq!(t.steps_seen, (0..16).collect::<Vec<u64>>());
+    assert_ne!(
+        before,
+        weights(&t.inner),
+        "the custom step updated the weights"
+    );
+    let rows = run.read_metrics().unwrap();
+    assert!(
+        rows.iter()
+            .any(|r| r.values.iter().any(|(k, _)| k == "g_loss")),
+        "parts are logged"
+    );
+    let _ = std::fs::remove_dir_all(p);
+}

@@ -52,11 +52,15 @@ pub fn run(a: Args) -> Result<()> {
     task.module().set_training(false);
     let x = Tensor::<f32>::zeros(&[1, 3, a.height, a.width]);
     let t = Instant::now();
+    fathom::tensor::flops::reset();
     let y = no_grad(|| task.predict(&rgb_batch(x, None)?))?;
+    let flops = fathom::tensor::flops::read() as f64;
     println!(
-        "total parameters: {}\noutput: {:?} (one forward {:.1} ms)",
+        "total parameters: {}\noutput: {:?}\nforward: {:.3} GFLOP in convolutions and matrix products ({:.3} GMAC), one forward {:.1} ms",
         parameter_count(task.module()),
         y.shape(),
+        flops / 1e9,
+        flops / 2e9,
         t.elapsed().as_secs_f64() * 1e3
     );
     Ok(())

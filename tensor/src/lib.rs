@@ -13,6 +13,7 @@
 pub mod convert;
 pub mod element;
 pub mod error;
+pub mod flops;
 pub mod kernels;
 pub mod ops;
 pub mod rng;

@@ -394,6 +394,7 @@ pub fn conv2d_forward_fused<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Result<Vec<T>> {
+    crate::flops::add(g.flops());
     conv2d_forward_with_algo(g, x, w, bias, act, ConvAlgo::from_env())
 }
 
@@ -1053,6 +1054,7 @@ pub fn conv_transpose2d_forward<T: Float>(
 ) -> Result<Vec<T>> {
     let op = "conv_transpose2d_forward";
     g.validate()?;
+    crate::flops::add(g.flops());
     let d = g.describe();
     check_len(op, "x", x, g.input_len(), &d)?;
     check_len(op, "weight", w, g.weight_len(), &d)?;

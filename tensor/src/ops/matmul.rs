@@ -37,6 +37,9 @@ pub fn matmul_t<T: Float>(
             format!("inner dimensions differ ({k} vs {k2}; transposed: {trans_a}, {trans_b})"),
         ));
     }
+    let batch_a: usize = a.shape()[..a.ndim() - 2].iter().product();
+    let batch_b: usize = b.shape()[..b.ndim() - 2].iter().product();
+    crate::flops::add(2.0 * (batch_a.max(batch_b) * m * n * k) as f64);
     let batch = broadcast_shape(
         "matmul",
         &a.shape()[..a.ndim() - 2],
