@@ -223,6 +223,13 @@ fn info_lists_models_and_counts_parameters_and_flops() {
     let out = text(&o);
     assert!(o.status.success(), "{out}");
     assert!(out.contains("total parameters: 3960930"), "{out}");
+    // The op table: the first conv halves 64×64 to 32×32 with 32 channels; the last output is
+    // the depth map.
+    assert!(
+        out.contains("conv2d") && out.contains("[1, 32, 32, 32]"),
+        "{out}"
+    );
+    assert!(out.contains("output: [1, 1, 64, 64]"), "{out}");
     // Convolution FLOPs of FastDepth scale with the pixel count: 64² is 1/12.25 of 224², whose
     // count (conv weights 3,933,088 at their resolutions) is about 1.5 GFLOP.
     let gflop: f64 = out

@@ -106,6 +106,7 @@ impl<T: Float> Var<T> {
     /// value with tensor ops, then hand it here with an [`Op`] that knows the backward. Nothing is
     /// recorded when no input needs a gradient or inside [`no_grad`].
     pub fn from_op(op: impl Op<T> + 'static, inputs: &[&Var<T>], value: Tensor<T>) -> Self {
+        crate::trace::record(op.name(), value.shape());
         let requires_grad = grad_enabled() && inputs.iter().any(|v| v.requires_grad());
         let id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
         let recorded = requires_grad.then(|| Recorded {

@@ -53,8 +53,22 @@ pub fn run(a: Args) -> Result<()> {
     let x = Tensor::<f32>::zeros(&[1, 3, a.height, a.width]);
     let t = Instant::now();
     fathom::tensor::flops::reset();
-    let y = no_grad(|| task.predict(&rgb_batch(x, None)?))?;
+    let (y, ops) =
+        fathom::autograd::trace::trace(|| no_grad(|| task.predict(&rgb_batch(x, None)?)));
+    let y = y?;
     let flops = fathom::tensor::flops::read() as f64;
+    println!("\nforward, op by op (output shape, MFLOP of convolutions and matrix products):");
+    println!("{:>4}  {:<18} {:<22} {:>10}", "#", "op", "output", "MFLOP");
+    for (i, e) in ops.iter().enumerate() {
+        let shape = format!("{:?}", e.shape);
+        let mf = if e.flops > 0 {
+            format!("{:.2}", e.flops as f64 / 1e6)
+        } else {
+            String::new()
+        };
+        println!("{i:>4}  {:<18} {shape:<22} {mf:>10}", e.op);
+    }
+    println!();
     println!(
         "total parameters: {}\noutput: {:?}\nforward: {:.3} GFLOP in convolutions and matrix products ({:.3} GMAC), one forward {:.1} ms",
         parameter_count(task.module()),
