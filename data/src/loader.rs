@@ -11,6 +11,7 @@ use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
+use fathom_tensor::rng::splitmix64 as mix;
 use fathom_tensor::{Error, Result, Rng};
 use rayon::prelude::*;
 
@@ -78,14 +79,6 @@ pub struct Loader {
     dataset: Arc<dyn Dataset>,
     transform: Option<SampleTransform>,
     config: LoaderConfig,
-}
-
-/// SplitMix64 finaliser: mixes seed, epoch and index into one well-spread 64-bit seed.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// The random stream sample `index` gets in `epoch`.

@@ -27,6 +27,17 @@ impl Intrinsics {
         ]
     }
 
+    /// The intrinsics of the same camera when the image is resized by `sx` along columns and `sy`
+    /// along rows (all four values scaled, as dataset code rescales a K from its native size).
+    pub fn scaled(&self, sx: f64, sy: f64) -> Self {
+        Intrinsics {
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: self.cx * sx,
+            cy: self.cy * sy,
+        }
+    }
+
     /// Intrinsics from a 3×3 camera matrix (the TransCG `.npy` layout).
     pub fn from_matrix(k: &[[f64; 3]; 3]) -> Self {
         Intrinsics {

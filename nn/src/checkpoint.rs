@@ -162,7 +162,9 @@ pub fn save<T: Float>(m: &dyn Module<T>, path: &Path, dtype: DiskDtype) -> Resul
     write_atomic(path, &to_bytes(m, dtype, None)?)
 }
 
-fn decode<T: Float>(name: &str, d: Dtype, bytes: &[u8]) -> Result<Vec<T>> {
+/// Decodes little-endian safetensors data of a float dtype (F64, F32, F16, BF16) into `T`;
+/// any other dtype is an error naming tensor `name`.
+pub fn decode<T: Float>(name: &str, d: Dtype, bytes: &[u8]) -> Result<Vec<T>> {
     Ok(match d {
         Dtype::F64 => bytes
             .chunks_exact(8)

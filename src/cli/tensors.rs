@@ -28,34 +28,8 @@ pub fn read_tensor(path: &Path, name: &str) -> Result<Tensor<f32>> {
             ),
         )
     })?;
-    let data = view.data();
-    let values: Vec<f32> = match view.dtype() {
-        Dtype::F32 => data
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect(),
-        Dtype::F64 => data
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as f32)
-            .collect(),
-        Dtype::F16 => data
-            .chunks_exact(2)
-            .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
-            .collect(),
-        Dtype::BF16 => data
-            .chunks_exact(2)
-            .map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32())
-            .collect(),
-        d => {
-            return Err(Error::invalid(
-                "tensors",
-                format!(
-                    "{}: tensor {name:?} has dtype {d:?}; expected a float type",
-                    path.display()
-                ),
-            ))
-        }
-    };
+    let values = fathom_nn::checkpoint::decode::<f32>(name, view.dtype(), view.data())
+        .map_err(|e| Error::invalid("tensors", format!("{}: {e}", path.display())))?;
     Tensor::from_vec(values, view.shape())
 }
 

@@ -34,11 +34,6 @@ impl Evaluation {
     }
 }
 
-/// The mask the metrics use: the sample mask (if any) of a batch.
-fn batch_mask(b: &Batch) -> &Tensor<f32> {
-    &b.mask
-}
-
 /// Evaluates `task` over one pass of `loader` (epoch 0, in order), calling `on_batch` with each
 /// batch and its prediction (for panels). The module is put in evaluation mode and restored to
 /// training mode afterwards.
@@ -65,7 +60,7 @@ pub fn evaluate(
                     ),
                 ));
             }
-            acc.add_batch(&pred, &batch.depth, Some(batch_mask(&batch)))?;
+            acc.add_batch(&pred, &batch.depth, Some(&batch.mask))?;
             on_batch(&batch, &pred)?;
         }
         Ok(Evaluation {
@@ -82,7 +77,7 @@ pub fn constant_baseline(depth: f32, loader: &Loader, opts: &EvalOptions) -> Res
     for batch in loader.epoch(0) {
         let batch = batch?;
         let pred = Tensor::full(batch.depth.shape(), depth);
-        acc.add_batch(&pred, &batch.depth, Some(batch_mask(&batch)))?;
+        acc.add_batch(&pred, &batch.depth, Some(&batch.mask))?;
     }
     Ok(Evaluation {
         summary: acc.summary(),

@@ -25,6 +25,21 @@ fn plot_err(e: impl std::fmt::Display) -> Error {
     Error::invalid("plot", format!("drawing failed: {e}"))
 }
 
+/// Writes plotters' interleaved RGB buffer as a PNG (through fathom's planar image writer).
+fn write_buffer(path: &Path, buf: &[u8], w: u32, h: u32) -> Result<()> {
+    let n = (w * h) as usize;
+    let mut planar = vec![0.0f32; 3 * n];
+    for (i, px) in buf.chunks_exact(3).enumerate() {
+        for c in 0..3 {
+            planar[c * n + i] = px[c] as f32 / 255.0;
+        }
+    }
+    write_rgb_png(
+        path,
+        &Tensor::from_vec(planar, &[3, h as usize, w as usize])?,
+    )
+}
+
 /// Draws one series (x, y) in a chart area with a title; empty series draw an empty frame.
 fn draw_series<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
@@ -173,17 +188,7 @@ pub fn draw_run_plot(
         draw_series(&right, &format!("validation {metric}"), &series, false)?;
         root.present().map_err(plot_err)?;
     }
-    let n = (w * h) as usize;
-    let mut planar = vec![0.0f32; 3 * n];
-    for i in 0..n {
-        for c in 0..3 {
-            planar[c * n + i] = buf[i * 3 + c] as f32 / 255.0;
-        }
-    }
-    write_rgb_png(
-        path,
-        &Tensor::from_vec(planar, &[3, h as usize, w as usize])?,
-    )
+    write_buffer(path, &buf, w, h)
 }
 
 /// Draws fastai's LR-finder curve (smoothed loss against a log-scaled learning rate) with the
@@ -238,15 +243,5 @@ pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -
             .map_err(plot_err)?;
         root.present().map_err(plot_err)?;
     }
-    let n = (w * h) as usize;
-    let mut planar = vec![0.0f32; 3 * n];
-    for i in 0..n {
-        for c in 0..3 {
-            planar[c * n + i] = buf[i * 3 + c] as f32 / 255.0;
-        }
-    }
-    write_rgb_png(
-        path,
-        &Tensor::from_vec(planar, &[3, h as usize, w as usize])?,
-    )
+    write_buffer(path, &buf, w, h)
 }

@@ -20,6 +20,9 @@ use std::path::{Path, PathBuf};
 
 use fathom_tensor::{Error, Result};
 
+/// The header line of `metrics.csv`.
+const CSV_HEADER: &str = "kind,epoch,step,lr,values\n";
+
 /// One row of `metrics.csv`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MetricRow {
@@ -157,7 +160,7 @@ impl RunDir {
 
     /// Rewrites `metrics.csv` with `rows` (used on resume to drop rows past the checkpoint).
     pub fn write_metrics(&self, rows: &[MetricRow]) -> Result<()> {
-        let mut text = String::from("kind,epoch,step,lr,values\n");
+        let mut text = String::from(CSV_HEADER);
         for r in rows {
             text.push_str(&format_row(r));
         }
@@ -174,7 +177,7 @@ impl RunDir {
             .open(&p)
             .map_err(|e| io_err(&p, "cannot open metrics", e))?;
         if new {
-            f.write_all(b"kind,epoch,step,lr,values\n")
+            f.write_all(CSV_HEADER.as_bytes())
                 .map_err(|e| io_err(&p, "cannot write metrics", e))?;
         }
         f.write_all(format_row(row).as_bytes())

@@ -251,7 +251,10 @@ pub fn fit(
     }
 
     let bpe = data.train.batches_per_epoch() as u64;
-    let steps_per_epoch = bpe / cfg.accumulate as u64;
+    let accumulate = cfg.accumulate as u64;
+    let steps_per_epoch = bpe / accumulate;
+    // Batches an epoch consumes (a remainder smaller than `accumulate` is left out).
+    let batches_used = (steps_per_epoch * accumulate) as usize;
     let mut total = steps_per_epoch * cfg.epochs as u64;
     if cfg.max_steps > 0 && (total == 0 || cfg.max_steps < total) {
         total = cfg.max_steps;
@@ -393,14 +396,8 @@ pub fn fit(
             }
             reporter.line(&format!("epoch {}: unfreezing {:?}", epoch + 1, cfg.freeze));
         }
-        let start_batch = (progress.step * cfg.accumulate as u64)
-            .saturating_sub(epoch * steps_per_epoch * cfg.accumulate as u64);
-        reporter.epoch_start(
-            epoch,
-            epochs,
-            (steps_per_epoch * cfg.accumulate as u64) as usize,
-            start_batch as usize,
-        );
+        let start_batch = (progress.step - epoch * steps_per_epoch) * accumulate;
+        reporter.epoch_start(epoch, epochs, batches_used, start_batch as usize);
         task.module().set_training(true);
         let mut batches = data.train.epoch_from(epoch, start_batch as usize);
         'steps: while progress.step < total
@@ -414,7 +411,6 @@ pub fn fit(
             }
             let mut grads: Option<Grads<f32>> = None;
             let mut step_loss = 0.0;
-            let mut skipped = false;
             for _ in 0..cfg.accumulate {
                 let batch: Batch = match batches.next() {
                     Some(b) => b?,
@@ -446,7 +442,6 @@ pub fn fit(
                         }
                         NanPolicy::Skip => {
                             state.skipped_batches += 1;
-                            skipped = true;
                             reporter.line(&format!(
                                 "step {}: non-finite loss, batch skipped ({} so far)",
                                 progress.step, state.skipped_batches
@@ -474,10 +469,9 @@ pub fn fit(
                     clip_grad_norm(&mut g, &params, cfg.clip_grad_norm);
                 }
                 opt.step(&g)?;
-            } else if skipped {
-                // Every batch of this step was skipped: no update, but the step still counts so
-                // the data position and schedule move on.
             }
+            // A step whose batches were all skipped makes no update but still counts, so the
+            // data position and schedule move on.
             progress.step += 1;
             window_loss += step_loss;
             window_n += 1;
@@ -512,8 +506,8 @@ pub fn fit(
                 reporter.epoch_start(
                     epoch,
                     epochs,
-                    (steps_per_epoch * cfg.accumulate as u64) as usize,
-                    ((progress.step - epoch * steps_per_epoch) * cfg.accumulate as u64) as usize,
+                    batches_used,
+                    ((progress.step - epoch * steps_per_epoch) * accumulate) as usize,
                 );
             }
             if STOP.load(Ordering::SeqCst) || opts.stop.load(Ordering::SeqCst) {

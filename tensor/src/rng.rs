@@ -50,6 +50,15 @@ impl Rng {
         }
     }
 
+    /// Shuffles `v` in place (Fisher–Yates from the end: for `i = n−1 … 1`, swap `i` with
+    /// `below(i + 1)`), a uniform permutation.
+    pub fn shuffle<T>(&mut self, v: &mut [T]) {
+        for i in (1..v.len()).rev() {
+            let j = self.below(i as u64 + 1) as usize;
+            v.swap(i, j);
+        }
+    }
+
     /// A standard normal sample (Box–Muller, one value per call; the pair's second value is dropped
     /// so that the stream does not depend on call parity).
     pub fn normal(&mut self) -> f64 {
@@ -130,4 +139,13 @@ mod tests {
             v.sqrt()
         );
     }
+}
+
+/// SplitMix64's finaliser: mixes a 64-bit value into a well-spread one (for deriving independent
+/// seeds from `(seed, epoch, index)`-style tuples).
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }

@@ -125,10 +125,7 @@ fn adjust(rgb: &mut [f32], op: usize, f: f32) {
 /// Draws a uniform permutation of `0..n` (Fisher–Yates).
 fn permutation(n: usize, rng: &mut Rng) -> Vec<usize> {
     let mut p: Vec<usize> = (0..n).collect();
-    for i in (1..n).rev() {
-        let j = rng.below(i as u64 + 1) as usize;
-        p.swap(i, j);
-    }
+    rng.shuffle(&mut p);
     p
 }
 

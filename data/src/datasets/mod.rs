@@ -27,43 +27,45 @@ use fathom_tensor::{Error, Result, Rng, Tensor};
 
 use crate::sample::Sample;
 
-/// The files of `dir` (not recursive, no hidden files) whose name satisfies `keep`, sorted by
-/// name. A missing or unreadable folder is an error naming it and `what` it should hold.
-pub fn list_files(dir: &Path, what: &str, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>> {
+/// The entries of `dir` (not recursive, no hidden names) that are folders (`dirs`) or files and
+/// whose name satisfies `keep`, sorted by name. A missing or unreadable folder is an error naming
+/// it and `what` it should hold.
+fn list_entries(
+    dir: &Path,
+    what: &str,
+    dirs: bool,
+    keep: impl Fn(&str) -> bool,
+) -> Result<Vec<PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| {
         Error::invalid(
-            "list_files",
+            "dataset",
             format!("{}: cannot read the folder of {what}: {e}", dir.display()),
         )
     })?;
-    let mut out = Vec::new();
-    for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if !name.starts_with('.') && keep(&name) && entry.path().is_file() {
-            out.push(entry.path());
-        }
-    }
+    let mut out: Vec<PathBuf> = entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let path = e.path();
+            !name.starts_with('.')
+                && keep(&name)
+                && if dirs { path.is_dir() } else { path.is_file() }
+        })
+        .map(|e| e.path())
+        .collect();
     out.sort();
     Ok(out)
 }
 
-/// The sub-folders of `dir` whose name satisfies `keep`, sorted by name.
+/// The files of `dir` whose name satisfies `keep`, sorted by name (see [`list_dirs`] for errors).
+pub fn list_files(dir: &Path, what: &str, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>> {
+    list_entries(dir, what, false, keep)
+}
+
+/// The sub-folders of `dir` whose name satisfies `keep`, sorted by name. A missing or unreadable
+/// folder is an error naming it and `what` it should hold.
 pub fn list_dirs(dir: &Path, what: &str, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>> {
-    let entries = std::fs::read_dir(dir).map_err(|e| {
-        Error::invalid(
-            "list_dirs",
-            format!("{}: cannot read the folder of {what}: {e}", dir.display()),
-        )
-    })?;
-    let mut out = Vec::new();
-    for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if !name.starts_with('.') && keep(&name) && entry.path().is_dir() {
-            out.push(entry.path());
-        }
-    }
-    out.sort();
-    Ok(out)
+    list_entries(dir, what, true, keep)
 }
 
 /// A random partition of `0..n` into consecutive parts of the given fractions (the last part takes
@@ -71,11 +73,7 @@ pub fn list_dirs(dir: &Path, what: &str, keep: impl Fn(&str) -> bool) -> Result<
 /// `random_split(n, &[0.7, 0.2, 0.1], seed)`. Each part is sorted.
 pub fn random_split(n: usize, fractions: &[f64], seed: u64) -> Vec<Vec<usize>> {
     let mut order: Vec<usize> = (0..n).collect();
-    let mut rng = Rng::seed(seed);
-    for i in (1..n).rev() {
-        let j = rng.below(i as u64 + 1) as usize;
-        order.swap(i, j);
-    }
+    Rng::seed(seed).shuffle(&mut order);
     let total: f64 = fractions.iter().sum();
     let mut parts = Vec::with_capacity(fractions.len());
     let mut start = 0usize;

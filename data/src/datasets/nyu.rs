@@ -26,6 +26,11 @@ pub const NYU_INTRINSICS: Intrinsics = Intrinsics {
     cy: 253.736_2,
 };
 
+/// NYU's intrinsics rescaled from 480×640 to an `h × w` image.
+pub fn nyu_intrinsics(h: usize, w: usize) -> Intrinsics {
+    NYU_INTRINSICS.scaled(w as f64 / 640.0, h as f64 / 480.0)
+}
+
 /// The split list file of `split` under `root`.
 fn list_path(root: &Path, split: Split) -> PathBuf {
     root.join("data").join(match split {
@@ -118,14 +123,9 @@ impl Dataset for NyuCsv {
         let rgb = read_rgb(rgb_path)?;
         let (depth, mask) = read_nyu_depth_png(depth_path)?;
         check_same_size(rgb_path, &rgb, depth_path, &depth)?;
-        let (h, w) = (rgb.shape()[1] as f64, rgb.shape()[2] as f64);
+        let (h, w) = (rgb.shape()[1], rgb.shape()[2]);
         let mut s = Sample::new(self.describe(index), rgb, depth, mask);
-        s.intrinsics = Some(Intrinsics {
-            fx: NYU_INTRINSICS.fx * w / 640.0,
-            fy: NYU_INTRINSICS.fy * h / 480.0,
-            cx: NYU_INTRINSICS.cx * w / 640.0,
-            cy: NYU_INTRINSICS.cy * h / 480.0,
-        });
+        s.intrinsics = Some(nyu_intrinsics(h, w));
         Ok(s)
     }
 

@@ -88,14 +88,7 @@ pub fn read_nyu_h5(path: &Path, name: String) -> Result<Sample> {
         Tensor::from_vec(depth, &[1, h, w])?,
         Tensor::from_vec(mask, &[1, h, w])?,
     );
-    let (hf, wf) = (h as f64, w as f64);
-    let k = super::nyu::NYU_INTRINSICS;
-    s.intrinsics = Some(crate::Intrinsics {
-        fx: k.fx * wf / 640.0,
-        fy: k.fy * hf / 480.0,
-        cx: k.cx * wf / 640.0,
-        cy: k.cy * hf / 480.0,
-    });
+    s.intrinsics = Some(super::nyu::nyu_intrinsics(h, w));
     Ok(s)
 }
 

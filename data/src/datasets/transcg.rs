@@ -203,16 +203,10 @@ impl Dataset for TransCg {
         let depth = gt.mul(&mask)?;
         let (h, w) = (rgb.shape()[1] as f64, rgb.shape()[2] as f64);
         let k = Intrinsics::from_matrix(&self.intrinsics[c as usize - 1]);
-        let (sy, sx) = (h / NATIVE_HW.0, w / NATIVE_HW.1);
         let mut s = Sample::new(self.describe(index), rgb, depth, mask);
         s.raw_depth = Some(raw);
         s.object_mask = Some(objects);
-        s.intrinsics = Some(Intrinsics {
-            fx: k.fx * sx,
-            fy: k.fy * sy,
-            cx: k.cx * sx,
-            cy: k.cy * sy,
-        });
+        s.intrinsics = Some(k.scaled(w / NATIVE_HW.1, h / NATIVE_HW.0));
         Ok(s)
     }
 
@@ -271,18 +265,10 @@ pub fn write_dataset(root: &Path, scenes: &[SceneToWrite]) -> Result<()> {
             if !k_written {
                 let k = s.intrinsics.ok_or_else(|| need(s, "intrinsics"))?;
                 let (h, w) = s.hw();
-                let (sy, sx) = (NATIVE_HW.0 / h as f64, NATIVE_HW.1 / w as f64);
-                let native = [
-                    k.fx * sx,
-                    0.0,
-                    k.cx * sx,
-                    0.0,
-                    k.fy * sy,
-                    k.cy * sy,
-                    0.0,
-                    0.0,
-                    1.0,
-                ];
+                let m = k
+                    .scaled(NATIVE_HW.1 / w as f64, NATIVE_HW.0 / h as f64)
+                    .matrix();
+                let native: Vec<f64> = m.iter().flatten().copied().collect();
                 create_dir(&root.join("camera_intrinsics"))?;
                 for c in [Camera::D435, Camera::L515] {
                     write_npy_f64(intrinsics_path_plain(root, c), &native, &[3, 3])?;

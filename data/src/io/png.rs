@@ -90,14 +90,34 @@ pub fn write_rgb_png(path: impl AsRef<Path>, image: &Tensor<f32>) -> Result<()> 
     let (h, w) = image_hw(OP, path, image, 3)?;
     let (w32, h32) = dims_u32(OP, path, h, w)?;
     let bytes = rgb_to_interleaved(image, h, w);
-    write_atomic(OP, path, |out| {
-        let mut enc = Encoder::new(out, w32, h32);
-        enc.set_color(ColorType::Rgb);
-        enc.set_depth(BitDepth::Eight);
+    encode(
+        OP,
+        path,
+        (w32, h32),
+        ColorType::Rgb,
+        BitDepth::Eight,
+        &bytes,
+    )
+}
+
+/// Encodes `bytes` (rows of `color` samples at `depth` bits, big-endian for 16-bit) as a PNG at
+/// `path`, atomically.
+fn encode(
+    op: &'static str,
+    path: &Path,
+    (w, h): (u32, u32),
+    color: ColorType,
+    depth: BitDepth,
+    bytes: &[u8],
+) -> Result<()> {
+    write_atomic(op, path, |out| {
+        let mut enc = Encoder::new(out, w, h);
+        enc.set_color(color);
+        enc.set_depth(depth);
         let png_err =
-            |e: png::EncodingError| file_err(OP, path, format_args!("PNG encoding failed: {e}"));
+            |e: png::EncodingError| file_err(op, path, format_args!("PNG encoding failed: {e}"));
         let mut writer = enc.write_header().map_err(png_err)?;
-        writer.write_image_data(&bytes).map_err(png_err)?;
+        writer.write_image_data(bytes).map_err(png_err)?;
         writer.finish().map_err(png_err)
     })
 }
@@ -164,16 +184,14 @@ pub fn write_depth_png(path: impl AsRef<Path>, depth: &Tensor<f32>, scale: f32) 
         };
         bytes.extend_from_slice(&v.to_be_bytes());
     }
-    write_atomic(OP, path, |out| {
-        let mut enc = Encoder::new(out, w32, h32);
-        enc.set_color(ColorType::Grayscale);
-        enc.set_depth(BitDepth::Sixteen);
-        let png_err =
-            |e: png::EncodingError| file_err(OP, path, format_args!("PNG encoding failed: {e}"));
-        let mut writer = enc.write_header().map_err(png_err)?;
-        writer.write_image_data(&bytes).map_err(png_err)?;
-        writer.finish().map_err(png_err)
-    })
+    encode(
+        OP,
+        path,
+        (w32, h32),
+        ColorType::Grayscale,
+        BitDepth::Sixteen,
+        &bytes,
+    )
 }
 
 /// Reads an 8- or 16-bit grayscale PNG as its raw sample values (`1×H×W`, unscaled) and the bit
@@ -237,14 +255,12 @@ pub fn write_gray8_png(path: impl AsRef<Path>, image: &Tensor<f32>) -> Result<()
             }
         })
         .collect();
-    write_atomic(OP, path, |out| {
-        let mut enc = Encoder::new(out, w32, h32);
-        enc.set_color(ColorType::Grayscale);
-        enc.set_depth(BitDepth::Eight);
-        let png_err =
-            |e: png::EncodingError| file_err(OP, path, format_args!("PNG encoding failed: {e}"));
-        let mut writer = enc.write_header().map_err(png_err)?;
-        writer.write_image_data(&bytes).map_err(png_err)?;
-        writer.finish().map_err(png_err)
-    })
+    encode(
+        OP,
+        path,
+        (w32, h32),
+        ColorType::Grayscale,
+        BitDepth::Eight,
+        &bytes,
+    )
 }

@@ -94,16 +94,9 @@ impl SceneKind {
     }
 }
 
-/// SplitMix64 finaliser.
-fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
 /// The generator seed of sample `(kind, seed, index)`: distinct inputs give unrelated streams.
 pub fn stream_seed(kind: SceneKind, seed: u64, index: u64) -> u64 {
+    use fathom_tensor::rng::splitmix64 as mix64;
     mix64(mix64(mix64(seed) ^ kind.id().wrapping_mul(0xa076_1d64_78bd_642f)) ^ index)
 }
 
