@@ -356,6 +356,13 @@ macro_rules! impl_float {
                     Accum::Replace
                 };
                 faer::linalg::matmul::matmul(dm, beta, lm, rm, alpha, par);
+                // faer's kernels leave the vector registers' upper state dirty, which slows every
+                // later SSE instruction on the threads that ran them (see `clear_upper_state`).
+                if parallel {
+                    crate::kernels::simd::clear_upper_state_everywhere();
+                } else {
+                    crate::kernels::simd::clear_upper_state();
+                }
             }
         }
     };

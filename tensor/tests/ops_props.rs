@@ -200,6 +200,38 @@ proptest! {
         }
     }
 
+    /// Channel softmax of feature maps (N×C×H×W along C): `inner` spans several column tiles of
+    /// the fast kernel, and some columns are all −∞ (softmax of masked logits: 0/0 → NaN, as in
+    /// PyTorch) or hold a single finite value among −∞.
+    #[test]
+    fn softmax_over_channels_of_wide_maps(n in 1usize..3, c in 1usize..7, inner in 1usize..700, seed in any::<u64>()) {
+        let mut x = rand_t(&[n, c, inner], seed);
+        let dead = (seed as usize) % inner;
+        for k in 0..n * c {
+            let i = k * inner + dead;
+            x.data_mut()[i] = f64::NEG_INFINITY;
+        }
+        for (log, y) in [(false, x.softmax(1).unwrap()), (true, x.log_softmax(1).unwrap())] {
+            for o in 0..n {
+                for i in 0..inner {
+                    let at = |k: usize| (o * c + k) * inner + i;
+                    let m = (0..c).map(|k| x.data()[at(k)]).fold(f64::NEG_INFINITY, f64::max);
+                    let m = if m.is_finite() { m } else { 0.0 };
+                    let z: f64 = (0..c).map(|k| (x.data()[at(k)] - m).exp()).sum();
+                    for k in 0..c {
+                        let p = (x.data()[at(k)] - m).exp() / z;
+                        let want = if log { x.data()[at(k)] - m - z.ln() } else { p };
+                        let got = y.data()[at(k)];
+                        prop_assert!(
+                            (got.is_nan() && want.is_nan()) || got == want || (got - want).abs() < 1e-13,
+                            "log={} o={} k={} i={}: {} vs {}", log, o, k, i, got, want
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn matmul_matches_triple_loop(m in 1usize..7, k in 1usize..7, n in 1usize..7, batch_a in 0usize..3, batch_b in 0usize..3, ta in any::<bool>(), tb in any::<bool>(), seed in any::<u64>()) {
         let bshape = |b: usize| match b { 0 => vec![], 1 => vec![3], _ => vec![2, 1] };

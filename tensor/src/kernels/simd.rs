@@ -87,6 +87,35 @@ pub fn dispatch<R, F: FnOnce() -> R>(f: F) -> R {
     }
 }
 
+/// Marks the upper halves of the vector registers of the calling thread clean (`vzeroupper`).
+///
+/// faer's AVX-512 GEMM micro-kernels return with dirty upper register state. Until something
+/// clears it, every legacy-SSE instruction on that thread — all scalar `f32`/`f64` code of the
+/// portable build, `expf`, the loops of the element-wise ops — pays a merge penalty: a channel
+/// softmax ran 12× slower on a rayon worker that had just run a GEMM. Call this after code that
+/// may leave the state dirty; it costs a cycle and does nothing on other targets.
+#[inline]
+pub fn clear_upper_state() {
+    #[cfg(target_arch = "x86_64")]
+    if level() != SimdLevel::Portable || std::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX (every non-portable level implies it; otherwise it was detected).
+        unsafe { zero_upper() }
+    }
+}
+
+/// [`clear_upper_state`] on every thread of the current rayon pool and on the caller, for after a
+/// parallel GEMM whose pieces ran on the pool's workers.
+pub fn clear_upper_state_everywhere() {
+    rayon::broadcast(|_| clear_upper_state());
+    clear_upper_state();
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn zero_upper() {
+    std::arch::x86_64::_mm256_zeroupper();
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn run_avx2<R, F: FnOnce() -> R>(f: F) -> R {

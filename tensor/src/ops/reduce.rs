@@ -359,21 +359,11 @@ impl<T: Float> Tensor<T> {
         let d = self.data();
         let mut out = vec![T::ZERO; d.len()];
         let body = |o: usize, dst: &mut [T]| {
-            for i in 0..inner {
-                let at = |k: usize| d[(o * n + k) * inner + i];
-                let mut m = T::NEG_INFINITY;
-                for k in 0..n {
-                    m = m.max(at(k));
-                }
-                let m = if m.is_finite() { m } else { T::ZERO };
-                let s: T = (0..n).map(|k| (at(k) - m).exp()).sum();
-                for k in 0..n {
-                    dst[k * inner + i] = if log {
-                        at(k) - m - s.ln()
-                    } else {
-                        (at(k) - m).exp() / s
-                    };
-                }
+            let src = &d[o * n * inner..(o + 1) * n * inner];
+            if inner == 1 {
+                softmax_row(src, dst, log);
+            } else {
+                softmax_columns(src, dst, n, inner, log);
             }
         };
         if n * inner > 0 {
@@ -398,5 +388,75 @@ impl<T: Float> Tensor<T> {
     /// Log-softmax along `axis`.
     pub fn log_softmax(&self, axis: usize) -> Result<Self> {
         self.softmax_impl("log_softmax", axis, true)
+    }
+}
+
+/// Softmax (or log-softmax) of one contiguous row, max-subtracted; an all −∞ row subtracts 0.
+fn softmax_row<T: Float>(x: &[T], dst: &mut [T], log: bool) {
+    let m = x.iter().fold(T::NEG_INFINITY, |m, &v| m.max(v));
+    let m = if m.is_finite() { m } else { T::ZERO };
+    let mut s = T::ZERO;
+    for (o, &v) in dst.iter_mut().zip(x) {
+        *o = (v - m).exp();
+        s += *o;
+    }
+    if log {
+        let ls = s.ln();
+        for (o, &v) in dst.iter_mut().zip(x) {
+            *o = v - m - ls;
+        }
+    } else {
+        let r = T::ONE / s;
+        dst.iter_mut().for_each(|o| *o = *o * r);
+    }
+}
+
+/// Softmax over the `n` rows of an `n × inner` block (row stride `inner`), column by column but
+/// walking memory in order: a tile of columns at a time, three contiguous passes (max, exp and
+/// sum, scale), one `exp` per element. The stride-`inner` walk of the plain loop misses the TLB
+/// on every element for channel softmaxes of feature maps (N×C×H×W along C).
+fn softmax_columns<T: Float>(x: &[T], dst: &mut [T], n: usize, inner: usize, log: bool) {
+    const TILE: usize = 256;
+    let mut m = [T::ZERO; TILE];
+    let mut s = [T::ZERO; TILE];
+    for c0 in (0..inner).step_by(TILE) {
+        let w = TILE.min(inner - c0);
+        let (m, s) = (&mut m[..w], &mut s[..w]);
+        m.fill(T::NEG_INFINITY);
+        s.fill(T::ZERO);
+        for k in 0..n {
+            let row = &x[k * inner + c0..k * inner + c0 + w];
+            for (mj, &v) in m.iter_mut().zip(row) {
+                *mj = mj.max(v);
+            }
+        }
+        m.iter_mut()
+            .filter(|mj| !mj.is_finite())
+            .for_each(|mj| *mj = T::ZERO);
+        for k in 0..n {
+            let row = &x[k * inner + c0..k * inner + c0 + w];
+            let out = &mut dst[k * inner + c0..k * inner + c0 + w];
+            for j in 0..w {
+                let e = (row[j] - m[j]).exp();
+                out[j] = e;
+                s[j] += e;
+            }
+        }
+        if log {
+            s.iter_mut().for_each(|sj| *sj = sj.ln());
+        }
+        for k in 0..n {
+            let row = &x[k * inner + c0..k * inner + c0 + w];
+            let out = &mut dst[k * inner + c0..k * inner + c0 + w];
+            if log {
+                for j in 0..w {
+                    out[j] = row[j] - m[j] - s[j];
+                }
+            } else {
+                for j in 0..w {
+                    out[j] = out[j] / s[j];
+                }
+            }
+        }
     }
 }
