@@ -4,13 +4,17 @@
 //!
 //! ```sh
 //! cargo run --release --example kd_ablation -- [--quick] [--teacher-epochs N] [--student-epochs N]
-//!     [--samples N] [--height H --width W] [--set key=value]… [--tables-only] [--doc FILE.md]
+//!     [--samples N] [--height H --width W] [--paper-recipe] [--set key=value]… [--tables-only]
+//!     [--doc FILE.md]
 //! ```
 //!
 //! Every run goes through the one trainer into `runs/kd_*`; a run that already has a
 //! `summary.json` is not trained again and an interrupted one resumes, so the command can be
 //! re-run after Ctrl-C. Defaults: synthetic underwater scenes (FLSea layout with UwDepth feature
-//! priors) at 224×320, 600 training / 100 validation samples.
+//! priors) at 224×256, 320 training / 64 validation samples, teacher 10 and students 4 epochs
+//! with a short-budget recipe (see `teacher_recipe`; `--paper-recipe` keeps the configs' own).
+//! Real data and the paper's size: `--set 'data.dataset="flsea"' --set 'data.root="DIR"'
+//! --height 480 --width 640 --paper-recipe`.
 
 use std::path::{Path, PathBuf};
 
@@ -28,19 +32,21 @@ struct Opts {
     width: usize,
     sets: Vec<String>,
     tables_only: bool,
+    paper_recipe: bool,
     doc: Option<PathBuf>,
 }
 
 fn parse() -> Result<Opts> {
     let mut o = Opts {
         quick: false,
-        teacher_epochs: 6,
-        student_epochs: 6,
-        samples: 600,
+        teacher_epochs: 10,
+        student_epochs: 4,
+        samples: 320,
         height: 224,
-        width: 320,
+        width: 256,
         sets: vec![],
         tables_only: false,
+        paper_recipe: false,
         doc: None,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -53,6 +59,7 @@ fn parse() -> Result<Opts> {
         match a.as_str() {
             "--quick" => o.quick = true,
             "--tables-only" => o.tables_only = true,
+            "--paper-recipe" => o.paper_recipe = true,
             "--teacher-epochs" => o.teacher_epochs = num(it.next(), a)?,
             "--student-epochs" => o.student_epochs = num(it.next(), a)?,
             "--samples" => o.samples = num(it.next(), a)?,
@@ -88,7 +95,7 @@ fn config(
         format!("data.height={}", o.height),
         format!("data.width={}", o.width),
         format!("data.train_samples={}", o.samples),
-        format!("data.val_samples={}", (o.samples / 6).max(8)),
+        format!("data.val_samples={}", (o.samples / 5).max(8)),
         format!("train.epochs={epochs}"),
         "train.step_epochs=1000".to_string(),
     ];
@@ -97,6 +104,29 @@ fn config(
     let cfg = ExperimentConfig::load(Some(&path), &sets);
     let _ = std::fs::remove_file(&path);
     cfg
+}
+
+/// The short-budget recipe of the default ablation: a few hundred steps instead of the paper's
+/// 20 epochs over FLSea, so one-cycle schedules with 10× the papers' learning rates (the configs
+/// keep the papers' own: AdamW 3e-4 one-cycle for UwDepth, Adam 1e-4 step decay for the student).
+fn teacher_recipe(o: &Opts) -> Vec<String> {
+    if o.paper_recipe {
+        vec![]
+    } else {
+        vec!["train.lr=1e-3".into()]
+    }
+}
+
+/// See [`teacher_recipe`].
+fn student_recipe(o: &Opts) -> Vec<String> {
+    if o.paper_recipe {
+        vec![]
+    } else {
+        vec![
+            "train.schedule=\"one_cycle\"".into(),
+            "train.lr=1e-3".into(),
+        ]
+    }
 }
 
 fn summary(dir: &Path) -> Option<Value> {
@@ -131,8 +161,9 @@ fn row(label: &str, s: &Value) -> String {
             .unwrap_or_else(|| "–".into())
     };
     let p = s["parameters"].as_f64().unwrap_or(0.0) / 1e6;
+    let minutes = s["seconds"].as_f64().unwrap_or(f64::NAN) / 60.0;
     format!(
-        "| {label} | {} | {} | {} | {} | {} | {} | {p:.2} M |",
+        "| {label} | {} | {} | {} | {} | {} | {} | {p:.2} M | {minutes:.1} |",
         f("rmse"),
         f("abs_rel"),
         f("log10"),
@@ -142,7 +173,7 @@ fn row(label: &str, s: &Value) -> String {
     )
 }
 
-const HEADER: &str = "| model | RMSE ↓ | REL ↓ | log10 ↓ | δ1 ↑ | δ2 ↑ | δ3 ↑ | #params |\n|---|---:|---:|---:|---:|---:|---:|---:|";
+const HEADER: &str = "| model | RMSE ↓ | REL ↓ | log10 ↓ | δ1 ↑ | δ2 ↑ | δ3 ↑ | #params | train min |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|";
 
 fn main() {
     if let Err(e) = run() {
@@ -158,17 +189,18 @@ fn run() -> Result<()> {
         include_str!("../configs/kd_underwater_uwdepth.toml"),
         &o,
         &format!("kd_teacher{q}"),
-        &[],
+        &teacher_recipe(&o),
         o.teacher_epochs,
     )?;
     let teacher_weights = teacher_cfg.run_dir().join("checkpoints/best.safetensors");
     let student = |variant: &str, alpha: f64| -> Result<ExperimentConfig> {
         let name = format!("kd_{variant}_a{}{q}", (alpha * 10.0).round() as u32);
-        let extra = vec![
+        let mut extra = student_recipe(&o);
+        extra.extend([
             format!("model.variant=\"{variant}\""),
             format!("model.alpha={alpha}"),
             format!("model.teacher=\"{}\"", teacher_weights.display()),
-        ];
+        ]);
         config(
             include_str!("../configs/kd_underwater_student.toml"),
             &o,
