@@ -12,121 +12,51 @@
 //! `summary.json` is not trained again and an interrupted one resumes, so the command can be
 //! re-run after Ctrl-C. Defaults: synthetic underwater scenes (FLSea layout with UwDepth feature
 //! priors) at 224×256, 320 training / 64 validation samples, teacher 10 and students 4 epochs
-//! with a short-budget recipe (see `teacher_recipe`; `--paper-recipe` keeps the configs' own).
+//! with a short-budget recipe (see `fathom::experiment::kd_recipe`; `--paper-recipe` keeps the
+//! configs' own).
 //! Real data and the paper's size: `--set 'data.dataset="flsea"' --set 'data.root="DIR"'
 //! --height 480 --width 640 --paper-recipe`.
 
 use std::path::{Path, PathBuf};
 
+use fathom::experiment::kd_recipe::{KdBudget, BUDGET_FLAGS};
 use fathom::experiment::{train_run, ExperimentConfig};
 use fathom::tensor::{Error, Result};
 use fathom::train::OutputMode;
 use serde_json::Value;
 
 struct Opts {
-    quick: bool,
-    teacher_epochs: usize,
-    student_epochs: usize,
-    samples: usize,
-    height: usize,
-    width: usize,
-    sets: Vec<String>,
+    budget: KdBudget,
     tables_only: bool,
-    paper_recipe: bool,
     doc: Option<PathBuf>,
 }
 
 fn parse() -> Result<Opts> {
     let mut o = Opts {
-        quick: false,
-        teacher_epochs: 10,
-        student_epochs: 4,
-        samples: 320,
-        height: 224,
-        width: 256,
-        sets: vec![],
+        budget: KdBudget::default(),
         tables_only: false,
-        paper_recipe: false,
         doc: None,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut it = args.iter();
-    let num = |v: Option<&String>, what: &str| -> Result<usize> {
-        v.and_then(|s| s.parse().ok())
-            .ok_or_else(|| Error::invalid("kd_ablation", format!("{what} needs a number")))
-    };
     while let Some(a) = it.next() {
+        if o.budget.parse_flag("kd_ablation", a, &mut it)? {
+            continue;
+        }
         match a.as_str() {
-            "--quick" => o.quick = true,
             "--tables-only" => o.tables_only = true,
-            "--paper-recipe" => o.paper_recipe = true,
-            "--teacher-epochs" => o.teacher_epochs = num(it.next(), a)?,
-            "--student-epochs" => o.student_epochs = num(it.next(), a)?,
-            "--samples" => o.samples = num(it.next(), a)?,
-            "--height" => o.height = num(it.next(), a)?,
-            "--width" => o.width = num(it.next(), a)?,
-            "--set" => o.sets.push(it.next().cloned().unwrap_or_default()),
             "--doc" => o.doc = it.next().map(PathBuf::from),
             other => {
                 return Err(Error::invalid(
                     "kd_ablation",
-                    format!("unknown argument {other:?}"),
+                    format!(
+                        "unknown argument {other:?}; use {BUDGET_FLAGS} --tables-only --doc FILE"
+                    ),
                 ))
             }
         }
     }
-    if o.quick {
-        (o.teacher_epochs, o.student_epochs, o.samples) = (1, 1, 16);
-    }
     Ok(o)
-}
-
-fn config(
-    base: &str,
-    o: &Opts,
-    name: &str,
-    extra: &[String],
-    epochs: usize,
-) -> Result<ExperimentConfig> {
-    let path = std::env::temp_dir().join(format!("fathom-kd-{}-{name}.toml", std::process::id()));
-    std::fs::write(&path, base).map_err(|e| Error::invalid("kd_ablation", e.to_string()))?;
-    let mut sets = vec![
-        format!("name=\"{name}\""),
-        format!("data.height={}", o.height),
-        format!("data.width={}", o.width),
-        format!("data.train_samples={}", o.samples),
-        format!("data.val_samples={}", (o.samples / 5).max(8)),
-        format!("train.epochs={epochs}"),
-        "train.step_epochs=1000".to_string(),
-    ];
-    sets.extend(extra.iter().cloned());
-    sets.extend(o.sets.iter().cloned());
-    let cfg = ExperimentConfig::load(Some(&path), &sets);
-    let _ = std::fs::remove_file(&path);
-    cfg
-}
-
-/// The short-budget recipe of the default ablation: a few hundred steps instead of the paper's
-/// 20 epochs over FLSea, so one-cycle schedules with 10× the papers' learning rates (the configs
-/// keep the papers' own: AdamW 3e-4 one-cycle for UwDepth, Adam 1e-4 step decay for the student).
-fn teacher_recipe(o: &Opts) -> Vec<String> {
-    if o.paper_recipe {
-        vec![]
-    } else {
-        vec!["train.lr=1e-3".into()]
-    }
-}
-
-/// See [`teacher_recipe`].
-fn student_recipe(o: &Opts) -> Vec<String> {
-    if o.paper_recipe {
-        vec![]
-    } else {
-        vec![
-            "train.schedule=\"one_cycle\"".into(),
-            "train.lr=1e-3".into(),
-        ]
-    }
 }
 
 fn summary(dir: &Path) -> Option<Value> {
@@ -184,31 +114,10 @@ fn main() {
 
 fn run() -> Result<()> {
     let o = parse()?;
-    let q = if o.quick { "-quick" } else { "" };
-    let teacher_cfg = config(
-        include_str!("../configs/kd_underwater_uwdepth.toml"),
-        &o,
-        &format!("kd_teacher{q}"),
-        &teacher_recipe(&o),
-        o.teacher_epochs,
-    )?;
-    let teacher_weights = teacher_cfg.run_dir().join("checkpoints/best.safetensors");
-    let student = |variant: &str, alpha: f64| -> Result<ExperimentConfig> {
-        let name = format!("kd_{variant}_a{}{q}", (alpha * 10.0).round() as u32);
-        let mut extra = student_recipe(&o);
-        extra.extend([
-            format!("model.variant=\"{variant}\""),
-            format!("model.alpha={alpha}"),
-            format!("model.teacher=\"{}\"", teacher_weights.display()),
-        ]);
-        config(
-            include_str!("../configs/kd_underwater_student.toml"),
-            &o,
-            &name,
-            &extra,
-            o.student_epochs,
-        )
-    };
+    let b = &o.budget;
+    let teacher_cfg = b.teacher()?;
+    let teacher_weights = b.teacher_weights()?;
+    let student = |variant: &str, alpha: f64| b.student(variant, alpha, &teacher_weights);
     let table1 = [
         ("GuideDepth (baseline)", "baseline"),
         ("+ KD", "kd"),
@@ -240,11 +149,11 @@ fn run() -> Result<()> {
     }
     let text = format!(
         "Table I — ablation ({}×{}, {} training samples, teacher {} / students {} epochs)\n\n{HEADER}\n{}\n\nTable II — α sweep (KD-GTM + GLFM)\n\n{HEADER}\n{}\n\nconstant-depth baseline on the same validation split: RMSE {:.3}, δ1 {:.3}\ntotal time of this invocation: {:.1} min\n",
-        o.height,
-        o.width,
-        o.samples,
-        o.teacher_epochs,
-        o.student_epochs,
+        b.height,
+        b.width,
+        teacher_cfg.data.train_samples,
+        teacher_cfg.train.epochs,
+        b.student("baseline", 0.2, &teacher_weights)?.train.epochs,
         rows1.join("\n"),
         rows2.join("\n"),
         t["constant_baseline"]["metrics"]["rmse"].as_f64().unwrap_or(f64::NAN),

@@ -106,11 +106,12 @@ fn run() -> fathom::tensor::Result<()> {
         );
     }
     all.extend(sets);
-    let path = std::env::temp_dir().join(format!("fathom-fastdepth-{}.toml", std::process::id()));
-    std::fs::write(&path, config)
-        .map_err(|e| fathom::tensor::Error::invalid("train_fastdepth", e.to_string()))?;
-    let mut cfg = ExperimentConfig::load(Some(&path), &all)?;
-    let _ = std::fs::remove_file(&path);
+    let source = if outdoor {
+        "configs/fastdepth_kitti.toml"
+    } else {
+        "configs/fastdepth_nyu.toml"
+    };
+    let mut cfg = ExperimentConfig::from_toml(config, source, &all)?;
     if quick {
         cfg.name.push_str("-quick");
     }

@@ -161,14 +161,20 @@ impl ExperimentConfig {
     /// Reads a TOML file and applies `overrides` (`section.key=value`). Errors name the file and
     /// the offending key.
     pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self> {
-        let (text, src) = match path {
-            Some(p) => (
-                std::fs::read_to_string(p)
-                    .map_err(|e| cfg_err(format!("{}: cannot read config: {e}", p.display())))?,
-                p.display().to_string(),
-            ),
-            None => (String::new(), "(defaults)".to_string()),
-        };
+        match path {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .map_err(|e| cfg_err(format!("{}: cannot read config: {e}", p.display())))?;
+                Self::from_toml(&text, &p.display().to_string(), overrides)
+            }
+            None => Self::from_toml("", "(defaults)", overrides),
+        }
+    }
+
+    /// Parses TOML `text` (named `source` in errors, e.g. a file name) and applies `overrides`;
+    /// for example binaries that embed a config with `include_str!`.
+    pub fn from_toml(text: &str, source: &str, overrides: &[String]) -> Result<Self> {
+        let src = source;
         let mut table: toml::Table = text
             .parse()
             .map_err(|e| cfg_err(format!("{src}: not valid TOML: {e}")))?;

@@ -88,6 +88,8 @@ impl Terrain {
             inv_cell: 1.0 / cell,
             n,
             h,
+            amplitude: self.amplitude(),
+            min_wavelength: self.min_wavelength(),
         });
     }
 
@@ -138,11 +140,28 @@ impl Terrain {
             .fold(f32::INFINITY, f32::min)
     }
 
+    /// Where a descending ray passes below the lowest point of the terrain (`None` for a ray that
+    /// does not descend): the ray has met the surface by then.
+    pub fn floor_exit(&self, ray: &Ray) -> Option<f32> {
+        if ray.d.y >= -1e-9 {
+            return None;
+        }
+        let amp = self
+            .grid
+            .as_ref()
+            .map_or_else(|| self.amplitude(), |g| g.amplitude);
+        let t = (self.base - amp - ray.o.y) / ray.d.y;
+        (t > 0.0).then_some(t)
+    }
+
     /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in steps of at
     /// most half the shortest wavelength (at most `steps` steps), then refine the
     /// crossing by bisection and a final linear interpolation.
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
-        let amp = self.amplitude();
+        let (amp, min_wavelength) = match &self.grid {
+            Some(g) => (g.amplitude, g.min_wavelength),
+            None => (self.amplitude(), self.min_wavelength()),
+        };
         let (lo, hi) = (self.base - amp, self.base + amp);
         let f = |t: f32| {
             let p = ray.at(t);
@@ -165,18 +184,19 @@ impl Terrain {
             return None;
         }
         let mut a = t0;
-        if f(a) < 0.0 {
+        let mut fa = f(a);
+        if fa < 0.0 {
             return None; // starts below ground
         }
         let horiz = (ray.d.x * ray.d.x + ray.d.z * ray.d.z).sqrt() * (t1 - t0);
-        let wanted = (horiz / (self.min_wavelength() / 2.0)).ceil();
+        let wanted = (horiz / (min_wavelength / 2.0)).ceil();
         let steps = (wanted.min(self.steps as f32) as u32).max(4);
         let dt = (t1 - t0) / steps as f32;
         for i in 1..=steps {
             let b = t0 + dt * i as f32;
             let fb = f(b);
             if fb <= 0.0 {
-                let (mut l, mut r, mut fl, mut fr) = (a, b, f(a), fb);
+                let (mut l, mut r, mut fl, mut fr) = (a, b, fa, fb);
                 for _ in 0..3 {
                     let m = 0.5 * (l + r);
                     let fm = f(m);
@@ -196,6 +216,7 @@ impl Terrain {
                 });
             }
             a = b;
+            fa = fb;
         }
         None
     }
@@ -209,6 +230,10 @@ pub struct HeightGrid {
     inv_cell: f32,
     n: usize,
     h: Vec<f32>,
+    /// [`Terrain::amplitude`] when baked (the march needs it per ray).
+    amplitude: f32,
+    /// [`Terrain::min_wavelength`] when baked.
+    min_wavelength: f32,
 }
 
 /// Everything the renderer needs.
@@ -311,6 +336,10 @@ impl Scene {
     /// Nearest hit of a primary camera ray (whose parameter is depth along the optical axis) over
     /// the objects `sorted` by increasing `near[i]`, the smallest camera depth any point of object
     /// `i` can have: the loop stops at the first object that cannot beat the best hit so far.
+    /// A descending ray meets the terrain before it leaves the terrain's height slab through the
+    /// bottom, so that exit bounds the loop from the start. (Tracing the terrain first, to bound
+    /// the objects by its hit, measured slower: its march is cheapest when an object hit has
+    /// already shortened the ray.)
     pub fn trace_primary(
         &self,
         ray: &Ray,
@@ -320,6 +349,11 @@ impl Scene {
     ) -> Option<(Hit, HitId)> {
         let mut best: Option<(Hit, HitId)> = None;
         let mut limit = t_max;
+        if let Some(terrain) = &self.terrain {
+            if let Some(t) = terrain.floor_exit(ray) {
+                limit = limit.min(t * (1.0 + 1e-4) + 1e-3);
+            }
+        }
         let dd = ray.d.dot(ray.d);
         for &i in sorted {
             if near[i as usize] >= limit {
