@@ -10,7 +10,8 @@
 //!
 //! Every run goes through the one trainer into `runs/kd_*`; a run that already has a
 //! `summary.json` is not trained again and an interrupted one resumes, so the command can be
-//! re-run after Ctrl-C. Defaults: synthetic underwater scenes (FLSea layout with UwDepth feature
+//! re-run after Ctrl-C. `--tables-only` trains nothing: it evaluates every run's best checkpoint
+//! on the validation split again and prints the tables. Defaults: synthetic underwater scenes (FLSea layout with UwDepth feature
 //! priors) at 224×256, 320 training / 64 validation samples, teacher 10 and students 4 epochs
 //! with a short-budget recipe (see `fathom::experiment::kd_recipe`; `--paper-recipe` keeps the
 //! configs' own).
@@ -20,7 +21,8 @@
 use std::path::{Path, PathBuf};
 
 use fathom::experiment::kd_recipe::{KdBudget, BUDGET_FLAGS};
-use fathom::experiment::{train_run, ExperimentConfig};
+use fathom::data::Split;
+use fathom::experiment::{evaluate_run, train_run, ExperimentConfig};
 use fathom::tensor::{Error, Result};
 use fathom::train::OutputMode;
 use serde_json::Value;
@@ -83,6 +85,28 @@ fn train(cfg: &ExperimentConfig) -> Result<Value> {
     })
 }
 
+/// The run's `summary.json` with its metrics replaced by a fresh evaluation of the best
+/// checkpoint on the validation split (parameter count and training time kept).
+fn evaluate_checkpoint(cfg: &ExperimentConfig) -> Result<Value> {
+    let dir = cfg.run_dir();
+    let mut s = summary(&dir).ok_or_else(|| {
+        Error::invalid(
+            "kd_ablation",
+            format!("{}: not trained yet (no summary.json)", dir.display()),
+        )
+    })?;
+    eprintln!("evaluating {}", dir.join("checkpoints/best.safetensors").display());
+    let r = evaluate_run(&dir, Split::Val, &[], &|m| eprintln!("{m}"))?;
+    let m: serde_json::Map<String, Value> = r
+        .evaluation
+        .named()
+        .into_iter()
+        .map(|(k, v)| (k, Value::from(v)))
+        .collect();
+    s["metrics"] = Value::Object(m);
+    Ok(s)
+}
+
 fn row(label: &str, s: &Value) -> String {
     let m = &s["metrics"];
     let f = |k: &str| {
@@ -128,12 +152,7 @@ fn run() -> Result<()> {
     let started = std::time::Instant::now();
     let get = |cfg: &ExperimentConfig| -> Result<Value> {
         if o.tables_only {
-            summary(&cfg.run_dir()).ok_or_else(|| {
-                Error::invalid(
-                    "kd_ablation",
-                    format!("{}: not trained yet", cfg.run_dir().display()),
-                )
-            })
+            evaluate_checkpoint(cfg)
         } else {
             train(cfg)
         }

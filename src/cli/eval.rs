@@ -7,10 +7,10 @@ use fathom::data::io::read_depth_png;
 use fathom::data::Split;
 use fathom::experiment::data::{build_val, protocol};
 use fathom::experiment::zoo::load_weights;
-use fathom::experiment::{build_task, ExperimentConfig};
+use fathom::experiment::{build_task, evaluate_run, ExperimentConfig};
 use fathom::nn::metrics::{EvalOptions, MetricAccumulator};
 use fathom::tensor::{Error, Result, Tensor};
-use fathom::train::{evaluate, RunDir};
+use fathom::train::evaluate;
 use serde_json::json;
 
 use super::tensors::{has_tensor, read_tensor};
@@ -136,13 +136,21 @@ pub fn run(a: Args) -> Result<()> {
         );
         return Ok(());
     }
-    let (cfg, weights) = match (&a.run, &a.weights) {
-        (Some(dir), _) => {
-            let run = RunDir::open(dir)?;
-            let cfg = ExperimentConfig::load(Some(&run.config_path()), &a.set)?;
-            (cfg, run.best_weights())
-        }
-        (None, Some(w)) => (
+    if let Some(dir) = &a.run {
+        let r = evaluate_run(dir, split, &a.set, &|m| eprintln!("{m}"))?;
+        print_metrics(
+            &format!(
+                "{} on {} {} ({} protocol)",
+                r.config.model.name, r.config.data.dataset, a.split, r.protocol
+            ),
+            &r.evaluation.named(),
+            r.evaluation.summary.images,
+            a.json,
+        );
+        return Ok(());
+    }
+    let (cfg, weights) = match &a.weights {
+        Some(w) => (
             ExperimentConfig::load(a.config.as_deref(), &a.set)?,
             w.clone(),
         ),

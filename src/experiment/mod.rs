@@ -10,5 +10,5 @@ pub mod run;
 pub mod zoo;
 
 pub use config::{DataConfig, ExperimentConfig, ModelConfig, OutputConfig};
-pub use run::{metrics_table, train_run, write_panel, RunSummary};
+pub use run::{evaluate_run, metrics_table, train_run, write_panel, RunEvaluation, RunSummary};
 pub use zoo::{build_task, MODELS};

@@ -188,3 +188,38 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
         seconds: outcome.seconds,
     })
 }
+
+/// A run's best weights evaluated again (see [`evaluate_run`]).
+pub struct RunEvaluation {
+    /// The run's configuration (with the overrides applied).
+    pub config: ExperimentConfig,
+    /// The evaluation protocol used (caps, δ thresholds), e.g. `flsea`.
+    pub protocol: String,
+    /// The metrics.
+    pub evaluation: crate::train::Evaluation,
+}
+
+/// Evaluates the best weights of the run in `dir` on `split` of its own data (its `config.toml`,
+/// with `overrides` applied): what `fathom eval --run` and `kd_ablation --tables-only` print.
+pub fn evaluate_run(
+    dir: &Path,
+    split: fathom_data::Split,
+    overrides: &[String],
+    progress: &dyn Fn(&str),
+) -> Result<RunEvaluation> {
+    let run = RunDir::open(dir)?;
+    let config = ExperimentConfig::load(Some(&run.config_path()), overrides)?;
+    let (loader, info) = super::data::build_val(&config, split, progress)?;
+    let task = build_task(&config, &info)?;
+    load_weights(
+        task.module(),
+        &run.best_weights().to_string_lossy(),
+        &config.model.name,
+    )?;
+    let evaluation = evaluate(task.as_ref(), &loader, &info.eval, &mut |_, _| Ok(()))?;
+    Ok(RunEvaluation {
+        config,
+        protocol: info.protocol.clone(),
+        evaluation,
+    })
+}
