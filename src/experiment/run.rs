@@ -13,7 +13,7 @@ use super::config::ExperimentConfig;
 use super::data::build_data;
 use super::zoo::{build_task, load_weights};
 use crate::train::{
-    constant_baseline, evaluate, fit, mean_depth, FitOptions, FitStatus, OutputMode, Reporter,
+    constant_baseline, depth_stats, evaluate, fit, FitOptions, FitStatus, OutputMode, Reporter,
     RunDir, Task, TrainData,
 };
 
@@ -116,11 +116,12 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
         run.root().display()
     ));
     run.log(&format!("model {} with {params} parameters", task.name()))?;
-    let baseline_depth = mean_depth(&data.train, 32)?;
+    let stats = depth_stats(&data.train, 32)?;
+    let baseline_depth = stats.mean;
     let baseline = constant_baseline(baseline_depth, &data.val, &info.eval)?.named();
     let fresh = !(resume && run.last_checkpoint().is_file()) && cfg.model.weights.is_empty();
     if fresh {
-        task.init_output(baseline_depth)?;
+        task.init_output(stats)?;
     }
     let baseline_metric = baseline
         .iter()

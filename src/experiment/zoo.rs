@@ -11,7 +11,7 @@ use fathom_tensor::{Error, Result, Rng, Tensor};
 
 use super::config::ExperimentConfig;
 use super::data::DataInfo;
-use crate::train::{LossOutput, Task};
+use crate::train::{DepthStats, LossOutput, Task};
 
 /// Every model name [`build_task`] knows, with a one-line description.
 pub const MODELS: &[(&str, &str)] = &[
@@ -67,8 +67,11 @@ impl Task for FastDepthTask {
     /// The head's BatchNorm shift β starts at the mean depth (the head is conv → BN → ReLU, so
     /// its output starts near `max(0, x̂ + mean)` instead of `max(0, x̂)`). Our choice; the
     /// original starts from ImageNet weights and PyTorch's default β = 0.
-    fn init_output(&mut self, mean_depth: f32) -> Result<()> {
-        self.net.head.bn.bias.set(Tensor::full(&[1], mean_depth))
+    /// The head's BatchNorm (before the final ReLU) starts at shift = mean and scale = standard
+    /// deviation of the training depth.
+    fn init_output(&mut self, depth: DepthStats) -> Result<()> {
+        self.net.head.bn.bias.set(Tensor::full(&[1], depth.mean))?;
+        self.net.head.bn.weight.set(Tensor::full(&[1], depth.std.max(1e-3)))
     }
 }
 

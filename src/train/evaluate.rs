@@ -84,24 +84,38 @@ pub fn constant_baseline(depth: f32, loader: &Loader, opts: &EvalOptions) -> Res
     })
 }
 
-/// Mean valid ground-truth depth over up to `max_batches` batches of `loader` (the constant a
-/// baseline predicts, estimated on training data).
-pub fn mean_depth(loader: &Loader, max_batches: usize) -> Result<f32> {
-    let (mut sum, mut n) = (0.0f64, 0usize);
+/// Mean and standard deviation of the valid training depth (metres).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthStats {
+    /// Mean valid depth: the constant-depth baseline predicts it.
+    pub mean: f32,
+    /// Standard deviation of the valid depth.
+    pub std: f32,
+}
+
+/// [`DepthStats`] over the valid pixels of the first `max_batches` batches of epoch 0.
+pub fn depth_stats(loader: &Loader, max_batches: usize) -> Result<DepthStats> {
+    let (mut sum, mut sq, mut n) = (0.0f64, 0.0f64, 0usize);
     for batch in loader.epoch(0).take(max_batches) {
         let batch = batch?;
         for (&d, &m) in batch.depth.data().iter().zip(batch.mask.data()) {
             if m > 0.5 {
                 sum += d as f64;
+                sq += d as f64 * d as f64;
                 n += 1;
             }
         }
     }
     if n == 0 {
         return Err(Error::invalid(
-            "mean_depth",
+            "depth_stats",
             "the training data has no valid depth pixel",
         ));
     }
-    Ok((sum / n as f64) as f32)
+    let mean = sum / n as f64;
+    let var = (sq / n as f64 - mean * mean).max(0.0);
+    Ok(DepthStats {
+        mean: mean as f32,
+        std: var.sqrt() as f32,
+    })
 }

@@ -11,7 +11,7 @@ pub mod task;
 pub mod trainer;
 
 pub use config::{NanPolicy, OptimizerKind, ScheduleKind, TrainConfig};
-pub use evaluate::{constant_baseline, evaluate, mean_depth, Evaluation};
+pub use evaluate::{constant_baseline, depth_stats, evaluate, DepthStats, Evaluation};
 pub use report::{OutputMode, Reporter};
 pub use run_dir::{MetricRow, RunDir};
 pub use task::{LossOutput, StepOutcome, Task};

@@ -8,6 +8,8 @@ use fathom_nn::metrics::EvalOptions;
 use fathom_nn::Module;
 use fathom_tensor::{Result, Tensor};
 
+use super::evaluate::DepthStats;
+
 /// A training loss and the named parts it is made of (logged to `metrics.csv`).
 pub struct LossOutput {
     /// The scalar to minimise, with its graph.
@@ -43,11 +45,13 @@ pub trait Task {
     fn eval_options(&self) -> EvalOptions;
 
     /// Data-dependent initialisation of the output layer, called once at the start of a fresh run
-    /// (not on resume, not over loaded weights) with the mean training depth — fastai's practice of
-    /// starting the last layer's bias at the target mean, so training starts from the
-    /// constant-depth predictor instead of spending its first epochs finding the scale. The
-    /// default does nothing.
-    fn init_output(&mut self, _mean_depth: f32) -> Result<()> {
+    /// (not on resume, not over loaded weights) with the training depth's mean and standard
+    /// deviation — fastai's practice of starting the last layer at the target's statistics, so
+    /// training starts from the constant-depth predictor at the right spread instead of spending
+    /// its first epochs finding the scale (Adam moves a weight by about one learning rate per
+    /// step, so a unit-initialised output scale needs thousands of steps to reach a spread of tens
+    /// of metres). The default does nothing.
+    fn init_output(&mut self, _depth: DepthStats) -> Result<()> {
         Ok(())
     }
 
