@@ -20,8 +20,8 @@
 
 use std::path::{Path, PathBuf};
 
-use fathom::experiment::kd_recipe::{KdBudget, BUDGET_FLAGS};
 use fathom::data::Split;
+use fathom::experiment::kd_recipe::{KdBudget, BUDGET_FLAGS};
 use fathom::experiment::{evaluate_run, train_run, ExperimentConfig};
 use fathom::tensor::{Error, Result};
 use fathom::train::OutputMode;
@@ -95,7 +95,10 @@ fn evaluate_checkpoint(cfg: &ExperimentConfig) -> Result<Value> {
             format!("{}: not trained yet (no summary.json)", dir.display()),
         )
     })?;
-    eprintln!("evaluating {}", dir.join("checkpoints/best.safetensors").display());
+    eprintln!(
+        "evaluating {}",
+        dir.join("checkpoints/best.safetensors").display()
+    );
     let r = evaluate_run(&dir, Split::Val, &[], &|m| eprintln!("{m}"))?;
     let m: serde_json::Map<String, Value> = r
         .evaluation

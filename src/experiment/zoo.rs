@@ -71,7 +71,11 @@ impl Task for FastDepthTask {
     /// deviation of the training depth.
     fn init_output(&mut self, depth: DepthStats) -> Result<()> {
         self.net.head.bn.bias.set(Tensor::full(&[1], depth.mean))?;
-        self.net.head.bn.weight.set(Tensor::full(&[1], depth.std.max(1e-3)))
+        self.net
+            .head
+            .bn
+            .weight
+            .set(Tensor::full(&[1], depth.std.max(1e-3)))
     }
 }
 
