@@ -717,6 +717,21 @@ fn paper_pipelines_produce_their_sizes() {
             .hw(),
         (240, 320)
     );
+    // The distillation student's pipeline keeps the metric scale: at the same size, every seed
+    // leaves the depth values a subset of the input's (nearest resize, flip), never scaled.
+    assert_eq!(
+        pipelines::kd_student_train(None).names(),
+        ["Resize", "ColorJitter", "HFlip"]
+    );
+    let same = random(24, 32, 4);
+    let input: std::collections::HashSet<u32> =
+        same.depth.data().iter().map(|v| v.to_bits()).collect();
+    for seed in 0..8 {
+        let o = pipelines::kd_student_train(Some((24, 32)))
+            .apply(same.clone(), &mut Rng::seed(seed))
+            .unwrap();
+        assert!(o.depth.data().iter().all(|v| input.contains(&v.to_bits())));
+    }
     assert_eq!(
         pipelines::fastdepth_nyu_train(None).names(),
         [

@@ -109,9 +109,10 @@ fn train_pipeline(d: &DataConfig) -> Result<Compose> {
         "guidedepth_nyu" => pipelines::guidedepth_train(pipelines::GuideDepthData::Nyu, size),
         "guidedepth_kitti" => pipelines::guidedepth_train(pipelines::GuideDepthData::Kitti, size),
         "uwdepth" => pipelines::uwdepth_train(size),
+        "kd_student" => pipelines::kd_student_train(size),
         other => {
             return Err(data_err(format!(
-                "unknown data.augment {other:?}; use basic, none, fastdepth_nyu, fastdepth_kitti, guidedepth_nyu, guidedepth_kitti or uwdepth"
+                "unknown data.augment {other:?}; use basic, none, fastdepth_nyu, fastdepth_kitti, guidedepth_nyu, guidedepth_kitti, uwdepth or kd_student"
             )))
         }
     })
@@ -125,7 +126,7 @@ fn val_pipeline(d: &DataConfig) -> Compose {
         "fastdepth_kitti" => pipelines::fastdepth_kitti_val(size),
         "guidedepth_nyu" => pipelines::guidedepth_val(pipelines::GuideDepthData::Nyu, size),
         "guidedepth_kitti" => pipelines::guidedepth_val(pipelines::GuideDepthData::Kitti, size),
-        "uwdepth" => pipelines::uwdepth_val(size),
+        "uwdepth" | "kd_student" => pipelines::uwdepth_val(size),
         _ => Compose::new().then(Resize::new(d.height, d.width, ImageInterp::Bilinear)),
     }
 }

@@ -162,6 +162,17 @@ pub fn uwdepth_train(size: Option<(usize, usize)>) -> Compose {
         .then(DepthScale { lo: 0.8, hi: 1.2 })
 }
 
+/// The distillation student's training pipeline (seed 000, spec §3.3): [`uwdepth_train`] without
+/// the random depth factor — a monocular student cannot observe the scale the factor changes
+/// (UwDepth can, through its sparse priors, which the factor scales with the depth).
+pub fn kd_student_train(size: Option<(usize, usize)>) -> Compose {
+    let (h, w) = size.unwrap_or(UWDEPTH_SIZE);
+    Compose::new()
+        .then(Resize::new(h, w, ImageInterp::Bicubic))
+        .then(ColorJitter::new(0.1, 0.0, 0.0, 0.05))
+        .then(HFlip::new(0.5))
+}
+
 /// UwDepth validation: `Resize(size)` (bicubic image, nearest depth, scattered priors).
 pub fn uwdepth_val(size: Option<(usize, usize)>) -> Compose {
     let (h, w) = size.unwrap_or(UWDEPTH_SIZE);
