@@ -24,7 +24,7 @@ use fathom::data::Split;
 use fathom::experiment::kd_recipe::{KdBudget, BUDGET_FLAGS};
 use fathom::experiment::{evaluate_run, train_run, ExperimentConfig};
 use fathom::tensor::{Error, Result};
-use fathom::train::OutputMode;
+use fathom::train::{FitStatus, OutputMode};
 use serde_json::Value;
 
 struct Opts {
@@ -65,9 +65,15 @@ fn summary(dir: &Path) -> Option<Value> {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).ok()?).ok()
 }
 
+/// A run counts as trained when its summary says it ran to the end (an interrupted run's
+/// summary does not: it resumes).
+fn finished(s: &Value) -> bool {
+    matches!(s["status"].as_str(), Some("Finished" | "EarlyStopped"))
+}
+
 fn train(cfg: &ExperimentConfig) -> Result<Value> {
     let dir = cfg.run_dir();
-    if let Some(s) = summary(&dir) {
+    if let Some(s) = summary(&dir).filter(finished) {
         eprintln!(
             "{}: already trained (delete {} to retrain)",
             cfg.name,
@@ -76,7 +82,16 @@ fn train(cfg: &ExperimentConfig) -> Result<Value> {
         return Ok(s);
     }
     let resume = dir.join("checkpoints/last.safetensors").is_file();
-    train_run(cfg, resume, OutputMode::Bars)?;
+    let s = train_run(cfg, resume, OutputMode::Bars)?;
+    if s.status == FitStatus::Interrupted {
+        return Err(Error::invalid(
+            "kd_ablation",
+            format!(
+                "{} was interrupted (checkpoint kept); run the same command again to resume",
+                cfg.name
+            ),
+        ));
+    }
     summary(&dir).ok_or_else(|| {
         Error::invalid(
             "kd_ablation",
