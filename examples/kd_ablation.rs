@@ -176,16 +176,25 @@ fn run() -> Result<()> {
         }
     };
     let t = get(&teacher_cfg)?;
+    let seconds = |s: &Value| s["seconds"].as_f64().unwrap_or(0.0);
+    let mut train_seconds = seconds(&t);
     let mut rows1 = vec![row("UwDepth (teacher)", &t)];
     for (label, v) in table1 {
-        rows1.push(row(label, &get(&student(v, 0.2)?)?));
+        let s = get(&student(v, 0.2)?)?;
+        train_seconds += seconds(&s);
+        rows1.push(row(label, &s));
     }
+    let table1_seconds = train_seconds;
     let mut rows2 = vec![];
     for a in alphas {
-        rows2.push(row(&format!("α = {a}"), &get(&student("kd-gtm-glfm", a)?)?));
+        let s = get(&student("kd-gtm-glfm", a)?)?;
+        if a != 0.2 {
+            train_seconds += seconds(&s); // α = 0.2 is Table I's last run
+        }
+        rows2.push(row(&format!("α = {a}"), &s));
     }
     let text = format!(
-        "Table I — ablation ({}×{}, {} training samples, teacher {} / students {} epochs)\n\n{HEADER}\n{}\n\nTable II — α sweep (KD-GTM + GLFM)\n\n{HEADER}\n{}\n\nconstant-depth baseline on the same validation split: RMSE {:.3}, δ1 {:.3}\ntotal time of this invocation: {:.1} min\n",
+        "Table I — ablation ({}×{}, {} training samples, teacher {} / students {} epochs)\n\n{HEADER}\n{}\n\nTable II — α sweep (KD-GTM + GLFM)\n\n{HEADER}\n{}\n\nconstant-depth baseline on the same validation split: RMSE {:.3}, δ1 {:.3}\ntraining time of the eight runs: {:.1} min (teacher + Table I: {:.1} min); this invocation: {:.1} min\n",
         b.height,
         b.width,
         teacher_cfg.data.train_samples,
@@ -195,6 +204,8 @@ fn run() -> Result<()> {
         rows2.join("\n"),
         t["constant_baseline"]["metrics"]["rmse"].as_f64().unwrap_or(f64::NAN),
         t["constant_baseline"]["metrics"]["delta1"].as_f64().unwrap_or(f64::NAN),
+        train_seconds / 60.0,
+        table1_seconds / 60.0,
         started.elapsed().as_secs_f64() / 60.0
     );
     println!("\n{text}");
