@@ -66,16 +66,11 @@ impl Task for FastDepthTask {
     }
     /// The head's BatchNorm shift β starts at the mean depth (the head is conv → BN → ReLU, so
     /// its output starts near `max(0, x̂ + mean)` instead of `max(0, x̂)`). Our choice; the
-    /// original starts from ImageNet weights and PyTorch's default β = 0.
-    /// The head's BatchNorm (before the final ReLU) starts at shift = mean and scale = standard
-    /// deviation of the training depth.
+    /// original starts from ImageNet weights and PyTorch's default β = 0. Starting the scale γ at
+    /// the depth's standard deviation too is the candidate fix for the slow outdoor start (see
+    /// docs/results/fastdepth.md); it is not measured yet, so γ keeps PyTorch's 1.
     fn init_output(&mut self, depth: DepthStats) -> Result<()> {
-        self.net.head.bn.bias.set(Tensor::full(&[1], depth.mean))?;
-        self.net
-            .head
-            .bn
-            .weight
-            .set(Tensor::full(&[1], depth.std.max(1e-3)))
+        self.net.head.bn.bias.set(Tensor::full(&[1], depth.mean))
     }
 }
 

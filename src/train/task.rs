@@ -47,10 +47,10 @@ pub trait Task {
     /// Data-dependent initialisation of the output layer, called once at the start of a fresh run
     /// (not on resume, not over loaded weights) with the training depth's mean and standard
     /// deviation — fastai's practice of starting the last layer at the target's statistics, so
-    /// training starts from the constant-depth predictor at the right spread instead of spending
-    /// its first epochs finding the scale (Adam moves a weight by about one learning rate per
-    /// step, so a unit-initialised output scale needs thousands of steps to reach a spread of tens
-    /// of metres). The default does nothing.
+    /// training starts from the constant-depth predictor instead of spending its first epochs
+    /// finding the scale (Adam moves a weight by about one learning rate per step, so an output
+    /// scale initialised at 1 needs thousands of steps to reach a spread of tens of metres). The
+    /// default does nothing.
     fn init_output(&mut self, _depth: DepthStats) -> Result<()> {
         Ok(())
     }
