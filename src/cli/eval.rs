@@ -5,12 +5,10 @@ use std::path::{Path, PathBuf};
 
 use fathom::data::io::read_depth_png;
 use fathom::data::Split;
-use fathom::experiment::data::{build_val, protocol};
-use fathom::experiment::zoo::load_weights;
-use fathom::experiment::{build_task, evaluate_run, ExperimentConfig};
+use fathom::experiment::data::protocol;
+use fathom::experiment::{evaluate_run, evaluate_weights, ExperimentConfig};
 use fathom::nn::metrics::{EvalOptions, MetricAccumulator};
 use fathom::tensor::{Error, Result, Tensor};
-use fathom::train::evaluate;
 use serde_json::json;
 
 use super::tensors::{has_tensor, read_tensor};
@@ -136,24 +134,15 @@ pub fn run(a: Args) -> Result<()> {
         );
         return Ok(());
     }
-    if let Some(dir) = &a.run {
-        let r = evaluate_run(dir, split, &a.set, &|m| eprintln!("{m}"))?;
-        print_metrics(
-            &format!(
-                "{} on {} {} ({} protocol)",
-                r.config.model.name, r.config.data.dataset, a.split, r.protocol
-            ),
-            &r.evaluation.named(),
-            r.evaluation.summary.images,
-            a.json,
-        );
-        return Ok(());
-    }
-    let (cfg, weights) = match &a.weights {
-        Some(w) => (
+    let say = |m: &str| eprintln!("{m}");
+    let r = match (&a.run, &a.weights) {
+        (Some(dir), _) => evaluate_run(dir, split, &a.set, &say)?,
+        (None, Some(w)) => evaluate_weights(
             ExperimentConfig::load(a.config.as_deref(), &a.set)?,
-            w.clone(),
-        ),
+            w,
+            split,
+            &say,
+        )?,
         _ => {
             return Err(Error::invalid(
                 "eval",
@@ -161,17 +150,13 @@ pub fn run(a: Args) -> Result<()> {
             ))
         }
     };
-    let (loader, info) = build_val(&cfg, split, &|m| eprintln!("{m}"))?;
-    let task = build_task(&cfg, &info)?;
-    load_weights(task.module(), &weights.to_string_lossy(), &cfg.model.name)?;
-    let e = evaluate(task.as_ref(), &loader, &info.eval, &mut |_, _| Ok(()))?;
     print_metrics(
         &format!(
             "{} on {} {} ({} protocol)",
-            cfg.model.name, cfg.data.dataset, a.split, info.protocol
+            r.config.model.name, r.config.data.dataset, a.split, r.protocol
         ),
-        &e.named(),
-        e.summary.images,
+        &r.evaluation.named(),
+        r.evaluation.summary.images,
         a.json,
     );
     Ok(())

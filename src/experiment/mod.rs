@@ -10,5 +10,8 @@ pub mod run;
 pub mod zoo;
 
 pub use config::{DataConfig, ExperimentConfig, ModelConfig, OutputConfig};
-pub use run::{evaluate_run, metrics_table, train_run, write_panel, RunEvaluation, RunSummary};
+pub use run::{
+    evaluate_run, evaluate_weights, metrics_table, train_run, write_panel, RunEvaluation,
+    RunSummary,
+};
 pub use zoo::{build_task, MODELS};

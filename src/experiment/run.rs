@@ -210,11 +210,22 @@ pub fn evaluate_run(
 ) -> Result<RunEvaluation> {
     let run = RunDir::open(dir)?;
     let config = ExperimentConfig::load(Some(&run.config_path()), overrides)?;
+    evaluate_weights(config, &run.best_weights(), split, progress)
+}
+
+/// Evaluates `weights` as `config`'s model on `split` of `config`'s data (`fathom eval
+/// --weights W --config C`; [`evaluate_run`] with a run's best weights).
+pub fn evaluate_weights(
+    config: ExperimentConfig,
+    weights: &Path,
+    split: fathom_data::Split,
+    progress: &dyn Fn(&str),
+) -> Result<RunEvaluation> {
     let (loader, info) = super::data::build_val(&config, split, progress)?;
     let task = build_task(&config, &info)?;
     load_weights(
         task.module(),
-        &run.best_weights().to_string_lossy(),
+        &weights.to_string_lossy(),
         &config.model.name,
     )?;
     let evaluation = evaluate(task.as_ref(), &loader, &info.eval, &mut |_, _| Ok(()))?;

@@ -154,12 +154,7 @@ pub fn guidedepth_val(data: GuideDepthData, size: Option<(usize, usize)>) -> Com
 /// grid, so everything is resized to `size` (default the 240×320 ground-truth grid). Upsample
 /// the image 2× at batch time to reproduce the 480×640 input.
 pub fn uwdepth_train(size: Option<(usize, usize)>) -> Compose {
-    let (h, w) = size.unwrap_or(UWDEPTH_SIZE);
-    Compose::new()
-        .then(Resize::new(h, w, ImageInterp::Bicubic))
-        .then(ColorJitter::new(0.1, 0.0, 0.0, 0.05))
-        .then(HFlip::new(0.5))
-        .then(DepthScale { lo: 0.8, hi: 1.2 })
+    kd_student_train(size).then(DepthScale { lo: 0.8, hi: 1.2 })
 }
 
 /// The distillation student's training pipeline (seed 000, spec §3.3): [`uwdepth_train`] without

@@ -140,16 +140,21 @@ impl Terrain {
             .fold(f32::INFINITY, f32::min)
     }
 
+    /// [`Terrain::amplitude`] and [`Terrain::min_wavelength`], cached in the baked grid.
+    fn slab(&self) -> (f32, f32) {
+        match &self.grid {
+            Some(g) => (g.amplitude, g.min_wavelength),
+            None => (self.amplitude(), self.min_wavelength()),
+        }
+    }
+
     /// Where a descending ray passes below the lowest point of the terrain (`None` for a ray that
     /// does not descend): the ray has met the surface by then.
     pub fn floor_exit(&self, ray: &Ray) -> Option<f32> {
         if ray.d.y >= -1e-9 {
             return None;
         }
-        let amp = self
-            .grid
-            .as_ref()
-            .map_or_else(|| self.amplitude(), |g| g.amplitude);
+        let (amp, _) = self.slab();
         let t = (self.base - amp - ray.o.y) / ray.d.y;
         (t > 0.0).then_some(t)
     }
@@ -158,10 +163,7 @@ impl Terrain {
     /// most half the shortest wavelength (at most `steps` steps), then refine the
     /// crossing by bisection and a final linear interpolation.
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
-        let (amp, min_wavelength) = match &self.grid {
-            Some(g) => (g.amplitude, g.min_wavelength),
-            None => (self.amplitude(), self.min_wavelength()),
-        };
+        let (amp, min_wavelength) = self.slab();
         let (lo, hi) = (self.base - amp, self.base + amp);
         let f = |t: f32| {
             let p = ray.at(t);
