@@ -64,13 +64,19 @@ impl Task for FastDepthTask {
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
     }
-    /// The head's BatchNorm shift β starts at the mean depth (the head is conv → BN → ReLU, so
-    /// its output starts near `max(0, x̂ + mean)` instead of `max(0, x̂)`). Our choice; the
-    /// original starts from ImageNet weights and PyTorch's default β = 0. Starting the scale γ at
-    /// the depth's standard deviation too is the candidate fix for the slow outdoor start (see
-    /// docs/results/fastdepth.md); it is not measured yet, so γ keeps PyTorch's 1.
+    /// The head is conv → BN → ReLU; its BatchNorm starts at the training depth's statistics:
+    /// shift β = mean and scale γ = standard deviation, so the output starts near
+    /// `max(0, mean + std·x̂)` — already spread like the depth. Our choice; the original starts
+    /// from ImageNet weights and PyTorch's β = 0, γ = 1. With γ = 1, Adam moves γ by about one
+    /// learning rate per step, too slowly for outdoor depth spread over tens of metres
+    /// (measured in docs/results/fastdepth.md: outdoor RMSE 13.12 → 6.09 m with γ = std).
     fn init_output(&mut self, depth: DepthStats) -> Result<()> {
-        self.net.head.bn.bias.set(Tensor::full(&[1], depth.mean))
+        self.net.head.bn.bias.set(Tensor::full(&[1], depth.mean))?;
+        self.net
+            .head
+            .bn
+            .weight
+            .set(Tensor::full(&[1], depth.std.max(1e-3)))
     }
 }
 
@@ -125,4 +131,36 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
         load_weights(task.module(), &m.weights, &m.name)?;
     }
     Ok(task)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// After `init_output` a fresh FastDepth (training mode, so its head BatchNorm normalises
+    /// over the batch) predicts depths spread like the training depth: mean ≈ μ and
+    /// std ≈ σ (a little below, where the final ReLU clips the tail under zero).
+    #[test]
+    fn fastdepth_output_starts_with_the_depth_statistics() {
+        let mut rng = Rng::seed(3);
+        let mut task = FastDepthTask {
+            net: FastDepth::new(&mut rng).unwrap(),
+            eval: EvalOptions::default(),
+        };
+        let (mean, std) = (20.0f32, 8.0f32);
+        task.init_output(DepthStats { mean, std }).unwrap();
+        let x = Tensor::<f32>::rand_uniform(&[2, 3, 64, 64], 0.0, 1.0, &mut rng);
+        let y = task.net.forward(&Var::constant(x)).unwrap().value().clone();
+        let v = y.data();
+        let m = v.iter().map(|&a| a as f64).sum::<f64>() / v.len() as f64;
+        let s = (v.iter().map(|&a| (a as f64 - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+        assert!(
+            (m - mean as f64).abs() < 0.05 * mean as f64,
+            "output mean {m}, want ≈ {mean}"
+        );
+        assert!(
+            s > 0.85 * std as f64 && s < 1.05 * std as f64,
+            "output std {s}, want ≈ {std}"
+        );
+    }
 }
