@@ -111,6 +111,41 @@ pub fn floor_i32(x: f32) -> i32 {
     }
 }
 
+/// `x.floor()`, bit for bit, without the libm call the baseline x86-64 target makes for it
+/// (`roundss` needs SSE4.1).
+pub fn floor_f32(x: f32) -> f32 {
+    if x.is_nan() || x.abs() >= 8_388_608.0 {
+        return x; // already an integer (|x| ≥ 2²³), ±∞ or NaN
+    }
+    let t = x as i32 as f32;
+    if t > x {
+        t - 1.0
+    } else if t == x {
+        x // keeps the sign of −0.0
+    } else {
+        t
+    }
+}
+
+/// `x.rem_euclid(m)` for `m > 0`, without libm's bit-by-bit `fmodf`: `x − ⌊x/m⌋·m` formed in
+/// `f64` (the product is exact) and moved into `[0, m)`. The same `f32` as `rem_euclid` except
+/// that an exact multiple gives `+0.0` for `−0.0`, and (in principle) where rounding the `f64`
+/// remainder of a negative `x` to `f32` meets a tie.
+pub fn rem_euclid_f32(x: f32, m: f32) -> f32 {
+    let q = floor_f32(x / m);
+    if q.is_nan() || q.abs() >= 16_777_216.0 {
+        return x.rem_euclid(m); // quotient too large for the exact product
+    }
+    let (x, m) = (x as f64, m as f64);
+    let mut r = x - q as f64 * m;
+    if r < 0.0 {
+        r += m;
+    } else if r >= m {
+        r -= m;
+    }
+    r as f32
+}
+
 /// `cos(x)` via [`fast_sin`].
 pub fn fast_cos(x: f32) -> f32 {
     fast_sin(x + std::f32::consts::FRAC_PI_2)
@@ -394,4 +429,42 @@ fn cylinder(ray: &Ray, base: Vec3, r: f32, h: f32) -> Option<Hit> {
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Values around integers, tiny, huge and special, where floor implementations go wrong.
+    fn awkward() -> impl Strategy<Value = f32> {
+        prop_oneof![
+            -1.0e4f32..1.0e4,
+            (-100i32..100).prop_map(|i| i as f32),
+            (-100i32..100, -3i32..4)
+                .prop_map(|(i, k)| f32::from_bits((i as f32).to_bits().wrapping_add(k as u32))),
+            -1.0e-6f32..1.0e-6,
+            prop_oneof![-1.0e9f32..-8.0e6, 8.0e6f32..1.0e9],
+            Just(-0.0f32),
+            Just(f32::INFINITY),
+            Just(f32::NEG_INFINITY),
+            Just(f32::NAN),
+        ]
+    }
+
+    proptest! {
+        /// `floor_f32` is `f32::floor` bit for bit, signed zeros and NaN included.
+        #[test]
+        fn floor_f32_is_floor(x in awkward()) {
+            let (a, b) = (floor_f32(x), x.floor());
+            prop_assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{x}: {a} vs {b}");
+        }
+
+        /// `rem_euclid_f32` is `rem_euclid` (`+0.0` standing in for `−0.0`).
+        #[test]
+        fn rem_euclid_f32_is_rem_euclid(x in awkward().prop_filter("finite", |x| x.is_finite()), m in 0.05f32..500.0) {
+            let (a, b) = (rem_euclid_f32(x, m), x.rem_euclid(m));
+            prop_assert!(a == b, "{x} mod {m}: {a} vs {b}");
+        }
+    }
 }

@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use super::geometry::{Ray, Vec3};
-use super::scene::{HitId, Scene, ShadowGrid};
+use super::scene::{Candidate, HitId, Scene, ShadowGrid};
 
 /// The raw output of rendering one scene, row-major `height × width`.
 #[derive(Clone, Debug)]
@@ -123,33 +123,36 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     let bounds = screen_bounds(scene, height, width);
     let grid = scene.light.shadows.then(|| ShadowGrid::new(scene, 64));
     let grid = grid.as_ref();
-    // Bin objects into screen tiles by their projected bounds.
+    // Bin objects into screen tiles by their projected bounds; each tile lists its candidates
+    // nearest first (by the smallest camera depth any point of the object can have).
     let (ty_n, tx_n) = (height.div_ceil(TILE), width.div_ceil(TILE));
-    let mut tiles: Vec<Vec<u32>> = vec![Vec::new(); ty_n * tx_n];
-    for (i, b) in bounds.iter().enumerate() {
-        if let Some((r0, r1, c0, c1)) = *b {
-            for ty in r0 as usize / TILE..=r1 as usize / TILE {
-                for tx in c0 as usize / TILE..=c1 as usize / TILE {
-                    tiles[ty * tx_n + tx].push(i as u32);
-                }
+    let mut tiles: Vec<Vec<Candidate>> = vec![Vec::new(); ty_n * tx_n];
+    for (i, (b, o)) in bounds.iter().zip(&scene.objects).enumerate() {
+        let Some((r0, r1, c0, c1)) = *b else {
+            continue;
+        };
+        let cand = match o.shape.bound() {
+            Some((c, r)) => Candidate {
+                near: (scene.camera.to_camera(c).z - r).max(0.0),
+                c,
+                r2: r * r,
+                index: i as u32,
+            },
+            None => Candidate {
+                near: 0.0,
+                c: Vec3::default(),
+                r2: f32::INFINITY,
+                index: i as u32,
+            },
+        };
+        for ty in r0 as usize / TILE..=r1 as usize / TILE {
+            for tx in c0 as usize / TILE..=c1 as usize / TILE {
+                tiles[ty * tx_n + tx].push(cand);
             }
         }
     }
-    // Nearest possible camera depth of each object; tiles list objects nearest first.
-    let near: Vec<f32> = scene
-        .objects
-        .iter()
-        .map(|o| match o.shape.bound() {
-            Some((c, r)) => (scene.camera.to_camera(c).z - r).max(0.0),
-            None => 0.0,
-        })
-        .collect();
     for t in tiles.iter_mut() {
-        t.sort_by(|&a, &b| {
-            near[a as usize]
-                .total_cmp(&near[b as usize])
-                .then(a.cmp(&b))
-        });
+        t.sort_by(|a, b| a.near.total_cmp(&b.near).then(a.index.cmp(&b.index)));
     }
     let cam = &scene.camera;
     let mut px = vec![
@@ -168,7 +171,7 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
             for (col, o) in out.iter_mut().enumerate() {
                 let cands = &tiles[(row / TILE) * tx_n + col / TILE];
                 let ray = cam.ray(row as f32, col as f32);
-                *o = shade_pixel(scene, grid, &ray, cands, &near);
+                *o = shade_pixel(scene, grid, &ray, cands);
             }
         });
     let n = height * width;
@@ -191,15 +194,9 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     frame
 }
 
-fn shade_pixel(
-    scene: &Scene,
-    grid: Option<&ShadowGrid>,
-    ray: &Ray,
-    cands: &[u32],
-    near: &[f32],
-) -> Px {
+fn shade_pixel(scene: &Scene, grid: Option<&ShadowGrid>, ray: &Ray, cands: &[Candidate]) -> Px {
     let dlen = ray.d.length();
-    let Some((hit, id)) = scene.trace_primary(ray, scene.far, cands, near) else {
+    let Some((hit, id)) = scene.trace_primary(ray, scene.far, cands) else {
         return Px {
             color: scene.sky(ray.d),
             depth: 0.0,

@@ -96,13 +96,7 @@ impl Terrain {
     /// Height at ground point `(x, z)` (baked grid where present).
     pub fn height(&self, x: f32, z: f32) -> f32 {
         if let Some(g) = &self.grid {
-            let u = (x - g.x0) * g.inv_cell;
-            let v = (z - g.z0) * g.inv_cell;
-            let m = (g.n - 1) as f32;
-            if u >= 0.0 && v >= 0.0 && u < m && v < m {
-                let (i, j) = (u as usize, v as usize);
-                let (fu, fv) = (u - i as f32, v - j as f32);
-                let k = j * g.n + i;
+            if let Some((k, fu, fv)) = g.locate(x, z) {
                 let (h00, h10, h01, h11) = (g.h[k], g.h[k + 1], g.h[k + g.n], g.h[k + g.n + 1]);
                 let a = h00 + (h10 - h00) * fu;
                 let b = h01 + (h11 - h01) * fu;
@@ -238,6 +232,22 @@ pub struct HeightGrid {
     min_wavelength: f32,
 }
 
+impl HeightGrid {
+    /// The cell containing ground point `(x, z)`: index of its lower corner in `h` and the
+    /// position inside it, `None` off the grid.
+    fn locate(&self, x: f32, z: f32) -> Option<(usize, f32, f32)> {
+        let u = (x - self.x0) * self.inv_cell;
+        let v = (z - self.z0) * self.inv_cell;
+        let m = (self.n - 1) as f32;
+        if u >= 0.0 && v >= 0.0 && u < m && v < m {
+            let (i, j) = (u as usize, v as usize);
+            Some((j * self.n + i, u - i as f32, v - j as f32))
+        } else {
+            None
+        }
+    }
+}
+
 /// Everything the renderer needs.
 #[derive(Clone, Debug)]
 pub struct Scene {
@@ -308,7 +318,7 @@ impl Scene {
                 let dd = ray.d.dot(ray.d);
                 for &i in list {
                     if let Some((c, r)) = self.objects[i as usize].shape.bound() {
-                        if misses_sphere(ray, dd, c, r) {
+                        if misses_sphere(ray, dd, c, r * r) {
                             continue;
                         }
                     }
@@ -319,7 +329,7 @@ impl Scene {
                 let dd = ray.d.dot(ray.d);
                 for (i, o) in self.objects.iter().enumerate() {
                     if let Some((c, r)) = o.shape.bound() {
-                        if misses_sphere(ray, dd, c, r) {
+                        if misses_sphere(ray, dd, c, r * r) {
                             continue;
                         }
                     }
@@ -336,18 +346,16 @@ impl Scene {
     }
 
     /// Nearest hit of a primary camera ray (whose parameter is depth along the optical axis) over
-    /// the objects `sorted` by increasing `near[i]`, the smallest camera depth any point of object
-    /// `i` can have: the loop stops at the first object that cannot beat the best hit so far.
-    /// A descending ray meets the terrain before it leaves the terrain's height slab through the
-    /// bottom, so that exit bounds the loop from the start. (Tracing the terrain first, to bound
-    /// the objects by its hit, measured slower: its march is cheapest when an object hit has
-    /// already shortened the ray.)
+    /// the candidates `cands`, sorted by increasing [`Candidate::near`]: the loop stops at the
+    /// first object that cannot beat the best hit so far. A descending ray meets the terrain
+    /// before it leaves the terrain's height slab through the bottom, so that exit bounds the
+    /// loop from the start. (Tracing the terrain first, to bound the objects by its hit, measured
+    /// slower: its march is cheapest when an object hit has already shortened the ray.)
     pub fn trace_primary(
         &self,
         ray: &Ray,
         t_max: f32,
-        sorted: &[u32],
-        near: &[f32],
+        cands: &[Candidate],
     ) -> Option<(Hit, HitId)> {
         let mut best: Option<(Hit, HitId)> = None;
         let mut limit = t_max;
@@ -357,19 +365,17 @@ impl Scene {
             }
         }
         let dd = ray.d.dot(ray.d);
-        for &i in sorted {
-            if near[i as usize] >= limit {
+        for cand in cands {
+            if cand.near >= limit {
                 break;
             }
-            let o = &self.objects[i as usize];
-            if let Some((c, r)) = o.shape.bound() {
-                if misses_sphere(ray, dd, c, r) {
-                    continue;
-                }
+            if misses_sphere(ray, dd, cand.c, cand.r2) {
+                continue;
             }
+            let o = &self.objects[cand.index as usize];
             if let Some(h) = o.shape.intersect(ray, limit) {
                 limit = h.t;
-                best = Some((h, HitId::Object(i)));
+                best = Some((h, HitId::Object(cand.index)));
             }
         }
         if let Some(terrain) = &self.terrain {
@@ -396,12 +402,13 @@ impl Scene {
     /// `grid` the ray starts in.
     pub fn occluded_towards_sun(&self, grid: &ShadowGrid, ray: &Ray) -> bool {
         let dd = ray.d.dot(ray.d);
-        for &i in grid.cell(ray.o) {
-            if self.blocks(&self.objects[i as usize], ray, dd, 1e4) {
-                return true;
-            }
-        }
-        false
+        grid.cell(ray.o).iter().any(|cast| {
+            !misses_sphere(ray, dd, cast.c, cast.r2)
+                && self.objects[cast.index as usize]
+                    .shape
+                    .intersect(ray, 1e4)
+                    .is_some()
+        })
     }
 
     fn blocks(&self, o: &Object, ray: &Ray, dd: f32, t_max: f32) -> bool {
@@ -412,7 +419,7 @@ impl Scene {
             let Some((c, r)) = o.shape.bound() else {
                 return false;
             };
-            if misses_sphere(ray, dd, c, r) {
+            if misses_sphere(ray, dd, c, r * r) {
                 return false;
             }
             o.shape.intersect(ray, t_max).is_some()
@@ -426,12 +433,39 @@ impl Scene {
     }
 }
 
-/// True when the ray (direction squared length `dd`) certainly misses the sphere `(c, r)`.
-fn misses_sphere(ray: &Ray, dd: f32, c: Vec3, r: f32) -> bool {
+/// True when the ray (direction squared length `dd`) certainly misses the sphere of centre `c`
+/// and squared radius `r2` (never for `r2 = ∞`).
+fn misses_sphere(ray: &Ray, dd: f32, c: Vec3, r2: f32) -> bool {
     let oc = c - ray.o;
     let along = oc.dot(ray.d);
     let oc2 = oc.dot(oc);
-    (along < 0.0 && oc2 > r * r) || oc2 - along * along / dd > r * r
+    (along < 0.0 && oc2 > r2) || oc2 - along * along / dd > r2
+}
+
+/// An object as a primary-ray candidate of a screen tile: its bounding sphere and nearest
+/// camera depth copied next to its index, so the per-pixel loop reads 24 contiguous bytes per
+/// candidate instead of the whole object.
+#[derive(Clone, Copy, Debug)]
+pub struct Candidate {
+    /// Smallest camera depth any point of the object can have.
+    pub near: f32,
+    /// Centre of the bounding sphere.
+    pub c: Vec3,
+    /// Squared radius of the bounding sphere; `∞` for unbounded shapes (always tested).
+    pub r2: f32,
+    /// Index into [`Scene::objects`].
+    pub index: u32,
+}
+
+/// A shadow caster of a [`ShadowGrid`] cell: bounding sphere and object index.
+#[derive(Clone, Copy, Debug)]
+pub struct Caster {
+    /// Centre of the bounding sphere.
+    pub c: Vec3,
+    /// Squared radius of the bounding sphere.
+    pub r2: f32,
+    /// Index into [`Scene::objects`].
+    pub index: u32,
 }
 
 /// Shadow casters binned on a grid in the plane perpendicular to the sun: a ray towards the sun
@@ -445,8 +479,8 @@ pub struct ShadowGrid {
     cell: f32,
     nu: usize,
     nv: usize,
-    cells: Vec<Vec<u32>>,
-    empty: Vec<u32>,
+    cells: Vec<Vec<Caster>>,
+    empty: Vec<Caster>,
 }
 
 impl ShadowGrid {
@@ -460,15 +494,20 @@ impl ShadowGrid {
         };
         let u = s.cross(helper).normalize();
         let v = s.cross(u);
-        let casters: Vec<(u32, f32, f32, f32)> = scene
+        let casters: Vec<(Caster, f32, f32, f32)> = scene
             .objects
             .iter()
             .enumerate()
             .filter(|(_, o)| !o.material.transparent)
             .filter_map(|(i, o)| {
-                o.shape
-                    .bound()
-                    .map(|(c, r)| (i as u32, c.dot(u), c.dot(v), r))
+                o.shape.bound().map(|(c, r)| {
+                    let cast = Caster {
+                        c,
+                        r2: r * r,
+                        index: i as u32,
+                    };
+                    (cast, c.dot(u), c.dot(v), r)
+                })
             })
             .collect();
         let (mut u0, mut u1, mut v0, mut v1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
@@ -489,14 +528,14 @@ impl ShadowGrid {
             )
         };
         let mut cells = vec![Vec::new(); nu * nv];
-        for &(i, cu, cv, r) in &casters {
+        for &(cast, cu, cv, r) in &casters {
             let a0 = (((cu - r - u0) / cell).floor() as isize).clamp(0, nu as isize - 1) as usize;
             let a1 = (((cu + r - u0) / cell).floor() as isize).clamp(0, nu as isize - 1) as usize;
             let b0 = (((cv - r - v0) / cell).floor() as isize).clamp(0, nv as isize - 1) as usize;
             let b1 = (((cv + r - v0) / cell).floor() as isize).clamp(0, nv as isize - 1) as usize;
             for b in b0..=b1 {
                 for a in a0..=a1 {
-                    cells[b * nu + a].push(i);
+                    cells[b * nu + a].push(cast);
                 }
             }
         }
@@ -514,10 +553,12 @@ impl ShadowGrid {
     }
 
     /// Casters whose shadow column contains point `p`.
-    pub fn cell(&self, p: Vec3) -> &[u32] {
-        let a = ((p.dot(self.u) - self.u0) / self.cell).floor();
-        let b = ((p.dot(self.v) - self.v0) / self.cell).floor();
-        if a < 0.0 || b < 0.0 || a >= self.nu as f32 || b >= self.nv as f32 {
+    pub fn cell(&self, p: Vec3) -> &[Caster] {
+        // Cell coordinates before flooring: `a < 0` exactly when `⌊a⌋ < 0`, `a ≥ nu` exactly
+        // when `⌊a⌋ ≥ nu`, and for `a ≥ 0` truncation is the floor (no libm `floorf` call).
+        let a = (p.dot(self.u) - self.u0) / self.cell;
+        let b = (p.dot(self.v) - self.v0) / self.cell;
+        if !(a >= 0.0 && b >= 0.0 && a < self.nu as f32 && b < self.nv as f32) {
             return &self.empty;
         }
         &self.cells[b as usize * self.nu + a as usize]

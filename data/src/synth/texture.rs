@@ -3,14 +3,15 @@
 //! Every texture is a pure function of the world-space hit point (and normal), so renders do not
 //! depend on thread scheduling.
 
-use super::geometry::{floor_i32, v3, Vec3};
+use super::geometry::{floor_f32, floor_i32, rem_euclid_f32, v3, Vec3};
 
-/// A 32-bit integer hash of a lattice point and a seed (a variant of the "lowbias32" mixer).
-fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
-    let mut h = seed
-        ^ (x as u32).wrapping_mul(0x8da6_b343)
-        ^ (y as u32).wrapping_mul(0xd816_3841)
-        ^ (z as u32).wrapping_mul(0xcb1a_b31f);
+/// Multipliers of the lattice hash, one per axis.
+const HASH_X: u32 = 0x8da6_b343;
+const HASH_Y: u32 = 0xd816_3841;
+const HASH_Z: u32 = 0xcb1a_b31f;
+
+/// The finaliser of the lattice hash (a variant of the "lowbias32" mixer).
+fn mix(mut h: u32) -> u32 {
     h ^= h >> 16;
     h = h.wrapping_mul(0x7feb_352d);
     h ^= h >> 15;
@@ -19,8 +20,21 @@ fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
     h
 }
 
+/// A 32-bit integer hash of a lattice point and a seed.
+fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
+    mix(seed
+        ^ (x as u32).wrapping_mul(HASH_X)
+        ^ (y as u32).wrapping_mul(HASH_Y)
+        ^ (z as u32).wrapping_mul(HASH_Z))
+}
+
+/// A hash in `[0, 1)` from its top 24 bits.
+fn unit(h: u32) -> f32 {
+    (h >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
 fn lattice(x: i32, y: i32, z: i32, seed: u32) -> f32 {
-    (hash3(x, y, z, seed) >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+    unit(hash3(x, y, z, seed))
 }
 
 fn smooth(t: f32) -> f32 {
@@ -28,6 +42,10 @@ fn smooth(t: f32) -> f32 {
 }
 
 /// 3-D value noise in `[0, 1]`: hashed lattice values, smoothstep-interpolated.
+///
+/// The eight corner hashes are formed side by side (`(i + 1)·K = i·K + K` in wrapping
+/// arithmetic, so each is [`hash3`] of its corner); on x86-64 four at a time in SSE2 registers.
+/// Bit for bit the corner-by-corner value (tested against it).
 pub fn value_noise(p: Vec3, seed: u32) -> f32 {
     let (ix, iy, iz) = (floor_i32(p.x), floor_i32(p.y), floor_i32(p.z));
     let (tx, ty, tz) = (
@@ -35,16 +53,87 @@ pub fn value_noise(p: Vec3, seed: u32) -> f32 {
         smooth(p.y - iy as f32),
         smooth(p.z - iz as f32),
     );
-    let mut acc = [0.0f32; 4];
-    for (k, a) in acc.iter_mut().enumerate() {
-        let (dy, dz) = ((k & 1) as i32, (k >> 1) as i32);
-        let v0 = lattice(ix, iy + dy, iz + dz, seed);
-        let v1 = lattice(ix + 1, iy + dy, iz + dz, seed);
-        *a = v0 + (v1 - v0) * tx;
-    }
-    let y0 = acc[0] + (acc[1] - acc[0]) * ty;
-    let y1 = acc[2] + (acc[3] - acc[2]) * ty;
+    let hx = (ix as u32).wrapping_mul(HASH_X);
+    let hy = (iy as u32).wrapping_mul(HASH_Y);
+    let hz = (iz as u32).wrapping_mul(HASH_Z);
+    // l[k]: the corners (0, dy, dz) and (1, dy, dz) with dy = k & 1, dz = k >> 1, along x.
+    let l = x_lerped_corners(seed, [hx, hy, hz], tx);
+    let y0 = l[0] + (l[1] - l[0]) * ty;
+    let y1 = l[2] + (l[3] - l[2]) * ty;
     y0 + (y1 - y0) * tz
+}
+
+/// The hash inputs of the four `(dy, dz)` corner pairs, without the x term.
+fn yz_inputs(seed: u32, hy: u32, hz: u32) -> [u32; 4] {
+    let (hy1, hz1) = (hy.wrapping_add(HASH_Y), hz.wrapping_add(HASH_Z));
+    [
+        seed ^ hy ^ hz,
+        seed ^ hy1 ^ hz,
+        seed ^ hy ^ hz1,
+        seed ^ hy1 ^ hz1,
+    ]
+}
+
+/// The four x-interpolated corner pairs of [`value_noise`], portable version.
+#[cfg(not(target_arch = "x86_64"))]
+fn x_lerped_corners(seed: u32, h: [u32; 3], tx: f32) -> [f32; 4] {
+    x_lerped_corners_portable(seed, h, tx)
+}
+
+/// The four x-interpolated corner pairs of [`value_noise`], one lane at a time (the reference
+/// of the SSE2 version, and the version on other targets).
+#[cfg_attr(all(target_arch = "x86_64", not(test)), allow(dead_code))]
+fn x_lerped_corners_portable(seed: u32, [hx, hy, hz]: [u32; 3], tx: f32) -> [f32; 4] {
+    let hx1 = hx.wrapping_add(HASH_X);
+    yz_inputs(seed, hy, hz).map(|yz| {
+        let (v0, v1) = (unit(mix(yz ^ hx)), unit(mix(yz ^ hx1)));
+        v0 + (v1 - v0) * tx
+    })
+}
+
+/// The four x-interpolated corner pairs of [`value_noise`]: each mixer step on four lanes, the
+/// 32-bit multiply made of two `pmuludq` (SSE2 has no `pmulld`).
+#[cfg(target_arch = "x86_64")]
+#[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
+fn x_lerped_corners(seed: u32, [hx, hy, hz]: [u32; 3], tx: f32) -> [f32; 4] {
+    use std::arch::x86_64::*;
+    // SAFETY: SSE2 is part of the x86-64 baseline, so these instructions always exist; the only
+    // memory access is the unaligned store into a local array.
+    unsafe {
+        let mul = |a: __m128i, k: u32| {
+            let k = _mm_set1_epi32(k as i32);
+            let even = _mm_mul_epu32(a, k);
+            let odd = _mm_mul_epu32(_mm_srli_epi64(a, 32), k);
+            _mm_unpacklo_epi32(
+                _mm_shuffle_epi32(even, 0b00_00_10_00),
+                _mm_shuffle_epi32(odd, 0b00_00_10_00),
+            )
+        };
+        let mix4 = |mut h: __m128i| {
+            h = _mm_xor_si128(h, _mm_srli_epi32(h, 16));
+            h = mul(h, 0x7feb_352d);
+            h = _mm_xor_si128(h, _mm_srli_epi32(h, 15));
+            h = mul(h, 0x846c_a68b);
+            _mm_xor_si128(h, _mm_srli_epi32(h, 16))
+        };
+        let unit4 = |h: __m128i| {
+            _mm_mul_ps(
+                _mm_cvtepi32_ps(_mm_srli_epi32(h, 8)),
+                _mm_set1_ps(1.0 / (1u32 << 24) as f32),
+            )
+        };
+        let [a, b, c, d] = yz_inputs(seed, hy, hz).map(|v| v as i32);
+        let yz = _mm_setr_epi32(a, b, c, d);
+        let v0 = unit4(mix4(_mm_xor_si128(yz, _mm_set1_epi32(hx as i32))));
+        let v1 = unit4(mix4(_mm_xor_si128(
+            yz,
+            _mm_set1_epi32(hx.wrapping_add(HASH_X) as i32),
+        )));
+        let l = _mm_add_ps(v0, _mm_mul_ps(_mm_sub_ps(v1, v0), _mm_set1_ps(tx)));
+        let mut out = [0.0f32; 4];
+        _mm_storeu_ps(out.as_mut_ptr(), l);
+        out
+    }
 }
 
 /// Fractal (fBm) value noise in about `[0, 1]`: `octaves` octaves, each at twice the frequency and
@@ -192,7 +281,7 @@ impl Texture {
                 period,
                 duty,
             } => {
-                let s = (p.dot(axis) / period).rem_euclid(1.0);
+                let s = rem_euclid_f32(p.dot(axis) / period, 1.0);
                 if s < duty {
                     b
                 } else {
@@ -208,18 +297,19 @@ impl Texture {
                 // Tile coordinates in the plane facing the dominant normal axis.
                 let q = p * (1.0 / size);
                 let (u, v) = plane_coords(q, n);
-                let (fu, fv) = (u - u.floor(), v - v.floor());
+                let (fu, fv) = (u - floor_f32(u), v - floor_f32(v));
                 let g = 0.04;
                 if fu < g || fv < g {
                     grout
                 } else {
-                    let shade = 0.85 + 0.3 * lattice(u.floor() as i32, v.floor() as i32, 0, seed);
+                    let shade =
+                        0.85 + 0.3 * lattice(floor_f32(u) as i32, floor_f32(v) as i32, 0, seed);
                     a * shade
                 }
             }
             Texture::Checker { a, b, size } => {
                 let (u, v) = plane_coords(p * (1.0 / size), n);
-                let s = (u.floor() as i64 + v.floor() as i64) & 1;
+                let s = (floor_f32(u) as i64 + floor_f32(v) as i64) & 1;
                 if s == 0 {
                     a
                 } else {
@@ -230,7 +320,7 @@ impl Texture {
                 let n = fbm(v3(p.x * 0.3, p.y, p.z) * (4.0 / scale), 2, seed);
                 let r = (p.y * p.y + p.z * p.z).sqrt() / scale + 2.5 * n;
                 let ring = 0.5 + 0.5 * (r * std::f32::consts::TAU).sin();
-                let plank = lattice((p.z / (4.0 * scale)).floor() as i32, 0, 7, seed);
+                let plank = lattice(floor_f32(p.z / (4.0 * scale)) as i32, 0, 7, seed);
                 a.lerp(b, ring * ring * 0.8) * (0.85 + 0.3 * plank)
             }
             Texture::Gradient { a, b, axis, lo, hi } => {
@@ -245,8 +335,8 @@ impl Texture {
                 width,
                 seed,
             } => {
-                let u = p.x.rem_euclid(spacing);
-                let v = p.z.rem_euclid(spacing);
+                let u = rem_euclid_f32(p.x, spacing);
+                let v = rem_euclid_f32(p.z, spacing);
                 let grain = fbm(p * 0.08, 2, seed);
                 if u < width || v < width {
                     road * (0.85 + 0.3 * grain)
@@ -275,19 +365,64 @@ impl Texture {
                 let k = (p.x / lane).round();
                 let off = (p.x - k * lane).abs();
                 if k != 0.0 && (k * lane).abs() < edge - 1.0 && off < half_line {
-                    let dash = ((p.z + phase) / 9.0).rem_euclid(1.0);
+                    let dash = rem_euclid_f32((p.z + phase) / 9.0, 1.0);
                     if dash < 0.35 {
                         return white;
                     }
                 }
                 if k == 0.0 && off < half_line && (edge / lane) as i32 % 2 == 0 {
-                    let dash = ((p.z + phase) / 9.0).rem_euclid(1.0);
+                    let dash = rem_euclid_f32((p.z + phase) / 9.0, 1.0);
                     if dash < 0.35 {
                         return v3(0.85, 0.75, 0.3);
                     }
                 }
                 base
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The plain value noise: each corner hashed on its own by [`hash3`], interpolated along x,
+    /// then y, then z.
+    fn value_noise_reference(p: Vec3, seed: u32) -> f32 {
+        let (ix, iy, iz) = (p.x.floor() as i32, p.y.floor() as i32, p.z.floor() as i32);
+        let (tx, ty, tz) = (
+            smooth(p.x - ix as f32),
+            smooth(p.y - iy as f32),
+            smooth(p.z - iz as f32),
+        );
+        let mut acc = [0.0f32; 4];
+        for (k, a) in acc.iter_mut().enumerate() {
+            let (dy, dz) = ((k & 1) as i32, (k >> 1) as i32);
+            let v0 = lattice(ix, iy + dy, iz + dz, seed);
+            let v1 = lattice(ix + 1, iy + dy, iz + dz, seed);
+            *a = v0 + (v1 - v0) * tx;
+        }
+        let y0 = acc[0] + (acc[1] - acc[0]) * ty;
+        let y1 = acc[2] + (acc[3] - acc[2]) * ty;
+        y0 + (y1 - y0) * tz
+    }
+
+    proptest! {
+        /// Whichever version is compiled in gives the portable one's bits.
+        #[test]
+        fn corner_lanes_match_the_portable_version(seed in any::<u32>(), h in any::<[u32; 3]>(), tx in 0.0f32..1.0) {
+            let (a, b) = (x_lerped_corners(seed, h, tx), x_lerped_corners_portable(seed, h, tx));
+            prop_assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits));
+        }
+
+        /// The side-by-side corner hashing gives the reference's value bit for bit.
+        #[test]
+        fn value_noise_matches_the_corner_by_corner_reference(
+            x in -2.0e4f32..2.0e4, y in -2.0e4f32..2.0e4, z in -2.0e4f32..2.0e4, seed in any::<u32>()
+        ) {
+            let p = v3(x, y, z);
+            prop_assert_eq!(value_noise(p, seed).to_bits(), value_noise_reference(p, seed).to_bits());
         }
     }
 }

@@ -407,7 +407,7 @@ fn softmax_row<T: Float>(x: &[T], dst: &mut [T], log: bool) {
         }
     } else {
         let r = T::ONE / s;
-        dst.iter_mut().for_each(|o| *o = *o * r);
+        dst.iter_mut().for_each(|o| *o *= r);
     }
 }
 
@@ -454,7 +454,7 @@ fn softmax_columns<T: Float>(x: &[T], dst: &mut [T], n: usize, inner: usize, log
                 }
             } else {
                 for j in 0..w {
-                    out[j] = out[j] / s[j];
+                    out[j] /= s[j];
                 }
             }
         }
