@@ -87,6 +87,7 @@ impl Terrain {
             z0,
             inv_cell: 1.0 / cell,
             n,
+            last: (n - 1) as f32,
             h,
             amplitude: self.amplitude(),
             min_wavelength: self.min_wavelength(),
@@ -225,6 +226,8 @@ pub struct HeightGrid {
     z0: f32,
     inv_cell: f32,
     n: usize,
+    /// `n − 1` as `f32` (the bound of the cell coordinates; `usize → f32` is not free).
+    last: f32,
     h: Vec<f32>,
     /// [`Terrain::amplitude`] when baked (the march needs it per ray).
     amplitude: f32,
@@ -238,14 +241,24 @@ impl HeightGrid {
     fn locate(&self, x: f32, z: f32) -> Option<(usize, f32, f32)> {
         let u = (x - self.x0) * self.inv_cell;
         let v = (z - self.z0) * self.inv_cell;
-        let m = (self.n - 1) as f32;
-        if u >= 0.0 && v >= 0.0 && u < m && v < m {
-            let (i, j) = (u as usize, v as usize);
-            Some((j * self.n + i, u - i as f32, v - j as f32))
+        if u >= 0.0 && v >= 0.0 && u < self.last && v < self.last {
+            let (i, j) = (cell_index(u), cell_index(v));
+            Some((j as usize * self.n + i as usize, u - i as f32, v - j as f32))
         } else {
             None
         }
     }
+}
+
+/// `⌊c⌋` of a cell coordinate already checked to lie in `[0, 2048)`, as one truncating
+/// instruction (a saturating `c as usize` costs a branchy sequence on x86-64, ~25 instructions,
+/// in the renderer's hottest loop).
+#[inline(always)]
+fn cell_index(c: f32) -> i32 {
+    debug_assert!((0.0..2048.0).contains(&c));
+    // SAFETY: `c` is finite, non-negative and below 2048 (checked by every caller), so it is
+    // representable in `i32` after truncation.
+    unsafe { c.to_int_unchecked::<i32>() }
 }
 
 /// Everything the renderer needs.
@@ -349,8 +362,10 @@ impl Scene {
     /// the candidates `cands`, sorted by increasing [`Candidate::near`]: the loop stops at the
     /// first object that cannot beat the best hit so far. A descending ray meets the terrain
     /// before it leaves the terrain's height slab through the bottom, so that exit bounds the
-    /// loop from the start. (Tracing the terrain first, to bound the objects by its hit, measured
-    /// slower: its march is cheapest when an object hit has already shortened the ray.)
+    /// loop from the start. (Marching the terrain first, to bound the objects by its hit,
+    /// measured slower: its march is cheapest when an object hit has already shortened the ray.
+    /// Bounding the objects by a point found under the ground from the previous pixel's terrain
+    /// hit did not help either: the objects tested lie in front of the ground.)
     pub fn trace_primary(
         &self,
         ray: &Ray,
@@ -478,13 +493,16 @@ pub struct ShadowGrid {
     v0: f32,
     cell: f32,
     nu: usize,
-    nv: usize,
+    /// `nu` and the number of cells along `v` as `f32`.
+    nu_f: f32,
+    nv_f: f32,
     cells: Vec<Vec<Caster>>,
     empty: Vec<Caster>,
 }
 
 impl ShadowGrid {
-    /// Bins the bounded opaque objects of `scene` on a grid of at most `res × res` cells.
+    /// Bins the bounded opaque objects of `scene` on a grid of at most `res × res` cells
+    /// (`res` is clamped to 1..=2048).
     pub fn new(scene: &Scene, res: usize) -> ShadowGrid {
         let s = scene.light.sun_dir.normalize();
         let helper = if s.y.abs() < 0.9 {
@@ -517,7 +535,7 @@ impl ShadowGrid {
             v0 = v0.min(cv - r);
             v1 = v1.max(cv + r);
         }
-        let res = res.max(1);
+        let res = res.clamp(1, 2048);
         let cell = ((u1 - u0).max(v1 - v0) / res as f32).max(1e-3);
         let (nu, nv) = if casters.is_empty() {
             (1, 1)
@@ -546,7 +564,8 @@ impl ShadowGrid {
             v0,
             cell,
             nu,
-            nv,
+            nu_f: nu as f32,
+            nv_f: nv as f32,
             cells,
             empty: Vec::new(),
         }
@@ -558,9 +577,9 @@ impl ShadowGrid {
         // when `⌊a⌋ ≥ nu`, and for `a ≥ 0` truncation is the floor (no libm `floorf` call).
         let a = (p.dot(self.u) - self.u0) / self.cell;
         let b = (p.dot(self.v) - self.v0) / self.cell;
-        if !(a >= 0.0 && b >= 0.0 && a < self.nu as f32 && b < self.nv as f32) {
+        if !(a >= 0.0 && b >= 0.0 && a < self.nu_f && b < self.nv_f) {
             return &self.empty;
         }
-        &self.cells[b as usize * self.nu + a as usize]
+        &self.cells[cell_index(b) as usize * self.nu + cell_index(a) as usize]
     }
 }
