@@ -11,6 +11,7 @@
 
 pub mod camera;
 pub mod geometry;
+pub mod lanes;
 pub mod lighting;
 pub mod render;
 pub mod scene;

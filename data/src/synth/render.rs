@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use super::geometry::{Ray, Vec3};
-use super::scene::{Candidate, HitId, Scene, ShadowGrid};
+use super::scene::{Candidate, CandidateBlock, HitId, Scene, ShadowGrid};
 
 /// The raw output of rendering one scene, row-major `height × width`.
 #[derive(Clone, Debug)]
@@ -151,9 +151,13 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
             }
         }
     }
-    for t in tiles.iter_mut() {
-        t.sort_by(|a, b| a.near.total_cmp(&b.near).then(a.index.cmp(&b.index)));
-    }
+    let tiles: Vec<Vec<CandidateBlock>> = tiles
+        .into_iter()
+        .map(|mut t| {
+            t.sort_by(|a, b| a.near.total_cmp(&b.near).then(a.index.cmp(&b.index)));
+            CandidateBlock::pack(&t)
+        })
+        .collect();
     let cam = &scene.camera;
     let mut px = vec![
         Px {
@@ -194,7 +198,12 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     frame
 }
 
-fn shade_pixel(scene: &Scene, grid: Option<&ShadowGrid>, ray: &Ray, cands: &[Candidate]) -> Px {
+fn shade_pixel(
+    scene: &Scene,
+    grid: Option<&ShadowGrid>,
+    ray: &Ray,
+    cands: &[CandidateBlock],
+) -> Px {
     let dlen = ray.d.length();
     let Some((hit, id)) = scene.trace_primary(ray, scene.far, cands) else {
         return Px {

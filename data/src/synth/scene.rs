@@ -2,6 +2,7 @@
 
 use super::camera::Camera;
 use super::geometry::{fast_cos, fast_sin, v3, Hit, Ray, Shape, Vec3, T_MIN};
+use super::lanes::fast_sin4;
 use super::lighting::Light;
 use super::texture::Texture;
 
@@ -56,7 +57,8 @@ pub struct Terrain {
     /// Ground texture.
     pub material: Material,
     /// Heights baked on a grid (see [`Terrain::bake`]); where present, the surface is the
-    /// bilinear interpolation of the grid.
+    /// bilinear interpolation of the grid. The bake also caches the waves' parameters: bake
+    /// again after changing `waves`.
     pub grid: Option<HeightGrid>,
     /// Most march steps through the terrain's height slab (fewer when the ray crosses the slab
     /// over less than a few wavelengths).
@@ -91,6 +93,7 @@ impl Terrain {
             h,
             amplitude: self.amplitude(),
             min_wavelength: self.min_wavelength(),
+            wave_lanes: self.waves.chunks(4).map(WaveLanes::new).collect(),
         });
     }
 
@@ -116,8 +119,29 @@ impl Terrain {
         h
     }
 
-    /// Unit upward normal at `(x, z)`.
+    /// Unit upward normal at `(x, z)`: the analytic gradient of the sum of sines, four waves
+    /// at a time where the terrain is baked (the same bits as [`Terrain::normal_one_by_one`]).
     pub fn normal(&self, x: f32, z: f32) -> Vec3 {
+        let Some(g) = &self.grid else {
+            return self.normal_one_by_one(x, z);
+        };
+        let (mut gx, mut gz) = (0.0f32, 0.0f32);
+        for l in &g.wave_lanes {
+            let arg: [f32; 4] = std::array::from_fn(|i| {
+                l.freq[i] * (l.dx[i] * x + l.dz[i] * z) + l.phase[i] + std::f32::consts::FRAC_PI_2
+            });
+            let cos = fast_sin4(arg);
+            for i in 0..l.len {
+                let c = l.amp_freq[i] * cos[i];
+                gx += c * l.dx[i];
+                gz += c * l.dz[i];
+            }
+        }
+        v3(-gx, 1.0, -gz).normalize()
+    }
+
+    /// [`Terrain::normal`] one wave at a time.
+    pub fn normal_one_by_one(&self, x: f32, z: f32) -> Vec3 {
         let (mut gx, mut gz) = (0.0, 0.0);
         for w in &self.waves {
             let c = w.amp * w.freq * fast_cos(w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase);
@@ -233,6 +257,35 @@ pub struct HeightGrid {
     amplitude: f32,
     /// [`Terrain::min_wavelength`] when baked.
     min_wavelength: f32,
+    /// The waves in groups of four, for [`Terrain::normal`].
+    wave_lanes: Vec<WaveLanes>,
+}
+
+/// Up to four [`Wave`]s laid out lane by lane (unused lanes are zero).
+#[derive(Clone, Debug)]
+struct WaveLanes {
+    freq: [f32; 4],
+    dx: [f32; 4],
+    dz: [f32; 4],
+    phase: [f32; 4],
+    /// `amp · freq`, the gradient's factor.
+    amp_freq: [f32; 4],
+    /// Lanes in use.
+    len: usize,
+}
+
+impl WaveLanes {
+    fn new(waves: &[Wave]) -> WaveLanes {
+        let lane = |f: &dyn Fn(&Wave) -> f32| std::array::from_fn(|i| waves.get(i).map_or(0.0, f));
+        WaveLanes {
+            freq: lane(&|w| w.freq),
+            dx: lane(&|w| w.dir.0),
+            dz: lane(&|w| w.dir.1),
+            phase: lane(&|w| w.phase),
+            amp_freq: lane(&|w| w.amp * w.freq),
+            len: waves.len().min(4),
+        }
+    }
 }
 
 impl HeightGrid {
@@ -359,7 +412,7 @@ impl Scene {
     }
 
     /// Nearest hit of a primary camera ray (whose parameter is depth along the optical axis) over
-    /// the candidates `cands`, sorted by increasing [`Candidate::near`]: the loop stops at the
+    /// the candidate `blocks`, sorted by increasing [`Candidate::near`]: the loop stops at the
     /// first object that cannot beat the best hit so far. A descending ray meets the terrain
     /// before it leaves the terrain's height slab through the bottom, so that exit bounds the
     /// loop from the start. (Marching the terrain first, to bound the objects by its hit,
@@ -370,7 +423,7 @@ impl Scene {
         &self,
         ray: &Ray,
         t_max: f32,
-        cands: &[Candidate],
+        blocks: &[CandidateBlock],
     ) -> Option<(Hit, HitId)> {
         let mut best: Option<(Hit, HitId)> = None;
         let mut limit = t_max;
@@ -380,17 +433,24 @@ impl Scene {
             }
         }
         let dd = ray.d.dot(ray.d);
-        for cand in cands {
-            if cand.near >= limit {
-                break;
+        'blocks: for block in blocks {
+            // Lanes that may beat `limit` and whose sphere the ray may meet, in near order.
+            let near = block.nearer_than(limit);
+            let mut todo = near & !block.misses(ray, dd);
+            while todo != 0 {
+                let lane = todo.trailing_zeros() as usize;
+                todo &= todo - 1;
+                if block.near[lane] >= limit {
+                    break 'blocks; // a hit shortened the ray past this and every later one
+                }
+                let index = block.index[lane];
+                if let Some(h) = self.objects[index as usize].shape.intersect(ray, limit) {
+                    limit = h.t;
+                    best = Some((h, HitId::Object(index)));
+                }
             }
-            if misses_sphere(ray, dd, cand.c, cand.r2) {
-                continue;
-            }
-            let o = &self.objects[cand.index as usize];
-            if let Some(h) = o.shape.intersect(ray, limit) {
-                limit = h.t;
-                best = Some((h, HitId::Object(cand.index)));
+            if near != 0b1111 {
+                break; // sorted by near: every later candidate is at least as far
             }
         }
         if let Some(terrain) = &self.terrain {
@@ -470,6 +530,107 @@ pub struct Candidate {
     pub r2: f32,
     /// Index into [`Scene::objects`].
     pub index: u32,
+}
+
+/// Four [`Candidate`]s lane by lane, so their bounding spheres are tested side by side.
+#[derive(Clone, Copy, Debug)]
+pub struct CandidateBlock {
+    /// [`Candidate::near`] per lane; `∞` in unused lanes.
+    pub near: [f32; 4],
+    /// Bounding-sphere centres, x per lane.
+    pub cx: [f32; 4],
+    /// Bounding-sphere centres, y per lane.
+    pub cy: [f32; 4],
+    /// Bounding-sphere centres, z per lane.
+    pub cz: [f32; 4],
+    /// Squared radii per lane.
+    pub r2: [f32; 4],
+    /// Object indices per lane.
+    pub index: [u32; 4],
+}
+
+impl CandidateBlock {
+    /// `cands` (in their order) in blocks of four; the last block's unused lanes have
+    /// `near = ∞`, so a loop that stops at `near ≥ limit` stops there.
+    pub fn pack(cands: &[Candidate]) -> Vec<CandidateBlock> {
+        cands
+            .chunks(4)
+            .map(|c| {
+                let lane = |f: &dyn Fn(&Candidate) -> f32, unused: f32| {
+                    std::array::from_fn(|i| c.get(i).map_or(unused, f))
+                };
+                CandidateBlock {
+                    near: lane(&|c| c.near, f32::INFINITY),
+                    cx: lane(&|c| c.c.x, 0.0),
+                    cy: lane(&|c| c.c.y, 0.0),
+                    cz: lane(&|c| c.c.z, 0.0),
+                    r2: lane(&|c| c.r2, 0.0),
+                    index: std::array::from_fn(|i| c.get(i).map_or(0, |c| c.index)),
+                }
+            })
+            .collect()
+    }
+
+    /// Bit `i` set when lane `i`'s nearest camera depth is below `limit`.
+    #[inline]
+    pub fn nearer_than(&self, limit: f32) -> u32 {
+        (0..4).fold(0, |m, i| m | (((self.near[i] < limit) as u32) << i))
+    }
+
+    /// Bit `i` set when the ray (direction squared length `dd`) certainly misses lane `i`'s
+    /// bounding sphere: [`misses_sphere`] on four lanes (the same arithmetic, so the same
+    /// answers; tested against it).
+    #[inline]
+    pub fn misses(&self, ray: &Ray, dd: f32) -> u32 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            self.misses_sse2(ray, dd)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            self.misses_one_by_one(ray, dd)
+        }
+    }
+
+    /// [`CandidateBlock::misses`] one lane at a time.
+    pub fn misses_one_by_one(&self, ray: &Ray, dd: f32) -> u32 {
+        (0..4).fold(0, |m, i| {
+            let c = v3(self.cx[i], self.cy[i], self.cz[i]);
+            m | ((misses_sphere(ray, dd, c, self.r2[i]) as u32) << i)
+        })
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
+    fn misses_sse2(&self, ray: &Ray, dd: f32) -> u32 {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86-64 baseline; the loads read this block's arrays.
+        unsafe {
+            let ld = |a: &[f32; 4]| _mm_loadu_ps(a.as_ptr());
+            let ox = _mm_sub_ps(ld(&self.cx), _mm_set1_ps(ray.o.x));
+            let oy = _mm_sub_ps(ld(&self.cy), _mm_set1_ps(ray.o.y));
+            let oz = _mm_sub_ps(ld(&self.cz), _mm_set1_ps(ray.o.z));
+            let along = _mm_add_ps(
+                _mm_add_ps(
+                    _mm_mul_ps(ox, _mm_set1_ps(ray.d.x)),
+                    _mm_mul_ps(oy, _mm_set1_ps(ray.d.y)),
+                ),
+                _mm_mul_ps(oz, _mm_set1_ps(ray.d.z)),
+            );
+            let oc2 = _mm_add_ps(
+                _mm_add_ps(_mm_mul_ps(ox, ox), _mm_mul_ps(oy, oy)),
+                _mm_mul_ps(oz, oz),
+            );
+            let r2 = ld(&self.r2);
+            let behind = _mm_and_ps(_mm_cmplt_ps(along, _mm_setzero_ps()), _mm_cmpgt_ps(oc2, r2));
+            let off_axis = _mm_cmpgt_ps(
+                _mm_sub_ps(oc2, _mm_div_ps(_mm_mul_ps(along, along), _mm_set1_ps(dd))),
+                r2,
+            );
+            _mm_movemask_ps(_mm_or_ps(behind, off_axis)) as u32
+        }
+    }
 }
 
 /// A shadow caster of a [`ShadowGrid`] cell: bounding sphere and object index.
@@ -581,5 +742,56 @@ impl ShadowGrid {
             return &self.empty;
         }
         &self.cells[cell_index(b) as usize * self.nu + cell_index(a) as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The four-lane sphere test answers as [`misses_sphere`] does, lane by lane, for rays
+        /// near, through and behind the spheres, unbounded lanes included.
+        #[test]
+        fn block_sphere_test_is_the_lane_by_lane_test(
+            lanes in prop::array::uniform4((-20.0f32..20.0, -20.0f32..20.0, -20.0f32..20.0, prop_oneof![0.01f32..30.0, Just(f32::INFINITY)])),
+            o in prop::array::uniform3(-20.0f32..20.0),
+            d in prop::array::uniform3(-1.0f32..1.0),
+        ) {
+            let block = CandidateBlock {
+                near: [0.0; 4],
+                cx: lanes.map(|l| l.0),
+                cy: lanes.map(|l| l.1),
+                cz: lanes.map(|l| l.2),
+                r2: lanes.map(|l| l.3 * l.3),
+                index: [0, 1, 2, 3],
+            };
+            let ray = Ray { o: v3(o[0], o[1], o[2]), d: v3(d[0], d[1], d[2] + 1.5) };
+            let dd = ray.d.dot(ray.d);
+            prop_assert_eq!(block.misses(&ray, dd), block.misses_one_by_one(&ray, dd));
+        }
+
+        /// The four-waves-at-a-time normal of a baked terrain is the one-by-one normal, bit for
+        /// bit, for terrains of 1 to 9 waves (so with partly used lane groups).
+        #[test]
+        fn lane_normal_is_the_one_by_one_normal(
+            waves in prop::collection::vec((0.0f32..6.3, 0.01f32..8.0, 0.0f32..3.0, 0.0f32..6.3), 1..10),
+            x in -500.0f32..500.0, z in -500.0f32..500.0
+        ) {
+            let mut t = Terrain {
+                base: 0.0,
+                waves: waves
+                    .iter()
+                    .map(|&(a, freq, amp, phase)| Wave { dir: (a.cos(), a.sin()), freq, amp, phase })
+                    .collect(),
+                material: Material::opaque(Texture::Solid(Vec3::default())),
+                grid: None,
+                steps: 12,
+            };
+            t.bake(0.0, 0.0, 10.0, 1.0);
+            let (a, b) = (t.normal(x, z), t.normal_one_by_one(x, z));
+            prop_assert_eq!([a.x, a.y, a.z].map(f32::to_bits), [b.x, b.y, b.z].map(f32::to_bits));
+        }
     }
 }
