@@ -99,7 +99,13 @@ impl Terrain {
 
     /// Height at ground point `(x, z)` (baked grid where present).
     pub fn height(&self, x: f32, z: f32) -> f32 {
-        if let Some(g) = &self.grid {
+        self.height_on(self.grid.as_ref(), x, z)
+    }
+
+    /// [`Terrain::height`] with the grid looked up once by the caller, inlined into the march.
+    #[inline(always)]
+    fn height_on(&self, grid: Option<&HeightGrid>, x: f32, z: f32) -> f32 {
+        if let Some(g) = grid {
             if let Some((k, fu, fv)) = g.locate(x, z) {
                 let (h00, h10, h01, h11) = (g.h[k], g.h[k + 1], g.h[k + g.n], g.h[k + g.n + 1]);
                 let a = h00 + (h10 - h00) * fu;
@@ -184,9 +190,10 @@ impl Terrain {
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let (amp, min_wavelength) = self.slab();
         let (lo, hi) = (self.base - amp, self.base + amp);
+        let grid = self.grid.as_ref();
         let f = |t: f32| {
             let p = ray.at(t);
-            p.y - self.height(p.x, p.z)
+            p.y - self.height_on(grid, p.x, p.z)
         };
         // Parameter range inside the slab.
         let (mut t0, mut t1) = if ray.d.y.abs() < 1e-9 {
@@ -291,6 +298,7 @@ impl WaveLanes {
 impl HeightGrid {
     /// The cell containing ground point `(x, z)`: index of its lower corner in `h` and the
     /// position inside it, `None` off the grid.
+    #[inline(always)]
     fn locate(&self, x: f32, z: f32) -> Option<(usize, f32, f32)> {
         let u = (x - self.x0) * self.inv_cell;
         let v = (z - self.z0) * self.inv_cell;
