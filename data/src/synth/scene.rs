@@ -78,10 +78,12 @@ impl Terrain {
         let cell = cell.max(1e-3);
         let n = ((2.0 * half / cell).ceil() as usize + 1).clamp(2, 2048);
         let (x0, z0) = (x - half, z - half);
+        let lanes: Vec<WaveLanes> = self.waves.chunks(4).map(WaveLanes::new).collect();
         let mut h = Vec::with_capacity(n * n);
-        for j in 0..n {
-            for i in 0..n {
-                h.push(self.analytic_height(x0 + i as f32 * cell, z0 + j as f32 * cell));
+        for j in 0..n as u32 {
+            for i in 0..n as u32 {
+                let (px, pz) = (x0 + i as f32 * cell, z0 + j as f32 * cell);
+                h.push(self.analytic_height_lanes(&lanes, px, pz));
             }
         }
         self.grid = Some(HeightGrid {
@@ -93,7 +95,7 @@ impl Terrain {
             h,
             amplitude: self.amplitude(),
             min_wavelength: self.min_wavelength(),
-            wave_lanes: self.waves.chunks(4).map(WaveLanes::new).collect(),
+            wave_lanes: lanes,
         });
     }
 
@@ -114,6 +116,20 @@ impl Terrain {
             }
         }
         self.analytic_height(x, z)
+    }
+
+    /// [`Terrain::analytic_height`] four waves at a time (the same bits).
+    fn analytic_height_lanes(&self, lanes: &[WaveLanes], x: f32, z: f32) -> f32 {
+        let mut h = self.base;
+        for l in lanes {
+            let arg: [f32; 4] =
+                std::array::from_fn(|i| l.freq[i] * (l.dx[i] * x + l.dz[i] * z) + l.phase[i]);
+            let sin = fast_sin4(arg);
+            for (amp, sin) in l.amp.iter().zip(sin).take(l.len) {
+                h += amp * sin;
+            }
+        }
+        h
     }
 
     /// Height of the sum of sines at `(x, z)`.
@@ -186,7 +202,9 @@ impl Terrain {
 
     /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in steps of at
     /// most half the shortest wavelength (at most `steps` steps), then refine the
-    /// crossing by bisection and a final linear interpolation.
+    /// crossing by bisection and a final linear interpolation. (Two Illinois regula-falsi steps
+    /// instead of three bisections save a lookup but land up to 3.5 cm off the surface, against
+    /// 7 mm: see `terrain_hits_lie_on_the_surface`.)
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let (amp, min_wavelength) = self.slab();
         let (lo, hi) = (self.base - amp, self.base + amp);
@@ -275,6 +293,7 @@ struct WaveLanes {
     dx: [f32; 4],
     dz: [f32; 4],
     phase: [f32; 4],
+    amp: [f32; 4],
     /// `amp · freq`, the gradient's factor.
     amp_freq: [f32; 4],
     /// Lanes in use.
@@ -289,6 +308,7 @@ impl WaveLanes {
             dx: lane(&|w| w.dir.0),
             dz: lane(&|w| w.dir.1),
             phase: lane(&|w| w.phase),
+            amp: lane(&|w| w.amp),
             amp_freq: lane(&|w| w.amp * w.freq),
             len: waves.len().min(4),
         }
@@ -757,6 +777,66 @@ impl ShadowGrid {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// A rough baked terrain like the underwater kind's, seeded.
+    fn rough_terrain(seed: u64) -> Terrain {
+        let mut rng = fathom_tensor::Rng::seed(seed);
+        let mut u = |lo: f64, hi: f64| rng.uniform(lo, hi) as f32;
+        let waves = (0..5)
+            .map(|i| {
+                let a = u(0.0, std::f64::consts::TAU);
+                let (wl, amp) = if i < 2 {
+                    (u(6.0, 20.0), u(0.1, 0.5))
+                } else {
+                    (u(1.0, 5.0), u(0.02, 0.12))
+                };
+                Wave {
+                    dir: (a.cos(), a.sin()),
+                    freq: std::f32::consts::TAU / wl,
+                    amp,
+                    phase: u(0.0, 6.28),
+                }
+            })
+            .collect();
+        let mut t = Terrain {
+            base: 0.0,
+            waves,
+            material: Material::opaque(Texture::Solid(Vec3::default())),
+            grid: None,
+            steps: 12,
+        };
+        let cell = t.min_wavelength() / 4.0;
+        t.bake(0.0, 0.0, 30.0, cell);
+        t
+    }
+
+    /// Where the march reports a hit, the ray point lies on the surface: its height above the
+    /// interpolated terrain is under 1 cm (7 mm measured), over 2,000 rays from 0.8–3 m up at
+    /// 15–70° down on rough seabeds (the bracket can be 2 m long).
+    #[test]
+    fn terrain_hits_lie_on_the_surface() {
+        let (mut hits, mut worst) = (0, 0.0f32);
+        for seed in 0..20u64 {
+            let t = rough_terrain(seed);
+            for k in 0..100 {
+                let (yaw, pitch) = (k as f32 * 0.61, -(15.0 + 0.55 * k as f32).to_radians());
+                let o = v3(0.0, t.height(0.0, 0.0) + 0.8 + 0.022 * k as f32, 0.0);
+                let d = v3(
+                    yaw.sin() * pitch.cos(),
+                    pitch.sin(),
+                    yaw.cos() * pitch.cos(),
+                );
+                let ray = Ray { o, d };
+                if let Some(h) = t.intersect(&ray, 25.0) {
+                    let p = ray.at(h.t);
+                    worst = worst.max((p.y - t.height(p.x, p.z)).abs());
+                    hits += 1;
+                }
+            }
+        }
+        assert!(hits > 1900, "only {hits} of 2000 rays hit");
+        assert!(worst < 1e-2, "a hit lies {worst} m off the surface");
+    }
 
     proptest! {
         /// The four-lane sphere test answers as [`misses_sphere`] does, lane by lane, for rays
