@@ -10,6 +10,7 @@ use fathom_tensor::Rng;
 
 use super::camera::{Camera, FLSEA};
 use super::geometry::{v3, Shape, Vec3};
+use super::lanes::exp4;
 use super::lighting::Light;
 use super::render::{render_frame, Frame};
 use super::scene::{Material, Object, Scene, Terrain, Wave};
@@ -54,17 +55,17 @@ impl Water {
 
     /// The observed colour of a surface of colour `j` at range `r` metres (`r = ∞`: veil).
     pub fn apply(&self, j: Vec3, r: f32) -> Vec3 {
-        let ch = |j: f32, bd: f32, bb: f32, b: f32| {
-            if r.is_finite() {
-                j * (-bd * r).exp() + b * (1.0 - (-bb * r).exp())
-            } else {
-                b
-            }
-        };
+        if !r.is_finite() {
+            return self.veil;
+        }
+        let lanes = |b: Vec3| [-b.x * r, -b.y * r, -b.z * r, 0.0];
+        let direct = exp4(lanes(self.beta_d));
+        let back = exp4(lanes(self.beta_b));
+        let ch = |j: f32, d: f32, b: f32, veil: f32| j * d + veil * (1.0 - b);
         v3(
-            ch(j.x, self.beta_d.x, self.beta_b.x, self.veil.x),
-            ch(j.y, self.beta_d.y, self.beta_b.y, self.veil.y),
-            ch(j.z, self.beta_d.z, self.beta_b.z, self.veil.z),
+            ch(j.x, direct[0], back[0], self.veil.x),
+            ch(j.y, direct[1], back[1], self.veil.y),
+            ch(j.z, direct[2], back[2], self.veil.z),
         )
     }
 }
