@@ -153,10 +153,16 @@ impl Terrain {
                 l.freq[i] * (l.dx[i] * x + l.dz[i] * z) + l.phase[i] + std::f32::consts::FRAC_PI_2
             });
             let cos = fast_sin4(arg);
-            for i in 0..l.len {
-                let c = l.amp_freq[i] * cos[i];
-                gx += c * l.dx[i];
-                gz += c * l.dz[i];
+            for (((cos, amp_freq), dx), dz) in cos
+                .iter()
+                .zip(&l.amp_freq)
+                .zip(&l.dx)
+                .zip(&l.dz)
+                .take(l.len)
+            {
+                let c = amp_freq * cos;
+                gx += c * dx;
+                gz += c * dz;
             }
         }
         v3(-gx, 1.0, -gz).normalize()
@@ -794,7 +800,7 @@ mod tests {
                     dir: (a.cos(), a.sin()),
                     freq: std::f32::consts::TAU / wl,
                     amp,
-                    phase: u(0.0, 6.28),
+                    phase: u(0.0, std::f64::consts::TAU),
                 }
             })
             .collect();
