@@ -1,7 +1,7 @@
 //! A scene: camera, objects with materials, an optional height-field terrain, light and sky.
 
 use super::camera::Camera;
-use super::geometry::{fast_cos, fast_sin, v3, Hit, Ray, Shape, Vec3, T_MIN};
+use super::geometry::{fast_cos, fast_sin, floor_f32, v3, Hit, Ray, Shape, Vec3, T_MIN};
 use super::lanes::fast_sin4;
 use super::lighting::Light;
 use super::texture::Texture;
@@ -241,7 +241,7 @@ impl Terrain {
             return None; // starts below ground
         }
         let horiz = (ray.d.x * ray.d.x + ray.d.z * ray.d.z).sqrt() * (t1 - t0);
-        let wanted = (horiz / (min_wavelength / 2.0)).ceil();
+        let wanted = -floor_f32(-(horiz / (min_wavelength / 2.0))); // ⌈·⌉ without libm's ceilf
         let steps = (wanted.min(self.steps as f32) as u32).max(4);
         let dt = (t1 - t0) / steps as f32;
         for i in 1..=steps {
