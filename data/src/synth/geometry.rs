@@ -146,6 +146,17 @@ pub fn rem_euclid_f32(x: f32, m: f32) -> f32 {
     r as f32
 }
 
+/// `⌊c⌋` of a cell coordinate already checked to lie in `[0, 2048)`, as one truncating
+/// instruction (a saturating `c as usize` costs a branchy sequence on x86-64, ~25 instructions,
+/// in the renderer's hottest loop).
+#[inline(always)]
+pub(crate) fn cell_index(c: f32) -> i32 {
+    debug_assert!((0.0..2048.0).contains(&c));
+    // SAFETY: `c` is finite, non-negative and below 2048 (checked by every caller), so it is
+    // representable in `i32` after truncation.
+    unsafe { c.to_int_unchecked::<i32>() }
+}
+
 /// `cos(x)` via [`fast_sin`].
 pub fn fast_cos(x: f32) -> f32 {
     fast_sin(x + std::f32::consts::FRAC_PI_2)

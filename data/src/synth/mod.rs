@@ -10,11 +10,13 @@
 //! every machine and thread count, and each `(kind, seed, index)` has its own ChaCha8 stream.
 
 pub mod camera;
+pub mod culling;
 pub mod geometry;
 pub mod lanes;
 pub mod lighting;
 pub mod render;
 pub mod scene;
+pub mod terrain;
 pub mod texture;
 
 pub mod aerial;

@@ -3,8 +3,9 @@
 
 use rayon::prelude::*;
 
+use super::culling::{Candidate, CandidateBlock, ShadowGrid};
 use super::geometry::{Ray, Vec3};
-use super::scene::{Candidate, CandidateBlock, HitId, Scene, ShadowGrid};
+use super::scene::{HitId, Scene};
 
 /// The raw output of rendering one scene, row-major `height × width`.
 #[derive(Clone, Debug)]

@@ -44,7 +44,7 @@ fn smooth(t: f32) -> f32 {
 /// 3-D value noise in `[0, 1]`: hashed lattice values, smoothstep-interpolated.
 ///
 /// The eight corner hashes are formed side by side (`(i + 1)·K = i·K + K` in wrapping
-/// arithmetic, so each is [`hash3`] of its corner); on x86-64 four at a time in SSE2 registers.
+/// arithmetic, so each is `hash3` of its corner); on x86-64 four at a time in SSE2 registers.
 /// Bit for bit the corner-by-corner value (tested against it).
 pub fn value_noise(p: Vec3, seed: u32) -> f32 {
     let (ix, iy, iz) = (floor_i32(p.x), floor_i32(p.y), floor_i32(p.z));

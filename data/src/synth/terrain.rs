@@ -1,0 +1,399 @@
+//! Height-field terrain: a sum of sines, baked onto a grid for the ray march.
+
+use super::geometry::{cell_index, fast_cos, fast_sin, floor_f32, v3, Hit, Ray, Vec3, T_MIN};
+use super::lanes::fast_sin4;
+use super::scene::Material;
+
+/// One sinusoidal component of a terrain: `amp · sin(freq · (dir · (x, z)) + phase)`.
+#[derive(Clone, Copy, Debug)]
+pub struct Wave {
+    /// Unit direction in the ground plane (x, z).
+    pub dir: (f32, f32),
+    /// Angular frequency, radians per metre.
+    pub freq: f32,
+    /// Amplitude, metres.
+    pub amp: f32,
+    /// Phase, radians.
+    pub phase: f32,
+}
+
+/// A height-field terrain `y = base + Σ waves` (plus small bumps), ray-marched.
+#[derive(Clone, Debug)]
+pub struct Terrain {
+    /// Mean height, metres.
+    pub base: f32,
+    /// Sinusoidal components.
+    pub waves: Vec<Wave>,
+    /// Ground texture.
+    pub material: Material,
+    /// Heights baked on a grid (see [`Terrain::bake`]); where present, the surface is the
+    /// bilinear interpolation of the grid. The bake also caches the waves' parameters: bake
+    /// again after changing `waves`.
+    pub grid: Option<HeightGrid>,
+    /// Most march steps through the terrain's height slab (fewer when the ray crosses the slab
+    /// over less than a few wavelengths).
+    pub steps: u32,
+}
+
+impl Terrain {
+    /// Largest deviation from `base`.
+    pub fn amplitude(&self) -> f32 {
+        self.waves.iter().map(|w| w.amp.abs()).sum()
+    }
+
+    /// Bakes the heights on a grid of spacing `cell` metres over the square of half side `half`
+    /// around `(x, z)`. Inside it the surface becomes the bilinear interpolation of the grid
+    /// (much cheaper to ray-march than the sum of sines); outside it stays analytic.
+    pub fn bake(&mut self, x: f32, z: f32, half: f32, cell: f32) {
+        let cell = cell.max(1e-3);
+        let n = ((2.0 * half / cell).ceil() as usize + 1).clamp(2, 2048);
+        let (x0, z0) = (x - half, z - half);
+        let lanes: Vec<WaveLanes> = self.waves.chunks(4).map(WaveLanes::new).collect();
+        let mut h = Vec::with_capacity(n * n);
+        for j in 0..n as u32 {
+            for i in 0..n as u32 {
+                let (px, pz) = (x0 + i as f32 * cell, z0 + j as f32 * cell);
+                h.push(self.analytic_height_lanes(&lanes, px, pz));
+            }
+        }
+        self.grid = Some(HeightGrid {
+            x0,
+            z0,
+            inv_cell: 1.0 / cell,
+            n,
+            last: (n - 1) as f32,
+            h,
+            amplitude: self.amplitude(),
+            min_wavelength: self.min_wavelength(),
+            wave_lanes: lanes,
+        });
+    }
+
+    /// Height at ground point `(x, z)` (baked grid where present).
+    pub fn height(&self, x: f32, z: f32) -> f32 {
+        self.height_on(self.grid.as_ref(), x, z)
+    }
+
+    /// [`Terrain::height`] with the grid looked up once by the caller, inlined into the march.
+    #[inline(always)]
+    fn height_on(&self, grid: Option<&HeightGrid>, x: f32, z: f32) -> f32 {
+        if let Some(g) = grid {
+            if let Some((k, fu, fv)) = g.locate(x, z) {
+                let (h00, h10, h01, h11) = (g.h[k], g.h[k + 1], g.h[k + g.n], g.h[k + g.n + 1]);
+                let a = h00 + (h10 - h00) * fu;
+                let b = h01 + (h11 - h01) * fu;
+                return a + (b - a) * fv;
+            }
+        }
+        self.analytic_height(x, z)
+    }
+
+    /// [`Terrain::analytic_height`] four waves at a time (the same bits).
+    fn analytic_height_lanes(&self, lanes: &[WaveLanes], x: f32, z: f32) -> f32 {
+        let mut h = self.base;
+        for l in lanes {
+            let arg: [f32; 4] =
+                std::array::from_fn(|i| l.freq[i] * (l.dx[i] * x + l.dz[i] * z) + l.phase[i]);
+            let sin = fast_sin4(arg);
+            for (amp, sin) in l.amp.iter().zip(sin).take(l.len) {
+                h += amp * sin;
+            }
+        }
+        h
+    }
+
+    /// Height of the sum of sines at `(x, z)`.
+    pub fn analytic_height(&self, x: f32, z: f32) -> f32 {
+        let mut h = self.base;
+        for w in &self.waves {
+            h += w.amp * fast_sin(w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase);
+        }
+        h
+    }
+
+    /// Unit upward normal at `(x, z)`: the analytic gradient of the sum of sines, four waves
+    /// at a time where the terrain is baked (the same bits as [`Terrain::normal_one_by_one`]).
+    pub fn normal(&self, x: f32, z: f32) -> Vec3 {
+        let Some(g) = &self.grid else {
+            return self.normal_one_by_one(x, z);
+        };
+        let (mut gx, mut gz) = (0.0f32, 0.0f32);
+        for l in &g.wave_lanes {
+            let arg: [f32; 4] = std::array::from_fn(|i| {
+                l.freq[i] * (l.dx[i] * x + l.dz[i] * z) + l.phase[i] + std::f32::consts::FRAC_PI_2
+            });
+            let cos = fast_sin4(arg);
+            for (((cos, amp_freq), dx), dz) in cos
+                .iter()
+                .zip(&l.amp_freq)
+                .zip(&l.dx)
+                .zip(&l.dz)
+                .take(l.len)
+            {
+                let c = amp_freq * cos;
+                gx += c * dx;
+                gz += c * dz;
+            }
+        }
+        v3(-gx, 1.0, -gz).normalize()
+    }
+
+    /// [`Terrain::normal`] one wave at a time.
+    pub fn normal_one_by_one(&self, x: f32, z: f32) -> Vec3 {
+        let (mut gx, mut gz) = (0.0, 0.0);
+        for w in &self.waves {
+            let c = w.amp * w.freq * fast_cos(w.freq * (w.dir.0 * x + w.dir.1 * z) + w.phase);
+            gx += c * w.dir.0;
+            gz += c * w.dir.1;
+        }
+        v3(-gx, 1.0, -gz).normalize()
+    }
+
+    /// Shortest wavelength of the components, metres.
+    pub fn min_wavelength(&self) -> f32 {
+        self.waves
+            .iter()
+            .map(|w| std::f32::consts::TAU / w.freq.abs().max(1e-6))
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// [`Terrain::amplitude`] and [`Terrain::min_wavelength`], cached in the baked grid.
+    fn slab(&self) -> (f32, f32) {
+        match &self.grid {
+            Some(g) => (g.amplitude, g.min_wavelength),
+            None => (self.amplitude(), self.min_wavelength()),
+        }
+    }
+
+    /// Where a descending ray passes below the lowest point of the terrain (`None` for a ray that
+    /// does not descend): the ray has met the surface by then.
+    pub fn floor_exit(&self, ray: &Ray) -> Option<f32> {
+        if ray.d.y >= -1e-9 {
+            return None;
+        }
+        let (amp, _) = self.slab();
+        let t = (self.base - amp - ray.o.y) / ray.d.y;
+        (t > 0.0).then_some(t)
+    }
+
+    /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in steps of at
+    /// most half the shortest wavelength (at most `steps` steps), then refine the
+    /// crossing by bisection and a final linear interpolation. (Two Illinois regula-falsi steps
+    /// instead of three bisections save a lookup but land up to 3.5 cm off the surface, against
+    /// 7 mm: see `terrain_hits_lie_on_the_surface`.)
+    pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        let (amp, min_wavelength) = self.slab();
+        let (lo, hi) = (self.base - amp, self.base + amp);
+        let grid = self.grid.as_ref();
+        let f = |t: f32| {
+            let p = ray.at(t);
+            p.y - self.height_on(grid, p.x, p.z)
+        };
+        // Parameter range inside the slab.
+        let (mut t0, mut t1) = if ray.d.y.abs() < 1e-9 {
+            if ray.o.y < lo || ray.o.y > hi {
+                return None;
+            }
+            (T_MIN, t_max)
+        } else {
+            let ta = (hi - ray.o.y) / ray.d.y;
+            let tb = (lo - ray.o.y) / ray.d.y;
+            (ta.min(tb), ta.max(tb))
+        };
+        t0 = t0.max(T_MIN);
+        t1 = t1.min(t_max);
+        if t0 >= t1 {
+            return None;
+        }
+        let mut a = t0;
+        let mut fa = f(a);
+        if fa < 0.0 {
+            return None; // starts below ground
+        }
+        let horiz = (ray.d.x * ray.d.x + ray.d.z * ray.d.z).sqrt() * (t1 - t0);
+        let wanted = -floor_f32(-(horiz / (min_wavelength / 2.0))); // ⌈·⌉ without libm's ceilf
+        let steps = (wanted.min(self.steps as f32) as u32).max(4);
+        let dt = (t1 - t0) / steps as f32;
+        for i in 1..=steps {
+            let b = t0 + dt * i as f32;
+            let fb = f(b);
+            if fb <= 0.0 {
+                let (mut l, mut r, mut fl, mut fr) = (a, b, fa, fb);
+                for _ in 0..3 {
+                    let m = 0.5 * (l + r);
+                    let fm = f(m);
+                    if fm > 0.0 {
+                        l = m;
+                        fl = fm;
+                    } else {
+                        r = m;
+                        fr = fm;
+                    }
+                }
+                let t = l + (r - l) * (fl / (fl - fr).max(1e-12));
+                let p = ray.at(t);
+                return Some(Hit {
+                    t,
+                    n: self.normal(p.x, p.z),
+                });
+            }
+            a = b;
+            fa = fb;
+        }
+        None
+    }
+}
+
+/// Terrain heights sampled on a square grid.
+#[derive(Clone, Debug)]
+pub struct HeightGrid {
+    x0: f32,
+    z0: f32,
+    inv_cell: f32,
+    n: usize,
+    /// `n − 1` as `f32` (the bound of the cell coordinates; `usize → f32` is not free).
+    last: f32,
+    h: Vec<f32>,
+    /// [`Terrain::amplitude`] when baked (the march needs it per ray).
+    amplitude: f32,
+    /// [`Terrain::min_wavelength`] when baked.
+    min_wavelength: f32,
+    /// The waves in groups of four, for [`Terrain::normal`].
+    wave_lanes: Vec<WaveLanes>,
+}
+
+/// Up to four [`Wave`]s laid out lane by lane (unused lanes are zero).
+#[derive(Clone, Debug)]
+struct WaveLanes {
+    freq: [f32; 4],
+    dx: [f32; 4],
+    dz: [f32; 4],
+    phase: [f32; 4],
+    amp: [f32; 4],
+    /// `amp · freq`, the gradient's factor.
+    amp_freq: [f32; 4],
+    /// Lanes in use.
+    len: usize,
+}
+
+impl WaveLanes {
+    fn new(waves: &[Wave]) -> WaveLanes {
+        let lane = |f: &dyn Fn(&Wave) -> f32| std::array::from_fn(|i| waves.get(i).map_or(0.0, f));
+        WaveLanes {
+            freq: lane(&|w| w.freq),
+            dx: lane(&|w| w.dir.0),
+            dz: lane(&|w| w.dir.1),
+            phase: lane(&|w| w.phase),
+            amp: lane(&|w| w.amp),
+            amp_freq: lane(&|w| w.amp * w.freq),
+            len: waves.len().min(4),
+        }
+    }
+}
+
+impl HeightGrid {
+    /// The cell containing ground point `(x, z)`: index of its lower corner in `h` and the
+    /// position inside it, `None` off the grid.
+    #[inline(always)]
+    fn locate(&self, x: f32, z: f32) -> Option<(usize, f32, f32)> {
+        let u = (x - self.x0) * self.inv_cell;
+        let v = (z - self.z0) * self.inv_cell;
+        if u >= 0.0 && v >= 0.0 && u < self.last && v < self.last {
+            let (i, j) = (cell_index(u), cell_index(v));
+            Some((j as usize * self.n + i as usize, u - i as f32, v - j as f32))
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::texture::Texture;
+    use proptest::prelude::*;
+
+    /// A rough baked terrain like the underwater kind's, seeded.
+    fn rough_terrain(seed: u64) -> Terrain {
+        let mut rng = fathom_tensor::Rng::seed(seed);
+        let mut u = |lo: f64, hi: f64| rng.uniform(lo, hi) as f32;
+        let waves = (0..5)
+            .map(|i| {
+                let a = u(0.0, std::f64::consts::TAU);
+                let (wl, amp) = if i < 2 {
+                    (u(6.0, 20.0), u(0.1, 0.5))
+                } else {
+                    (u(1.0, 5.0), u(0.02, 0.12))
+                };
+                Wave {
+                    dir: (a.cos(), a.sin()),
+                    freq: std::f32::consts::TAU / wl,
+                    amp,
+                    phase: u(0.0, std::f64::consts::TAU),
+                }
+            })
+            .collect();
+        let mut t = Terrain {
+            base: 0.0,
+            waves,
+            material: Material::opaque(Texture::Solid(Vec3::default())),
+            grid: None,
+            steps: 12,
+        };
+        let cell = t.min_wavelength() / 4.0;
+        t.bake(0.0, 0.0, 30.0, cell);
+        t
+    }
+
+    /// Where the march reports a hit, the ray point lies on the surface: its height above the
+    /// interpolated terrain is under 1 cm (7 mm measured), over 2,000 rays from 0.8–3 m up at
+    /// 15–70° down on rough seabeds (the bracket can be 2 m long).
+    #[test]
+    fn terrain_hits_lie_on_the_surface() {
+        let (mut hits, mut worst) = (0, 0.0f32);
+        for seed in 0..20u64 {
+            let t = rough_terrain(seed);
+            for k in 0..100 {
+                let (yaw, pitch) = (k as f32 * 0.61, -(15.0 + 0.55 * k as f32).to_radians());
+                let o = v3(0.0, t.height(0.0, 0.0) + 0.8 + 0.022 * k as f32, 0.0);
+                let d = v3(
+                    yaw.sin() * pitch.cos(),
+                    pitch.sin(),
+                    yaw.cos() * pitch.cos(),
+                );
+                let ray = Ray { o, d };
+                if let Some(h) = t.intersect(&ray, 25.0) {
+                    let p = ray.at(h.t);
+                    worst = worst.max((p.y - t.height(p.x, p.z)).abs());
+                    hits += 1;
+                }
+            }
+        }
+        assert!(hits > 1900, "only {hits} of 2000 rays hit");
+        assert!(worst < 1e-2, "a hit lies {worst} m off the surface");
+    }
+
+    proptest! {
+        /// The four-waves-at-a-time normal of a baked terrain is the one-by-one normal, bit for
+        /// bit, for terrains of 1 to 9 waves (so with partly used lane groups).
+        #[test]
+        fn lane_normal_is_the_one_by_one_normal(
+            waves in prop::collection::vec((0.0f32..6.3, 0.01f32..8.0, 0.0f32..3.0, 0.0f32..6.3), 1..10),
+            x in -500.0f32..500.0, z in -500.0f32..500.0
+        ) {
+            let mut t = Terrain {
+                base: 0.0,
+                waves: waves
+                    .iter()
+                    .map(|&(a, freq, amp, phase)| Wave { dir: (a.cos(), a.sin()), freq, amp, phase })
+                    .collect(),
+                material: Material::opaque(Texture::Solid(Vec3::default())),
+                grid: None,
+                steps: 12,
+            };
+            t.bake(0.0, 0.0, 10.0, 1.0);
+            let (a, b) = (t.normal(x, z), t.normal_one_by_one(x, z));
+            prop_assert_eq!([a.x, a.y, a.z].map(f32::to_bits), [b.x, b.y, b.z].map(f32::to_bits));
+        }
+    }
+}
