@@ -14,8 +14,8 @@ pub(crate) fn misses_sphere(ray: &Ray, dd: f32, c: Vec3, r2: f32) -> bool {
 }
 
 /// An object as a primary-ray candidate of a screen tile: its bounding sphere and nearest
-/// camera depth copied next to its index, so the per-pixel loop reads 24 contiguous bytes per
-/// candidate instead of the whole object.
+/// camera depth next to its index. A tile's candidates are sorted by `near`, then packed into
+/// [`CandidateBlock`]s, which the per-pixel loop reads.
 #[derive(Clone, Copy, Debug)]
 pub struct Candidate {
     /// Smallest camera depth any point of the object can have.

@@ -12,7 +12,7 @@ pub fn fast_sin4(x: [f32; 4]) -> [f32; 4] {
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        x.map(fast_sin)
+        fast_sin4_portable(x)
     }
 }
 

@@ -92,9 +92,7 @@ impl Terrain {
     fn analytic_height_lanes(&self, lanes: &[WaveLanes], x: f32, z: f32) -> f32 {
         let mut h = self.base;
         for l in lanes {
-            let arg: [f32; 4] =
-                std::array::from_fn(|i| l.freq[i] * (l.dx[i] * x + l.dz[i] * z) + l.phase[i]);
-            let sin = fast_sin4(arg);
+            let sin = fast_sin4(l.phases(x, z));
             for (amp, sin) in l.amp.iter().zip(sin).take(l.len) {
                 h += amp * sin;
             }
@@ -119,10 +117,8 @@ impl Terrain {
         };
         let (mut gx, mut gz) = (0.0f32, 0.0f32);
         for l in &g.wave_lanes {
-            let arg: [f32; 4] = std::array::from_fn(|i| {
-                l.freq[i] * (l.dx[i] * x + l.dz[i] * z) + l.phase[i] + std::f32::consts::FRAC_PI_2
-            });
-            let cos = fast_sin4(arg);
+            // cos(a) = sin(a + π/2), as fast_cos does
+            let cos = fast_sin4(l.phases(x, z).map(|a| a + std::f32::consts::FRAC_PI_2));
             for (((cos, amp_freq), dx), dz) in cos
                 .iter()
                 .zip(&l.amp_freq)
@@ -289,6 +285,11 @@ impl WaveLanes {
             len: waves.len().min(4),
         }
     }
+
+    /// Per lane, the wave's phase `freq · (dir · (x, z)) + phase` at `(x, z)`.
+    fn phases(&self, x: f32, z: f32) -> [f32; 4] {
+        std::array::from_fn(|i| self.freq[i] * (self.dx[i] * x + self.dz[i] * z) + self.phase[i])
+    }
 }
 
 impl HeightGrid {
@@ -374,6 +375,27 @@ mod tests {
     }
 
     proptest! {
+        /// The four-waves-at-a-time heights of the bake are the one-by-one sums, bit for bit,
+        /// for terrains of 1 to 9 waves.
+        #[test]
+        fn lane_heights_are_the_one_by_one_heights(
+            waves in prop::collection::vec((0.0f32..6.3, 0.01f32..8.0, 0.0f32..3.0, 0.0f32..6.3), 1..10),
+            x in -500.0f32..500.0, z in -500.0f32..500.0
+        ) {
+            let t = Terrain {
+                base: 0.5,
+                waves: waves
+                    .iter()
+                    .map(|&(a, freq, amp, phase)| Wave { dir: (a.cos(), a.sin()), freq, amp, phase })
+                    .collect(),
+                material: Material::opaque(Texture::Solid(Vec3::default())),
+                grid: None,
+                steps: 12,
+            };
+            let lanes: Vec<WaveLanes> = t.waves.chunks(4).map(WaveLanes::new).collect();
+            prop_assert_eq!(t.analytic_height_lanes(&lanes, x, z).to_bits(), t.analytic_height(x, z).to_bits());
+        }
+
         /// The four-waves-at-a-time normal of a baked terrain is the one-by-one normal, bit for
         /// bit, for terrains of 1 to 9 waves (so with partly used lane groups).
         #[test]

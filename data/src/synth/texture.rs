@@ -297,13 +297,13 @@ impl Texture {
                 // Tile coordinates in the plane facing the dominant normal axis.
                 let q = p * (1.0 / size);
                 let (u, v) = plane_coords(q, n);
-                let (fu, fv) = (u - floor_f32(u), v - floor_f32(v));
+                let (iu, iv) = (floor_f32(u), floor_f32(v));
+                let (fu, fv) = (u - iu, v - iv);
                 let g = 0.04;
                 if fu < g || fv < g {
                     grout
                 } else {
-                    let shade =
-                        0.85 + 0.3 * lattice(floor_f32(u) as i32, floor_f32(v) as i32, 0, seed);
+                    let shade = 0.85 + 0.3 * lattice(iu as i32, iv as i32, 0, seed);
                     a * shade
                 }
             }
@@ -320,7 +320,7 @@ impl Texture {
                 let n = fbm(v3(p.x * 0.3, p.y, p.z) * (4.0 / scale), 2, seed);
                 let r = (p.y * p.y + p.z * p.z).sqrt() / scale + 2.5 * n;
                 let ring = 0.5 + 0.5 * (r * std::f32::consts::TAU).sin();
-                let plank = lattice(floor_f32(p.z / (4.0 * scale)) as i32, 0, 7, seed);
+                let plank = lattice(floor_i32(p.z / (4.0 * scale)), 0, 7, seed);
                 a.lerp(b, ring * ring * 0.8) * (0.85 + 0.3 * plank)
             }
             Texture::Gradient { a, b, axis, lo, hi } => {
