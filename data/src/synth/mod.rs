@@ -12,6 +12,7 @@
 pub mod camera;
 pub mod culling;
 pub mod geometry;
+pub mod heightfield;
 pub mod lanes;
 pub mod lighting;
 pub mod render;

@@ -125,40 +125,41 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     let grid = scene.light.shadows.then(|| ShadowGrid::new(scene, 64));
     let grid = grid.as_ref();
     // Bin objects into screen tiles by their projected bounds; each tile lists its candidates
-    // nearest first (by the smallest camera depth any point of the object can have).
+    // nearest first (by the smallest camera depth any point of the object can have). Sorting
+    // once and binning in that order leaves every tile's list sorted.
     let (ty_n, tx_n) = (height.div_ceil(TILE), width.div_ceil(TILE));
+    let mut binned: Vec<(Candidate, (i32, i32, i32, i32))> = bounds
+        .iter()
+        .zip(&scene.objects)
+        .enumerate()
+        .filter_map(|(i, (b, o))| {
+            let cand = match o.shape.bound() {
+                Some((c, r)) => Candidate {
+                    near: (scene.camera.to_camera(c).z - r).max(0.0),
+                    c,
+                    r2: r * r,
+                    index: i as u32,
+                },
+                None => Candidate {
+                    near: 0.0,
+                    c: Vec3::default(),
+                    r2: f32::INFINITY,
+                    index: i as u32,
+                },
+            };
+            b.map(|b| (cand, b))
+        })
+        .collect();
+    binned.sort_by(|(a, _), (b, _)| a.near.total_cmp(&b.near).then(a.index.cmp(&b.index)));
     let mut tiles: Vec<Vec<Candidate>> = vec![Vec::new(); ty_n * tx_n];
-    for (i, (b, o)) in bounds.iter().zip(&scene.objects).enumerate() {
-        let Some((r0, r1, c0, c1)) = *b else {
-            continue;
-        };
-        let cand = match o.shape.bound() {
-            Some((c, r)) => Candidate {
-                near: (scene.camera.to_camera(c).z - r).max(0.0),
-                c,
-                r2: r * r,
-                index: i as u32,
-            },
-            None => Candidate {
-                near: 0.0,
-                c: Vec3::default(),
-                r2: f32::INFINITY,
-                index: i as u32,
-            },
-        };
+    for &(cand, (r0, r1, c0, c1)) in &binned {
         for ty in r0 as usize / TILE..=r1 as usize / TILE {
             for tx in c0 as usize / TILE..=c1 as usize / TILE {
                 tiles[ty * tx_n + tx].push(cand);
             }
         }
     }
-    let tiles: Vec<Vec<CandidateBlock>> = tiles
-        .into_iter()
-        .map(|mut t| {
-            t.sort_by(|a, b| a.near.total_cmp(&b.near).then(a.index.cmp(&b.index)));
-            CandidateBlock::pack(&t)
-        })
-        .collect();
+    let tiles: Vec<Vec<CandidateBlock>> = tiles.iter().map(|t| CandidateBlock::pack(t)).collect();
     let cam = &scene.camera;
     let mut px = vec![
         Px {

@@ -1,6 +1,7 @@
 //! Height-field terrain: a sum of sines, baked onto a grid for the ray march.
 
-use super::geometry::{cell_index, fast_cos, fast_sin, floor_f32, v3, Hit, Ray, Vec3, T_MIN};
+use super::geometry::{fast_cos, fast_sin, floor_f32, v3, Hit, Ray, Vec3, T_MIN};
+use super::heightfield::{Cast, HeightField};
 use super::lanes::fast_sin4;
 use super::scene::Material;
 
@@ -27,11 +28,11 @@ pub struct Terrain {
     /// Ground texture.
     pub material: Material,
     /// Heights baked on a grid (see [`Terrain::bake`]); where present, the surface is the
-    /// bilinear interpolation of the grid. The bake also caches the waves' parameters: bake
-    /// again after changing `waves`.
+    /// bilinear interpolation of the grid, ray-cast exactly. The bake also caches the waves'
+    /// parameters: bake again after changing `waves`.
     pub grid: Option<HeightGrid>,
-    /// Most march steps through the terrain's height slab (fewer when the ray crosses the slab
-    /// over less than a few wavelengths).
+    /// Most march steps through the terrain's height slab off the baked grid (fewer when the ray
+    /// crosses the slab over less than a few wavelengths).
     pub steps: u32,
 }
 
@@ -43,7 +44,7 @@ impl Terrain {
 
     /// Bakes the heights on a grid of spacing `cell` metres over the square of half side `half`
     /// around `(x, z)`. Inside it the surface becomes the bilinear interpolation of the grid
-    /// (much cheaper to ray-march than the sum of sines); outside it stays analytic.
+    /// (cast exactly and much faster than marching the sum of sines); outside it stays analytic.
     pub fn bake(&mut self, x: f32, z: f32, half: f32, cell: f32) {
         let cell = cell.max(1e-3);
         let n = ((2.0 * half / cell).ceil() as usize + 1).clamp(2, 2048);
@@ -57,12 +58,7 @@ impl Terrain {
             }
         }
         self.grid = Some(HeightGrid {
-            x0,
-            z0,
-            inv_cell: 1.0 / cell,
-            n,
-            last: (n - 1) as f32,
-            h,
+            field: HeightField::new(x0, z0, cell, n, h),
             amplitude: self.amplitude(),
             min_wavelength: self.min_wavelength(),
             wave_lanes: lanes,
@@ -77,13 +73,8 @@ impl Terrain {
     /// [`Terrain::height`] with the grid looked up once by the caller, inlined into the march.
     #[inline(always)]
     fn height_on(&self, grid: Option<&HeightGrid>, x: f32, z: f32) -> f32 {
-        if let Some(g) = grid {
-            if let Some((k, fu, fv)) = g.locate(x, z) {
-                let (h00, h10, h01, h11) = (g.h[k], g.h[k + 1], g.h[k + g.n], g.h[k + g.n + 1]);
-                let a = h00 + (h10 - h00) * fu;
-                let b = h01 + (h11 - h01) * fu;
-                return a + (b - a) * fv;
-            }
+        if let Some(h) = grid.and_then(|g| g.field.height(x, z)) {
+            return h;
         }
         self.analytic_height(x, z)
     }
@@ -162,22 +153,49 @@ impl Terrain {
     }
 
     /// Where a descending ray passes below the lowest point of the terrain (`None` for a ray that
-    /// does not descend): the ray has met the surface by then.
+    /// does not descend): the ray has met the surface by then. Below the baked grid, its lowest
+    /// height bounds the surface; elsewhere `base − amplitude` does.
     pub fn floor_exit(&self, ray: &Ray) -> Option<f32> {
         if ray.d.y >= -1e-9 {
             return None;
+        }
+        if let Some(g) = &self.grid {
+            let t = (g.field.range().0 - ray.o.y) / ray.d.y;
+            let p = ray.at(t);
+            if t > 0.0 && g.field.contains(p.x, p.z) {
+                return Some(t);
+            }
         }
         let (amp, _) = self.slab();
         let t = (self.base - amp - ray.o.y) / ray.d.y;
         (t > 0.0).then_some(t)
     }
 
-    /// Nearest hit with `t < t_max`: march through the slab `base ± amplitude` in steps of at
-    /// most half the shortest wavelength (at most `steps` steps), then refine the
-    /// crossing by bisection and a final linear interpolation. (Two Illinois regula-falsi steps
-    /// instead of three bisections save a lookup but land up to 3.5 cm off the surface, against
-    /// 7 mm: see `terrain_hits_lie_on_the_surface`.)
+    /// Nearest hit with `t < t_max`: on the baked grid the exact first crossing of the bilinear
+    /// surface ([`HeightField::cast`]), elsewhere [`Terrain::intersect_marched`].
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        if let Some(g) = &self.grid {
+            let slab = (self.base - g.amplitude, self.base + g.amplitude);
+            match g.field.cast(ray, t_max, slab) {
+                Cast::Hit(t) => {
+                    let p = ray.at(t);
+                    return Some(Hit {
+                        t,
+                        n: self.normal(p.x, p.z),
+                    });
+                }
+                Cast::Miss => return None,
+                Cast::OffGrid => {}
+            }
+        }
+        self.intersect_marched(ray, t_max)
+    }
+
+    /// Nearest hit with `t < t_max` by marching: through the slab `base ± amplitude` in steps of
+    /// at most half the shortest wavelength (at most `steps` steps), then refining the crossing
+    /// by bisection and a final linear interpolation. (Two Illinois regula-falsi steps instead
+    /// of three bisections save a lookup but land up to 3.5 cm off the surface, against 7 mm.)
+    pub fn intersect_marched(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let (amp, min_wavelength) = self.slab();
         let (lo, hi) = (self.base - amp, self.base + amp);
         let grid = self.grid.as_ref();
@@ -240,16 +258,11 @@ impl Terrain {
     }
 }
 
-/// Terrain heights sampled on a square grid.
+/// Terrain heights sampled on a square grid, with the waves' parameters the ray cast needs.
 #[derive(Clone, Debug)]
 pub struct HeightGrid {
-    x0: f32,
-    z0: f32,
-    inv_cell: f32,
-    n: usize,
-    /// `n − 1` as `f32` (the bound of the cell coordinates; `usize → f32` is not free).
-    last: f32,
-    h: Vec<f32>,
+    /// The heights.
+    field: HeightField,
     /// [`Terrain::amplitude`] when baked (the march needs it per ray).
     amplitude: f32,
     /// [`Terrain::min_wavelength`] when baked.
@@ -292,22 +305,6 @@ impl WaveLanes {
     }
 }
 
-impl HeightGrid {
-    /// The cell containing ground point `(x, z)`: index of its lower corner in `h` and the
-    /// position inside it, `None` off the grid.
-    #[inline(always)]
-    fn locate(&self, x: f32, z: f32) -> Option<(usize, f32, f32)> {
-        let u = (x - self.x0) * self.inv_cell;
-        let v = (z - self.z0) * self.inv_cell;
-        if u >= 0.0 && v >= 0.0 && u < self.last && v < self.last {
-            let (i, j) = (cell_index(u), cell_index(v));
-            Some((j as usize * self.n + i as usize, u - i as f32, v - j as f32))
-        } else {
-            None
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -346,12 +343,12 @@ mod tests {
         t
     }
 
-    /// Where the march reports a hit, the ray point lies on the surface: its height above the
-    /// interpolated terrain is under 1 cm (7 mm measured), over 2,000 rays from 0.8–3 m up at
-    /// 15–70° down on rough seabeds (the bracket can be 2 m long).
+    /// Where the terrain reports a hit, the ray point lies on the surface, over 2,000 rays from
+    /// 0.8–3 m up at 15–70° down on rough seabeds: within 1 mm on the baked grid (the exact
+    /// cast), within 1 cm for the march (7 mm measured; its bracket can be 2 m long).
     #[test]
     fn terrain_hits_lie_on_the_surface() {
-        let (mut hits, mut worst) = (0, 0.0f32);
+        let (mut hits, mut worst_cast, mut worst_march) = (0, 0.0f32, 0.0f32);
         for seed in 0..20u64 {
             let t = rough_terrain(seed);
             for k in 0..100 {
@@ -363,15 +360,28 @@ mod tests {
                     yaw.cos() * pitch.cos(),
                 );
                 let ray = Ray { o, d };
-                if let Some(h) = t.intersect(&ray, 25.0) {
+                let off = |h: Hit| {
                     let p = ray.at(h.t);
-                    worst = worst.max((p.y - t.height(p.x, p.z)).abs());
+                    (p.y - t.height(p.x, p.z)).abs()
+                };
+                if let Some(h) = t.intersect(&ray, 25.0) {
+                    worst_cast = worst_cast.max(off(h));
                     hits += 1;
+                }
+                if let Some(h) = t.intersect_marched(&ray, 25.0) {
+                    worst_march = worst_march.max(off(h));
                 }
             }
         }
         assert!(hits > 1900, "only {hits} of 2000 rays hit");
-        assert!(worst < 1e-2, "a hit lies {worst} m off the surface");
+        assert!(
+            worst_cast < 1e-3,
+            "a cast hit lies {worst_cast} m off the surface"
+        );
+        assert!(
+            worst_march < 1e-2,
+            "a marched hit lies {worst_march} m off the surface"
+        );
     }
 
     proptest! {
