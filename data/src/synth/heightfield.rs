@@ -114,32 +114,36 @@ impl HeightField {
     /// exact, else [`Cast::OffGrid`]. A ray that starts below the surface misses.
     pub fn cast(&self, ray: &Ray, t_max: f32, slab: (f32, f32)) -> Cast {
         let (o, d) = (ray.o, ray.d);
+        let inv_dy = 1.0 / d.y;
+        // The ground track in grid units: u(t) = uo + du·t, v(t) = vo + dv·t.
+        let (uo, vo) = (
+            (o.x - self.x0) * self.inv_cell,
+            (o.z - self.z0) * self.inv_cell,
+        );
+        let (du, dv) = (d.x * self.inv_cell, d.z * self.inv_cell);
+        let on_grid = |t: f32| {
+            let (u, v) = (uo + du * t, vo + dv * t);
+            u >= 0.0 && v >= 0.0 && u < self.last && v < self.last
+        };
         // The path through the caller's slab must stay on the grid (a segment lies in the square
         // when both ends do).
-        let Some((t0, t1)) = slab_span(o.y, d.y, slab, t_max) else {
+        let Some((t0, t1)) = slab_span(o.y, d.y, inv_dy, slab, t_max) else {
             return Cast::Miss;
         };
-        let (pa, pb) = (ray.at(t0), ray.at(t1));
-        if !self.contains(pa.x, pa.z) || !self.contains(pb.x, pb.z) {
+        if !on_grid(t0) || !on_grid(t1) {
             return Cast::OffGrid;
         }
         if o.y < self.lo {
             return Cast::Miss; // starts below every point of the surface
         }
         // On the grid the surface lies within [lo, hi]: a tighter span.
-        let Some((t0, t1)) = slab_span(o.y, d.y, (self.lo, self.hi), t_max) else {
+        let Some((t0, t1)) = slab_span(o.y, d.y, inv_dy, (self.lo, self.hi), t_max) else {
             return Cast::Miss;
         };
         if t0 <= T_MIN && self.height(o.x, o.z).is_some_and(|h| o.y < h) {
             return Cast::Miss; // starts inside the slab, below the surface
         }
-        // The ground track in grid units, u(t) = uo + du·t and v(t) = vo + dv·t, walked cell
-        // by cell (a 2-D DDA, Amanatides and Woo 1987).
-        let (uo, vo) = (
-            (o.x - self.x0) * self.inv_cell,
-            (o.z - self.z0) * self.inv_cell,
-        );
-        let (du, dv) = (d.x * self.inv_cell, d.z * self.inv_cell);
+        // The track is walked cell by cell (a 2-D DDA, Amanatides and Woo 1987).
         let last_cell = self.n as i32 - 2;
         let start = |c: f32| (c.clamp(0.0, self.last) as i32).min(last_cell);
         let (mut i, mut j) = (start(uo + du * t0), start(vo + dv * t0));
@@ -214,18 +218,37 @@ fn min(a: f32, b: f32) -> f32 {
     }
 }
 
+/// The larger of `a` and `b` (one `maxss`).
+#[inline(always)]
+fn max(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 /// Parameter range `[t0, t1]` (within `[T_MIN, t_max]`) over which a ray at height `oy` with
-/// vertical direction `dy` lies between the heights `lo` and `hi`; `None` if empty.
-fn slab_span(oy: f32, dy: f32, (lo, hi): (f32, f32), t_max: f32) -> Option<(f32, f32)> {
+/// vertical direction `dy` (`inv_dy = 1 / dy`) lies between the heights `lo` and `hi`; `None`
+/// if empty.
+#[inline(always)]
+fn slab_span(
+    oy: f32,
+    dy: f32,
+    inv_dy: f32,
+    (lo, hi): (f32, f32),
+    t_max: f32,
+) -> Option<(f32, f32)> {
     let (t0, t1) = if dy.abs() < 1e-9 {
         if oy < lo || oy > hi {
             return None;
         }
         (T_MIN, t_max)
     } else {
-        let ta = (hi - oy) / dy;
-        let tb = (lo - oy) / dy;
-        (ta.min(tb).max(T_MIN), ta.max(tb).min(t_max))
+        let ta = (hi - oy) * inv_dy;
+        let tb = (lo - oy) * inv_dy;
+        let (near, far) = if ta < tb { (ta, tb) } else { (tb, ta) };
+        (max(near, T_MIN), min(far, t_max))
     };
     (t0 <= t1).then_some((t0, t1)) // a flat field's slab is one plane
 }
@@ -305,7 +328,7 @@ mod tests {
             let p = ray.at(t);
             p.y - f.height(p.x, p.z).expect("the test rays stay on the grid")
         };
-        let Some((t0, t1)) = slab_span(ray.o.y, ray.d.y, f.range(), t_max) else {
+        let Some((t0, t1)) = slab_span(ray.o.y, ray.d.y, 1.0 / ray.d.y, f.range(), t_max) else {
             return (None, f32::INFINITY);
         };
         let steps = 10_000;

@@ -17,6 +17,7 @@ pub mod lanes;
 pub mod lighting;
 pub mod render;
 pub mod scene;
+mod slab;
 pub mod terrain;
 pub mod texture;
 
