@@ -161,42 +161,38 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     }
     let tiles: Vec<Vec<CandidateBlock>> = tiles.iter().map(|t| CandidateBlock::pack(t)).collect();
     let cam = &scene.camera;
-    let mut px = vec![
-        Px {
-            color: Vec3::default(),
-            depth: 0.0,
-            range: 0.0,
-            id: HitId::None,
-            behind: 0.0,
-        };
-        height * width
-    ];
-    px.par_chunks_mut(width.max(1))
-        .enumerate()
-        .for_each(|(row, out)| {
-            for (col, o) in out.iter_mut().enumerate() {
-                let cands = &tiles[(row / TILE) * tx_n + col / TILE];
-                let ray = cam.ray(row as f32, col as f32);
-                *o = shade_pixel(scene, grid, &ray, cands);
-            }
-        });
     let n = height * width;
     let mut frame = Frame {
         height,
         width,
-        color: Vec::with_capacity(n),
-        depth: Vec::with_capacity(n),
-        range: Vec::with_capacity(n),
-        id: Vec::with_capacity(n),
-        behind: Vec::with_capacity(n),
+        color: vec![Vec3::default(); n],
+        depth: vec![0.0; n],
+        range: vec![0.0; n],
+        id: vec![HitId::None; n],
+        behind: vec![0.0; n],
     };
-    for p in px {
-        frame.color.push(p.color);
-        frame.depth.push(p.depth);
-        frame.range.push(p.range);
-        frame.id.push(p.id);
-        frame.behind.push(p.behind);
-    }
+    // Each row's pixels are written straight into the frame's planes.
+    let w = width.max(1);
+    frame
+        .color
+        .par_chunks_mut(w)
+        .zip(frame.depth.par_chunks_mut(w))
+        .zip(frame.range.par_chunks_mut(w))
+        .zip(frame.id.par_chunks_mut(w))
+        .zip(frame.behind.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(row, ((((color, depth), range), id), behind))| {
+            for col in 0..color.len() {
+                let cands = &tiles[(row / TILE) * tx_n + col / TILE];
+                let ray = cam.ray(row as f32, col as f32);
+                let p = shade_pixel(scene, grid, &ray, cands);
+                color[col] = p.color;
+                depth[col] = p.depth;
+                range[col] = p.range;
+                id[col] = p.id;
+                behind[col] = p.behind;
+            }
+        });
     frame
 }
 
