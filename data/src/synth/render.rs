@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use super::culling::{Candidate, CandidateBlock, ShadowGrid};
-use super::geometry::{Ray, Vec3};
+use super::geometry::{Ray, Vec3, T_MIN};
 use super::scene::{HitId, Scene};
 
 /// The raw output of rendering one scene, row-major `height × width`.
@@ -37,32 +37,48 @@ struct Px {
 }
 
 /// Image-space bounds `(row0, row1, col0, col1)` (inclusive) of every object; unbounded objects
-/// cover the whole image, objects entirely behind the camera cover nothing.
+/// cover the whole image, objects entirely behind the near plane cover nothing.
+///
+/// A primary ray's parameter is camera depth and starts at `T_MIN`, so only the part of an
+/// object's enclosing box in front of the plane `z = T_MIN / 2` can be hit: the box is clipped
+/// to that plane (its corners in front plus the points where its edges cross the plane) and the
+/// clipped corners are projected. Objects beside the camera then cover a band at the image
+/// edge instead of the whole image.
 fn screen_bounds(scene: &Scene, h: usize, w: usize) -> Vec<Option<(i32, i32, i32, i32)>> {
     let cam = &scene.camera;
-    let full = Some((0, h as i32 - 1, 0, w as i32 - 1));
+    let near = T_MIN * 0.5;
     scene
         .objects
         .iter()
         .map(|o| {
-            let (Some((c, r)), Some(corners)) = (o.shape.bound(), o.shape.corners()) else {
-                return full;
+            let Some(corners) = o.shape.corners() else {
+                return Some((0, h as i32 - 1, 0, w as i32 - 1));
             };
-            if cam.to_camera(c).z < -r {
-                return None;
-            }
+            let q = corners.map(|p| cam.to_camera(p));
             let (mut r0, mut r1, mut c0, mut c1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-            for p in corners {
-                let p = cam.to_camera(p);
-                if p.z <= 1e-3 {
-                    return full;
-                }
-                let row = cam.fy * p.y / p.z + cam.cy;
-                let col = cam.fx * p.x / p.z + cam.cx;
+            let mut add = |p: Vec3| {
+                let z = p.z.max(near);
+                let row = cam.fy * p.y / z + cam.cy;
+                let col = cam.fx * p.x / z + cam.cx;
                 r0 = r0.min(row);
                 r1 = r1.max(row);
                 c0 = c0.min(col);
                 c1 = c1.max(col);
+            };
+            for (k, &a) in q.iter().enumerate() {
+                if a.z >= near {
+                    add(a);
+                }
+                // The three edges from corner k to the corners differing in one bit.
+                for bit in [1, 2, 4] {
+                    let b = q[k | bit];
+                    if k & bit == 0 && (a.z < near) != (b.z < near) {
+                        add(a + (b - a) * ((near - a.z) / (b.z - a.z)));
+                    }
+                }
+            }
+            if r0 > r1 {
+                return None; // nothing in front of the near plane
             }
             let (r0, r1) = (
                 (r0.floor() as i32 - 1).max(0),
