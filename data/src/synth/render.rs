@@ -294,3 +294,105 @@ fn see_through(
         + scene.light.sun * (spec * 0.9);
     (color, behind)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::camera::{Camera, NYU};
+    use crate::synth::geometry::{v3, Shape};
+    use crate::synth::scene::{Material, Object};
+    use crate::synth::texture::Texture;
+    use crate::synth::{aerial, driving, indoor, transparent, underwater};
+    use fathom_tensor::Rng;
+
+    /// For every object and pixel of `scene` at `h × w`: a pixel whose primary ray hits the
+    /// object lies inside the object's screen bounds. Returns how many such pixels there are.
+    fn check_bounds(scene: &Scene, h: usize, w: usize, what: &str) -> usize {
+        let bounds = screen_bounds(scene, h, w);
+        let mut checked = 0;
+        for (o, b) in scene.objects.iter().zip(&bounds) {
+            for row in 0..h {
+                for col in 0..w {
+                    let ray = scene.camera.ray(row as f32, col as f32);
+                    if o.shape.intersect(&ray, f32::INFINITY).is_none() {
+                        continue;
+                    }
+                    checked += 1;
+                    let (r, c) = (row as i32, col as i32);
+                    assert!(
+                        b.is_some_and(|(r0, r1, c0, c1)| r0 <= r && r <= r1 && c0 <= c && c <= c1),
+                        "{what}: pixel ({row}, {col}) sees {:?} outside its bounds {b:?}",
+                        o.shape
+                    );
+                }
+            }
+        }
+        checked
+    }
+
+    /// Every pixel whose primary ray hits an object lies inside that object's screen bounds
+    /// (the culling may only drop objects a pixel cannot see), over scenes of every kind.
+    #[test]
+    fn screen_bounds_hold_every_pixel_that_sees_the_object() {
+        let (h, w) = (36, 48);
+        let kinds: [fn(&mut Rng, usize, usize) -> Scene; 5] = [
+            indoor::scene,
+            driving::scene,
+            aerial::scene,
+            underwater::scene,
+            transparent::scene,
+        ];
+        let mut checked = 0;
+        for (k, make) in kinds.iter().enumerate() {
+            for seed in 0..3 {
+                let scene = make(&mut Rng::seed(100 * k as u64 + seed), h, w);
+                checked += check_bounds(&scene, h, w, &format!("kind {k} seed {seed}"));
+            }
+        }
+        assert!(checked > 10_000, "only {checked} object pixels checked");
+    }
+
+    /// The same for objects crowded around the camera: beside it, behind it and cut by its
+    /// near plane, where the bounds come from the clipped box.
+    #[test]
+    fn screen_bounds_hold_for_objects_cut_by_the_near_plane() {
+        let (h, w) = (30, 40);
+        let mut rng = Rng::seed(7);
+        let mut u = |lo: f64, hi: f64| rng.uniform(lo, hi) as f32;
+        let camera = Camera::from_ypr(&NYU.scaled(h, w), v3(0.0, 0.0, 0.0), 0.3, -0.2, 0.1);
+        let mut checked = 0;
+        for trial in 0..40 {
+            let c = v3(u(-2.5, 2.5), u(-2.0, 2.0), u(-2.5, 2.5));
+            let (yaw, tilt) = (u(0.0, 6.3), u(0.0, 1.6));
+            let (sy, cy) = yaw.sin_cos();
+            let (st, ct) = tilt.sin_cos();
+            let (ex, ey, ez) = (v3(cy, 0.0, -sy), v3(0.0, 1.0, 0.0), v3(sy, 0.0, cy));
+            let shape = match trial % 4 {
+                0 | 1 => Shape::Box {
+                    c,
+                    axes: [ex * ct + ey * st, ey * ct - ex * st, ez],
+                    half: v3(u(0.2, 2.0), u(0.2, 2.0), u(0.2, 2.0)),
+                },
+                2 => Shape::Ellipsoid {
+                    c,
+                    r: v3(u(0.2, 2.0), u(0.2, 2.0), u(0.2, 2.0)),
+                },
+                _ => Shape::Cylinder {
+                    base: c,
+                    r: u(0.1, 1.5),
+                    h: u(0.2, 3.0),
+                },
+            };
+            let scene = Scene {
+                camera: camera.clone(),
+                objects: vec![Object {
+                    shape,
+                    material: Material::opaque(Texture::Solid(v3(0.5, 0.5, 0.5))),
+                }],
+                ..underwater::scene(&mut Rng::seed(1), h, w)
+            };
+            checked += check_bounds(&scene, h, w, &format!("trial {trial}"));
+        }
+        assert!(checked > 2_000, "only {checked} object pixels checked");
+    }
+}
