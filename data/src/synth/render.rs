@@ -384,7 +384,7 @@ mod tests {
                 },
             };
             let scene = Scene {
-                camera: camera.clone(),
+                camera,
                 objects: vec![Object {
                     shape,
                     material: Material::opaque(Texture::Solid(v3(0.5, 0.5, 0.5))),
