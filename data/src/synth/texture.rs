@@ -47,12 +47,7 @@ fn smooth(t: f32) -> f32 {
 /// arithmetic, so each is `hash3` of its corner); on x86-64 four at a time in SSE2 registers.
 /// Bit for bit the corner-by-corner value (tested against it).
 pub fn value_noise(p: Vec3, seed: u32) -> f32 {
-    let (ix, iy, iz) = (floor_i32(p.x), floor_i32(p.y), floor_i32(p.z));
-    let (tx, ty, tz) = (
-        smooth(p.x - ix as f32),
-        smooth(p.y - iy as f32),
-        smooth(p.z - iz as f32),
-    );
+    let ([ix, iy, iz], [tx, ty, tz]) = lattice_cell(p);
     let hx = (ix as u32).wrapping_mul(HASH_X);
     let hy = (iy as u32).wrapping_mul(HASH_Y);
     let hz = (iz as u32).wrapping_mul(HASH_Z);
@@ -61,6 +56,59 @@ pub fn value_noise(p: Vec3, seed: u32) -> f32 {
     let y0 = l[0] + (l[1] - l[0]) * ty;
     let y1 = l[2] + (l[3] - l[2]) * ty;
     y0 + (y1 - y0) * tz
+}
+
+/// The lattice cell of `p` (the floor of each coordinate, `|p| < 2³¹`) and the smoothstepped
+/// position inside it, per axis: on x86-64 the three axes side by side in SSE2 lanes (the same
+/// operations as [`lattice_cell_portable`], so the same bits).
+#[inline(always)]
+fn lattice_cell(p: Vec3) -> ([i32; 3], [f32; 3]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        lattice_cell_sse2(p)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        lattice_cell_portable(p)
+    }
+}
+
+/// [`lattice_cell`] one axis at a time.
+#[cfg_attr(all(target_arch = "x86_64", not(test)), allow(dead_code))]
+fn lattice_cell_portable(p: Vec3) -> ([i32; 3], [f32; 3]) {
+    let i = [floor_i32(p.x), floor_i32(p.y), floor_i32(p.z)];
+    let t = [
+        smooth(p.x - i[0] as f32),
+        smooth(p.y - i[1] as f32),
+        smooth(p.z - i[2] as f32),
+    ];
+    (i, t)
+}
+
+/// [`lattice_cell`] in SSE2: truncate, step down where that rounded up, smoothstep.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+#[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
+fn lattice_cell_sse2(p: Vec3) -> ([i32; 3], [f32; 3]) {
+    use std::arch::x86_64::*;
+    // SAFETY: SSE2 is part of the x86-64 baseline; the only memory accesses are unaligned
+    // stores into local arrays.
+    unsafe {
+        let x = _mm_setr_ps(p.x, p.y, p.z, 0.0);
+        let trunc = _mm_cvttps_epi32(x);
+        // −1 (all bits set) in the lanes where truncation went up, i.e. below zero.
+        let up = _mm_castps_si128(_mm_cmpgt_ps(_mm_cvtepi32_ps(trunc), x));
+        let i = _mm_add_epi32(trunc, up);
+        let f = _mm_sub_ps(x, _mm_cvtepi32_ps(i));
+        let t = _mm_mul_ps(
+            _mm_mul_ps(f, f),
+            _mm_sub_ps(_mm_set1_ps(3.0), _mm_mul_ps(_mm_set1_ps(2.0), f)),
+        );
+        let (mut ia, mut ta) = ([0i32; 4], [0.0f32; 4]);
+        _mm_storeu_si128(ia.as_mut_ptr().cast(), i);
+        _mm_storeu_ps(ta.as_mut_ptr(), t);
+        ([ia[0], ia[1], ia[2]], [ta[0], ta[1], ta[2]])
+    }
 }
 
 /// The hash inputs of the four `(dy, dz)` corner pairs, without the x term.
@@ -414,6 +462,17 @@ mod tests {
         fn corner_lanes_match_the_portable_version(seed in any::<u32>(), h in any::<[u32; 3]>(), tx in 0.0f32..1.0) {
             let (a, b) = (x_lerped_corners(seed, h, tx), x_lerped_corners_portable(seed, h, tx));
             prop_assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits));
+        }
+
+        /// The three-lane lattice cell is the one-axis-at-a-time cell, bit for bit.
+        #[test]
+        fn lattice_cell_lanes_match_the_portable_version(
+            x in -2.0e9f32..2.0e9, y in -3.0e4f32..3.0e4, z in prop_oneof![-2.0f32..2.0, Just(-0.0f32), Just(-1.0f32)]
+        ) {
+            let p = v3(x, y, z);
+            let ((ia, ta), (ib, tb)) = (lattice_cell(p), lattice_cell_portable(p));
+            prop_assert_eq!(ia, ib);
+            prop_assert_eq!(ta.map(f32::to_bits), tb.map(f32::to_bits));
         }
 
         /// The side-by-side corner hashing gives the reference's value bit for bit.
