@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use super::culling::{Candidate, CandidateBlock, ShadowGrid};
 use super::geometry::{Ray, Vec3, T_MIN};
-use super::scene::{HitId, Scene};
+use super::scene::{HitId, PrimaryHit, Scene};
 
 /// The raw output of rendering one scene, row-major `height × width`.
 #[derive(Clone, Debug)]
@@ -198,28 +198,64 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
         .zip(frame.behind.par_chunks_mut(w))
         .enumerate()
         .for_each(|(row, ((((color, depth), range), id), behind))| {
-            for col in 0..color.len() {
-                let cands = &tiles[(row / TILE) * tx_n + col / TILE];
-                let ray = cam.ray(row as f32, col as f32);
-                let p = shade_pixel(scene, grid, &ray, cands);
-                color[col] = p.color;
-                depth[col] = p.depth;
-                range[col] = p.range;
-                id[col] = p.id;
-                behind[col] = p.behind;
+            // Four pixels at a time: trace them, find their terrain normals together, shade.
+            for col0 in (0..color.len()).step_by(4) {
+                let lanes = (color.len() - col0).min(4);
+                let rays: [Ray; 4] =
+                    std::array::from_fn(|k| cam.ray(row as f32, (col0 + k.min(lanes - 1)) as f32));
+                let hits: [Option<PrimaryHit>; 4] = std::array::from_fn(|k| {
+                    if k >= lanes {
+                        return None;
+                    }
+                    let cands = &tiles[(row / TILE) * tx_n + (col0 + k) / TILE];
+                    scene.trace_primary(&rays[k], scene.far, cands)
+                });
+                let normals = terrain_normals(scene, &rays, &hits);
+                for k in 0..lanes {
+                    let p = shade_pixel(scene, grid, &rays[k], hits[k], normals[k]);
+                    let col = col0 + k;
+                    color[col] = p.color;
+                    depth[col] = p.depth;
+                    range[col] = p.range;
+                    id[col] = p.id;
+                    behind[col] = p.behind;
+                }
             }
         });
     frame
 }
 
+/// The normals of four primary hits: the objects' own, the terrain's found for the four
+/// pixels at once ([`Terrain::normals4`](super::terrain::Terrain::normals4)); zero where
+/// nothing was hit.
+fn terrain_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4]) -> [Vec3; 4] {
+    let mut normals = hits.map(|h| h.and_then(|h| h.normal).unwrap_or_default());
+    let on_terrain = hits.map(|h| h.is_some_and(|h| h.id == HitId::Terrain));
+    if let (Some(terrain), true) = (&scene.terrain, on_terrain.contains(&true)) {
+        let points: [Vec3; 4] = std::array::from_fn(|k| match hits[k] {
+            Some(h) if on_terrain[k] => rays[k].at(h.t),
+            _ => Vec3::default(),
+        });
+        let n = terrain.normals4(points.map(|p| p.x), points.map(|p| p.z));
+        for k in 0..4 {
+            if on_terrain[k] {
+                normals[k] = n[k];
+            }
+        }
+    }
+    normals
+}
+
+/// Colour and outputs of one pixel whose primary ray found `hit` (with unit normal `n`).
 fn shade_pixel(
     scene: &Scene,
     grid: Option<&ShadowGrid>,
     ray: &Ray,
-    cands: &[CandidateBlock],
+    hit: Option<PrimaryHit>,
+    n: Vec3,
 ) -> Px {
     let dlen = ray.d.length();
-    let Some((hit, id)) = scene.trace_primary(ray, scene.far, cands) else {
+    let Some(PrimaryHit { t, id, .. }) = hit else {
         return Px {
             color: scene.sky(ray.d),
             depth: 0.0,
@@ -228,16 +264,16 @@ fn shade_pixel(
             behind: 0.0,
         };
     };
-    let p = ray.at(hit.t);
-    let range = hit.t * dlen;
+    let p = ray.at(t);
+    let range = t * dlen;
     let transparent = scene.material(id).is_some_and(|m| m.transparent);
     let mut behind = 0.0;
     let mut color = if transparent {
-        let (c, b) = see_through(scene, grid, ray, p, hit.n, id);
+        let (c, b) = see_through(scene, grid, ray, p, n, id);
         behind = b;
         c
     } else {
-        surface(scene, grid, p, hit.n, id)
+        surface(scene, grid, p, n, id)
     };
     if let Some(fog) = scene.fog {
         let k = 1.0 - (-range / fog).exp();
@@ -245,7 +281,7 @@ fn shade_pixel(
     }
     Px {
         color,
-        depth: hit.t,
+        depth: t,
         range,
         id,
         behind,

@@ -58,6 +58,18 @@ pub struct Scene {
     pub far: f32,
 }
 
+/// The nearest hit of a primary ray ([`Scene::trace_primary`]).
+#[derive(Clone, Copy, Debug)]
+pub struct PrimaryHit {
+    /// Ray parameter (camera depth) of the hit.
+    pub t: f32,
+    /// What was hit.
+    pub id: HitId,
+    /// Unit normal facing the ray for an object; `None` for the terrain, whose normal the
+    /// caller finds ([`Terrain::normals4`]).
+    pub normal: Option<Vec3>,
+}
+
 /// Identifies what a ray hit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum HitId {
@@ -139,14 +151,16 @@ impl Scene {
     /// loop from the start. (Marching the terrain first, to bound the objects by its hit,
     /// measured slower: its march is cheapest when an object hit has already shortened the ray.
     /// Bounding the objects by a point found under the ground from the previous pixel's terrain
-    /// hit did not help either: the objects tested lie in front of the ground.)
+    /// hit did not help either: the objects tested lie in front of the ground.) A terrain hit
+    /// comes without its normal, which the caller finds for four pixels at once
+    /// ([`Terrain::normals4`]).
     pub fn trace_primary(
         &self,
         ray: &Ray,
         t_max: f32,
         blocks: &[CandidateBlock],
-    ) -> Option<(Hit, HitId)> {
-        let mut best: Option<(Hit, HitId)> = None;
+    ) -> Option<PrimaryHit> {
+        let mut best: Option<PrimaryHit> = None;
         let mut limit = t_max;
         if let Some(terrain) = &self.terrain {
             if let Some(t) = terrain.floor_exit(ray) {
@@ -167,7 +181,11 @@ impl Scene {
                 let index = block.index[lane];
                 if let Some(h) = self.objects[index as usize].shape.intersect(ray, limit) {
                     limit = h.t;
-                    best = Some((h, HitId::Object(index)));
+                    best = Some(PrimaryHit {
+                        t: h.t,
+                        id: HitId::Object(index),
+                        normal: Some(h.n),
+                    });
                 }
             }
             if near != 0b1111 {
@@ -175,8 +193,12 @@ impl Scene {
             }
         }
         if let Some(terrain) = &self.terrain {
-            if let Some(h) = terrain.intersect(ray, limit) {
-                best = Some((h, HitId::Terrain));
+            if let Some(t) = terrain.hit_t(ray, limit) {
+                best = Some(PrimaryHit {
+                    t,
+                    id: HitId::Terrain,
+                    normal: None,
+                });
             }
         }
         best

@@ -125,6 +125,32 @@ impl Terrain {
         v3(-gx, 1.0, -gz).normalize()
     }
 
+    /// [`Terrain::normal`] at four ground points `(x[k], z[k])`, the points side by side in the
+    /// lanes (the same operations per point, so the same bits): one `fast_sin4` per wave for
+    /// four points instead of one per four waves per point, and no sum across lanes.
+    pub fn normals4(&self, x: [f32; 4], z: [f32; 4]) -> [Vec3; 4] {
+        let Some(g) = &self.grid else {
+            return std::array::from_fn(|k| self.normal(x[k], z[k]));
+        };
+        let (mut gx, mut gz) = ([0.0f32; 4], [0.0f32; 4]);
+        for l in &g.wave_lanes {
+            for w in 0..l.len {
+                let phase: [f32; 4] = std::array::from_fn(|k| {
+                    l.freq[w] * (l.dx[w] * x[k] + l.dz[w] * z[k])
+                        + l.phase[w]
+                        + std::f32::consts::FRAC_PI_2
+                });
+                let cos = fast_sin4(phase);
+                for k in 0..4 {
+                    let c = l.amp_freq[w] * cos[k];
+                    gx[k] += c * l.dx[w];
+                    gz[k] += c * l.dz[w];
+                }
+            }
+        }
+        std::array::from_fn(|k| v3(-gx[k], 1.0, -gz[k]).normalize())
+    }
+
     /// [`Terrain::normal`] one wave at a time.
     pub fn normal_one_by_one(&self, x: f32, z: f32) -> Vec3 {
         let (mut gx, mut gz) = (0.0, 0.0);
@@ -174,21 +200,26 @@ impl Terrain {
     /// Nearest hit with `t < t_max`: on the baked grid the exact first crossing of the bilinear
     /// surface ([`HeightField::cast`]), elsewhere [`Terrain::intersect_marched`].
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        let t = self.hit_t(ray, t_max)?;
+        let p = ray.at(t);
+        Some(Hit {
+            t,
+            n: self.normal(p.x, p.z),
+        })
+    }
+
+    /// The ray parameter of [`Terrain::intersect`]'s hit, without the normal (for callers that
+    /// find the normals of several hits at once, [`Terrain::normals4`]).
+    pub fn hit_t(&self, ray: &Ray, t_max: f32) -> Option<f32> {
         if let Some(g) = &self.grid {
             let slab = (self.base - g.amplitude, self.base + g.amplitude);
             match g.field.cast(ray, t_max, slab) {
-                Cast::Hit(t) => {
-                    let p = ray.at(t);
-                    return Some(Hit {
-                        t,
-                        n: self.normal(p.x, p.z),
-                    });
-                }
+                Cast::Hit(t) => return Some(t),
                 Cast::Miss => return None,
                 Cast::OffGrid => {}
             }
         }
-        self.intersect_marched(ray, t_max)
+        self.march_t(ray, t_max)
     }
 
     /// Nearest hit with `t < t_max` by marching: through the slab `base ± amplitude` in steps of
@@ -196,6 +227,16 @@ impl Terrain {
     /// by bisection and a final linear interpolation. (Two Illinois regula-falsi steps instead
     /// of three bisections save a lookup but land up to 3.5 cm off the surface, against 7 mm.)
     pub fn intersect_marched(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        let t = self.march_t(ray, t_max)?;
+        let p = ray.at(t);
+        Some(Hit {
+            t,
+            n: self.normal(p.x, p.z),
+        })
+    }
+
+    /// The ray parameter of [`Terrain::intersect_marched`]'s hit.
+    fn march_t(&self, ray: &Ray, t_max: f32) -> Option<f32> {
         let (amp, min_wavelength) = self.slab();
         let (lo, hi) = (self.base - amp, self.base + amp);
         let grid = self.grid.as_ref();
@@ -244,12 +285,7 @@ impl Terrain {
                         fr = fm;
                     }
                 }
-                let t = l + (r - l) * (fl / (fl - fr).max(1e-12));
-                let p = ray.at(t);
-                return Some(Hit {
-                    t,
-                    n: self.normal(p.x, p.z),
-                });
+                return Some(l + (r - l) * (fl / (fl - fr).max(1e-12)));
             }
             a = b;
             fa = fb;
@@ -426,6 +462,13 @@ mod tests {
             t.bake(0.0, 0.0, 10.0, 1.0);
             let (a, b) = (t.normal(x, z), t.normal_one_by_one(x, z));
             prop_assert_eq!([a.x, a.y, a.z].map(f32::to_bits), [b.x, b.y, b.z].map(f32::to_bits));
+            // Four points side by side give each point's normal.
+            let (xs, zs) = ([x, z, -x, 0.5 * x], [z, x, 0.3 * z, -z]);
+            let four = t.normals4(xs, zs);
+            for k in 0..4 {
+                let (a, b) = (four[k], t.normal(xs[k], zs[k]));
+                prop_assert_eq!([a.x, a.y, a.z].map(f32::to_bits), [b.x, b.y, b.z].map(f32::to_bits));
+            }
         }
     }
 }
