@@ -20,6 +20,7 @@ pub mod scene;
 mod slab;
 pub mod terrain;
 pub mod texture;
+pub mod texture4;
 
 pub mod aerial;
 pub mod driving;

@@ -6,6 +6,7 @@ use rayon::prelude::*;
 use super::culling::{Candidate, CandidateBlock, ShadowGrid};
 use super::geometry::{Ray, Vec3, T_MIN};
 use super::scene::{HitId, PrimaryHit, Scene};
+use super::texture4::color4;
 
 /// The raw output of rendering one scene, row-major `height × width`.
 #[derive(Clone, Debug)]
@@ -115,7 +116,12 @@ fn surface(scene: &Scene, grid: Option<&ShadowGrid>, p: Vec3, n: Vec3, id: HitId
     let Some(m) = scene.material(id) else {
         return Vec3::default();
     };
-    let albedo = m.tex.color(p, n);
+    lit(scene, grid, p, n, m.tex.color(p, n))
+}
+
+/// Colour of a surface of colour `albedo` at `p` with normal `n` under the scene's light, in
+/// the shadow of the casters in `grid` (if any).
+fn lit(scene: &Scene, grid: Option<&ShadowGrid>, p: Vec3, n: Vec3, albedo: Vec3) -> Vec3 {
     let light = &scene.light;
     let mut lit = 1.0;
     if let Some(grid) = grid {
@@ -211,8 +217,9 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
                     scene.trace_primary(&rays[k], scene.far, cands)
                 });
                 let normals = terrain_normals(scene, &rays, &hits);
+                let albedo = albedos(scene, &rays, &hits, &normals);
                 for k in 0..lanes {
-                    let p = shade_pixel(scene, grid, &rays[k], hits[k], normals[k]);
+                    let p = shade_pixel(scene, grid, &rays[k], hits[k], normals[k], albedo[k]);
                     let col = col0 + k;
                     color[col] = p.color;
                     depth[col] = p.depth;
@@ -246,13 +253,59 @@ fn terrain_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4
     normals
 }
 
-/// Colour and outputs of one pixel whose primary ray found `hit` (with unit normal `n`).
+/// The texture colours of four primary hits on opaque surfaces (zero elsewhere): four at a
+/// time ([`color4`]) when they all lie on the same surface, else one by one.
+fn albedos(
+    scene: &Scene,
+    rays: &[Ray; 4],
+    hits: &[Option<PrimaryHit>; 4],
+    normals: &[Vec3; 4],
+) -> [Vec3; 4] {
+    let opaque = hits.map(|h| {
+        h.and_then(|h| scene.material(h.id).map(|m| (h, m)))
+            .filter(|(_, m)| !m.transparent)
+    });
+    let points: [Vec3; 4] = std::array::from_fn(|k| match opaque[k] {
+        Some((h, _)) => rays[k].at(h.t),
+        None => Vec3::default(),
+    });
+    let mut ids = opaque.iter().flatten().map(|(h, _)| h.id);
+    let first = ids.next();
+    if let (Some(id), true) = (first, ids.all(|i| Some(i) == first)) {
+        let Some(m) = scene.material(id) else {
+            return [Vec3::default(); 4];
+        };
+        // Lanes without a hit repeat the first hit (their colours are not used).
+        let lead = opaque.iter().position(Option::is_some).unwrap_or(0);
+        let pick = |k: usize| if opaque[k].is_some() { k } else { lead };
+        let colors = color4(
+            &m.tex,
+            std::array::from_fn(|k| points[pick(k)]),
+            std::array::from_fn(|k| normals[pick(k)]),
+        );
+        return std::array::from_fn(|k| {
+            if opaque[k].is_some() {
+                colors[k]
+            } else {
+                Vec3::default()
+            }
+        });
+    }
+    std::array::from_fn(|k| match opaque[k] {
+        Some((_, m)) => m.tex.color(points[k], normals[k]),
+        None => Vec3::default(),
+    })
+}
+
+/// Colour and outputs of one pixel whose primary ray found `hit` (with unit normal `n` and, on
+/// an opaque surface, texture colour `albedo`).
 fn shade_pixel(
     scene: &Scene,
     grid: Option<&ShadowGrid>,
     ray: &Ray,
     hit: Option<PrimaryHit>,
     n: Vec3,
+    albedo: Vec3,
 ) -> Px {
     let dlen = ray.d.length();
     let Some(PrimaryHit { t, id, .. }) = hit else {
@@ -273,7 +326,7 @@ fn shade_pixel(
         behind = b;
         c
     } else {
-        surface(scene, grid, p, n, id)
+        lit(scene, grid, p, n, albedo)
     };
     if let Some(fog) = scene.fog {
         let k = 1.0 - (-range / fog).exp();

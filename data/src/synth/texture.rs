@@ -6,9 +6,9 @@
 use super::geometry::{floor_f32, floor_i32, rem_euclid_f32, v3, Vec3};
 
 /// Multipliers of the lattice hash, one per axis.
-const HASH_X: u32 = 0x8da6_b343;
-const HASH_Y: u32 = 0xd816_3841;
-const HASH_Z: u32 = 0xcb1a_b31f;
+pub(crate) const HASH_X: u32 = 0x8da6_b343;
+pub(crate) const HASH_Y: u32 = 0xd816_3841;
+pub(crate) const HASH_Z: u32 = 0xcb1a_b31f;
 
 /// The finaliser of the lattice hash (a variant of the "lowbias32" mixer).
 fn mix(mut h: u32) -> u32 {

@@ -1,0 +1,211 @@
+//! Textures at four points at once (four pixels of a row that see the same surface): the
+//! points side by side in SSE2 lanes, the same operations per point as the one-point
+//! [`value_noise`], [`fbm`] and [`Texture::color`], so the same bits (tested against them).
+
+use super::geometry::{rem_euclid_f32, v3, Vec3};
+#[cfg(not(target_arch = "x86_64"))]
+use super::texture::value_noise;
+use super::texture::Texture;
+
+/// [`Texture::color`] at four points with their unit normals. The noise-based textures of large
+/// surfaces (`Noise`, `Roads`) are evaluated four points at a time, the rest point by point.
+pub fn color4(tex: &Texture, p: [Vec3; 4], n: [Vec3; 4]) -> [Vec3; 4] {
+    match *tex {
+        Texture::Noise { a, b, scale, seed } => {
+            let t = fbm4(p.map(|p| p * (1.0 / scale)), 2, seed);
+            std::array::from_fn(|k| a.lerp(b, t[k]))
+        }
+        Texture::Roads {
+            a,
+            b,
+            road,
+            spacing,
+            width,
+            seed,
+        } => {
+            let grain = fbm4(p.map(|p| p * 0.08), 2, seed);
+            let fine = value_noise4(p.map(|p| p * 0.9), seed ^ 77);
+            std::array::from_fn(|k| {
+                let u = rem_euclid_f32(p[k].x, spacing);
+                let v = rem_euclid_f32(p[k].z, spacing);
+                if u < width || v < width {
+                    road * (0.85 + 0.3 * grain[k])
+                } else {
+                    a.lerp(b, grain[k]) * (0.8 + 0.4 * fine[k])
+                }
+            })
+        }
+        _ => std::array::from_fn(|k| tex.color(p[k], n[k])),
+    }
+}
+
+/// [`fbm`](super::texture::fbm) at four points.
+pub fn fbm4(p: [Vec3; 4], octaves: u32, seed: u32) -> [f32; 4] {
+    let mut sum = [0.0f32; 4];
+    let mut amp = 0.5;
+    let mut norm = 0.0;
+    let mut q = p;
+    for o in 0..octaves {
+        let v = value_noise4(q, seed.wrapping_add(o * 1013));
+        for k in 0..4 {
+            sum[k] += amp * v[k];
+        }
+        norm += amp;
+        amp *= 0.5;
+        q = q.map(|q| q * 2.03 + v3(1.7, 9.2, 3.1));
+    }
+    sum.map(|s| s / norm)
+}
+
+/// [`value_noise`](super::texture::value_noise) at four points.
+pub fn value_noise4(p: [Vec3; 4], seed: u32) -> [f32; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        sse2::value_noise4(p, seed)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        p.map(|p| value_noise(p, seed))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
+mod sse2 {
+    use std::arch::x86_64::*;
+
+    use crate::synth::geometry::Vec3;
+    use crate::synth::texture::{HASH_X, HASH_Y, HASH_Z};
+
+    /// `a · k` per 32-bit lane, wrapping (two `pmuludq`: SSE2 has no `pmulld`).
+    #[inline(always)]
+    unsafe fn mul(a: __m128i, k: __m128i) -> __m128i {
+        unsafe {
+            let even = _mm_mul_epu32(a, k);
+            let odd = _mm_mul_epu32(_mm_srli_epi64(a, 32), _mm_srli_epi64(k, 32));
+            _mm_unpacklo_epi32(
+                _mm_shuffle_epi32(even, 0b00_00_10_00),
+                _mm_shuffle_epi32(odd, 0b00_00_10_00),
+            )
+        }
+    }
+
+    /// The lattice hash's finaliser (`texture::mix`) per lane, then `texture::unit`.
+    #[inline(always)]
+    unsafe fn mix_unit(mut h: __m128i) -> __m128 {
+        unsafe {
+            h = _mm_xor_si128(h, _mm_srli_epi32(h, 16));
+            h = mul(h, _mm_set1_epi32(0x7feb_352d));
+            h = _mm_xor_si128(h, _mm_srli_epi32(h, 15));
+            h = mul(h, _mm_set1_epi32(0x846c_a68b_u32 as i32));
+            h = _mm_xor_si128(h, _mm_srli_epi32(h, 16));
+            _mm_mul_ps(
+                _mm_cvtepi32_ps(_mm_srli_epi32(h, 8)),
+                _mm_set1_ps(1.0 / (1u32 << 24) as f32),
+            )
+        }
+    }
+
+    /// One axis of four points: the lattice coordinate (floor) and the smoothstepped position
+    /// in the cell, as `texture::lattice_cell` finds them.
+    #[inline(always)]
+    unsafe fn axis(x: __m128) -> (__m128i, __m128) {
+        unsafe {
+            let trunc = _mm_cvttps_epi32(x);
+            let up = _mm_castps_si128(_mm_cmpgt_ps(_mm_cvtepi32_ps(trunc), x));
+            let i = _mm_add_epi32(trunc, up);
+            let f = _mm_sub_ps(x, _mm_cvtepi32_ps(i));
+            let t = _mm_mul_ps(
+                _mm_mul_ps(f, f),
+                _mm_sub_ps(_mm_set1_ps(3.0), _mm_mul_ps(_mm_set1_ps(2.0), f)),
+            );
+            (i, t)
+        }
+    }
+
+    /// `a + (b − a) · t` per lane.
+    #[inline(always)]
+    unsafe fn lerp(a: __m128, b: __m128, t: __m128) -> __m128 {
+        unsafe { _mm_add_ps(a, _mm_mul_ps(_mm_sub_ps(b, a), t)) }
+    }
+
+    pub(super) fn value_noise4(p: [Vec3; 4], seed: u32) -> [f32; 4] {
+        // SAFETY: SSE2 is part of the x86-64 baseline; the only memory access is the unaligned
+        // store into a local array.
+        unsafe {
+            let lanes = |f: fn(&Vec3) -> f32| _mm_setr_ps(f(&p[0]), f(&p[1]), f(&p[2]), f(&p[3]));
+            let (ix, tx) = axis(lanes(|p| p.x));
+            let (iy, ty) = axis(lanes(|p| p.y));
+            let (iz, tz) = axis(lanes(|p| p.z));
+            let k = |h: u32| _mm_set1_epi32(h as i32);
+            let (hx, hy, hz) = (mul(ix, k(HASH_X)), mul(iy, k(HASH_Y)), mul(iz, k(HASH_Z)));
+            let (hx1, hy1, hz1) = (
+                _mm_add_epi32(hx, k(HASH_X)),
+                _mm_add_epi32(hy, k(HASH_Y)),
+                _mm_add_epi32(hz, k(HASH_Z)),
+            );
+            let s = k(seed);
+            let x = |a: __m128i, b: __m128i, c: __m128i| {
+                mix_unit(_mm_xor_si128(_mm_xor_si128(s, a), _mm_xor_si128(b, c)))
+            };
+            // Along x first, for the four (dy, dz) corner pairs; then y; then z.
+            let l00 = lerp(x(hx, hy, hz), x(hx1, hy, hz), tx);
+            let l10 = lerp(x(hx, hy1, hz), x(hx1, hy1, hz), tx);
+            let l01 = lerp(x(hx, hy, hz1), x(hx1, hy, hz1), tx);
+            let l11 = lerp(x(hx, hy1, hz1), x(hx1, hy1, hz1), tx);
+            let v = lerp(lerp(l00, l10, ty), lerp(l01, l11, ty), tz);
+            let mut out = [0.0f32; 4];
+            _mm_storeu_ps(out.as_mut_ptr(), v);
+            out
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::texture::{fbm, value_noise};
+    use proptest::prelude::*;
+
+    fn bits(c: Vec3) -> [u32; 3] {
+        [c.x, c.y, c.z].map(f32::to_bits)
+    }
+
+    fn point() -> impl Strategy<Value = Vec3> {
+        prop::array::uniform3(-2.0e4f32..2.0e4).prop_map(|[x, y, z]| v3(x, y, z))
+    }
+
+    proptest! {
+        /// Four points at once give each point's value noise and fBm, bit for bit.
+        #[test]
+        fn four_points_give_each_points_noise(p in prop::array::uniform4(point()), seed in any::<u32>()) {
+            let (v, f) = (value_noise4(p, seed), fbm4(p, 2, seed));
+            for k in 0..4 {
+                prop_assert_eq!(v[k].to_bits(), value_noise(p[k], seed).to_bits());
+                prop_assert_eq!(f[k].to_bits(), fbm(p[k], 2, seed).to_bits());
+            }
+        }
+
+        /// `color4` gives each point's `Texture::color` for the batched textures (roads and
+        /// ground points both) and the point-by-point ones.
+        #[test]
+        fn four_points_give_each_points_colour(
+            p in prop::array::uniform4(prop::array::uniform3(-300.0f32..300.0).prop_map(|[x, y, z]| v3(x, 0.01 * y, z))),
+            seed in any::<u32>(), which in 0usize..3
+        ) {
+            let tex = match which {
+                0 => Texture::Noise { a: v3(0.1, 0.2, 0.3), b: v3(0.8, 0.6, 0.4), scale: 0.37, seed },
+                1 => Texture::Roads {
+                    a: v3(0.2, 0.3, 0.12), b: v3(0.4, 0.45, 0.25), road: v3(0.35, 0.35, 0.37),
+                    spacing: 47.0, width: 7.0, seed,
+                },
+                _ => Texture::Checker { a: v3(1.0, 0.0, 0.0), b: v3(0.0, 0.0, 1.0), size: 0.7 },
+            };
+            let n = [v3(0.0, 1.0, 0.0); 4];
+            let four = color4(&tex, p, n);
+            for k in 0..4 {
+                prop_assert_eq!(bits(four[k]), bits(tex.color(p[k], n[k])));
+            }
+        }
+    }
+}
