@@ -207,15 +207,14 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
             // Four pixels at a time: trace them, find their terrain normals together, shade.
             for col0 in (0..color.len()).step_by(4) {
                 let lanes = (color.len() - col0).min(4);
-                let rays: [Ray; 4] =
-                    std::array::from_fn(|k| cam.ray(row as f32, (col0 + k.min(lanes - 1)) as f32));
-                let hits: [Option<PrimaryHit>; 4] = std::array::from_fn(|k| {
-                    if k >= lanes {
-                        return None;
-                    }
-                    let cands = &tiles[(row / TILE) * tx_n + (col0 + k) / TILE];
-                    scene.trace_primary(&rays[k], scene.far, cands)
-                });
+                let mut rays = [cam.ray(row as f32, col0 as f32); 4];
+                let mut hits: [Option<PrimaryHit>; 4] = [None; 4];
+                for k in 0..lanes {
+                    let col = col0 + k;
+                    rays[k] = cam.ray(row as f32, col as f32);
+                    let cands = &tiles[(row / TILE) * tx_n + col / TILE];
+                    hits[k] = scene.trace_primary(&rays[k], scene.far, cands);
+                }
                 let normals = terrain_normals(scene, &rays, &hits);
                 let albedo = albedos(scene, &rays, &hits, &normals);
                 for k in 0..lanes {
@@ -236,16 +235,25 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
 /// pixels at once ([`Terrain::normals4`](super::terrain::Terrain::normals4)); zero where
 /// nothing was hit.
 fn terrain_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4]) -> [Vec3; 4] {
-    let mut normals = hits.map(|h| h.and_then(|h| h.normal).unwrap_or_default());
-    let on_terrain = hits.map(|h| h.is_some_and(|h| h.id == HitId::Terrain));
-    if let (Some(terrain), true) = (&scene.terrain, on_terrain.contains(&true)) {
-        let points: [Vec3; 4] = std::array::from_fn(|k| match hits[k] {
-            Some(h) if on_terrain[k] => rays[k].at(h.t),
-            _ => Vec3::default(),
-        });
-        let n = terrain.normals4(points.map(|p| p.x), points.map(|p| p.z));
+    let mut normals = [Vec3::default(); 4];
+    let (mut xs, mut zs) = ([0.0f32; 4], [0.0f32; 4]);
+    let mut on_terrain = 0u32;
+    for k in 0..4 {
+        if let Some(h) = hits[k] {
+            match h.normal {
+                Some(n) => normals[k] = n,
+                None => {
+                    let p = rays[k].at(h.t);
+                    (xs[k], zs[k]) = (p.x, p.z);
+                    on_terrain |= 1 << k;
+                }
+            }
+        }
+    }
+    if let (Some(terrain), true) = (&scene.terrain, on_terrain != 0) {
+        let n = terrain.normals4(xs, zs);
         for k in 0..4 {
-            if on_terrain[k] {
+            if on_terrain >> k & 1 == 1 {
                 normals[k] = n[k];
             }
         }
@@ -261,40 +269,50 @@ fn albedos(
     hits: &[Option<PrimaryHit>; 4],
     normals: &[Vec3; 4],
 ) -> [Vec3; 4] {
-    let opaque = hits.map(|h| {
-        h.and_then(|h| scene.material(h.id).map(|m| (h, m)))
-            .filter(|(_, m)| !m.transparent)
-    });
-    let points: [Vec3; 4] = std::array::from_fn(|k| match opaque[k] {
-        Some((h, _)) => rays[k].at(h.t),
-        None => Vec3::default(),
-    });
-    let mut ids = opaque.iter().flatten().map(|(h, _)| h.id);
-    let first = ids.next();
-    if let (Some(id), true) = (first, ids.all(|i| Some(i) == first)) {
+    let mut points = [Vec3::default(); 4];
+    let mut opaque = 0u32;
+    let (mut same, mut first) = (true, None);
+    for k in 0..4 {
+        let Some(h) = hits[k] else { continue };
+        if scene.material(h.id).is_some_and(|m| !m.transparent) {
+            points[k] = rays[k].at(h.t);
+            opaque |= 1 << k;
+            same &= first.is_none_or(|f| f == h.id);
+            first = first.or(Some(h.id));
+        }
+    }
+    let mut out = [Vec3::default(); 4];
+    let Some(id) = first else {
+        return out;
+    };
+    if same {
         let Some(m) = scene.material(id) else {
-            return [Vec3::default(); 4];
+            return out;
         };
         // Lanes without a hit repeat the first hit (their colours are not used).
-        let lead = opaque.iter().position(Option::is_some).unwrap_or(0);
-        let pick = |k: usize| if opaque[k].is_some() { k } else { lead };
-        let colors = color4(
-            &m.tex,
-            std::array::from_fn(|k| points[pick(k)]),
-            std::array::from_fn(|k| normals[pick(k)]),
-        );
-        return std::array::from_fn(|k| {
-            if opaque[k].is_some() {
-                colors[k]
-            } else {
-                Vec3::default()
+        let lead = opaque.trailing_zeros() as usize;
+        let (mut p, mut n) = ([points[lead]; 4], [normals[lead]; 4]);
+        for k in 0..4 {
+            if opaque >> k & 1 == 1 {
+                (p[k], n[k]) = (points[k], normals[k]);
             }
-        });
+        }
+        let colors = color4(&m.tex, p, n);
+        for k in 0..4 {
+            if opaque >> k & 1 == 1 {
+                out[k] = colors[k];
+            }
+        }
+        return out;
     }
-    std::array::from_fn(|k| match opaque[k] {
-        Some((_, m)) => m.tex.color(points[k], normals[k]),
-        None => Vec3::default(),
-    })
+    for k in 0..4 {
+        if let (true, Some(h)) = (opaque >> k & 1 == 1, hits[k]) {
+            if let Some(m) = scene.material(h.id) {
+                out[k] = m.tex.color(points[k], normals[k]);
+            }
+        }
+    }
+    out
 }
 
 /// Colour and outputs of one pixel whose primary ray found `hit` (with unit normal `n` and, on
