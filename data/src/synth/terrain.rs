@@ -18,7 +18,8 @@ pub struct Wave {
     pub phase: f32,
 }
 
-/// A height-field terrain `y = base + Σ waves` (plus small bumps), ray-marched.
+/// A height-field terrain `y = base + Σ waves`: cast exactly where baked on a grid, ray-marched
+/// elsewhere.
 #[derive(Clone, Debug)]
 pub struct Terrain {
     /// Mean height, metres.
