@@ -3,7 +3,8 @@
 //! For every scene kind: renders `N` training samples and `N/4` held-out samples, prints depth
 //! statistics (min / median / mean / max of valid depth, valid fraction, sparse density), the
 //! RMSE / AbsRel / δ1 on the held-out samples of three baselines fitted on the training samples
-//! (constant = training median, per-row mean, per-pixel mean), and the rendering throughput. Then
+//! (constant = training median, per-row mean, per-pixel mean), the rendering throughput and a
+//! digest of the training samples' bits (equal digests: bit-identical samples). Then
 //! writes a contact sheet (per kind: RGB tiles with their colourised depth below).
 //!
 //! `cargo run --release --example synth_stats -- [N] [H] [W] [SHEET_PATH] [KINDS]`
@@ -36,6 +37,18 @@ struct Fit {
     row_cnt: Vec<u64>,
     px_sum: Vec<f64>,
     px_cnt: Vec<u64>,
+    /// FNV-1a of the bits of every map of every sample added, in order.
+    digest: u64,
+}
+
+/// FNV-1a over the bits of `values`, continuing from `h`.
+fn fnv1a(mut h: u64, values: &[f32]) -> u64 {
+    for v in values {
+        for b in v.to_bits().to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
 }
 
 impl Fit {
@@ -55,12 +68,24 @@ impl Fit {
             row_cnt: vec![0; h],
             px_sum: vec![0.0; h * w],
             px_cnt: vec![0; h * w],
+            digest: 0xcbf2_9ce4_8422_2325,
         }
     }
 
     fn add(&mut self, s: &Sample) {
         let d = s.depth.data();
         let m = s.mask.data();
+        for t in [Some(&s.rgb), Some(&s.depth), Some(&s.mask)]
+            .into_iter()
+            .chain([
+                s.sparse.as_ref(),
+                s.raw_depth.as_ref(),
+                s.object_mask.as_ref(),
+            ])
+            .flatten()
+        {
+            self.digest = fnv1a(self.digest, t.data());
+        }
         self.pixels += d.len() as u64;
         for i in 0..d.len() {
             if m[i] > 0.5 {
@@ -170,6 +195,7 @@ fn main() -> fathom::tensor::Result<()> {
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut total_cpu = 0.0;
     let mut baselines = Vec::new();
+    let mut digests = Vec::new();
     let mut total_time = 0.0;
     let mut total_samples = 0;
     for &kind in &kinds {
@@ -253,6 +279,7 @@ fn main() -> fathom::tensor::Result<()> {
             count / cpu_time.max(1e-9)
         );
         baselines.push((kind, m));
+        digests.push((kind, fit.digest));
     }
     println!(
         "\nall kinds: {total_samples} samples in {total_time:.2} s wall = {:.0} samples/s; \
@@ -263,6 +290,16 @@ fn main() -> fathom::tensor::Result<()> {
             .ok()
             .and_then(|l| l.split_whitespace().next().map(String::from))
             .unwrap_or_else(|| "?".into())
+    );
+    // Equal digests mean bit-identical samples: the check behind "bit for bit" claims about
+    // renderer changes (the contact sheet and the statistics are too coarse to show an ulp).
+    let list: Vec<String> = digests
+        .iter()
+        .map(|(k, d)| format!("{} {d:016x}", k.name()))
+        .collect();
+    println!(
+        "digests of the training samples' bits (FNV-1a): {}\n",
+        list.join(", ")
     );
     println!("held-out error of baselines fitted on the training samples:\n");
     println!("| kind | predictor | RMSE (m) | AbsRel | δ1 |");

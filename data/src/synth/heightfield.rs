@@ -38,12 +38,13 @@ pub enum Cast {
 }
 
 impl HeightField {
-    /// The grid of `n × n` heights `h` (row-major over `z`, then `x`; `n ≥ 2`) whose first point
-    /// is `(x0, z0)`, spaced `cell` metres apart.
+    /// The grid of `n × n` heights `h` (row-major over `z`, then `x`) whose first point
+    /// is `(x0, z0)`, spaced `cell` metres apart. Panics unless `2 ≤ n ≤ 2048` (cell indices
+    /// then fit the renderer's truncating conversion), `h` has `n²` heights and `cell > 0`.
     pub fn new(x0: f32, z0: f32, cell: f32, n: usize, h: Vec<f32>) -> HeightField {
         assert!(
-            n >= 2 && h.len() == n * n,
-            "a height field needs n ≥ 2 and n² heights"
+            (2..=2048).contains(&n) && h.len() == n * n && cell > 0.0,
+            "a height field needs 2 ≤ n ≤ 2048, n² heights and a positive cell size"
         );
         let m = n - 1;
         let mut cell_max = Vec::with_capacity(m * m);
@@ -107,11 +108,12 @@ impl HeightField {
         }
     }
 
-    /// The first crossing of `ray` with the surface at a parameter in `[T_MIN, t_max)`.
+    /// The first crossing of `ray` with the surface at a parameter in `[T_MIN, t_max]`.
     ///
     /// `slab` bounds the surface's height wherever the ray may leave the grid (the caller's
-    /// analytic bound); when the ray's path through that slab stays on the grid, the answer is
-    /// exact, else [`Cast::OffGrid`]. A ray that starts below the surface misses.
+    /// analytic bound); when the ray's path through that slab (widened to the grid's own range)
+    /// stays on the grid, the answer is exact, else [`Cast::OffGrid`] and the caller must find
+    /// the hit another way. A ray that starts below the surface misses.
     pub fn cast(&self, ray: &Ray, t_max: f32, slab: (f32, f32)) -> Cast {
         let (o, d) = (ray.o, ray.d);
         let inv_dy = 1.0 / d.y;
@@ -125,9 +127,14 @@ impl HeightField {
             let (u, v) = (uo + du * t, vo + dv * t);
             u >= 0.0 && v >= 0.0 && u < self.last && v < self.last
         };
-        // The path through the caller's slab must stay on the grid (a segment lies in the square
-        // when both ends do).
-        let Some((t0, t1)) = slab_span(o.y, d.y, inv_dy, slab, t_max) else {
+        // On the grid the surface lies within [lo, hi]. The span walked reaches a little below
+        // `lo` (by more than the rounding of the ray's height), so that a ray rounded to just
+        // above a flat field's plane at the slab's top still crosses it inside the span.
+        let floor = self.lo - 1e-6 * self.lo.abs().max(o.y.abs()).max(1.0);
+        // The path through the caller's slab (and the grid's) must stay on the grid (a segment
+        // lies in the square when both ends do).
+        let outer = (min(slab.0, floor), max(slab.1, self.hi));
+        let Some((t0, t1)) = slab_span(o.y, d.y, inv_dy, outer, t_max) else {
             return Cast::Miss;
         };
         if !on_grid(t0) || !on_grid(t1) {
@@ -136,12 +143,15 @@ impl HeightField {
         if o.y < self.lo {
             return Cast::Miss; // starts below every point of the surface
         }
-        // On the grid the surface lies within [lo, hi]: a tighter span.
-        let Some((t0, t1)) = slab_span(o.y, d.y, inv_dy, (self.lo, self.hi), t_max) else {
+        let Some((t0, t1)) = slab_span(o.y, d.y, inv_dy, (floor, self.hi), t_max) else {
             return Cast::Miss;
         };
-        if t0 <= T_MIN && self.height(o.x, o.z).is_some_and(|h| o.y < h) {
-            return Cast::Miss; // starts inside the slab, below the surface
+        if t0 <= T_MIN {
+            // Inside the slab from the start: below the surface there, it misses.
+            let p = ray.at(t0);
+            if self.height(p.x, p.z).is_some_and(|h| p.y < h) {
+                return Cast::Miss;
+            }
         }
         // The track is walked cell by cell (a 2-D DDA, Amanatides and Woo 1987).
         let last_cell = self.n as i32 - 2;
@@ -397,6 +407,91 @@ mod tests {
             if let Some(t) = got {
                 let p = ray.at(t);
                 prop_assert!((p.y - f.height(p.x, p.z).unwrap()).abs() < 1e-3, "the hit lies off the surface");
+            }
+        }
+
+        /// A flat field (a zero-thickness slab) is hit where its plane is, by every falling ray
+        /// that reaches it on the grid, and missed by the rest.
+        #[test]
+        fn cast_hits_flat_fields(
+            level in -50.0f32..50.0, n in 2usize..60, cell in 0.2f32..20.0,
+            ox in -0.45f32..0.45, oz in -0.45f32..0.45, up in 0.01f32..20.0,
+            yaw in 0.0f32..6.3, pitch in -1.5f32..-0.01,
+        ) {
+            let half = (n as f32 - 1.0) * cell / 2.0;
+            let f = HeightField::new(-half, -half, cell, n, vec![level; n * n]);
+            let o = v3(ox * half, level + up, oz * half);
+            let d = v3(yaw.sin() * pitch.cos(), pitch.sin(), yaw.cos() * pitch.cos());
+            let exit = |oc: f32, dc: f32| if dc.abs() < 1e-6 { f32::INFINITY } else { ((dc.signum() * half * 0.999) - oc) / dc };
+            let t_max = exit(o.x, d.x).min(exit(o.z, d.z));
+            let want = (level as f64 - o.y as f64) / d.y as f64;
+            let got = f.cast(&Ray { o, d }, t_max, (level, level));
+            if want < t_max as f64 * 0.999 {
+                let Cast::Hit(t) = got else { panic!("missed a plane at t = {want}: {got:?}") };
+                prop_assert!((t as f64 - want).abs() <= 1e-5 * want + 1e-5, "hit at {t}, plane at {want}");
+            } else if want > t_max as f64 * 1.001 {
+                prop_assert_eq!(got, Cast::Miss);
+            }
+        }
+
+        /// With the caller's wider slab and rays running past the grid's edge (horizontal ones
+        /// too): a path through the slab that leaves the grid is handed back (`OffGrid`), one
+        /// that stays on it is answered as the dense reference answers, and a ray starting
+        /// below the surface misses (or is handed back). Paths within 1e-3 cells of the edge
+        /// are left out.
+        #[test]
+        fn cast_answers_on_the_grid_and_hands_back_the_rest(
+            seed in 0u64..1000, n in 2usize..60, cell in 0.2f32..20.0,
+            ox in -0.45f32..0.45, oz in -0.45f32..0.45, oh in -1.0f32..2.0,
+            yaw in 0.0f32..6.3, pitch in prop_oneof![Just(0.0f32), -1.5f32..0.3],
+            below in 0.0f32..2.0, above in 0.0f32..2.0, far in 0.2f32..3.0,
+        ) {
+            let amp = 0.3 * cell;
+            let f = field(seed, n, cell, amp);
+            let half = (n as f32 - 1.0) * cell / 2.0;
+            let (x, z) = (ox * half, oz * half);
+            let ground = f.height(x, z).unwrap();
+            let o = v3(x, ground + amp * oh, z);
+            let d = v3(yaw.sin() * pitch.cos(), pitch.sin(), yaw.cos() * pitch.cos());
+            let ray = Ray { o, d };
+            let (lo, hi) = f.range();
+            let slab = (lo - below * amp, hi + above * amp);
+            let t_max = far * 2.0 * half;
+            let got = f.cast(&ray, t_max, slab);
+            if o.y < ground {
+                // Below the surface: a miss (or, if its path leaves the grid, the caller's).
+                prop_assert!(got == Cast::Miss || got == Cast::OffGrid, "{got:?}");
+                return Ok(());
+            }
+            prop_assume!(o.y > ground + 1e-2); // starting on the surface is ambiguous
+            // The path through the slab, in f64.
+            let (oy, dy) = (o.y as f64, d.y as f64);
+            let (t0, t1) = if dy.abs() < 1e-9 {
+                if oy < slab.0 as f64 || oy > slab.1 as f64 {
+                    prop_assert_eq!(got, Cast::Miss); // level, outside the slab
+                    return Ok(());
+                }
+                (1e-3, t_max as f64)
+            } else {
+                let (ta, tb) = ((slab.1 as f64 - oy) / dy, (slab.0 as f64 - oy) / dy);
+                (ta.min(tb).max(1e-3), ta.max(tb).min(t_max as f64))
+            };
+            prop_assume!(t0 <= t1);
+            let cells = |t: f64| [(o.x as f64 + d.x as f64 * t + half as f64) / cell as f64, (o.z as f64 + d.z as f64 * t + half as f64) / cell as f64];
+            let last = n as f64 - 1.0;
+            let coords = [cells(t0), cells(t1)].concat();
+            let m = 1e-3;
+            if coords.iter().any(|&c| c < -m || c > last + m) {
+                prop_assert_eq!(got, Cast::OffGrid);
+            } else {
+                prop_assume!(coords.iter().all(|&c| c > m && c < last - m));
+                let (want, closest) = reference(&f, &ray, t_max);
+                prop_assume!(closest > 2e-3);
+                match (want, got) {
+                    (Some(w), Cast::Hit(g)) => prop_assert!((w - g).abs() <= 1e-3_f32.max(1e-5 * w), "reference {w}, cast {g}"),
+                    (None, Cast::Miss) => {}
+                    _ => prop_assert!(false, "reference {want:?}, cast {got:?}"),
+                }
             }
         }
     }

@@ -12,6 +12,7 @@
 pub mod camera;
 pub mod culling;
 pub mod geometry;
+mod hash4;
 pub mod heightfield;
 pub mod lanes;
 pub mod lighting;
@@ -21,6 +22,7 @@ mod slab;
 pub mod terrain;
 pub mod texture;
 pub mod texture4;
+pub mod tiles;
 
 pub mod aerial;
 pub mod driving;

@@ -3,10 +3,11 @@
 
 use rayon::prelude::*;
 
-use super::culling::{Candidate, CandidateBlock, ShadowGrid};
-use super::geometry::{Ray, Vec3, T_MIN};
+use super::culling::ShadowGrid;
+use super::geometry::{Ray, Vec3};
 use super::scene::{HitId, PrimaryHit, Scene};
 use super::texture4::color4;
+use super::tiles::ScreenTiles;
 
 /// The raw output of rendering one scene, row-major `height × width`.
 #[derive(Clone, Debug)]
@@ -35,63 +36,6 @@ struct Px {
     range: f32,
     id: HitId,
     behind: f32,
-}
-
-/// Image-space bounds `(row0, row1, col0, col1)` (inclusive) of every object; unbounded objects
-/// cover the whole image, objects entirely behind the near plane cover nothing.
-///
-/// A primary ray's parameter is camera depth and starts at `T_MIN`, so only the part of an
-/// object's enclosing box in front of the plane `z = T_MIN / 2` can be hit: the box is clipped
-/// to that plane (its corners in front plus the points where its edges cross the plane) and the
-/// clipped corners are projected. Objects beside the camera then cover a band at the image
-/// edge instead of the whole image.
-fn screen_bounds(scene: &Scene, h: usize, w: usize) -> Vec<Option<(i32, i32, i32, i32)>> {
-    let cam = &scene.camera;
-    let near = T_MIN * 0.5;
-    scene
-        .objects
-        .iter()
-        .map(|o| {
-            let Some(corners) = o.shape.corners() else {
-                return Some((0, h as i32 - 1, 0, w as i32 - 1));
-            };
-            let q = corners.map(|p| cam.to_camera(p));
-            let (mut r0, mut r1, mut c0, mut c1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-            let mut add = |p: Vec3| {
-                let z = p.z.max(near);
-                let row = cam.fy * p.y / z + cam.cy;
-                let col = cam.fx * p.x / z + cam.cx;
-                r0 = r0.min(row);
-                r1 = r1.max(row);
-                c0 = c0.min(col);
-                c1 = c1.max(col);
-            };
-            for (k, &a) in q.iter().enumerate() {
-                if a.z >= near {
-                    add(a);
-                }
-                // The three edges from corner k to the corners differing in one bit.
-                for bit in [1, 2, 4] {
-                    let b = q[k | bit];
-                    if k & bit == 0 && (a.z < near) != (b.z < near) {
-                        add(a + (b - a) * ((near - a.z) / (b.z - a.z)));
-                    }
-                }
-            }
-            if r0 > r1 {
-                return None; // nothing in front of the near plane
-            }
-            let (r0, r1) = (
-                (r0.floor() as i32 - 1).max(0),
-                (r1.ceil() as i32 + 1).min(h as i32 - 1),
-            );
-            let (c0, c1) = (
-                (c0.floor() as i32 - 1).max(0),
-                (c1.ceil() as i32 + 1).min(w as i32 - 1),
-            );
-            (r0 <= r1 && c0 <= c1).then_some((r0, r1, c0, c1))
-        })
-        .collect()
 }
 
 /// Shaded colour of the first surface along `ray` (no transparency), or the sky.
@@ -138,50 +82,11 @@ fn lit(scene: &Scene, grid: Option<&ShadowGrid>, p: Vec3, n: Vec3, albedo: Vec3)
     light.lambert(albedo, n, lit)
 }
 
-/// Side of the square screen tiles objects are binned into, pixels.
-const TILE: usize = 8;
-
 /// Renders `scene` at `height × width`.
 pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
-    let bounds = screen_bounds(scene, height, width);
     let grid = scene.light.shadows.then(|| ShadowGrid::new(scene, 64));
     let grid = grid.as_ref();
-    // Bin objects into screen tiles by their projected bounds; each tile lists its candidates
-    // nearest first (by the smallest camera depth any point of the object can have). Sorting
-    // once and binning in that order leaves every tile's list sorted.
-    let (ty_n, tx_n) = (height.div_ceil(TILE), width.div_ceil(TILE));
-    let mut binned: Vec<(Candidate, (i32, i32, i32, i32))> = bounds
-        .iter()
-        .zip(&scene.objects)
-        .enumerate()
-        .filter_map(|(i, (b, o))| {
-            let cand = match o.shape.bound() {
-                Some((c, r)) => Candidate {
-                    near: (scene.camera.to_camera(c).z - r).max(0.0),
-                    c,
-                    r2: r * r,
-                    index: i as u32,
-                },
-                None => Candidate {
-                    near: 0.0,
-                    c: Vec3::default(),
-                    r2: f32::INFINITY,
-                    index: i as u32,
-                },
-            };
-            b.map(|b| (cand, b))
-        })
-        .collect();
-    binned.sort_by(|(a, _), (b, _)| a.near.total_cmp(&b.near).then(a.index.cmp(&b.index)));
-    let mut tiles: Vec<Vec<Candidate>> = vec![Vec::new(); ty_n * tx_n];
-    for &(cand, (r0, r1, c0, c1)) in &binned {
-        for ty in r0 as usize / TILE..=r1 as usize / TILE {
-            for tx in c0 as usize / TILE..=c1 as usize / TILE {
-                tiles[ty * tx_n + tx].push(cand);
-            }
-        }
-    }
-    let tiles: Vec<Vec<CandidateBlock>> = tiles.iter().map(|t| CandidateBlock::pack(t)).collect();
+    let tiles = ScreenTiles::new(scene, height, width);
     let cam = &scene.camera;
     let n = height * width;
     let mut frame = Frame {
@@ -207,15 +112,17 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
             // Four pixels at a time: trace them, find their terrain normals together, shade.
             for col0 in (0..color.len()).step_by(4) {
                 let lanes = (color.len() - col0).min(4);
+                // Lanes past the row's end repeat its first ray and find nothing.
                 let mut rays = [cam.ray(row as f32, col0 as f32); 4];
                 let mut hits: [Option<PrimaryHit>; 4] = [None; 4];
                 for k in 0..lanes {
                     let col = col0 + k;
-                    rays[k] = cam.ray(row as f32, col as f32);
-                    let cands = &tiles[(row / TILE) * tx_n + col / TILE];
-                    hits[k] = scene.trace_primary(&rays[k], scene.far, cands);
+                    if k > 0 {
+                        rays[k] = cam.ray(row as f32, col as f32);
+                    }
+                    hits[k] = scene.trace_primary(&rays[k], scene.far, tiles.at(row, col));
                 }
-                let normals = terrain_normals(scene, &rays, &hits);
+                let normals = hit_normals(scene, &rays, &hits);
                 let albedo = albedos(scene, &rays, &hits, &normals);
                 for k in 0..lanes {
                     let p = shade_pixel(scene, grid, &rays[k], hits[k], normals[k], albedo[k]);
@@ -234,7 +141,7 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
 /// The normals of four primary hits: the objects' own, the terrain's found for the four
 /// pixels at once ([`Terrain::normals4`](super::terrain::Terrain::normals4)); zero where
 /// nothing was hit.
-fn terrain_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4]) -> [Vec3; 4] {
+fn hit_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4]) -> [Vec3; 4] {
     let mut normals = [Vec3::default(); 4];
     let (mut xs, mut zs) = ([0.0f32; 4], [0.0f32; 4]);
     let mut on_terrain = 0u32;
@@ -405,43 +312,43 @@ fn see_through(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::camera::{Camera, NYU};
-    use crate::synth::geometry::{v3, Shape};
-    use crate::synth::scene::{Material, Object};
-    use crate::synth::texture::Texture;
     use crate::synth::{aerial, driving, indoor, transparent, underwater};
     use fathom_tensor::Rng;
 
-    /// For every object and pixel of `scene` at `h × w`: a pixel whose primary ray hits the
-    /// object lies inside the object's screen bounds. Returns how many such pixels there are.
-    fn check_bounds(scene: &Scene, h: usize, w: usize, what: &str) -> usize {
-        let bounds = screen_bounds(scene, h, w);
-        let mut checked = 0;
-        for (o, b) in scene.objects.iter().zip(&bounds) {
-            for row in 0..h {
-                for col in 0..w {
-                    let ray = scene.camera.ray(row as f32, col as f32);
-                    if o.shape.intersect(&ray, f32::INFINITY).is_none() {
-                        continue;
-                    }
-                    checked += 1;
-                    let (r, c) = (row as i32, col as i32);
-                    assert!(
-                        b.is_some_and(|(r0, r1, c0, c1)| r0 <= r && r <= r1 && c0 <= c && c <= c1),
-                        "{what}: pixel ({row}, {col}) sees {:?} outside its bounds {b:?}",
-                        o.shape
-                    );
-                }
-            }
+    /// One pixel the plain way: the nearest hit over every object and the terrain, its own
+    /// normal and texture, then shading and fog.
+    fn reference_pixel(scene: &Scene, grid: Option<&ShadowGrid>, ray: &Ray) -> Px {
+        let Some((hit, id)) = scene.trace(ray, scene.far, None, false) else {
+            return Px {
+                color: scene.sky(ray.d),
+                depth: 0.0,
+                range: 0.0,
+                id: HitId::None,
+                behind: 0.0,
+            };
+        };
+        let (p, range) = (ray.at(hit.t), hit.t * ray.d.length());
+        let (mut color, mut behind) = (surface(scene, grid, p, hit.n, id), 0.0);
+        if scene.material(id).is_some_and(|m| m.transparent) {
+            (color, behind) = see_through(scene, grid, ray, p, hit.n, id);
         }
-        checked
+        if let Some(fog) = scene.fog {
+            color = color.lerp(scene.sky_horizon, 1.0 - (-range / fog).exp());
+        }
+        Px {
+            color,
+            depth: hit.t,
+            range,
+            id,
+            behind,
+        }
     }
 
-    /// Every pixel whose primary ray hits an object lies inside that object's screen bounds
-    /// (the culling may only drop objects a pixel cannot see), over scenes of every kind.
+    /// The renderer (screen tiles, four pixels at a time, batched normals and textures) gives
+    /// the plain per-pixel render bit for bit, for every kind and for widths that leave 0–3
+    /// pixels of a row for the last group.
     #[test]
-    fn screen_bounds_hold_every_pixel_that_sees_the_object() {
-        let (h, w) = (36, 48);
+    fn four_pixel_render_is_the_pixel_by_pixel_render() {
         let kinds: [fn(&mut Rng, usize, usize) -> Scene; 5] = [
             indoor::scene,
             driving::scene,
@@ -449,57 +356,39 @@ mod tests {
             underwater::scene,
             transparent::scene,
         ];
-        let mut checked = 0;
+        let bits = |c: Vec3| [c.x, c.y, c.z].map(f32::to_bits);
         for (k, make) in kinds.iter().enumerate() {
-            for seed in 0..3 {
-                let scene = make(&mut Rng::seed(100 * k as u64 + seed), h, w);
-                checked += check_bounds(&scene, h, w, &format!("kind {k} seed {seed}"));
+            for (seed, w) in [1usize, 2, 3, 5, 7, 13].into_iter().enumerate() {
+                let h = 9;
+                let scene = make(&mut Rng::seed(10 * k as u64 + seed as u64), h, w);
+                let frame = render_frame(&scene, h, w);
+                let grid = scene.light.shadows.then(|| ShadowGrid::new(&scene, 64));
+                for row in 0..h {
+                    for col in 0..w {
+                        let ray = scene.camera.ray(row as f32, col as f32);
+                        let want = reference_pixel(&scene, grid.as_ref(), &ray);
+                        let i = row * w + col;
+                        let at = format!("kind {k}, width {w}, pixel ({row}, {col})");
+                        assert_eq!(bits(frame.color[i]), bits(want.color), "{at}: colour");
+                        assert_eq!(
+                            frame.depth[i].to_bits(),
+                            want.depth.to_bits(),
+                            "{at}: depth"
+                        );
+                        assert_eq!(
+                            frame.range[i].to_bits(),
+                            want.range.to_bits(),
+                            "{at}: range"
+                        );
+                        assert_eq!(frame.id[i], want.id, "{at}: id");
+                        assert_eq!(
+                            frame.behind[i].to_bits(),
+                            want.behind.to_bits(),
+                            "{at}: behind"
+                        );
+                    }
+                }
             }
         }
-        assert!(checked > 10_000, "only {checked} object pixels checked");
-    }
-
-    /// The same for objects crowded around the camera: beside it, behind it and cut by its
-    /// near plane, where the bounds come from the clipped box.
-    #[test]
-    fn screen_bounds_hold_for_objects_cut_by_the_near_plane() {
-        let (h, w) = (30, 40);
-        let mut rng = Rng::seed(7);
-        let mut u = |lo: f64, hi: f64| rng.uniform(lo, hi) as f32;
-        let camera = Camera::from_ypr(&NYU.scaled(h, w), v3(0.0, 0.0, 0.0), 0.3, -0.2, 0.1);
-        let mut checked = 0;
-        for trial in 0..40 {
-            let c = v3(u(-2.5, 2.5), u(-2.0, 2.0), u(-2.5, 2.5));
-            let (yaw, tilt) = (u(0.0, 6.3), u(0.0, 1.6));
-            let (sy, cy) = yaw.sin_cos();
-            let (st, ct) = tilt.sin_cos();
-            let (ex, ey, ez) = (v3(cy, 0.0, -sy), v3(0.0, 1.0, 0.0), v3(sy, 0.0, cy));
-            let shape = match trial % 4 {
-                0 | 1 => Shape::Box {
-                    c,
-                    axes: [ex * ct + ey * st, ey * ct - ex * st, ez],
-                    half: v3(u(0.2, 2.0), u(0.2, 2.0), u(0.2, 2.0)),
-                },
-                2 => Shape::Ellipsoid {
-                    c,
-                    r: v3(u(0.2, 2.0), u(0.2, 2.0), u(0.2, 2.0)),
-                },
-                _ => Shape::Cylinder {
-                    base: c,
-                    r: u(0.1, 1.5),
-                    h: u(0.2, 3.0),
-                },
-            };
-            let scene = Scene {
-                camera,
-                objects: vec![Object {
-                    shape,
-                    material: Material::opaque(Texture::Solid(v3(0.5, 0.5, 0.5))),
-                }],
-                ..underwater::scene(&mut Rng::seed(1), h, w)
-            };
-            checked += check_bounds(&scene, h, w, &format!("trial {trial}"));
-        }
-        assert!(checked > 2_000, "only {checked} object pixels checked");
     }
 }

@@ -145,15 +145,15 @@ impl Scene {
     }
 
     /// Nearest hit of a primary camera ray (whose parameter is depth along the optical axis) over
-    /// the candidate `blocks`, sorted by increasing [`Candidate::near`](super::culling::Candidate::near): the loop stops at the
-    /// first object that cannot beat the best hit so far. A descending ray meets the terrain
-    /// before it leaves the terrain's height slab through the bottom, so that exit bounds the
-    /// loop from the start. (Marching the terrain first, to bound the objects by its hit,
-    /// measured slower: its march is cheapest when an object hit has already shortened the ray.
-    /// Bounding the objects by a point found under the ground from the previous pixel's terrain
-    /// hit did not help either: the objects tested lie in front of the ground.) A terrain hit
-    /// comes without its normal, which the caller finds for four pixels at once
-    /// ([`Terrain::normals4`]).
+    /// the candidate `blocks`, sorted by increasing
+    /// [`Candidate::near`](super::culling::Candidate::near): the loop stops at the first object
+    /// that cannot beat the best hit so far. A descending ray meets the terrain before it leaves
+    /// the terrain's height slab through the bottom, so that exit bounds the loop from the start.
+    /// (Casting the terrain first, to bound the objects by its hit, measured slower: its cast is
+    /// cheapest when an object hit has already shortened the ray. Bounding the objects by a
+    /// point found under the ground from the previous pixel's terrain hit did not help either:
+    /// the objects tested lie in front of the ground.) A terrain hit comes without its normal,
+    /// which the caller finds for four pixels at once ([`Terrain::normals4`]).
     pub fn trace_primary(
         &self,
         ray: &Ray,

@@ -1,4 +1,5 @@
-//! Height-field terrain: a sum of sines, baked onto a grid for the ray march.
+//! Height-field terrain: a sum of sines, baked onto a grid whose bilinear surface is ray-cast
+//! exactly ([`HeightField`]); marched where a ray leaves the grid.
 
 use super::geometry::{fast_cos, fast_sin, floor_f32, v3, Hit, Ray, Vec3, T_MIN};
 use super::heightfield::{Cast, HeightField};
@@ -71,7 +72,8 @@ impl Terrain {
         self.height_on(self.grid.as_ref(), x, z)
     }
 
-    /// [`Terrain::height`] with the grid looked up once by the caller, inlined into the march.
+    /// [`Terrain::height`] with the grid looked up once by the caller, inlined into the march
+    /// and the bake.
     #[inline(always)]
     fn height_on(&self, grid: Option<&HeightGrid>, x: f32, z: f32) -> f32 {
         if let Some(h) = grid.and_then(|g| g.field.height(x, z)) {
@@ -198,8 +200,9 @@ impl Terrain {
         (t > 0.0).then_some(t)
     }
 
-    /// Nearest hit with `t < t_max`: on the baked grid the exact first crossing of the bilinear
-    /// surface ([`HeightField::cast`]), elsewhere [`Terrain::intersect_marched`].
+    /// Nearest hit with `t ≤ t_max`: on the baked grid the exact first crossing of the bilinear
+    /// surface ([`HeightField::cast`]); a ray whose path through the height slab leaves the grid
+    /// is marched along its whole length ([`Terrain::intersect_marched`]).
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let t = self.hit_t(ray, t_max)?;
         let p = ray.at(t);
@@ -223,7 +226,7 @@ impl Terrain {
         self.march_t(ray, t_max)
     }
 
-    /// Nearest hit with `t < t_max` by marching: through the slab `base ± amplitude` in steps of
+    /// Nearest hit with `t ≤ t_max` by marching: through the slab `base ± amplitude` in steps of
     /// at most half the shortest wavelength (at most `steps` steps), then refining the crossing
     /// by bisection and a final linear interpolation. (Two Illinois regula-falsi steps instead
     /// of three bisections save a lookup but land up to 3.5 cm off the surface, against 7 mm.)
@@ -295,12 +298,13 @@ impl Terrain {
     }
 }
 
-/// Terrain heights sampled on a square grid, with the waves' parameters the ray cast needs.
+/// Terrain heights sampled on a square grid, with the waves' parameters the normals and the
+/// march need.
 #[derive(Clone, Debug)]
 pub struct HeightGrid {
     /// The heights.
     field: HeightField,
-    /// [`Terrain::amplitude`] when baked (the march needs it per ray).
+    /// [`Terrain::amplitude`] when baked (the cast's slab and the march need it per ray).
     amplitude: f32,
     /// [`Terrain::min_wavelength`] when baked.
     min_wavelength: f32,

@@ -85,7 +85,7 @@ fn lattice_cell_portable(p: Vec3) -> ([i32; 3], [f32; 3]) {
     (i, t)
 }
 
-/// [`lattice_cell`] in SSE2: truncate, step down where that rounded up, smoothstep.
+/// [`lattice_cell`] in SSE2, the three axes in three lanes.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 #[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
@@ -94,16 +94,7 @@ fn lattice_cell_sse2(p: Vec3) -> ([i32; 3], [f32; 3]) {
     // SAFETY: SSE2 is part of the x86-64 baseline; the only memory accesses are unaligned
     // stores into local arrays.
     unsafe {
-        let x = _mm_setr_ps(p.x, p.y, p.z, 0.0);
-        let trunc = _mm_cvttps_epi32(x);
-        // −1 (all bits set) in the lanes where truncation went up, i.e. below zero.
-        let up = _mm_castps_si128(_mm_cmpgt_ps(_mm_cvtepi32_ps(trunc), x));
-        let i = _mm_add_epi32(trunc, up);
-        let f = _mm_sub_ps(x, _mm_cvtepi32_ps(i));
-        let t = _mm_mul_ps(
-            _mm_mul_ps(f, f),
-            _mm_sub_ps(_mm_set1_ps(3.0), _mm_mul_ps(_mm_set1_ps(2.0), f)),
-        );
+        let (i, t) = super::hash4::lattice_axis(_mm_setr_ps(p.x, p.y, p.z, 0.0));
         let (mut ia, mut ta) = ([0i32; 4], [0.0f32; 4]);
         _mm_storeu_si128(ia.as_mut_ptr().cast(), i);
         _mm_storeu_ps(ta.as_mut_ptr(), t);
@@ -144,42 +135,20 @@ fn x_lerped_corners_portable(seed: u32, [hx, hy, hz]: [u32; 3], tx: f32) -> [f32
 #[cfg(target_arch = "x86_64")]
 #[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
 fn x_lerped_corners(seed: u32, [hx, hy, hz]: [u32; 3], tx: f32) -> [f32; 4] {
+    use super::hash4::{lerp, mix_unit};
     use std::arch::x86_64::*;
     // SAFETY: SSE2 is part of the x86-64 baseline, so these instructions always exist; the only
     // memory access is the unaligned store into a local array.
     unsafe {
-        let mul = |a: __m128i, k: u32| {
-            let k = _mm_set1_epi32(k as i32);
-            let even = _mm_mul_epu32(a, k);
-            let odd = _mm_mul_epu32(_mm_srli_epi64(a, 32), k);
-            _mm_unpacklo_epi32(
-                _mm_shuffle_epi32(even, 0b00_00_10_00),
-                _mm_shuffle_epi32(odd, 0b00_00_10_00),
-            )
-        };
-        let mix4 = |mut h: __m128i| {
-            h = _mm_xor_si128(h, _mm_srli_epi32(h, 16));
-            h = mul(h, 0x7feb_352d);
-            h = _mm_xor_si128(h, _mm_srli_epi32(h, 15));
-            h = mul(h, 0x846c_a68b);
-            _mm_xor_si128(h, _mm_srli_epi32(h, 16))
-        };
-        let unit4 = |h: __m128i| {
-            _mm_mul_ps(
-                _mm_cvtepi32_ps(_mm_srli_epi32(h, 8)),
-                _mm_set1_ps(1.0 / (1u32 << 24) as f32),
-            )
-        };
         let [a, b, c, d] = yz_inputs(seed, hy, hz).map(|v| v as i32);
         let yz = _mm_setr_epi32(a, b, c, d);
-        let v0 = unit4(mix4(_mm_xor_si128(yz, _mm_set1_epi32(hx as i32))));
-        let v1 = unit4(mix4(_mm_xor_si128(
+        let v0 = mix_unit(_mm_xor_si128(yz, _mm_set1_epi32(hx as i32)));
+        let v1 = mix_unit(_mm_xor_si128(
             yz,
             _mm_set1_epi32(hx.wrapping_add(HASH_X) as i32),
-        )));
-        let l = _mm_add_ps(v0, _mm_mul_ps(_mm_sub_ps(v1, v0), _mm_set1_ps(tx)));
+        ));
         let mut out = [0.0f32; 4];
-        _mm_storeu_ps(out.as_mut_ptr(), l);
+        _mm_storeu_ps(out.as_mut_ptr(), lerp(v0, v1, _mm_set1_ps(tx)));
         out
     }
 }

@@ -1,6 +1,7 @@
 //! Textures at four points at once (four pixels of a row that see the same surface): the
 //! points side by side in SSE2 lanes, the same operations per point as the one-point
-//! [`value_noise`], [`fbm`] and [`Texture::color`], so the same bits (tested against them).
+//! [`value_noise`](super::texture::value_noise), [`fbm`](super::texture::fbm) and
+//! [`Texture::color`], so the same bits (tested against them).
 
 use super::geometry::{rem_euclid_f32, v3, Vec3};
 #[cfg(not(target_arch = "x86_64"))]
@@ -75,70 +76,19 @@ mod sse2 {
     use std::arch::x86_64::*;
 
     use crate::synth::geometry::Vec3;
+    use crate::synth::hash4::{lattice_axis, lerp, mix_unit, mul32};
     use crate::synth::texture::{HASH_X, HASH_Y, HASH_Z};
-
-    /// `a · k` per 32-bit lane, wrapping (two `pmuludq`: SSE2 has no `pmulld`).
-    #[inline(always)]
-    unsafe fn mul(a: __m128i, k: __m128i) -> __m128i {
-        unsafe {
-            let even = _mm_mul_epu32(a, k);
-            let odd = _mm_mul_epu32(_mm_srli_epi64(a, 32), _mm_srli_epi64(k, 32));
-            _mm_unpacklo_epi32(
-                _mm_shuffle_epi32(even, 0b00_00_10_00),
-                _mm_shuffle_epi32(odd, 0b00_00_10_00),
-            )
-        }
-    }
-
-    /// The lattice hash's finaliser (`texture::mix`) per lane, then `texture::unit`.
-    #[inline(always)]
-    unsafe fn mix_unit(mut h: __m128i) -> __m128 {
-        unsafe {
-            h = _mm_xor_si128(h, _mm_srli_epi32(h, 16));
-            h = mul(h, _mm_set1_epi32(0x7feb_352d));
-            h = _mm_xor_si128(h, _mm_srli_epi32(h, 15));
-            h = mul(h, _mm_set1_epi32(0x846c_a68b_u32 as i32));
-            h = _mm_xor_si128(h, _mm_srli_epi32(h, 16));
-            _mm_mul_ps(
-                _mm_cvtepi32_ps(_mm_srli_epi32(h, 8)),
-                _mm_set1_ps(1.0 / (1u32 << 24) as f32),
-            )
-        }
-    }
-
-    /// One axis of four points: the lattice coordinate (floor) and the smoothstepped position
-    /// in the cell, as `texture::lattice_cell` finds them.
-    #[inline(always)]
-    unsafe fn axis(x: __m128) -> (__m128i, __m128) {
-        unsafe {
-            let trunc = _mm_cvttps_epi32(x);
-            let up = _mm_castps_si128(_mm_cmpgt_ps(_mm_cvtepi32_ps(trunc), x));
-            let i = _mm_add_epi32(trunc, up);
-            let f = _mm_sub_ps(x, _mm_cvtepi32_ps(i));
-            let t = _mm_mul_ps(
-                _mm_mul_ps(f, f),
-                _mm_sub_ps(_mm_set1_ps(3.0), _mm_mul_ps(_mm_set1_ps(2.0), f)),
-            );
-            (i, t)
-        }
-    }
-
-    /// `a + (b − a) · t` per lane.
-    #[inline(always)]
-    unsafe fn lerp(a: __m128, b: __m128, t: __m128) -> __m128 {
-        unsafe { _mm_add_ps(a, _mm_mul_ps(_mm_sub_ps(b, a), t)) }
-    }
 
     pub(super) fn value_noise4(p: [Vec3; 4], seed: u32) -> [f32; 4] {
         // SAFETY: SSE2 is part of the x86-64 baseline; the only memory access is the unaligned
         // store into a local array.
         unsafe {
             let lanes = |f: fn(&Vec3) -> f32| _mm_setr_ps(f(&p[0]), f(&p[1]), f(&p[2]), f(&p[3]));
-            let (ix, tx) = axis(lanes(|p| p.x));
-            let (iy, ty) = axis(lanes(|p| p.y));
-            let (iz, tz) = axis(lanes(|p| p.z));
+            let (ix, tx) = lattice_axis(lanes(|p| p.x));
+            let (iy, ty) = lattice_axis(lanes(|p| p.y));
+            let (iz, tz) = lattice_axis(lanes(|p| p.z));
             let k = |h: u32| _mm_set1_epi32(h as i32);
-            let (hx, hy, hz) = (mul(ix, k(HASH_X)), mul(iy, k(HASH_Y)), mul(iz, k(HASH_Z)));
+            let (hx, hy, hz) = (mul32(ix, HASH_X), mul32(iy, HASH_Y), mul32(iz, HASH_Z));
             let (hx1, hy1, hz1) = (
                 _mm_add_epi32(hx, k(HASH_X)),
                 _mm_add_epi32(hy, k(HASH_Y)),
