@@ -130,7 +130,7 @@ impl HeightField {
         // On the grid the surface lies within [lo, hi]. The span walked reaches a little below
         // `lo` (by more than the rounding of the ray's height), so that a ray rounded to just
         // above a flat field's plane at the slab's top still crosses it inside the span.
-        let floor = self.lo - 1e-6 * self.lo.abs().max(o.y.abs()).max(1.0);
+        let floor = self.lo - 1e-6 * (self.lo.abs() + o.y.abs() + 1.0);
         // The path through the caller's slab (and the grid's) must stay on the grid (a segment
         // lies in the square when both ends do).
         let outer = (min(slab.0, floor), max(slab.1, self.hi));
