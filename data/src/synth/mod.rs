@@ -123,6 +123,18 @@ pub fn render(kind: SceneKind, seed: u64, index: u64, height: usize, width: usiz
     }
 }
 
+/// The scene of kind `kind` that `rng` lays out for an `height × width` image (what
+/// [`render`] renders, before the kind's post-processing).
+pub fn scene(kind: SceneKind, rng: &mut Rng, height: usize, width: usize) -> Scene {
+    match kind {
+        SceneKind::Indoor => indoor::scene(rng, height, width),
+        SceneKind::Driving => driving::scene(rng, height, width),
+        SceneKind::Aerial => aerial::scene(rng, height, width),
+        SceneKind::Underwater => underwater::scene(rng, height, width),
+        SceneKind::Transparent => transparent::scene(rng, height, width),
+    }
+}
+
 /// Renders an arbitrary scene into a sample: RGB clamped to `[0, 1]`, depth valid where a surface
 /// was hit at depth `≤ scene.max_depth`. Useful for custom and analytic test scenes.
 pub fn render_scene(name: impl Into<String>, scene: &Scene, height: usize, width: usize) -> Sample {

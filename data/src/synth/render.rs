@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use super::culling::ShadowGrid;
 use super::geometry::{Ray, Vec3};
-use super::scene::{HitId, PrimaryHit, Scene};
+use super::scene::{HitId, Material, PrimaryHit, Scene};
 use super::texture4::color4;
 use super::tiles::ScreenTiles;
 
@@ -36,6 +36,27 @@ struct Px {
     range: f32,
     id: HitId,
     behind: f32,
+}
+
+impl Px {
+    /// A pixel whose ray hit nothing: the sky along `ray`.
+    fn sky(scene: &Scene, ray: &Ray) -> Px {
+        Px {
+            color: scene.sky(ray.d),
+            depth: 0.0,
+            range: 0.0,
+            id: HitId::None,
+            behind: 0.0,
+        }
+    }
+}
+
+/// `color` seen through the scene's fog (if any) from `range` metres away.
+fn fogged(scene: &Scene, color: Vec3, range: f32) -> Vec3 {
+    match scene.fog {
+        Some(fog) => color.lerp(scene.sky_horizon, 1.0 - (-range / fog).exp()),
+        None => color,
+    }
 }
 
 /// Shaded colour of the first surface along `ray` (no transparency), or the sky.
@@ -122,10 +143,19 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
                     }
                     hits[k] = scene.trace_primary(&rays[k], scene.far, tiles.at(row, col));
                 }
-                let normals = hit_normals(scene, &rays, &hits);
-                let albedo = albedos(scene, &rays, &hits, &normals);
+                let points: [Vec3; 4] =
+                    std::array::from_fn(|k| hits[k].map_or(Vec3::default(), |h| rays[k].at(h.t)));
+                let normals = hit_normals(scene, &points, &hits);
+                let albedo = albedos(scene, &points, &hits, &normals);
                 for k in 0..lanes {
-                    let p = shade_pixel(scene, grid, &rays[k], hits[k], normals[k], albedo[k]);
+                    let p = shade_pixel(
+                        scene,
+                        grid,
+                        &rays[k],
+                        hits[k],
+                        (points[k], normals[k]),
+                        albedo[k],
+                    );
                     let col = col0 + k;
                     color[col] = p.color;
                     depth[col] = p.depth;
@@ -138,10 +168,10 @@ pub fn render_frame(scene: &Scene, height: usize, width: usize) -> Frame {
     frame
 }
 
-/// The normals of four primary hits: the objects' own, the terrain's found for the four
-/// pixels at once ([`Terrain::normals4`](super::terrain::Terrain::normals4)); zero where
+/// The normals of four primary hits at `points`: the objects' own, the terrain's found for the
+/// four pixels at once ([`Terrain::normals4`](super::terrain::Terrain::normals4)); zero where
 /// nothing was hit.
-fn hit_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4]) -> [Vec3; 4] {
+fn hit_normals(scene: &Scene, points: &[Vec3; 4], hits: &[Option<PrimaryHit>; 4]) -> [Vec3; 4] {
     let mut normals = [Vec3::default(); 4];
     let (mut xs, mut zs) = ([0.0f32; 4], [0.0f32; 4]);
     let mut on_terrain = 0u32;
@@ -150,8 +180,7 @@ fn hit_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4]) -
             match h.normal {
                 Some(n) => normals[k] = n,
                 None => {
-                    let p = rays[k].at(h.t);
-                    (xs[k], zs[k]) = (p.x, p.z);
+                    (xs[k], zs[k]) = (points[k].x, points[k].z);
                     on_terrain |= 1 << k;
                 }
             }
@@ -168,97 +197,71 @@ fn hit_normals(scene: &Scene, rays: &[Ray; 4], hits: &[Option<PrimaryHit>; 4]) -
     normals
 }
 
-/// The texture colours of four primary hits on opaque surfaces (zero elsewhere): four at a
-/// time ([`color4`]) when they all lie on the same surface, else one by one.
+/// The texture colours of four primary hits at `points` on opaque surfaces (zero elsewhere):
+/// four at a time ([`color4`]) when they all lie on the same surface, else one by one.
 fn albedos(
     scene: &Scene,
-    rays: &[Ray; 4],
+    points: &[Vec3; 4],
     hits: &[Option<PrimaryHit>; 4],
     normals: &[Vec3; 4],
 ) -> [Vec3; 4] {
-    let mut points = [Vec3::default(); 4];
-    let mut opaque = 0u32;
-    let (mut same, mut first) = (true, None);
-    for k in 0..4 {
-        let Some(h) = hits[k] else { continue };
-        if scene.material(h.id).is_some_and(|m| !m.transparent) {
-            points[k] = rays[k].at(h.t);
-            opaque |= 1 << k;
-            same &= first.is_none_or(|f| f == h.id);
-            first = first.or(Some(h.id));
-        }
-    }
+    let materials: [Option<&Material>; 4] = std::array::from_fn(|k| {
+        hits[k]
+            .and_then(|h| scene.material(h.id))
+            .filter(|m| !m.transparent)
+    });
     let mut out = [Vec3::default(); 4];
-    let Some(id) = first else {
+    let mut ids = (0..4)
+        .filter(|&k| materials[k].is_some())
+        .filter_map(|k| hits[k].map(|h| (k, h.id)));
+    let Some((lead, first)) = ids.next() else {
         return out;
     };
-    if same {
-        let Some(m) = scene.material(id) else {
-            return out;
-        };
-        // Lanes without a hit repeat the first hit (their colours are not used).
-        let lead = opaque.trailing_zeros() as usize;
-        let (mut p, mut n) = ([points[lead]; 4], [normals[lead]; 4]);
+    if ids.all(|(_, id)| id == first) {
+        // Lanes without an opaque hit repeat the first one (their colours are not used).
+        let pick = |k: usize| if materials[k].is_some() { k } else { lead };
+        let colors = color4(
+            &materials[lead].expect("the lead lane has a material").tex,
+            std::array::from_fn(|k| points[pick(k)]),
+            std::array::from_fn(|k| normals[pick(k)]),
+        );
         for k in 0..4 {
-            if opaque >> k & 1 == 1 {
-                (p[k], n[k]) = (points[k], normals[k]);
-            }
-        }
-        let colors = color4(&m.tex, p, n);
-        for k in 0..4 {
-            if opaque >> k & 1 == 1 {
+            if materials[k].is_some() {
                 out[k] = colors[k];
             }
         }
         return out;
     }
     for k in 0..4 {
-        if let (true, Some(h)) = (opaque >> k & 1 == 1, hits[k]) {
-            if let Some(m) = scene.material(h.id) {
-                out[k] = m.tex.color(points[k], normals[k]);
-            }
+        if let Some(m) = materials[k] {
+            out[k] = m.tex.color(points[k], normals[k]);
         }
     }
     out
 }
 
-/// Colour and outputs of one pixel whose primary ray found `hit` (with unit normal `n` and, on
-/// an opaque surface, texture colour `albedo`).
+/// Colour and outputs of one pixel whose primary ray found `hit` (at point `p` with unit normal
+/// `n` and, on an opaque surface, texture colour `albedo`).
 fn shade_pixel(
     scene: &Scene,
     grid: Option<&ShadowGrid>,
     ray: &Ray,
     hit: Option<PrimaryHit>,
-    n: Vec3,
+    (p, n): (Vec3, Vec3),
     albedo: Vec3,
 ) -> Px {
-    let dlen = ray.d.length();
     let Some(PrimaryHit { t, id, .. }) = hit else {
-        return Px {
-            color: scene.sky(ray.d),
-            depth: 0.0,
-            range: 0.0,
-            id: HitId::None,
-            behind: 0.0,
-        };
+        return Px::sky(scene, ray);
     };
-    let p = ray.at(t);
-    let range = t * dlen;
+    let range = t * ray.d.length();
     let transparent = scene.material(id).is_some_and(|m| m.transparent);
-    let mut behind = 0.0;
-    let mut color = if transparent {
-        let (c, b) = see_through(scene, grid, ray, p, n, id);
-        behind = b;
-        c
+    let (color, behind) = if transparent {
+        see_through(scene, grid, ray, p, n, id)
     } else {
-        lit(scene, grid, p, n, albedo)
+        (lit(scene, grid, p, n, albedo), 0.0)
     };
-    if let Some(fog) = scene.fog {
-        let k = 1.0 - (-range / fog).exp();
-        color = color.lerp(scene.sky_horizon, k);
-    }
     Px {
-        color,
+        color: fogged(scene, color, range),
         depth: t,
         range,
         id,
@@ -312,31 +315,23 @@ fn see_through(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{aerial, driving, indoor, transparent, underwater};
+    use crate::synth::{self, SceneKind};
     use fathom_tensor::Rng;
 
     /// One pixel the plain way: the nearest hit over every object and the terrain, its own
     /// normal and texture, then shading and fog.
     fn reference_pixel(scene: &Scene, grid: Option<&ShadowGrid>, ray: &Ray) -> Px {
         let Some((hit, id)) = scene.trace(ray, scene.far, None, false) else {
-            return Px {
-                color: scene.sky(ray.d),
-                depth: 0.0,
-                range: 0.0,
-                id: HitId::None,
-                behind: 0.0,
-            };
+            return Px::sky(scene, ray);
         };
         let (p, range) = (ray.at(hit.t), hit.t * ray.d.length());
-        let (mut color, mut behind) = (surface(scene, grid, p, hit.n, id), 0.0);
-        if scene.material(id).is_some_and(|m| m.transparent) {
-            (color, behind) = see_through(scene, grid, ray, p, hit.n, id);
-        }
-        if let Some(fog) = scene.fog {
-            color = color.lerp(scene.sky_horizon, 1.0 - (-range / fog).exp());
-        }
+        let (color, behind) = if scene.material(id).is_some_and(|m| m.transparent) {
+            see_through(scene, grid, ray, p, hit.n, id)
+        } else {
+            (surface(scene, grid, p, hit.n, id), 0.0)
+        };
         Px {
-            color,
+            color: fogged(scene, color, range),
             depth: hit.t,
             range,
             id,
@@ -349,18 +344,11 @@ mod tests {
     /// pixels of a row for the last group.
     #[test]
     fn four_pixel_render_is_the_pixel_by_pixel_render() {
-        let kinds: [fn(&mut Rng, usize, usize) -> Scene; 5] = [
-            indoor::scene,
-            driving::scene,
-            aerial::scene,
-            underwater::scene,
-            transparent::scene,
-        ];
         let bits = |c: Vec3| [c.x, c.y, c.z].map(f32::to_bits);
-        for (k, make) in kinds.iter().enumerate() {
+        for (k, &kind) in SceneKind::ALL.iter().enumerate() {
             for (seed, w) in [1usize, 2, 3, 5, 7, 13].into_iter().enumerate() {
                 let h = 9;
-                let scene = make(&mut Rng::seed(10 * k as u64 + seed as u64), h, w);
+                let scene = synth::scene(kind, &mut Rng::seed(10 * k as u64 + seed as u64), h, w);
                 let frame = render_frame(&scene, h, w);
                 let grid = scene.light.shadows.then(|| ShadowGrid::new(&scene, 64));
                 for row in 0..h {

@@ -103,29 +103,14 @@ impl Terrain {
         h
     }
 
-    /// Unit upward normal at `(x, z)`: the analytic gradient of the sum of sines, four waves
-    /// at a time where the terrain is baked (the same bits as [`Terrain::normal_one_by_one`]).
+    /// Unit upward normal at `(x, z)`: the analytic gradient of the sum of sines (the same bits
+    /// as [`Terrain::normal_one_by_one`]; where the terrain is baked, one lane of
+    /// [`Terrain::normals4`]).
     pub fn normal(&self, x: f32, z: f32) -> Vec3 {
-        let Some(g) = &self.grid else {
-            return self.normal_one_by_one(x, z);
-        };
-        let (mut gx, mut gz) = (0.0f32, 0.0f32);
-        for l in &g.wave_lanes {
-            // cos(a) = sin(a + π/2), as fast_cos does
-            let cos = fast_sin4(l.phases(x, z).map(|a| a + std::f32::consts::FRAC_PI_2));
-            for (((cos, amp_freq), dx), dz) in cos
-                .iter()
-                .zip(&l.amp_freq)
-                .zip(&l.dx)
-                .zip(&l.dz)
-                .take(l.len)
-            {
-                let c = amp_freq * cos;
-                gx += c * dx;
-                gz += c * dz;
-            }
+        match self.grid {
+            Some(_) => self.normals4([x; 4], [z; 4])[0],
+            None => self.normal_one_by_one(x, z),
         }
-        v3(-gx, 1.0, -gz).normalize()
     }
 
     /// [`Terrain::normal`] at four ground points `(x[k], z[k])`, the points side by side in the
@@ -133,7 +118,7 @@ impl Terrain {
     /// four points instead of one per four waves per point, and no sum across lanes.
     pub fn normals4(&self, x: [f32; 4], z: [f32; 4]) -> [Vec3; 4] {
         let Some(g) = &self.grid else {
-            return std::array::from_fn(|k| self.normal(x[k], z[k]));
+            return std::array::from_fn(|k| self.normal_one_by_one(x[k], z[k]));
         };
         let (mut gx, mut gz) = ([0.0f32; 4], [0.0f32; 4]);
         for l in &g.wave_lanes {
@@ -425,6 +410,25 @@ mod tests {
         );
     }
 
+    /// An unbaked terrain at `base` of the waves `(direction angle, freq, amp, phase)`.
+    fn terrain_of(base: f32, waves: &[(f32, f32, f32, f32)]) -> Terrain {
+        Terrain {
+            base,
+            waves: waves
+                .iter()
+                .map(|&(a, freq, amp, phase)| Wave {
+                    dir: (a.cos(), a.sin()),
+                    freq,
+                    amp,
+                    phase,
+                })
+                .collect(),
+            material: Material::opaque(Texture::Solid(Vec3::default())),
+            grid: None,
+            steps: 12,
+        }
+    }
+
     proptest! {
         /// The four-waves-at-a-time heights of the bake are the one-by-one sums, bit for bit,
         /// for terrains of 1 to 9 waves.
@@ -433,16 +437,7 @@ mod tests {
             waves in prop::collection::vec((0.0f32..6.3, 0.01f32..8.0, 0.0f32..3.0, 0.0f32..6.3), 1..10),
             x in -500.0f32..500.0, z in -500.0f32..500.0
         ) {
-            let t = Terrain {
-                base: 0.5,
-                waves: waves
-                    .iter()
-                    .map(|&(a, freq, amp, phase)| Wave { dir: (a.cos(), a.sin()), freq, amp, phase })
-                    .collect(),
-                material: Material::opaque(Texture::Solid(Vec3::default())),
-                grid: None,
-                steps: 12,
-            };
+            let t = terrain_of(0.5, &waves);
             let lanes: Vec<WaveLanes> = t.waves.chunks(4).map(WaveLanes::new).collect();
             prop_assert_eq!(t.analytic_height_lanes(&lanes, x, z).to_bits(), t.analytic_height(x, z).to_bits());
         }
@@ -454,16 +449,7 @@ mod tests {
             waves in prop::collection::vec((0.0f32..6.3, 0.01f32..8.0, 0.0f32..3.0, 0.0f32..6.3), 1..10),
             x in -500.0f32..500.0, z in -500.0f32..500.0
         ) {
-            let mut t = Terrain {
-                base: 0.0,
-                waves: waves
-                    .iter()
-                    .map(|&(a, freq, amp, phase)| Wave { dir: (a.cos(), a.sin()), freq, amp, phase })
-                    .collect(),
-                material: Material::opaque(Texture::Solid(Vec3::default())),
-                grid: None,
-                steps: 12,
-            };
+            let mut t = terrain_of(0.0, &waves);
             t.bake(0.0, 0.0, 10.0, 1.0);
             let (a, b) = (t.normal(x, z), t.normal_one_by_one(x, z));
             prop_assert_eq!([a.x, a.y, a.z].map(f32::to_bits), [b.x, b.y, b.z].map(f32::to_bits));

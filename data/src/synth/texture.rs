@@ -169,6 +169,24 @@ pub fn fbm(p: Vec3, octaves: u32, seed: u32) -> f32 {
     sum / norm
 }
 
+/// The `Roads` colour at ground point `p` from its coarse noise `grain` and, off the roads, its
+/// fine noise `fine()` (shared by [`Texture::color`] and the four-point version).
+pub(crate) fn roads_color(
+    p: Vec3,
+    (a, b, road): (Vec3, Vec3, Vec3),
+    (spacing, width): (f32, f32),
+    grain: f32,
+    fine: impl FnOnce() -> f32,
+) -> Vec3 {
+    let u = rem_euclid_f32(p.x, spacing);
+    let v = rem_euclid_f32(p.z, spacing);
+    if u < width || v < width {
+        road * (0.85 + 0.3 * grain)
+    } else {
+        a.lerp(b, grain) * (0.8 + 0.4 * fine())
+    }
+}
+
 /// The two world coordinates spanning the plane most orthogonal to normal `n`.
 fn plane_coords(p: Vec3, n: Vec3) -> (f32, f32) {
     let (ax, ay, az) = (n.x.abs(), n.y.abs(), n.z.abs());
@@ -352,14 +370,10 @@ impl Texture {
                 width,
                 seed,
             } => {
-                let u = rem_euclid_f32(p.x, spacing);
-                let v = rem_euclid_f32(p.z, spacing);
                 let grain = fbm(p * 0.08, 2, seed);
-                if u < width || v < width {
-                    road * (0.85 + 0.3 * grain)
-                } else {
-                    a.lerp(b, grain) * (0.8 + 0.4 * value_noise(p * 0.9, seed ^ 77))
-                }
+                roads_color(p, (a, b, road), (spacing, width), grain, || {
+                    value_noise(p * 0.9, seed ^ 77)
+                })
             }
             Texture::Road {
                 asphalt,

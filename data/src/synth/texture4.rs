@@ -3,10 +3,10 @@
 //! [`value_noise`](super::texture::value_noise), [`fbm`](super::texture::fbm) and
 //! [`Texture::color`], so the same bits (tested against them).
 
-use super::geometry::{rem_euclid_f32, v3, Vec3};
+use super::geometry::{v3, Vec3};
 #[cfg(not(target_arch = "x86_64"))]
 use super::texture::value_noise;
-use super::texture::Texture;
+use super::texture::{roads_color, Texture};
 
 /// [`Texture::color`] at four points with their unit normals. The noise-based textures of large
 /// surfaces (`Noise`, `Roads`) are evaluated four points at a time, the rest point by point.
@@ -27,13 +27,7 @@ pub fn color4(tex: &Texture, p: [Vec3; 4], n: [Vec3; 4]) -> [Vec3; 4] {
             let grain = fbm4(p.map(|p| p * 0.08), 2, seed);
             let fine = value_noise4(p.map(|p| p * 0.9), seed ^ 77);
             std::array::from_fn(|k| {
-                let u = rem_euclid_f32(p[k].x, spacing);
-                let v = rem_euclid_f32(p[k].z, spacing);
-                if u < width || v < width {
-                    road * (0.85 + 0.3 * grain[k])
-                } else {
-                    a.lerp(b, grain[k]) * (0.8 + 0.4 * fine[k])
-                }
+                roads_color(p[k], (a, b, road), (spacing, width), grain[k], || fine[k])
             })
         }
         _ => std::array::from_fn(|k| tex.color(p[k], n[k])),

@@ -129,7 +129,7 @@ mod tests {
     use crate::synth::geometry::{v3, Shape};
     use crate::synth::scene::{Material, Object};
     use crate::synth::texture::Texture;
-    use crate::synth::{aerial, driving, indoor, transparent, underwater};
+    use crate::synth::{self, underwater, SceneKind};
     use fathom_tensor::Rng;
 
     /// For every object and pixel of `scene` at `h × w`: a pixel whose primary ray hits the
@@ -162,17 +162,10 @@ mod tests {
     #[test]
     fn screen_bounds_hold_every_pixel_that_sees_the_object() {
         let (h, w) = (36, 48);
-        let kinds: [fn(&mut Rng, usize, usize) -> Scene; 5] = [
-            indoor::scene,
-            driving::scene,
-            aerial::scene,
-            underwater::scene,
-            transparent::scene,
-        ];
         let mut checked = 0;
-        for (k, make) in kinds.iter().enumerate() {
+        for (k, &kind) in SceneKind::ALL.iter().enumerate() {
             for seed in 0..3 {
-                let scene = make(&mut Rng::seed(100 * k as u64 + seed), h, w);
+                let scene = synth::scene(kind, &mut Rng::seed(100 * k as u64 + seed), h, w);
                 checked += check_bounds(&scene, h, w, &format!("kind {k} seed {seed}"));
             }
         }
