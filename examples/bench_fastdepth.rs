@@ -28,6 +28,10 @@ use fathom::models::{FastDepth, FastDepthInfer};
 use fathom::nn::{Forward, Module};
 use fathom::tensor::{Rng, Tensor};
 
+/// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
+#[global_allocator]
+static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
+
 fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()

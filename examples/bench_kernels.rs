@@ -17,6 +17,10 @@ use fathom::tensor::kernels::interp::{self, InterpGeometry};
 use fathom::tensor::kernels::pool::{self, Pool2dGeometry};
 use fathom::tensor::{Float, MatLayout, Rng};
 
+/// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
+#[global_allocator]
+static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
+
 /// What one case does.
 enum Kind {
     Conv(Conv2dGeometry),

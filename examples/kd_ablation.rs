@@ -27,6 +27,10 @@ use fathom::tensor::{Error, Result};
 use fathom::train::{FitStatus, OutputMode};
 use serde_json::Value;
 
+/// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
+#[global_allocator]
+static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
+
 struct Opts {
     budget: KdBudget,
     tables_only: bool,

@@ -13,6 +13,10 @@ use fathom::autograd::Var;
 use fathom::tensor::ops::nn::{Conv2dOptions, Pool2dOptions};
 use fathom::tensor::{Result, Rng, Tensor};
 
+/// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
+#[global_allocator]
+static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
+
 fn status_kb(key: &str) -> u64 {
     let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     s.lines()

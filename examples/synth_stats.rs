@@ -18,6 +18,10 @@ use fathom::data::viz::{colorize_depth, tile_grid, ColorMap};
 use fathom::data::Sample;
 use rayon::prelude::*;
 
+/// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
+#[global_allocator]
+static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
+
 const SEED: u64 = 2024;
 const HELD_OUT_OFFSET: u64 = 1_000_000;
 

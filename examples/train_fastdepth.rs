@@ -14,6 +14,10 @@
 use fathom::experiment::{metrics_table, train_run, ExperimentConfig};
 use fathom::train::OutputMode;
 
+/// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
+#[global_allocator]
+static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
+
 /// The reduced budget of the default runs (on top of the paper config).
 const INDOOR_BUDGET: &[&str] = &[
     "data.render_height=240",

@@ -20,6 +20,10 @@ use fathom::experiment::{metrics_table, train_run};
 use fathom::tensor::{Error, Result};
 use fathom::train::OutputMode;
 
+/// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
+#[global_allocator]
+static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
+
 fn main() {
     if let Err(e) = run() {
         eprintln!("error: {e}");

@@ -46,7 +46,6 @@ impl<T: Float> Grads<T> {
         self.map.is_empty()
     }
 
-    /// Adds `g` into the gradient stored for `id`.
     /// Adds every gradient of `other` into `self` (gradient accumulation over several batches).
     pub fn merge(&mut self, other: Grads<T>) -> Result<()> {
         for (id, g) in other.map {
@@ -55,13 +54,14 @@ impl<T: Float> Grads<T> {
         Ok(())
     }
 
+    /// Sums `g` into the gradient held for `id`, in place when that buffer is not shared.
     fn accumulate(map: &mut HashMap<usize, Tensor<T>>, id: usize, g: Tensor<T>) -> Result<()> {
-        match map.remove(&id) {
+        match map.get_mut(&id) {
             None => {
                 map.insert(id, g);
             }
             Some(old) => {
-                map.insert(id, old.add(&g)?);
+                crate::profile::time_backward("(grad accumulate)", || old.add_assign(&g))?;
             }
         }
         Ok(())
@@ -113,7 +113,7 @@ impl<T: Float> Var<T> {
                 }
                 Some(rec) => {
                     let ctx = BackwardCtx { inputs: &rec.inputs, output: &node.value };
-                    let grads = rec.op.backward(&ctx, &g)?;
+                    let grads = crate::profile::time_backward(rec.op.name(), || rec.op.backward(&ctx, &g))?;
                     if grads.len() != rec.inputs.len() {
                         return Err(Error::invalid(
                             "backward",

@@ -28,6 +28,7 @@ pub mod gradcheck;
 pub mod op;
 pub mod ops;
 pub mod overload;
+pub mod profile;
 pub mod trace;
 pub mod var;
 

@@ -107,6 +107,7 @@ impl<T: Float> Var<T> {
     /// recorded when no input needs a gradient or inside [`no_grad`].
     pub fn from_op(op: impl Op<T> + 'static, inputs: &[&Var<T>], value: Tensor<T>) -> Self {
         crate::trace::record(op.name(), value.shape());
+        crate::profile::record_forward(op.name());
         let requires_grad = grad_enabled() && inputs.iter().any(|v| v.requires_grad());
         let id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
         let recorded = requires_grad.then(|| Recorded {

@@ -5,6 +5,7 @@ mod common;
 
 use common::{check, config, distinct, rand};
 use fathom_autograd::Var;
+use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::ops::nn::{
     Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
 };
@@ -97,6 +98,22 @@ proptest! {
             check("batch_norm affine", |v| Ok(v[0].batch_norm_train(Some((&v[1], &v[2])), 1e-5)?.0), &[x, g, b]);
         } else {
             check("batch_norm", |v| Ok(v[0].batch_norm_train(None, 1e-5)?.0), &[x]);
+        }
+    }
+
+    #[test]
+    fn batch_norm_with_fused_activation_gradients(n in 2usize..4, c in 1usize..4, hw in 1usize..6, relu6 in any::<bool>(), eval in any::<bool>(), seed in any::<u64>()) {
+        let act = if relu6 { Activation::Relu6 } else { Activation::Relu };
+        // γ and β spread the normalised values over both kinks (0 and 6).
+        let x = rand(&[n, c, hw, 2], -2.0, 2.0, seed);
+        let g = rand(&[c], 0.5, 5.0, seed ^ 1);
+        let b = rand(&[c], -1.0, 4.0, seed ^ 2);
+        if eval {
+            let mean: Vec<f64> = rand(&[c], -0.5, 0.5, seed ^ 3).to_vec();
+            let var: Vec<f64> = rand(&[c], 0.3, 2.0, seed ^ 4).to_vec();
+            check("batch_norm_eval+act", |v| v[0].batch_norm_eval(&mean, &var, Some((&v[1], &v[2])), 1e-5, act), &[x, g, b]);
+        } else {
+            check("batch_norm+act", |v| Ok(v[0].batch_norm_train_act(Some((&v[1], &v[2])), 1e-5, act)?.0), &[x, g, b]);
         }
     }
 }

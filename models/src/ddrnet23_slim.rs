@@ -10,6 +10,7 @@
 use fathom_autograd::Var;
 use fathom_nn::layers::{Activation, BatchNorm2d, Conv2d, Sequential, Spatial};
 use fathom_nn::{Entry, Forward, Module};
+use fathom_tensor::kernels::conv::Activation as Fused;
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget, Pool2dOptions};
 use fathom_tensor::{Error, Result, Rng};
 
@@ -84,7 +85,7 @@ impl Module for BasicBlock {
 
 impl Forward for BasicBlock {
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        let out = self.bn1.forward(&self.conv1.forward(x)?)?.relu();
+        let out = self.bn1.forward_act(&self.conv1.forward(x)?, Fused::Relu)?;
         let out = self.bn2.forward(&self.conv2.forward(&out)?)?;
         let residual = match &self.downsample {
             Some(d) => d.forward(x)?,
@@ -154,8 +155,10 @@ impl Module for Bottleneck {
 
 impl Forward for Bottleneck {
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        let out = self.bn1.forward(&self.conv1.forward(x)?)?.relu();
-        let out = self.bn2.forward(&self.conv2.forward(&out)?)?.relu();
+        let out = self.bn1.forward_act(&self.conv1.forward(x)?, Fused::Relu)?;
+        let out = self
+            .bn2
+            .forward_act(&self.conv2.forward(&out)?, Fused::Relu)?;
         let out = self.bn3.forward(&self.conv3.forward(&out)?)?;
         let residual = match &self.downsample {
             Some(d) => d.forward(x)?,
@@ -310,8 +313,8 @@ impl Module for SegmentHead {
 
 impl Forward for SegmentHead {
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        let h = self.conv1.forward(&self.bn1.forward(x)?.relu())?;
-        self.conv2.forward(&self.bn2.forward(&h)?.relu())
+        let h = self.conv1.forward(&self.bn1.forward_act(x, Fused::Relu)?)?;
+        self.conv2.forward(&self.bn2.forward_act(&h, Fused::Relu)?)
     }
 }
 

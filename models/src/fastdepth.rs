@@ -129,12 +129,7 @@ impl Module for ConvBnAct {
 
 impl Forward for ConvBnAct {
     fn forward(&self, x: &Var) -> Result<Var> {
-        let y = self.bn.forward(&self.conv.forward(x)?)?;
-        Ok(match self.act {
-            Activation::None => y,
-            Activation::Relu => y.relu(),
-            Activation::Relu6 => y.relu6(),
-        })
+        self.bn.forward_act(&self.conv.forward(x)?, self.act)
     }
 }
 

@@ -5,6 +5,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use fathom_autograd::Var;
+use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::{Float, Result};
 
 use crate::param::{Buffer, Counter, Param, RngState};
@@ -36,6 +37,21 @@ pub trait Module<T: Float = f32> {
 pub trait Forward<T: Float = f32>: Module<T> {
     /// The forward pass.
     fn forward(&self, x: &Var<T>) -> Result<Var<T>>;
+
+    /// The forward pass followed by `act`, fused into one op, for layers that can
+    /// (`BatchNorm2d`); `None` (the default) when the layer cannot, and the caller applies the
+    /// activation itself. [`Sequential`](crate::layers::Sequential) uses it for each layer that is
+    /// followed by a ReLU or ReLU6.
+    fn forward_fused(&self, x: &Var<T>, act: Activation) -> Option<Result<Var<T>>> {
+        let _ = (x, act);
+        None
+    }
+
+    /// The activation this layer is, when it can be fused into the layer before it (ReLU and
+    /// ReLU6 layers say so); `None` by default.
+    fn as_fusable_activation(&self) -> Option<Activation> {
+        None
+    }
 }
 
 /// A shared training flag (PyTorch's `module.training`).

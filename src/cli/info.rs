@@ -3,6 +3,7 @@
 use std::time::Instant;
 
 use fathom::autograd::no_grad;
+use fathom::autograd::profile::{profile, region, Profile};
 use fathom::nn::optim::{Adam, AdamConfig, Optimizer};
 use fathom::nn::{named_parameters, parameter_count};
 use fathom::tensor::{Result, Rng, Tensor};
@@ -97,11 +98,52 @@ pub struct BenchArgs {
     /// Timed runs (the median is reported).
     #[arg(long, default_value_t = 10)]
     runs: usize,
+    /// Timed training steps (default: the smaller of `--runs` and 5).
+    #[arg(long)]
+    train_runs: Option<usize>,
+    /// Also print a per-op profile (calls, time, allocations; forward and backward) of one
+    /// training step and of one inference.
+    #[arg(long)]
+    profile: bool,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 fn median_ms(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2] * 1e3
+}
+
+/// A memory figure of this process from `/proc/self/status` (`VmRSS`, `VmHWM`), in MiB; `None`
+/// where the file does not exist (not Linux).
+fn proc_status_mib(field: &str) -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+/// A profile as JSON rows (times in ms, sizes in bytes).
+fn profile_json(p: &Profile) -> serde_json::Value {
+    let phase = |s: &fathom::autograd::profile::PhaseStats| {
+        serde_json::json!({
+            "calls": s.calls,
+            "ms": s.seconds * 1e3,
+            "allocations": s.alloc.allocations,
+            "bytes": s.alloc.bytes,
+        })
+    };
+    serde_json::json!({
+        "total_ms": p.total_seconds * 1e3,
+        "allocations": p.total_alloc.allocations,
+        "bytes": p.total_alloc.bytes,
+        "ops": p.ops.iter().map(|r| serde_json::json!({
+            "op": r.op,
+            "forward": phase(&r.forward),
+            "backward": phase(&r.backward),
+        })).collect::<Vec<_>>(),
+    })
 }
 
 /// Runs `fathom bench`.
@@ -122,6 +164,11 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             inf.push(t.elapsed().as_secs_f64());
         }
     }
+    let inf_profile = a
+        .profile
+        .then(|| profile(|| no_grad(|| task.predict(&one))))
+        .map(|(r, p)| r.map(|_| p))
+        .transpose()?;
     task.module().set_training(true);
     let mut batch = rgb_batch(
         Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng),
@@ -134,30 +181,68 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         .map(|(_, p)| p)
         .collect();
     let mut opt = Adam::new(params, AdamConfig::adam(1e-5));
-    let mut train = vec![];
-    for i in 0..runs.min(5) + 1 {
-        let t = Instant::now();
+    let mut step = || -> Result<()> {
         let out = task.loss(&batch)?;
         let g = out.loss.backward()?;
-        opt.step(&g)?;
+        region("adam step", || opt.step(&g))
+    };
+    let rss_before_train = proc_status_mib("VmRSS");
+    let mut train = vec![];
+    for i in 0..a.train_runs.unwrap_or(runs.min(5)).max(1) + 1 {
+        let t = Instant::now();
+        step()?;
         if i >= 1 {
             train.push(t.elapsed().as_secs_f64());
         }
     }
+    let train_profile = a
+        .profile
+        .then(|| profile(&mut step))
+        .map(|(r, p)| r.map(|_| p))
+        .transpose()?;
     let threads = rayon::current_num_threads();
+    let simd = format!("{:?}", fathom::tensor::kernels::simd::level()).to_lowercase();
+    let (im, tm) = (median_ms(inf), median_ms(train));
+    if a.json {
+        let mut j = serde_json::json!({
+            "model": a.model,
+            "height": a.height,
+            "width": a.width,
+            "batch": a.batch,
+            "threads": threads,
+            "simd": simd,
+            "inference_ms": im,
+            "train_step_ms": tm,
+            "train_images_per_s": a.batch as f64 / tm * 1e3,
+            "rss_before_train_mib": rss_before_train,
+            "peak_rss_mib": proc_status_mib("VmHWM"),
+        });
+        if let (Some(ip), Some(tp)) = (&inf_profile, &train_profile) {
+            j["inference_profile"] = profile_json(ip);
+            j["train_profile"] = profile_json(tp);
+        }
+        println!("{j}");
+        return Ok(());
+    }
     println!(
-        "{} at {}×{} on {threads} threads (medians)",
+        "{} at {}×{} on {threads} threads, {simd} kernels (medians)",
         a.model, a.height, a.width
     );
-    println!(
-        "  inference, batch 1, eval mode (graph-free): {:.2} ms",
-        median_ms(inf)
-    );
-    let tm = median_ms(train);
+    println!("  inference, batch 1, eval mode (graph-free): {im:.2} ms");
     println!(
         "  training step, batch {} (forward + backward + Adam): {tm:.1} ms ({:.1} images/s)",
         a.batch,
         a.batch as f64 / tm * 1e3
     );
+    if let (Some(before), Some(peak)) = (rss_before_train, proc_status_mib("VmHWM")) {
+        println!("  resident memory: {before:.0} MiB before training, peak {peak:.0} MiB");
+    }
+    if let (Some(ip), Some(tp)) = (&inf_profile, &train_profile) {
+        if !fathom::tensor::memory::is_counting() {
+            println!("  (allocation counts need the counting allocator of the fathom binary)");
+        }
+        println!("\nprofile of one training step, batch {}:\n{tp}", a.batch);
+        println!("\nprofile of one inference, batch 1:\n{ip}");
+    }
     Ok(())
 }

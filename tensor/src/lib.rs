@@ -15,6 +15,7 @@ pub mod element;
 pub mod error;
 pub mod flops;
 pub mod kernels;
+pub mod memory;
 pub mod ops;
 pub mod rng;
 pub mod special;

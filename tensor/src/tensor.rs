@@ -159,6 +159,11 @@ impl<T: Float> Tensor<T> {
         Arc::make_mut(&mut self.data).as_mut_slice()
     }
 
+    /// Mutable access to the elements when no other tensor shares the storage, `None` otherwise.
+    pub fn data_mut_unshared(&mut self) -> Option<&mut [T]> {
+        Arc::get_mut(&mut self.data).map(|v| v.as_mut_slice())
+    }
+
     /// The elements as a new `Vec`.
     pub fn to_vec(&self) -> Vec<T> {
         self.data.to_vec()

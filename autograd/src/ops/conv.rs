@@ -11,7 +11,8 @@ use crate::Var;
 
 /// The three backward kernels of a convolution-like op, so one [`Op`] serves both kinds.
 trait ConvBackward: Send + Sync + 'static {
-    const NAME: &'static str;
+    /// The op's name: the kind of convolution, so that profiles tell the kernels apart.
+    fn name(&self) -> &'static str;
     fn c_out(&self) -> usize;
     fn dx<T: Float>(&self, dy: &[T], w: &[T]) -> Result<Vec<T>>;
     fn dw<T: Float>(&self, x: &[T], dy: &[T]) -> Result<Vec<T>>;
@@ -19,7 +20,15 @@ trait ConvBackward: Send + Sync + 'static {
 }
 
 impl ConvBackward for Conv2dGeometry {
-    const NAME: &'static str = "conv2d";
+    fn name(&self) -> &'static str {
+        if self.is_depthwise() && self.groups > 1 {
+            "conv2d(depthwise)"
+        } else if (self.kh, self.kw) == (1, 1) {
+            "conv2d(1x1)"
+        } else {
+            "conv2d"
+        }
+    }
     fn c_out(&self) -> usize {
         self.c_out
     }
@@ -35,7 +44,9 @@ impl ConvBackward for Conv2dGeometry {
 }
 
 impl ConvBackward for ConvTranspose2dGeometry {
-    const NAME: &'static str = "conv_transpose2d";
+    fn name(&self) -> &'static str {
+        "conv_transpose2d"
+    }
     fn c_out(&self) -> usize {
         self.c_out
     }
@@ -55,7 +66,7 @@ struct ConvOp<G: ConvBackward>(G);
 
 impl<T: Float, G: ConvBackward> Op<T> for ConvOp<G> {
     fn name(&self) -> &'static str {
-        G::NAME
+        self.0.name()
     }
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let (x, w, g) = (ctx.input(0), ctx.input(1), &self.0);

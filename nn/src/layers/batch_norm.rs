@@ -2,8 +2,11 @@
 //! batch statistics and a running-average update (momentum 0.1, unbiased variance) in training
 //! mode, the running statistics in evaluation mode.
 
+use std::cell::Cell;
+
 use fathom_autograd::Var;
 use fathom_tensor::kernels::batch_norm::update_running_stats;
+use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::{Float, Result, Tensor};
 
 use crate::module::{Entry, Forward, Module, Training};
@@ -67,46 +70,106 @@ impl<T: Float> Module<T> for BatchNorm2d<T> {
     }
 }
 
+thread_local! {
+    static FUSION: Cell<bool> = const { Cell::new(true) };
+}
+
+/// Runs `f` with the batch-norm fusions off on this thread: batch norm and the activation after it
+/// run as separate ops, and evaluation mode as the elementwise ops `(x − μ)·(1/√(σ² + ε))·γ + β`.
+/// This is the plain path the fused one is tested against (every model's training step and
+/// prediction agree to float tolerance).
+pub fn unfused<R>(f: impl FnOnce() -> R) -> R {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            FUSION.with(|g| g.set(self.0));
+        }
+    }
+    let _restore = Restore(FUSION.with(|g| g.replace(false)));
+    f()
+}
+
+fn activation<T: Float>(y: Var<T>, act: Activation) -> Var<T> {
+    match act {
+        Activation::None => y,
+        Activation::Relu => y.relu(),
+        Activation::Relu6 => y.relu6(),
+    }
+}
+
+impl<T: Float> BatchNorm2d<T> {
+    /// The layer followed by `act` (ReLU or ReLU6) as one fused op, with the same values as
+    /// `BatchNorm2d` then the activation: PyTorch's `Sequential(BatchNorm2d, ReLU)`.
+    ///
+    /// Training mode normalises with the batch statistics and updates the running ones (momentum,
+    /// unbiased variance); evaluation mode uses the running statistics. Inside [`unfused`] the
+    /// same result comes from separate ops.
+    pub fn forward_act(&self, x: &Var<T>, act: Activation) -> Result<Var<T>> {
+        let (g, b) = (self.weight.var(), self.bias.var());
+        let fused = FUSION.with(|f| f.get());
+        if !self.training.get() {
+            if !fused {
+                return Ok(activation(self.eval_unfused(x, &g, &b)?, act));
+            }
+            return x.batch_norm_eval(
+                self.running_mean.value().data(),
+                self.running_var.value().data(),
+                Some((&g, &b)),
+                self.eps,
+                act,
+            );
+        }
+        let (y, stats) = if fused {
+            x.batch_norm_train_act(Some((&g, &b)), self.eps, act)?
+        } else {
+            let (y, stats) = x.batch_norm_train(Some((&g, &b)), self.eps)?;
+            (activation(y, act), stats)
+        };
+        let (mut rm, mut rv) = (
+            self.running_mean.value().to_vec(),
+            self.running_var.value().to_vec(),
+        );
+        update_running_stats(
+            &mut rm,
+            &mut rv,
+            &stats.mean,
+            &stats.var,
+            stats.count,
+            self.momentum,
+        )?;
+        let c = rm.len();
+        self.running_mean.set(Tensor::from_vec(rm, &[c])?)?;
+        self.running_var.set(Tensor::from_vec(rv, &[c])?)?;
+        self.num_batches_tracked.incr();
+        Ok(y)
+    }
+
+    /// `y = (x − μ)·γ/√(σ² + ε) + β` with the running statistics, as separate elementwise ops.
+    fn eval_unfused(&self, x: &Var<T>, g: &Var<T>, b: &Var<T>) -> Result<Var<T>> {
+        let c = self.weight.shape()[0];
+        let mut shape = vec![1; x.shape().len()];
+        shape[1] = c;
+        let mean = Var::constant(self.running_mean.value().reshape(&shape)?);
+        let inv = Var::constant(
+            self.running_var
+                .value()
+                .add_scalar(T::from_f64(self.eps))
+                .rsqrt()
+                .reshape(&shape)?,
+        );
+        x.sub(&mean)?
+            .mul(&inv)?
+            .mul(&g.reshape(&shape)?)?
+            .add(&b.reshape(&shape)?)
+    }
+}
+
 impl<T: Float> Forward<T> for BatchNorm2d<T> {
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
-        let (g, b) = (self.weight.var(), self.bias.var());
-        if self.training.get() {
-            let (y, stats) = x.batch_norm_train(Some((&g, &b)), self.eps)?;
-            let (mut rm, mut rv) = (
-                self.running_mean.value().to_vec(),
-                self.running_var.value().to_vec(),
-            );
-            update_running_stats(
-                &mut rm,
-                &mut rv,
-                &stats.mean,
-                &stats.var,
-                stats.count,
-                self.momentum,
-            )?;
-            let c = rm.len();
-            self.running_mean.set(Tensor::from_vec(rm, &[c])?)?;
-            self.running_var.set(Tensor::from_vec(rv, &[c])?)?;
-            self.num_batches_tracked.incr();
-            Ok(y)
-        } else {
-            // y = (x − μ)·γ/√(σ² + ε) + β with the running statistics, as differentiable ops.
-            let c = self.weight.shape()[0];
-            let mut shape = vec![1; x.shape().len()];
-            shape[1] = c;
-            let mean = Var::constant(self.running_mean.value().reshape(&shape)?);
-            let inv = Var::constant(
-                self.running_var
-                    .value()
-                    .add_scalar(T::from_f64(self.eps))
-                    .rsqrt()
-                    .reshape(&shape)?,
-            );
-            x.sub(&mean)?
-                .mul(&inv)?
-                .mul(&g.reshape(&shape)?)?
-                .add(&b.reshape(&shape)?)
-        }
+        self.forward_act(x, Activation::None)
+    }
+    fn forward_fused(&self, x: &Var<T>, act: Activation) -> Option<Result<Var<T>>> {
+        Some(self.forward_act(x, act))
     }
 }
 

@@ -13,7 +13,7 @@ pub mod shape;
 pub mod spectral_norm;
 
 pub use attention::{MultiheadAttention, TransformerEncoderLayer};
-pub use batch_norm::{BatchNorm1d, BatchNorm2d};
+pub use batch_norm::{unfused, BatchNorm1d, BatchNorm2d};
 pub use conv::Conv2d;
 pub use dropout::Dropout;
 pub use linear::Linear;

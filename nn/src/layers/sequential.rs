@@ -43,10 +43,23 @@ impl<T: Float> Module<T> for Sequential<T> {
 }
 
 impl<T: Float> Forward<T> for Sequential<T> {
+    /// Applies the layers in order; a layer that can fuse the ReLU or ReLU6 after it
+    /// ([`Forward::forward_fused`], e.g. `BatchNorm2d`) runs both as one op, with the same values.
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
         let mut h = x.clone();
-        for l in &self.layers {
-            h = l.forward(&h)?;
+        let mut i = 0;
+        while i < self.layers.len() {
+            let next = self
+                .layers
+                .get(i + 1)
+                .and_then(|l| l.as_fusable_activation());
+            if let Some(fused) = next.and_then(|act| self.layers[i].forward_fused(&h, act)) {
+                h = fused?;
+                i += 2;
+            } else {
+                h = self.layers[i].forward(&h)?;
+                i += 1;
+            }
         }
         Ok(h)
     }
@@ -80,6 +93,14 @@ impl<T: Float> Module<T> for Activation {
 }
 
 impl<T: Float> Forward<T> for Activation {
+    fn as_fusable_activation(&self) -> Option<fathom_tensor::kernels::conv::Activation> {
+        use fathom_tensor::kernels::conv::Activation as Fused;
+        match self {
+            Activation::Relu => Some(Fused::Relu),
+            Activation::Relu6 => Some(Fused::Relu6),
+            _ => None,
+        }
+    }
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
         Ok(match *self {
             Activation::Relu => x.relu(),

@@ -7,8 +7,167 @@
 
 use rayon::prelude::*;
 
+use super::conv::Activation;
 use super::pool::check_len;
+use super::simd::dispatch;
 use crate::{ensure, Float, Result};
+
+/// Independent `f64` partial sums per reduction: they break the add-latency chain and let the
+/// compiler use vector registers (one sum per lane, added together at the end in a fixed order,
+/// so results do not depend on the thread count or the instruction set).
+const LANES: usize = 8;
+
+/// `Σ x` of a plane in `f64`.
+#[inline(always)]
+fn plane_sum<T: Float>(x: &[T]) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            acc[l] += c[l].to_f64();
+        }
+    }
+    for (l, &v) in chunks.remainder().iter().enumerate() {
+        acc[l] += v.to_f64();
+    }
+    acc.iter().sum()
+}
+
+/// `Σ (x - mu)²` of a plane in `f64`.
+#[inline(always)]
+fn plane_sq_dev<T: Float>(x: &[T], mu: f64) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            let d = c[l].to_f64() - mu;
+            acc[l] += d * d;
+        }
+    }
+    for (l, &v) in chunks.remainder().iter().enumerate() {
+        let d = v.to_f64() - mu;
+        acc[l] += d * d;
+    }
+    acc.iter().sum()
+}
+
+/// An activation fused into the batch-norm kernels, as a type, so that each loop is compiled
+/// once per activation with no branch on the kind inside it (which would keep it scalar).
+trait Act: Copy {
+    /// The activation of `v`.
+    fn apply<T: Float>(v: T) -> T;
+    /// `dy` where the activation's derivative is 1, read off its output `y`; 0 elsewhere.
+    fn grad<T: Float>(y: T, dy: T) -> T;
+}
+
+#[derive(Clone, Copy)]
+struct Identity;
+impl Act for Identity {
+    #[inline(always)]
+    fn apply<T: Float>(v: T) -> T {
+        v
+    }
+    #[inline(always)]
+    fn grad<T: Float>(_: T, dy: T) -> T {
+        dy
+    }
+}
+
+/// ReLU passes the gradient where `y > 0`.
+#[derive(Clone, Copy)]
+struct Relu;
+impl Act for Relu {
+    #[inline(always)]
+    fn apply<T: Float>(v: T) -> T {
+        if v < T::ZERO {
+            T::ZERO
+        } else {
+            v
+        }
+    }
+    #[inline(always)]
+    fn grad<T: Float>(y: T, dy: T) -> T {
+        if y > T::ZERO {
+            dy
+        } else {
+            T::ZERO
+        }
+    }
+}
+
+/// ReLU6 passes it where `0 < y < 6`: exactly where its input lies strictly inside (0, 6), as
+/// PyTorch's `hardtanh_backward` masks it.
+#[derive(Clone, Copy)]
+struct Relu6;
+impl Act for Relu6 {
+    #[inline(always)]
+    fn apply<T: Float>(v: T) -> T {
+        let six = T::from_f64(6.0);
+        if v < T::ZERO {
+            T::ZERO
+        } else if v > six {
+            six
+        } else {
+            v
+        }
+    }
+    #[inline(always)]
+    fn grad<T: Float>(y: T, dy: T) -> T {
+        if y > T::ZERO && y < T::from_f64(6.0) {
+            dy
+        } else {
+            T::ZERO
+        }
+    }
+}
+
+/// Runs `$body` with `$a` bound to the [`Act`] type of the activation `$act`.
+macro_rules! with_act {
+    ($act:expr, $a:ident => $body:expr) => {
+        match $act {
+            Activation::None => {
+                type $a = Identity;
+                $body
+            }
+            Activation::Relu => {
+                type $a = Relu;
+                $body
+            }
+            Activation::Relu6 => {
+                type $a = Relu6;
+                $body
+            }
+        }
+    };
+}
+
+/// `(Σ g, Σ (x - mu) · g)` of a plane in `f64`, where `g = dy` masked by the derivative of `A`
+/// read off the activation's output `y` (`y` is not read for [`Identity`]).
+#[inline(always)]
+fn plane_grad_sums<T: Float, A: Act>(x: &[T], y: &[T], dy: &[T], mu: f64) -> (f64, f64) {
+    let (mut sdy, mut dot) = ([0.0f64; LANES], [0.0f64; LANES]);
+    let n = x.len();
+    let y = if y.is_empty() { dy } else { y };
+    let full = n - n % LANES;
+    let (mut xc, mut yc, mut dc) = (
+        x[..full].chunks_exact(LANES),
+        y[..full].chunks_exact(LANES),
+        dy[..full].chunks_exact(LANES),
+    );
+    for ((xs, ys), ds) in (&mut xc).zip(&mut yc).zip(&mut dc) {
+        for l in 0..LANES {
+            let g = A::grad(ys[l], ds[l]).to_f64();
+            sdy[l] += g;
+            dot[l] += (xs[l].to_f64() - mu) * g;
+        }
+    }
+    for (l, j) in (full..n).enumerate() {
+        let g = A::grad(y[j], dy[j]).to_f64();
+        sdy[l] += g;
+        dot[l] += (x[j].to_f64() - mu) * g;
+    }
+    (sdy.iter().sum(), dot.iter().sum())
+}
 
 fn check_shape(op: &'static str, len: usize, n: usize, c: usize, hw: usize) -> Result<()> {
     ensure!(c > 0, op, "channels must be positive, got {c}");
@@ -25,23 +184,6 @@ fn check_param<T>(op: &'static str, what: &str, v: Option<&[T]>, c: usize) -> Re
         check_len(op, what, v.len(), c)?;
     }
     Ok(())
-}
-
-/// Visits every element of channel `ch` in memory order (sample by sample).
-fn channel_fold<T: Float>(
-    x: &[T],
-    n: usize,
-    c: usize,
-    hw: usize,
-    ch: usize,
-    mut f: impl FnMut(usize, T),
-) {
-    for ni in 0..n {
-        let base = (ni * c + ch) * hw;
-        for (k, &v) in x[base..base + hw].iter().enumerate() {
-            f(base + k, v);
-        }
-    }
 }
 
 /// Runs `f(channel, plane)` over every `(n, c)` plane of `out` in parallel (whole samples at a time
@@ -67,7 +209,7 @@ fn for_each_plane<T: Float>(
 
 /// Per-channel batch mean and *biased* variance (divisor `n · hw`), as PyTorch's training-mode
 /// `batch_norm` collects them: a two-pass computation (mean, then the mean of squared deviations)
-/// accumulated in `f64`, parallel over channels.
+/// accumulated in `f64` (eight partial sums per plane), parallel over channels.
 pub fn channel_mean_var<T: Float>(
     x: &[T],
     n: usize,
@@ -80,15 +222,16 @@ pub fn channel_mean_var<T: Float>(
     let stats: Vec<(T, T)> = (0..c)
         .into_par_iter()
         .map(|ch| {
-            let mut sum = 0.0f64;
-            channel_fold(x, n, c, hw, ch, |_, v| sum += v.to_f64());
-            let mean = sum / count;
-            let mut ss = 0.0f64;
-            channel_fold(x, n, c, hw, ch, |_, v| {
-                let d = v.to_f64() - mean;
-                ss += d * d;
-            });
-            (T::from_f64(mean), T::from_f64(ss / count))
+            dispatch(
+                #[inline(always)]
+                || {
+                    let plane = |ni: usize| &x[(ni * c + ch) * hw..(ni * c + ch + 1) * hw];
+                    let sum: f64 = (0..n).map(|ni| plane_sum(plane(ni))).sum();
+                    let mean = sum / count;
+                    let ss: f64 = (0..n).map(|ni| plane_sq_dev(plane(ni), mean)).sum();
+                    (T::from_f64(mean), T::from_f64(ss / count))
+                },
+            )
         })
         .collect();
     Ok(stats.into_iter().unzip())
@@ -109,6 +252,24 @@ pub fn batch_norm_forward<T: Float>(
     gamma: Option<&[T]>,
     beta: Option<&[T]>,
     eps: f64,
+) -> Result<Vec<T>> {
+    batch_norm_forward_act(x, n, c, hw, mean, var, gamma, beta, eps, Activation::None)
+}
+
+/// [`batch_norm_forward`] followed by `act`, in the same pass over the data (PyTorch's
+/// `BatchNorm2d` then `ReLU`/`ReLU6`, with the same values).
+#[allow(clippy::too_many_arguments)]
+pub fn batch_norm_forward_act<T: Float>(
+    x: &[T],
+    n: usize,
+    c: usize,
+    hw: usize,
+    mean: &[T],
+    var: &[T],
+    gamma: Option<&[T]>,
+    beta: Option<&[T]>,
+    eps: f64,
+    act: Activation,
 ) -> Result<Vec<T>> {
     const OP: &str = "batch_norm";
     check_shape(OP, x.len(), n, c, hw)?;
@@ -134,9 +295,15 @@ pub fn batch_norm_forward<T: Float>(
     for_each_plane(&mut y, c, hw, |ch, off, o| {
         let (a, b) = coef[ch];
         let len = o.len();
-        for (v, &xv) in o.iter_mut().zip(&x[off..off + len]) {
-            *v = xv * a + b;
-        }
+        let xs = &x[off..off + len];
+        with_act!(act, A => dispatch(
+            #[inline(always)]
+            || {
+                for (v, &xv) in o.iter_mut().zip(xs) {
+                    *v = A::apply(xv * a + b);
+                }
+            },
+        ))
     });
     Ok(y)
 }
@@ -162,9 +329,44 @@ pub fn batch_norm_backward_training<T: Float>(
     gamma: Option<&[T]>,
     eps: f64,
 ) -> Result<(Vec<T>, Vec<T>, Vec<T>)> {
+    batch_norm_act_backward_training(
+        x,
+        &[],
+        dy,
+        n,
+        c,
+        hw,
+        mean,
+        var,
+        gamma,
+        eps,
+        Activation::None,
+    )
+}
+
+/// The backward of [`batch_norm_forward_act`] in training mode: `dy` (the gradient at the
+/// activation's output `y`) is masked by the activation's derivative, read off `y`, and then goes
+/// through [`batch_norm_backward_training`]. `y` may be empty for [`Activation::None`].
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+pub fn batch_norm_act_backward_training<T: Float>(
+    x: &[T],
+    y: &[T],
+    dy: &[T],
+    n: usize,
+    c: usize,
+    hw: usize,
+    mean: &[T],
+    var: &[T],
+    gamma: Option<&[T]>,
+    eps: f64,
+    act: Activation,
+) -> Result<(Vec<T>, Vec<T>, Vec<T>)> {
     const OP: &str = "batch_norm_backward";
     check_shape(OP, x.len(), n, c, hw)?;
     check_len(OP, "grad_output", dy.len(), x.len())?;
+    if act != Activation::None {
+        check_len(OP, "output", y.len(), x.len())?;
+    }
     check_len(OP, "mean", mean.len(), c)?;
     check_len(OP, "var", var.len(), c)?;
     check_param(OP, "weight", gamma, c)?;
@@ -180,11 +382,21 @@ pub fn batch_norm_backward_training<T: Float>(
         .map(|ch| {
             let mu = mean[ch].to_f64();
             let (mut sdy, mut dot) = (0.0f64, 0.0f64);
-            channel_fold(x, n, c, hw, ch, |i, v| {
-                let g = dy[i].to_f64();
-                sdy += g;
-                dot += (v.to_f64() - mu) * g;
-            });
+            for ni in 0..n {
+                let r = (ni * c + ch) * hw..(ni * c + ch + 1) * hw;
+                let ys = if act == Activation::None {
+                    &[][..]
+                } else {
+                    &y[r.clone()]
+                };
+                let (xs, dys) = (&x[r.clone()], &dy[r.clone()]);
+                let (s, d) = with_act!(act, A => dispatch(
+                    #[inline(always)]
+                    || plane_grad_sums::<T, A>(xs, ys, dys, mu),
+                ));
+                sdy += s;
+                dot += d;
+            }
             let invstd = 1.0 / (var[ch].to_f64() + eps).sqrt();
             (invstd, sdy, dot)
         })
@@ -211,13 +423,105 @@ pub fn batch_norm_backward_training<T: Float>(
     for_each_plane(&mut dx, c, hw, |ch, off, o| {
         let (mdy, proj, scale, mu) = coef[ch];
         let len = o.len();
-        for ((d, &xv), &g) in o
-            .iter_mut()
-            .zip(&x[off..off + len])
-            .zip(&dy[off..off + len])
-        {
-            *d = (g - mdy - (xv - mu) * proj) * scale;
-        }
+        let (xs, dys) = (&x[off..off + len], &dy[off..off + len]);
+        let ys = if act == Activation::None {
+            &[][..]
+        } else {
+            &y[off..off + len]
+        };
+        let ys = if ys.is_empty() { dys } else { ys };
+        with_act!(act, A => dispatch(
+            #[inline(always)]
+            || {
+                for (((d, &xv), &yv), &g) in o.iter_mut().zip(xs).zip(ys).zip(dys) {
+                    *d = (A::grad(yv, g) - mdy - (xv - mu) * proj) * scale;
+                }
+            },
+        ))
+    });
+    Ok((dx, dgamma, dbeta))
+}
+
+/// The backward of [`batch_norm_forward_act`] in evaluation mode, where `mean` and `var` are
+/// constants (the running statistics): with `g = dy · act'(y)` and `invstd = 1 / sqrt(var + eps)`,
+/// per channel `dx = g · γ · invstd`, `dγ = Σ g · (x - mean) · invstd`, `dβ = Σ g`. `gamma`
+/// defaults to 1; `y` may be empty for [`Activation::None`]. Returns `(dx, dgamma, dbeta)`.
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+pub fn batch_norm_act_backward_eval<T: Float>(
+    x: &[T],
+    y: &[T],
+    dy: &[T],
+    n: usize,
+    c: usize,
+    hw: usize,
+    mean: &[T],
+    var: &[T],
+    gamma: Option<&[T]>,
+    eps: f64,
+    act: Activation,
+) -> Result<(Vec<T>, Vec<T>, Vec<T>)> {
+    const OP: &str = "batch_norm_eval_backward";
+    check_shape(OP, x.len(), n, c, hw)?;
+    check_len(OP, "grad_output", dy.len(), x.len())?;
+    if act != Activation::None {
+        check_len(OP, "output", y.len(), x.len())?;
+    }
+    check_len(OP, "mean", mean.len(), c)?;
+    check_len(OP, "var", var.len(), c)?;
+    check_param(OP, "weight", gamma, c)?;
+    let invstd: Vec<f64> = var
+        .iter()
+        .map(|v| 1.0 / (v.to_f64() + eps).sqrt())
+        .collect();
+    let sums: Vec<(f64, f64)> = (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let mu = mean[ch].to_f64();
+            let (mut sdy, mut dot) = (0.0f64, 0.0f64);
+            for ni in 0..n {
+                let r = (ni * c + ch) * hw..(ni * c + ch + 1) * hw;
+                let ys = if act == Activation::None {
+                    &[][..]
+                } else {
+                    &y[r.clone()]
+                };
+                let (xs, dys) = (&x[r.clone()], &dy[r.clone()]);
+                let (s, d) = with_act!(act, A => dispatch(
+                    #[inline(always)]
+                    || plane_grad_sums::<T, A>(xs, ys, dys, mu),
+                ));
+                sdy += s;
+                dot += d;
+            }
+            (sdy, dot)
+        })
+        .collect();
+    let dgamma = (0..c)
+        .map(|ch| T::from_f64(sums[ch].1 * invstd[ch]))
+        .collect();
+    let dbeta = sums.iter().map(|&(s, _)| T::from_f64(s)).collect();
+    let scale: Vec<T> = (0..c)
+        .map(|ch| T::from_f64(invstd[ch] * gamma.map_or(1.0, |g| g[ch].to_f64())))
+        .collect();
+    let mut dx = vec![T::ZERO; x.len()];
+    for_each_plane(&mut dx, c, hw, |ch, off, o| {
+        let len = o.len();
+        let dys = &dy[off..off + len];
+        let ys = if act == Activation::None {
+            &[][..]
+        } else {
+            &y[off..off + len]
+        };
+        let k = scale[ch];
+        let ys = if ys.is_empty() { dys } else { ys };
+        with_act!(act, A => dispatch(
+            #[inline(always)]
+            || {
+                for ((d, &yv), &g) in o.iter_mut().zip(ys).zip(dys) {
+                    *d = A::grad(yv, g) * k;
+                }
+            },
+        ))
     });
     Ok((dx, dgamma, dbeta))
 }

@@ -447,9 +447,20 @@ impl<T: Float> Tensor<T> {
         beta: Option<&Tensor<T>>,
         eps: f64,
     ) -> Result<(Tensor<T>, Vec<T>, Vec<T>)> {
+        self.batch_norm_train_act(gamma, beta, eps, Activation::None)
+    }
+
+    /// [`Tensor::batch_norm_train`] followed by `act` in the same pass.
+    pub fn batch_norm_train_act(
+        &self,
+        gamma: Option<&Tensor<T>>,
+        beta: Option<&Tensor<T>>,
+        eps: f64,
+        act: Activation,
+    ) -> Result<(Tensor<T>, Vec<T>, Vec<T>)> {
         let (n, c, hw) = self.batch_norm_dims()?;
         let (mean, var) = batch_norm::channel_mean_var(self.data(), n, c, hw)?;
-        let y = batch_norm::batch_norm_forward(
+        let y = batch_norm::batch_norm_forward_act(
             self.data(),
             n,
             c,
@@ -459,6 +470,7 @@ impl<T: Float> Tensor<T> {
             gamma.map(|g| g.data()),
             beta.map(|b| b.data()),
             eps,
+            act,
         )?;
         Ok((Tensor::from_vec(y, self.shape())?, mean, var))
     }
@@ -472,8 +484,21 @@ impl<T: Float> Tensor<T> {
         beta: Option<&Tensor<T>>,
         eps: f64,
     ) -> Result<Tensor<T>> {
+        self.batch_norm_eval_act(mean, var, gamma, beta, eps, Activation::None)
+    }
+
+    /// [`Tensor::batch_norm_eval`] followed by `act` in the same pass.
+    pub fn batch_norm_eval_act(
+        &self,
+        mean: &[T],
+        var: &[T],
+        gamma: Option<&Tensor<T>>,
+        beta: Option<&Tensor<T>>,
+        eps: f64,
+        act: Activation,
+    ) -> Result<Tensor<T>> {
         let (n, c, hw) = self.batch_norm_dims()?;
-        let y = batch_norm::batch_norm_forward(
+        let y = batch_norm::batch_norm_forward_act(
             self.data(),
             n,
             c,
@@ -483,6 +508,7 @@ impl<T: Float> Tensor<T> {
             gamma.map(|g| g.data()),
             beta.map(|b| b.data()),
             eps,
+            act,
         )?;
         Tensor::from_vec(y, self.shape())
     }

@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""PyTorch (and ONNX Runtime) side of the model-zoo benchmark (reference numbers; not a dependency).
+
+For one model of fathom's zoo, as re-implemented in tools/fixtures/ with the original modules:
+- training step: forward in train mode + L1 loss on the depth output + backward + Adam
+  (lr 1e-5), batch --batch, median of --runs steps after 2 warm-up steps;
+- batch-1 inference in eval mode under torch.inference_mode(), median of --runs;
+- with --onnx: the same eval network exported to ONNX (opset 17) and run by onnxruntime's CPU
+  provider with --threads intra-op threads, one inter-op thread and spinning off;
+- peak resident memory (VmHWM) of the process and its RSS before the first training step.
+Prints one JSON object (the same keys as `fathom bench --json`).
+
+    python tools/bench/bench_models_torch.py fastdepth --height 224 --width 224 [--onnx]
+
+tools/bench/bench_zoo.sh alternates this script with `fathom bench` and prints the table.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+import warnings
+
+import torch
+import torch.nn.functional as F
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "fixtures"))
+from kd_nets import GuideDepth, UwDepth  # noqa: E402
+from make_fastdepth_fixtures import MobileNetSkipAdd  # noqa: E402
+
+
+class UwDepthDepth(torch.nn.Module):
+    """UwDepth with its prior as a second input and only the depth output (for L1 and ONNX)."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = UwDepth(80)
+
+    def forward(self, rgb, prior):
+        return self.net(rgb, prior)[0]
+
+
+def build(name):
+    if name == "fastdepth":
+        return MobileNetSkipAdd()
+    if name == "guidedepth":
+        return GuideDepth()
+    if name == "guidedepth-s":
+        return GuideDepth((32, 8, 4), (32, 8, 4))
+    if name == "uwdepth":
+        return UwDepthDepth()
+    raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth)")
+
+
+def inputs(name, n, h, w):
+    g = torch.Generator().manual_seed(0)
+    rgb = torch.rand(n, 3, h, w, generator=g)
+    if name == "uwdepth":
+        # The all-zero "no priors" map, as `fathom bench` feeds a batch without sparse depth.
+        return (rgb, torch.zeros(n, 2, h // 2, w // 2))
+    return (rgb,)
+
+
+def rss_kib(field):
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    return 0
+
+
+def median_ms(f, runs, warmup):
+    for _ in range(warmup):
+        f()
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        f()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("model")
+    ap.add_argument("--height", type=int, default=224)
+    ap.add_argument("--width", type=int, default=224)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--train-runs", type=int, default=5)
+    ap.add_argument("--threads", type=int,
+                    default=int(os.environ.get("RAYON_NUM_THREADS", os.cpu_count() or 1)))
+    ap.add_argument("--onnx", action="store_true")
+    a = ap.parse_args()
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(0)
+    model = build(a.model)
+    out = {"framework": "pytorch", "version": torch.__version__, "model": a.model,
+           "height": a.height, "width": a.width, "batch": a.batch, "threads": a.threads}
+
+    model.eval()
+    one = inputs(a.model, 1, a.height, a.width)
+    with torch.inference_mode():
+        out["inference_ms"] = median_ms(lambda: model(*one), a.runs, 2)
+
+    if a.onnx:
+        import onnxruntime as ort
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, "m.onnx")
+            names = ["rgb", "prior"][: len(one)]
+            torch.onnx.export(model, one, path, opset_version=17, input_names=names,
+                              dynamo=False)
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = a.threads
+            so.inter_op_num_threads = 1
+            so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+            sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+            feed = {n: t.numpy() for n, t in zip(names, one)}
+            out["onnxruntime_version"] = ort.__version__
+            out["onnxruntime_ms"] = median_ms(lambda: sess.run(None, feed), a.runs, 2)
+
+    model.train()
+    batch = inputs(a.model, a.batch, a.height, a.width)
+    target = torch.full((a.batch, 1, a.height, a.width), 2.0)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-5)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        y = model(*batch)
+        if y.shape[-2:] != target.shape[-2:]:
+            y = F.interpolate(y, size=target.shape[-2:], mode="bilinear", align_corners=False)
+        F.l1_loss(y, target).backward()
+        opt.step()
+
+    out["rss_before_train_mib"] = rss_kib("VmRSS") / 1024
+    out["train_step_ms"] = median_ms(step, a.train_runs, 2)
+    out["train_images_per_s"] = a.batch / out["train_step_ms"] * 1e3
+    out["peak_rss_mib"] = rss_kib("VmHWM") / 1024
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

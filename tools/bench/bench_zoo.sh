@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The model-zoo benchmark: `fathom bench` and PyTorch (tools/bench/bench_models_torch.py, with
+# ONNX Runtime for inference) alternated model by model, --repeat times, same thread count; then
+# a markdown table of medians and torch/fathom ratios (tools/bench/zoo_table.py).
+#
+# Setup of the reference venv (once, outside the repo):
+#   python3 -m venv ~/fathom-torch && ~/fathom-torch/bin/pip install torch safetensors numpy onnx onnxruntime
+#
+# Usage: tools/bench/bench_zoo.sh [--repeat K] [--out FILE.jsonl] [--models a,b]
+# Environment: FATHOM_TORCH_PY (default ~/fathom-torch/bin/python), RAYON_NUM_THREADS (default
+# nproc), FATHOM_SIMD=avx2|portable to force a lower instruction set for fathom.
+set -euo pipefail
+
+repeat=3
+out=/tmp/fathom_zoo.jsonl
+models="fastdepth:224x224,guidedepth:224x224,uwdepth:224x256"
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --repeat) repeat="$2"; shift 2 ;;
+    --out) out="$2"; shift 2 ;;
+    --models) models="$2"; shift 2 ;;
+    *) echo "unknown argument $1" >&2; exit 2 ;;
+  esac
+done
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+py="${FATHOM_TORCH_PY:-$HOME/fathom-torch/bin/python}"
+threads="${RAYON_NUM_THREADS:-$(nproc)}"
+export RAYON_NUM_THREADS="$threads"
+[[ -x "$py" ]] || { echo "PyTorch python not found at $py (set FATHOM_TORCH_PY)" >&2; exit 1; }
+
+cd "$root"
+cargo build --release --bin fathom >&2
+: > "$out"
+for ((i = 1; i <= repeat; i++)); do
+  for spec in ${models//,/ }; do
+    m="${spec%%:*}"; hw="${spec#*:}"; h="${hw%x*}"; w="${hw#*x}"
+    echo "== [$i/$repeat] $m ${h}x${w}" >&2
+    ./target/release/fathom bench "$m" --height "$h" --width "$w" --batch 8 --runs 10 --json \
+      | sed 's/^{/{"framework":"fathom",/' >> "$out"
+    "$py" tools/bench/bench_models_torch.py "$m" --height "$h" --width "$w" --batch 8 \
+      --runs 10 --threads "$threads" --onnx >> "$out"
+  done
+done
+python3 tools/bench/zoo_table.py "$out"
