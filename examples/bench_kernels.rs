@@ -12,6 +12,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use fathom::tensor::kernels::batch_norm;
 use fathom::tensor::kernels::conv::{self, Conv2dGeometry, ConvTranspose2dGeometry};
 use fathom::tensor::kernels::interp::{self, InterpGeometry};
 use fathom::tensor::kernels::pool::{self, Pool2dGeometry};
@@ -28,6 +29,8 @@ enum Kind {
     MaxPool(Pool2dGeometry),
     Bilinear(InterpGeometry),
     Matmul(usize),
+    /// Training-mode BatchNorm + ReLU6 over `(n, c, h·w)`.
+    BnRelu6(usize, usize, usize),
 }
 
 struct Case {
@@ -125,6 +128,10 @@ fn cases(n: usize, quick: bool) -> Vec<Case> {
             kind: Kind::Bilinear(InterpGeometry::with_scale(n, 64, 56, 56, 2.0, 2.0).unwrap()),
         },
         Case {
+            name: "bn_relu6_32 (112²)",
+            kind: Kind::BnRelu6(n, 32, 112 * 112),
+        },
+        Case {
             name: "matmul_1024",
             kind: Kind::Matmul(mm(1024)),
         },
@@ -206,6 +213,52 @@ fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
             let fb = time(warmup, runs, || {
                 black_box(interp::upsample_bilinear2d_forward(g, &x, false).unwrap());
                 black_box(interp::upsample_bilinear2d_backward(g, &dy, false).unwrap());
+            });
+            (f, fb, None)
+        }
+        Kind::BnRelu6(n, c, hw) => {
+            let (n, c, hw) = (*n, *c, *hw);
+            let (x, dy) = (rand(n * c * hw, 1), rand(n * c * hw, 3));
+            let (g, b) = (vec![1.0f32; c], vec![0.1f32; c]);
+            let act = conv::Activation::Relu6;
+            let fwd = || {
+                let (m, v) = batch_norm::channel_mean_var(&x, n, c, hw).unwrap();
+                let y = batch_norm::batch_norm_forward_act(
+                    &x,
+                    n,
+                    c,
+                    hw,
+                    &m,
+                    &v,
+                    Some(&g),
+                    Some(&b),
+                    1e-5,
+                    act,
+                )
+                .unwrap();
+                (y, m, v)
+            };
+            let f = time(warmup, runs, || {
+                black_box(fwd());
+            });
+            let fb = time(warmup, runs, || {
+                let (y, m, v) = fwd();
+                black_box(
+                    batch_norm::batch_norm_act_backward_training(
+                        &x,
+                        &y,
+                        &dy,
+                        n,
+                        c,
+                        hw,
+                        &m,
+                        &v,
+                        Some(&g),
+                        1e-5,
+                        act,
+                    )
+                    .unwrap(),
+                );
             });
             (f, fb, None)
         }

@@ -90,6 +90,9 @@ CASES = [
     simple_case("maxpool", (N, 64, 112, 112), lambda x: F.max_pool2d(x, 3, 2, 1)),
     simple_case("bilinear2x", (N, 64, 56, 56),
                 lambda x: F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)),
+    simple_case("bn_relu6_32 (112²)", (N, 32, 112, 112),
+                lambda x: F.relu6(F.batch_norm(x, None, None, torch.ones(32), torch.full((32,), 0.1),
+                                               training=True))),
     matmul_case("matmul_1024", 1024),
     matmul_case("matmul_2048", 2048),
 ]

@@ -113,7 +113,8 @@ impl Act for Relu6 {
     }
     #[inline(always)]
     fn grad<T: Float>(y: T, dy: T) -> T {
-        if y > T::ZERO && y < T::from_f64(6.0) {
+        // `&`, not `&&`: a short-circuit condition compiles to a branch here (5× slower).
+        if (y > T::ZERO) & (y < T::from_f64(6.0)) {
             dy
         } else {
             T::ZERO
@@ -141,25 +142,40 @@ macro_rules! with_act {
     };
 }
 
-/// `(Σ g, Σ (x - mu) · g)` of a plane in `f64`, where `g = dy` masked by the derivative of `A`
-/// read off the activation's output `y` (`y` is not read for [`Identity`]).
+/// `(Σ g, Σ (x - mu) · g)` of a plane in `f64`, where `g = dy · A'(y)` is `dy` masked by the
+/// derivative of `A` read off the activation's output `y` (`y` is not read for [`Identity`]).
 #[inline(always)]
 fn plane_grad_sums<T: Float, A: Act>(x: &[T], y: &[T], dy: &[T], mu: f64) -> (f64, f64) {
     let (mut sdy, mut dot) = ([0.0f64; LANES], [0.0f64; LANES]);
     let n = x.len();
     let y = if y.is_empty() { dy } else { y };
+    let (x, y, dy) = (&x[..n], &y[..n], &dy[..n]);
     let full = n - n % LANES;
-    let (mut xc, mut yc, mut dc) = (
-        x[..full].chunks_exact(LANES),
-        y[..full].chunks_exact(LANES),
-        dy[..full].chunks_exact(LANES),
-    );
-    for ((xs, ys), ds) in (&mut xc).zip(&mut yc).zip(&mut dc) {
+    let mut i = 0;
+    while i < full {
+        // Fixed-size blocks so that the masks, conversions and sums become vector instructions.
+        let xs: &[T; LANES] = x[i..i + LANES].try_into().unwrap();
+        let ys: &[T; LANES] = y[i..i + LANES].try_into().unwrap();
+        let ds: &[T; LANES] = dy[i..i + LANES].try_into().unwrap();
+        let mut gt = [T::ZERO; LANES];
         for l in 0..LANES {
-            let g = A::grad(ys[l], ds[l]).to_f64();
-            sdy[l] += g;
-            dot[l] += (xs[l].to_f64() - mu) * g;
+            gt[l] = A::grad(ys[l], ds[l]);
         }
+        // Without this barrier LLVM merges the masking select into the sums below and turns it
+        // into a branch on the data, mispredicted half the time after a ReLU (3× slower). Here
+        // the mask stays a vector blend and costs one store and load per block.
+        let gt = std::hint::black_box(gt);
+        let mut g = [0.0f64; LANES];
+        let mut d = [0.0f64; LANES];
+        for l in 0..LANES {
+            g[l] = gt[l].to_f64();
+            d[l] = xs[l].to_f64() - mu;
+        }
+        for l in 0..LANES {
+            sdy[l] += g[l];
+            dot[l] += d[l] * g[l];
+        }
+        i += LANES;
     }
     for (l, j) in (full..n).enumerate() {
         let g = A::grad(y[j], dy[j]).to_f64();
