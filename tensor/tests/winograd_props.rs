@@ -178,12 +178,16 @@ fn geo(n: usize, c_in: usize, hw: (usize, usize), c_out: usize, groups: usize) -
 }
 
 /// The automatic rule: Winograd for wide 3×3 stride-1 convs, im2col for narrow, strided, dilated,
-/// non-3×3 and depthwise ones, and for tiny outputs.
+/// non-3×3 and depthwise ones, and for tiny outputs or batches with few 2×2 tiles.
 #[test]
 fn auto_rule_picks_winograd_for_wide_3x3_stride_1() {
     let a = ConvAlgo::Auto;
     assert!(geo(8, 64, (56, 56), 64, 1).uses_winograd(a));
-    assert!(geo(1, 32, (7, 9), 48, 2).uses_winograd(a));
+    assert!(geo(4, 32, (7, 9), 48, 2).uses_winograd(a));
+    // Too few tiles over the batch (4×5 at batch 1, 4×4 at 8×8): im2col.
+    assert!(!geo(1, 32, (7, 9), 48, 2).uses_winograd(a));
+    assert!(!geo(1, 384, (7, 8), 384, 1).uses_winograd(a));
+    assert!(geo(8, 384, (7, 8), 384, 1).uses_winograd(a));
     assert!(!geo(1, 8, (56, 56), 8, 1).uses_winograd(a));
     assert!(!geo(1, 64, (3, 3), 64, 1).uses_winograd(a));
     assert!(!geo(1, 64, (56, 56), 64, 64).uses_winograd(a));

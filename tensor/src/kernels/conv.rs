@@ -103,7 +103,7 @@ impl Activation {
 /// depthwise): tiled im2col + GEMM, or Winograd F(2×2, 3×3) (module `winograd`).
 ///
 /// The entry points without an explicit algorithm use [`ConvAlgo::from_env`]. `Auto` picks Winograd
-/// when `C_in/g ≥ 16`, `C_out/g ≥ 16` and the output is at least 4×4 (of the conv itself, or of
+/// when `C_in/g ≥ 16`, `C_out/g ≥ 16`, the output is at least 4×4 and the batch has at least 64 2×2 output tiles (of the conv itself, or of
 /// the forward conv that computes a stride-1 input gradient); `Winograd` forces it wherever it
 /// applies (3×3, stride 1, dilation 1, not depthwise; the input gradient additionally needs padding
 /// at most 2 per side) and falls back to im2col elsewhere; `Im2col` never uses it.

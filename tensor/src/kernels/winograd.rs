@@ -47,10 +47,21 @@ pub(crate) fn applicable(p: &ConvPlan) -> bool {
     p.kh == 3 && p.kw == 3 && p.sh == 1 && p.sw == 1 && p.dh == 1 && p.dw == 1
 }
 
-/// The automatic rule: applicable, at least [`MIN_CHANNELS`] input and output channels per group
-/// and an output of at least 4×4 (otherwise most tiles are partial).
+/// Fewest 2×2 output tiles (over the whole batch) for which the automatic choice picks Winograd:
+/// the weight transform costs as much as a few tiles' GEMMs, and on small outputs (a batch-1
+/// decoder at 7×8, 16 tiles) it made the conv slower than im2col.
+pub(crate) const MIN_TILES: usize = 64;
+
+/// The automatic rule: applicable, at least [`MIN_CHANNELS`] input and output channels per group,
+/// an output of at least 4×4 (otherwise most tiles are partial) and at least [`MIN_TILES`] tiles.
 pub(crate) fn preferred(p: &ConvPlan) -> bool {
-    applicable(p) && p.cig >= MIN_CHANNELS && p.cog >= MIN_CHANNELS && p.ho >= 4 && p.wo >= 4
+    let tiles = p.n * p.ho.div_ceil(2) * p.wo.div_ceil(2);
+    applicable(p)
+        && p.cig >= MIN_CHANNELS
+        && p.cog >= MIN_CHANNELS
+        && p.ho >= 4
+        && p.wo >= 4
+        && tiles >= MIN_TILES
 }
 
 /// Tile rows per task: `V` and `M` of the block within [`BLOCK_BYTES`] (at least one tile row),
@@ -71,31 +82,35 @@ fn transform_weight<T: Float>(p: &ConvPlan, w: &[T]) -> Vec<T> {
     let (cig, cog) = (p.cig, p.cog);
     let half = T::from_f64(0.5);
     let mut u = vec![T::ZERO; p.groups * 16 * cog * cig];
-    u.par_chunks_mut(16 * cog * cig)
-        .enumerate()
-        .for_each(|(gi, ug)| {
-            for co in 0..cog {
-                for ci in 0..cig {
-                    let g = &w[((gi * cog + co) * cig + ci) * 9..][..9];
-                    // a = G g (4×3)
-                    let mut a = [[T::ZERO; 3]; 4];
-                    for j in 0..3 {
-                        let (g0, g1, g2) = (g[j], g[3 + j], g[6 + j]);
-                        a[0][j] = g0;
-                        a[1][j] = (g0 + g1 + g2) * half;
-                        a[2][j] = (g0 - g1 + g2) * half;
-                        a[3][j] = g2;
-                    }
-                    for (i, ai) in a.iter().enumerate() {
-                        let (g0, g1, g2) = (ai[0], ai[1], ai[2]);
-                        let r = [g0, (g0 + g1 + g2) * half, (g0 - g1 + g2) * half, g2];
-                        for (j, &rj) in r.iter().enumerate() {
-                            ug[((i * 4 + j) * cog + co) * cig + ci] = rj;
-                        }
-                    }
+    let up = SendPtr(u.as_mut_ptr());
+    // One task per (group, output channel): with one group, splitting by group alone left the
+    // whole transform (16/9 of the weights, written with a stride) on one thread.
+    (0..p.groups * cog).into_par_iter().for_each(|gc| {
+        let (gi, co) = (gc / cog, gc % cog);
+        for ci in 0..cig {
+            let g = &w[((gi * cog + co) * cig + ci) * 9..][..9];
+            // a = G g (4×3)
+            let mut a = [[T::ZERO; 3]; 4];
+            for j in 0..3 {
+                let (g0, g1, g2) = (g[j], g[3 + j], g[6 + j]);
+                a[0][j] = g0;
+                a[1][j] = (g0 + g1 + g2) * half;
+                a[2][j] = (g0 - g1 + g2) * half;
+                a[3][j] = g2;
+            }
+            for (i, ai) in a.iter().enumerate() {
+                let (g0, g1, g2) = (ai[0], ai[1], ai[2]);
+                let r = [g0, (g0 + g1 + g2) * half, (g0 - g1 + g2) * half, g2];
+                for (j, &rj) in r.iter().enumerate() {
+                    let at = gi * 16 * cog * cig + ((i * 4 + j) * cog + co) * cig + ci;
+                    // SAFETY: `at < u.len()`, and the task for (gi, co) is the only one writing
+                    // the elements of output channel `co` of group `gi`; `u` is not read until
+                    // the loop has finished.
+                    unsafe { *up.get().add(at) = rj };
                 }
             }
-        });
+        }
+    });
     u
 }
 
