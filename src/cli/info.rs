@@ -170,6 +170,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         .map(|(r, p)| r.map(|_| p))
         .transpose()?;
     task.module().set_training(true);
+    // Blocks cached for the batch-1 inference fit no training buffer: hand them back, so that the
+    // training step's peak memory is its own.
+    fathom::tensor::memory::release_cache();
     let mut batch = rgb_batch(
         Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng),
         None,
