@@ -360,6 +360,71 @@ pub fn batch_norm_backward_training<T: Float>(
     )
 }
 
+/// The operand checks of the backward kernels (`y` is only needed with an activation).
+#[allow(clippy::too_many_arguments)]
+fn check_backward<T: Float>(
+    op: &'static str,
+    x: &[T],
+    y: &[T],
+    dy: &[T],
+    (n, c, hw): (usize, usize, usize),
+    mean: &[T],
+    var: &[T],
+    gamma: Option<&[T]>,
+    eps: f64,
+    act: Activation,
+) -> Result<()> {
+    check_shape(op, x.len(), n, c, hw)?;
+    check_len(op, "grad_output", dy.len(), x.len())?;
+    if act != Activation::None {
+        check_len(op, "output", y.len(), x.len())?;
+    }
+    check_len(op, "mean", mean.len(), c)?;
+    check_len(op, "var", var.len(), c)?;
+    check_param(op, "weight", gamma, c)?;
+    ensure!(
+        eps >= 0.0 && eps.is_finite(),
+        op,
+        "eps must be finite and non-negative, got {eps}"
+    );
+    Ok(())
+}
+
+/// Per channel `(Σ g, Σ (x - mean) · g)` with `g = dy · act'(y)`, in `f64`, parallel over
+/// channels (see [`plane_grad_sums`]).
+fn channel_grad_sums<T: Float>(
+    x: &[T],
+    y: &[T],
+    dy: &[T],
+    (n, c, hw): (usize, usize, usize),
+    mean: &[T],
+    act: Activation,
+) -> Vec<(f64, f64)> {
+    (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let mu = mean[ch].to_f64();
+            let (mut sdy, mut dot) = (0.0f64, 0.0f64);
+            for ni in 0..n {
+                let r = (ni * c + ch) * hw..(ni * c + ch + 1) * hw;
+                let ys = if act == Activation::None {
+                    &[][..]
+                } else {
+                    &y[r.clone()]
+                };
+                let (xs, dys) = (&x[r.clone()], &dy[r]);
+                let (s, d) = with_act!(act, A => dispatch(
+                    #[inline(always)]
+                    || plane_grad_sums::<T, A>(xs, ys, dys, mu),
+                ));
+                sdy += s;
+                dot += d;
+            }
+            (sdy, dot)
+        })
+        .collect()
+}
+
 /// The backward of [`batch_norm_forward_act`] in training mode: `dy` (the gradient at the
 /// activation's output `y`) is masked by the activation's derivative, read off `y`, and then goes
 /// through [`batch_norm_backward_training`]. `y` may be empty for [`Activation::None`].
@@ -378,44 +443,13 @@ pub fn batch_norm_act_backward_training<T: Float>(
     act: Activation,
 ) -> Result<(Vec<T>, Vec<T>, Vec<T>)> {
     const OP: &str = "batch_norm_backward";
-    check_shape(OP, x.len(), n, c, hw)?;
-    check_len(OP, "grad_output", dy.len(), x.len())?;
-    if act != Activation::None {
-        check_len(OP, "output", y.len(), x.len())?;
-    }
-    check_len(OP, "mean", mean.len(), c)?;
-    check_len(OP, "var", var.len(), c)?;
-    check_param(OP, "weight", gamma, c)?;
-    ensure!(
-        eps >= 0.0 && eps.is_finite(),
-        OP,
-        "eps must be finite and non-negative, got {eps}"
-    );
+    check_backward(OP, x, y, dy, (n, c, hw), mean, var, gamma, eps, act)?;
     let m = (n * hw) as f64;
     // Per channel: (invstd, Σ dy, Σ (x - mean) · dy).
-    let sums: Vec<(f64, f64, f64)> = (0..c)
-        .into_par_iter()
-        .map(|ch| {
-            let mu = mean[ch].to_f64();
-            let (mut sdy, mut dot) = (0.0f64, 0.0f64);
-            for ni in 0..n {
-                let r = (ni * c + ch) * hw..(ni * c + ch + 1) * hw;
-                let ys = if act == Activation::None {
-                    &[][..]
-                } else {
-                    &y[r.clone()]
-                };
-                let (xs, dys) = (&x[r.clone()], &dy[r.clone()]);
-                let (s, d) = with_act!(act, A => dispatch(
-                    #[inline(always)]
-                    || plane_grad_sums::<T, A>(xs, ys, dys, mu),
-                ));
-                sdy += s;
-                dot += d;
-            }
-            let invstd = 1.0 / (var[ch].to_f64() + eps).sqrt();
-            (invstd, sdy, dot)
-        })
+    let sums: Vec<(f64, f64, f64)> = channel_grad_sums(x, y, dy, (n, c, hw), mean, act)
+        .into_iter()
+        .zip(var)
+        .map(|((sdy, dot), v)| (1.0 / (v.to_f64() + eps).sqrt(), sdy, dot))
         .collect();
     let dgamma: Vec<T> = sums
         .iter()
@@ -440,12 +474,12 @@ pub fn batch_norm_act_backward_training<T: Float>(
         let (mdy, proj, scale, mu) = coef[ch];
         let len = o.len();
         let (xs, dys) = (&x[off..off + len], &dy[off..off + len]);
+        // `y` is not read without an activation (and may be empty then).
         let ys = if act == Activation::None {
-            &[][..]
+            dys
         } else {
             &y[off..off + len]
         };
-        let ys = if ys.is_empty() { dys } else { ys };
         with_act!(act, A => dispatch(
             #[inline(always)]
             || {
@@ -477,41 +511,12 @@ pub fn batch_norm_act_backward_eval<T: Float>(
     act: Activation,
 ) -> Result<(Vec<T>, Vec<T>, Vec<T>)> {
     const OP: &str = "batch_norm_eval_backward";
-    check_shape(OP, x.len(), n, c, hw)?;
-    check_len(OP, "grad_output", dy.len(), x.len())?;
-    if act != Activation::None {
-        check_len(OP, "output", y.len(), x.len())?;
-    }
-    check_len(OP, "mean", mean.len(), c)?;
-    check_len(OP, "var", var.len(), c)?;
-    check_param(OP, "weight", gamma, c)?;
+    check_backward(OP, x, y, dy, (n, c, hw), mean, var, gamma, eps, act)?;
     let invstd: Vec<f64> = var
         .iter()
         .map(|v| 1.0 / (v.to_f64() + eps).sqrt())
         .collect();
-    let sums: Vec<(f64, f64)> = (0..c)
-        .into_par_iter()
-        .map(|ch| {
-            let mu = mean[ch].to_f64();
-            let (mut sdy, mut dot) = (0.0f64, 0.0f64);
-            for ni in 0..n {
-                let r = (ni * c + ch) * hw..(ni * c + ch + 1) * hw;
-                let ys = if act == Activation::None {
-                    &[][..]
-                } else {
-                    &y[r.clone()]
-                };
-                let (xs, dys) = (&x[r.clone()], &dy[r.clone()]);
-                let (s, d) = with_act!(act, A => dispatch(
-                    #[inline(always)]
-                    || plane_grad_sums::<T, A>(xs, ys, dys, mu),
-                ));
-                sdy += s;
-                dot += d;
-            }
-            (sdy, dot)
-        })
-        .collect();
+    let sums = channel_grad_sums(x, y, dy, (n, c, hw), mean, act);
     let dgamma = (0..c)
         .map(|ch| T::from_f64(sums[ch].1 * invstd[ch]))
         .collect();
@@ -523,13 +528,13 @@ pub fn batch_norm_act_backward_eval<T: Float>(
     for_each_plane(&mut dx, c, hw, |ch, off, o| {
         let len = o.len();
         let dys = &dy[off..off + len];
+        // `y` is not read without an activation (and may be empty then).
         let ys = if act == Activation::None {
-            &[][..]
+            dys
         } else {
             &y[off..off + len]
         };
         let k = scale[ch];
-        let ys = if ys.is_empty() { dys } else { ys };
         with_act!(act, A => dispatch(
             #[inline(always)]
             || {
