@@ -111,7 +111,7 @@ pub fn release_cache() {
 
 /// The size class of a request: `Some((class, class size))` for cacheable sizes.
 fn class_of(size: usize) -> Option<(usize, usize)> {
-    if size < MIN_CACHED_BYTES || size >= 1usize << MAX_EXP {
+    if !(MIN_CACHED_BYTES..1usize << MAX_EXP).contains(&size) {
         return None;
     }
     let e = usize::BITS - 1 - size.leading_zeros();

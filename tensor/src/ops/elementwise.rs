@@ -201,9 +201,9 @@ impl<T: Float> Tensor<T> {
         if dst.len() >= crate::ops::PAR_THRESHOLD {
             dst.par_chunks_mut(4096)
                 .zip(src.par_chunks(4096))
-                .for_each(|(d, s)| d.iter_mut().zip(s).for_each(|(d, &s)| *d = *d + s));
+                .for_each(|(d, s)| d.iter_mut().zip(s).for_each(|(d, &s)| *d += s));
         } else {
-            dst.iter_mut().zip(src).for_each(|(d, &s)| *d = *d + s);
+            dst.iter_mut().zip(src).for_each(|(d, &s)| *d += s);
         }
         Ok(())
     }
