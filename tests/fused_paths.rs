@@ -4,28 +4,20 @@
 
 use fathom::autograd::no_grad;
 use fathom::data::Batch;
-use fathom::experiment::data::{protocol, DataInfo};
-use fathom::experiment::{build_task, ExperimentConfig};
+use fathom::experiment::{task_for_model, ModelConfig};
 use fathom::nn::layers::unfused;
 use fathom::nn::{named_parameters, Entry, Module};
 use fathom::tensor::{Rng, Tensor};
 use fathom::train::Task;
 
 fn task(name: &str, variant: &str, teacher: &str, h: usize, w: usize) -> Box<dyn Task> {
-    let mut cfg = ExperimentConfig::default();
-    cfg.model.name = name.to_string();
-    cfg.model.variant = variant.to_string();
-    cfg.model.teacher = teacher.to_string();
-    cfg.data.height = h;
-    cfg.data.width = w;
-    let (p, eval) = protocol(&cfg.data).unwrap();
-    let info = DataInfo {
-        max_depth: eval.max_depth,
-        eval,
-        protocol: p,
-        root: Default::default(),
+    let model = ModelConfig {
+        name: name.to_string(),
+        variant: variant.to_string(),
+        teacher: teacher.to_string(),
+        ..ModelConfig::default()
     };
-    build_task(&cfg, &info).unwrap()
+    task_for_model(&model, h, w).unwrap()
 }
 
 fn batch(n: usize, h: usize, w: usize, seed: u64) -> Batch {

@@ -1,26 +1,18 @@
 //! Helpers shared by the CLI commands: a task from a model name, and batches from bare tensors.
 
 use fathom::data::Batch;
-use fathom::experiment::data::{protocol, DataInfo};
-use fathom::experiment::{build_task, ExperimentConfig};
+use fathom::experiment::{task_for_model, ModelConfig};
 use fathom::tensor::{Result, Tensor};
 use fathom::train::Task;
 
 /// A task for model `name` at `h × w` with optional weights, outside any run.
 pub fn task_for(name: &str, weights: Option<&str>, h: usize, w: usize) -> Result<Box<dyn Task>> {
-    let mut cfg = ExperimentConfig::default();
-    cfg.model.name = name.to_string();
-    cfg.model.weights = weights.unwrap_or_default().to_string();
-    cfg.data.height = h;
-    cfg.data.width = w;
-    let (p, eval) = protocol(&cfg.data)?;
-    let info = DataInfo {
-        max_depth: eval.max_depth,
-        eval,
-        protocol: p,
-        root: Default::default(),
+    let model = ModelConfig {
+        name: name.to_string(),
+        weights: weights.unwrap_or_default().to_string(),
+        ..ModelConfig::default()
     };
-    build_task(&cfg, &info)
+    task_for_model(&model, h, w)
 }
 
 /// A batch holding only `rgb` (`N×3×H×W`; depth and mask are zero), optionally with sparse depth.

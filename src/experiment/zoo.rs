@@ -9,7 +9,7 @@ use fathom_nn::metrics::EvalOptions;
 use fathom_nn::{checkpoint, Forward, Module};
 use fathom_tensor::{Error, Result, Rng, Tensor};
 
-use super::config::ExperimentConfig;
+use super::config::{ExperimentConfig, ModelConfig};
 use super::data::DataInfo;
 use crate::train::{DepthStats, LossOutput, Task};
 
@@ -91,6 +91,23 @@ pub fn load_weights(m: &dyn Module<f32>, path: &str, model: &str) -> Result<()> 
         ));
     }
     Ok(())
+}
+
+/// The task of `model` for `h × w` inputs outside any run: the data protocol and depth range
+/// are the defaults of a config with that size (what `fathom info`, `bench` and `predict` use).
+pub fn task_for_model(model: &ModelConfig, h: usize, w: usize) -> Result<Box<dyn Task>> {
+    let mut cfg = ExperimentConfig::default();
+    cfg.model = model.clone();
+    cfg.data.height = h;
+    cfg.data.width = w;
+    let (p, eval) = super::data::protocol(&cfg.data)?;
+    let info = DataInfo {
+        max_depth: eval.max_depth,
+        eval,
+        protocol: p,
+        root: Default::default(),
+    };
+    build_task(&cfg, &info)
 }
 
 /// Builds the task `cfg.model.name` for data described by `info`.

@@ -142,13 +142,28 @@ macro_rules! with_act {
     };
 }
 
+/// The slice of the activation's output `y` over `r` that the masks read; without an activation
+/// `y` is never read (and may be empty), so `dy`'s slice stands in for it.
+#[inline]
+fn act_output<'a, T>(
+    act: Activation,
+    y: &'a [T],
+    dy: &'a [T],
+    r: std::ops::Range<usize>,
+) -> &'a [T] {
+    if act == Activation::None {
+        &dy[r]
+    } else {
+        &y[r]
+    }
+}
+
 /// `(Σ g, Σ (x - mu) · g)` of a plane in `f64`, where `g = dy · A'(y)` is `dy` masked by the
-/// derivative of `A` read off the activation's output `y` (`y` is not read for [`Identity`]).
+/// derivative of `A` read off the activation's output `y` (see [`act_output`]).
 #[inline(always)]
 fn plane_grad_sums<T: Float, A: Act>(x: &[T], y: &[T], dy: &[T], mu: f64) -> (f64, f64) {
     let (mut sdy, mut dot) = ([0.0f64; LANES], [0.0f64; LANES]);
     let n = x.len();
-    let y = if y.is_empty() { dy } else { y };
     let (x, y, dy) = (&x[..n], &y[..n], &dy[..n]);
     let full = n - n % LANES;
     let mut i = 0;
@@ -407,11 +422,7 @@ fn channel_grad_sums<T: Float>(
             let (mut sdy, mut dot) = (0.0f64, 0.0f64);
             for ni in 0..n {
                 let r = (ni * c + ch) * hw..(ni * c + ch + 1) * hw;
-                let ys = if act == Activation::None {
-                    &[][..]
-                } else {
-                    &y[r.clone()]
-                };
+                let ys = act_output(act, y, dy, r.clone());
                 let (xs, dys) = (&x[r.clone()], &dy[r]);
                 let (s, d) = with_act!(act, A => dispatch(
                     #[inline(always)]
@@ -474,12 +485,7 @@ pub fn batch_norm_act_backward_training<T: Float>(
         let (mdy, proj, scale, mu) = coef[ch];
         let len = o.len();
         let (xs, dys) = (&x[off..off + len], &dy[off..off + len]);
-        // `y` is not read without an activation (and may be empty then).
-        let ys = if act == Activation::None {
-            dys
-        } else {
-            &y[off..off + len]
-        };
+        let ys = act_output(act, y, dy, off..off + len);
         with_act!(act, A => dispatch(
             #[inline(always)]
             || {
@@ -528,12 +534,7 @@ pub fn batch_norm_act_backward_eval<T: Float>(
     for_each_plane(&mut dx, c, hw, |ch, off, o| {
         let len = o.len();
         let dys = &dy[off..off + len];
-        // `y` is not read without an activation (and may be empty then).
-        let ys = if act == Activation::None {
-            dys
-        } else {
-            &y[off..off + len]
-        };
+        let ys = act_output(act, y, dy, off..off + len);
         let k = scale[ch];
         with_act!(act, A => dispatch(
             #[inline(always)]

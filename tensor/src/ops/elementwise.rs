@@ -189,22 +189,20 @@ impl<T: Float> Tensor<T> {
     /// `self += other` for tensors of the same shape, written into `self`'s storage when no other
     /// tensor shares it (gradient accumulation without a new buffer); otherwise a new tensor.
     pub fn add_assign(&mut self, other: &Self) -> Result<()> {
-        if self.shape() != other.shape() {
-            *self = self.add(other)?;
-            return Ok(());
+        if self.shape() == other.shape() {
+            if let Some(dst) = self.data_mut_unshared() {
+                let src = other.data();
+                if dst.len() >= crate::ops::PAR_THRESHOLD {
+                    dst.par_chunks_mut(4096)
+                        .zip(src.par_chunks(4096))
+                        .for_each(|(d, s)| d.iter_mut().zip(s).for_each(|(d, &s)| *d += s));
+                } else {
+                    dst.iter_mut().zip(src).for_each(|(d, &s)| *d += s);
+                }
+                return Ok(());
+            }
         }
-        let Some(dst) = self.data_mut_unshared() else {
-            *self = self.add(other)?;
-            return Ok(());
-        };
-        let src = other.data();
-        if dst.len() >= crate::ops::PAR_THRESHOLD {
-            dst.par_chunks_mut(4096)
-                .zip(src.par_chunks(4096))
-                .for_each(|(d, s)| d.iter_mut().zip(s).for_each(|(d, &s)| *d += s));
-        } else {
-            dst.iter_mut().zip(src).for_each(|(d, &s)| *d += s);
-        }
+        *self = self.add(other)?;
         Ok(())
     }
 }
