@@ -1,5 +1,6 @@
-//! FastDepth batch-1 inference latency on fathom's inference engine ([`FastDepthInfer`]: BatchNorm
-//! folded, ReLU/ReLU6 fused, buffers reused), with a per-layer profile.
+//! FastDepth batch-1 inference latency on fathom's inference path (evaluation mode under `no_grad`:
+//! each BatchNorm folded into its conv, ReLU/ReLU6 in the conv epilogue, buffers reused by the
+//! caching allocator), with a per-op profile.
 //!
 //! ```text
 //! cargo run --release --example bench_fastdepth -- [--json FILE] [--runs N] [--warmup N]
@@ -10,10 +11,10 @@
 //! (bottom/right) to 384×1248** and that padded input is what is timed — the same as
 //! `tools/bench/bench_fastdepth_torch.py` does. Each size: `--warmup` untimed runs (default 5),
 //! then `--runs` timed ones (default 50); the table shows the median and the minimum, in ms, of
-//! `infer()` alone (input already in memory, the output tensor included). `--plain N` also
-//! times the unfused evaluation-mode autograd forward (`no_grad`) N times per size for
-//! reference. After the table the per-layer profile at 224×224 (median of `--profile-runs`,
-//! default 50). Threads: `RAYON_NUM_THREADS` (default: all cores). Weights are a fresh random
+//! the forward alone (input already in memory, the output tensor included). `--plain N` also
+//! times the unfused evaluation-mode forward (`nn::layers::unfused`: conv, BatchNorm and
+//! activation one by one) N times per size for reference. After the table the per-op profile at
+//! 224×224 (`autograd::profile`, summed over `--profile-runs` runs, default 50, shown per run). Threads: `RAYON_NUM_THREADS` (default: all cores). Weights are a fresh random
 //! initialisation (latency does not depend on their values).
 //!
 //! `--json FILE` writes the schema of `tools/bench/compare.py` (`fwd_ms` = median latency,
@@ -23,8 +24,10 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use fathom::autograd::profile::profile;
 use fathom::autograd::{no_grad, Var};
-use fathom::models::{FastDepth, FastDepthInfer};
+use fathom::models::FastDepth;
+use fathom::nn::layers::unfused;
 use fathom::nn::{Forward, Module};
 use fathom::tensor::{Rng, Tensor};
 
@@ -144,7 +147,12 @@ fn main() {
     let threads = rayon::current_num_threads();
     let model = FastDepth::new(&mut Rng::seed(0)).expect("model");
     model.set_training(false);
-    let mut engine = FastDepthInfer::new(&model).expect("engine");
+    let infer = |x: &Tensor<f32>| {
+        no_grad(|| model.forward(&Var::constant(x.clone())))
+            .expect("forward")
+            .value()
+            .clone()
+    };
     println!(
         "fathom bench_fastdepth: {threads} threads, batch 1, f32, median of {runs} runs after {warmup} warm-up"
     );
@@ -157,18 +165,14 @@ fn main() {
     for &(h, w) in &sizes {
         let (ph, pw) = padded(h, w);
         let x = input(h, w, ph, pw);
-        let gflop = engine.flops(1, ph, pw).expect("flops") / 1e9;
+        fathom::tensor::flops::reset();
+        infer(&x);
+        let gflop = fathom::tensor::flops::read() as f64 / 1e9;
         let (med, min) = time(warmup, runs, || {
-            black_box(engine.infer(&x).expect("infer"));
+            black_box(infer(&x));
         });
-        let plain_ms = (plain > 0).then(|| {
-            time(1, plain, || {
-                black_box(no_grad(|| {
-                    model.forward(&Var::constant(x.clone())).expect("forward")
-                }));
-            })
-            .0
-        });
+        let plain_ms =
+            (plain > 0).then(|| time(1, plain, || drop(black_box(unfused(|| infer(&x))))).0);
         println!(
             "{:<10} {:<10} {:>10.3} {:>10.3} {:>8.3} {:>9.1} {:>13}",
             format!("{h}x{w}"),
@@ -185,17 +189,39 @@ fn main() {
         ));
     }
     let x = input(224, 224, 224, 224);
-    let prof = engine.profile(&x, profile_runs).expect("profile");
-    let total: f64 = prof.iter().map(|(_, t)| t).sum();
-    println!("\nper-layer profile at 224x224 (median of {profile_runs} runs per layer; sum {total:.3} ms)");
-    println!("{:<18} {:>9} {:>7}", "layer", "ms", "share");
-    for (name, t) in &prof {
-        println!("{:<18} {:>9.4} {:>6.1}%", name, t, 100.0 * t / total);
+    let ((), p) = profile(|| {
+        for _ in 0..profile_runs.max(1) {
+            black_box(infer(&x));
+        }
+    });
+    let per_run = |seconds: f64| seconds * 1e3 / profile_runs.max(1) as f64;
+    let prof: Vec<(&str, usize, f64)> = p
+        .ops
+        .iter()
+        .map(|r| {
+            (
+                r.op,
+                r.forward.calls as usize / profile_runs.max(1),
+                per_run(r.forward.seconds),
+            )
+        })
+        .collect();
+    let total: f64 = prof.iter().map(|(_, _, t)| t).sum();
+    println!("\nper-op profile at 224x224 (mean of {profile_runs} runs; sum {total:.3} ms)");
+    println!("{:<22} {:>6} {:>9} {:>7}", "op", "calls", "ms", "share");
+    for (name, calls, t) in &prof {
+        println!(
+            "{:<22} {:>6} {:>9.4} {:>6.1}%",
+            name,
+            calls,
+            t,
+            100.0 * t / total
+        );
     }
     if let Some(path) = json {
         let prof_json: Vec<String> = prof
             .iter()
-            .map(|(n, t)| format!("{{\"layer\":\"{n}\",\"ms\":{t:.5}}}"))
+            .map(|(n, c, t)| format!("{{\"op\":\"{n}\",\"calls\":{c},\"ms\":{t:.5}}}"))
             .collect();
         let body = format!(
             "{{\"framework\":\"fathom\",\"bench\":\"fastdepth\",\"version\":\"{}\",\"threads\":{threads},\"cpu\":\"{}\",\"cases\":[{}],\"profile_224\":[{}]}}\n",

@@ -8,7 +8,7 @@
 //! `spp.scale1.3.weight`, `final_layer.conv2.bias`, …).
 
 use fathom_autograd::Var;
-use fathom_nn::layers::{Activation, BatchNorm2d, Conv2d, Sequential, Spatial};
+use fathom_nn::layers::{conv_bn_act, Activation, BatchNorm2d, Conv2d, Sequential, Spatial};
 use fathom_nn::{Entry, Forward, Module};
 use fathom_tensor::kernels::conv::Activation as Fused;
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget, Pool2dOptions};
@@ -85,8 +85,8 @@ impl Module for BasicBlock {
 
 impl Forward for BasicBlock {
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        let out = self.bn1.forward_act(&self.conv1.forward(x)?, Fused::Relu)?;
-        let out = self.bn2.forward(&self.conv2.forward(&out)?)?;
+        let out = conv_bn_act(&self.conv1, &self.bn1, x, Fused::Relu)?;
+        let out = conv_bn_act(&self.conv2, &self.bn2, &out, Fused::None)?;
         let residual = match &self.downsample {
             Some(d) => d.forward(x)?,
             None => x.clone(),
@@ -155,11 +155,9 @@ impl Module for Bottleneck {
 
 impl Forward for Bottleneck {
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        let out = self.bn1.forward_act(&self.conv1.forward(x)?, Fused::Relu)?;
-        let out = self
-            .bn2
-            .forward_act(&self.conv2.forward(&out)?, Fused::Relu)?;
-        let out = self.bn3.forward(&self.conv3.forward(&out)?)?;
+        let out = conv_bn_act(&self.conv1, &self.bn1, x, Fused::Relu)?;
+        let out = conv_bn_act(&self.conv2, &self.bn2, &out, Fused::Relu)?;
+        let out = conv_bn_act(&self.conv3, &self.bn3, &out, Fused::None)?;
         let residual = match &self.downsample {
             Some(d) => d.forward(x)?,
             None => x.clone(),

@@ -26,7 +26,7 @@
 
 use fathom_autograd::Var;
 use fathom_nn::init;
-use fathom_nn::layers::{BatchNorm2d, Conv2d};
+use fathom_nn::layers::{conv_bn_act, BatchNorm2d, Conv2d};
 use fathom_nn::{Entry, Forward, Module};
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::ops::nn::{Conv2dOptions, InterpMode, InterpTarget};
@@ -129,7 +129,7 @@ impl Module for ConvBnAct {
 
 impl Forward for ConvBnAct {
     fn forward(&self, x: &Var) -> Result<Var> {
-        self.bn.forward_act(&self.conv.forward(x)?, self.act)
+        conv_bn_act(&self.conv, &self.bn, x, self.act)
     }
 }
 

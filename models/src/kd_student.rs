@@ -68,25 +68,7 @@ fn conv_bn_relu(c_in: usize, c_out: usize, stride: usize, rng: &mut Rng) -> [Box
 fn seq(layers: Vec<Box<dyn Forward>>) -> Sequential {
     layers
         .into_iter()
-        .fold(Sequential::new(), |s, l| s.push(BoxedLayer(l)))
-}
-
-/// Lets a boxed layer go into a `Sequential`.
-struct BoxedLayer(Box<dyn Forward>);
-
-impl Module for BoxedLayer {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.0.visit(prefix, f);
-    }
-    fn set_training(&self, on: bool) {
-        self.0.set_training(on);
-    }
-}
-
-impl Forward for BoxedLayer {
-    fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        self.0.forward(x)
-    }
+        .fold(Sequential::new(), Sequential::push_boxed)
 }
 
 /// `downsample (Conv3×3 s2 · BN · ReLU)` then `n` × `(Conv3×3 · BN · ReLU)`, convs without bias

@@ -4,9 +4,9 @@
 //! Pix2Pix, CycleGAN, SRNet-Trans, …). Filled by the model issues.
 //!
 //! - [`fastdepth`]: FastDepth (MobileNet-v1 encoder, NNConv5 depthwise decoder, additive skips),
-//!   trainable through autograd, with PyTorch `state_dict` names;
-//!   [`fastdepth_infer`]: its inference engine (BatchNorm folded, activations fused, buffers
-//!   reused across calls).
+//!   trainable through autograd, with PyTorch `state_dict` names. Every model runs inference
+//!   (evaluation mode under `no_grad`) with its BatchNorms folded into the convs before them and
+//!   the activations in the conv epilogues (`fathom_nn::layers::conv_bn_act`).
 //!
 //! The lightweight underwater knowledge-distillation paper (seed 000): [`ddrnet23_slim`],
 //! [`guidedepth`] (student backbone), [`uwdepth`] (teacher) and [`kd_student`] (GTM + GLFM).
@@ -22,10 +22,8 @@
 #![warn(missing_docs)]
 
 pub mod fastdepth;
-pub mod fastdepth_infer;
 
 pub use fastdepth::FastDepth;
-pub use fastdepth_infer::FastDepthInfer;
 pub use fathom_tensor as tensor;
 
 pub mod ddrnet23_slim;

@@ -5,9 +5,10 @@
 
 use std::path::PathBuf;
 
+use fathom_autograd::profile::profile;
 use fathom_autograd::{no_grad, Var};
 use fathom_models::fastdepth::{FastDepth, FASTDEPTH_PARAMETERS};
-use fathom_models::fastdepth_infer::FastDepthInfer;
+use fathom_nn::layers::unfused;
 use fathom_nn::{named_parameters, parameter_count, Entry, Forward, Module};
 use fathom_tensor::{Rng, Tensor};
 use safetensors::SafeTensors;
@@ -35,8 +36,14 @@ fn rel_err(a: &[f32], b: &[f32]) -> f64 {
     d / s.max(1e-30)
 }
 
-/// Unfused evaluation-mode forward through autograd `Var`s and the nn layers.
+/// The plain evaluation-mode forward: conv, BatchNorm (elementwise ops) and activation one by one.
 fn eval_forward(m: &FastDepth, x: &Tensor<f32>) -> Tensor<f32> {
+    unfused(|| inference(m, x))
+}
+
+/// The inference path: evaluation mode under `no_grad`, every BatchNorm folded into its conv and
+/// the activation in the conv's epilogue.
+fn inference(m: &FastDepth, x: &Tensor<f32>) -> Tensor<f32> {
     m.set_training(false);
     let y = no_grad(|| m.forward(&Var::constant(x.clone())).unwrap());
     y.value().clone()
@@ -205,51 +212,66 @@ fn eval_forward_matches_pytorch() {
         e <= 1e-4,
         "autograd eval forward vs PyTorch: relative error {e:e}"
     );
-    // The fused inference engine as well.
-    let mut inf = FastDepthInfer::new(&m).unwrap();
-    let fused = inf.infer(&x).unwrap();
+    // The inference path (BatchNorm folded into the convs) as well.
+    let fused = inference(&m, &x);
     let e = rel_err(fused.data(), y.data());
-    eprintln!("inference engine vs PyTorch: relative error {e:e}");
-    assert!(
-        e <= 1e-4,
-        "inference engine vs PyTorch: relative error {e:e}"
-    );
+    eprintln!("inference path vs PyTorch: relative error {e:e}");
+    assert!(e <= 1e-4, "inference path vs PyTorch: relative error {e:e}");
 }
 
 #[test]
-fn fused_inference_matches_unfused_eval_forward() {
+fn folded_inference_matches_unfused_eval_forward() {
     let m = model(3);
     let mut rng = Rng::seed(11);
-    randomise_bn(&m, &mut rng);
-    let mut inf = FastDepthInfer::new(&m).unwrap();
-    let mut first = None;
-    for (n, h, w) in [(1, 64, 64), (2, 96, 128), (1, 64, 160)] {
-        let x = Tensor::from_vec(rng.uniform_vec(n * 3 * h * w, 0.0, 1.0), &[n, 3, h, w]).unwrap();
-        let want = eval_forward(&m, &x);
-        let got = inf.infer(&x).unwrap();
-        assert_eq!(got.shape(), &[n, 1, h, w]);
-        let max = want.data().iter().fold(0.0f32, |a, &b| a.max(b));
-        let pos = want.data().iter().filter(|&&v| v > 0.0).count();
-        assert!(
-            max > 0.0 && pos * 20 > want.numel(),
-            "degenerate test output ({pos} positive)"
-        );
-        let e = rel_err(got.data(), want.data());
-        eprintln!("{n}x3x{h}x{w}: fused vs unfused relative error {e:e}");
-        assert!(
-            e <= 1e-5,
-            "{n}x3x{h}x{w}: fused vs unfused relative error {e:e}"
-        );
-        // A second call on the same (reused) buffers gives the same answer.
-        let again = inf.infer(&x).unwrap();
-        assert_eq!(again.data(), got.data());
-        if first.is_none() {
-            first = Some((x, got));
+    for round in 0..2 {
+        // New BatchNorm values each round: the cached folds must follow them.
+        randomise_bn(&m, &mut rng);
+        for (n, h, w) in [(1, 64, 64), (2, 96, 128), (1, 64, 160)] {
+            let x =
+                Tensor::from_vec(rng.uniform_vec(n * 3 * h * w, 0.0, 1.0), &[n, 3, h, w]).unwrap();
+            let want = eval_forward(&m, &x);
+            let got = inference(&m, &x);
+            assert_eq!(got.shape(), &[n, 1, h, w]);
+            let max = want.data().iter().fold(0.0f32, |a, &b| a.max(b));
+            let pos = want.data().iter().filter(|&&v| v > 0.0).count();
+            assert!(
+                max > 0.0 && pos * 20 > want.numel(),
+                "degenerate test output ({pos} positive)"
+            );
+            let e = rel_err(got.data(), want.data());
+            eprintln!("round {round}, {n}x3x{h}x{w}: folded vs unfused relative error {e:e}");
+            assert!(
+                e <= 1e-5,
+                "round {round}, {n}x3x{h}x{w}: folded vs unfused relative error {e:e}"
+            );
         }
     }
-    // Back to the first size after others: the plan is rebuilt and the result unchanged.
-    let (x, y) = first.unwrap();
-    assert_eq!(inf.infer(&x).unwrap().data(), y.data());
+}
+
+#[test]
+fn inference_runs_every_conv_with_its_batch_norm_folded() {
+    let m = model(0);
+    m.set_training(false);
+    let x = Var::constant(Tensor::<f32>::ones(&[1, 3, 64, 64]));
+    let (y, p) = profile(|| no_grad(|| m.forward(&x)));
+    y.unwrap();
+    let calls = |op: &str| p.get(op).map_or(0, |r| r.forward.calls);
+    // All 38 conv + BN pairs: conv0, 13 × (dw, pw) in the encoder, 5 × (dw, pw) in the decoder
+    // and the decode_conv6 head; no BatchNorm runs on its own and no conv without its BN.
+    assert_eq!(calls("conv2d+bn"), 1);
+    assert_eq!(calls("conv2d(depthwise)+bn"), 13 + 5);
+    assert_eq!(calls("conv2d(1x1)+bn"), 13 + 5 + 1);
+    let ops: Vec<&str> = p.ops.iter().map(|r| r.op).collect();
+    assert!(
+        ops.iter()
+            .all(|op| !op.starts_with("batch_norm") && !op.starts_with("relu")),
+        "{ops:?}"
+    );
+    assert!(
+        !ops.iter()
+            .any(|op| op.starts_with("conv") && !op.ends_with("+bn")),
+        "{ops:?}"
+    );
 }
 
 #[test]
@@ -263,51 +285,6 @@ fn sizes_not_divisible_by_32_are_rejected() {
     assert!(
         e.contains("FastDepth") && e.contains("multiples of 32") && e.contains("48×64"),
         "{e}"
-    );
-    let mut inf = FastDepthInfer::new(&m).unwrap();
-    let e = inf.infer(&x).unwrap_err().to_string();
-    assert!(
-        e.contains("FastDepth") && e.contains("multiples of 32"),
-        "{e}"
-    );
-    let e = inf
-        .infer(&Tensor::zeros(&[1, 1, 64, 64]))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("N×3×H×W"), "{e}");
-}
-
-#[test]
-fn profile_names_every_layer() {
-    let m = model(0);
-    let mut inf = FastDepthInfer::new(&m).unwrap();
-    let x = Tensor::<f32>::ones(&[1, 3, 64, 64]);
-    let p = inf.profile(&x, 2).unwrap();
-    assert_eq!(p.len(), 1 + 26 + 15 + 1);
-    assert_eq!(p[0].0, "conv0");
-    assert_eq!(p[1].0, "conv1.dw");
-    assert_eq!(p[2].0, "conv1.pw");
-    assert_eq!(p[27].0, "decode_conv1.dw");
-    assert_eq!(p[29].0, "decode_conv1.up");
-    assert_eq!(p[41].0, "decode_conv6");
-    assert_eq!(p[42].0, "decode_conv5.up");
-    assert!(p.iter().all(|(_, t)| t.is_finite() && *t >= 0.0));
-    assert_eq!(inf.layers().len(), 38);
-    // Both pointwise kernels are exercised (and so covered by the parity tests): the direct one
-    // for the narrow high-resolution layers, the GEMM for the wide ones.
-    let direct: Vec<&str> = inf
-        .layers()
-        .iter()
-        .filter(|l| l.direct_pointwise())
-        .map(|l| l.name.as_str())
-        .collect();
-    assert!(
-        direct.contains(&"conv1.pw") && direct.contains(&"decode_conv6"),
-        "{direct:?}"
-    );
-    assert!(
-        !direct.contains(&"conv13.pw") && !direct.contains(&"conv0"),
-        "{direct:?}"
     );
 }
 

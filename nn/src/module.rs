@@ -8,6 +8,7 @@ use fathom_autograd::Var;
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::{Float, Result};
 
+use crate::layers::Conv2d;
 use crate::param::{Buffer, Counter, Param, RngState};
 
 /// One named entry of a module's state.
@@ -50,6 +51,26 @@ pub trait Forward<T: Float = f32>: Module<T> {
     /// The activation this layer is, when it can be fused into the layer before it (ReLU and
     /// ReLU6 layers say so); `None` by default.
     fn as_fusable_activation(&self) -> Option<Activation> {
+        None
+    }
+
+    /// This layer as a [`Conv2d`], so that a layer after it can fold itself into it for
+    /// inference ([`Forward::forward_folded`]); `None` by default.
+    fn as_conv2d(&self) -> Option<&Conv2d<T>> {
+        None
+    }
+
+    /// `act(self(conv(x)))` computed as one convolution with this layer folded into `conv`'s
+    /// weights, when this layer can be and it gives the same values (`BatchNorm2d` in evaluation
+    /// mode with no graph recorded: [`conv_bn_act`](crate::layers::conv_bn_act)); `None` (the
+    /// default) otherwise, and the caller runs the layers one by one.
+    fn forward_folded(
+        &self,
+        conv: &Conv2d<T>,
+        x: &Var<T>,
+        act: Activation,
+    ) -> Option<Result<Var<T>>> {
+        let _ = (conv, x, act);
         None
     }
 }

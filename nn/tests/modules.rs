@@ -276,3 +276,144 @@ fn dropout_keeps_the_expected_fraction_and_is_identity_in_eval() {
     Module::<f64>::set_training(&d, false);
     assert_eq!(Forward::<f64>::forward(&d, &x).unwrap().value(), x.value());
 }
+
+/// BatchNorm with random affine parameters and running statistics.
+fn random_bn(c: usize, rng: &mut Rng) -> BatchNorm2d<f64> {
+    let bn = BatchNorm2d::<f64>::new(c);
+    bn.weight
+        .set(Tensor::rand_uniform(&[c], 0.5, 1.5, rng))
+        .unwrap();
+    bn.bias
+        .set(Tensor::rand_uniform(&[c], -0.5, 0.5, rng))
+        .unwrap();
+    bn.running_mean
+        .set(Tensor::rand_uniform(&[c], -0.5, 0.5, rng))
+        .unwrap();
+    bn.running_var
+        .set(Tensor::rand_uniform(&[c], 0.2, 2.0, rng))
+        .unwrap();
+    bn.set_training(false);
+    bn
+}
+
+fn max_abs_diff(a: &Tensor<f64>, b: &Tensor<f64>) -> f64 {
+    a.data()
+        .iter()
+        .zip(b.data())
+        .fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+#[test]
+fn conv_bn_act_folds_at_inference_with_the_values_of_the_plain_layers() {
+    use fathom_autograd::no_grad;
+    use fathom_autograd::profile::profile;
+    use fathom_nn::layers::{conv_bn_act, unfused};
+    use fathom_tensor::kernels::conv::Activation as Fused;
+    let mut rng = Rng::seed(21);
+    // (c_in, c_out, k, stride, padding, groups, conv bias, activation)
+    let cases = [
+        (3, 8, 3, 2, 1, 1, false, Fused::Relu),
+        (6, 6, 3, 1, 1, 6, false, Fused::Relu6),
+        (4, 8, 5, 2, 2, 4, true, Fused::None),
+        (8, 5, 1, 1, 0, 1, true, Fused::Relu6),
+        (6, 4, 3, 1, 0, 2, true, Fused::Relu),
+    ];
+    for (i, &(c_in, c_out, k, stride, pad, groups, bias, act)) in cases.iter().enumerate() {
+        let o = Conv2dOptions::new()
+            .stride(stride)
+            .padding(pad)
+            .groups(groups);
+        let conv = Conv2d::<f64>::new(c_in, c_out, k, o, bias, &mut rng);
+        let bn = random_bn(c_out, &mut rng);
+        let x = Var::constant(Tensor::rand_uniform(&[2, c_in, 11, 9], -2.0, 2.0, &mut rng));
+        let plain = unfused(|| no_grad(|| conv_bn_act(&conv, &bn, &x, act))).unwrap();
+        let (folded, p) = profile(|| no_grad(|| conv_bn_act(&conv, &bn, &x, act)));
+        let folded = folded.unwrap();
+        assert_eq!(folded.shape(), plain.shape(), "case {i}");
+        assert!(
+            p.ops.iter().all(|r| r.op.ends_with("+bn")),
+            "case {i}: not folded"
+        );
+        let d = max_abs_diff(folded.value(), plain.value());
+        assert!(d <= 1e-12, "case {i}: folded vs plain differ by {d:e}");
+        // A new running mean, γ and conv weight are each seen by the cached fold.
+        bn.running_mean
+            .set(Tensor::rand_uniform(&[c_out], -1.0, 1.0, &mut rng))
+            .unwrap();
+        bn.weight
+            .set(Tensor::rand_uniform(&[c_out], 0.5, 1.5, &mut rng))
+            .unwrap();
+        let w = conv.weight.shape();
+        conv.weight
+            .set(Tensor::rand_uniform(&w, -0.5, 0.5, &mut rng))
+            .unwrap();
+        let plain2 = unfused(|| no_grad(|| conv_bn_act(&conv, &bn, &x, act))).unwrap();
+        let folded2 = no_grad(|| conv_bn_act(&conv, &bn, &x, act)).unwrap();
+        assert!(
+            max_abs_diff(plain2.value(), plain.value()) > 1e-3,
+            "case {i}: no change"
+        );
+        let d = max_abs_diff(folded2.value(), plain2.value());
+        assert!(
+            d <= 1e-12,
+            "case {i}: after new values, folded vs plain differ by {d:e}"
+        );
+    }
+}
+
+#[test]
+fn conv_bn_act_keeps_the_graph_when_recording_or_training() {
+    use fathom_nn::layers::conv_bn_act;
+    use fathom_tensor::kernels::conv::Activation as Fused;
+    let mut rng = Rng::seed(4);
+    let conv = Conv2d::<f64>::new(3, 4, 3, Conv2dOptions::new().padding(1), false, &mut rng);
+    let bn = random_bn(4, &mut rng);
+    let x = Var::constant(Tensor::rand_uniform(&[1, 3, 6, 6], -1.0, 1.0, &mut rng));
+    // Evaluation mode with a graph (fine-tuning with frozen statistics): gradients reach the conv.
+    let y = conv_bn_act(&conv, &bn, &x, Fused::Relu).unwrap();
+    let g = y.sum_all().backward().unwrap();
+    assert!(conv.weight.grad(&g).is_some() && bn.weight.grad(&g).is_some());
+    // Training mode: batch statistics, and the running ones move.
+    bn.set_training(true);
+    let before = bn.running_mean.value();
+    conv_bn_act(&conv, &bn, &x, Fused::Relu).unwrap();
+    assert!(max_abs_diff(&bn.running_mean.value(), &before) > 0.0);
+}
+
+#[test]
+fn sequential_folds_conv_batch_norm_and_activation_at_inference() {
+    use fathom_autograd::no_grad;
+    use fathom_autograd::profile::profile;
+    use fathom_nn::layers::unfused;
+    let mut rng = Rng::seed(8);
+    let seq = Sequential::<f64>::new()
+        .push(Conv2d::new(
+            3,
+            6,
+            3,
+            Conv2dOptions::new().padding(1),
+            false,
+            &mut rng,
+        ))
+        .push(random_bn(6, &mut rng))
+        .push(Activation::Relu6)
+        .push(Conv2d::new(6, 4, 1, Conv2dOptions::new(), true, &mut rng))
+        .push(random_bn(4, &mut rng));
+    seq.set_training(false);
+    let x = Var::constant(Tensor::rand_uniform(&[2, 3, 8, 8], -1.0, 1.0, &mut rng));
+    let plain = unfused(|| no_grad(|| seq.forward(&x))).unwrap();
+    let (y, p) = profile(|| no_grad(|| seq.forward(&x)));
+    let ops: Vec<&str> = p.ops.iter().map(|r| r.op).collect();
+    assert_eq!(
+        p.get("conv2d+bn").map(|r| r.forward.calls),
+        Some(1),
+        "{ops:?}"
+    );
+    assert_eq!(
+        p.get("conv2d(1x1)+bn").map(|r| r.forward.calls),
+        Some(1),
+        "{ops:?}"
+    );
+    assert_eq!(ops.len(), 2, "{ops:?}");
+    assert!(max_abs_diff(y.unwrap().value(), plain.value()) <= 1e-12);
+}

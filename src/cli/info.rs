@@ -108,6 +108,10 @@ pub struct BenchArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    /// Run the reference path: no BatchNorm folded into its conv, no activation fused into a
+    /// BatchNorm (`nn::layers::unfused`), to measure what the fusions buy
+    #[arg(long)]
+    unfused: bool,
 }
 
 fn median_ms(mut v: Vec<f64>) -> f64 {
@@ -148,6 +152,15 @@ fn profile_json(p: &Profile) -> serde_json::Value {
 
 /// Runs `fathom bench`.
 pub fn bench(a: BenchArgs) -> Result<()> {
+    if a.unfused {
+        fathom::nn::layers::unfused(|| bench_timed(a))
+    } else {
+        bench_timed(a)
+    }
+}
+
+/// The timings and profiles of `fathom bench`.
+fn bench_timed(a: BenchArgs) -> Result<()> {
     let mut task = task_for(&a.model, None, a.height, a.width)?;
     let mut rng = Rng::seed(0);
     let runs = a.runs.max(1);
@@ -214,6 +227,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             "batch": a.batch,
             "threads": threads,
             "simd": simd,
+            "unfused": a.unfused,
             "inference_ms": im,
             "train_step_ms": tm,
             "train_images_per_s": a.batch as f64 / tm * 1e3,

@@ -116,3 +116,56 @@ impl<T: Float> Var<T> {
         Ok(Var::from_op(ConvOp(g), &inputs, y))
     }
 }
+
+/// The forward-only op of [`Var::conv2d_inference`]: it is never recorded (its result is a
+/// constant), so its backward is unreachable and reports an error if ever called.
+struct ConvInferenceOp(&'static str);
+
+impl<T: Float> Op<T> for ConvInferenceOp {
+    fn name(&self) -> &'static str {
+        self.0
+    }
+    fn backward(&self, _: &BackwardCtx<T>, _: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
+        Err(fathom_tensor::Error::invalid(
+            self.0,
+            "an inference-only convolution has no backward pass",
+        ))
+    }
+}
+
+/// The profile name of an inference convolution: its kind with `+bn` (a BatchNorm folded in).
+fn inference_name(g: &Conv2dGeometry) -> &'static str {
+    match ConvBackward::name(g) {
+        "conv2d(depthwise)" => "conv2d(depthwise)+bn",
+        "conv2d(1x1)" => "conv2d(1x1)+bn",
+        _ => "conv2d+bn",
+    }
+}
+
+impl<T: Float> Var<T> {
+    /// A forward-only 2-D convolution with constant weights, a bias and `act` applied in the
+    /// kernel's output epilogue: what a conv runs as once its BatchNorm is folded into `w` and
+    /// `bias` for inference. The result is a constant, so this is an error when a graph is being
+    /// recorded through `self` (use [`Var::conv2d`] there).
+    pub fn conv2d_inference(
+        &self,
+        w: &Tensor<T>,
+        bias: &Tensor<T>,
+        o: &Conv2dOptions,
+        act: conv::Activation,
+    ) -> Result<Var<T>> {
+        fathom_tensor::ensure!(
+            !(crate::grad_enabled() && self.requires_grad()),
+            "conv2d_inference",
+            "the input of shape {:?} needs a gradient; an inference convolution records none",
+            self.shape()
+        );
+        let g = self.value().conv2d_geometry(w, o)?;
+        let y = self.value().conv2d_fused(w, Some(bias), o, act)?;
+        Ok(Var::from_op(
+            ConvInferenceOp(inference_name(&g)),
+            &[self],
+            y,
+        ))
+    }
+}

@@ -9,6 +9,8 @@ use fathom_tensor::kernels::batch_norm::update_running_stats;
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::{Float, Result, Tensor};
 
+use super::conv::Conv2d;
+use super::conv_bn::{folded_forward, FoldCache};
 use crate::module::{Entry, Forward, Module, Training};
 use crate::param::{Buffer, Counter, Param};
 
@@ -30,6 +32,8 @@ pub struct BatchNorm2d<T: Float = f32> {
     pub eps: f64,
     /// Training (batch statistics) or evaluation (running statistics).
     pub training: Training,
+    /// This layer folded into the conv before it, for inference ([`conv_bn_act`](super::conv_bn_act)).
+    pub(crate) fold_cache: FoldCache<T>,
 }
 
 impl<T: Float> BatchNorm2d<T> {
@@ -44,6 +48,7 @@ impl<T: Float> BatchNorm2d<T> {
             momentum: 0.1,
             eps: 1e-5,
             training: Training::default(),
+            fold_cache: FoldCache::default(),
         }
     }
 }
@@ -67,6 +72,10 @@ impl<T: Float> Module<T> for BatchNorm2d<T> {
     }
     fn set_training(&self, on: bool) {
         self.training.set(on);
+        if on {
+            // The fold keeps the tensors it came from alive; training replaces them.
+            self.fold_cache.clear();
+        }
     }
 }
 
@@ -75,7 +84,8 @@ thread_local! {
 }
 
 /// Runs `f` with the batch-norm fusions off on this thread: batch norm and the activation after it
-/// run as separate ops, and evaluation mode as the elementwise ops `(x − μ)·(1/√(σ² + ε))·γ + β`.
+/// run as separate ops, evaluation mode as the elementwise ops `(x − μ)·(1/√(σ² + ε))·γ + β`, and
+/// no BatchNorm is folded into the conv before it.
 /// This is the plain path the fused one is tested against (every model's training step and
 /// prediction agree to float tolerance).
 pub fn unfused<R>(f: impl FnOnce() -> R) -> R {
@@ -87,6 +97,11 @@ pub fn unfused<R>(f: impl FnOnce() -> R) -> R {
     }
     let _restore = Restore(FUSION.with(|g| g.replace(false)));
     f()
+}
+
+/// False inside [`unfused`].
+pub(crate) fn fusion_enabled() -> bool {
+    FUSION.with(|f| f.get())
 }
 
 fn activation<T: Float>(y: Var<T>, act: Activation) -> Var<T> {
@@ -106,7 +121,7 @@ impl<T: Float> BatchNorm2d<T> {
     /// same result comes from separate ops.
     pub fn forward_act(&self, x: &Var<T>, act: Activation) -> Result<Var<T>> {
         let (g, b) = (self.weight.var(), self.bias.var());
-        let fused = FUSION.with(|f| f.get());
+        let fused = fusion_enabled();
         if !self.training.get() {
             if !fused {
                 return Ok(activation(self.eval_unfused(x, &g, &b)?, act));
@@ -170,6 +185,14 @@ impl<T: Float> Forward<T> for BatchNorm2d<T> {
     }
     fn forward_fused(&self, x: &Var<T>, act: Activation) -> Option<Result<Var<T>>> {
         Some(self.forward_act(x, act))
+    }
+    fn forward_folded(
+        &self,
+        conv: &Conv2d<T>,
+        x: &Var<T>,
+        act: Activation,
+    ) -> Option<Result<Var<T>>> {
+        folded_forward(conv, self, x, act)
     }
 }
 

@@ -55,4 +55,7 @@ impl<T: Float> Forward<T> for Conv2d<T> {
         let b = self.bias.as_ref().map(|b| b.var());
         x.conv2d(&self.weight.var(), b.as_ref(), &self.options)
     }
+    fn as_conv2d(&self) -> Option<&Conv2d<T>> {
+        Some(self)
+    }
 }

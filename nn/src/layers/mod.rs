@@ -4,6 +4,7 @@
 pub mod attention;
 pub mod batch_norm;
 pub mod conv;
+pub mod conv_bn;
 pub mod dropout;
 pub mod linear;
 pub mod misc;
@@ -15,6 +16,7 @@ pub mod spectral_norm;
 pub use attention::{MultiheadAttention, TransformerEncoderLayer};
 pub use batch_norm::{unfused, BatchNorm1d, BatchNorm2d};
 pub use conv::Conv2d;
+pub use conv_bn::conv_bn_act;
 pub use dropout::Dropout;
 pub use linear::Linear;
 pub use misc::{ConvTranspose2d, GatedConv2d, PRelu, SqueezeExcitation};

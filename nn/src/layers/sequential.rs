@@ -3,6 +3,8 @@
 use fathom_autograd::Var;
 use fathom_tensor::{Float, Result};
 
+use fathom_tensor::kernels::conv::Activation as Fused;
+
 use crate::module::{Entry, Forward, Module};
 
 /// Layers applied in order; children are named `"0"`, `"1"`, … as in `nn.Sequential`.
@@ -19,6 +21,11 @@ impl<T: Float> Sequential<T> {
     /// Appends a layer (builder style).
     pub fn push(mut self, layer: impl Forward<T> + 'static) -> Self {
         self.layers.push(Box::new(layer));
+        self
+    }
+    /// Appends a boxed layer (builder style), for layers chosen at run time.
+    pub fn push_boxed(mut self, layer: Box<dyn Forward<T>>) -> Self {
+        self.layers.push(layer);
         self
     }
     /// Number of layers.
@@ -43,16 +50,26 @@ impl<T: Float> Module<T> for Sequential<T> {
 }
 
 impl<T: Float> Forward<T> for Sequential<T> {
-    /// Applies the layers in order; a layer that can fuse the ReLU or ReLU6 after it
-    /// ([`Forward::forward_fused`], e.g. `BatchNorm2d`) runs both as one op, with the same values.
+    /// Applies the layers in order, fusing where the values stay the same: a layer that can fold
+    /// itself into the conv before it ([`Forward::forward_folded`], `BatchNorm2d` at inference)
+    /// runs with that conv, and the ReLU or ReLU6 after them, as one convolution; a layer that can
+    /// fuse the ReLU or ReLU6 after it ([`Forward::forward_fused`], e.g. `BatchNorm2d`) runs both
+    /// as one op.
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
         let mut h = x.clone();
         let mut i = 0;
         while i < self.layers.len() {
-            let next = self
-                .layers
-                .get(i + 1)
-                .and_then(|l| l.as_fusable_activation());
+            let act_at = |j: usize| self.layers.get(j).and_then(|l| l.as_fusable_activation());
+            let conv = self.layers[i].as_conv2d();
+            if let (Some(conv), Some(norm)) = (conv, self.layers.get(i + 1)) {
+                let act = act_at(i + 2);
+                if let Some(y) = norm.forward_folded(conv, &h, act.unwrap_or(Fused::None)) {
+                    h = y?;
+                    i += 2 + usize::from(act.is_some());
+                    continue;
+                }
+            }
+            let next = act_at(i + 1);
             if let Some(fused) = next.and_then(|act| self.layers[i].forward_fused(&h, act)) {
                 h = fused?;
                 i += 2;
@@ -93,8 +110,7 @@ impl<T: Float> Module<T> for Activation {
 }
 
 impl<T: Float> Forward<T> for Activation {
-    fn as_fusable_activation(&self) -> Option<fathom_tensor::kernels::conv::Activation> {
-        use fathom_tensor::kernels::conv::Activation as Fused;
+    fn as_fusable_activation(&self) -> Option<Fused> {
         match self {
             Activation::Relu => Some(Fused::Relu),
             Activation::Relu6 => Some(Fused::Relu6),

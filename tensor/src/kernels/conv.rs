@@ -78,23 +78,27 @@ impl Activation {
     /// Applies the activation to every element of `v` in place.
     #[inline]
     pub fn apply<T: Float>(self, v: &mut [T]) {
+        self.apply_with_bias(v, T::ZERO);
+    }
+
+    /// `v ← act(v + bias)` for every element, in one pass. Every element is stored whatever its
+    /// value: a conditional store would compile to a branch per element, mispredicted about half
+    /// the time on activations, where this loop vectorises to compare-and-blend. NaN stays NaN.
+    #[inline]
+    pub fn apply_with_bias<T: Float>(self, v: &mut [T], bias: T) {
+        let six = T::from_f64(6.0);
         match self {
-            Activation::None => {}
+            Activation::None if bias == T::ZERO => {}
+            Activation::None => v.iter_mut().for_each(|x| *x += bias),
             Activation::Relu => v.iter_mut().for_each(|x| {
-                if *x < T::ZERO {
-                    *x = T::ZERO
-                }
+                let a = *x + bias;
+                *x = if a < T::ZERO { T::ZERO } else { a };
             }),
-            Activation::Relu6 => {
-                let six = T::from_f64(6.0);
-                v.iter_mut().for_each(|x| {
-                    if *x < T::ZERO {
-                        *x = T::ZERO
-                    } else if *x > six {
-                        *x = six
-                    }
-                })
-            }
+            Activation::Relu6 => v.iter_mut().for_each(|x| {
+                let a = *x + bias;
+                let a = if a < T::ZERO { T::ZERO } else { a };
+                *x = if a > six { six } else { a };
+            }),
         }
     }
 }
@@ -656,11 +660,7 @@ pub(crate) fn gemm_forward_into<T: Float>(
             );
             for co in 0..cog {
                 let row = &mut out[co * plen..][..plen];
-                if let Some(b) = bias {
-                    let bv = b[gi * cog + co];
-                    row.iter_mut().for_each(|v| *v += bv);
-                }
-                act.apply(row);
+                act.apply_with_bias(row, bias.map_or(T::ZERO, |b| b[gi * cog + co]));
                 let dst = ((ni * c_out + gi * cog + co) * howo + p0) as isize;
                 // SAFETY: `y` has n·c_out·howo elements and `p0 + plen <= howo`, so the destination is
                 // in bounds. Each (image, group, tile) item writes the pixels p0..p0+plen of its own

@@ -13,11 +13,13 @@
 //! transposes.
 //!
 //! Which path runs:
-//! * forward: always the blocked kernel (any stride, dilation, padding, multiplier);
-//! * input gradient: the blocked forward kernel on `dy` with the flipped kernel and padding
-//!   `d·(k-1) - p` when the stride is 1 and `p ≤ d·(k-1)` on both axes (for `m > 1` one plane
-//!   per output channel, summed over each input channel's `m` planes); otherwise (stride > 1,
-//!   or larger padding) the direct per-plane scatter kernel `backward_input_direct`;
+//! * forward: the NCHW row kernel of [`super::depthwise_rows`] (any stride, dilation, padding,
+//!   multiplier), which needs no repacking;
+//! * input gradient: a forward of `dy` with the flipped kernel and padding `d·(k-1) - p` when
+//!   the stride is 1 and `p ≤ d·(k-1)` on both axes — on the row kernel for `m = 1`, on the
+//!   blocked forward kernel for `m > 1` (one plane per output channel, summed over each input
+//!   channel's `m` planes); otherwise (stride > 1, or larger padding) the direct per-plane
+//!   scatter kernel `backward_input_direct`;
 //! * weight gradient: always the blocked kernel, parallel over channel blocks, each task looping
 //!   over the batch; with fewer blocks than threads the batch is split as well and the partial
 //!   sums of each block are added at the end.
@@ -371,14 +373,12 @@ fn blocked_forward<T: Float, const L: usize, const R: usize>(
                         pack_block::<T, L>(&planes, p.h, p.w, p.pt, p.pl, wp, xb);
                         for oh in 0..p.ho {
                             fwd_row::<T, L, R>(p, wp, xb, wk, bk, oh, row);
+                            act.apply(row);
                             unpack_row::<T, L>(row, &mut outs, oh * p.wo, p.wo);
                         }
                     },
                 );
             });
-            for o in outs {
-                act.apply(o);
-            }
         });
 }
 
@@ -504,8 +504,8 @@ fn bw_block<T: Float, const L: usize>(p: &ConvPlan, wp: usize, xb: &[T], db: &[T
     }
 }
 
-/// Depthwise forward: `y[n][co] = bias[co] + x[n][co / m] ⋆ w[co]`, then `act`. Always the
-/// channel-blocked kernel (input channels are expanded by the multiplier while packing).
+/// Depthwise forward: `y[n][co] = bias[co] + x[n][co / m] ⋆ w[co]`, then `act`, on the NCHW
+/// row kernel ([`super::depthwise_rows`]).
 pub(crate) fn forward<T: Float>(
     p: &ConvPlan,
     x: &[T],
@@ -527,20 +527,16 @@ pub(crate) fn forward_into<T: Float>(
     act: Activation,
     y: &mut [T],
 ) {
-    let (c_out, m) = (p.c_out(), p.cog);
-    if p.ho == 0 || p.wo == 0 {
-        return;
-    }
-    blocked_forward_any(p, c_out, x, p.groups, |oc| oc / m, w, false, bias, act, y)
+    super::depthwise_rows::forward_into(p, x, w, bias, act, y)
 }
 
 /// Depthwise input gradient: `dx[n][g] = Σ_j w[g·m + j] ⋆ᵀ dy[n][g·m + j]`.
 ///
 /// Rule: at stride 1 with padding within the dilated kernel extent (`pt ≤ dh·(kh-1)`,
 /// `pl ≤ dw·(kw-1)`) the gradient is a stride-1 depthwise forward of `dy` with the spatially
-/// flipped kernel and padding `d·(k-1) - p`, run on the channel-blocked forward kernel (for a
-/// multiplier `m > 1` it produces one plane per output channel, and the `m` planes of each input
-/// channel are summed). Otherwise (stride > 1, or larger padding) the direct scatter kernel runs.
+/// flipped kernel and padding `d·(k-1) - p`: for a multiplier `m = 1` on the NCHW row kernel
+/// ([`super::depthwise_rows`]), for `m > 1` on the channel-blocked forward kernel, which produces
+/// one plane per output channel, and the `m` planes of each input channel are summed. Otherwise (stride > 1, or larger padding) the direct scatter kernel runs.
 pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
     let (c_out, m, hw) = (p.c_out(), p.cog, p.hw());
     let (eh, ew) = (p.dh * (p.kh - 1), p.dw * (p.kw - 1));
@@ -557,6 +553,16 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
         ..*p
     };
     let mut v = vec![T::ZERO; p.n * c_out * hw];
+    if m == 1 {
+        // One output channel per input channel: the NCHW row kernel, with the kernel flipped.
+        let taps = p.kh * p.kw;
+        let flipped: Vec<T> = w
+            .chunks_exact(taps)
+            .flat_map(|k| k.iter().rev().copied())
+            .collect();
+        super::depthwise_rows::forward_into(&q, dy, &flipped, None, Activation::None, &mut v);
+        return v;
+    }
     blocked_forward_any(
         &q,
         c_out,

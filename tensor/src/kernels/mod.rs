@@ -7,6 +7,7 @@ pub mod batch_norm;
 pub mod conv;
 pub mod conv_reference;
 mod depthwise;
+mod depthwise_rows;
 mod im2col;
 pub mod interp;
 pub mod interp_reference;
