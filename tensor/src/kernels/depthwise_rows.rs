@@ -74,6 +74,24 @@ fn fill<T: Float>(p: &ConvPlan, lay: &Layout, x: &[T], s: &mut [T]) {
             s[r * lay.width + p.pl..][..p.w].copy_from_slice(src);
             continue;
         }
+        if st == 2 {
+            // Columns in pairs: iw = 2i goes to phase pl mod 2, iw = 2i + 1 to the other one.
+            let (a, b) = (p.pl % 2, (p.pl + 1) % 2);
+            let (ia, ib) = (p.pl / 2, (p.pl + 1) / 2);
+            let base = r * lay.width;
+            let (lo, hi) = s.split_at_mut(ph_len);
+            let (even, odd) = (&mut lo[base..][..lay.width], &mut hi[base..][..lay.width]);
+            let (da, db) = if a == 0 { (even, odd) } else { (odd, even) };
+            let pairs = src.chunks_exact(2);
+            if let [last] = pairs.remainder() {
+                da[ia + p.w / 2] = *last;
+            }
+            for ((pair, x), y) in pairs.zip(&mut da[ia..]).zip(&mut db[ib..]) {
+                *x = pair[0];
+                *y = pair[1];
+            }
+            continue;
+        }
         // Phase φ takes the input columns iw ≡ φ − pl (mod s), at consecutive indices.
         for phase in 0..st {
             let iw0 = (phase + st - p.pl % st) % st;
