@@ -70,6 +70,20 @@ proptest! {
     }
 
     #[test]
+    fn broadcast_to_matches_index_reference((sa, sb) in broadcast_pair(), seed in any::<u64>()) {
+        let a = rand_t(&sa, seed);
+        let out = fathom_tensor::ops::elementwise::broadcast_shape("t", &sa, &sb).unwrap();
+        let got = a.broadcast_to(&out).unwrap();
+        prop_assert_eq!(got.shape(), &out[..]);
+        let off = out.len() - sa.len();
+        for k in 0..got.numel() {
+            let idx = unravel(k, &out);
+            let src: Vec<usize> = sa.iter().enumerate().map(|(i, &n)| if n == 1 { 0 } else { idx[off + i] }).collect();
+            prop_assert_eq!(got.data()[k], a.data()[ravel(&src, &sa)]);
+        }
+    }
+
+    #[test]
     fn sum_to_is_the_adjoint_of_broadcast((sa, sb) in broadcast_pair(), seed in any::<u64>()) {
         // <broadcast(a), g> == <a, sum_to(g)>
         let a = rand_t(&sa, seed);

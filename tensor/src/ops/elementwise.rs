@@ -73,9 +73,30 @@ pub fn broadcast_to<T: Float>(x: &Tensor<T>, shape: &[usize]) -> Result<Tensor<T
 }
 
 /// Reads `src` (of `shape`) at every index of `out`, row-major.
+///
+/// Two common layouts are block copies: a source that only lacks trailing dimensions (a
+/// per-channel `N×C×1×1` expanded over `H×W`: each element fills a run) and one that only lacks
+/// leading dimensions (a `C×H×W` repeated over `N`: the whole source is copied again and again).
 fn gather_broadcast<T: Float>(src: &[T], shape: &[usize], out: &[usize]) -> Vec<T> {
-    let bs = broadcast_strides(shape, out);
     let n = numel(out);
+    match (!src.is_empty()).then(|| blocks(shape, out)).flatten() {
+        Some(Blocks::Runs(run)) => {
+            let mut dst = Vec::with_capacity(n);
+            for &v in src {
+                dst.extend(std::iter::repeat_n(v, run));
+            }
+            return dst;
+        }
+        Some(Blocks::Repeats) => {
+            let mut dst = Vec::with_capacity(n);
+            while dst.len() < n {
+                dst.extend_from_slice(src);
+            }
+            return dst;
+        }
+        None => {}
+    }
+    let bs = broadcast_strides(shape, out);
     let mut dst = Vec::with_capacity(n);
     for_each_offset(out, &bs, |o| dst.push(src[o]));
     dst
@@ -105,6 +126,16 @@ pub fn zip_broadcast<T: Float>(
         return Ok(Tensor::from_parts(par_map(b.data(), |y| f(s, y)), shape));
     }
     let out = broadcast_shape(op, a.shape(), b.shape())?;
+    if a.shape() == out.as_slice() {
+        if let Some(y) = zip_blocks(a.data(), b.data(), b.shape(), &out, &f) {
+            return Ok(Tensor::from_parts(y, out));
+        }
+    }
+    if b.shape() == out.as_slice() {
+        if let Some(y) = zip_blocks(b.data(), a.data(), a.shape(), &out, &|y, x| f(x, y)) {
+            return Ok(Tensor::from_parts(y, out));
+        }
+    }
     let (sa, sb) = (
         broadcast_strides(a.shape(), &out),
         broadcast_strides(b.shape(), &out),
@@ -141,6 +172,85 @@ pub fn zip_broadcast<T: Float>(
             .for_each(|(r, c)| row(r, c));
     }
     Ok(Tensor::from_parts(dst, out))
+}
+
+/// How a smaller operand of `small` shape lines up with the full `out` shape, when it does so in
+/// whole blocks: `Runs(r)` when it lacks only trailing dimensions (each of its elements pairs
+/// with a run of `r` consecutive elements: a per-channel `N×C×1×1` against `N×C×H×W`),
+/// `Repeats` when it lacks only leading ones (it pairs with each consecutive block of its own
+/// size: `C×H×W` against `N×C×H×W`).
+enum Blocks {
+    Runs(usize),
+    Repeats,
+}
+
+fn blocks(small: &[usize], out: &[usize]) -> Option<Blocks> {
+    let mut padded = vec![1; out.len().checked_sub(small.len())?];
+    padded.extend_from_slice(small);
+    let expanded = padded.iter().rev().take_while(|&&d| d == 1).count();
+    let lead = out.len() - expanded;
+    if padded[..lead] == out[..lead] {
+        return Some(Blocks::Runs(numel(&out[lead..])));
+    }
+    let ones = padded.iter().take_while(|&&d| d == 1).count();
+    (padded[ones..] == out[ones..]).then_some(Blocks::Repeats)
+}
+
+/// `f(full[i], small[broadcast i])` for a `small` operand that lines up in whole blocks
+/// ([`blocks`]); `None` otherwise. Parallel over blocks of at least a few thousand elements.
+fn zip_blocks<T: Float>(
+    full: &[T],
+    small: &[T],
+    small_shape: &[usize],
+    out: &[usize],
+    f: &(impl Fn(T, T) -> T + Sync),
+) -> Option<Vec<T>> {
+    if small.is_empty() || full.is_empty() {
+        return None;
+    }
+    let mut dst = vec![T::ZERO; full.len()];
+    let par = full.len() >= PAR_THRESHOLD;
+    match blocks(small_shape, out)? {
+        Blocks::Runs(run) => {
+            // Several runs per task when runs are short.
+            let per = (4096 / run.max(1)).max(1);
+            let body = |(k, (d, x)): (usize, (&mut [T], &[T]))| {
+                for ((d, x), &v) in d.chunks_mut(run).zip(x.chunks(run)).zip(&small[k * per..]) {
+                    for (o, &a) in d.iter_mut().zip(x) {
+                        *o = f(a, v);
+                    }
+                }
+            };
+            if par {
+                dst.par_chunks_mut(run * per)
+                    .zip(full.par_chunks(run * per))
+                    .enumerate()
+                    .for_each(body);
+            } else {
+                dst.chunks_mut(run * per)
+                    .zip(full.chunks(run * per))
+                    .enumerate()
+                    .for_each(body);
+            }
+        }
+        Blocks::Repeats => {
+            let body = |(d, x): (&mut [T], &[T])| {
+                for ((o, &a), &b) in d.iter_mut().zip(x).zip(small) {
+                    *o = f(a, b);
+                }
+            };
+            if par {
+                dst.par_chunks_mut(small.len())
+                    .zip(full.par_chunks(small.len()))
+                    .for_each(body);
+            } else {
+                dst.chunks_mut(small.len())
+                    .zip(full.chunks(small.len()))
+                    .for_each(body);
+            }
+        }
+    }
+    Some(dst)
 }
 
 macro_rules! binary_ops {

@@ -136,6 +136,23 @@ impl<T: Float> Tensor<T> {
         let (red, inner) = (p.red, p.inner);
         let body = |o: usize, dst: &mut [T]| {
             let base = &data[o * red * inner..(o + 1) * red * inner];
+            if inner == 1 {
+                // A contiguous run (a plane's mean, a row's max): eight partial folds, each its
+                // own dependency chain, combined at the end — every fold here is associative
+                // and commutative (sum, max, min).
+                let mut lanes = [init; 8];
+                let chunks = base.chunks_exact(8);
+                let rest = chunks.remainder();
+                for c in chunks {
+                    for (a, &v) in lanes.iter_mut().zip(c) {
+                        *a = fold(*a, v.to_f64());
+                    }
+                }
+                let a = lanes.into_iter().fold(init, &fold);
+                let a = rest.iter().fold(a, |a, &v| fold(a, v.to_f64()));
+                dst[0] = T::from_f64(finish(a, red));
+                return;
+            }
             let mut acc = vec![init; inner];
             for r in 0..red {
                 for (a, &v) in acc.iter_mut().zip(&base[r * inner..(r + 1) * inner]) {
