@@ -96,8 +96,10 @@ pub fn load_weights(m: &dyn Module<f32>, path: &str, model: &str) -> Result<()> 
 /// The task of `model` for `h × w` inputs outside any run: the data protocol and depth range
 /// are the defaults of a config with that size (what `fathom info`, `bench` and `predict` use).
 pub fn task_for_model(model: &ModelConfig, h: usize, w: usize) -> Result<Box<dyn Task>> {
-    let mut cfg = ExperimentConfig::default();
-    cfg.model = model.clone();
+    let mut cfg = ExperimentConfig {
+        model: model.clone(),
+        ..ExperimentConfig::default()
+    };
     cfg.data.height = h;
     cfg.data.width = w;
     let (p, eval) = super::data::protocol(&cfg.data)?;

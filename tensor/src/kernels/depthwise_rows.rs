@@ -77,7 +77,7 @@ fn fill<T: Float>(p: &ConvPlan, lay: &Layout, x: &[T], s: &mut [T]) {
         if st == 2 {
             // Columns in pairs: iw = 2i goes to phase pl mod 2, iw = 2i + 1 to the other one.
             let a = p.pl % 2;
-            let (ia, ib) = (p.pl / 2, (p.pl + 1) / 2);
+            let (ia, ib) = (p.pl / 2, p.pl.div_ceil(2));
             let base = r * lay.width;
             let (lo, hi) = s.split_at_mut(ph_len);
             let (even, odd) = (&mut lo[base..][..lay.width], &mut hi[base..][..lay.width]);
