@@ -154,7 +154,6 @@ fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: us
 /// One plane with a `KH × KW` kernel known at compile time (at most 64 taps): fill the
 /// scratch, then every output row through `row` (`wo_pad` long).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const KW: usize>(
     job: &Plane<'_, T>,
     s: &mut [T],
@@ -194,7 +193,6 @@ fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const 
 
 /// One plane with any kernel: each tap adds `w · (shifted scratch row)` to the output row.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn plane_any<T: Float>(job: &Plane<'_, T>, s: &mut [T], row: &mut [T], y: &mut [T]) {
     let Plane {
         p,
