@@ -38,6 +38,9 @@ pub struct LoadReport {
     pub unexpected: Vec<String>,
     /// `(key, module shape, file shape)`.
     pub mismatched: Vec<(String, Vec<usize>, Vec<usize>)>,
+    /// BatchNorm `num_batches_tracked` counters the file lacks: they keep their value (0 in a
+    /// fresh model), as PyTorch's `load_state_dict` does for a plain state dict, even strictly.
+    pub counters_kept: Vec<String>,
     /// Keys loaded.
     pub loaded: usize,
 }
@@ -52,6 +55,13 @@ impl LoadReport {
 impl fmt::Display for LoadReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{} keys loaded", self.loaded)?;
+        if !self.counters_kept.is_empty() {
+            write!(
+                f,
+                "; counters not in the file, kept at their value: {}",
+                self.counters_kept.join(", ")
+            )?;
+        }
         if !self.missing.is_empty() {
             write!(f, "; missing keys: {}", self.missing.join(", "))?;
         }
@@ -193,7 +203,9 @@ pub fn decode<T: Float>(name: &str, d: Dtype, bytes: &[u8]) -> Result<Vec<T>> {
 
 /// Loads safetensors `bytes` (named `source` in messages) into `m` by name. With `strict`, any
 /// missing, unexpected or mis-shaped key fails the load before anything is changed, with a message
-/// listing them all; without, the matching keys load and the report lists the rest.
+/// listing them all; without, the matching keys load and the report lists the rest. A BatchNorm's
+/// `num_batches_tracked` absent from the file is no error, strict or not (PyTorch's rule for a
+/// plain state dict): the counter keeps its value and the report lists it.
 pub fn load_bytes<T: Float>(
     m: &dyn Module<T>,
     bytes: &[u8],
@@ -221,6 +233,9 @@ pub fn load_bytes<T: Float>(
             Entry::Counter(_) => vec![],
         };
         match st.tensor(name) {
+            Err(_) if matches!(e, Entry::Counter(_)) && name.ends_with("num_batches_tracked") => {
+                report.counters_kept.push(name.to_string())
+            }
             Err(_) => report.missing.push(name.to_string()),
             Ok(t)
                 if t.shape() != want.as_slice()
@@ -244,6 +259,7 @@ pub fn load_bytes<T: Float>(
     let bad: BTreeSet<String> = report
         .missing
         .iter()
+        .chain(&report.counters_kept)
         .cloned()
         .chain(report.mismatched.iter().map(|m| m.0.clone()))
         .collect();

@@ -170,6 +170,64 @@ fn checkpoints_round_trip_and_report_mismatches() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The safetensors file `bytes` without the tensors whose names end with one of `drop`.
+fn without_keys(bytes: &[u8], drop: &[&str]) -> Vec<u8> {
+    let st = safetensors::SafeTensors::deserialize(bytes).unwrap();
+    let kept: Vec<_> = st
+        .tensors()
+        .into_iter()
+        .filter(|(n, _)| !drop.iter().any(|d| n.ends_with(d)))
+        .collect();
+    assert!(kept.len() < st.len(), "nothing dropped");
+    safetensors::serialize(kept, None).unwrap()
+}
+
+#[test]
+fn a_state_dict_without_num_batches_tracked_loads_strictly_as_in_pytorch() {
+    let dir = tmpdir("nbt");
+    let a = model(&mut Rng::seed(1));
+    let path = dir.join("w.safetensors");
+    checkpoint::save(&a, &path, DiskDtype::F32).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let b = model(&mut Rng::seed(2));
+    let counter = |m: &Sequential<f32>| {
+        let mut v = None;
+        m.visit("", &mut |n, e| {
+            if let (true, fathom_nn::Entry::Counter(c)) = (n == "1.num_batches_tracked", e) {
+                v = Some(c.get());
+            }
+        });
+        v.unwrap()
+    };
+    b.visit("", &mut |n, e| {
+        if let (true, fathom_nn::Entry::Counter(c)) = (n == "1.num_batches_tracked", e) {
+            c.set(7);
+        }
+    });
+    let r = checkpoint::load_bytes(
+        &b,
+        &without_keys(&bytes, &["num_batches_tracked"]),
+        "f",
+        true,
+    )
+    .unwrap();
+    assert_eq!(r.counters_kept, ["1.num_batches_tracked"], "{r}");
+    assert!(
+        r.missing.is_empty() && r.to_string().contains("kept at their value"),
+        "{r}"
+    );
+    assert_eq!(counter(&b), 7, "the counter keeps its value");
+    for ((n, pa), (_, pb)) in named_parameters(&a).iter().zip(named_parameters(&b).iter()) {
+        assert_eq!(pa.value(), pb.value(), "{n} loaded");
+    }
+    // Any other missing key is still an error under strict loading.
+    let e = checkpoint::load_bytes(&b, &without_keys(&bytes, &["running_mean"]), "f", true)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing keys: 1.running_mean"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn batch_norm_running_statistics_match_pytorch() {
     let fx = fixtures::Fixture::load("batch_norm");
