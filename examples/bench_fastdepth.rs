@@ -14,7 +14,8 @@
 //! the forward alone (input already in memory, the output tensor included). `--plain N` also
 //! times the unfused evaluation-mode forward (`nn::layers::unfused`: conv, BatchNorm and
 //! activation one by one) N times per size for reference. After the table the per-op profile at
-//! 224×224 (`autograd::profile`, summed over `--profile-runs` runs, default 50, shown per run). Threads: `RAYON_NUM_THREADS` (default: all cores). Weights are a fresh random
+//! 224×224 (`autograd::profile`, summed over `--profile-runs` runs, default 50, shown per run).
+//! Threads: `RAYON_NUM_THREADS` (default: all cores). Weights are a fresh random
 //! initialisation (latency does not depend on their values).
 //!
 //! `--json FILE` writes the schema of `tools/bench/compare.py` (`fwd_ms` = median latency,
@@ -189,21 +190,18 @@ fn main() {
         ));
     }
     let x = input(224, 224, 224, 224);
+    let profile_runs = profile_runs.max(1);
     let ((), p) = profile(|| {
-        for _ in 0..profile_runs.max(1) {
+        for _ in 0..profile_runs {
             black_box(infer(&x));
         }
     });
-    let per_run = |seconds: f64| seconds * 1e3 / profile_runs.max(1) as f64;
     let prof: Vec<(&str, usize, f64)> = p
         .ops
         .iter()
         .map(|r| {
-            (
-                r.op,
-                r.forward.calls as usize / profile_runs.max(1),
-                per_run(r.forward.seconds),
-            )
+            let calls = r.forward.calls as usize / profile_runs;
+            (r.op, calls, r.forward.seconds * 1e3 / profile_runs as f64)
         })
         .collect();
     let total: f64 = prof.iter().map(|(_, _, t)| t).sum();

@@ -190,20 +190,14 @@ fn a_state_dict_without_num_batches_tracked_loads_strictly_as_in_pytorch() {
     checkpoint::save(&a, &path, DiskDtype::F32).unwrap();
     let bytes = std::fs::read(&path).unwrap();
     let b = model(&mut Rng::seed(2));
-    let counter = |m: &Sequential<f32>| {
-        let mut v = None;
-        m.visit("", &mut |n, e| {
-            if let (true, fathom_nn::Entry::Counter(c)) = (n == "1.num_batches_tracked", e) {
-                v = Some(c.get());
-            }
-        });
-        v.unwrap()
-    };
+    let mut counter = None;
     b.visit("", &mut |n, e| {
         if let (true, fathom_nn::Entry::Counter(c)) = (n == "1.num_batches_tracked", e) {
-            c.set(7);
+            counter = Some(c.clone());
         }
     });
+    let counter = counter.expect("the BatchNorm's counter");
+    counter.set(7);
     let r = checkpoint::load_bytes(
         &b,
         &without_keys(&bytes, &["num_batches_tracked"]),
@@ -216,7 +210,7 @@ fn a_state_dict_without_num_batches_tracked_loads_strictly_as_in_pytorch() {
         r.missing.is_empty() && r.to_string().contains("kept at their value"),
         "{r}"
     );
-    assert_eq!(counter(&b), 7, "the counter keeps its value");
+    assert_eq!(counter.get(), 7, "the counter keeps its value");
     for ((n, pa), (_, pb)) in named_parameters(&a).iter().zip(named_parameters(&b).iter()) {
         assert_eq!(pa.value(), pb.value(), "{n} loaded");
     }

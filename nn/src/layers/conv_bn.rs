@@ -23,25 +23,54 @@ use super::batch_norm::{fusion_enabled, BatchNorm2d};
 use super::conv::Conv2d;
 use crate::module::Forward;
 
-/// The tensors a fold was computed from and its result.
-struct Folded<T: Float> {
-    sources: Vec<Tensor<T>>,
-    eps: f64,
+/// What a fold is computed from: the conv's weight and bias, the BatchNorm's γ, β, running
+/// statistics and ε.
+struct Sources<T: Float> {
     weight: Tensor<T>,
-    bias: Tensor<T>,
+    conv_bias: Option<Tensor<T>>,
+    gamma: Tensor<T>,
+    beta: Tensor<T>,
+    mean: Tensor<T>,
+    var: Tensor<T>,
+    eps: f64,
 }
 
-impl<T: Float> Folded<T> {
-    /// True when `sources` and `eps` are the ones this fold was made from (same storages).
-    fn matches(&self, sources: &[Tensor<T>], eps: f64) -> bool {
-        self.eps == eps
-            && self.sources.len() == sources.len()
-            && self
-                .sources
-                .iter()
-                .zip(sources)
-                .all(|(a, b)| a.shares_storage(b) && a.shape() == b.shape())
+impl<T: Float> Sources<T> {
+    /// The current values of `conv` and `bn` (shared storages, no copy).
+    fn read(conv: &Conv2d<T>, bn: &BatchNorm2d<T>) -> Self {
+        Sources {
+            weight: conv.weight.value(),
+            conv_bias: conv.bias.as_ref().map(|b| b.value()),
+            gamma: bn.weight.value(),
+            beta: bn.bias.value(),
+            mean: bn.running_mean.value(),
+            var: bn.running_var.value(),
+            eps: bn.eps,
+        }
     }
+
+    /// True when both hold the same tensors (same storages and shapes) and the same ε.
+    fn same(&self, other: &Self) -> bool {
+        let same = |a: &Tensor<T>, b: &Tensor<T>| a.shares_storage(b) && a.shape() == b.shape();
+        let bias = match (&self.conv_bias, &other.conv_bias) {
+            (Some(a), Some(b)) => same(a, b),
+            (a, b) => a.is_none() && b.is_none(),
+        };
+        self.eps == other.eps
+            && bias
+            && same(&self.weight, &other.weight)
+            && same(&self.gamma, &other.gamma)
+            && same(&self.beta, &other.beta)
+            && same(&self.mean, &other.mean)
+            && same(&self.var, &other.var)
+    }
+}
+
+/// A fold and the tensors it was computed from (kept, so that a change is seen).
+struct Folded<T: Float> {
+    sources: Sources<T>,
+    weight: Tensor<T>,
+    bias: Tensor<T>,
 }
 
 /// The cache of a BatchNorm's fold into the conv before it (empty until the first inference).
@@ -65,40 +94,24 @@ impl<T: Float> Default for FoldCache<T> {
 }
 
 /// `w' = w·s`, `b' = (b − μ)·s + β`, `s = γ/√(σ² + ε)`, per output channel, in f64.
-fn fold<T: Float>(
-    conv: &Conv2d<T>,
-    bn: &BatchNorm2d<T>,
-    sources: Vec<Tensor<T>>,
-) -> Result<Folded<T>> {
-    let w = conv.weight.value();
+fn fold<T: Float>(src: Sources<T>) -> Result<Folded<T>> {
+    let w = &src.weight;
     let c_out = w.shape()[0];
     let per = w.numel() / c_out.max(1);
-    let [gamma, beta, mean, var] = [
-        bn.weight.value(),
-        bn.bias.value(),
-        bn.running_mean.value(),
-        bn.running_var.value(),
-    ];
-    let conv_bias = conv.bias.as_ref().map(|b| b.value());
     let mut weight = Vec::with_capacity(w.numel());
     let mut bias = Vec::with_capacity(c_out);
     for o in 0..c_out {
-        let s = gamma.data()[o].to_f64() / (var.data()[o].to_f64() + bn.eps).sqrt();
-        let b0 = conv_bias.as_ref().map_or(0.0, |b| b.data()[o].to_f64());
-        bias.push(T::from_f64(
-            (b0 - mean.data()[o].to_f64()) * s + beta.data()[o].to_f64(),
-        ));
-        weight.extend(
-            w.data()[o * per..(o + 1) * per]
-                .iter()
-                .map(|&v| T::from_f64(v.to_f64() * s)),
-        );
+        let s = src.gamma.data()[o].to_f64() / (src.var.data()[o].to_f64() + src.eps).sqrt();
+        let b0 = src.conv_bias.as_ref().map_or(0.0, |b| b.data()[o].to_f64());
+        let b = (b0 - src.mean.data()[o].to_f64()) * s + src.beta.data()[o].to_f64();
+        bias.push(T::from_f64(b));
+        let row = &w.data()[o * per..(o + 1) * per];
+        weight.extend(row.iter().map(|&v| T::from_f64(v.to_f64() * s)));
     }
     Ok(Folded {
-        sources,
-        eps: bn.eps,
         weight: Tensor::from_vec(weight, w.shape())?,
         bias: Tensor::from_vec(bias, &[c_out])?,
+        sources: src,
     })
 }
 
@@ -132,17 +145,10 @@ pub(crate) fn folded_forward<T: Float>(
     if bn.training.get() || grad_enabled() || !fusion_enabled() || bn.weight.shape() != [c_out] {
         return None;
     }
-    let mut sources = vec![
-        conv.weight.value(),
-        bn.weight.value(),
-        bn.bias.value(),
-        bn.running_mean.value(),
-        bn.running_var.value(),
-    ];
-    sources.extend(conv.bias.as_ref().map(|b| b.value()));
+    let sources = Sources::read(conv, bn);
     let mut cache = bn.fold_cache.folded.lock().unwrap();
-    if !cache.as_ref().is_some_and(|f| f.matches(&sources, bn.eps)) {
-        match fold(conv, bn, sources) {
+    if !cache.as_ref().is_some_and(|f| f.sources.same(&sources)) {
+        match fold(sources) {
             Ok(f) => *cache = Some(f),
             Err(e) => return Some(Err(e)),
         }

@@ -179,6 +179,7 @@ pub fn zip_broadcast<T: Float>(
 /// with a run of `r` consecutive elements: a per-channel `N×C×1×1` against `N×C×H×W`),
 /// `Repeats` when it lacks only leading ones (it pairs with each consecutive block of its own
 /// size: `C×H×W` against `N×C×H×W`).
+#[derive(Clone, Copy)]
 enum Blocks {
     Runs(usize),
     Repeats,
@@ -208,47 +209,40 @@ fn zip_blocks<T: Float>(
     if small.is_empty() || full.is_empty() {
         return None;
     }
-    let mut dst = vec![T::ZERO; full.len()];
-    let par = full.len() >= PAR_THRESHOLD;
-    match blocks(small_shape, out)? {
-        Blocks::Runs(run) => {
-            // Several runs per task when runs are short.
-            let per = (4096 / run.max(1)).max(1);
-            let body = |(k, (d, x)): (usize, (&mut [T], &[T]))| {
-                for ((d, x), &v) in d.chunks_mut(run).zip(x.chunks(run)).zip(&small[k * per..]) {
-                    for (o, &a) in d.iter_mut().zip(x) {
-                        *o = f(a, v);
+    let blocks = blocks(small_shape, out)?;
+    // A unit is the part of `full` one element of `small` (a run) or all of it (a repeat) covers.
+    let unit = match blocks {
+        Blocks::Runs(run) => run,
+        Blocks::Repeats => small.len(),
+    };
+    // Several units per task when they are short.
+    let units = (4096 / unit.max(1)).max(1);
+    let body = |(k, (d, x)): (usize, (&mut [T], &[T]))| {
+        for (u, (d, x)) in d.chunks_mut(unit).zip(x.chunks(unit)).enumerate() {
+            match blocks {
+                Blocks::Runs(_) => {
+                    let v = small[k * units + u];
+                    d.iter_mut().zip(x).for_each(|(o, &a)| *o = f(a, v));
+                }
+                Blocks::Repeats => {
+                    for ((o, &a), &b) in d.iter_mut().zip(x).zip(small) {
+                        *o = f(a, b);
                     }
                 }
-            };
-            if par {
-                dst.par_chunks_mut(run * per)
-                    .zip(full.par_chunks(run * per))
-                    .enumerate()
-                    .for_each(body);
-            } else {
-                dst.chunks_mut(run * per)
-                    .zip(full.chunks(run * per))
-                    .enumerate()
-                    .for_each(body);
             }
         }
-        Blocks::Repeats => {
-            let body = |(d, x): (&mut [T], &[T])| {
-                for ((o, &a), &b) in d.iter_mut().zip(x).zip(small) {
-                    *o = f(a, b);
-                }
-            };
-            if par {
-                dst.par_chunks_mut(small.len())
-                    .zip(full.par_chunks(small.len()))
-                    .for_each(body);
-            } else {
-                dst.chunks_mut(small.len())
-                    .zip(full.chunks(small.len()))
-                    .for_each(body);
-            }
-        }
+    };
+    let mut dst = vec![T::ZERO; full.len()];
+    if full.len() >= PAR_THRESHOLD {
+        dst.par_chunks_mut(unit * units)
+            .zip(full.par_chunks(unit * units))
+            .enumerate()
+            .for_each(body);
+    } else {
+        dst.chunks_mut(unit * units)
+            .zip(full.chunks(unit * units))
+            .enumerate()
+            .for_each(body);
     }
     Some(dst)
 }
