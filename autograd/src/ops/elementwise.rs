@@ -280,11 +280,13 @@ impl<T: Float> Var<T> {
             },
         )
     }
-    /// Clamps into `[lo, hi]` (gradient 1 inside, 0 where clamped, as PyTorch).
+    /// Clamps into `[lo, hi]`. The gradient is 1 strictly inside and 0 where clamped **and at the
+    /// bounds themselves**, as PyTorch's `clamp` with number bounds (so `clamp(x, 0)` has relu's
+    /// gradient at 0).
     pub fn clamp(&self, lo: Option<T>, hi: Option<T>) -> Var<T> {
         self.unary("clamp", self.value().clamp(lo, hi), move |x, _| {
-            let below = lo.is_some_and(|l| x < l);
-            let above = hi.is_some_and(|h| x > h);
+            let below = lo.is_some_and(|l| x <= l);
+            let above = hi.is_some_and(|h| x >= h);
             if below || above {
                 T::ZERO
             } else {
