@@ -77,7 +77,9 @@ fn check_all<T: Float>() {
         }
         for (v, role) in roles {
             let want: Tensor<T> = fx.want(case, role);
-            let got = g.get(v).unwrap_or_else(|| panic!("{case}: no gradient {role}"));
+            let got = g
+                .get(v)
+                .unwrap_or_else(|| panic!("{case}: no gradient {role}"));
             assert!(
                 got.all_close(&want, rtol, atol),
                 "{case} ({}): {role} {:?} vs PyTorch {:?} (input {:?})",

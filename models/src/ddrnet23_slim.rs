@@ -1,4 +1,4 @@
-//! DDRNet-23-slim, the encoder of GuideDepth (spec §1.3; GuidedDecoding
+//! DDRNet-23-slim, the encoder of GuideDepth (docs/models/guidedepth.md; GuidedDecoding
 //! `model/DDRNet_23_slim.py`, adopted from ydhongHIT/DDRNet): a dual-resolution ResNet with
 //! bilateral fusions, a DAPPM context module on the low-resolution branch and a segmentation-style
 //! head. `DualResNet_Backbone(features)` = `DualResNet(BasicBlock, [2,2,2,2], planes=32,
@@ -316,7 +316,7 @@ impl Forward for SegmentHead {
     }
 }
 
-/// DDRNet-23-slim (`DualResNet_Backbone(features)`, spec §1.3 table).
+/// DDRNet-23-slim (`DualResNet_Backbone(features)`, docs/models/guidedepth.md).
 ///
 /// Input N×3×H×W with H and W multiples of 8 (the high-resolution branch is resized to exactly
 /// H/8×W/8 and added to stride-2 outputs, which are ceil(n/2)); output N×`features`×H/8×W/8.
@@ -451,7 +451,7 @@ impl Module for Ddrnet23Slim {
 }
 
 impl Forward for Ddrnet23Slim {
-    /// `DualResNet.forward` (spec §1.3): the compressions read L3 and L4 before the fusions add
+    /// `DualResNet.forward` (docs/models/guidedepth.md): the compressions read L3 and L4 before the fusions add
     /// to them; every stage input is `relu(·)` of the previous (no-ReLU) block output.
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
         let (_, h, w) = check_input("DDRNet23slim", x, 3)?;

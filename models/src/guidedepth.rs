@@ -1,8 +1,8 @@
-//! GuideDepth and GuideDepth-S (Rudolph et al., ICRA 2022; spec §1.1–1.2, §1.4; GuidedDecoding
+//! GuideDepth and GuideDepth-S (Rudolph et al., ICRA 2022; docs/models/guidedepth.md; GuidedDecoding
 //! `model/GuideDepth.py`, `model/modules.py`): a DDRNet-23-slim encoder at H/8 and three Guided
 //! Upsampling Blocks that refine the depth features with the RGB image at H/4, H/2 and H.
 //!
-//! **Output convention** (spec §1.4): the network predicts *normalised inverse depth*
+//! **Output convention** (docs/models/guidedepth.md): the network predicts *normalised inverse depth*
 //! `D/d ∈ [1, 100]` (D = 10 m for NYU, 80 m for KITTI) with no output activation; use
 //! [`inverse_depth_to_metres`] to get metres and [`metres_to_inverse_depth`] to build targets.
 
@@ -65,7 +65,7 @@ fn conv_stage(c_in: usize, e: usize, c_out: usize, rng: &mut Rng) -> Sequential 
 
 /// Guided Upsampling Block `Guided_Upsampling_Block(in_features=Ci, expand_features=E,
 /// out_features=Co, kernel_size=3, channel_attention=True, guidance_type='full',
-/// guide_features=3)` (spec §1.2, paper Fig. 2 of GuideDepth):
+/// guide_features=3)` (docs/models/guidedepth.md, paper Fig. 2 of GuideDepth):
 /// `reduce(comb_conv(SE(cat[feature_conv(depth), guide_conv(guide)])) + depth)`.
 pub struct GuidedUpsamplingBlock {
     /// On the depth features: Ci → E → E/2.
@@ -127,7 +127,7 @@ impl Module for GuidedUpsamplingBlock {
     }
 }
 
-/// GuideDepth (spec §1.1): `feature_extractor` (DDRNet-23-slim) and `up_1`, `up_2`, `up_3`.
+/// GuideDepth (docs/models/guidedepth.md): `feature_extractor` (DDRNet-23-slim) and `up_1`, `up_2`, `up_3`.
 pub struct GuideDepth {
     /// DDRNet-23-slim with C0 = `up_features[0]` outputs.
     pub feature_extractor: Ddrnet23Slim,
@@ -170,7 +170,7 @@ impl GuideDepth {
         Self::with_features([32, 8, 4], [32, 8, 4], rng)
     }
 
-    /// The forward pass returning the `up_1`, `up_2` and `up_3` activations (spec §1.1):
+    /// The forward pass returning the `up_1`, `up_2` and `up_3` activations (docs/models/guidedepth.md):
     /// `y = E(x)`, `y = up_1(x/4, bilinear×2(y))`, `up_2(x/2, bilinear×2(y))`,
     /// `up_3(x, bilinear×2(y))`, with the guides `F.interpolate(x, scale_factor=0.5 / 0.25)`
     /// in the default *nearest* mode.
@@ -228,14 +228,14 @@ impl Forward for GuideDepth {
     }
 }
 
-/// GuidedDecoding's output to metres (spec §1.4, `inference.py`, issue #5):
+/// GuidedDecoding's output to metres (docs/models/guidedepth.md, `inference.py`):
 /// `d = clamp(D / out, D/100, D)`.
 pub fn inverse_depth_to_metres(out: &Tensor<f32>, max_depth: f32) -> Tensor<f32> {
     let lo = max_depth / 100.0;
     out.map(move |v| (max_depth / v).clamp(lo, max_depth))
 }
 
-/// GuidedDecoding's training target (spec §1.4, `data/transforms.py`): `D / clamp(d, D/100, D)`,
+/// GuidedDecoding's training target (docs/models/guidedepth.md, `data/transforms.py`): `D / clamp(d, D/100, D)`,
 /// normalised inverse depth in [1, 100]; zeros (missing depth) stay 0.
 pub fn metres_to_inverse_depth(depth: &Tensor<f32>, max_depth: f32) -> Tensor<f32> {
     let lo = max_depth / 100.0;

@@ -5,11 +5,19 @@ use fathom::experiment::{task_for_model, ModelConfig};
 use fathom::tensor::{Result, Tensor};
 use fathom::train::Task;
 
-/// A task for model `name` at `h × w` with optional weights, outside any run.
-pub fn task_for(name: &str, weights: Option<&str>, h: usize, w: usize) -> Result<Box<dyn Task>> {
+/// A task for model `name` at `h × w` with optional weights, outside any run; `max_depth` is
+/// `model.max_depth` (0 = the model's default).
+pub fn task_for(
+    name: &str,
+    weights: Option<&str>,
+    h: usize,
+    w: usize,
+    max_depth: f64,
+) -> Result<Box<dyn Task>> {
     let model = ModelConfig {
         name: name.to_string(),
         weights: weights.unwrap_or_default().to_string(),
+        max_depth,
         ..ModelConfig::default()
     };
     task_for_model(&model, h, w)

@@ -32,7 +32,7 @@ pub fn run(a: Args) -> Result<()> {
         }
         return Ok(());
     };
-    let task = task_for(&name, None, a.height, a.width)?;
+    let task = task_for(&name, None, a.height, a.width, 0.0)?;
     // Parameters grouped by their module (the name up to the last dot).
     let mut rows: Vec<(String, usize, Vec<usize>)> = vec![];
     for (n, p) in named_parameters(task.module()) {
@@ -161,7 +161,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
 
 /// The timings and profiles of `fathom bench`.
 fn bench_timed(a: BenchArgs) -> Result<()> {
-    let mut task = task_for(&a.model, None, a.height, a.width)?;
+    let mut task = task_for(&a.model, None, a.height, a.width, 0.0)?;
     let mut rng = Rng::seed(0);
     let runs = a.runs.max(1);
     task.module().set_training(false);

@@ -32,6 +32,10 @@ pub struct Args {
     /// Metres per unit of the 16-bit PNG (default 1/1000: millimetres; KITTI uses 1/256).
     #[arg(long, default_value_t = 1e-3)]
     png_scale: f32,
+    /// GuideDepth / GuideDepth-S: the depth scale D of their inverse-depth output, metres
+    /// (`clamp(D/out, D/100, D)`): 10 for NYU weights, 80 for KITTI weights.
+    #[arg(long, default_value_t = 10.0)]
+    max_depth: f64,
 }
 
 /// Runs `fathom predict`.
@@ -51,7 +55,7 @@ pub fn run(a: Args) -> Result<()> {
             ));
         }
         let (h, w) = (rgb.shape()[2], rgb.shape()[3]);
-        let task = task_for(&a.model, Some(&weights), h, w)?;
+        let task = task_for(&a.model, Some(&weights), h, w, a.max_depth)?;
         let prior = if has_tensor(&a.input, "prior") {
             Some(read_tensor(&a.input, "prior")?)
         } else {
@@ -68,7 +72,7 @@ pub fn run(a: Args) -> Result<()> {
     // Networks take multiples of 32: resize to the nearest such size, and back afterwards.
     let round = |v: usize| ((v as f64 / 32.0).round() as usize).max(1) * 32;
     let (mh, mw) = (round(h), round(w));
-    let task = task_for(&a.model, Some(&weights), mh, mw)?;
+    let task = task_for(&a.model, Some(&weights), mh, mw, a.max_depth)?;
     let x = img.reshape(&[1, 3, h, w])?;
     let x = if (mh, mw) != (h, w) {
         x.interpolate(

@@ -24,6 +24,9 @@ pub struct ModelConfig {
     pub alpha: f64,
     /// Teacher weights for distillation (safetensors); empty = none.
     pub teacher: String,
+    /// GuideDepth / GuideDepth-S: the depth scale D of the inverse-depth output (`D/d`), metres;
+    /// 0 = the data's maximum depth (10 m under the NYU protocol, 80 m under KITTI's).
+    pub max_depth: f64,
 }
 
 impl Default for ModelConfig {
@@ -34,6 +37,7 @@ impl Default for ModelConfig {
             variant: String::new(),
             alpha: 0.2,
             teacher: String::new(),
+            max_depth: 0.0,
         }
     }
 }

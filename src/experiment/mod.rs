@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod data;
+pub mod guidedepth_task;
 pub mod kd_recipe;
 pub mod kd_tasks;
 pub mod run;

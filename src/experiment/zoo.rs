@@ -11,6 +11,7 @@ use fathom_tensor::{Error, Result, Rng, Tensor};
 
 use super::config::{ExperimentConfig, ModelConfig};
 use super::data::DataInfo;
+use super::guidedepth_task::{GuideDepthSize, GuideDepthTask};
 use crate::train::{DepthStats, LossOutput, Task};
 
 /// Every model name [`build_task`] knows, with a one-line description.
@@ -29,7 +30,11 @@ pub const MODELS: &[(&str, &str)] = &[
     ),
     (
         "guidedepth",
-        "GuideDepth (DDRNet-23-slim + guided upsampling), 5.82 M, metric output as the KD baseline; 0.3 RMSE + 0.7 SILog",
+        "GuideDepth (Rudolph et al. 2022) as GuidedDecoding: DDRNet-23-slim + guided upsampling, 5.82 M, normalised inverse depth out (metres = clamp(D/out, D/100, D), D = model.max_depth); 0.1 L1 + SSIM + gradient loss",
+    ),
+    (
+        "guidedepth-s",
+        "GuideDepth-S, the small decoder [32, 8, 4] of GuidedDecoding, 5.72 M; otherwise as guidedepth",
     ),
 ];
 
@@ -125,15 +130,16 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
             })
         }
         "uwdepth" => Box::new(super::kd_tasks::UwDepthTask::new(&mut rng, info)?),
-        "kd-student" | "guidedepth" => {
-            let variant = if m.name == "guidedepth" {
-                "baseline"
+        "kd-student" => Box::new(super::kd_tasks::StudentTask::new(
+            &m.variant, m.alpha, &m.teacher, &mut rng, info,
+        )?),
+        "guidedepth" | "guidedepth-s" => {
+            let size = if m.name == "guidedepth" {
+                GuideDepthSize::Full
             } else {
-                m.variant.as_str()
+                GuideDepthSize::Small
             };
-            Box::new(super::kd_tasks::StudentTask::new(
-                variant, m.alpha, &m.teacher, &mut rng, info,
-            )?)
+            Box::new(GuideDepthTask::new(size, m.max_depth, &mut rng, info)?)
         }
         other => {
             let names: Vec<&str> = MODELS.iter().map(|(n, _)| *n).collect();
