@@ -129,6 +129,8 @@ fn synth_train_eval_predict() {
     );
     let v: serde_json::Value =
         serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
+    // Predictions made elsewhere get the protocol's benchmark crop unless told otherwise.
+    assert_eq!(v["crop"], "eigen", "{v}");
     // A perfect prediction, unless every predicted pixel is outside the protocol's range.
     if v["images"].as_u64() == Some(1) {
         assert!(v["metrics"]["rmse"].as_f64().unwrap() < 1e-6);

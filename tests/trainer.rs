@@ -107,6 +107,7 @@ impl Task for TinyTask {
     fn eval_options(&self) -> EvalOptions {
         EvalOptions {
             max_depth: 10.0,
+            crop: fathom::nn::metrics::Crop::None,
             ..EvalOptions::nyu()
         }
     }

@@ -21,7 +21,11 @@ fn metrics_match_numpy_reference() {
             .iter()
             .map(|v| v.as_str().unwrap().to_string())
             .collect();
-        let mut o = EvalOptions::kitti().with_thresholds(&[1.05, 1.10]);
+        // The crop (when the case has one) goes in as a mask here; `crop_option_equals_the_mask`
+        // checks the option against the mask.
+        let mut o = EvalOptions::kitti()
+            .with_thresholds(&[1.05, 1.10])
+            .with_crop(Crop::None);
         o.min_depth = q["min_depth"].as_f64().unwrap();
         o.max_depth = q["max_depth"].as_f64().unwrap();
         let pred = fx.get::<f64>(case, "pred");
@@ -175,4 +179,65 @@ fn crop_masks() {
     assert_eq!(r.data(), &[0.0, 0.0, 1.0, 0.0, 0.0]);
     assert_eq!(delta_name(1.05), "delta_1.05");
     assert_eq!(delta_name(1.25 * 1.25), "delta2");
+}
+
+#[test]
+fn crop_option_equals_the_mask() {
+    // Random maps of a few sizes: each protocol crop given as an option scores exactly what the
+    // same rectangle given as a mask scores, per image of an N×1×H×W batch.
+    let mut rng = fathom_tensor::Rng::seed(4);
+    for (h, w) in [(375, 1242), (48, 64), (480, 640), (13, 17)] {
+        let g = Tensor::<f64>::rand_uniform(&[2, 1, h, w], 0.5, 9.0, &mut rng);
+        let p = Tensor::<f64>::rand_uniform(&[2, 1, h, w], 0.5, 9.0, &mut rng);
+        for crop in [
+            Crop::Garg,
+            Crop::KittiEigen,
+            Crop::NyuEigen,
+            Crop::GuideDepthNyu,
+        ] {
+            let [r0, r1, c0, c1] = crop.bounds(h, w).unwrap();
+            assert!(
+                r0 < r1 && r1 <= h && c0 < c1 && c1 <= w,
+                "{crop:?} at {h}×{w}"
+            );
+            let mask = Tensor::from_vec(
+                (0..h * w)
+                    .map(|i| {
+                        let (r, c) = (i / w, i % w);
+                        if r >= r0 && r < r1 && c >= c0 && c < c1 {
+                            1.0
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect(),
+                &[h, w],
+            )
+            .unwrap();
+            let base = EvalOptions::nyu().with_crop(Crop::None);
+            let mut by_mask = MetricAccumulator::new(base.clone());
+            by_mask.add_batch(&p, &g, Some(&mask)).unwrap();
+            let mut by_option = MetricAccumulator::new(base.with_crop(crop));
+            by_option.add_batch(&p, &g, None).unwrap();
+            assert_eq!(
+                by_option.per_image(),
+                by_mask.per_image(),
+                "{crop:?} at {h}×{w}"
+            );
+            let mut whole = MetricAccumulator::new(EvalOptions::nyu().with_crop(Crop::None));
+            whole.add_batch(&p, &g, None).unwrap();
+            assert!(whole.per_image()[0].pixels > by_option.per_image()[0].pixels);
+        }
+    }
+    // The fixed crops at their native size.
+    assert_eq!(Crop::NyuEigen.bounds(480, 640), Some([45, 471, 41, 601]));
+    assert_eq!(
+        Crop::GuideDepthNyu.bounds(480, 640),
+        Some([20, 460, 24, 616])
+    );
+    assert_eq!(
+        Crop::Garg.bounds(375, 1242),
+        Some(garg_crop_bounds(375, 1242))
+    );
+    assert_eq!(Crop::None.bounds(480, 640), None);
 }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use fathom::data::io::read_depth_png;
 use fathom::data::Split;
-use fathom::experiment::data::protocol;
+use fathom::experiment::data::{crop_of, protocol};
 use fathom::experiment::{evaluate_run, evaluate_weights, ExperimentConfig};
 use fathom::nn::metrics::{EvalOptions, MetricAccumulator};
 use fathom::tensor::{Error, Result, Tensor};
@@ -44,6 +44,11 @@ pub struct Args {
     /// Protocol for --pred: kitti, nyu, flsea, transcg or uav (caps, clipping, δ thresholds).
     #[arg(long, default_value = "nyu")]
     protocol: String,
+    /// Evaluation crop: auto (for --pred, the protocol's benchmark crop: Garg's for kitti,
+    /// Eigen's for nyu, none otherwise; with --run/--weights, `data.crop`), garg, eigen,
+    /// guidedepth (NYU, GuidedDecoding's) or none.
+    #[arg(long)]
+    crop: Option<String>,
     /// Metres per unit of 16-bit PNG inputs (default: 1/256 for kitti, 1/1000 otherwise).
     #[arg(long)]
     png_scale: Option<f32>,
@@ -52,14 +57,17 @@ pub struct Args {
     json: bool,
 }
 
-fn print_metrics(title: &str, named: &[(String, f64)], images: usize, json_out: bool) {
+fn print_metrics(title: &str, crop: &str, named: &[(String, f64)], images: usize, json_out: bool) {
     if json_out {
         let m: serde_json::Map<String, serde_json::Value> =
             named.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
-        println!("{}", json!({"what": title, "images": images, "metrics": m}));
+        println!(
+            "{}",
+            json!({"what": title, "crop": crop, "images": images, "metrics": m})
+        );
         return;
     }
-    println!("{title} ({images} images)");
+    println!("{title} ({images} images, crop {crop})");
     for (k, v) in named {
         println!("  {k:<13} {v:.5}");
     }
@@ -100,7 +108,8 @@ pub fn run(a: Args) -> Result<()> {
     if let (Some(pred), Some(gt)) = (&a.pred, &a.gt) {
         let mut d = ExperimentConfig::default().data;
         d.protocol = a.protocol.clone();
-        let (_, opts): (String, EvalOptions) = protocol(&d)?;
+        let (_, mut opts): (String, EvalOptions) = protocol(&d)?;
+        opts.crop = crop_of(&a.protocol, a.crop.as_deref().unwrap_or("auto"), false)?;
         let scale = a.png_scale.unwrap_or(if a.protocol == "kitti" {
             1.0 / 256.0
         } else {
@@ -122,12 +131,14 @@ pub fn run(a: Args) -> Result<()> {
                 ),
             ));
         }
+        let opts_crop = opts.crop.name();
         let mut acc = MetricAccumulator::new(opts);
         acc.add_batch(&p, &g, m.as_ref())?;
         let s = acc.summary();
         let named = s.image_mean.map(|m| m.named()).unwrap_or_default();
         print_metrics(
             &format!("{} protocol", a.protocol),
+            opts_crop,
             &named,
             s.images,
             a.json,
@@ -135,10 +146,14 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     let say = |m: &str| eprintln!("{m}");
+    let mut set = a.set.clone();
+    if let Some(c) = &a.crop {
+        set.push(format!("data.crop={c}"));
+    }
     let r = match (&a.run, &a.weights) {
-        (Some(dir), _) => evaluate_run(dir, split, &a.set, &say)?,
+        (Some(dir), _) => evaluate_run(dir, split, &set, &say)?,
         (None, Some(w)) => evaluate_weights(
-            ExperimentConfig::load(a.config.as_deref(), &a.set)?,
+            ExperimentConfig::load(a.config.as_deref(), &set)?,
             w,
             split,
             &say,
@@ -155,6 +170,7 @@ pub fn run(a: Args) -> Result<()> {
             "{} on {} {} ({} protocol)",
             r.config.model.name, r.config.data.dataset, a.split, r.protocol
         ),
+        &r.crop,
         &r.evaluation.named(),
         r.evaluation.summary.images,
         a.json,

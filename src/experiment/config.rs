@@ -76,6 +76,10 @@ pub struct DataConfig {
     pub protocol: String,
     /// Maximum evaluated depth, metres (0 = the protocol's).
     pub max_depth: f64,
+    /// Evaluation crop: `auto` (the protocol's benchmark crop on real data — Garg's for `kitti`,
+    /// Eigen's for `nyu` — and none on synthetic scenes), `garg` or `eigen` (KITTI), `eigen` or
+    /// `guidedepth` (NYU), `none`.
+    pub crop: String,
     /// Skip samples whose files fail to decode (counted in the log) instead of stopping.
     pub skip_bad: bool,
 }
@@ -96,6 +100,7 @@ impl Default for DataConfig {
             augment: "basic".into(),
             protocol: "auto".into(),
             max_depth: 0.0,
+            crop: "auto".into(),
             skip_bad: false,
         }
     }

@@ -10,7 +10,7 @@ use fathom_data::datasets::{airsim, flsea, kitti, nyu, transcg};
 use fathom_data::export::{open_layout, write_synthetic, SynthSpec};
 use fathom_data::synth::SceneKind;
 use fathom_data::{Dataset, Loader, LoaderConfig, Split};
-use fathom_nn::metrics::EvalOptions;
+use fathom_nn::metrics::{Crop, EvalOptions};
 use fathom_tensor::{Error, Result};
 
 use super::config::{DataConfig, ExperimentConfig};
@@ -75,11 +75,13 @@ pub fn protocol(d: &DataConfig) -> Result<(String, EvalOptions)> {
         "transcg" => EvalOptions::transcg(),
         "flsea" => EvalOptions {
             max_depth: 12.0,
+            crop: Crop::None,
             ..EvalOptions::nyu()
         },
         "uav" => EvalOptions {
             max_depth: 200.0,
             clip_pred: false,
+            crop: Crop::None,
             ..EvalOptions::kitti()
         },
         other => {
@@ -91,7 +93,34 @@ pub fn protocol(d: &DataConfig) -> Result<(String, EvalOptions)> {
     if d.max_depth > 0.0 {
         o.max_depth = d.max_depth;
     }
+    o.crop = crop_of(&name, &d.crop, d.dataset == "synthetic")?;
     Ok((name, o))
+}
+
+/// The evaluation crop `data.crop` names under protocol `protocol`. `auto` is the protocol's
+/// benchmark crop on real data — Garg's for `kitti`, Eigen's for `nyu`, none for the others —
+/// and no crop on synthetic scenes, which have none of the sensor borders and sky the crops cut
+/// away.
+pub fn crop_of(protocol: &str, crop: &str, synthetic: bool) -> Result<Crop> {
+    Ok(match (protocol, crop) {
+        (_, "none") => Crop::None,
+        (_, "auto") if synthetic => Crop::None,
+        ("kitti", "auto" | "garg") => Crop::Garg,
+        ("kitti", "eigen") => Crop::KittiEigen,
+        ("nyu", "auto" | "eigen") => Crop::NyuEigen,
+        ("nyu", "guidedepth") => Crop::GuideDepthNyu,
+        (_, "auto") => Crop::None,
+        (p, c) => {
+            let choices = match p {
+                "kitti" => "auto, garg, eigen or none",
+                "nyu" => "auto, eigen, guidedepth or none",
+                _ => "auto or none",
+            };
+            return Err(data_err(format!(
+                "data.crop {c:?} is not a crop of the {p} protocol; use {choices}"
+            )));
+        }
+    })
 }
 
 /// The training augmentation named by `data.augment`, ending at the network size.
@@ -297,4 +326,50 @@ pub fn build_data(cfg: &ExperimentConfig, say: &dyn Fn(&str)) -> Result<(TrainDa
             max_depth,
         },
     ))
+}
+
+#[cfg(test)]
+mod crop_tests {
+    use super::*;
+
+    #[test]
+    fn each_protocol_has_its_crops_and_synthetic_scenes_none_by_default() {
+        assert_eq!(crop_of("kitti", "auto", false).unwrap(), Crop::Garg);
+        assert_eq!(crop_of("kitti", "eigen", false).unwrap(), Crop::KittiEigen);
+        assert_eq!(crop_of("nyu", "auto", false).unwrap(), Crop::NyuEigen);
+        assert_eq!(crop_of("nyu", "eigen", true).unwrap(), Crop::NyuEigen);
+        assert_eq!(
+            crop_of("nyu", "guidedepth", false).unwrap(),
+            Crop::GuideDepthNyu
+        );
+        assert_eq!(crop_of("flsea", "auto", false).unwrap(), Crop::None);
+        assert_eq!(crop_of("kitti", "auto", true).unwrap(), Crop::None);
+        assert_eq!(crop_of("kitti", "none", false).unwrap(), Crop::None);
+        for (p, c) in [
+            ("nyu", "garg"),
+            ("kitti", "guidedepth"),
+            ("flsea", "eigen"),
+            ("nyu", "x"),
+        ] {
+            let e = crop_of(p, c, false).unwrap_err().to_string();
+            assert!(
+                e.contains("data.crop") && e.contains(c) && e.contains(p),
+                "{e}"
+            );
+        }
+        // Through a data config: a KITTI-layout folder gets Garg's crop, synthetic driving none.
+        let mut d = DataConfig {
+            dataset: "kitti".into(),
+            ..DataConfig::default()
+        };
+        assert_eq!(protocol(&d).unwrap().1.crop, Crop::Garg);
+        d.crop = "eigen".into();
+        assert_eq!(protocol(&d).unwrap().1.crop, Crop::KittiEigen);
+        let s = DataConfig {
+            kind: "driving".into(),
+            ..DataConfig::default()
+        };
+        let (name, o) = protocol(&s).unwrap();
+        assert_eq!((name.as_str(), o.crop), ("kitti", Crop::None));
+    }
 }

@@ -103,7 +103,7 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
     let mut task = build_task(cfg, &info)?;
     let params = parameter_count(task.module());
     say(&format!(
-        "{}: {} parameters | data {} ({}) {} train / {} val samples at {}×{} | protocol {} | run {}",
+        "{}: {} parameters | data {} ({}) {} train / {} val samples at {}×{} | protocol {} (crop {}) | run {}",
         task.name(),
         params,
         cfg.data.dataset,
@@ -113,6 +113,7 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
         cfg.data.height,
         cfg.data.width,
         info.protocol,
+        info.eval.crop.name(),
         run.root().display()
     ));
     run.log(&format!("model {} with {params} parameters", task.name()))?;
@@ -175,6 +176,8 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
             "metrics": baseline.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         },
         "skipped_batches": outcome.skipped_batches,
+        "protocol": info.protocol,
+        "crop": info.eval.crop.name(),
     });
     let text = serde_json::to_string_pretty(&summary)
         .map_err(|e| Error::invalid("summary", e.to_string()))?;
@@ -196,6 +199,8 @@ pub struct RunEvaluation {
     pub config: ExperimentConfig,
     /// The evaluation protocol used (caps, δ thresholds), e.g. `flsea`.
     pub protocol: String,
+    /// The evaluation crop used (`none`, `garg`, `eigen`, `guidedepth`).
+    pub crop: String,
     /// The metrics.
     pub evaluation: crate::train::Evaluation,
 }
@@ -232,6 +237,7 @@ pub fn evaluate_weights(
     Ok(RunEvaluation {
         config,
         protocol: info.protocol.clone(),
+        crop: info.eval.crop.name().to_string(),
         evaluation,
     })
 }

@@ -46,10 +46,64 @@ pub struct EvalOptions {
     pub thresholds: Vec<f64>,
     /// R of the UAV paper's RMSLE `ln(R − d)`.
     pub uav_range: f64,
+    /// The evaluated region of each `H × W` map (the last two dimensions; maps of fewer
+    /// dimensions are not cropped).
+    pub crop: Crop,
+}
+
+/// An evaluation crop: the rectangle of each depth map the metrics read, as the benchmarks
+/// define it (pixels outside are left out, like invalid ones).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Crop {
+    /// The whole map.
+    None,
+    /// KITTI, Garg et al. (monodepth2's default): [`garg_crop_bounds`].
+    Garg,
+    /// KITTI, Eigen et al.: [`kitti_eigen_crop_bounds`].
+    KittiEigen,
+    /// NYU Depth v2, Eigen et al. (BTS/AdaBins `eval_mask`): rows 45..471, columns 41..601 of
+    /// 480×640, scaled to other sizes.
+    NyuEigen,
+    /// NYU Depth v2 as GuidedDecoding's evaluation crops it: rows 20..460, columns 24..616 of
+    /// 480×640, scaled to other sizes.
+    GuideDepthNyu,
+}
+
+impl Crop {
+    /// The configuration name: `none`, `garg`, `eigen` (KITTI's or NYU's), `guidedepth`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Crop::None => "none",
+            Crop::Garg => "garg",
+            Crop::KittiEigen | Crop::NyuEigen => "eigen",
+            Crop::GuideDepthNyu => "guidedepth",
+        }
+    }
+
+    /// Bounds `[r0, r1, c0, c1]` (half-open) of the crop of an `h × w` map; `None` for no crop.
+    pub fn bounds(self, h: usize, w: usize) -> Option<[usize; 4]> {
+        let scaled = |r: [f64; 4]| {
+            let s = |v: f64, full: f64, n: usize| (v * n as f64 / full).round() as usize;
+            [
+                s(r[0], 480.0, h),
+                s(r[1], 480.0, h),
+                s(r[2], 640.0, w),
+                s(r[3], 640.0, w),
+            ]
+        };
+        match self {
+            Crop::None => None,
+            Crop::Garg => Some(garg_crop_bounds(h, w)),
+            Crop::KittiEigen => Some(kitti_eigen_crop_bounds(h, w)),
+            Crop::NyuEigen => Some(scaled([45.0, 471.0, 41.0, 601.0])),
+            Crop::GuideDepthNyu => Some(scaled([20.0, 460.0, 24.0, 616.0])),
+        }
+    }
 }
 
 impl EvalOptions {
-    /// KITTI Eigen split (monodepth2): 1e-3 < g < 80 m, predictions clipped; δ < 1.25^{1,2,3}.
+    /// KITTI Eigen split (monodepth2): 1e-3 < g < 80 m, predictions clipped; δ < 1.25^{1,2,3};
+    /// Garg's crop.
     pub fn kitti() -> Self {
         EvalOptions {
             min_depth: 1e-3,
@@ -57,14 +111,21 @@ impl EvalOptions {
             clip_pred: true,
             thresholds: vec![1.25, 1.25 * 1.25, 1.25 * 1.25 * 1.25],
             uav_range: 256.0,
+            crop: Crop::Garg,
         }
     }
-    /// NYU (BTS/AdaBins): 1e-3 < g < 10 m, predictions clipped.
+    /// NYU (BTS/AdaBins): 1e-3 < g < 10 m, predictions clipped; Eigen's crop.
     pub fn nyu() -> Self {
         EvalOptions {
             max_depth: 10.0,
+            crop: Crop::NyuEigen,
             ..Self::kitti()
         }
+    }
+    /// These options with `crop`.
+    pub fn with_crop(mut self, crop: Crop) -> Self {
+        self.crop = crop;
+        self
     }
     /// TransCG: δ ∈ {1.05, 1.10, 1.25} plus the usual three, depths in (0, 10) m, no clipping.
     /// (TransCG divides by `g + ε`; on valid pixels this equals `abs_rel` to ~1e-8.)
@@ -75,6 +136,7 @@ impl EvalOptions {
             clip_pred: false,
             thresholds: vec![1.05, 1.10, 1.25, 1.25 * 1.25, 1.25 * 1.25 * 1.25],
             uav_range: 256.0,
+            crop: Crop::None,
         }
     }
     /// With extra thresholds `extra` appended (e.g. `&[1.05, 1.10]`).
@@ -292,10 +354,26 @@ fn sums_of<T: Float>(
         })?),
         None => None,
     };
+    // The crop applies to the last two dimensions; a map of fewer is not cropped.
+    let nd = gt.ndim();
+    let (h, w) = if nd >= 2 {
+        (gt.shape()[nd - 2], gt.shape()[nd - 1])
+    } else {
+        (1, gt.numel().max(1))
+    };
+    let bounds = if nd >= 2 { o.crop.bounds(h, w) } else { None };
+    let inside = |i: usize| match bounds {
+        None => true,
+        Some([r0, r1, c0, c1]) => {
+            let (r, c) = ((i / w) % h, i % w);
+            r >= r0 && r < r1 && c >= c0 && c < c1
+        }
+    };
     let mut s = Sums::new(o.thresholds.len());
     for (i, (&p, &g)) in pred.data().iter().zip(gt.data()).enumerate() {
         let (p, g) = (p.to_f64(), g.to_f64());
-        if m.as_ref().is_some_and(|m| m.data()[i] == T::ZERO)
+        if !inside(i)
+            || m.as_ref().is_some_and(|m| m.data()[i] == T::ZERO)
             || !(g.is_finite() && g > o.min_depth && g < o.max_depth)
         {
             continue;
