@@ -228,6 +228,58 @@ fn flsea_without_lists_splits_80_10_10_per_sequence() {
 }
 
 #[test]
+fn flsea_without_lists_splits_by_sequence_when_there_are_several() {
+    // Seven sequences of 3, 4, … 9 frames: one (round(7/6)) is held out, the last in path order,
+    // and is both the validation and the test split; no frame of it is trained on.
+    let dir = TempDir::new("flsea-seq");
+    let names = ["a/s0", "a/s1", "b/s2", "b/s3", "c/s4", "c/s5", "c/s6"];
+    for (k, name) in names.iter().enumerate() {
+        let seq = dir.path().join(name);
+        let samples: Vec<Sample> = (0..3 + k)
+            .map(|i| sample(100 * k + i, 4, 4, 1.0, 5.0, 0.25))
+            .collect();
+        flsea::write_sequence(&seq, &samples, &vec![true; samples.len()]).unwrap();
+        for list in [
+            "dataset_with_matched_features.csv",
+            "test_with_matched_features.csv",
+        ] {
+            std::fs::remove_file(seq.join("imgs").join(list)).unwrap();
+        }
+    }
+    assert_eq!(
+        flsea::Flsea::held_out(dir.path()).unwrap(),
+        vec!["c/s6".to_string()]
+    );
+    let open = |s| flsea::Flsea::open(dir.path(), s, 7).unwrap();
+    let (train, val, test) = (open(Split::Train), open(Split::Val), open(Split::Test));
+    assert_eq!(
+        (train.len(), val.len(), test.len()),
+        (3 + 4 + 5 + 6 + 7 + 8, 9, 9)
+    );
+    for i in 0..val.len() {
+        assert!(val.describe(i).starts_with("c/s6/"), "{}", val.describe(i));
+        assert_eq!(val.describe(i), test.describe(i));
+    }
+    assert!((0..train.len()).all(|i| !train.describe(i).starts_with("c/s6/")));
+    // Twelve sequences, as FLSea: two held out.
+    let dir12 = TempDir::new("flsea-seq12");
+    for k in 0..12 {
+        let seq = dir12.path().join(format!("seq{k:02}"));
+        flsea::write_sequence(&seq, &[sample(k, 4, 4, 1.0, 5.0, 0.25)], &[true]).unwrap();
+        for list in [
+            "dataset_with_matched_features.csv",
+            "test_with_matched_features.csv",
+        ] {
+            std::fs::remove_file(seq.join("imgs").join(list)).unwrap();
+        }
+    }
+    assert_eq!(
+        flsea::Flsea::held_out(dir12.path()).unwrap(),
+        vec!["seq10".to_string(), "seq11".to_string()]
+    );
+}
+
+#[test]
 fn transcg_reads_metadata_scales_and_masks() {
     let dir = TempDir::new("transcg");
     let mk = |i: usize| {

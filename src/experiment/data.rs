@@ -304,6 +304,16 @@ pub fn build_data(cfg: &ExperimentConfig, say: &dyn Fn(&str)) -> Result<(TrainDa
     let (name, eval) = protocol(d)?;
     let train = open_split(d, &root, Split::Train)?;
     let val = open_split(d, &root, Split::Val)?;
+    if d.dataset == "flsea" {
+        let held = flsea::Flsea::held_out(&root)?;
+        if !held.is_empty() {
+            say(&format!(
+                "FLSea split by sequence: {} held out for validation and test ({})",
+                held.len(),
+                held.join(", ")
+            ));
+        }
+    }
     let train_cfg = LoaderConfig {
         seed: cfg.train.seed,
         prefetch: cfg.train.prefetch.max(1),

@@ -6,11 +6,18 @@
 //! - optionally `features/<timestamp>_features.csv` — UwDepth's points, header `row,column,depth`,
 //!   in **240×320** pixel coordinates (rescaled here to the image size).
 //!
-//! Splits: UwDepth's `imgs/dataset_with_matched_features.csv` (train) and
-//! `imgs/test_with_matched_features.csv` (validation and test) when a sequence has them — lines
-//! `rgb,depth,features` relative to the sequence folder (absolute paths are accepted too); otherwise
-//! a seeded random 80/10/10 split within each sequence, as UwDepth's early split script did (the
-//! published lists do not exist, so the paper's exact test list cannot be reproduced).
+//! Splits, in this order of precedence:
+//! 1. UwDepth's `imgs/dataset_with_matched_features.csv` (train) and
+//!    `imgs/test_with_matched_features.csv` (validation and test) when a sequence has them — lines
+//!    `rgb,depth,features` relative to the sequence folder (absolute paths are accepted too);
+//! 2. **by sequence** when no sequence has lists and there are at least three: seed 000 trains on
+//!    10 of FLSea's 12 videos and evaluates on the other 2. The held-out sequences are the last
+//!    `round(n/6)` (at least one) in sorted path order — the seed does not name its two — and
+//!    they form both the validation and the test split (the paper has no separate validation
+//!    set); every other sequence is training data;
+//! 3. otherwise a seeded random 80/10/10 split within each sequence, as UwDepth's early split
+//!    script did (the published lists do not exist, so the paper's exact test list cannot be
+//!    reproduced).
 
 use std::path::{Path, PathBuf};
 
@@ -153,6 +160,15 @@ impl Flsea {
                 ),
             ));
         }
+        if sequences.len() >= 3 && !sequences.iter().any(|s| has_split_lists(s)) {
+            let held_out = held_out_sequences(sequences.len());
+            for (i, seq) in sequences.iter().enumerate() {
+                if (split == Split::Train) != (i >= sequences.len() - held_out) {
+                    entries.extend(scan_sequence(seq)?);
+                }
+            }
+            return Self::checked(root, split, entries);
+        }
         for seq in &sequences {
             let (train, test) = (
                 seq.join("imgs").join(TRAIN_LIST),
@@ -174,6 +190,25 @@ impl Flsea {
             };
             entries.extend(part.iter().map(|&i| all[i].clone()));
         }
+        Self::checked(root, split, entries)
+    }
+
+    /// The sequences (sorted paths relative to the root) that the by-sequence split holds out for
+    /// validation and testing; empty when the split is by lists or random.
+    pub fn held_out(root: impl AsRef<Path>) -> Result<Vec<String>> {
+        let root = root.as_ref();
+        let sequences = find_sequences(root)?;
+        if sequences.len() < 3 || sequences.iter().any(|s| has_split_lists(s)) {
+            return Ok(vec![]);
+        }
+        let k = held_out_sequences(sequences.len());
+        Ok(sequences[sequences.len() - k..]
+            .iter()
+            .map(|s| relative_name(root, s))
+            .collect())
+    }
+
+    fn checked(root: PathBuf, split: Split, entries: Vec<Entry>) -> Result<Self> {
         for e in &entries {
             for p in [&e.rgb, &e.depth] {
                 if !p.is_file() {
@@ -192,6 +227,17 @@ impl Flsea {
         }
         Ok(Flsea { root, entries })
     }
+}
+
+/// Whether sequence folder `seq` has UwDepth's split lists.
+fn has_split_lists(seq: &Path) -> bool {
+    seq.join("imgs").join(TRAIN_LIST).is_file() || seq.join("imgs").join(TEST_LIST).is_file()
+}
+
+/// How many of `n` sequences the by-sequence split holds out: 2 of 12 as seed 000, `round(n/6)`
+/// in general, at least one.
+fn held_out_sequences(n: usize) -> usize {
+    ((n as f64 / 6.0).round() as usize).clamp(1, n - 1)
 }
 
 /// Rasterises points given in the 240×320 feature grid into a `1×H×W` sparse map (nearest pixel;
