@@ -5,8 +5,9 @@
 //! M_f and the final depth ŷ.
 //!
 //! No public code exists; choices marked **[ours]** in the spec are followed:
-//! - every map is metric depth in metres through `softplus`; clamp to [0.1, 10] m only at
-//!   evaluation ([`clamp_eval`]);
+//! - every map is metric depth in metres through `softplus`; clamped to [0.1 m, the protocol's
+//!   maximum depth] only at evaluation ([`clamp_eval`]), the same cap the teacher's predictions
+//!   get from the protocol;
 //! - GTM reads GuideDepth's `up_2` output (16×H/2×W/2) and its KD tap F_S is 48×H/4×W/4;
 //! - the teacher tap F_T is UwDepth's range-attention maps R (48×H_T/2×W_T/2), the teacher
 //!   running at its native 480×640; both sides are max-pooled to the same 8×8-pixel cells
@@ -34,8 +35,8 @@ pub const TEACHER_DIM: usize = 48;
 pub const STUDENT_DIM: usize = 32;
 /// α of eq. 7 (Table II: 0.2 is best).
 pub const DEFAULT_ALPHA: f64 = 0.2;
-/// Evaluation clamp of the predicted depth (m) **[ours]**.
-pub const EVAL_DEPTH_RANGE: (f32, f32) = (0.1, 10.0);
+/// Smallest depth a student predicts at evaluation (m) **[ours]**.
+pub const EVAL_MIN_DEPTH: f32 = 0.1;
 
 /// The rows of the paper's ablation (Table I).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -299,10 +300,12 @@ impl Forward for KdStudent {
     }
 }
 
-/// The evaluation-time clamp to [0.1, 10] m **[ours]**.
-pub fn clamp_eval(depth: &Tensor<f32>) -> Tensor<f32> {
-    let (lo, hi) = EVAL_DEPTH_RANGE;
-    depth.map(move |d| d.clamp(lo, hi))
+/// The evaluation-time clamp to [0.1 m, `max_depth`] **[ours]**: `max_depth` is the evaluation
+/// protocol's cap (12 m for FLSea), which also caps the teacher's predictions, so teacher and
+/// students are scored under one range.
+pub fn clamp_eval(depth: &Tensor<f32>, max_depth: f32) -> Tensor<f32> {
+    let hi = max_depth.max(EVAL_MIN_DEPTH);
+    depth.map(move |d| d.clamp(EVAL_MIN_DEPTH, hi))
 }
 
 /// Which UwDepth activation is the teacher feature F_T (spec §3.2).

@@ -256,7 +256,8 @@ fn kd_pooling_reconciles_resolutions() {
     assert!(kd_pool_options(&[1, 48, 240, 320], &[1, 48, 100, 160]).is_err());
     assert!(kd_pool_options(&[1, 46, 240, 320], &[1, 48, 120, 160]).is_err());
     let d = Tensor::from_vec(vec![0.01, 5.0, 20.0], &[3]).unwrap();
-    assert_eq!(clamp_eval(&d).data(), &[0.1, 5.0, 10.0]);
+    assert_eq!(clamp_eval(&d, 10.0).data(), &[0.1, 5.0, 10.0]);
+    assert_eq!(clamp_eval(&d, 12.0).data(), &[0.1, 5.0, 12.0]);
 }
 
 #[test]
@@ -293,7 +294,7 @@ fn nyu_half_resolution_eval() {
     let out = fathom_autograd::no_grad(|| m.forward_all(&x).unwrap());
     assert_eq!(out.depth.shape(), &[1, 1, 240, 320]);
     assert_eq!(out.kd_features.unwrap().shape(), &[1, 48, 60, 80]);
-    let d = clamp_eval(out.depth.value());
+    let d = clamp_eval(out.depth.value(), 10.0);
     assert!(d.data().iter().all(|v| (0.1..=10.0).contains(v)));
 }
 

@@ -228,7 +228,7 @@ impl Task for StudentTask {
     }
     fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
         let y = self.net.forward(&Var::constant(batch.rgb.clone()))?;
-        Ok(clamp_eval(y.value()))
+        Ok(clamp_eval(y.value(), self.eval.max_depth as f32))
     }
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
