@@ -157,6 +157,73 @@ fn weights(t: &TinyTask) -> Vec<(String, Vec<f32>)> {
         .collect()
 }
 
+/// [`RedDepth`] whose samples `poisoned` have NaN and +∞ depth pixels (a corrupt float TIFF).
+struct PoisonedDepth {
+    inner: RedDepth,
+    poisoned: Vec<usize>,
+}
+
+impl Dataset for PoisonedDepth {
+    fn len(&self) -> usize {
+        self.inner.len()
+    }
+    fn get(&self, i: usize) -> Result<Sample> {
+        let mut s = self.inner.get(i)?;
+        if self.poisoned.contains(&i) {
+            let mut d = s.depth.data().to_vec();
+            d[0] = f32::NAN;
+            d[9] = f32::INFINITY;
+            d[10] = f32::NEG_INFINITY;
+            s.depth = Tensor::from_vec(d, s.depth.shape())?;
+        }
+        Ok(s)
+    }
+    fn describe(&self, i: usize) -> String {
+        format!("poisoned/r{i}.tif")
+    }
+}
+
+#[test]
+fn non_finite_ground_truth_becomes_invalid_pixels_and_is_reported_per_file() {
+    let (run, path) = run_dir("non-finite");
+    let mut task = TinyTask::new(0);
+    let train = PoisonedDepth {
+        inner: RedDepth { n: 32, seed: 1 },
+        poisoned: vec![3, 17],
+    };
+    let d = TrainData {
+        train: Loader::new(
+            Arc::new(train),
+            LoaderConfig {
+                seed: 3,
+                ..LoaderConfig::train(4)
+            },
+        )
+        .unwrap(),
+        val: Loader::new(Arc::new(RedDepth { n: 8, seed: 2 }), LoaderConfig::eval(4)).unwrap(),
+    };
+    let out = fit(&mut task, &d, &config(), &run, &opts(), &mut |_, _, _| {
+        Ok(())
+    })
+    .unwrap();
+    // Training went on with finite losses: the bad pixels were masked out, not learned from.
+    assert_eq!(out.status, FitStatus::Finished);
+    assert_eq!(out.skipped_batches, 0);
+    let files: Vec<(&str, u64)> = out
+        .non_finite_depth
+        .iter()
+        .map(|(k, v)| (k.as_str(), *v))
+        .collect();
+    assert_eq!(files, vec![("poisoned/r17.tif", 3), ("poisoned/r3.tif", 3)]);
+    let log = std::fs::read_to_string(path.join("log.txt")).unwrap();
+    assert!(
+        log.contains("poisoned/r3.tif (index 3): 3 non-finite depth pixels treated as invalid"),
+        "{log}"
+    );
+    // Once per file, not once per epoch.
+    assert_eq!(log.matches("poisoned/r17.tif").count(), 1, "{log}");
+}
+
 #[test]
 fn loss_falls_and_the_run_folder_is_complete() {
     let (run, path) = run_dir("falls");

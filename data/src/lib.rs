@@ -23,5 +23,5 @@ pub mod viz;
 
 pub use batch::Batch;
 pub use dataset::{Dataset, Split};
-pub use loader::{scan, Loader, LoaderConfig, SampleTransform};
+pub use loader::{scan, Loader, LoaderConfig, NonFiniteDepth, SampleTransform, SkippedSample};
 pub use sample::{Intrinsics, Sample};

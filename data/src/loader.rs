@@ -74,6 +74,36 @@ pub struct SkippedSample {
     pub error: String,
 }
 
+/// A sample whose ground-truth depth had non-finite pixels, which were made invalid
+/// ([`Sample::invalidate_non_finite`]).
+#[derive(Clone, Debug)]
+pub struct NonFiniteDepth {
+    /// Dataset index.
+    pub index: usize,
+    /// The dataset's description of it (e.g. its path).
+    pub name: String,
+    /// Non-finite depth pixels.
+    pub pixels: usize,
+}
+
+/// Reads sample `i` and makes its non-finite ground truth invalid, recording the file in `log`.
+fn read_sample(
+    dataset: &dyn Dataset,
+    i: usize,
+    log: &Mutex<Vec<NonFiniteDepth>>,
+) -> Result<Sample> {
+    let mut s = dataset.get(i)?;
+    let pixels = s.invalidate_non_finite();
+    if pixels > 0 {
+        log.lock().unwrap().push(NonFiniteDepth {
+            index: i,
+            name: dataset.describe(i),
+            pixels,
+        });
+    }
+    Ok(s)
+}
+
 /// Batches a dataset.
 pub struct Loader {
     dataset: Arc<dyn Dataset>,
@@ -158,7 +188,7 @@ impl Loader {
 
     /// Decodes and transforms one sample exactly as an epoch would.
     pub fn load(&self, epoch: u64, index: usize) -> Result<Sample> {
-        let sample = self.dataset.get(index)?;
+        let sample = read_sample(self.dataset.as_ref(), index, &Mutex::new(Vec::new()))?;
         match &self.transform {
             Some(t) => t(sample, &mut sample_rng(self.config.seed, epoch, index)),
             None => Ok(sample),
@@ -180,19 +210,23 @@ impl Loader {
             .collect();
         let (tx, rx) = sync_channel::<Result<Batch>>(self.config.prefetch);
         let skipped = Arc::new(Mutex::new(Vec::new()));
+        let non_finite = Arc::new(Mutex::new(Vec::new()));
         let worker = {
             let dataset = Arc::clone(&self.dataset);
             let transform = self.transform.clone();
             let (seed, skip_bad) = (self.config.seed, self.config.skip_bad);
             let skipped = Arc::clone(&skipped);
+            let non_finite = Arc::clone(&non_finite);
             std::thread::spawn(move || {
                 for chunk in chunks {
                     let results: Vec<(usize, Result<Sample>)> = chunk
                         .par_iter()
                         .map(|&i| {
-                            let r = dataset.get(i).and_then(|s| match &transform {
-                                Some(t) => t(s, &mut sample_rng(seed, epoch, i)),
-                                None => Ok(s),
+                            let r = read_sample(dataset.as_ref(), i, &non_finite).and_then(|s| {
+                                match &transform {
+                                    Some(t) => t(s, &mut sample_rng(seed, epoch, i)),
+                                    None => Ok(s),
+                                }
                             });
                             (i, r)
                         })
@@ -232,6 +266,7 @@ impl Loader {
             rx: Some(rx),
             worker: Some(worker),
             skipped,
+            non_finite,
             failed: false,
         }
     }
@@ -242,6 +277,7 @@ pub struct Epoch {
     rx: Option<Receiver<Result<Batch>>>,
     worker: Option<JoinHandle<()>>,
     skipped: Arc<Mutex<Vec<SkippedSample>>>,
+    non_finite: Arc<Mutex<Vec<NonFiniteDepth>>>,
     failed: bool,
 }
 
@@ -249,6 +285,13 @@ impl Epoch {
     /// Samples skipped so far (with `skip_bad`).
     pub fn skipped(&self) -> Vec<SkippedSample> {
         self.skipped.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+    /// Samples read so far whose ground truth had non-finite depth (made invalid pixels).
+    pub fn non_finite_depth(&self) -> Vec<NonFiniteDepth> {
+        self.non_finite
+            .lock()
+            .map(|s| s.clone())
+            .unwrap_or_default()
     }
 }
 

@@ -134,4 +134,32 @@ impl Sample {
         }
         Ok(())
     }
+
+    /// Makes non-finite ground truth invalid: every NaN or ±∞ pixel of `depth` (a corrupt float
+    /// TIFF, a division by zero in a converter) becomes 0 with mask 0, and non-finite `sparse` and
+    /// `raw_depth` pixels become 0 (no measurement). Returns how many `depth` pixels were
+    /// non-finite, for the loader to report per file.
+    pub fn invalidate_non_finite(&mut self) -> usize {
+        let bad = self.depth.data().iter().filter(|v| !v.is_finite()).count();
+        if bad > 0 {
+            let mask: Vec<f32> = self
+                .depth
+                .data()
+                .iter()
+                .zip(self.mask.data())
+                .map(|(d, &m)| if d.is_finite() { m } else { 0.0 })
+                .collect();
+            self.mask = Tensor::from_vec(mask, self.mask.shape()).expect("same shape");
+            self.depth = self.depth.map(|d| if d.is_finite() { d } else { 0.0 });
+        }
+        for map in [&mut self.sparse, &mut self.raw_depth]
+            .into_iter()
+            .flatten()
+        {
+            if map.data().iter().any(|v| !v.is_finite()) {
+                *map = map.map(|d| if d.is_finite() { d } else { 0.0 });
+            }
+        }
+        bad
+    }
 }

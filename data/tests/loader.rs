@@ -163,3 +163,42 @@ fn samples_of_different_sizes_give_a_clear_error() {
         "{err}"
     );
 }
+
+#[test]
+fn non_finite_depth_becomes_invalid_pixels_and_is_named() {
+    struct Corrupt;
+    impl Dataset for Corrupt {
+        fn len(&self) -> usize {
+            4
+        }
+        fn get(&self, i: usize) -> Result<Sample> {
+            let mut s = Counting(4).get(i)?;
+            if i == 2 {
+                s.depth = Tensor::from_vec(vec![f32::NAN, 3.0, f32::INFINITY, 3.0], &[1, 2, 2])?;
+                s.sparse = Some(Tensor::from_vec(vec![0.0, f32::NAN, 1.0, 0.0], &[1, 2, 2])?);
+            }
+            Ok(s)
+        }
+        fn describe(&self, i: usize) -> String {
+            format!("file{i}.tif")
+        }
+    }
+    let loader = Loader::new(Arc::new(Corrupt), LoaderConfig::eval(4)).unwrap();
+    let mut epoch = loader.epoch(0);
+    let b = epoch.next().unwrap().unwrap();
+    assert!(b.depth.data().iter().all(|v| v.is_finite()));
+    let img2 = |t: &Tensor<f32>| t.narrow(0, 2, 1).unwrap().data().to_vec();
+    assert_eq!(img2(&b.depth), vec![0.0, 3.0, 0.0, 3.0]);
+    assert_eq!(img2(&b.mask), vec![0.0, 1.0, 0.0, 1.0]);
+    let bad = epoch.non_finite_depth();
+    assert_eq!(bad.len(), 1);
+    assert_eq!(
+        (bad[0].index, bad[0].name.as_str(), bad[0].pixels),
+        (2, "file2.tif", 2)
+    );
+    // `load` repairs the same way, sparse depth included (a batch mixing samples with and
+    // without sparse depth drops it).
+    let s = loader.load(0, 2).unwrap();
+    assert_eq!(s.mask.data(), &[0.0, 1.0, 0.0, 1.0]);
+    assert_eq!(s.sparse.unwrap().data(), &[0.0, 0.0, 1.0, 0.0]);
+}

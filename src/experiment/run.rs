@@ -176,6 +176,12 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
             "metrics": baseline.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         },
         "skipped_batches": outcome.skipped_batches,
+        "skipped_samples": outcome.skipped_samples,
+        "non_finite_depth": {
+            "files": outcome.non_finite_depth.len(),
+            "pixels": outcome.non_finite_depth.values().sum::<u64>(),
+            "by_file": outcome.non_finite_depth,
+        },
         "protocol": info.protocol,
         "crop": info.eval.crop.name(),
     });

@@ -13,6 +13,7 @@
 //! continues at the exact batch: data order and augmentation are functions of (seed, epoch,
 //! sample), so the resumed run sees the batches the uninterrupted one would have.
 
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
@@ -102,6 +103,11 @@ pub struct FitOutcome {
     pub last_validation: Vec<(String, f64)>,
     /// Batches skipped for a non-finite loss.
     pub skipped_batches: u64,
+    /// Training samples skipped because they failed to decode (`data.skip_bad`): name → error.
+    pub skipped_samples: BTreeMap<String, String>,
+    /// Training samples whose ground truth had non-finite depth, made invalid pixels: name →
+    /// pixels.
+    pub non_finite_depth: BTreeMap<String, u64>,
     /// Wall-clock seconds of this call.
     pub seconds: f64,
 }
@@ -115,6 +121,10 @@ struct TrainerState {
     skipped_batches: u64,
     last_validation: Vec<(String, f64)>,
     last_val_step: Option<u64>,
+    #[serde(default)]
+    skipped_samples: BTreeMap<String, String>,
+    #[serde(default)]
+    non_finite_depth: BTreeMap<String, u64>,
 }
 
 /// The optimizer the config asks for, over every parameter of `task` (frozen ones included, so
@@ -527,6 +537,7 @@ pub fn fit(
                 break 'epochs;
             }
         }
+        report_data_issues(&batches, epoch, &mut state, run, &mut reporter)?;
         drop(batches);
         reporter.epoch_end();
         let epoch_complete = progress.step >= (epoch + 1) * steps_per_epoch;
@@ -569,8 +580,57 @@ pub fn fit(
         best: state.best.map(|b| (b, state.best_step)),
         last_validation: state.last_validation.clone(),
         skipped_batches: state.skipped_batches,
+        skipped_samples: state.skipped_samples.clone(),
+        non_finite_depth: state.non_finite_depth.clone(),
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// Logs what the training loader dropped or repaired in `epoch` — samples skipped under
+/// `data.skip_bad` and files whose non-finite depth became invalid pixels — and keeps each file
+/// once in the trainer state (so `summary.json` lists them, across resumes too). Each file is
+/// named in the run log the first time it is met; the console gets a count per epoch.
+fn report_data_issues(
+    epoch_batches: &fathom_data::loader::Epoch,
+    epoch: u64,
+    state: &mut TrainerState,
+    run: &RunDir,
+    reporter: &mut Reporter,
+) -> Result<()> {
+    let (skipped, non_finite) = (epoch_batches.skipped(), epoch_batches.non_finite_depth());
+    for s in &skipped {
+        if state
+            .skipped_samples
+            .insert(s.name.clone(), s.error.clone())
+            .is_none()
+        {
+            run.log(&format!(
+                "skipped sample {} (index {}): {}",
+                s.name, s.index, s.error
+            ))?;
+        }
+    }
+    for f in &non_finite {
+        if state
+            .non_finite_depth
+            .insert(f.name.clone(), f.pixels as u64)
+            .is_none()
+        {
+            run.log(&format!(
+                "{} (index {}): {} non-finite depth pixels treated as invalid",
+                f.name, f.index, f.pixels
+            ))?;
+        }
+    }
+    if !skipped.is_empty() || !non_finite.is_empty() {
+        reporter.line(&format!(
+            "epoch {}: {} samples skipped (undecodable), {} with non-finite depth made invalid (run log lists them)",
+            epoch + 1,
+            skipped.len(),
+            non_finite.len()
+        ));
+    }
+    Ok(())
 }
 
 /// Adds `parts` into the running sums `acc` by name.
