@@ -44,4 +44,10 @@ pub trait Dataset: Send + Sync {
     /// A short human-readable identifier of sample `index` (e.g. its relative path), for error
     /// reports and skipped-sample lists.
     fn describe(&self, index: usize) -> String;
+
+    /// What opening the dataset dropped or ignored, one line each naming the file and the reason
+    /// (only under a `skip_bad` option; without it these are errors). Empty by default.
+    fn notes(&self) -> Vec<String> {
+        Vec::new()
+    }
 }

@@ -436,3 +436,95 @@ fn bad_files_are_named_and_can_be_skipped() {
     assert_eq!(seen, all.len() - 2);
     assert_eq!(epoch.skipped().len(), 2);
 }
+
+/// The corruption cases that used to pass without a word: a deleted AirSim RGB image and a
+/// KITTI calibration that is empty, random bytes or deleted. Each is an error naming the file,
+/// and with `skip_bad` a note naming it.
+#[test]
+fn dropped_or_ignored_files_are_errors_or_notes_never_silent() {
+    // AirSim: the depth map whose RGB image was deleted.
+    let dir = TempDir::new("airsim-orphan");
+    let samples: Vec<Sample> = (0..6).map(|i| sample(i, 4, 6, 2.0, 30.0, 0.5)).collect();
+    airsim::write_samples(dir.path(), "x", &samples).unwrap();
+    let rgb_dir = dir.path().join("rgb");
+    let mut rgbs: Vec<_> = std::fs::read_dir(&rgb_dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    rgbs.sort();
+    std::fs::remove_file(&rgbs[3]).unwrap();
+    let stem = rgbs[3].file_stem().unwrap().to_string_lossy().into_owned();
+    let err = airsim::AirSim::open(dir.path(), Split::Train, airsim::AirSimOptions::default())
+        .err()
+        .expect("an orphan depth map must not pass silently")
+        .to_string();
+    assert!(
+        err.contains(&stem) && err.contains("no RGB image") && err.contains("skip_bad"),
+        "{err}"
+    );
+    let opts = airsim::AirSimOptions {
+        skip_bad: true,
+        ..Default::default()
+    };
+    let sizes: usize = [Split::Train, Split::Val, Split::Test]
+        .iter()
+        .map(|&s| airsim::AirSim::open(dir.path(), s, opts).unwrap().len())
+        .sum();
+    assert_eq!(sizes, 5);
+    let notes = airsim::AirSim::open(dir.path(), Split::Train, opts)
+        .unwrap()
+        .notes();
+    assert_eq!(notes.len(), 1);
+    assert!(notes[0].contains(&stem), "{notes:?}");
+
+    // KITTI: empty, random bytes, deleted calibration.
+    let dir = TempDir::new("kitti-calib");
+    let paths = kitti::KittiPaths::under(dir.path());
+    let frames: Vec<Sample> = (0..12)
+        .map(|i| with_sparse(sample(i, 5, 9, 1.0, 70.0, 1.0 / 256.0), 5))
+        .collect();
+    kitti::write_drive(
+        &paths,
+        Split::Train,
+        "2011_09_26_drive_0001_sync",
+        &frames,
+        5,
+    )
+    .unwrap();
+    let calib = paths.raw.join("2011_09_26/calib_cam_to_cam.txt");
+    let random: Vec<u8> = (0..200u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    for (what, bytes) in [
+        ("empty", Some(vec![])),
+        ("random bytes", Some(random)),
+        ("deleted", None),
+    ] {
+        match &bytes {
+            Some(b) => std::fs::write(&calib, b).unwrap(),
+            None => {
+                let _ = std::fs::remove_file(&calib);
+            }
+        }
+        let err = kitti::KittiDepth::open(paths.clone(), Split::Train, kitti::Cameras::Left)
+            .err()
+            .unwrap_or_else(|| panic!("{what} calibration must not pass silently"))
+            .to_string();
+        assert!(
+            err.contains("calib_cam_to_cam.txt") && err.contains("skip_bad"),
+            "{what}: {err}"
+        );
+        let ds =
+            kitti::KittiDepth::open_with(paths.clone(), Split::Train, kitti::Cameras::Left, true)
+                .unwrap();
+        assert_eq!(ds.len(), 2);
+        assert!(ds.get(0).unwrap().intrinsics.is_none());
+        let notes = ds.notes();
+        assert!(
+            notes.len() == 1
+                && notes[0].contains("calib_cam_to_cam.txt")
+                && notes[0].contains("no intrinsics"),
+            "{what}: {notes:?}"
+        );
+    }
+}

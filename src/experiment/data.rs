@@ -27,6 +27,18 @@ pub struct DataInfo {
     pub root: PathBuf,
     /// Maximum depth of the data (metres), for targets that normalise by it.
     pub max_depth: f64,
+    /// What opening the data dropped or ignored under `data.skip_bad` ([`Dataset::notes`]).
+    pub notes: Vec<String>,
+}
+
+/// Says each of the datasets' notes (what opening them dropped or ignored) and returns them.
+fn collect_notes(sets: &[&Arc<dyn Dataset>], say: &dyn Fn(&str)) -> Vec<String> {
+    let mut notes: Vec<String> = sets.iter().flat_map(|d| d.notes()).collect();
+    notes.dedup();
+    for n in &notes {
+        say(&format!("data: {n}"));
+    }
+    notes
 }
 
 fn data_err(msg: String) -> Error {
@@ -245,10 +257,10 @@ pub fn open_split(d: &DataConfig, root: &Path, split: Split) -> Result<Arc<dyn D
                 "data.dataset = \"nyu-h5\" needs fathom built with `--features hdf5` (and libhdf5-dev installed)".into(),
             ))
         }
-        "kitti" => Arc::new(kitti::KittiDepth::open(kitti::KittiPaths::under(root), split, kitti::Cameras::Both)?),
+        "kitti" => Arc::new(kitti::KittiDepth::open_with(kitti::KittiPaths::under(root), split, kitti::Cameras::Both, d.skip_bad)?),
         "flsea" => Arc::new(flsea::Flsea::open(root, split, d.seed)?),
         "transcg" => Arc::new(transcg::TransCg::open(root, split)?),
-        "airsim" => Arc::new(airsim::AirSim::open(root, split, airsim::AirSimOptions { seed: d.seed, ..Default::default() })?),
+        "airsim" => Arc::new(airsim::AirSim::open(root, split, airsim::AirSimOptions { seed: d.seed, skip_bad: d.skip_bad, ..Default::default() })?),
         other => return Err(data_err(format!("unknown data.dataset {other:?}"))),
     })
 }
@@ -277,6 +289,7 @@ pub fn build_val(
     let root = data_root(d, say)?;
     let (name, eval) = protocol(d)?;
     let val = open_split(d, &root, split)?;
+    let notes = collect_notes(&[&val], say);
     let loader = Loader::new(
         val,
         LoaderConfig {
@@ -293,6 +306,7 @@ pub fn build_val(
             protocol: name,
             root,
             max_depth,
+            notes,
         },
     ))
 }
@@ -304,6 +318,7 @@ pub fn build_data(cfg: &ExperimentConfig, say: &dyn Fn(&str)) -> Result<(TrainDa
     let (name, eval) = protocol(d)?;
     let train = open_split(d, &root, Split::Train)?;
     let val = open_split(d, &root, Split::Val)?;
+    let notes = collect_notes(&[&train, &val], say);
     if d.dataset == "flsea" {
         let held = flsea::Flsea::held_out(&root)?;
         if !held.is_empty() {
@@ -334,6 +349,7 @@ pub fn build_data(cfg: &ExperimentConfig, say: &dyn Fn(&str)) -> Result<(TrainDa
             protocol: name,
             root,
             max_depth,
+            notes,
         },
     ))
 }

@@ -182,6 +182,7 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
             "pixels": outcome.non_finite_depth.values().sum::<u64>(),
             "by_file": outcome.non_finite_depth,
         },
+        "data_notes": info.notes,
         "protocol": info.protocol,
         "crop": info.eval.crop.name(),
     });

@@ -113,6 +113,7 @@ pub fn task_for_model(model: &ModelConfig, h: usize, w: usize) -> Result<Box<dyn
         eval,
         protocol: p,
         root: Default::default(),
+        notes: vec![],
     };
     build_task(&cfg, &info)
 }

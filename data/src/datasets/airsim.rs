@@ -23,6 +23,8 @@ pub struct AirSimOptions {
     pub max_depth: f32,
     /// Seed of the 70/20/10 split.
     pub seed: u64,
+    /// Drop a depth map without its RGB image (listed in [`Dataset::notes`]) instead of failing.
+    pub skip_bad: bool,
 }
 
 impl Default for AirSimOptions {
@@ -31,6 +33,7 @@ impl Default for AirSimOptions {
             depth_png_scale: 1e-3,
             max_depth: 1000.0,
             seed: 0,
+            skip_bad: false,
         }
     }
 }
@@ -40,6 +43,7 @@ pub struct AirSim {
     root: PathBuf,
     pairs: Vec<(PathBuf, PathBuf)>,
     options: AirSimOptions,
+    notes: Vec<String>,
 }
 
 impl AirSim {
@@ -74,6 +78,33 @@ impl AirSim {
             };
             all.push((rgb, depth));
         }
+        // A depth map whose RGB image is missing (deleted, renamed) would be dropped without a
+        // word by pairing from rgb/ alone.
+        let mut notes = Vec::new();
+        for depth in list_files(&root.join("depth"), "AirSim depth maps", |n| {
+            n.ends_with(".pfm") || n.ends_with(".png")
+        })? {
+            let stem = depth
+                .file_stem()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned();
+            let rgb = root.join("rgb").join(format!("{stem}.png"));
+            if !rgb.is_file() {
+                let msg = format!(
+                    "{}: no RGB image at {}; the pair is dropped",
+                    depth.display(),
+                    rgb.display()
+                );
+                if !options.skip_bad {
+                    return Err(Error::invalid(
+                        "AirSim::open",
+                        format!("{msg} (set data.skip_bad = true to go on without it)"),
+                    ));
+                }
+                notes.push(msg);
+            }
+        }
         if all.is_empty() {
             return Err(Error::invalid(
                 "AirSim::open",
@@ -91,6 +122,7 @@ impl AirSim {
             root,
             pairs,
             options,
+            notes,
         })
     }
 }
@@ -136,6 +168,9 @@ impl Dataset for AirSim {
 
     fn describe(&self, index: usize) -> String {
         relative_name(&self.root, &self.pairs[index].0)
+    }
+    fn notes(&self) -> Vec<String> {
+        self.notes.clone()
     }
 }
 

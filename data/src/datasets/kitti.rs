@@ -2,7 +2,8 @@
 //!
 //! Layout (two downloads, two roots):
 //! - raw: `<raw>/<date>/<date>_drive_<n>_sync/image_0{2,3}/data/<frame>.png` (8-bit RGB) and
-//!   `<raw>/<date>/calib_cam_to_cam.txt` (optional here: gives the intrinsics `P_rect_0{2,3}`);
+//!   `<raw>/<date>/calib_cam_to_cam.txt` (the intrinsics `P_rect_0{2,3}`; a missing or bad file is an
+//!   error unless opened with `skip_bad`);
 //! - annotated: `<depth>/{train,val}/<drive>_sync/proj_depth/{groundtruth,velodyne_raw}/image_0{2,3}/<frame>.png`,
 //!   uint16 PNG with metres = value / 256 and 0 = no depth.
 //!
@@ -75,6 +76,7 @@ struct Entry {
 pub struct KittiDepth {
     paths: KittiPaths,
     entries: Vec<Entry>,
+    notes: Vec<String>,
 }
 
 /// Drive folder name to its date: `2011_09_26_drive_0001_sync` → `2011_09_26`.
@@ -82,12 +84,19 @@ fn drive_date(drive: &str) -> Option<&str> {
     (drive.len() > 10 && drive.as_bytes()[10] == b'_').then(|| &drive[..10])
 }
 
-/// Parses `P_rect_0X: p00 … p23` from a `calib_cam_to_cam.txt` into intrinsics.
-fn read_calib(path: &Path, camera: &str) -> Result<Option<Intrinsics>> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(None);
-    };
+/// Parses `P_rect_0X: p00 … p23` from a `calib_cam_to_cam.txt` into intrinsics. A missing or
+/// unreadable file, or one without the camera's line, is an error naming the file.
+fn read_calib(path: &Path, camera: &str) -> Result<Intrinsics> {
     let key = format!("P_rect_{}:", &camera[camera.len() - 2..]);
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        Error::invalid(
+            "KittiDepth::open",
+            format!(
+                "{}: cannot read the calibration of {camera}: {e}",
+                path.display()
+            ),
+        )
+    })?;
     for line in text.lines() {
         if let Some(rest) = line.strip_prefix(&key) {
             let v: Vec<f64> = rest
@@ -110,21 +119,40 @@ fn read_calib(path: &Path, camera: &str) -> Result<Option<Intrinsics>> {
                     ),
                 ));
             }
-            return Ok(Some(Intrinsics {
+            return Ok(Intrinsics {
                 fx: v[0],
                 fy: v[5],
                 cx: v[2],
                 cy: v[6],
-            }));
+            });
         }
     }
-    Ok(None)
+    Err(Error::invalid(
+        "KittiDepth::open",
+        format!(
+            "{}: no {key} line (the calibration of {camera})",
+            path.display()
+        ),
+    ))
 }
 
 impl KittiDepth {
     /// Lists the annotated frames of `split` (`Train` → `train/`, `Val`/`Test` → `val/`) for the
-    /// chosen cameras.
+    /// chosen cameras. A drive's calibration that is missing, unreadable or incomplete is an
+    /// error (see [`open_with`](Self::open_with) to go on without its intrinsics).
     pub fn open(paths: KittiPaths, split: Split, cameras: Cameras) -> Result<Self> {
+        Self::open_with(paths, split, cameras, false)
+    }
+
+    /// [`open`](Self::open); with `skip_bad`, a bad calibration leaves that drive's frames
+    /// without intrinsics and is listed in [`Dataset::notes`] instead of failing.
+    pub fn open_with(
+        paths: KittiPaths,
+        split: Split,
+        cameras: Cameras,
+        skip_bad: bool,
+    ) -> Result<Self> {
+        let mut notes = Vec::new();
         let split_dir = paths.depth.join(match split {
             Split::Train => "train",
             Split::Val | Split::Test => "val",
@@ -154,7 +182,19 @@ impl KittiDepth {
                 if !gt_dir.is_dir() {
                     continue;
                 }
-                let intrinsics = read_calib(&calib, cam)?;
+                let intrinsics = match read_calib(&calib, cam) {
+                    Ok(k) => Some(k),
+                    Err(e) if skip_bad => {
+                        notes.push(format!("{e}; {drive}/{cam} has no intrinsics"));
+                        None
+                    }
+                    Err(e) => {
+                        return Err(Error::invalid(
+                            "KittiDepth::open",
+                            format!("{e} (set data.skip_bad = true to go on without intrinsics)"),
+                        ))
+                    }
+                };
                 for gt in list_files(&gt_dir, "KITTI ground truth", |n| n.ends_with(".png"))? {
                     let frame = gt.file_name().unwrap_or_default().to_owned();
                     let rgb = raw_drive.join(cam).join("data").join(&frame);
@@ -190,7 +230,11 @@ impl KittiDepth {
                 ),
             ));
         }
-        Ok(KittiDepth { paths, entries })
+        Ok(KittiDepth {
+            paths,
+            entries,
+            notes,
+        })
     }
 }
 
@@ -216,6 +260,9 @@ impl Dataset for KittiDepth {
 
     fn describe(&self, index: usize) -> String {
         relative_name(&self.paths.depth, &self.entries[index].gt)
+    }
+    fn notes(&self) -> Vec<String> {
+        self.notes.clone()
     }
 }
 
