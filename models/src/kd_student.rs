@@ -1,10 +1,10 @@
 //! The lightweight underwater KD student (seed 000, "Towards Lightweight Underwater Depth
-//! Estimation", Fig. 2 and eqs. 2–7; spec §3): GuideDepth for the local map M_l (eq. 2), the
+//! Estimation", Fig. 2 and eqs. 2–7; docs/models/kd_student.md): GuideDepth for the local map M_l (eq. 2), the
 //! Global Transformation Module (GTM, Fig. 2(b)) distilled from UwDepth's features (eq. 3) and
 //! producing the global map M_g, and the Global-Local Fusion Module (GLFM, Fig. 2(c)) producing
 //! M_f and the final depth ŷ.
 //!
-//! No public code exists; choices marked **[ours]** in the spec are followed:
+//! No public code exists; the choices marked **[ours]** in docs/models/kd_student.md are followed:
 //! - every map is metric depth in metres through `softplus`; clamped to [0.1 m, the protocol's
 //!   maximum depth] only at evaluation ([`clamp_eval`]), the same cap the teacher's predictions
 //!   get from the protocol;
@@ -13,7 +13,7 @@
 //!   running at its native 480×640; both sides are max-pooled to the same 8×8-pixel cells
 //!   ([`kd_pool_options`]: teacher k4/s4, student k2/s2 at equal input sizes).
 //!
-//! Variant choices of ours where the spec is silent (Table I of the paper):
+//! Variant choices of ours where the paper is silent (Table I of the paper):
 //! - `Kd` (distilling directly) taps `up_1`'s output (32×H/4×W/4) through a 1×1 conv to 48
 //!   channels (`kd_align`, 1,584 parameters, invisible at the paper's 0.01 M rounding);
 //! - `KdGtm` (no GLFM) predicts the mean of M_l and M_g, so the GTM head is trained.
@@ -95,7 +95,7 @@ fn softplus(x: &Var<f32>) -> Var<f32> {
     x.softplus(1.0, 20.0)
 }
 
-/// Global Transformation Module (seed Fig. 2(b), spec §3.2): `encoder` = downsample + three 3×3
+/// Global Transformation Module (seed Fig. 2(b), docs/models/kd_student.md): `encoder` = downsample + three 3×3
 /// convs (F_1, D^S×H/4×W/4), `align` = Conv3×3 D^S→48 (bias, linear) giving the KD tap F_S
 /// = F_g, `head` = Conv3×3 48→16 · ReLU · Conv1×1 16→1, then bilinear ×4 and softplus → M_g.
 pub struct Gtm {
@@ -139,7 +139,7 @@ impl Module for Gtm {
     }
 }
 
-/// Global-Local Fusion Module (seed Fig. 2(c), spec §3.2): on cat[RGB, M_l, M_g] (5 channels),
+/// Global-Local Fusion Module (seed Fig. 2(c), docs/models/kd_student.md): on cat[RGB, M_l, M_g] (5 channels),
 /// downsample + three 3×3 convs (D^S), a 3×3 regression conv → bilinear ×2 · softplus = M_f;
 /// then the final head on cat[M_l, M_g, M_f]: Conv3×3 3→16 · ReLU · Conv3×3 16→1 · softplus.
 pub struct Glfm {
@@ -152,7 +152,7 @@ pub struct Glfm {
 }
 
 impl Glfm {
-    /// The GLFM of the spec.
+    /// The GLFM of docs/models/kd_student.md.
     pub fn new(rng: &mut Rng) -> Self {
         Glfm {
             encoder: encoder_stack(5, STUDENT_DIM, 3, rng),
@@ -308,7 +308,7 @@ pub fn clamp_eval(depth: &Tensor<f32>, max_depth: f32) -> Tensor<f32> {
     depth.map(move |d| d.clamp(EVAL_MIN_DEPTH, hi))
 }
 
-/// Which UwDepth activation is the teacher feature F_T (spec §3.2).
+/// Which UwDepth activation is the teacher feature F_T (docs/models/kd_student.md).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum TeacherTap {
     /// The range-attention maps R (default).
@@ -336,7 +336,7 @@ pub fn teacher_features(
     })
 }
 
-/// The pools that bring F_T (N×C×h_T×w_T) and F_S (N×C×h_S×w_S) to the same cells (spec §3.1):
+/// The pools that bring F_T (N×C×h_T×w_T) and F_S (N×C×h_S×w_S) to the same cells (docs/models/kd_student.md):
 /// the student is pooled k2/s2 and the teacher by `2·h_T/h_S` (4 for a 480×640 teacher and a
 /// 480×640 student). The ratio must be an integer, equal in both dimensions.
 pub fn kd_pool_options(teacher: &[usize], student: &[usize]) -> Result<KdOptions> {

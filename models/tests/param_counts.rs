@@ -1,4 +1,4 @@
-//! Parameter counts of the KD paper's models against the spec (§1.5, §2.7) and the original
+//! Parameter counts of the KD paper's models against docs/models/guidedepth.md, docs/models/uwdepth.md and the original
 //! state_dict key layouts.
 
 use fathom_models::guidedepth::GuideDepth;
@@ -148,7 +148,7 @@ fn kd_student_counts() {
         counts.push(n);
         assert_eq!(count_prefix(&m, "guidedepth."), 5_824_513);
     }
-    // The paper reports 5.83 / 5.83 / 6.03 / 6.16 M; with the spec's D^S = 32 and layer choices
+    // The paper reports 5.83 / 5.83 / 6.03 / 6.16 M; with our D^S = 32 and layer choices
     // [ours] GTM adds 53,329 and GLFM 30,226 parameters.
     assert_eq!(counts, vec![5_824_513, 5_826_097, 5_877_842, 5_908_068]);
 }

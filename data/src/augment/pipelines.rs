@@ -20,7 +20,7 @@ pub const GUIDEDEPTH_KITTI_SIZE: (usize, usize) = (384, 1280);
 /// UwDepth's ground-truth / output grid (240×320).
 pub const UWDEPTH_SIZE: (usize, usize) = (240, 320);
 
-/// FastDepth NYU training (FD `dataloaders/nyu.py`), for 480×640 input, in the spec's order:
+/// FastDepth NYU training (FD `dataloaders/nyu.py`), for 480×640 input, in the original's order:
 /// `ResizeBy(250/480)` → `Rotate(U[−5°, 5°))` → `RandomScale(U[1, 1.5)`, depth ÷ s) →
 /// `CenterCrop(228, 304)` → `HFlip(0.5)` → `Resize(224, 224)` → `ColorJitter(0.4, 0.4, 0.4)`.
 ///
@@ -157,7 +157,7 @@ pub fn uwdepth_train(size: Option<(usize, usize)>) -> Compose {
     kd_student_train(size).then(DepthScale { lo: 0.8, hi: 1.2 })
 }
 
-/// The distillation student's training pipeline (seed 000, spec §3.3): [`uwdepth_train`] without
+/// The distillation student's training pipeline (seed 000, docs/models/kd_student.md): [`uwdepth_train`] without
 /// the random depth factor — a monocular student cannot observe the scale the factor changes
 /// (UwDepth can, through its sparse priors, which the factor scales with the depth).
 pub fn kd_student_train(size: Option<(usize, usize)>) -> Compose {

@@ -1,4 +1,4 @@
-//! UwDepth's decoder (spec §2.3; uw_depth `model/encoder_decoder.py` `Decoder`,
+//! UwDepth's decoder (docs/models/uwdepth.md; uw_depth `model/encoder_decoder.py` `Decoder`,
 //! `model/layers.py` `CombinedUpsample`), width 0.6 (1280 → 768 channels).
 
 use fathom_autograd::Var;
@@ -63,7 +63,7 @@ pub struct UwDecoder {
     pub ups: Vec<CombinedUpsample>,
 }
 
-/// Encoder taps of the six `CombinedUpsample` blocks, innermost first (spec §2.3 table).
+/// Encoder taps of the six `CombinedUpsample` blocks, innermost first (docs/models/uwdepth.md).
 pub const SKIP_TAPS: [usize; 6] = [18, 15, 9, 6, 4, 2];
 
 impl UwDecoder {

@@ -1,4 +1,4 @@
-//! torchvision's `mobilenet_v2()` as UwDepth's encoder (spec §2.2; uw_depth
+//! torchvision's `mobilenet_v2()` as UwDepth's encoder (docs/models/uwdepth.md; uw_depth
 //! `model/encoder_decoder.py` `Encoder`, torchvision `models/mobilenetv2.py`), classifier
 //! included so a torchvision / UwDepth checkpoint loads strictly.
 //!

@@ -1,5 +1,5 @@
 //! UwDepth / UDFNet (Ebner et al., "Metrically scaled monocular depth estimation through sparse
-//! priors for underwater robots", ICRA 2024; spec §2; uw_depth `depth_estimation/model/model.py`):
+//! priors for underwater robots", ICRA 2024; docs/models/uwdepth.md; uw_depth `depth_estimation/model/model.py`):
 //! the teacher of the underwater KD paper (seed 000, Fig. 2(a)).
 //!
 //! MobileNetV2 encoder → decoder with the sparse prior at every scale → M = cat[decoder, prior]
@@ -51,7 +51,7 @@ pub struct UwDepthOutput {
     pub bin_edges: Var<f32>,
     /// The mViT input M = cat[decoder(46), prior(2)], N×48×h×w (an alternative KD tap).
     pub mvit_input: Var<f32>,
-    /// The range-attention maps R, N×48×h×w (the KD teacher tap F_T, spec §3.2).
+    /// The range-attention maps R, N×48×h×w (the KD teacher tap F_T, docs/models/kd_student.md).
     pub range_attention_maps: Var<f32>,
 }
 

@@ -1,4 +1,4 @@
-//! The mini-ViT adaptive-bins head of UwDepth (spec §2.4; uw_depth `model/mViT.py`,
+//! The mini-ViT adaptive-bins head of UwDepth (docs/models/uwdepth.md; uw_depth `model/mViT.py`,
 //! `model/layers.py` `PatchTransformerEncoder`, `PixelWiseDotProduct`), after AdaBins
 //! (Bhat et al. 2021) with a predicted maximum depth.
 
@@ -13,7 +13,7 @@ pub const MAX_TOKENS: usize = 500;
 
 /// `nn.TransformerEncoderLayer(d_model, nhead, dim_feedforward, dropout=0.1)` as PyTorch runs
 /// it: the post-norm layer of `fathom_nn` plus the **dropout on the attention weights** that
-/// `nn.MultiheadAttention(dropout=0.1)` applies in training mode (spec §5). Same state names.
+/// `nn.MultiheadAttention(dropout=0.1)` applies in training mode (docs/models/uwdepth.md). Same state names.
 pub struct EncoderLayer {
     /// Parameters, norms and the three block dropouts.
     pub layer: TransformerEncoderLayer,

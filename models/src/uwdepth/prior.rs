@@ -1,4 +1,4 @@
-//! UwDepth's sparse-prior parametrisation (spec §2.5; uw_depth `utils/depth_prior.py`,
+//! UwDepth's sparse-prior parametrisation (docs/models/uwdepth.md; uw_depth `utils/depth_prior.py`,
 //! `utils/data.py`): from sparse depth probes, a 2×h×w map of
 //! channel 0 = the depth of the Euclidean-nearest probe (a nearest-neighbour mosaic) and
 //! channel 1 = `exp(−δ²/200)`, δ the pixel distance to that probe (a Gaussian of σ = 10 px

@@ -28,7 +28,7 @@ pub enum SsimWindow {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SsimLossForm {
     /// `(1 − SSIM)/2`, in [0, 1] because SSIM ∈ [−1, 1]; GuideDepth (which also clamps to [0, 1],
-    /// a no-op) and the spec's SRNet-Trans choice. The default.
+    /// a no-op) and our SRNet-Trans choice. The default.
     Half,
     /// `1 − SSIM`, in [0, 2] (e.g. pytorch-msssim users).
     Full,
