@@ -13,7 +13,7 @@ set -euo pipefail
 
 repeat=3
 out=/tmp/fathom_zoo.jsonl
-models="fastdepth:224x224,guidedepth:224x224,uwdepth:224x256"
+models="fastdepth:224x224,guidedepth:224x224,guidedepth-s:224x224,uwdepth:224x256"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --repeat) repeat="$2"; shift 2 ;;
