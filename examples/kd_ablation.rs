@@ -118,7 +118,7 @@ fn evaluate_checkpoint(cfg: &ExperimentConfig) -> Result<Value> {
         "evaluating {}",
         dir.join("checkpoints/best.safetensors").display()
     );
-    let r = evaluate_run(&dir, Split::Val, &[], &|m| eprintln!("{m}"))?;
+    let r = evaluate_run(&dir, Split::Val, &[], &[], &|m| eprintln!("{m}"))?;
     let m: serde_json::Map<String, Value> = r
         .evaluation
         .named()

@@ -131,6 +131,36 @@ fn synth_train_eval_predict() {
         serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
     // Predictions made elsewhere get the protocol's benchmark crop unless told otherwise.
     assert_eq!(v["crop"], "eigen", "{v}");
+    // UwDepth's reporting: depth ranges and medians beside the whole range and the means.
+    let o = fathom(
+        &[
+            "eval",
+            "--pred",
+            "y.safetensors",
+            "--gt",
+            "y.safetensors",
+            "--protocol",
+            "flsea",
+            "--ranges",
+            "5,1",
+            "--median",
+            "--json",
+        ],
+        &dir,
+    );
+    let r: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
+    assert_eq!(r["crop"], "none", "{r}");
+    let ranges = r["ranges"].as_array().expect("ranges");
+    assert_eq!(ranges.len(), 2, "{r}");
+    assert_eq!(
+        (ranges[0]["below"].as_f64(), ranges[1]["below"].as_f64()),
+        (Some(5.0), Some(1.0))
+    );
+    assert!(
+        r["median"].is_object() && ranges[0]["median"].is_object(),
+        "{r}"
+    );
     // A perfect prediction, unless every predicted pixel is outside the protocol's range.
     if v["images"].as_u64() == Some(1) {
         assert!(v["metrics"]["rmse"].as_f64().unwrap() < 1e-6);

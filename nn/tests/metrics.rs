@@ -241,3 +241,45 @@ fn crop_option_equals_the_mask() {
     );
     assert_eq!(Crop::None.bounds(480, 640), None);
 }
+
+#[test]
+fn image_median_and_depth_ranges() {
+    // Three images of two pixels each, g = [1, 4], with errors chosen per image.
+    let g = Tensor::from_vec(vec![1.0f64, 4.0], &[2]).unwrap();
+    let preds = [[1.5, 4.0], [1.0, 6.0], [2.0, 4.5]];
+    let o = EvalOptions::nyu().with_crop(Crop::None);
+    let mut all = MetricAccumulator::new(o.clone());
+    let mut near = MetricAccumulator::new(o.clone().below(2.0));
+    for p in preds {
+        let p = Tensor::from_vec(p.to_vec(), &[2]).unwrap();
+        all.add(&p, &g, None).unwrap();
+        near.add(&p, &g, None).unwrap();
+    }
+    // Per-image MAE: (0.5 + 0)/2, (0 + 2)/2, (1 + 0.5)/2 = 0.25, 1, 0.75 → mean 2/3, median 0.75.
+    let s = all.summary();
+    assert!((s.image_mean.as_ref().unwrap().mae - 2.0 / 3.0).abs() < 1e-15);
+    assert!((s.image_median.as_ref().unwrap().mae - 0.75).abs() < 1e-15);
+    assert_eq!(s.image_median.unwrap().pixels, 6);
+    // Below 2 m only g = 1 is scored: MAE 0.5, 0, 1 → mean 0.5, median 0.5.
+    let n = near.summary();
+    assert_eq!(n.images, 3);
+    assert!((n.image_mean.as_ref().unwrap().mae - 0.5).abs() < 1e-15);
+    assert!((n.image_median.as_ref().unwrap().mae - 0.5).abs() < 1e-15);
+    assert_eq!(n.pixel_pooled.unwrap().pixels, 3);
+    // An even count takes the mean of the middle two; a range keeps the protocol's clipping
+    // (a 15 m prediction of 1 m ground truth is clipped to 10 m, not to the 2 m range).
+    let mut two = MetricAccumulator::new(o.clone().below(2.0));
+    for p in [1.5, 15.0] {
+        two.add(
+            &Tensor::from_vec(vec![p], &[1]).unwrap(),
+            &Tensor::from_vec(vec![1.0f64], &[1]).unwrap(),
+            None,
+        )
+        .unwrap();
+    }
+    let t = two.summary();
+    assert!((t.image_median.unwrap().mae - (0.5 + 9.0) / 2.0).abs() < 1e-12);
+    // Ground truth at or above the range is left out; an image with none is skipped.
+    let mut none = MetricAccumulator::new(o.below(1.0));
+    assert!(none.add(&g, &g, None).unwrap().is_none());
+}

@@ -7,7 +7,7 @@ use fathom::data::io::read_depth_png;
 use fathom::data::Split;
 use fathom::experiment::data::{crop_of, protocol};
 use fathom::experiment::{evaluate_run, evaluate_weights, ExperimentConfig};
-use fathom::nn::metrics::{EvalOptions, MetricAccumulator};
+use fathom::nn::metrics::{EvalOptions, MetricAccumulator, MetricSummary};
 use fathom::tensor::{Error, Result, Tensor};
 use serde_json::json;
 
@@ -52,24 +52,94 @@ pub struct Args {
     /// Metres per unit of 16-bit PNG inputs (default: 1/256 for kitti, 1/1000 otherwise).
     #[arg(long)]
     png_scale: Option<f32>,
+    /// Also score only the ground truth below each of these depths, metres (comma-separated;
+    /// UwDepth reports `--ranges 5,1`); predictions are clipped as in the whole range.
+    #[arg(long, value_delimiter = ',')]
+    ranges: Vec<f64>,
+    /// Also print the median over images of each per-image metric (UwDepth reports both).
+    #[arg(long)]
+    median: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
 }
 
-fn print_metrics(title: &str, crop: &str, named: &[(String, f64)], images: usize, json_out: bool) {
+/// The metrics of one depth range: `below = None` is the protocol's whole range.
+struct Block<'a> {
+    below: Option<f64>,
+    summary: &'a MetricSummary,
+}
+
+fn named(
+    m: &Option<fathom::nn::metrics::DepthMetrics>,
+) -> serde_json::Map<String, serde_json::Value> {
+    m.as_ref()
+        .map(|m| m.named().into_iter().map(|(k, v)| (k, json!(v))).collect())
+        .unwrap_or_default()
+}
+
+/// Prints the per-image means (and medians with `median`) of each block: one JSON object, or a
+/// table per block.
+fn print_metrics(title: &str, crop: &str, blocks: &[Block], median: bool, json_out: bool) {
+    let whole = blocks[0].summary;
     if json_out {
-        let m: serde_json::Map<String, serde_json::Value> =
-            named.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
-        println!(
-            "{}",
-            json!({"what": title, "crop": crop, "images": images, "metrics": m})
-        );
+        let mut v = json!({
+            "what": title,
+            "crop": crop,
+            "images": whole.images,
+            "metrics": named(&whole.image_mean),
+        });
+        if median {
+            v["median"] = json!(named(&whole.image_median));
+        }
+        if blocks.len() > 1 {
+            v["ranges"] = blocks[1..]
+                .iter()
+                .map(|b| {
+                    let mut r = json!({
+                        "below": b.below,
+                        "images": b.summary.images,
+                        "metrics": named(&b.summary.image_mean),
+                    });
+                    if median {
+                        r["median"] = json!(named(&b.summary.image_median));
+                    }
+                    r
+                })
+                .collect();
+        }
+        println!("{v}");
         return;
     }
-    println!("{title} ({images} images, crop {crop})");
-    for (k, v) in named {
-        println!("  {k:<13} {v:.5}");
+    println!("{title} (crop {crop})");
+    for b in blocks {
+        let label = match b.below {
+            None => "all depths".to_string(),
+            Some(d) => format!("depth < {d} m"),
+        };
+        println!(
+            "{label} ({} images){}",
+            b.summary.images,
+            if median { ": mean, median" } else { "" }
+        );
+        let means = b
+            .summary
+            .image_mean
+            .as_ref()
+            .map(|m| m.named())
+            .unwrap_or_default();
+        let medians = b
+            .summary
+            .image_median
+            .as_ref()
+            .map(|m| m.named())
+            .unwrap_or_default();
+        for (i, (k, v)) in means.iter().enumerate() {
+            match medians.get(i) {
+                Some((_, m)) if median => println!("  {k:<13} {v:.5}  {m:.5}"),
+                _ => println!("  {k:<13} {v:.5}"),
+            }
+        }
     }
 }
 
@@ -132,15 +202,28 @@ pub fn run(a: Args) -> Result<()> {
             ));
         }
         let opts_crop = opts.crop.name();
-        let mut acc = MetricAccumulator::new(opts);
-        acc.add_batch(&p, &g, m.as_ref())?;
-        let s = acc.summary();
-        let named = s.image_mean.map(|m| m.named()).unwrap_or_default();
+        let mut summaries = vec![];
+        for below in std::iter::once(None).chain(a.ranges.iter().map(|&r| Some(r))) {
+            let o = match below {
+                Some(r) => opts.clone().below(r),
+                None => opts.clone(),
+            };
+            let mut acc = MetricAccumulator::new(o);
+            acc.add_batch(&p, &g, m.as_ref())?;
+            summaries.push((below, acc.summary()));
+        }
+        let blocks: Vec<Block> = summaries
+            .iter()
+            .map(|(below, summary)| Block {
+                below: *below,
+                summary,
+            })
+            .collect();
         print_metrics(
             &format!("{} protocol", a.protocol),
             opts_crop,
-            &named,
-            s.images,
+            &blocks,
+            a.median,
             a.json,
         );
         return Ok(());
@@ -151,11 +234,12 @@ pub fn run(a: Args) -> Result<()> {
         set.push(format!("data.crop={c}"));
     }
     let r = match (&a.run, &a.weights) {
-        (Some(dir), _) => evaluate_run(dir, split, &set, &say)?,
+        (Some(dir), _) => evaluate_run(dir, split, &set, &a.ranges, &say)?,
         (None, Some(w)) => evaluate_weights(
             ExperimentConfig::load(a.config.as_deref(), &set)?,
             w,
             split,
+            &a.ranges,
             &say,
         )?,
         _ => {
@@ -165,14 +249,22 @@ pub fn run(a: Args) -> Result<()> {
             ))
         }
     };
+    let mut blocks = vec![Block {
+        below: None,
+        summary: &r.evaluation.summary,
+    }];
+    blocks.extend(r.ranges.iter().map(|(d, e)| Block {
+        below: Some(*d),
+        summary: &e.summary,
+    }));
     print_metrics(
         &format!(
             "{} on {} {} ({} protocol)",
             r.config.model.name, r.config.data.dataset, a.split, r.protocol
         ),
         &r.crop,
-        &r.evaluation.named(),
-        r.evaluation.summary.images,
+        &blocks,
+        a.median,
         a.json,
     );
     Ok(())

@@ -13,8 +13,8 @@ use super::config::ExperimentConfig;
 use super::data::build_data;
 use super::zoo::{build_task, load_weights};
 use crate::train::{
-    constant_baseline, depth_stats, evaluate, fit, FitOptions, FitStatus, OutputMode, Reporter,
-    RunDir, Task, TrainData,
+    constant_baseline, depth_stats, evaluate, evaluate_each, fit, FitOptions, FitStatus,
+    OutputMode, Reporter, RunDir, Task, TrainData,
 };
 
 /// What a finished (or interrupted) run reports.
@@ -210,6 +210,8 @@ pub struct RunEvaluation {
     pub crop: String,
     /// The metrics.
     pub evaluation: crate::train::Evaluation,
+    /// The metrics of ground truth below each requested depth (metres), in request order.
+    pub ranges: Vec<(f64, crate::train::Evaluation)>,
 }
 
 /// Evaluates the best weights of the run in `dir` on `split` of its own data (its `config.toml`,
@@ -218,19 +220,22 @@ pub fn evaluate_run(
     dir: &Path,
     split: fathom_data::Split,
     overrides: &[String],
+    ranges: &[f64],
     progress: &dyn Fn(&str),
 ) -> Result<RunEvaluation> {
     let run = RunDir::open(dir)?;
     let config = ExperimentConfig::load(Some(&run.config_path()), overrides)?;
-    evaluate_weights(config, &run.best_weights(), split, progress)
+    evaluate_weights(config, &run.best_weights(), split, ranges, progress)
 }
 
 /// Evaluates `weights` as `config`'s model on `split` of `config`'s data (`fathom eval
-/// --weights W --config C`; [`evaluate_run`] with a run's best weights).
+/// --weights W --config C`; [`evaluate_run`] with a run's best weights). Each of `ranges` adds
+/// the metrics of ground truth below that many metres, from the same predictions.
 pub fn evaluate_weights(
     config: ExperimentConfig,
     weights: &Path,
     split: fathom_data::Split,
+    ranges: &[f64],
     progress: &dyn Fn(&str),
 ) -> Result<RunEvaluation> {
     let (loader, info) = super::data::build_val(&config, split, progress)?;
@@ -240,11 +245,15 @@ pub fn evaluate_weights(
         &weights.to_string_lossy(),
         &config.model.name,
     )?;
-    let evaluation = evaluate(task.as_ref(), &loader, &info.eval, &mut |_, _| Ok(()))?;
+    let mut opts = vec![info.eval.clone()];
+    opts.extend(ranges.iter().map(|&r| info.eval.clone().below(r)));
+    let mut all = evaluate_each(task.as_ref(), &loader, &opts, &mut |_, _| Ok(()))?.into_iter();
+    let evaluation = all.next().expect("the whole range is always evaluated");
     Ok(RunEvaluation {
         config,
         protocol: info.protocol.clone(),
         crop: info.eval.crop.name().to_string(),
         evaluation,
+        ranges: ranges.iter().copied().zip(all).collect(),
     })
 }

@@ -43,9 +43,25 @@ pub fn evaluate(
     opts: &EvalOptions,
     on_batch: &mut dyn FnMut(&Batch, &Tensor<f32>) -> Result<()>,
 ) -> Result<Evaluation> {
+    let mut all = evaluate_each(task, loader, std::slice::from_ref(opts), on_batch)?;
+    Ok(all.remove(0))
+}
+
+/// [`evaluate`] under several option sets at once (one inference pass, one [`Evaluation`] per
+/// entry of `opts`, in order) — e.g. UwDepth's depth ranges, `opts` with
+/// [`EvalOptions::below`] 5 and 1 m beside the whole range.
+pub fn evaluate_each(
+    task: &dyn Task,
+    loader: &Loader,
+    opts: &[EvalOptions],
+    on_batch: &mut dyn FnMut(&Batch, &Tensor<f32>) -> Result<()>,
+) -> Result<Vec<Evaluation>> {
     task.module().set_training(false);
     let result = (|| {
-        let mut acc = MetricAccumulator::new(opts.clone());
+        let mut accs: Vec<MetricAccumulator> = opts
+            .iter()
+            .map(|o| MetricAccumulator::new(o.clone()))
+            .collect();
         for batch in loader.epoch(0) {
             let batch = batch?;
             let pred = no_grad(|| task.predict(&batch))?;
@@ -60,12 +76,17 @@ pub fn evaluate(
                     ),
                 ));
             }
-            acc.add_batch(&pred, &batch.depth, Some(&batch.mask))?;
+            for acc in &mut accs {
+                acc.add_batch(&pred, &batch.depth, Some(&batch.mask))?;
+            }
             on_batch(&batch, &pred)?;
         }
-        Ok(Evaluation {
-            summary: acc.summary(),
-        })
+        Ok(accs
+            .iter()
+            .map(|a| Evaluation {
+                summary: a.summary(),
+            })
+            .collect())
     })();
     task.module().set_training(true);
     result

@@ -11,7 +11,9 @@ pub mod task;
 pub mod trainer;
 
 pub use config::{NanPolicy, OptimizerKind, ScheduleKind, TrainConfig};
-pub use evaluate::{constant_baseline, depth_stats, evaluate, DepthStats, Evaluation};
+pub use evaluate::{
+    constant_baseline, depth_stats, evaluate, evaluate_each, DepthStats, Evaluation,
+};
 pub use report::{OutputMode, Reporter};
 pub use run_dir::{MetricRow, RunDir};
 pub use task::{LossOutput, StepOutcome, Task};

@@ -49,6 +49,9 @@ pub struct EvalOptions {
     /// The evaluated region of each `H × W` map (the last two dimensions; maps of fewer
     /// dimensions are not cropped).
     pub crop: Crop,
+    /// Score only ground truth strictly below this (metres; `None` = no limit), predictions still
+    /// clipped to `[min_depth, max_depth]`: UwDepth's depth ranges (`< 5 m`, `< 1 m`).
+    pub below: Option<f64>,
 }
 
 /// An evaluation crop: the rectangle of each depth map the metrics read, as the benchmarks
@@ -112,6 +115,7 @@ impl EvalOptions {
             thresholds: vec![1.25, 1.25 * 1.25, 1.25 * 1.25 * 1.25],
             uav_range: 256.0,
             crop: Crop::Garg,
+            below: None,
         }
     }
     /// NYU (BTS/AdaBins): 1e-3 < g < 10 m, predictions clipped; Eigen's crop.
@@ -121,6 +125,11 @@ impl EvalOptions {
             crop: Crop::NyuEigen,
             ..Self::kitti()
         }
+    }
+    /// These options scoring only ground truth below `depth` metres (see [`EvalOptions::below`]).
+    pub fn below(mut self, depth: f64) -> Self {
+        self.below = Some(depth);
+        self
     }
     /// These options with `crop`.
     pub fn with_crop(mut self, crop: Crop) -> Self {
@@ -137,6 +146,7 @@ impl EvalOptions {
             thresholds: vec![1.05, 1.10, 1.25, 1.25 * 1.25, 1.25 * 1.25 * 1.25],
             uav_range: 256.0,
             crop: Crop::None,
+            below: None,
         }
     }
     /// With extra thresholds `extra` appended (e.g. `&[1.05, 1.10]`).
@@ -375,6 +385,7 @@ fn sums_of<T: Float>(
         if !inside(i)
             || m.as_ref().is_some_and(|m| m.data()[i] == T::ZERO)
             || !(g.is_finite() && g > o.min_depth && g < o.max_depth)
+            || o.below.is_some_and(|b| g >= b)
         {
             continue;
         }
@@ -410,6 +421,9 @@ pub struct MetricSummary {
     /// Per-image metrics averaged over images (KITTI, monodepth2, BTS, TransCG). `None` without
     /// images.
     pub image_mean: Option<DepthMetrics>,
+    /// The median over images of each per-image metric (UwDepth reports it beside the mean; an
+    /// even count takes the mean of the middle two, as `numpy.median`). `None` without images.
+    pub image_median: Option<DepthMetrics>,
     /// Metrics of all evaluated pixels pooled (the UAV paper's AE/MSE/RMSLE protocol).
     pub pixel_pooled: Option<DepthMetrics>,
 }
@@ -494,33 +508,49 @@ impl MetricAccumulator {
     /// Both data-set averages.
     pub fn summary(&self) -> MetricSummary {
         let k = self.per_image.len();
-        let image_mean = (k > 0).then(|| {
-            let avg = |f: &dyn Fn(&DepthMetrics) -> f64| -> f64 {
-                self.per_image.iter().map(f).sum::<f64>() / k as f64
-            };
-            DepthMetrics {
-                deltas: (0..self.opts.thresholds.len())
-                    .map(|j| (self.opts.thresholds[j], avg(&|m| m.deltas[j].1)))
-                    .collect(),
-                abs_rel: avg(&|m| m.abs_rel),
-                sq_rel: avg(&|m| m.sq_rel),
-                sq_rel_kitti: avg(&|m| m.sq_rel_kitti),
-                rmse: avg(&|m| m.rmse),
-                rmse_log: avg(&|m| m.rmse_log),
-                log10: avg(&|m| m.log10),
-                silog: avg(&|m| m.silog),
-                irmse: avg(&|m| m.irmse),
-                mae: avg(&|m| m.mae),
-                mse: avg(&|m| m.mse),
-                rmsle_uav: avg(&|m| m.rmsle_uav),
-                pixels: self.pooled.n,
+        let mean = |v: &mut Vec<f64>| v.iter().sum::<f64>() / v.len() as f64;
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            let n = v.len();
+            if n % 2 == 1 {
+                v[n / 2]
+            } else {
+                0.5 * (v[n / 2 - 1] + v[n / 2])
             }
-        });
+        };
+        let image_mean = (k > 0).then(|| self.over_images(&mean));
+        let image_median = (k > 0).then(|| self.over_images(&median));
         MetricSummary {
             images: k,
             skipped: self.skipped,
             image_mean,
+            image_median,
             pixel_pooled: (self.pooled.n > 0).then(|| self.pooled.metrics(&self.opts)),
+        }
+    }
+
+    /// Each metric reduced over the per-image values by `reduce` (mean or median); `pixels` is
+    /// the total of evaluated pixels. Needs at least one image.
+    fn over_images(&self, reduce: &dyn Fn(&mut Vec<f64>) -> f64) -> DepthMetrics {
+        let r = |f: &dyn Fn(&DepthMetrics) -> f64| -> f64 {
+            reduce(&mut self.per_image.iter().map(f).collect())
+        };
+        DepthMetrics {
+            deltas: (0..self.opts.thresholds.len())
+                .map(|j| (self.opts.thresholds[j], r(&|m| m.deltas[j].1)))
+                .collect(),
+            abs_rel: r(&|m| m.abs_rel),
+            sq_rel: r(&|m| m.sq_rel),
+            sq_rel_kitti: r(&|m| m.sq_rel_kitti),
+            rmse: r(&|m| m.rmse),
+            rmse_log: r(&|m| m.rmse_log),
+            log10: r(&|m| m.log10),
+            silog: r(&|m| m.silog),
+            irmse: r(&|m| m.irmse),
+            mae: r(&|m| m.mae),
+            mse: r(&|m| m.mse),
+            rmsle_uav: r(&|m| m.rmsle_uav),
+            pixels: self.pooled.n,
         }
     }
 }
