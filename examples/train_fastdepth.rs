@@ -3,7 +3,7 @@
 //! [--epochs N] [--set key=value]… [--quick]`.
 //!
 //! `--paper` runs `configs/fastdepth_{nyu,kitti}.toml` as they are: the seed's recipe (Adam, lr 1e-4,
-//! batch 64) with the original augmentation pipelines at 224×224 / 224×896. The defaults replace
+//! batch 64, 500 epochs) with the original augmentation pipelines at 224×224 / 224×896. The defaults replace
 //! that with a short-budget recipe so both runs finish in under 45 minutes on 2 cores (about 8
 //! minutes each here): smaller images and data set, batch 8, and a one-cycle schedule peaking at
 //! 1e-3 — the seed's constant 1e-4 at batch 64 makes only ~15 updates per epoch of 1,000 images,
