@@ -271,16 +271,7 @@ pub fn load_bytes<T: Float>(
         let t = st.tensor(name).expect("checked above");
         let r = match e {
             Entry::Rng(_) => unreachable!("skipped above"),
-            Entry::Counter(c) => match t.dtype() {
-                Dtype::I64 => {
-                    c.set(i64::from_le_bytes(t.data()[..8].try_into().unwrap()).max(0) as u64);
-                    Ok(())
-                }
-                d => Err(Error::invalid(
-                    "load",
-                    format!("{source}: counter {name} has dtype {d:?}, expected I64"),
-                )),
-            },
+            Entry::Counter(c) => counter_value("load", &source, name, &t).map(|v| c.set(v)),
             Entry::Param(p) => decode(name, t.dtype(), t.data())
                 .and_then(|v| p.set(Tensor::from_vec(v, t.shape())?)),
             Entry::Buffer(b) => decode(name, t.dtype(), t.data())
@@ -295,6 +286,28 @@ pub fn load_bytes<T: Float>(
         Some(e) => Err(e),
         None => Ok(report),
     }
+}
+
+/// The value of counter `name` stored as `t`: an I64 with one element (shape `[]` as written, or
+/// `[1]`); negative values read as 0. Anything else is an error naming `source` and `name`.
+pub(crate) fn counter_value(
+    op: &'static str,
+    source: &str,
+    name: &str,
+    t: &TensorView<'_>,
+) -> Result<u64> {
+    if t.dtype() != Dtype::I64 || t.shape().iter().product::<usize>() != 1 || t.data().len() != 8 {
+        return Err(Error::invalid(
+            op,
+            format!(
+                "{source}: counter {name} is {:?} {:?}, expected one I64",
+                t.dtype(),
+                t.shape()
+            ),
+        ));
+    }
+    let v = i64::from_le_bytes(t.data().try_into().expect("8 bytes checked"));
+    Ok(v.max(0) as u64)
 }
 
 /// Loads the safetensors file at `path` into `m` (see [`load_bytes`]).

@@ -183,23 +183,30 @@ pub fn load_training<T: Float>(
             Entry::Counter(c) => st
                 .tensor(&key)
                 .map_err(|_| Error::invalid("load_training", format!("{src} has no {key}")))
-                .map(|t| {
-                    c.set(
-                        i64::from_le_bytes(t.data()[..8].try_into().unwrap_or([0; 8])).max(0)
-                            as u64,
-                    )
-                }),
-            Entry::Rng(r) => st
-                .tensor(&format!("rng.{name}"))
-                .ok()
-                .and_then(|t| <[u8; 48]>::try_from(t.data()).ok())
-                .map(|s| r.restore(&s))
-                .ok_or_else(|| {
-                    Error::invalid(
+                .and_then(|t| crate::checkpoint::counter_value("load_training", &src, &key, &t))
+                .map(|v| c.set(v)),
+            Entry::Rng(r) => {
+                let rkey = format!("rng.{name}");
+                match st.tensor(&rkey) {
+                    Err(_) => Err(Error::invalid(
                         "load_training",
-                        format!("{src} has no generator state rng.{name}"),
-                    )
-                }),
+                        format!("{src} has no generator state {rkey}"),
+                    )),
+                    Ok(t) if t.dtype() != Dtype::U8 || t.shape() != [48] => Err(Error::invalid(
+                        "load_training",
+                        format!(
+                            "{src}: {rkey} is {:?} {:?}, expected U8 [48]",
+                            t.dtype(),
+                            t.shape()
+                        ),
+                    )),
+                    Ok(t) => {
+                        let s = <[u8; 48]>::try_from(t.data()).expect("48 bytes checked");
+                        r.restore(&s);
+                        Ok(())
+                    }
+                }
+            }
         };
         if let Err(e) = r {
             failure = Some(e);

@@ -5,7 +5,7 @@ use fathom_autograd::Var;
 use fathom_nn::layers::{Activation, BatchNorm2d, Conv2d, Dropout, Sequential};
 use fathom_nn::optim::{Adam, AdamConfig, Optimizer};
 use fathom_nn::train_state::{load_training, save_training, Progress};
-use fathom_nn::{named_parameters, Forward};
+use fathom_nn::{named_parameters, Forward, Module};
 use fathom_tensor::ops::nn::Conv2dOptions;
 use fathom_tensor::{Rng, Tensor};
 
@@ -101,5 +101,120 @@ fn a_resumed_run_reproduces_the_uninterrupted_losses_exactly() {
         e.contains("model.0.weight") && e.contains("state.safetensors"),
         "{e}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Rewrites the checkpoint at `path` with tensor `key` replaced by `(dtype, shape, bytes)`,
+/// keeping every other tensor and the metadata.
+fn replace_entry(
+    path: &std::path::Path,
+    key: &str,
+    dtype: safetensors::Dtype,
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+) {
+    let data = std::fs::read(path).unwrap();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&data).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&data).unwrap();
+    let mut owned: Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(n, t)| (n, t.dtype(), t.shape().to_vec(), t.data().to_vec()))
+        .collect();
+    let slot = owned
+        .iter_mut()
+        .find(|e| e.0 == key)
+        .unwrap_or_else(|| panic!("no {key}"));
+    *slot = (key.to_string(), dtype, shape, bytes);
+    let views: Vec<(String, safetensors::tensor::TensorView)> = owned
+        .iter()
+        .map(|(n, d, s, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    std::fs::write(
+        path,
+        safetensors::serialize(views, meta.metadata().clone()).unwrap(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn counters_and_generator_states_are_read_with_dtype_and_shape_checks() {
+    use safetensors::Dtype;
+    let dir = std::env::temp_dir().join(format!("fathom-resume-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = net();
+    let opt = optimizer(&m);
+    let progress = Progress {
+        epoch: 1,
+        step: 3,
+        rng: Rng::seed(2),
+    };
+    let mut counter = None;
+    let mut generator = None;
+    m.visit("", &mut |name, e| match e {
+        fathom_nn::Entry::Counter(_) => counter = Some(format!("model.{name}")),
+        fathom_nn::Entry::Rng(_) => generator = Some(format!("rng.{name}")),
+        _ => {}
+    });
+    let (counter, generator) = (
+        counter.expect("a BatchNorm counter"),
+        generator.expect("a dropout generator"),
+    );
+    let cases: Vec<(&str, &String, Dtype, Vec<usize>, Vec<u8>)> = vec![
+        (
+            "counter as F32",
+            &counter,
+            Dtype::F32,
+            vec![],
+            3.0f32.to_le_bytes().to_vec(),
+        ),
+        (
+            "counter of two",
+            &counter,
+            Dtype::I64,
+            vec![2],
+            [0u8; 16].to_vec(),
+        ),
+        (
+            "generator as F32",
+            &generator,
+            Dtype::F32,
+            vec![12],
+            [0u8; 48].to_vec(),
+        ),
+        (
+            "generator too short",
+            &generator,
+            Dtype::U8,
+            vec![40],
+            [0u8; 40].to_vec(),
+        ),
+    ];
+    for (what, key, dtype, shape, bytes) in cases {
+        let ckpt = dir.join("state.safetensors");
+        save_training(&ckpt, &m, &opt, &progress).unwrap();
+        replace_entry(&ckpt, key, dtype, shape, bytes);
+        let fresh = net();
+        let mut o = optimizer(&fresh);
+        let e = load_training(&ckpt, &fresh, &mut o)
+            .err()
+            .unwrap_or_else(|| panic!("{what}: a bad entry must not load"))
+            .to_string();
+        assert!(
+            e.contains(key.as_str()) && e.contains("state.safetensors"),
+            "{what}: {e}"
+        );
+    }
+    // The untouched checkpoint loads, and the counter keeps its value.
+    let ckpt = dir.join("state.safetensors");
+    save_training(&ckpt, &m, &opt, &progress).unwrap();
+    let fresh = net();
+    let mut o = optimizer(&fresh);
+    assert_eq!(load_training(&ckpt, &fresh, &mut o).unwrap().step, 3);
     std::fs::remove_dir_all(&dir).ok();
 }
