@@ -112,6 +112,10 @@ pub trait Float:
     }
     /// e^self.
     fn exp(self) -> Self;
+    /// `e^v` of every element of `v`, in place: `f32` through the vectorised
+    /// [`exp_f32_in_place`](crate::special::exp_f32_in_place) (relative error < 2·2⁻²³, 0 below
+    /// −87.33), `f64` through the library `exp` (exact to the last bit, for gradient checks).
+    fn exp_in_place(v: &mut [Self]);
     /// Natural logarithm.
     fn ln(self) -> Self;
     /// Square root.
@@ -218,8 +222,13 @@ fn check_gemm(
     );
 }
 
+/// The library `exp` of every element, in place.
+fn exp_f64_in_place(v: &mut [f64]) {
+    v.iter_mut().for_each(|x| *x = x.exp());
+}
+
 macro_rules! impl_float {
-    ($t:ty, $name:literal, $erf:path) => {
+    ($t:ty, $name:literal, $erf:path, $exp_slice:path) => {
         impl Float for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -247,6 +256,9 @@ macro_rules! impl_float {
             #[inline(always)]
             fn exp(self) -> Self {
                 <$t>::exp(self)
+            }
+            fn exp_in_place(v: &mut [Self]) {
+                $exp_slice(v)
             }
             #[inline(always)]
             fn ln(self) -> Self {
@@ -368,5 +380,10 @@ macro_rules! impl_float {
     };
 }
 
-impl_float!(f32, "f32", crate::special::erf_f32);
-impl_float!(f64, "f64", crate::special::erf_f64);
+impl_float!(
+    f32,
+    "f32",
+    crate::special::erf_f32,
+    crate::special::exp_f32_in_place
+);
+impl_float!(f64, "f64", crate::special::erf_f64, exp_f64_in_place);

@@ -107,3 +107,101 @@ mod tests {
         }
     }
 }
+
+/// Below this, [`exp_f32_in_place`] gives 0 (`exp(−87.3)` ≈ 1.2·10⁻³⁸, the smallest normal
+/// f32): the subnormal results of the library `exp` are flushed.
+const EXP_F32_LO: f32 = -87.33;
+/// Arguments above this are clamped to it (`exp(88.7)` is near the largest finite f32).
+const EXP_F32_HI: f32 = 88.7;
+/// ln 2 in two parts (Cody–Waite): few significant bits in the first, so `n · LN2_HI` is exact.
+const LN2_HI: f32 = 0.693_359_4;
+const LN2_LO: f32 = -2.121_944_4e-4;
+/// 1.5·2²³: adding and subtracting it rounds an f32 of magnitude < 2²² to the nearest integer
+/// (ties to even) in the default rounding mode, in any vector width.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+
+/// `e^x` of one f32 without branches, so that loops of it vectorise: `2ⁿ · p(r)` with
+/// `n = round(x / ln 2)`, `r = x − n·ln 2` (two-part ln 2) and a degree-7 Taylor polynomial on
+/// `|r| ≤ ln 2 / 2`. Relative error below 2·2⁻²³ for normal results (tested against
+/// `f64::exp`); 0 below
+/// −87.33 (where the exact value is subnormal), clamped above 88.7; NaN stays NaN.
+#[inline(always)]
+pub fn exp_f32_branchless(x: f32) -> f32 {
+    let xc = x.min(EXP_F32_HI).max(EXP_F32_LO);
+    let t = xc * std::f32::consts::LOG2_E + ROUND_MAGIC;
+    let n = t - ROUND_MAGIC;
+    let ni = t.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (1.0 / 2.0
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    // 2ⁿ for n ∈ [−126, 128]; n = 128 only for x near 88.7, split as 2·2¹²⁷.
+    let half = ni >> 1;
+    let scale_a = f32::from_bits(((half + 127) as u32) << 23);
+    let scale_b = f32::from_bits((((ni - half) + 127) as u32) << 23);
+    let y = p * scale_a * scale_b;
+    // `x.min(..).max(..)` turned a NaN into a bound; give it back, and flush the underflow.
+    if x.is_nan() {
+        x
+    } else if x < EXP_F32_LO {
+        0.0
+    } else {
+        y
+    }
+}
+
+/// [`exp_f32_branchless`] of every element of `v`, in place, compiled for the CPU's widest
+/// vectors ([`crate::kernels::simd::dispatch`]).
+pub fn exp_f32_in_place(v: &mut [f32]) {
+    crate::kernels::simd::dispatch(
+        #[inline(always)]
+        || {
+            for x in v.iter_mut() {
+                *x = exp_f32_branchless(*x);
+            }
+        },
+    )
+}
+
+#[cfg(test)]
+mod exp_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Relative error of `a` against the exact `b`, in units of f32's epsilon (2⁻²³).
+    fn ulps(a: f32, b: f64) -> f64 {
+        ((a as f64) - b).abs() / (b.abs() * f32::EPSILON as f64)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #[test]
+        fn branchless_exp_is_within_two_ulp(x in -87.3f32..88.7) {
+            let got = exp_f32_branchless(x);
+            let want = (x as f64).exp();
+            prop_assert!(ulps(got, want) <= 2.0, "exp({x}) = {got}, exact {want}");
+        }
+    }
+
+    #[test]
+    fn branchless_exp_edges_and_the_slice_version_agree() {
+        assert_eq!(exp_f32_branchless(0.0), 1.0);
+        assert_eq!(exp_f32_branchless(f32::NEG_INFINITY), 0.0);
+        assert_eq!(exp_f32_branchless(-1000.0), 0.0);
+        assert!(exp_f32_branchless(f32::NAN).is_nan());
+        assert!(exp_f32_branchless(88.7).is_finite() && exp_f32_branchless(88.7) > 3.0e38);
+        // Every sample of a dense sweep, through the dispatched slice version.
+        let xs: Vec<f32> = (0..20_001).map(|i| -100.0 + i as f32 * 0.01).collect();
+        let mut v = xs.clone();
+        exp_f32_in_place(&mut v);
+        for (&x, &y) in xs.iter().zip(&v) {
+            assert_eq!(y.to_bits(), exp_f32_branchless(x).to_bits(), "x = {x}");
+            if (EXP_F32_LO..=EXP_F32_HI).contains(&x) {
+                assert!(ulps(y, (x as f64).exp()) <= 2.0, "exp({x}) = {y}");
+            }
+        }
+    }
+}

@@ -412,11 +412,11 @@ impl<T: Float> Tensor<T> {
 fn softmax_row<T: Float>(x: &[T], dst: &mut [T], log: bool) {
     let m = x.iter().fold(T::NEG_INFINITY, |m, &v| m.max(v));
     let m = if m.is_finite() { m } else { T::ZERO };
-    let mut s = T::ZERO;
     for (o, &v) in dst.iter_mut().zip(x) {
-        *o = (v - m).exp();
-        s += *o;
+        *o = v - m;
     }
+    T::exp_in_place(dst);
+    let s = dst.iter().fold(T::ZERO, |s, &e| s + e);
     if log {
         let ls = s.ln();
         for (o, &v) in dst.iter_mut().zip(x) {
@@ -454,9 +454,11 @@ fn softmax_columns<T: Float>(x: &[T], dst: &mut [T], n: usize, inner: usize, log
             let row = &x[k * inner + c0..k * inner + c0 + w];
             let out = &mut dst[k * inner + c0..k * inner + c0 + w];
             for j in 0..w {
-                let e = (row[j] - m[j]).exp();
-                out[j] = e;
-                s[j] += e;
+                out[j] = row[j] - m[j];
+            }
+            T::exp_in_place(out);
+            for j in 0..w {
+                s[j] += out[j];
             }
         }
         if log {
