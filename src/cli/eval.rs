@@ -11,7 +11,7 @@ use fathom::nn::metrics::{EvalOptions, MetricAccumulator, MetricSummary};
 use fathom::tensor::{Error, Result, Tensor};
 use serde_json::json;
 
-use super::tensors::{has_tensor, read_tensor};
+use super::tensors::TensorFile;
 
 /// Arguments of `fathom eval`.
 #[derive(clap::Args, Debug)]
@@ -81,29 +81,24 @@ fn named(
 /// Prints the per-image means (and medians with `median`) of each block: one JSON object, or a
 /// table per block.
 fn print_metrics(title: &str, crop: &str, blocks: &[Block], median: bool, json_out: bool) {
-    let whole = blocks[0].summary;
     if json_out {
-        let mut v = json!({
-            "what": title,
-            "crop": crop,
-            "images": whole.images,
-            "metrics": named(&whole.image_mean),
-        });
-        if median {
-            v["median"] = json!(named(&whole.image_median));
-        }
+        // One range: its image count, means and (with `median`) medians.
+        let section = |s: &MetricSummary| {
+            let mut v = json!({"images": s.images, "metrics": named(&s.image_mean)});
+            if median {
+                v["median"] = json!(named(&s.image_median));
+            }
+            v
+        };
+        let mut v = section(blocks[0].summary);
+        v["what"] = json!(title);
+        v["crop"] = json!(crop);
         if blocks.len() > 1 {
             v["ranges"] = blocks[1..]
                 .iter()
                 .map(|b| {
-                    let mut r = json!({
-                        "below": b.below,
-                        "images": b.summary.images,
-                        "metrics": named(&b.summary.image_mean),
-                    });
-                    if median {
-                        r["median"] = json!(named(&b.summary.image_median));
-                    }
+                    let mut r = section(b.summary);
+                    r["below"] = json!(b.below);
                     r
                 })
                 .collect();
@@ -147,10 +142,9 @@ fn print_metrics(title: &str, crop: &str, blocks: &[Block], median: bool, json_o
 fn read_map(path: &Path, name: &str, scale: f32) -> Result<Tensor<f32>> {
     let t = if path.extension().is_some_and(|e| e == "png") {
         read_depth_png(path, scale)?.0
-    } else if has_tensor(path, name) {
-        read_tensor(path, name)?
     } else {
-        read_tensor(path, "depth")?
+        let f = TensorFile::open(path)?;
+        f.get(if f.has(name) { name } else { "depth" })?
     };
     match t.shape().len() {
         2 => t.reshape(&[1, 1, t.shape()[0], t.shape()[1]]),

@@ -10,7 +10,7 @@ use fathom::tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom::tensor::{Error, Result};
 
 use super::common::{rgb_batch, task_for};
-use super::tensors::{has_tensor, read_tensor, write_tensors};
+use super::tensors::{write_tensors, TensorFile};
 
 /// Arguments of `fathom predict`.
 #[derive(clap::Args, Debug)]
@@ -43,7 +43,8 @@ pub fn run(a: Args) -> Result<()> {
     let weights = a.weights.to_string_lossy().into_owned();
     let is_tensor = a.input.extension().is_some_and(|e| e == "safetensors");
     if is_tensor {
-        let rgb = read_tensor(&a.input, "rgb")?;
+        let input = TensorFile::open(&a.input)?;
+        let rgb = input.get("rgb")?;
         if rgb.shape().len() != 4 || rgb.shape()[1] != 3 {
             return Err(Error::invalid(
                 "predict",
@@ -56,8 +57,8 @@ pub fn run(a: Args) -> Result<()> {
         }
         let (h, w) = (rgb.shape()[2], rgb.shape()[3]);
         let task = task_for(&a.model, Some(&weights), h, w, a.max_depth)?;
-        let prior = if has_tensor(&a.input, "prior") {
-            Some(read_tensor(&a.input, "prior")?)
+        let prior = if input.has("prior") {
+            Some(input.get("prior")?)
         } else {
             None
         };

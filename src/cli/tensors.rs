@@ -7,42 +7,58 @@ use fathom_tensor::{Error, Result, Tensor};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
-/// Reads tensor `name` (F32, F64, F16 or BF16) from a safetensors file as f32.
-pub fn read_tensor(path: &Path, name: &str) -> Result<Tensor<f32>> {
-    let bytes = std::fs::read(path)
-        .map_err(|e| Error::invalid("tensors", format!("{}: cannot read: {e}", path.display())))?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| {
-        Error::invalid(
-            "tensors",
-            format!("{}: not a safetensors file: {e}", path.display()),
-        )
-    })?;
-    let view = st.tensor(name).map_err(|_| {
-        let names: Vec<String> = st.names().into_iter().map(|s| s.to_string()).collect();
-        Error::invalid(
-            "tensors",
-            format!(
-                "{}: no tensor named {name:?} (it has: {})",
-                path.display(),
-                names.join(", ")
-            ),
-        )
-    })?;
-    let values = fathom_nn::checkpoint::decode::<f32>(name, view.dtype(), view.data())
-        .map_err(|e| Error::invalid("tensors", format!("{}: {e}", path.display())))?;
-    Tensor::from_vec(values, view.shape())
+/// A safetensors file read once, whose tensors are then taken by name.
+pub struct TensorFile {
+    path: std::path::PathBuf,
+    bytes: Vec<u8>,
 }
 
-/// True when the file holds a tensor called `name`.
-pub fn has_tensor(path: &Path, name: &str) -> bool {
-    std::fs::read(path)
-        .ok()
-        .and_then(|b| {
-            SafeTensors::deserialize(&b)
-                .ok()
-                .map(|st| st.tensor(name).is_ok())
+impl TensorFile {
+    /// Reads the file at `path` and checks that it is a safetensors file.
+    pub fn open(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| {
+            Error::invalid("tensors", format!("{}: cannot read: {e}", path.display()))
+        })?;
+        let f = TensorFile {
+            path: path.to_path_buf(),
+            bytes,
+        };
+        f.view()?;
+        Ok(f)
+    }
+
+    fn view(&self) -> Result<SafeTensors<'_>> {
+        SafeTensors::deserialize(&self.bytes).map_err(|e| {
+            Error::invalid(
+                "tensors",
+                format!("{}: not a safetensors file: {e}", self.path.display()),
+            )
         })
-        .unwrap_or(false)
+    }
+
+    /// True when the file holds a tensor called `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.view().is_ok_and(|st| st.tensor(name).is_ok())
+    }
+
+    /// Tensor `name` (F32, F64, F16 or BF16) as f32; the error lists the names the file has.
+    pub fn get(&self, name: &str) -> Result<Tensor<f32>> {
+        let st = self.view()?;
+        let view = st.tensor(name).map_err(|_| {
+            let names: Vec<String> = st.names().into_iter().map(|s| s.to_string()).collect();
+            Error::invalid(
+                "tensors",
+                format!(
+                    "{}: no tensor named {name:?} (it has: {})",
+                    self.path.display(),
+                    names.join(", ")
+                ),
+            )
+        })?;
+        let values = fathom_nn::checkpoint::decode::<f32>(name, view.dtype(), view.data())
+            .map_err(|e| Error::invalid("tensors", format!("{}: {e}", self.path.display())))?;
+        Tensor::from_vec(values, view.shape())
+    }
 }
 
 /// Writes f32 tensors under their names, atomically.
