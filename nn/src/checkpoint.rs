@@ -271,7 +271,7 @@ pub fn load_bytes<T: Float>(
         let t = st.tensor(name).expect("checked above");
         let r = match e {
             Entry::Rng(_) => unreachable!("skipped above"),
-            Entry::Counter(c) => counter_value("load", &source, name, &t).map(|v| c.set(v)),
+            Entry::Counter(c) => counter_value("load", source, name, &t).map(|v| c.set(v)),
             Entry::Param(p) => decode(name, t.dtype(), t.data())
                 .and_then(|v| p.set(Tensor::from_vec(v, t.shape())?)),
             Entry::Buffer(b) => decode(name, t.dtype(), t.data())

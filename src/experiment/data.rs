@@ -33,8 +33,13 @@ pub struct DataInfo {
 
 /// Says each of the datasets' notes (what opening them dropped or ignored) and returns them.
 fn collect_notes(sets: &[&Arc<dyn Dataset>], say: &dyn Fn(&str)) -> Vec<String> {
-    let mut notes: Vec<String> = sets.iter().flat_map(|d| d.notes()).collect();
-    notes.dedup();
+    // Splits of one folder can report the same file (AirSim lists the folder's orphans in each).
+    let mut notes: Vec<String> = Vec::new();
+    for n in sets.iter().flat_map(|d| d.notes()) {
+        if !notes.contains(&n) {
+            notes.push(n);
+        }
+    }
     for n in &notes {
         say(&format!("data: {n}"));
     }

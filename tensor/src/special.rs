@@ -127,7 +127,7 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 /// −87.33 (where the exact value is subnormal), clamped above 88.7; NaN stays NaN.
 #[inline(always)]
 pub fn exp_f32_branchless(x: f32) -> f32 {
-    let xc = x.min(EXP_F32_HI).max(EXP_F32_LO);
+    let xc = x.clamp(EXP_F32_LO, EXP_F32_HI);
     let t = xc * std::f32::consts::LOG2_E + ROUND_MAGIC;
     let n = t - ROUND_MAGIC;
     let ni = t.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
@@ -143,7 +143,7 @@ pub fn exp_f32_branchless(x: f32) -> f32 {
     let scale_a = f32::from_bits(((half + 127) as u32) << 23);
     let scale_b = f32::from_bits((((ni - half) + 127) as u32) << 23);
     let y = p * scale_a * scale_b;
-    // `x.min(..).max(..)` turned a NaN into a bound; give it back, and flush the underflow.
+    // A NaN argument gives itself back (the bit tricks above garble it); flush the underflow.
     if x.is_nan() {
         x
     } else if x < EXP_F32_LO {

@@ -160,8 +160,7 @@ impl Flsea {
                 ),
             ));
         }
-        if sequences.len() >= 3 && !sequences.iter().any(|s| has_split_lists(s)) {
-            let held_out = held_out_sequences(sequences.len());
+        if let Some(held_out) = held_out_count(&sequences) {
             for (i, seq) in sequences.iter().enumerate() {
                 if (split == Split::Train) != (i >= sequences.len() - held_out) {
                     entries.extend(scan_sequence(seq)?);
@@ -170,12 +169,12 @@ impl Flsea {
             return Self::checked(root, split, entries);
         }
         for seq in &sequences {
-            let (train, test) = (
-                seq.join("imgs").join(TRAIN_LIST),
-                seq.join("imgs").join(TEST_LIST),
-            );
-            if train.is_file() || test.is_file() {
-                let list = if split == Split::Train { train } else { test };
+            if has_split_lists(seq) {
+                let list = seq.join("imgs").join(if split == Split::Train {
+                    TRAIN_LIST
+                } else {
+                    TEST_LIST
+                });
                 if list.is_file() {
                     entries.extend(read_list(seq, &list)?);
                 }
@@ -198,10 +197,7 @@ impl Flsea {
     pub fn held_out(root: impl AsRef<Path>) -> Result<Vec<String>> {
         let root = root.as_ref();
         let sequences = find_sequences(root)?;
-        if sequences.len() < 3 || sequences.iter().any(|s| has_split_lists(s)) {
-            return Ok(vec![]);
-        }
-        let k = held_out_sequences(sequences.len());
+        let k = held_out_count(&sequences).unwrap_or(0);
         Ok(sequences[sequences.len() - k..]
             .iter()
             .map(|s| relative_name(root, s))
@@ -234,10 +230,13 @@ fn has_split_lists(seq: &Path) -> bool {
     seq.join("imgs").join(TRAIN_LIST).is_file() || seq.join("imgs").join(TEST_LIST).is_file()
 }
 
-/// How many of `n` sequences the by-sequence split holds out: 2 of 12 as seed 000, `round(n/6)`
-/// in general, at least one.
-fn held_out_sequences(n: usize) -> usize {
-    ((n as f64 / 6.0).round() as usize).clamp(1, n - 1)
+/// How many of the (sorted) `sequences` the by-sequence split holds out — 2 of 12 as seed 000,
+/// `round(n/6)` in general, at least one — or `None` when the split is not by sequence (fewer
+/// than three sequences, or split lists present).
+fn held_out_count(sequences: &[PathBuf]) -> Option<usize> {
+    let n = sequences.len();
+    (n >= 3 && !sequences.iter().any(|s| has_split_lists(s)))
+        .then(|| ((n as f64 / 6.0).round() as usize).clamp(1, n - 1))
 }
 
 /// Rasterises points given in the 240×320 feature grid into a `1×H×W` sparse map (nearest pixel;

@@ -618,13 +618,8 @@ pub fn kitti_eigen_crop<T: Float>(h: usize, w: usize) -> Tensor<T> {
 }
 
 /// The NYU Eigen crop: rows 45..471, cols 41..601 of 480×640 (BTS/AdaBins `eval_mask`); other
-/// sizes scale the bounds proportionally (rounded).
+/// sizes scale the bounds proportionally (rounded), as [`Crop::NyuEigen`].
 pub fn nyu_eigen_crop<T: Float>(h: usize, w: usize) -> Tensor<T> {
-    let s = |v: f64, full: f64, n: usize| (v * n as f64 / full).round() as usize;
-    rect_mask(
-        h,
-        w,
-        (s(45.0, 480.0, h), s(471.0, 480.0, h)),
-        (s(41.0, 640.0, w), s(601.0, 640.0, w)),
-    )
+    let [r0, r1, c0, c1] = Crop::NyuEigen.bounds(h, w).expect("a crop");
+    rect_mask(h, w, (r0, r1), (c0, c1))
 }
