@@ -52,6 +52,8 @@ fn synth_train_eval_predict() {
     assert!(dir
         .join("flsea/synthetic/seabed/imgs/dataset_with_matched_features.csv")
         .is_file());
+    // Progress is drawn only on a terminal: a log of stderr holds no carriage returns.
+    assert!(!o.stderr.contains(&b'\r'), "{}", text(&o));
 
     let o = fathom(
         &[
@@ -82,6 +84,20 @@ fn synth_train_eval_predict() {
     ] {
         assert!(run.join(f).is_file(), "{f} missing:\n{out}");
     }
+    // metrics.csv is tidy: the header and six fields in every row, as any CSV reader expects.
+    let mut csv = csv::Reader::from_path(run.join("metrics.csv")).unwrap();
+    assert_eq!(
+        csv.headers().unwrap(),
+        vec!["kind", "epoch", "step", "lr", "name", "value"].as_slice()
+    );
+    let recs: Vec<csv::StringRecord> = csv.records().map(|r| r.unwrap()).collect();
+    assert!(
+        recs.iter().any(|r| &r[0] == "val" && &r[4] == "rmse"),
+        "{recs:?}"
+    );
+    assert!(recs
+        .iter()
+        .all(|r| r.len() == 6 && r[5].parse::<f64>().is_ok()));
 
     let o = fathom(&["eval", "--run", "runs/t-quick", "--json"], &dir);
     assert!(o.status.success(), "{}", text(&o));
@@ -110,10 +126,15 @@ fn synth_train_eval_predict() {
             "x.safetensors",
             "--output",
             "y.safetensors",
+            "--json",
         ],
         &dir,
     );
     assert!(o.status.success(), "{}", text(&o));
+    let p: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
+    assert_eq!(p["shape"], serde_json::json!([1, 1, 64, 64]), "{p}");
+    assert_eq!(p["files"][0], "y.safetensors", "{p}");
     let o = fathom(
         &[
             "eval",
@@ -217,10 +238,6 @@ fn user_errors_are_one_clear_line() {
             ],
             "x.png",
         ),
-        (
-            &["synth", "--kind", "lunar", "--out", "o"],
-            "unknown --kind \"lunar\"",
-        ),
     ];
     for (args, want) in cases {
         let o = fathom(args, &dir);
@@ -236,6 +253,181 @@ fn user_errors_are_one_clear_line() {
             "{args:?}: {err}"
         );
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_choices_and_conflicting_flags_exit_2_with_the_choices() {
+    let dir = workdir("choices");
+    let cases: &[(&[&str], &[&str])] = &[
+        (
+            &["synth", "--kind", "lunar", "--out", "o"],
+            &[
+                "lunar",
+                "indoor",
+                "driving",
+                "aerial",
+                "underwater",
+                "transparent",
+            ],
+        ),
+        (
+            &[
+                "eval",
+                "--pred",
+                "p.png",
+                "--gt",
+                "g.png",
+                "--protocol",
+                "mars",
+            ],
+            &["mars", "nyu", "kitti", "flsea", "transcg", "uav"],
+        ),
+        (
+            &["eval", "--run", "r", "--split", "training"],
+            &["training", "val", "test"],
+        ),
+        (
+            &["eval", "--run", "r", "--crop", "tight"],
+            &["tight", "garg", "eigen", "guidedepth", "none"],
+        ),
+        (
+            &[
+                "predict",
+                "--model",
+                "resnet9000",
+                "--weights",
+                "w",
+                "--input",
+                "x",
+                "--output",
+                "y",
+            ],
+            &["resnet9000", "fastdepth", "uwdepth", "guidedepth-s"],
+        ),
+        (&["info", "resnet9000"], &["fastdepth", "kd-student"]),
+        (&["bench", "resnet9000"], &["fastdepth", "kd-student"]),
+        (&["train", "--quiet", "--json"], &["--quiet", "--json"]),
+        (
+            &[
+                "eval",
+                "--run",
+                "r",
+                "--weights",
+                "w.safetensors",
+                "--config",
+                "c.toml",
+            ],
+            &["--run", "--weights"],
+        ),
+    ];
+    for (args, want) in cases {
+        let o = fathom(args, &dir);
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        for w in *want {
+            assert!(err.contains(w), "{args:?}: expected {w:?} in {err}");
+        }
+    }
+    // `--help` lists the choices too.
+    let o = fathom(&["synth", "--help"], &dir);
+    let help = text(&o);
+    assert!(
+        help.contains("possible values") && help.contains("underwater"),
+        "{help}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `train --json` prints JSON lines only, ending with the summary; a SIGINT saves the checkpoint
+/// and exits 130, and the run resumes from it.
+#[test]
+#[cfg(unix)]
+fn train_json_is_json_lines_and_sigint_exits_130_after_saving() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let dir = workdir("sigint");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fathom"))
+        .args([
+            "train",
+            "--json",
+            "--set",
+            "name=\"s\"",
+            "--set",
+            "train.epochs=1000",
+            "--set",
+            "data.train_samples=48",
+            "--set",
+            "data.val_samples=8",
+            "--set",
+            "data.height=64",
+            "--set",
+            "data.width=64",
+            "--set",
+            "train.batch_size=8",
+        ])
+        .current_dir(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run fathom");
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let mut events = vec![];
+    // Interrupt once the second batch is reported (training is under way).
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"));
+        let batches = events
+            .iter()
+            .filter(|e: &&serde_json::Value| e["event"] == "batch")
+            .count();
+        events.push(v);
+        if batches >= 1 && events.last().unwrap()["event"] == "batch" {
+            break;
+        }
+    }
+    let pid = child.id().to_string();
+    let kill = Command::new("kill").args(["-INT", &pid]).status().unwrap();
+    assert!(kill.success());
+    for line in lines {
+        let line = line.unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"));
+        events.push(v);
+    }
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert_eq!(status.code(), Some(130), "{stderr}");
+    let last = events.last().unwrap();
+    assert_eq!(last["event"], "summary", "{last}");
+    assert_eq!(last["status"], "Interrupted", "{last}");
+    let run = dir.join("runs/s");
+    assert!(run.join("checkpoints/last.safetensors").is_file());
+    let steps = last["steps"].as_u64().unwrap();
+    assert!(steps >= 2, "{last}");
+    // The interrupted run goes on from its checkpoint.
+    let o = fathom(
+        &[
+            "train",
+            "--resume",
+            "runs/s",
+            "--json",
+            "--set",
+            "train.epochs=1",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let resumed: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
+    let end = resumed.last().unwrap();
+    assert_eq!(end["event"], "summary", "{end}");
+    assert!(end["steps"].as_u64().unwrap() > steps, "{end}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -271,6 +463,39 @@ fn info_lists_models_and_counts_parameters_and_flops() {
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no forward FLOP line in {out}"));
     assert!(gflop > 0.08 && gflop < 0.2, "{gflop} GFLOP at 64×64");
+    let o = fathom(
+        &[
+            "info",
+            "fastdepth",
+            "--height",
+            "64",
+            "--width",
+            "64",
+            "--json",
+        ],
+        &dir,
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
+    assert_eq!(v["parameters"], 3960930, "{v}");
+    assert_eq!(v["output"], serde_json::json!([1, 1, 64, 64]), "{v}");
+    let json_gflop = v["flops"].as_f64().unwrap() / 1e9;
+    assert!(
+        (json_gflop - gflop).abs() <= 6e-4,
+        "{json_gflop} vs {gflop}"
+    );
+    assert!(v["ops"].as_array().unwrap().len() > 10, "{v}");
+    let o = fathom(&["info", "--json"], &dir);
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
+    assert!(
+        v["models"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m["name"] == "uwdepth"),
+        "{v}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -297,5 +522,33 @@ fn lr_find_writes_its_plot_and_a_suggestion() {
     assert!(o.status.success(), "{out}");
     assert!(out.contains("suggested learning rates: valley"), "{out}");
     assert!(dir.join("lr_find.png").is_file());
+    let o = fathom(
+        &[
+            "lr-find",
+            "--steps",
+            "12",
+            "--json",
+            "--plot",
+            "lr2.png",
+            "--set",
+            "data.height=64",
+            "--set",
+            "data.width=64",
+            "--set",
+            "data.train_samples=32",
+            "--set",
+            "data.val_samples=8",
+        ],
+        &dir,
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
+    let valley = v["valley"].as_f64().unwrap();
+    assert!(valley > 1e-7 && valley < 10.0, "{v}");
+    assert_eq!(
+        v["lrs"].as_array().unwrap().len(),
+        v["losses"].as_array().unwrap().len()
+    );
+    assert!(dir.join("lr2.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -9,7 +9,7 @@ use fathom::data::{Dataset, Loader, LoaderConfig, Sample};
 use fathom::nn::layers::conv::Conv2d;
 use fathom::nn::loss::depth::mse;
 use fathom::nn::metrics::EvalOptions;
-use fathom::nn::{named_parameters, Entry, Forward, Module};
+use fathom::nn::{named_parameters, Forward, Module};
 use fathom::tensor::ops::nn::Conv2dOptions;
 use fathom::tensor::{Result, Rng, Tensor};
 use fathom::train::*;
@@ -47,9 +47,9 @@ struct TinyNet {
 }
 
 impl Module for TinyNet {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv1.visit(&format!("{prefix}conv1."), f);
-        self.conv2.visit(&format!("{prefix}conv2."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv1", &self.conv1);
+        f("conv2", &self.conv2);
     }
 }
 

@@ -688,6 +688,32 @@ fn jpeg_decodes_within_compression_loss_and_names_corrupt_files() {
         }
     }
     assert!(worst < 12.0 / 255.0, "worst JPEG error {worst}");
+    // Progressive with 4:2:0 chroma: the chroma is smoothed, so the bound is looser.
+    let prog = read_rgb(dir.join("gradient_progressive.jpg")).unwrap();
+    assert_eq!(prog.shape(), &[3, 12, 20]);
+    let luma = |d: &[f32], i: usize| 0.299 * d[i] + 0.587 * d[n + i] + 0.114 * d[2 * n + i];
+    let src_f: Vec<f32> = (0..3 * n)
+        .map(|k| src[(k % n) * 3 + k / n] as f32 / 255.0)
+        .collect();
+    let worst_luma = (0..n)
+        .map(|i| (luma(prog.data(), i) - luma(&src_f, i)).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst_luma < 12.0 / 255.0,
+        "worst progressive luma error {worst_luma}"
+    );
+    // Grayscale: the same value in all three channels.
+    let gray = read_rgb(dir.join("gradient_gray.jpg")).unwrap();
+    let gsrc = std::fs::read(dir.join("gradient_gray.raw")).unwrap();
+    assert_eq!(gray.shape(), &[3, 12, 20]);
+    let g = gray.data();
+    for i in 0..n {
+        assert!(g[i] == g[n + i] && g[i] == g[2 * n + i], "gray pixel {i}");
+        assert!(
+            (g[i] - gsrc[i] as f32 / 255.0).abs() < 8.0 / 255.0,
+            "gray pixel {i}"
+        );
+    }
     let t = TempDir::new("jpeg");
     let bad = t.path("bad.jpg");
     let bytes = std::fs::read(dir.join("gradient.jpg")).unwrap();

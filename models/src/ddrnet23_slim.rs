@@ -9,7 +9,7 @@
 
 use fathom_autograd::Var;
 use fathom_nn::layers::{conv_bn_act, Activation, BatchNorm2d, Conv2d, Sequential, Spatial};
-use fathom_nn::{Entry, Forward, Module};
+use fathom_nn::{Forward, Module};
 use fathom_tensor::kernels::conv::Activation as Fused;
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget, Pool2dOptions};
 use fathom_tensor::{Error, Result, Rng};
@@ -65,20 +65,13 @@ impl BasicBlock {
 }
 
 impl Module for BasicBlock {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv1.visit(&format!("{prefix}conv1."), f);
-        self.bn1.visit(&format!("{prefix}bn1."), f);
-        self.conv2.visit(&format!("{prefix}conv2."), f);
-        self.bn2.visit(&format!("{prefix}bn2."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv1", &self.conv1);
+        f("bn1", &self.bn1);
+        f("conv2", &self.conv2);
+        f("bn2", &self.bn2);
         if let Some(d) = &self.downsample {
-            d.visit(&format!("{prefix}downsample."), f);
-        }
-    }
-    fn set_training(&self, on: bool) {
-        self.bn1.set_training(on);
-        self.bn2.set_training(on);
-        if let Some(d) = &self.downsample {
-            d.set_training(on);
+            f("downsample", d);
         }
     }
 }
@@ -132,23 +125,15 @@ impl Bottleneck {
 }
 
 impl Module for Bottleneck {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv1.visit(&format!("{prefix}conv1."), f);
-        self.bn1.visit(&format!("{prefix}bn1."), f);
-        self.conv2.visit(&format!("{prefix}conv2."), f);
-        self.bn2.visit(&format!("{prefix}bn2."), f);
-        self.conv3.visit(&format!("{prefix}conv3."), f);
-        self.bn3.visit(&format!("{prefix}bn3."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv1", &self.conv1);
+        f("bn1", &self.bn1);
+        f("conv2", &self.conv2);
+        f("bn2", &self.bn2);
+        f("conv3", &self.conv3);
+        f("bn3", &self.bn3);
         if let Some(d) = &self.downsample {
-            d.visit(&format!("{prefix}downsample."), f);
-        }
-    }
-    fn set_training(&self, on: bool) {
-        self.bn1.set_training(on);
-        self.bn2.set_training(on);
-        self.bn3.set_training(on);
-        if let Some(d) = &self.downsample {
-            d.set_training(on);
+            f("downsample", d);
         }
     }
 }
@@ -235,23 +220,16 @@ impl Dappm {
 }
 
 impl Module for Dappm {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
         for (i, s) in self.scales.iter().enumerate() {
-            s.visit(&format!("{prefix}scale{}.", i + 1), f);
+            f(&format!("scale{}", i + 1), s);
         }
-        self.scale0.visit(&format!("{prefix}scale0."), f);
+        f("scale0", &self.scale0);
         for (i, p) in self.process.iter().enumerate() {
-            p.visit(&format!("{prefix}process{}.", i + 1), f);
+            f(&format!("process{}", i + 1), p);
         }
-        self.compression.visit(&format!("{prefix}compression."), f);
-        self.shortcut.visit(&format!("{prefix}shortcut."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.scales.iter().for_each(|s| s.set_training(on));
-        self.scale0.set_training(on);
-        self.process.iter().for_each(|p| p.set_training(on));
-        self.compression.set_training(on);
-        self.shortcut.set_training(on);
+        f("compression", &self.compression);
+        f("shortcut", &self.shortcut);
     }
 }
 
@@ -297,15 +275,11 @@ impl SegmentHead {
 }
 
 impl Module for SegmentHead {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.bn1.visit(&format!("{prefix}bn1."), f);
-        self.conv1.visit(&format!("{prefix}conv1."), f);
-        self.bn2.visit(&format!("{prefix}bn2."), f);
-        self.conv2.visit(&format!("{prefix}conv2."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.bn1.set_training(on);
-        self.bn2.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("bn1", &self.bn1);
+        f("conv1", &self.conv1);
+        f("bn2", &self.bn2);
+        f("conv2", &self.conv2);
     }
 }
 
@@ -412,41 +386,21 @@ impl Ddrnet23Slim {
 }
 
 impl Module for Ddrnet23Slim {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv1.visit(&format!("{prefix}conv1."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv1", &self.conv1);
         for (i, l) in self.layers.iter().enumerate() {
-            l.visit(&format!("{prefix}layer{}.", i + 1), f);
+            f(&format!("layer{}", i + 1), l);
         }
-        self.compression3
-            .visit(&format!("{prefix}compression3."), f);
-        self.compression4
-            .visit(&format!("{prefix}compression4."), f);
-        self.down3.visit(&format!("{prefix}down3."), f);
-        self.down4.visit(&format!("{prefix}down4."), f);
-        self.layer3_.visit(&format!("{prefix}layer3_."), f);
-        self.layer4_.visit(&format!("{prefix}layer4_."), f);
-        self.layer5_.visit(&format!("{prefix}layer5_."), f);
-        self.layer5.visit(&format!("{prefix}layer5."), f);
-        self.spp.visit(&format!("{prefix}spp."), f);
-        self.final_layer.visit(&format!("{prefix}final_layer."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.conv1.set_training(on);
-        self.layers.iter().for_each(|l| l.set_training(on));
-        for s in [
-            &self.compression3,
-            &self.compression4,
-            &self.down3,
-            &self.down4,
-            &self.layer3_,
-            &self.layer4_,
-            &self.layer5_,
-            &self.layer5,
-        ] {
-            s.set_training(on);
-        }
-        self.spp.set_training(on);
-        self.final_layer.set_training(on);
+        f("compression3", &self.compression3);
+        f("compression4", &self.compression4);
+        f("down3", &self.down3);
+        f("down4", &self.down4);
+        f("layer3_", &self.layer3_);
+        f("layer4_", &self.layer4_);
+        f("layer5_", &self.layer5_);
+        f("layer5", &self.layer5);
+        f("spp", &self.spp);
+        f("final_layer", &self.final_layer);
     }
 }
 

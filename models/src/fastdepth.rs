@@ -27,7 +27,7 @@
 use fathom_autograd::Var;
 use fathom_nn::init;
 use fathom_nn::layers::{conv_bn_act, BatchNorm2d, Conv2d};
-use fathom_nn::{Entry, Forward, Module};
+use fathom_nn::{Forward, Module};
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::ops::nn::{Conv2dOptions, InterpMode, InterpTarget};
 use fathom_tensor::{ensure, Result, Rng};
@@ -104,26 +104,12 @@ impl ConvBnAct {
             .weight
             .set(init::normal(&s, 0.0, (2.0 / n).sqrt(), rng))
     }
-
-    /// Visits the conv under `{prefix}{conv_idx}.` and the BatchNorm under `{prefix}{bn_idx}.`.
-    fn visit_at(
-        &self,
-        prefix: &str,
-        conv_idx: usize,
-        bn_idx: usize,
-        f: &mut dyn FnMut(&str, Entry<'_, f32>),
-    ) {
-        self.conv.visit(&format!("{prefix}{conv_idx}."), f);
-        self.bn.visit(&format!("{prefix}{bn_idx}."), f);
-    }
 }
 
 impl Module for ConvBnAct {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.visit_at(prefix, 0, 1, f);
-    }
-    fn set_training(&self, on: bool) {
-        self.bn.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("0", &self.conv);
+        f("1", &self.bn);
     }
 }
 
@@ -153,13 +139,13 @@ impl DwSeparable {
 }
 
 impl Module for DwSeparable {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.dw.visit_at(prefix, 0, 1, f);
-        self.pw.visit_at(prefix, 3, 4, f);
-    }
-    fn set_training(&self, on: bool) {
-        self.dw.set_training(on);
-        self.pw.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        // One `nn.Sequential` of six layers in the original: 0 dw conv, 1 BN, 2 ReLU, 3 pw conv,
+        // 4 BN, 5 ReLU.
+        f("0", &self.dw.conv);
+        f("1", &self.dw.bn);
+        f("3", &self.pw.conv);
+        f("4", &self.pw.bn);
     }
 }
 
@@ -189,13 +175,9 @@ impl DecoderStage {
 }
 
 impl Module for DecoderStage {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.dw.visit(&format!("{prefix}0."), f);
-        self.pw.visit(&format!("{prefix}1."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.dw.set_training(on);
-        self.pw.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("0", &self.dw);
+        f("1", &self.pw);
     }
 }
 
@@ -294,21 +276,15 @@ impl FastDepth {
 }
 
 impl Module for FastDepth {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv0.visit(&format!("{prefix}conv0."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv0", &self.conv0);
         for (i, b) in self.blocks.iter().enumerate() {
-            b.visit(&format!("{prefix}conv{}.", i + 1), f);
+            f(&format!("conv{}", i + 1), b);
         }
         for (i, s) in self.decoder.iter().enumerate() {
-            s.visit(&format!("{prefix}decode_conv{}.", i + 1), f);
+            f(&format!("decode_conv{}", i + 1), s);
         }
-        self.head.visit(&format!("{prefix}decode_conv6."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.conv0.set_training(on);
-        self.blocks.iter().for_each(|b| b.set_training(on));
-        self.decoder.iter().for_each(|s| s.set_training(on));
-        self.head.set_training(on);
+        f("decode_conv6", &self.head);
     }
 }
 

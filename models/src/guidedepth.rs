@@ -8,7 +8,7 @@
 
 use fathom_autograd::Var;
 use fathom_nn::layers::{Activation, Conv2d, Linear, Sequential};
-use fathom_nn::{Entry, Forward, Module};
+use fathom_nn::{Forward, Module};
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom_tensor::{Error, Result, Rng, Tensor};
 
@@ -37,8 +37,8 @@ impl SeLayer {
 }
 
 impl Module for SeLayer {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.fc.visit(&format!("{prefix}fc."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("fc", &self.fc);
     }
 }
 
@@ -112,18 +112,12 @@ impl GuidedUpsamplingBlock {
 }
 
 impl Module for GuidedUpsamplingBlock {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.feature_conv
-            .visit(&format!("{prefix}feature_conv."), f);
-        self.guide_conv.visit(&format!("{prefix}guide_conv."), f);
-        self.comb_conv.visit(&format!("{prefix}comb_conv."), f);
-        self.reduce.visit(&format!("{prefix}reduce."), f);
-        self.se_block.visit(&format!("{prefix}SE_block."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.feature_conv.set_training(on);
-        self.guide_conv.set_training(on);
-        self.comb_conv.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("feature_conv", &self.feature_conv);
+        f("guide_conv", &self.guide_conv);
+        f("comb_conv", &self.comb_conv);
+        f("reduce", &self.reduce);
+        f("SE_block", &self.se_block);
     }
 }
 
@@ -205,18 +199,11 @@ impl GuideDepth {
 }
 
 impl Module for GuideDepth {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.feature_extractor
-            .visit(&format!("{prefix}feature_extractor."), f);
-        self.up_1.visit(&format!("{prefix}up_1."), f);
-        self.up_2.visit(&format!("{prefix}up_2."), f);
-        self.up_3.visit(&format!("{prefix}up_3."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.feature_extractor.set_training(on);
-        self.up_1.set_training(on);
-        self.up_2.set_training(on);
-        self.up_3.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("feature_extractor", &self.feature_extractor);
+        f("up_1", &self.up_1);
+        f("up_2", &self.up_2);
+        f("up_3", &self.up_3);
     }
 }
 

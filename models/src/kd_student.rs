@@ -21,7 +21,7 @@
 use fathom_autograd::{no_grad, Var};
 use fathom_nn::layers::{Activation, Conv2d, Sequential};
 use fathom_nn::loss::{mae_kd_loss, rmse, silog, KdOptions, SilogOptions};
-use fathom_nn::{Entry, Forward, Module};
+use fathom_nn::{Forward, Module};
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget, Pool2dOptions};
 use fathom_tensor::{Error, Result, Rng, Tensor};
 
@@ -129,13 +129,10 @@ impl Gtm {
 }
 
 impl Module for Gtm {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.encoder.visit(&format!("{prefix}encoder."), f);
-        self.align.visit(&format!("{prefix}align."), f);
-        self.head.visit(&format!("{prefix}head."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.encoder.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("encoder", &self.encoder);
+        f("align", &self.align);
+        f("head", &self.head);
     }
 }
 
@@ -181,13 +178,10 @@ impl Glfm {
 }
 
 impl Module for Glfm {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.encoder.visit(&format!("{prefix}encoder."), f);
-        self.regress.visit(&format!("{prefix}regress."), f);
-        self.final_head.visit(&format!("{prefix}final_head."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.encoder.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("encoder", &self.encoder);
+        f("regress", &self.regress);
+        f("final_head", &self.final_head);
     }
 }
 
@@ -270,25 +264,16 @@ impl KdStudent {
 }
 
 impl Module for KdStudent {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.guidedepth.visit(&format!("{prefix}guidedepth."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("guidedepth", &self.guidedepth);
         if let Some(a) = &self.kd_align {
-            a.visit(&format!("{prefix}kd_align."), f);
+            f("kd_align", a);
         }
         if let Some(g) = &self.gtm {
-            g.visit(&format!("{prefix}gtm."), f);
+            f("gtm", g);
         }
         if let Some(g) = &self.glfm {
-            g.visit(&format!("{prefix}glfm."), f);
-        }
-    }
-    fn set_training(&self, on: bool) {
-        self.guidedepth.set_training(on);
-        if let Some(g) = &self.gtm {
-            g.set_training(on);
-        }
-        if let Some(g) = &self.glfm {
-            g.set_training(on);
+            f("glfm", g);
         }
     }
 }

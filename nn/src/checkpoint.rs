@@ -7,9 +7,9 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
-use std::io::Write;
 use std::path::Path;
 
+use fathom_tensor::fs::write_bytes_atomic;
 use fathom_tensor::{Error, Float, Result, Tensor};
 use half::{bf16, f16};
 use safetensors::tensor::TensorView;
@@ -136,40 +136,9 @@ pub fn to_bytes<T: Float>(
         .map_err(|e| Error::invalid("save", e.to_string()))
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename,
-/// and an fsync of the directory, so a crash leaves either the old file or the new one.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |e: std::io::Error, what: &str| {
-        Error::invalid("save", format!("{what} {}: {e}", path.display()))
-    };
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::invalid("save", format!("{} is not a file path", path.display())))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    {
-        let mut f = std::fs::File::create(&tmp)
-            .map_err(|e| io(e, "cannot create a temporary file beside"))?;
-        f.write_all(bytes).map_err(|e| io(e, "cannot write"))?;
-        f.sync_all().map_err(|e| io(e, "cannot sync"))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| io(e, "cannot rename the temporary file onto"))?;
-    if let Ok(d) = std::fs::File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
-}
-
 /// Saves the module's `state_dict` to `path` (atomically).
 pub fn save<T: Float>(m: &dyn Module<T>, path: &Path, dtype: DiskDtype) -> Result<()> {
-    write_atomic(path, &to_bytes(m, dtype, None)?)
+    write_bytes_atomic("save", path, &to_bytes(m, dtype, None)?)
 }
 
 /// Decodes little-endian safetensors data of a float dtype (F64, F32, F16, BF16) into `T`;

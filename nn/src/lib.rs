@@ -23,5 +23,7 @@ pub mod schedule;
 pub mod train_state;
 
 pub use fathom_tensor as tensor;
-pub use module::{named_parameters, parameter_count, set_trainable, Entry, Forward, Module};
+pub use module::{
+    named_parameters, parameter_count, set_trainable, training_modes, walk, Entry, Forward, Module,
+};
 pub use param::{Buffer, Counter, Param, RngState};

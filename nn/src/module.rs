@@ -25,13 +25,74 @@ pub enum Entry<'a, T: Float> {
 }
 
 /// A node of a network: it names its state and can be switched between training and evaluation.
+///
+/// A module says two things about itself — its own entries ([`Module::visit_own`]) and its
+/// children ([`Module::children`]) — and everything that walks the tree is derived from them:
+/// [`Module::visit`] (the `state_dict`, in PyTorch's order: a module's own entries, then each
+/// child's), [`Module::set_training`] (every BatchNorm, Dropout and spectral norm below follows
+/// it), [`walk`]. A composite model lists its children once and cannot forget one in evaluation
+/// mode.
 pub trait Module<T: Float = f32> {
-    /// Calls `f(name, entry)` for every parameter, buffer and counter, with names prefixed by
-    /// `prefix` (empty at the root; children are visited with `"{prefix}{child}."`).
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>));
+    /// Calls `f(name, entry)` for this module's own parameters, buffers, counters and RNGs, not
+    /// its children's, with names prefixed by `prefix`. None by default.
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        let _ = (prefix, f);
+    }
 
-    /// Switches training mode (`true`) or evaluation mode (`false`) for this module and its children.
-    fn set_training(&self, _training: bool) {}
+    /// Calls `f(name, child)` for each child module in registration order; `name` is the
+    /// child's `state_dict` path below this module (`conv1`, `layers.3`, `self_attn.dropout`).
+    /// None by default (a leaf).
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        let _ = f;
+    }
+
+    /// Switches this module's own mode (BatchNorm statistics, Dropout masks, spectral norm's
+    /// power iteration), not its children's. Nothing by default.
+    fn set_own_training(&self, training: bool) {
+        let _ = training;
+    }
+
+    /// This module's own mode, for modules that have one (`Some(true)` in training mode).
+    fn training(&self) -> Option<bool> {
+        None
+    }
+
+    /// Calls `f(name, entry)` for every parameter, buffer, counter and RNG of this module and its
+    /// children, names prefixed by `prefix` (empty at the root; a child's are
+    /// `"{prefix}{child}."`).
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        self.visit_own(prefix, f);
+        self.children(&mut |name, child| child.visit(&format!("{prefix}{name}."), f));
+    }
+
+    /// Switches training mode (`true`) or evaluation mode (`false`) for this module and every
+    /// module below it (PyTorch's `module.train(mode)`).
+    fn set_training(&self, training: bool) {
+        self.set_own_training(training);
+        self.children(&mut |_, child| child.set_training(training));
+    }
+}
+
+/// Calls `f(path, module)` for `m` (path `""`) and every module below it, parents before their
+/// children; a child's path is `"{parent path}{name}."`, the prefix of its `state_dict` keys.
+pub fn walk<T: Float>(m: &dyn Module<T>, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+    fn go<T: Float>(path: &str, m: &dyn Module<T>, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        f(path, m);
+        m.children(&mut |name, child| go(&format!("{path}{name}."), child, f));
+    }
+    go("", m, f);
+}
+
+/// The mode of every module below `m` that has one ([`Module::training`]), by path: what a test
+/// checks after [`Module::set_training`].
+pub fn training_modes<T: Float>(m: &dyn Module<T>) -> Vec<(String, bool)> {
+    let mut out = vec![];
+    walk(m, &mut |path, m| {
+        if let Some(on) = m.training() {
+            out.push((path.to_string(), on));
+        }
+    });
+    out
 }
 
 /// A module that maps one input to one output.

@@ -13,9 +13,9 @@ use fathom_tensor::{Error, Float, Result, Rng, Tensor};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
-use crate::checkpoint::write_atomic;
 use crate::module::{Entry, Module};
 use crate::optim::Optimizer;
+use fathom_tensor::fs::write_bytes_atomic;
 
 /// Where a run is: epoch and step counters and the caller's random generator (data order,
 /// augmentation).
@@ -115,7 +115,7 @@ pub fn save_training<T: Float>(
     .collect();
     let bytes = safetensors::serialize(views, Some(meta))
         .map_err(|e| Error::invalid("save_training", e.to_string()))?;
-    write_atomic(path, &bytes)
+    write_bytes_atomic("save", path, &bytes)
 }
 
 /// Restores a training checkpoint into `model` and `opt` (which must have the saved architecture

@@ -1,9 +1,23 @@
-//! Helpers shared by the CLI commands: a task from a model name, and batches from bare tensors.
+//! Helpers shared by the CLI commands: a task from a model name, batches from bare tensors, and
+//! value parsers that list the choices.
 
 use fathom::data::Batch;
 use fathom::experiment::{task_for_model, ModelConfig};
 use fathom::tensor::{Result, Tensor};
 use fathom::train::Task;
+
+/// A clap value parser that accepts only `names`: `--help` lists them, and any other value exits
+/// with status 2 and clap's message naming the valid ones.
+pub fn one_of(
+    names: impl IntoIterator<Item = &'static str>,
+) -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(names)
+}
+
+/// The model names of the zoo (`fathom info` describes them).
+pub fn model_names() -> clap::builder::PossibleValuesParser {
+    one_of(fathom::experiment::MODELS.iter().map(|(name, _)| *name))
+}
 
 /// A task for model `name` at `h × w` with optional weights, outside any run; `max_depth` is
 /// `model.max_depth` (0 = the model's default).

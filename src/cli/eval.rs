@@ -5,19 +5,20 @@ use std::path::{Path, PathBuf};
 
 use fathom::data::io::read_depth_png;
 use fathom::data::Split;
-use fathom::experiment::data::{crop_of, protocol};
+use fathom::experiment::data::{crop_of, protocol, CROPS, PROTOCOLS};
 use fathom::experiment::{evaluate_run, evaluate_weights, ExperimentConfig};
 use fathom::nn::metrics::{EvalOptions, MetricAccumulator, MetricSummary};
 use fathom::tensor::{Error, Result, Tensor};
 use serde_json::json;
 
+use super::common::one_of;
 use super::tensors::TensorFile;
 
 /// Arguments of `fathom eval`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// A run folder: evaluates its best weights on its data.
-    #[arg(long, conflicts_with_all = ["pred", "gt"])]
+    #[arg(long, conflicts_with_all = ["weights", "config", "pred", "gt"])]
     run: Option<PathBuf>,
     /// A weights file (with --config for the model and data).
     #[arg(long, requires = "config", conflicts_with_all = ["pred", "gt"])]
@@ -28,8 +29,8 @@ pub struct Args {
     /// Override a config key (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Split: val or test.
-    #[arg(long, default_value = "val")]
+    /// Split of the run's or the config's data.
+    #[arg(long, default_value = "val", value_parser = one_of(["val", "test"]))]
     split: String,
     /// Predictions made elsewhere: safetensors with tensor `depth` (N×1×H×W or H×W), or a
     /// 16-bit PNG.
@@ -41,13 +42,13 @@ pub struct Args {
     /// Optional validity mask (safetensors `mask` or PNG, non-zero = valid).
     #[arg(long)]
     mask: Option<PathBuf>,
-    /// Protocol for --pred: kitti, nyu, flsea, transcg or uav (caps, clipping, δ thresholds).
-    #[arg(long, default_value = "nyu")]
+    /// Protocol for --pred (caps, clipping, δ thresholds).
+    #[arg(long, default_value = "nyu", value_parser = one_of(PROTOCOLS))]
     protocol: String,
     /// Evaluation crop: auto (for --pred, the protocol's benchmark crop: Garg's for kitti,
     /// Eigen's for nyu, none otherwise; with --run/--weights, `data.crop`), garg, eigen,
     /// guidedepth (NYU, GuidedDecoding's) or none.
-    #[arg(long)]
+    #[arg(long, value_parser = one_of(CROPS))]
     crop: Option<String>,
     /// Metres per unit of 16-bit PNG inputs (default: 1/256 for kitti, 1/1000 otherwise).
     #[arg(long)]

@@ -8,12 +8,13 @@ use fathom::nn::optim::{Adam, AdamConfig, Optimizer};
 use fathom::nn::{named_parameters, parameter_count};
 use fathom::tensor::{Result, Rng, Tensor};
 
-use super::common::{rgb_batch, task_for};
+use super::common::{model_names, rgb_batch, task_for};
 
 /// Arguments of `fathom info`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Model name (without one, lists the models).
+    #[arg(value_parser = model_names())]
     model: Option<String>,
     /// Input height.
     #[arg(long, default_value_t = 224)]
@@ -21,11 +22,22 @@ pub struct Args {
     /// Input width.
     #[arg(long, default_value_t = 224)]
     width: usize,
+    /// Print one JSON object (modules, ops, totals; or the model list) instead of tables.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Runs `fathom info`.
 pub fn run(a: Args) -> Result<()> {
     let Some(name) = a.model else {
+        if a.json {
+            let models: Vec<_> = fathom::experiment::MODELS
+                .iter()
+                .map(|(n, d)| serde_json::json!({"name": n, "description": d}))
+                .collect();
+            println!("{}", serde_json::json!({ "models": models }));
+            return Ok(());
+        }
         println!("models:");
         for (n, d) in fathom::experiment::MODELS {
             println!("  {n:<14} {d}");
@@ -45,11 +57,6 @@ pub fn run(a: Args) -> Result<()> {
             _ => rows.push((module, p.numel(), p.shape())),
         }
     }
-    println!("{name} at 1×3×{}×{}", a.height, a.width);
-    println!("{:<40} {:>12}   first weight shape", "module", "parameters");
-    for (m, c, s) in &rows {
-        println!("{m:<40} {c:>12}   {s:?}");
-    }
     task.module().set_training(false);
     let x = Tensor::<f32>::zeros(&[1, 3, a.height, a.width]);
     let t = Instant::now();
@@ -57,7 +64,32 @@ pub fn run(a: Args) -> Result<()> {
     let (y, ops) =
         fathom::autograd::trace::trace(|| no_grad(|| task.predict(&rgb_batch(x, None)?)));
     let y = y?;
+    let forward_ms = t.elapsed().as_secs_f64() * 1e3;
     let flops = fathom::tensor::flops::read() as f64;
+    let parameters = parameter_count(task.module());
+    if a.json {
+        let v = serde_json::json!({
+            "model": name,
+            "input": [1, 3, a.height, a.width],
+            "parameters": parameters,
+            "modules": rows.iter().map(|(m, c, s)| serde_json::json!({
+                "module": m, "parameters": c, "first_weight_shape": s,
+            })).collect::<Vec<_>>(),
+            "ops": ops.iter().map(|e| serde_json::json!({
+                "op": e.op, "shape": e.shape, "flops": e.flops,
+            })).collect::<Vec<_>>(),
+            "output": y.shape(),
+            "flops": flops,
+            "forward_ms": forward_ms,
+        });
+        println!("{v}");
+        return Ok(());
+    }
+    println!("{name} at 1×3×{}×{}", a.height, a.width);
+    println!("{:<40} {:>12}   first weight shape", "module", "parameters");
+    for (m, c, s) in &rows {
+        println!("{m:<40} {c:>12}   {s:?}");
+    }
     println!("\nforward, op by op (output shape, MFLOP of convolutions and matrix products):");
     println!("{:>4}  {:<18} {:<22} {:>10}", "#", "op", "output", "MFLOP");
     for (i, e) in ops.iter().enumerate() {
@@ -71,12 +103,10 @@ pub fn run(a: Args) -> Result<()> {
     }
     println!();
     println!(
-        "total parameters: {}\noutput: {:?}\nforward: {:.3} GFLOP in convolutions and matrix products ({:.3} GMAC), one forward {:.1} ms",
-        parameter_count(task.module()),
+        "total parameters: {parameters}\noutput: {:?}\nforward: {:.3} GFLOP in convolutions and matrix products ({:.3} GMAC), one forward {forward_ms:.1} ms",
         y.shape(),
         flops / 1e9,
         flops / 2e9,
-        t.elapsed().as_secs_f64() * 1e3
     );
     Ok(())
 }
@@ -85,6 +115,7 @@ pub fn run(a: Args) -> Result<()> {
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
     /// Model name.
+    #[arg(value_parser = model_names())]
     model: String,
     /// Input height.
     #[arg(long, default_value_t = 224)]

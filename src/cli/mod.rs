@@ -9,6 +9,8 @@ mod synth;
 pub mod tensors;
 mod train;
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 use fathom::tensor::Result;
 
@@ -38,15 +40,17 @@ enum Command {
     Bench(info::BenchArgs),
 }
 
-/// Runs the parsed command.
-pub fn run(cli: Cli) -> Result<()> {
+/// Runs the parsed command; the exit status of a command that succeeded (`train` exits 130 when a
+/// signal stopped it after saving).
+pub fn run(cli: Cli) -> Result<ExitCode> {
+    let done = |r: Result<()>| r.map(|()| ExitCode::SUCCESS);
     match cli.command {
-        Command::Synth(a) => synth::run(a),
+        Command::Synth(a) => done(synth::run(a)),
         Command::Train(a) => train::run(a),
-        Command::Eval(a) => eval::run(a),
-        Command::Predict(a) => predict::run(a),
-        Command::Info(a) => info::run(a),
-        Command::LrFind(a) => train::lr_find(a),
-        Command::Bench(a) => info::bench(a),
+        Command::Eval(a) => done(eval::run(a)),
+        Command::Predict(a) => done(predict::run(a)),
+        Command::Info(a) => done(info::run(a)),
+        Command::LrFind(a) => done(train::lr_find(a)),
+        Command::Bench(a) => done(info::bench(a)),
     }
 }

@@ -9,14 +9,14 @@ use fathom::data::viz::{colorize_depth, ColorMap};
 use fathom::tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom::tensor::{Error, Result};
 
-use super::common::{rgb_batch, task_for};
+use super::common::{model_names, rgb_batch, task_for};
 use super::tensors::{write_tensors, TensorFile};
 
 /// Arguments of `fathom predict`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Model name (`fathom info` lists them).
-    #[arg(long)]
+    /// Model name (`fathom info` describes them).
+    #[arg(long, value_parser = model_names())]
     model: String,
     /// Weights (safetensors with the model's PyTorch names).
     #[arg(long)]
@@ -36,6 +36,35 @@ pub struct Args {
     /// (`clamp(D/out, D/100, D)`): 10 for NYU weights, 80 for KITTI weights.
     #[arg(long, default_value_t = 10.0)]
     max_depth: f64,
+    /// Print one JSON object (the files written, the depth's shape and range) instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What `fathom predict` reports: the files written and the predicted depth's shape and range.
+fn report(json_out: bool, files: &[&Path], depth: &fathom::tensor::Tensor<f32>) {
+    let (lo, hi) = depth
+        .data()
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    if json_out {
+        let v = serde_json::json!({
+            "files": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
+            "shape": depth.shape(),
+            "min_depth": lo,
+            "max_depth": hi,
+        });
+        println!("{v}");
+    } else {
+        let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+        println!(
+            "wrote {} (depth {:?}, {lo:.3}–{hi:.3} m)",
+            names.join(" and "),
+            depth.shape()
+        );
+    }
 }
 
 /// Runs `fathom predict`.
@@ -65,7 +94,7 @@ pub fn run(a: Args) -> Result<()> {
         task.module().set_training(false);
         let depth = no_grad(|| task.predict(&rgb_batch(rgb, prior)?))?;
         write_tensors(&a.output, &[("depth", &depth)])?;
-        println!("wrote depth {:?} to {}", depth.shape(), a.output.display());
+        report(a.json, &[&a.output], &depth);
         return Ok(());
     }
     let img = read_rgb(&a.input)?;
@@ -104,7 +133,7 @@ pub fn run(a: Args) -> Result<()> {
         &color_path,
         &colorize_depth(&depth, None, None, ColorMap::Turbo)?,
     )?;
-    println!("wrote {} and {}", a.output.display(), color_path.display());
+    report(a.json, &[&a.output, &color_path], &depth);
     Ok(())
 }
 

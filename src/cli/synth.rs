@@ -6,13 +6,16 @@ use std::time::Instant;
 use fathom::data::export::{write_synthetic, SynthSpec};
 use fathom::data::synth::SceneKind;
 use fathom::tensor::{Error, Result};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use super::common::one_of;
 
 /// Arguments of `fathom synth`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Scene family: indoor (→ NYU CSV+PNG), driving (→ KITTI), aerial (→ AirSim),
     /// underwater (→ FLSea), transparent (→ TransCG).
-    #[arg(long)]
+    #[arg(long, value_parser = one_of(SceneKind::ALL.map(SceneKind::name)))]
     kind: String,
     /// Training samples.
     #[arg(long, default_value_t = 100)]
@@ -54,11 +57,20 @@ pub fn run(a: Args) -> Result<()> {
         width: a.width,
     };
     let t = Instant::now();
+    // Drawn only when stderr is a terminal (indicatif hides it otherwise: no `\r` in logs).
+    let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("synth [{bar:30}] {pos}/{len} samples ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
     let n = write_synthetic(&a.out, &spec, &|done, total| {
-        eprint!("\r{done}/{total} samples")
-    })?;
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    });
+    bar.finish_and_clear();
+    let n = n?;
     let s = t.elapsed().as_secs_f64();
-    eprintln!();
     println!(
         "wrote {n} {} samples ({}×{}) to {} in {s:.1} s ({:.0} samples/s, rendering and encoding)",
         kind.name(),

@@ -72,5 +72,5 @@ pub fn write_tensors(path: &Path, tensors: &[(&str, &Tensor<f32>)]) -> Result<()
     }
     let out = safetensors::serialize(&views, None)
         .map_err(|e| Error::invalid("tensors", format!("{}: {e}", path.display())))?;
-    fathom_nn::checkpoint::write_atomic(path, &out)
+    fathom::tensor::fs::write_bytes_atomic("save", path, &out)
 }

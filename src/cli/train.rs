@@ -1,6 +1,7 @@
 //! `fathom train` and `fathom lr-find`.
 
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 use fathom::experiment::data::build_data;
 use fathom::experiment::{build_task, metrics_table, train_run, ExperimentConfig};
@@ -9,6 +10,7 @@ use fathom::nn::optim::{lr_find as sweep, Adam, AdamConfig, LrFindOptions, Optim
 use fathom::tensor::{Error, Result};
 use fathom::train::plot::draw_lr_plot;
 use fathom::train::{FitStatus, OutputMode, RunDir};
+use serde_json::json;
 
 /// Arguments of `fathom train`.
 #[derive(clap::Args, Debug)]
@@ -24,9 +26,10 @@ pub struct Args {
     #[arg(long, value_name = "RUN_DIR")]
     resume: Option<PathBuf>,
     /// Print only validations and the final table.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "json")]
     quiet: bool,
-    /// Print JSON lines (one per event) instead of progress bars.
+    /// Print JSON lines on stdout (one object per event, the last `{"event":"summary",…}`)
+    /// instead of progress bars and tables.
     #[arg(long)]
     json: bool,
     /// Smoke-test mode: a tiny data set, size and budget (seconds), run name suffixed `-quick`.
@@ -83,11 +86,25 @@ fn load_config(a: &Args) -> Result<ExperimentConfig> {
     Ok(cfg)
 }
 
-/// Runs `fathom train`.
-pub fn run(a: Args) -> Result<()> {
+/// Runs `fathom train`. Exits 0 when the run finished or stopped early, 130 (as a shell reports
+/// SIGINT) when a signal stopped it after saving its checkpoint, so `fathom train … && fathom
+/// eval …` goes on only after a complete run.
+pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = load_config(&a)?;
     let out = output_mode(a.quiet, a.json);
     let s = train_run(&cfg, a.resume.is_some(), out)?;
+    let code = match s.status {
+        FitStatus::Interrupted => ExitCode::from(130),
+        _ => ExitCode::SUCCESS,
+    };
+    if a.json {
+        let mut event = json!({"event": "summary", "run": s.dir.display().to_string()});
+        if let (Some(e), Some(summary)) = (event.as_object_mut(), s.summary.as_object()) {
+            e.extend(summary.iter().map(|(k, v)| (k.clone(), v.clone())));
+        }
+        println!("{event}");
+        return Ok(code);
+    }
     match s.status {
         FitStatus::Interrupted => {
             println!(
@@ -95,7 +112,7 @@ pub fn run(a: Args) -> Result<()> {
                 s.steps,
                 s.dir.display()
             );
-            return Ok(());
+            return Ok(code);
         }
         FitStatus::EarlyStopped => println!("early stopping after {} steps", s.steps),
         FitStatus::Finished => {}
@@ -110,7 +127,7 @@ pub fn run(a: Args) -> Result<()> {
         s.baseline_depth,
         s.dir.display()
     );
-    Ok(())
+    Ok(code)
 }
 
 /// Arguments of `fathom lr-find`.
@@ -134,6 +151,9 @@ pub struct LrFindArgs {
     /// Where to write the plot.
     #[arg(long, default_value = "lr_find.png")]
     plot: PathBuf,
+    /// Print one JSON object (the suggestions and the whole sweep) instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Runs `fathom lr-find`: fastai's exponential sweep with Adam, weights restored afterwards.
@@ -174,6 +194,19 @@ pub fn lr_find(a: LrFindArgs) -> Result<()> {
         Ok(loss)
     })?;
     draw_lr_plot(&a.plot, &result.lrs, &result.losses, result.valley)?;
+    if a.json {
+        let v = json!({
+            "valley": result.valley,
+            "minimum": result.minimum,
+            "steep": result.steep,
+            "steps": result.lrs.len(),
+            "plot": a.plot.display().to_string(),
+            "lrs": result.lrs,
+            "losses": result.losses,
+        });
+        println!("{v}");
+        return Ok(());
+    }
     println!(
         "suggested learning rates: valley {:.2e}, minimum/10 {:.2e}, steepest {:.2e} ({} steps; plot {})",
         result.valley,

@@ -140,6 +140,13 @@ pub fn crop_of(protocol: &str, crop: &str, synthetic: bool) -> Result<Crop> {
     })
 }
 
+/// The evaluation protocols by name (`data.protocol`, `fathom eval --protocol`), besides `auto`.
+pub const PROTOCOLS: [&str; 5] = ["nyu", "kitti", "flsea", "transcg", "uav"];
+
+/// The evaluation crops by name (`data.crop`, `fathom eval --crop`); which apply to which
+/// protocol, [`crop_of`] says.
+pub const CROPS: [&str; 5] = ["auto", "garg", "eigen", "guidedepth", "none"];
+
 /// The training augmentation named by `data.augment`, ending at the network size.
 fn train_pipeline(d: &DataConfig) -> Result<Compose> {
     let size = Some((d.height, d.width));

@@ -34,6 +34,8 @@ pub struct RunSummary {
     pub steps: u64,
     /// Wall-clock seconds of training.
     pub seconds: f64,
+    /// What `summary.json` holds (status, metrics, baseline, data issues, protocol and crop).
+    pub summary: serde_json::Value,
 }
 
 /// Draws the first `n` validation images as RGB | prediction | ground truth | error rows.
@@ -197,6 +199,7 @@ pub fn train_run(cfg: &ExperimentConfig, resume: bool, output: OutputMode) -> Re
         baseline_depth,
         steps: outcome.steps,
         seconds: outcome.seconds,
+        summary,
     })
 }
 

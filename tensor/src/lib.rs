@@ -14,6 +14,7 @@ pub mod convert;
 pub mod element;
 pub mod error;
 pub mod flops;
+pub mod fs;
 pub mod kernels;
 pub mod memory;
 pub mod ops;

@@ -28,10 +28,7 @@ pub use self::png::{
 };
 pub use self::tiff::{read_depth_tiff, read_rgb_tiff, write_depth_tiff, write_rgb_tiff};
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::Path;
 
 use fathom_tensor::{Error, Result, Tensor};
 
@@ -65,48 +62,8 @@ pub(crate) fn read_all(op: &'static str, path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| file_err(op, path, format_args!("cannot read file: {e}")))
 }
 
-/// Writes `path` atomically: `body` fills a buffered temporary file in the same folder, which is
-/// flushed, synced and renamed over `path`. On any failure the temporary file is removed.
-pub(crate) fn write_atomic(
-    op: &'static str,
-    path: &Path,
-    body: impl FnOnce(&mut BufWriter<File>) -> Result<()>,
-) -> Result<()> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let name = path
-        .file_name()
-        .ok_or_else(|| file_err(op, path, "path has no file name"))?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let tmp = dir.join(format!(
-        ".{}.{}.{}.tmp",
-        name.to_string_lossy(),
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let result = (|| {
-        let file = File::create(&tmp)
-            .map_err(|e| file_err(op, path, format_args!("cannot create temporary file: {e}")))?;
-        let mut w = BufWriter::new(file);
-        body(&mut w)?;
-        w.flush()
-            .map_err(|e| file_err(op, path, format_args!("cannot write: {e}")))?;
-        let file = w
-            .into_inner()
-            .map_err(|e| file_err(op, path, format_args!("cannot write: {e}")))?;
-        file.sync_all()
-            .map_err(|e| file_err(op, path, format_args!("cannot sync: {e}")))?;
-        drop(file);
-        std::fs::rename(&tmp, path)
-            .map_err(|e| file_err(op, path, format_args!("cannot rename temporary file: {e}")))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
+/// Writes `path` atomically (the workspace's one helper, [`fathom_tensor::fs::write_atomic`]).
+pub(crate) use fathom_tensor::fs::write_atomic;
 
 /// Height and width of an image tensor of shape `[c, H, W]` (or `[H, W]` when `c == 1`).
 pub(crate) fn image_hw(

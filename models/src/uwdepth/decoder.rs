@@ -3,7 +3,7 @@
 
 use fathom_autograd::Var;
 use fathom_nn::layers::Conv2d;
-use fathom_nn::{Entry, Forward, Module};
+use fathom_nn::{Forward, Module};
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom_tensor::{Error, Result, Rng};
 
@@ -49,9 +49,9 @@ impl CombinedUpsample {
 }
 
 impl Module for CombinedUpsample {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv_a.visit(&format!("{prefix}convA."), f);
-        self.conv_b.visit(&format!("{prefix}convB."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("convA", &self.conv_a);
+        f("convB", &self.conv_b);
     }
 }
 
@@ -106,10 +106,10 @@ impl UwDecoder {
 }
 
 impl Module for UwDecoder {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv1x1.visit(&format!("{prefix}conv1x1."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv1x1", &self.conv1x1);
         for (i, u) in self.ups.iter().enumerate() {
-            u.visit(&format!("{prefix}up{i}."), f);
+            f(&format!("up{i}"), u);
         }
     }
 }

@@ -7,7 +7,7 @@
 
 use fathom_autograd::Var;
 use fathom_nn::layers::{Activation, Conv2d, Dropout, Linear, Sequential};
-use fathom_nn::{Entry, Forward, Module};
+use fathom_nn::{Forward, Module};
 use fathom_tensor::ops::nn::Conv2dOptions;
 use fathom_tensor::{Result, Rng, Tensor};
 
@@ -81,11 +81,8 @@ impl InvertedResidual {
 }
 
 impl Module for InvertedResidual {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.conv.visit(&format!("{prefix}conv."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.conv.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv", &self.conv);
     }
 }
 
@@ -155,15 +152,11 @@ impl MobileNetV2 {
 }
 
 impl Module for MobileNetV2 {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
         for (i, l) in self.features.iter().enumerate() {
-            l.visit(&format!("{prefix}features.{i}."), f);
+            f(&format!("features.{i}"), l.as_ref());
         }
-        self.classifier.visit(&format!("{prefix}classifier."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.features.iter().for_each(|l| l.set_training(on));
-        self.classifier.set_training(on);
+        f("classifier", &self.classifier);
     }
 }
 

@@ -12,7 +12,7 @@ pub mod prior;
 
 use fathom_autograd::Var;
 use fathom_nn::layers::{Activation, Sequential};
-use fathom_nn::{Entry, Module};
+use fathom_nn::Module;
 use fathom_tensor::{Error, Result, Rng, Tensor};
 
 pub use decoder::{CombinedUpsample, UwDecoder};
@@ -34,12 +34,8 @@ pub struct UwEncoder {
 }
 
 impl Module for UwEncoder {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.original_model
-            .visit(&format!("{prefix}original_model."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.original_model.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("original_model", &self.original_model);
     }
 }
 
@@ -160,14 +156,10 @@ impl UwDepth {
 }
 
 impl Module for UwDepth {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.encoder.visit(&format!("{prefix}encoder."), f);
-        self.decoder.visit(&format!("{prefix}decoder."), f);
-        self.mvit.visit(&format!("{prefix}mViT."), f);
-        self.conv_out.visit(&format!("{prefix}conv_out."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.encoder.set_training(on);
-        self.mvit.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("encoder", &self.encoder);
+        f("decoder", &self.decoder);
+        f("mViT", &self.mvit);
+        f("conv_out", &self.conv_out);
     }
 }

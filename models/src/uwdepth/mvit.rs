@@ -52,17 +52,11 @@ impl EncoderLayer {
 }
 
 impl Module for EncoderLayer {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.layer.visit(prefix, f);
-        Module::<f32>::visit(
-            &self.attn_dropout,
-            &format!("{prefix}self_attn.dropout."),
-            f,
-        );
-    }
-    fn set_training(&self, on: bool) {
-        self.layer.set_training(on);
-        Module::<f32>::set_training(&self.attn_dropout, on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        // PyTorch's layer is the TransformerEncoderLayer itself: its children, then the
+        // attention's dropout.
+        self.layer.children(f);
+        f("self_attn.dropout", &self.attn_dropout);
     }
 }
 
@@ -150,20 +144,17 @@ impl PatchTransformerEncoder {
 }
 
 impl Module for PatchTransformerEncoder {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        // A module's own parameters come before its children's in a PyTorch state_dict.
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
         f(
             &format!("{prefix}positional_encodings"),
             Entry::Param(&self.positional_encodings),
         );
-        self.embedding_conv
-            .visit(&format!("{prefix}embedding_convPxP."), f);
-        for (i, l) in self.layers.iter().enumerate() {
-            l.visit(&format!("{prefix}transformer_encoder.layers.{i}."), f);
-        }
     }
-    fn set_training(&self, on: bool) {
-        self.layers.iter().for_each(|l| l.set_training(on));
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("embedding_convPxP", &self.embedding_conv);
+        for (i, l) in self.layers.iter().enumerate() {
+            f(&format!("transformer_encoder.layers.{i}"), l);
+        }
     }
 }
 
@@ -255,12 +246,8 @@ impl MViT {
 }
 
 impl Module for MViT {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, f32>)) {
-        self.patch_transformer_encoder
-            .visit(&format!("{prefix}patch_transformer_encoder."), f);
-        self.mlp.visit(&format!("{prefix}mlp."), f);
-    }
-    fn set_training(&self, on: bool) {
-        self.patch_transformer_encoder.set_training(on);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("patch_transformer_encoder", &self.patch_transformer_encoder);
+        f("mlp", &self.mlp);
     }
 }

@@ -69,7 +69,7 @@ impl<T: Float> MultiheadAttention<T> {
 }
 
 impl<T: Float> Module<T> for MultiheadAttention<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(
             &format!("{prefix}in_proj_weight"),
             Entry::Param(&self.in_proj_weight),
@@ -78,7 +78,9 @@ impl<T: Float> Module<T> for MultiheadAttention<T> {
             &format!("{prefix}in_proj_bias"),
             Entry::Param(&self.in_proj_bias),
         );
-        self.out_proj.visit(&format!("{prefix}out_proj."), f);
+    }
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        f("out_proj", &self.out_proj);
     }
 }
 
@@ -125,22 +127,16 @@ impl<T: Float> TransformerEncoderLayer<T> {
 }
 
 impl<T: Float> Module<T> for TransformerEncoderLayer<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
-        self.self_attn.visit(&format!("{prefix}self_attn."), f);
-        self.linear1.visit(&format!("{prefix}linear1."), f);
-        self.linear2.visit(&format!("{prefix}linear2."), f);
-        self.norm1.visit(&format!("{prefix}norm1."), f);
-        self.norm2.visit(&format!("{prefix}norm2."), f);
-        for (i, d) in self.dropout.iter().enumerate() {
-            // PyTorch names the three dropouts `dropout1`, `dropout`, `dropout2`; they have no weights.
-            let name = ["dropout1", "dropout", "dropout2"][i];
-            Module::<T>::visit(d, &format!("{prefix}{name}."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        f("self_attn", &self.self_attn);
+        f("linear1", &self.linear1);
+        f("linear2", &self.linear2);
+        f("norm1", &self.norm1);
+        f("norm2", &self.norm2);
+        // PyTorch names the three dropouts `dropout1`, `dropout`, `dropout2`; they have no weights.
+        for (d, name) in self.dropout.iter().zip(["dropout1", "dropout", "dropout2"]) {
+            f(name, d);
         }
-    }
-    fn set_training(&self, on: bool) {
-        self.dropout
-            .iter()
-            .for_each(|d| <Dropout as Module<T>>::set_training(d, on));
     }
 }
 

@@ -54,7 +54,7 @@ impl<T: Float> BatchNorm2d<T> {
 }
 
 impl<T: Float> Module<T> for BatchNorm2d<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}weight"), Entry::Param(&self.weight));
         f(&format!("{prefix}bias"), Entry::Param(&self.bias));
         f(
@@ -70,12 +70,15 @@ impl<T: Float> Module<T> for BatchNorm2d<T> {
             Entry::Counter(&self.num_batches_tracked),
         );
     }
-    fn set_training(&self, on: bool) {
+    fn set_own_training(&self, on: bool) {
         self.training.set(on);
         if on {
             // The fold keeps the tensors it came from alive; training replaces them.
             self.fold_cache.clear();
         }
+    }
+    fn training(&self) -> Option<bool> {
+        Some(self.training.get())
     }
 }
 

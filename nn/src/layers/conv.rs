@@ -42,7 +42,7 @@ impl<T: Float> Conv2d<T> {
 }
 
 impl<T: Float> Module<T> for Conv2d<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}weight"), Entry::Param(&self.weight));
         if let Some(b) = &self.bias {
             f(&format!("{prefix}bias"), Entry::Param(b));

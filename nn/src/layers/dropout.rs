@@ -40,11 +40,14 @@ impl Dropout {
 }
 
 impl<T: Float> Module<T> for Dropout {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}rng"), Entry::Rng(&self.rng));
     }
-    fn set_training(&self, on: bool) {
+    fn set_own_training(&self, on: bool) {
         self.training.set(on);
+    }
+    fn training(&self) -> Option<bool> {
+        Some(self.training.get())
     }
 }
 

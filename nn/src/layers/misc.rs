@@ -43,7 +43,7 @@ impl<T: Float> ConvTranspose2d<T> {
 }
 
 impl<T: Float> Module<T> for ConvTranspose2d<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}weight"), Entry::Param(&self.weight));
         if let Some(b) = &self.bias {
             f(&format!("{prefix}bias"), Entry::Param(b));
@@ -75,7 +75,7 @@ impl<T: Float> PRelu<T> {
 }
 
 impl<T: Float> Module<T> for PRelu<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}weight"), Entry::Param(&self.weight));
     }
 }
@@ -116,9 +116,9 @@ impl<T: Float> SqueezeExcitation<T> {
 }
 
 impl<T: Float> Module<T> for SqueezeExcitation<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
-        self.fc1.visit(&format!("{prefix}fc.0."), f);
-        self.fc2.visit(&format!("{prefix}fc.2."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        f("fc.0", &self.fc1);
+        f("fc.2", &self.fc2);
     }
 }
 
@@ -151,9 +151,9 @@ impl<T: Float> GatedConv2d<T> {
 }
 
 impl<T: Float> Module<T> for GatedConv2d<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
-        self.feature.visit(&format!("{prefix}feature."), f);
-        self.gate.visit(&format!("{prefix}gate."), f);
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        f("feature", &self.feature);
+        f("gate", &self.gate);
     }
 }
 

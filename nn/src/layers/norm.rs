@@ -47,7 +47,7 @@ impl<T: Float> InstanceNorm2d<T> {
 }
 
 impl<T: Float> Module<T> for InstanceNorm2d<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         if let Some((w, b)) = &self.affine {
             f(&format!("{prefix}weight"), Entry::Param(w));
             f(&format!("{prefix}bias"), Entry::Param(b));
@@ -97,7 +97,7 @@ impl<T: Float> LayerNorm<T> {
 }
 
 impl<T: Float> Module<T> for LayerNorm<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}weight"), Entry::Param(&self.weight));
         f(&format!("{prefix}bias"), Entry::Param(&self.bias));
     }
@@ -145,7 +145,7 @@ impl<T: Float> GroupNorm<T> {
 }
 
 impl<T: Float> Module<T> for GroupNorm<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}weight"), Entry::Param(&self.weight));
         f(&format!("{prefix}bias"), Entry::Param(&self.bias));
     }

@@ -5,7 +5,7 @@ use fathom_tensor::{Float, Result};
 
 use fathom_tensor::kernels::conv::Activation as Fused;
 
-use crate::module::{Entry, Forward, Module};
+use crate::module::{Forward, Module};
 
 /// Layers applied in order; children are named `"0"`, `"1"`, … as in `nn.Sequential`.
 #[derive(Default)]
@@ -39,13 +39,10 @@ impl<T: Float> Sequential<T> {
 }
 
 impl<T: Float> Module<T> for Sequential<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
         for (i, l) in self.layers.iter().enumerate() {
-            l.visit(&format!("{prefix}{i}."), f);
+            f(&i.to_string(), l.as_ref());
         }
-    }
-    fn set_training(&self, on: bool) {
-        self.layers.iter().for_each(|l| l.set_training(on));
     }
 }
 
@@ -105,9 +102,7 @@ pub enum Activation {
     Softmax(usize),
 }
 
-impl<T: Float> Module<T> for Activation {
-    fn visit(&self, _: &str, _: &mut dyn FnMut(&str, Entry<'_, T>)) {}
-}
+impl<T: Float> Module<T> for Activation {}
 
 impl<T: Float> Forward<T> for Activation {
     fn as_fusable_activation(&self) -> Option<Fused> {

@@ -5,7 +5,7 @@ use fathom_autograd::Var;
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget, Pool2dOptions};
 use fathom_tensor::{Float, PadMode, Result};
 
-use crate::module::{Entry, Forward, Module};
+use crate::module::{Forward, Module};
 
 /// A parameter-free spatial layer.
 #[derive(Clone, Debug, PartialEq)]
@@ -27,9 +27,7 @@ pub enum Spatial {
     Pad2d([usize; 4], PadMode),
 }
 
-impl<T: Float> Module<T> for Spatial {
-    fn visit(&self, _: &str, _: &mut dyn FnMut(&str, Entry<'_, T>)) {}
-}
+impl<T: Float> Module<T> for Spatial {}
 
 impl<T: Float> Forward<T> for Spatial {
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {

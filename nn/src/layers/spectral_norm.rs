@@ -95,7 +95,7 @@ impl<T: Float> SpectralNormConv2d<T> {
 }
 
 impl<T: Float> Module<T> for SpectralNormConv2d<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         if let Some(b) = &self.conv.bias {
             f(&format!("{prefix}bias"), Entry::Param(b));
         }
@@ -106,8 +106,11 @@ impl<T: Float> Module<T> for SpectralNormConv2d<T> {
         f(&format!("{prefix}weight_u"), Entry::Buffer(&self.u));
         f(&format!("{prefix}weight_v"), Entry::Buffer(&self.v));
     }
-    fn set_training(&self, on: bool) {
+    fn set_own_training(&self, on: bool) {
         self.training.set(on);
+    }
+    fn training(&self) -> Option<bool> {
+        Some(self.training.get())
     }
 }
 
