@@ -7,6 +7,7 @@ pub mod evaluate;
 pub mod plot;
 pub mod report;
 pub mod run_dir;
+mod setup;
 pub mod task;
 pub mod trainer;
 

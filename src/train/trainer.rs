@@ -19,21 +19,20 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use fathom_autograd::Grads;
+use fathom_data::loader::Epoch;
 use fathom_data::{Batch, Loader};
-use fathom_nn::optim::{
-    clip_grad_norm, split_decay_groups, Adam, AdamConfig, Optimizer, ParamGroup, Sgd, SgdConfig,
-};
-use fathom_nn::schedule::{OneCycle, Schedule};
+use fathom_nn::optim::{clip_grad_norm, Optimizer};
 use fathom_nn::train_state::{load_training, save_training, Progress};
 use fathom_nn::{checkpoint, named_parameters, set_trainable, Param};
 use fathom_tensor::{Error, Result, Rng};
 use serde::{Deserialize, Serialize};
 
-use super::config::{NanPolicy, OptimizerKind, ScheduleKind, TrainConfig};
+use super::config::{NanPolicy, TrainConfig};
 use super::evaluate::{evaluate, Evaluation};
 use super::plot::draw_run_plot;
 use super::report::{OutputMode, Reporter};
 use super::run_dir::{MetricRow, RunDir};
+use super::setup::{build_optimizer, schedule_at, validate_config, Plan};
 use super::task::Task;
 
 /// Set by the SIGINT/SIGTERM handler; the loop checks it after every step.
@@ -127,110 +126,9 @@ struct TrainerState {
     non_finite_depth: BTreeMap<String, u64>,
 }
 
-/// The optimizer the config asks for, over every parameter of `task` (frozen ones included, so
-/// unfreezing later trains them); biases and norm parameters get no weight decay.
-fn build_optimizer(task: &dyn Task, cfg: &TrainConfig) -> Box<dyn Optimizer<f32>> {
-    let (decay, no_decay) = split_decay_groups(task.module());
-    let group = |params: Vec<Param<f32>>, wd: f64, momentum: f64| {
-        let mut g = ParamGroup::new(params, cfg.lr);
-        g.weight_decay = wd;
-        g.momentum = momentum;
-        g
-    };
-    match cfg.optimizer {
-        OptimizerKind::Sgd => {
-            let c = SgdConfig {
-                momentum: cfg.momentum,
-                weight_decay: cfg.weight_decay,
-                ..SgdConfig::new(cfg.lr)
-            };
-            Box::new(Sgd::with_groups(
-                vec![
-                    group(decay, cfg.weight_decay, cfg.momentum),
-                    group(no_decay, 0.0, cfg.momentum),
-                ],
-                c,
-            ))
-        }
-        kind => {
-            let mut c = match kind {
-                OptimizerKind::Adam => AdamConfig::adam(cfg.lr),
-                OptimizerKind::AdamW => AdamConfig::adamw(cfg.lr),
-                _ => AdamConfig::fastai(cfg.lr),
-            };
-            c.weight_decay = cfg.weight_decay;
-            Box::new(Adam::with_groups(
-                vec![
-                    group(decay, cfg.weight_decay, c.beta1),
-                    group(no_decay, 0.0, c.beta1),
-                ],
-                c,
-            ))
-        }
-    }
-}
-
-/// Learning rate and (for one-cycle) momentum at `step` of `total`.
-fn schedule_at(
-    cfg: &TrainConfig,
-    step: u64,
-    total: u64,
-    steps_per_epoch: u64,
-) -> (f64, Option<f64>) {
-    match cfg.schedule {
-        ScheduleKind::Constant => (cfg.lr, None),
-        ScheduleKind::OneCycle => {
-            let s = OneCycle {
-                pct_start: cfg.pct_start,
-                div: cfg.div,
-                div_final: cfg.div_final,
-                ..OneCycle::new(cfg.lr, total as usize)
-            };
-            (s.lr(step as usize), s.momentum(step as usize))
-        }
-        ScheduleKind::Step => {
-            let epoch = step / steps_per_epoch.max(1);
-            (
-                cfg.lr
-                    * cfg
-                        .gamma
-                        .powi((epoch / cfg.step_epochs.max(1) as u64) as i32),
-                None,
-            )
-        }
-        ScheduleKind::Cosine => {
-            let t = (step as f64 / total.max(1) as f64).min(1.0);
-            (
-                cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()),
-                None,
-            )
-        }
-    }
-}
-
-/// Checks the configuration against the data before anything runs.
-fn validate_config(cfg: &TrainConfig, data: &TrainData) -> Result<()> {
-    let bad = |m: String| Err(Error::invalid("train config", m));
-    if cfg.epochs == 0 && cfg.max_steps == 0 {
-        return bad("epochs and max_steps are both 0: nothing to train".into());
-    }
-    if cfg.accumulate == 0 {
-        return bad("accumulate must be at least 1".into());
-    }
-    if !(cfg.lr.is_finite() && cfg.lr > 0.0) {
-        return bad(format!("lr must be a positive number, got {}", cfg.lr));
-    }
-    if data.train.batches_per_epoch() < cfg.accumulate {
-        return bad(format!(
-            "the training set gives {} batches per epoch, fewer than accumulate = {} (use a smaller batch_size or more data)",
-            data.train.batches_per_epoch(),
-            cfg.accumulate
-        ));
-    }
-    Ok(())
-}
-
-/// Trains `task` on `data` as `cfg` says, writing everything into `run`.
+/// Trains `task` on `data` as `cfg` says, writing everything into `run`: resume (when asked and a
+/// checkpoint exists), then per epoch the train steps, the validations with their best-weights
+/// checkpoint, and the resumable checkpoint.
 pub fn fit(
     task: &mut dyn Task,
     data: &TrainData,
@@ -242,341 +140,14 @@ pub fn fit(
     validate_config(cfg, data)?;
     install_stop_handler();
     let started = Instant::now();
-    let mut reporter = Reporter::new(opts.output);
-    let mut opt = build_optimizer(task, cfg);
-    let params: Vec<Param<f32>> = named_parameters(task.module())
-        .into_iter()
-        .map(|(_, p)| p)
-        .collect();
-    for prefix in &cfg.freeze {
-        if set_trainable(task.module(), prefix, false) == 0 {
-            return Err(Error::invalid(
-                "train config",
-                format!(
-                    "freeze prefix {prefix:?} matches no parameter of {}",
-                    task.name()
-                ),
-            ));
-        }
-    }
-
-    let bpe = data.train.batches_per_epoch() as u64;
-    let accumulate = cfg.accumulate as u64;
-    let steps_per_epoch = bpe / accumulate;
-    // Batches an epoch consumes (a remainder smaller than `accumulate` is left out).
-    let batches_used = (steps_per_epoch * accumulate) as usize;
-    let mut total = steps_per_epoch * cfg.epochs as u64;
-    if cfg.max_steps > 0 && (total == 0 || cfg.max_steps < total) {
-        total = cfg.max_steps;
-    }
-    let epochs = if cfg.epochs == 0 {
-        total.div_ceil(steps_per_epoch.max(1)) as usize
-    } else {
-        cfg.epochs
-    };
-
-    // Resume.
-    let mut progress = Progress {
-        epoch: 0,
-        step: 0,
-        rng: Rng::seed(cfg.seed),
-    };
-    let mut state = TrainerState::default();
-    if opts.resume && run.last_checkpoint().is_file() {
-        progress = load_training(&run.last_checkpoint(), task.module(), opt.as_mut())?;
-        if let Ok(text) = std::fs::read_to_string(run.trainer_state()) {
-            state = serde_json::from_str(&text).map_err(|e| {
-                Error::invalid("resume", format!("{}: {e}", run.trainer_state().display()))
-            })?;
-        }
-        let rows: Vec<MetricRow> = run
-            .read_metrics()?
-            .into_iter()
-            .filter(|r| r.step <= progress.step)
-            .collect();
-        run.write_metrics(&rows)?;
-        reporter.line(&format!(
-            "resuming {} at epoch {}, step {}",
-            run.root().display(),
-            progress.epoch + 1,
-            progress.step
-        ));
-        run.log(&format!(
-            "resumed at epoch {} step {}",
-            progress.epoch, progress.step
-        ))?;
-    } else {
-        run.write_metrics(&[])?;
-    }
-    if progress.epoch as usize >= cfg.unfreeze_epoch && cfg.unfreeze_epoch > 0 {
-        for prefix in &cfg.freeze {
-            set_trainable(task.module(), prefix, true);
-        }
-    }
-
-    let save = |progress: &Progress,
-                state: &TrainerState,
-                opt: &dyn Optimizer<f32>,
-                task: &dyn Task|
-     -> Result<()> {
-        save_training(&run.last_checkpoint(), task.module(), opt, progress)?;
-        let text = serde_json::to_string_pretty(state)
-            .map_err(|e| Error::invalid("checkpoint", e.to_string()))?;
-        run.write_text(&run.trainer_state(), &text)
-    };
-
-    let mut status = FitStatus::Finished;
-    let mut validate = |task: &mut dyn Task,
-                        progress: &Progress,
-                        state: &mut TrainerState,
-                        reporter: &mut Reporter,
-                        lr: f64|
-     -> Result<bool> {
-        let eval = evaluate(task, &data.val, &task.eval_options(), &mut |_, _| Ok(()))?;
-        let named = eval.named();
-        let value = named
-            .iter()
-            .find(|(k, _)| *k == cfg.best_metric)
-            .map(|(_, v)| *v)
-            .ok_or_else(|| {
-                Error::invalid(
-                    "train config",
-                    format!(
-                        "best_metric {:?} is not a metric; choose one of {}",
-                        cfg.best_metric,
-                        named
-                            .iter()
-                            .map(|(k, _)| k.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                )
-            })?;
-        let better = match state.best {
-            None => true,
-            Some(b) if cfg.higher_is_better() => value > b,
-            Some(b) => value < b,
-        };
-        if better {
-            state.best = Some(value);
-            state.best_step = progress.step;
-            state.bad_validations = 0;
-            checkpoint::save(
-                task.module(),
-                &run.best_weights(),
-                checkpoint::DiskDtype::F32,
-            )?;
-        } else {
-            state.bad_validations += 1;
-        }
-        state.last_validation = named.clone();
-        state.last_val_step = Some(progress.step);
-        reporter.validation(progress.epoch, progress.step, &named, better);
-        run.append_metric(&MetricRow {
-            kind: "val".into(),
-            epoch: progress.epoch,
-            step: progress.step,
-            lr,
-            values: named.clone(),
-        })?;
-        run.log(&format!(
-            "validation at step {}: {} = {value:.5}{}",
-            progress.step,
-            cfg.best_metric,
-            if better { " (best)" } else { "" }
-        ))?;
-        on_validation(task, &eval, progress.step)?;
-        draw_run_plot(
-            &run.plot_path(),
-            &run.read_metrics()?,
-            &cfg.best_metric,
-            opts.baseline_metric,
-        )?;
-        Ok(cfg.early_stopping_patience > 0 && state.bad_validations >= cfg.early_stopping_patience)
-    };
-
-    let mut lr = cfg.lr;
-    let (mut window_loss, mut window_n) = (0.0f64, 0usize);
-    let mut window_parts: Vec<(String, f64)> = vec![];
-    'epochs: while (progress.epoch as usize) < epochs && progress.step < total {
-        let epoch = progress.epoch;
-        if cfg.unfreeze_epoch > 0 && epoch as usize == cfg.unfreeze_epoch {
-            for prefix in &cfg.freeze {
-                set_trainable(task.module(), prefix, true);
-            }
-            reporter.line(&format!("epoch {}: unfreezing {:?}", epoch + 1, cfg.freeze));
-        }
-        let start_batch = (progress.step - epoch * steps_per_epoch) * accumulate;
-        reporter.epoch_start(epoch, epochs, batches_used, start_batch as usize);
-        task.module().set_training(true);
-        let mut batches = data.train.epoch_from(epoch, start_batch as usize);
-        'steps: while progress.step < total
-            && (progress.step - epoch * steps_per_epoch) < steps_per_epoch
-        {
-            let (l, m) = schedule_at(cfg, progress.step, total, steps_per_epoch);
-            lr = l;
-            opt.set_lr(l);
-            if let Some(m) = m {
-                opt.set_momentum(m);
-            }
-            let mut grads: Option<Grads<f32>> = None;
-            let mut step_loss = 0.0;
-            for _ in 0..cfg.accumulate {
-                let batch: Batch = match batches.next() {
-                    Some(b) => b?,
-                    None => break 'steps,
-                };
-                let images = batch.len();
-                if let Some(outcome) = task.custom_step(&batch, progress.step, l / cfg.lr) {
-                    let outcome = outcome?;
-                    step_loss += outcome.loss / cfg.accumulate as f64;
-                    window_parts = merge_parts(window_parts, &outcome.parts);
-                    reporter.batch(progress.step, outcome.loss, images, l);
-                    continue;
-                }
-                let out = task.loss(&batch)?;
-                let value = out.loss.value().data()[0] as f64;
-                if !value.is_finite() {
-                    match cfg.nan_policy {
-                        NanPolicy::Stop => {
-                            reporter.epoch_end();
-                            let msg = format!(
-                                "loss is {value} at step {} (epoch {}, batch of {}): stopping; the last good checkpoint is {}",
-                                progress.step,
-                                epoch + 1,
-                                batch.names.first().cloned().unwrap_or_default(),
-                                run.last_checkpoint().display()
-                            );
-                            run.log(&msg)?;
-                            return Err(Error::invalid("train", msg));
-                        }
-                        NanPolicy::Skip => {
-                            state.skipped_batches += 1;
-                            reporter.line(&format!(
-                                "step {}: non-finite loss, batch skipped ({} so far)",
-                                progress.step, state.skipped_batches
-                            ));
-                            continue;
-                        }
-                    }
-                }
-                let scaled = if cfg.accumulate > 1 {
-                    out.loss.mul_scalar(1.0 / cfg.accumulate as f32)
-                } else {
-                    out.loss
-                };
-                let g = scaled.backward()?;
-                match &mut grads {
-                    None => grads = Some(g),
-                    Some(acc) => acc.merge(g)?,
-                }
-                step_loss += value / cfg.accumulate as f64;
-                window_parts = merge_parts(window_parts, &out.parts);
-                reporter.batch(progress.step, value, images, l);
-            }
-            if let Some(mut g) = grads {
-                if cfg.clip_grad_norm > 0.0 {
-                    clip_grad_norm(&mut g, &params, cfg.clip_grad_norm);
-                }
-                opt.step(&g)?;
-            }
-            // A step whose batches were all skipped makes no update but still counts, so the
-            // data position and schedule move on.
-            progress.step += 1;
-            window_loss += step_loss;
-            window_n += 1;
-            if cfg.log_every_steps > 0 && progress.step % cfg.log_every_steps == 0 {
-                let mut values = vec![("loss".to_string(), window_loss / window_n as f64)];
-                values.extend(
-                    window_parts
-                        .iter()
-                        .map(|(k, v)| (k.clone(), v / window_n as f64)),
-                );
-                run.append_metric(&MetricRow {
-                    kind: "step".into(),
-                    epoch,
-                    step: progress.step,
-                    lr,
-                    values,
-                })?;
-                (window_loss, window_n) = (0.0, 0);
-                window_parts.clear();
-            }
-            if cfg.checkpoint_every_steps > 0 && progress.step % cfg.checkpoint_every_steps == 0 {
-                save(&progress, &state, opt.as_ref(), task)?;
-            }
-            if cfg.val_every_steps > 0 && progress.step % cfg.val_every_steps == 0 {
-                reporter.epoch_end();
-                let stop = validate(task, &progress, &mut state, &mut reporter, lr)?;
-                save(&progress, &state, opt.as_ref(), task)?;
-                if stop {
-                    status = FitStatus::EarlyStopped;
-                    break 'epochs;
-                }
-                reporter.epoch_start(
-                    epoch,
-                    epochs,
-                    batches_used,
-                    ((progress.step - epoch * steps_per_epoch) * accumulate) as usize,
-                );
-            }
-            if STOP.load(Ordering::SeqCst) || opts.stop.load(Ordering::SeqCst) {
-                reporter.epoch_end();
-                save(&progress, &state, opt.as_ref(), task)?;
-                run.log(&format!(
-                    "interrupted at step {}; checkpoint saved",
-                    progress.step
-                ))?;
-                reporter.line(&format!(
-                    "saved {} at step {}; continue with --resume {}",
-                    run.last_checkpoint().display(),
-                    progress.step,
-                    run.root().display()
-                ));
-                status = FitStatus::Interrupted;
-                break 'epochs;
-            }
-        }
-        report_data_issues(&batches, epoch, &mut state, run, &mut reporter)?;
-        drop(batches);
-        reporter.epoch_end();
-        let epoch_complete = progress.step >= (epoch + 1) * steps_per_epoch;
-        if epoch_complete {
-            progress.epoch += 1;
-        }
-        let last = progress.epoch as usize >= epochs || progress.step >= total;
-        if !epoch_complete && !last {
-            return Err(Error::invalid(
-                "train",
-                format!(
-                    "the training loader ran out of batches in epoch {} at step {}",
-                    epoch + 1,
-                    progress.step
-                ),
-            ));
-        }
-        let due = epoch_complete
-            && cfg.val_every_epochs > 0
-            && progress.epoch % cfg.val_every_epochs as u64 == 0;
-        let validated_now = state.last_val_step == Some(progress.step);
-        let mut stop = false;
-        if !validated_now && (due || last) {
-            stop = validate(task, &progress, &mut state, &mut reporter, lr)?;
-        }
-        save(&progress, &state, opt.as_ref(), task)?;
-        if stop {
-            reporter.line(&format!(
-                "early stopping: {} has not improved for {} validations",
-                cfg.best_metric, cfg.early_stopping_patience
-            ));
-            status = FitStatus::EarlyStopped;
-            break;
-        }
-    }
+    let mut fit = Fit::new(task, data, cfg, run, opts)?;
+    fit.resume()?;
+    let status = fit.run_epochs(on_validation)?;
+    let state = &fit.state;
     Ok(FitOutcome {
         status,
-        steps: progress.step,
-        epochs: progress.epoch,
+        steps: fit.progress.step,
+        epochs: fit.progress.epoch,
         best: state.best.map(|b| (b, state.best_step)),
         last_validation: state.last_validation.clone(),
         skipped_batches: state.skipped_batches,
@@ -586,12 +157,450 @@ pub fn fit(
     })
 }
 
+/// The training loss logged to `metrics.csv` every `log_every_steps`: running sums since the
+/// last row.
+#[derive(Default)]
+struct LossWindow {
+    loss: f64,
+    steps: usize,
+    parts: Vec<(String, f64)>,
+}
+
+/// One `fit` call: the task, its data and configuration, and what changes as it trains.
+struct Fit<'a> {
+    task: &'a mut dyn Task,
+    data: &'a TrainData,
+    cfg: &'a TrainConfig,
+    run: &'a RunDir,
+    opts: &'a FitOptions,
+    plan: Plan,
+    opt: Box<dyn Optimizer<f32>>,
+    params: Vec<Param<f32>>,
+    reporter: Reporter,
+    progress: Progress,
+    state: TrainerState,
+    window: LossWindow,
+    /// Learning rate of the last step (logged with validations).
+    lr: f64,
+}
+
+impl<'a> Fit<'a> {
+    /// The optimizer, the frozen prefixes and the step plan of a fresh run.
+    fn new(
+        task: &'a mut dyn Task,
+        data: &'a TrainData,
+        cfg: &'a TrainConfig,
+        run: &'a RunDir,
+        opts: &'a FitOptions,
+    ) -> Result<Self> {
+        let opt = build_optimizer(task, cfg);
+        let params: Vec<Param<f32>> = named_parameters(task.module())
+            .into_iter()
+            .map(|(_, p)| p)
+            .collect();
+        for prefix in &cfg.freeze {
+            if set_trainable(task.module(), prefix, false) == 0 {
+                return Err(Error::invalid(
+                    "train config",
+                    format!(
+                        "freeze prefix {prefix:?} matches no parameter of {}",
+                        task.name()
+                    ),
+                ));
+            }
+        }
+        Ok(Fit {
+            plan: Plan::new(cfg, data.train.batches_per_epoch()),
+            task,
+            data,
+            cfg,
+            run,
+            opts,
+            opt,
+            params,
+            reporter: Reporter::new(opts.output),
+            progress: Progress {
+                epoch: 0,
+                step: 0,
+                rng: Rng::seed(cfg.seed),
+            },
+            state: TrainerState::default(),
+            window: LossWindow::default(),
+            lr: cfg.lr,
+        })
+    }
+
+    /// Continues from `last.safetensors` when resuming (weights, optimizer, position, trainer
+    /// state; `metrics.csv` rows past the checkpoint dropped), or starts `metrics.csv` afresh.
+    fn resume(&mut self) -> Result<()> {
+        let (run, cfg) = (self.run, self.cfg);
+        if self.opts.resume && run.last_checkpoint().is_file() {
+            self.progress = load_training(
+                &run.last_checkpoint(),
+                self.task.module(),
+                self.opt.as_mut(),
+            )?;
+            if let Ok(text) = std::fs::read_to_string(run.trainer_state()) {
+                self.state = serde_json::from_str(&text).map_err(|e| {
+                    Error::invalid("resume", format!("{}: {e}", run.trainer_state().display()))
+                })?;
+            }
+            let step = self.progress.step;
+            let rows: Vec<MetricRow> = run
+                .read_metrics()?
+                .into_iter()
+                .filter(|r| r.step <= step)
+                .collect();
+            run.write_metrics(&rows)?;
+            self.reporter.line(&format!(
+                "resuming {} at epoch {}, step {step}",
+                run.root().display(),
+                self.progress.epoch + 1,
+            ));
+            run.log(&format!(
+                "resumed at epoch {} step {step}",
+                self.progress.epoch
+            ))?;
+        } else {
+            run.write_metrics(&[])?;
+        }
+        if cfg.unfreeze_epoch > 0 && self.progress.epoch as usize >= cfg.unfreeze_epoch {
+            self.unfreeze();
+        }
+        Ok(())
+    }
+
+    /// Makes the `train.freeze` prefixes trainable again.
+    fn unfreeze(&self) {
+        for prefix in &self.cfg.freeze {
+            set_trainable(self.task.module(), prefix, true);
+        }
+    }
+
+    /// Every epoch left, to the end, early stopping or a stop request.
+    fn run_epochs(
+        &mut self,
+        on_validation: &mut dyn FnMut(&dyn Task, &Evaluation, u64) -> Result<()>,
+    ) -> Result<FitStatus> {
+        let (cfg, plan) = (self.cfg, self.plan);
+        while (self.progress.epoch as usize) < plan.epochs && self.progress.step < plan.total {
+            let epoch = self.progress.epoch;
+            if cfg.unfreeze_epoch > 0 && epoch as usize == cfg.unfreeze_epoch {
+                self.unfreeze();
+                self.reporter
+                    .line(&format!("epoch {}: unfreezing {:?}", epoch + 1, cfg.freeze));
+            }
+            if let Some(status) = self.run_epoch(epoch, on_validation)? {
+                return Ok(status);
+            }
+            let epoch_complete = self.progress.step >= (epoch + 1) * plan.steps_per_epoch;
+            if epoch_complete {
+                self.progress.epoch += 1;
+            }
+            let last =
+                self.progress.epoch as usize >= plan.epochs || self.progress.step >= plan.total;
+            if !epoch_complete && !last {
+                return Err(Error::invalid(
+                    "train",
+                    format!(
+                        "the training loader ran out of batches in epoch {} at step {}",
+                        epoch + 1,
+                        self.progress.step
+                    ),
+                ));
+            }
+            let due = epoch_complete
+                && cfg.val_every_epochs > 0
+                && self.progress.epoch % cfg.val_every_epochs as u64 == 0;
+            let validated_now = self.state.last_val_step == Some(self.progress.step);
+            let stop = !validated_now && (due || last) && self.validate(on_validation)?;
+            self.save()?;
+            if stop {
+                self.reporter.line(&format!(
+                    "early stopping: {} has not improved for {} validations",
+                    cfg.best_metric, cfg.early_stopping_patience
+                ));
+                return Ok(FitStatus::EarlyStopped);
+            }
+        }
+        Ok(FitStatus::Finished)
+    }
+
+    /// The steps of `epoch` from where the run stands; `Some(status)` when the run ends inside
+    /// it (early stopping at a step validation, or a stop request after saving).
+    fn run_epoch(
+        &mut self,
+        epoch: u64,
+        on_validation: &mut dyn FnMut(&dyn Task, &Evaluation, u64) -> Result<()>,
+    ) -> Result<Option<FitStatus>> {
+        let (cfg, plan) = (self.cfg, self.plan);
+        let start_batch = plan.steps_into(epoch, self.progress.step) * plan.accumulate;
+        self.reporter
+            .epoch_start(epoch, plan.epochs, plan.batches_used, start_batch as usize);
+        self.task.module().set_training(true);
+        let mut batches = self.data.train.epoch_from(epoch, start_batch as usize);
+        let mut ended = None;
+        while self.progress.step < plan.total
+            && plan.steps_into(epoch, self.progress.step) < plan.steps_per_epoch
+        {
+            if !self.train_step(&mut batches)? {
+                break;
+            }
+            self.log_window(epoch)?;
+            let step = self.progress.step;
+            if cfg.checkpoint_every_steps > 0 && step % cfg.checkpoint_every_steps == 0 {
+                self.save()?;
+            }
+            if cfg.val_every_steps > 0 && step % cfg.val_every_steps == 0 {
+                self.reporter.epoch_end();
+                let stop = self.validate(on_validation)?;
+                self.save()?;
+                if stop {
+                    ended = Some(FitStatus::EarlyStopped);
+                    break;
+                }
+                let at = plan.steps_into(epoch, self.progress.step) * plan.accumulate;
+                self.reporter
+                    .epoch_start(epoch, plan.epochs, plan.batches_used, at as usize);
+            }
+            if STOP.load(Ordering::SeqCst) || self.opts.stop.load(Ordering::SeqCst) {
+                self.interrupt()?;
+                ended = Some(FitStatus::Interrupted);
+                break;
+            }
+        }
+        if ended.is_none() {
+            report_data_issues(
+                &batches,
+                epoch,
+                &mut self.state,
+                self.run,
+                &mut self.reporter,
+            )?;
+        }
+        drop(batches);
+        self.reporter.epoch_end();
+        Ok(ended)
+    }
+
+    /// One optimizer step: the schedule's rate, `accumulate` batches forward and backward (or
+    /// the task's own step), clipping, the update. False when the loader ran out of batches
+    /// first (no step counted).
+    fn train_step(&mut self, batches: &mut Epoch) -> Result<bool> {
+        let (cfg, plan) = (self.cfg, self.plan);
+        let step = self.progress.step;
+        let (lr, momentum) = schedule_at(cfg, step, plan.total, plan.steps_per_epoch);
+        self.lr = lr;
+        self.opt.set_lr(lr);
+        if let Some(m) = momentum {
+            self.opt.set_momentum(m);
+        }
+        let mut grads: Option<Grads<f32>> = None;
+        let mut step_loss = 0.0;
+        let share = 1.0 / cfg.accumulate as f64;
+        for _ in 0..cfg.accumulate {
+            let batch: Batch = match batches.next() {
+                Some(b) => b?,
+                None => return Ok(false),
+            };
+            let images = batch.len();
+            if let Some(outcome) = self.task.custom_step(&batch, step, lr / cfg.lr) {
+                let outcome = outcome?;
+                step_loss += outcome.loss * share;
+                self.window.parts =
+                    merge_parts(std::mem::take(&mut self.window.parts), &outcome.parts);
+                self.reporter.batch(step, outcome.loss, images, lr);
+                continue;
+            }
+            let out = self.task.loss(&batch)?;
+            let value = out.loss.value().data()[0] as f64;
+            if !value.is_finite() {
+                self.non_finite_loss(value, &batch)?;
+                continue;
+            }
+            let scaled = if cfg.accumulate > 1 {
+                out.loss.mul_scalar(share as f32)
+            } else {
+                out.loss
+            };
+            let g = scaled.backward()?;
+            match &mut grads {
+                None => grads = Some(g),
+                Some(acc) => acc.merge(g)?,
+            }
+            step_loss += value * share;
+            self.window.parts = merge_parts(std::mem::take(&mut self.window.parts), &out.parts);
+            self.reporter.batch(step, value, images, lr);
+        }
+        if let Some(mut g) = grads {
+            if cfg.clip_grad_norm > 0.0 {
+                clip_grad_norm(&mut g, &self.params, cfg.clip_grad_norm);
+            }
+            self.opt.step(&g)?;
+        }
+        // A step whose batches were all skipped makes no update but still counts, so the data
+        // position and schedule move on.
+        self.progress.step += 1;
+        self.window.loss += step_loss;
+        self.window.steps += 1;
+        Ok(true)
+    }
+
+    /// A NaN or infinite loss: an error naming the step (`nan_policy = "stop"`), or the batch
+    /// dropped and counted (`"skip"`).
+    fn non_finite_loss(&mut self, value: f64, batch: &Batch) -> Result<()> {
+        match self.cfg.nan_policy {
+            NanPolicy::Stop => {
+                self.reporter.epoch_end();
+                let msg = format!(
+                    "loss is {value} at step {} (epoch {}, batch of {}): stopping; the last good checkpoint is {}",
+                    self.progress.step,
+                    self.progress.epoch + 1,
+                    batch.names.first().cloned().unwrap_or_default(),
+                    self.run.last_checkpoint().display()
+                );
+                self.run.log(&msg)?;
+                Err(Error::invalid("train", msg))
+            }
+            NanPolicy::Skip => {
+                self.state.skipped_batches += 1;
+                self.reporter.line(&format!(
+                    "step {}: non-finite loss, batch skipped ({} so far)",
+                    self.progress.step, self.state.skipped_batches
+                ));
+                Ok(())
+            }
+        }
+    }
+
+    /// Writes the training-loss row of `metrics.csv` when `log_every_steps` says so.
+    fn log_window(&mut self, epoch: u64) -> Result<()> {
+        let every = self.cfg.log_every_steps;
+        if every == 0 || self.progress.step % every != 0 {
+            return Ok(());
+        }
+        let w = std::mem::take(&mut self.window);
+        let n = w.steps as f64;
+        let mut values = vec![("loss".to_string(), w.loss / n)];
+        values.extend(w.parts.into_iter().map(|(k, v)| (k, v / n)));
+        self.run.append_metric(&MetricRow {
+            kind: "step".into(),
+            epoch,
+            step: self.progress.step,
+            lr: self.lr,
+            values,
+        })
+    }
+
+    /// Validation: the metrics, `best.safetensors` when `best_metric` improved, the metrics row,
+    /// the log line, the caller's hook and the plot. True when early stopping is due.
+    fn validate(
+        &mut self,
+        on_validation: &mut dyn FnMut(&dyn Task, &Evaluation, u64) -> Result<()>,
+    ) -> Result<bool> {
+        let (cfg, run) = (self.cfg, self.run);
+        let eval = evaluate(
+            &*self.task,
+            &self.data.val,
+            &self.task.eval_options(),
+            &mut |_, _| Ok(()),
+        )?;
+        let named = eval.named();
+        let value = named
+            .iter()
+            .find(|(k, _)| *k == cfg.best_metric)
+            .map(|(_, v)| *v)
+            .ok_or_else(|| {
+                let names: Vec<&str> = named.iter().map(|(k, _)| k.as_str()).collect();
+                Error::invalid(
+                    "train config",
+                    format!(
+                        "best_metric {:?} is not a metric; choose one of {}",
+                        cfg.best_metric,
+                        names.join(", ")
+                    ),
+                )
+            })?;
+        let state = &mut self.state;
+        let better = match state.best {
+            None => true,
+            Some(b) if cfg.higher_is_better() => value > b,
+            Some(b) => value < b,
+        };
+        let (epoch, step) = (self.progress.epoch, self.progress.step);
+        if better {
+            state.best = Some(value);
+            state.best_step = step;
+            state.bad_validations = 0;
+            checkpoint::save(
+                self.task.module(),
+                &run.best_weights(),
+                checkpoint::DiskDtype::F32,
+            )?;
+        } else {
+            state.bad_validations += 1;
+        }
+        state.last_validation = named.clone();
+        state.last_val_step = Some(step);
+        self.reporter.validation(epoch, step, &named, better);
+        run.append_metric(&MetricRow {
+            kind: "val".into(),
+            epoch,
+            step,
+            lr: self.lr,
+            values: named,
+        })?;
+        run.log(&format!(
+            "validation at step {step}: {} = {value:.5}{}",
+            cfg.best_metric,
+            if better { " (best)" } else { "" }
+        ))?;
+        on_validation(&*self.task, &eval, step)?;
+        draw_run_plot(
+            &run.plot_path(),
+            &run.read_metrics()?,
+            &cfg.best_metric,
+            self.opts.baseline_metric,
+        )?;
+        Ok(cfg.early_stopping_patience > 0
+            && self.state.bad_validations >= cfg.early_stopping_patience)
+    }
+
+    /// Writes the resumable checkpoint and the trainer state beside it.
+    fn save(&self) -> Result<()> {
+        let run = self.run;
+        save_training(
+            &run.last_checkpoint(),
+            self.task.module(),
+            self.opt.as_ref(),
+            &self.progress,
+        )?;
+        let text = serde_json::to_string_pretty(&self.state)
+            .map_err(|e| Error::invalid("checkpoint", e.to_string()))?;
+        run.write_text(&run.trainer_state(), &text)
+    }
+
+    /// A stop request (signal or [`FitOptions::stop`]): the checkpoint is saved and logged.
+    fn interrupt(&mut self) -> Result<()> {
+        self.reporter.epoch_end();
+        self.save()?;
+        let (run, step) = (self.run, self.progress.step);
+        run.log(&format!("interrupted at step {step}; checkpoint saved"))?;
+        self.reporter.line(&format!(
+            "saved {} at step {step}; continue with --resume {}",
+            run.last_checkpoint().display(),
+            run.root().display()
+        ));
+        Ok(())
+    }
+}
+
 /// Logs what the training loader dropped or repaired in `epoch` — samples skipped under
 /// `data.skip_bad` and files whose non-finite depth became invalid pixels — and keeps each file
 /// once in the trainer state (so `summary.json` lists them, across resumes too). Each file is
 /// named in the run log the first time it is met; the console gets a count per epoch.
 fn report_data_issues(
-    epoch_batches: &fathom_data::loader::Epoch,
+    epoch_batches: &Epoch,
     epoch: u64,
     state: &mut TrainerState,
     run: &RunDir,

@@ -25,7 +25,7 @@
 //!   accumulators, summed at the end), and `dW = Gᵀ Ū G`.
 //!
 //! The transforms only add, subtract and halve, so F(2×2, 3×3) loses little accuracy (in f32 its
-//! error is of the order of im2col's, see `tests/winograd_props.rs`). F(4×4, 3×3), with 2.25× fewer
+//! error is of the order of im2col's, see `tests/it/winograd_props.rs`). F(4×4, 3×3), with 2.25× fewer
 //! multiplies again but larger, non-dyadic transform coefficients, is not implemented.
 
 use rayon::prelude::*;

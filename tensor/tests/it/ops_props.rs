@@ -1,12 +1,10 @@
 //! Property tests of the tensor ops against obvious reference implementations written here, index
 //! by index, and tests of the error messages.
 
-mod common;
-
-use common::{assert_close, config};
 use fathom_tensor::ops::matmul::matmul_t;
 use fathom_tensor::ops::movement::scatter_axes;
 use fathom_tensor::{Indices, PadMode, Rng, Tensor};
+use fathom_testkit::{assert_close, config};
 use proptest::prelude::*;
 
 fn rand_t(shape: &[usize], seed: u64) -> Tensor<f64> {

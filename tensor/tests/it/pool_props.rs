@@ -1,12 +1,10 @@
 //! Pooling kernels: fast == reference over random geometries, adjoint / scatter / finite-difference
 //! checks of the backward kernels, hand-computed PyTorch cases and error messages.
 
-mod common;
-
-use common::{assert_close, config};
 use fathom_tensor::kernels::pool::*;
 use fathom_tensor::kernels::pool_reference::*;
 use fathom_tensor::{Error, Float, Rng};
+use fathom_testkit::{assert_close, config};
 use proptest::prelude::*;
 
 #[derive(Clone, Debug)]

@@ -1,12 +1,10 @@
 //! The batch-norm kernels with a fused activation against batch norm followed by the activation
 //! (bit for bit, in f32 and f64), and the evaluation-mode backward against central differences.
 
-mod common;
-
-use common::{assert_close, config, max_abs};
 use fathom_tensor::kernels::batch_norm::*;
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::{Float, Rng};
+use fathom_testkit::{assert_close, config, max_abs};
 use proptest::prelude::*;
 
 const ACTS: [Activation; 3] = [Activation::None, Activation::Relu, Activation::Relu6];

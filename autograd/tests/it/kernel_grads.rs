@@ -1,15 +1,13 @@
 //! Gradients of the kernel-backed ops (convolutions, pooling, interpolation, pixel shuffle,
 //! batch norm) checked against central differences in f64, over random geometries.
 
-mod common;
-
-use common::{check, config, distinct, rand};
 use fathom_autograd::Var;
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::ops::nn::{
     Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
 };
 use fathom_tensor::Tensor;
+use fathom_testkit::{check, config, distinct, rand};
 use proptest::prelude::*;
 
 proptest! {

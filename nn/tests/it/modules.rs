@@ -1,9 +1,6 @@
 //! Modules: PyTorch state_dict names, loading a real PyTorch state_dict strictly, checkpoint round
 //! trips and their error reports, BatchNorm running statistics, freezing, initialiser bounds.
 
-#[path = "../../tensor/tests/common/fixtures.rs"]
-mod fixtures;
-
 use std::path::PathBuf;
 
 use fathom_autograd::Var;
@@ -224,7 +221,7 @@ fn a_state_dict_without_num_batches_tracked_loads_strictly_as_in_pytorch() {
 
 #[test]
 fn batch_norm_running_statistics_match_pytorch() {
-    let fx = fixtures::Fixture::load("batch_norm");
+    let fx = fathom_testkit::fixtures::Fixture::load("batch_norm");
     for case in fx.cases.keys() {
         let x: Tensor<f32> = fx.get(case, "x");
         let bn = BatchNorm2d::<f32>::new(x.shape()[1]);

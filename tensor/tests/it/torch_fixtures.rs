@@ -1,17 +1,13 @@
 //! The kernels against PyTorch: forward outputs and the backward kernels' gradients of
 //! L = Σ y·gy, for every case of the committed fixtures, in f64 (1e-10 relative) and in f32 (1e-5).
 
-mod common;
-#[path = "common/fixtures.rs"]
-mod fixtures;
-
-use common::assert_close;
 use fathom_tensor::kernels::{batch_norm, conv, interp, pixel_shuffle, pool};
 use fathom_tensor::ops::nn::{
     Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
 };
 use fathom_tensor::{Float, Tensor};
-use fixtures::{pair, tol, Fixture};
+use fathom_testkit::assert_close;
+use fathom_testkit::fixtures::{pair, tol, Fixture};
 
 fn close<T: Float>(got: &Tensor<T>, want: &Tensor<T>, what: &str) {
     assert_eq!(got.shape(), want.shape(), "{what}: shape");

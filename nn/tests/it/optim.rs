@@ -1,9 +1,6 @@
 //! Optimizers and schedules against PyTorch (fixtures from tools/fixtures/make_optim_fixtures.py),
 //! fastai's one-cycle formulas, the LR finder, clipping, decay groups and optimizer-state resume.
 
-#[path = "../../tensor/tests/common/fixtures.rs"]
-mod fixtures;
-
 use fathom_autograd::{Grads, Var};
 use fathom_nn::layers::{BatchNorm2d, Conv2d, Sequential};
 use fathom_nn::optim::{
@@ -14,7 +11,7 @@ use fathom_nn::schedule::{sched_cos, OneCycle, Schedule, TorchSchedule};
 use fathom_nn::Param;
 use fathom_tensor::ops::nn::Conv2dOptions;
 use fathom_tensor::{Float, Rng, Tensor};
-use fixtures::Fixture;
+use fathom_testkit::fixtures::Fixture;
 
 fn fixture() -> Fixture {
     Fixture::load_path(

@@ -2,9 +2,6 @@
 //! the PyTorch module's state_dict by name, runs the forward and compares the output and the input
 //! gradient of Σ y·gy in f32.
 
-#[path = "../../tensor/tests/common/fixtures.rs"]
-mod fixtures;
-
 use fathom_autograd::Var;
 use fathom_nn::layers::Conv2d;
 use fathom_nn::layers::{
@@ -14,7 +11,7 @@ use fathom_nn::layers::{
 use fathom_nn::{Entry, Forward, Module};
 use fathom_tensor::ops::nn::{Conv2dOptions, ConvTranspose2dOptions};
 use fathom_tensor::{Result, Rng, Tensor};
-use fixtures::Fixture;
+use fathom_testkit::fixtures::Fixture;
 
 fn fixture() -> Fixture {
     Fixture::load_path(

@@ -1,13 +1,11 @@
 //! The graph machinery: the checker catches wrong backwards, no_grad/detach, accumulation,
 //! deep graphs, consumption and early release of op state.
 
-mod common;
-
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use common::rand;
 use fathom_autograd::{gradcheck, no_grad, BackwardCtx, GradcheckOptions, Op, Var};
 use fathom_tensor::{Result, Tensor};
+use fathom_testkit::rand;
 
 /// y = a + b with b broadcast over rows, and a backward that can be broken on purpose.
 struct BrokenAdd {

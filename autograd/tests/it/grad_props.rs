@@ -1,11 +1,9 @@
 //! Every differentiable op of the core (elementwise, reductions, movement, indexing, matmul)
 //! checked against central differences in f64 over random shapes and parameters.
 
-mod common;
-
-use common::{check, config, distinct, rand};
 use fathom_autograd::Var;
 use fathom_tensor::{Indices, PadMode, Rng};
+use fathom_testkit::{check, config, distinct, rand};
 use proptest::prelude::*;
 
 /// Two shapes that broadcast together.

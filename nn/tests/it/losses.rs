@@ -1,13 +1,13 @@
 //! Losses: values and gradients against PyTorch fixtures (f64 and f32), degenerate masks, and
 //! gradcheck of every loss on random inputs.
 
-mod common;
-
-use common::{assert_close, check, config, distinct, rand, Fixture};
+use crate::loss_fixture;
 use fathom_autograd::Var;
 use fathom_nn::loss::{self, *};
 use fathom_tensor::ops::nn::Pool2dOptions;
 use fathom_tensor::{Float, Tensor};
+use fathom_testkit::fixtures::Fixture;
+use fathom_testkit::{assert_tensor_close as assert_close, check, config, distinct, rand};
 use proptest::prelude::*;
 use serde_json::Value;
 
@@ -152,7 +152,7 @@ fn check_case<T: Float>(fx: &Fixture, case: &str, q: &Value) {
 
 #[test]
 fn losses_match_pytorch_in_f64_and_f32() {
-    let fx = Fixture::load();
+    let fx = loss_fixture();
     let mut n = 0;
     for (case, q) in &fx.cases {
         if s(q, "kind") == "metrics" {

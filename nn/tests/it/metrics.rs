@@ -1,14 +1,13 @@
 //! Depth metrics against numpy references (per image, image mean, pixel pooled), crops and masks.
 
-mod common;
-
-use common::{assert_close, Fixture};
+use crate::loss_fixture;
 use fathom_nn::metrics::*;
 use fathom_tensor::Tensor;
+use fathom_testkit::assert_tensor_close as assert_close;
 
 #[test]
 fn metrics_match_numpy_reference() {
-    let fx = Fixture::load();
+    let fx = loss_fixture();
     let mut n = 0;
     for (case, q) in &fx.cases {
         if q["kind"] != "metrics" {

@@ -5,12 +5,9 @@
 //! softplus at its threshold. Random inputs almost never land on these points, so the
 //! finite-difference checks cannot see how a rule decides them; these cases pin it.
 
-#[path = "../../tensor/tests/common/fixtures.rs"]
-mod fixtures;
-
 use fathom_autograd::Var;
 use fathom_tensor::{Float, Tensor};
-use fixtures::{tol, Fixture};
+use fathom_testkit::fixtures::{tol, Fixture};
 use serde_json::Value;
 
 fn fixture() -> Fixture {

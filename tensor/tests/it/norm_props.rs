@@ -2,11 +2,9 @@
 //! backward against central differences and an independent chain-rule derivation, the running-stats
 //! update against hand-computed values, and error messages.
 
-mod common;
-
-use common::{assert_close, config, max_abs};
 use fathom_tensor::kernels::batch_norm::*;
 use fathom_tensor::Rng;
+use fathom_testkit::{assert_close, config, max_abs};
 use proptest::prelude::*;
 
 /// Naive per-channel mean and biased variance (two passes, f64).

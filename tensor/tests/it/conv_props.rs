@@ -3,12 +3,10 @@
 //! transposed convolution agrees with its own scatter-based reference, and the forward, input
 //! gradient and weight gradient are adjoint to one another (checked without any reference).
 
-mod common;
-
-use common::{assert_close, config, max_abs};
 use fathom_tensor::kernels::conv::*;
 use fathom_tensor::kernels::conv_reference::*;
 use fathom_tensor::{Float, Rng};
+use fathom_testkit::{assert_close, config, max_abs};
 use proptest::prelude::*;
 
 /// One random conv2d problem.

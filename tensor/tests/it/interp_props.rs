@@ -1,13 +1,11 @@
 //! Interpolation and pixel-shuffle kernels: fast == per-element reference, adjoint backward checks,
 //! hand-computed PyTorch index cases and error messages.
 
-mod common;
-
-use common::{assert_close, config};
 use fathom_tensor::kernels::interp::*;
 use fathom_tensor::kernels::interp_reference::*;
 use fathom_tensor::kernels::pixel_shuffle::*;
 use fathom_tensor::{Float, Rng};
+use fathom_testkit::{assert_close, config};
 use proptest::prelude::*;
 
 fn data<T: Float>(len: usize, seed: u64) -> Vec<T> {

@@ -1,5 +1,4 @@
 //! NYU Depth v2 fast-depth `.h5` files (only with `--features hdf5`, which links libhdf5).
-#![cfg(feature = "hdf5")]
 
 use fathom_data::datasets::nyu_h5::{write_nyu_h5, NyuH5};
 use fathom_data::tensor::Tensor;

@@ -2,15 +2,12 @@
 //! the committed fixtures (`tensor/tests/fixtures`): conv2d, conv_transpose2d, pools,
 //! interpolation, pixel shuffle and training-mode batch norm.
 
-#[path = "../../tensor/tests/common/fixtures.rs"]
-mod fixtures;
-
 use fathom_autograd::Var;
 use fathom_tensor::ops::nn::{
     Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
 };
 use fathom_tensor::{Result, Tensor};
-use fixtures::{pair, Fixture};
+use fathom_testkit::fixtures::{pair, Fixture};
 
 /// Runs `f` on parameters made from `inputs`, backpropagates `gy` and compares each input's
 /// gradient with the fixture role in `roles` (f32, 1e-5 relative + 1e-5 absolute).

@@ -4,12 +4,10 @@
 //! ~1e-10); the automatic rule picks Winograd for wide convs (and for the stride-1 transposed conv
 //! built on them) and still matches; the f32 error at C_in = 64/128/256 is bounded against f64.
 
-mod common;
-
-use common::{assert_close, config, max_abs};
 use fathom_tensor::kernels::conv::*;
 use fathom_tensor::kernels::conv_reference::*;
 use fathom_tensor::{Float, Rng};
+use fathom_testkit::{assert_close, config, max_abs};
 use proptest::prelude::*;
 
 #[derive(Clone, Debug)]

@@ -1,5 +1,6 @@
-//! Reader of the PyTorch fixtures in `tensor/tests/fixtures/` (format: its README.md).
-#![allow(dead_code)]
+//! Reader of the PyTorch fixtures: safetensors files whose `__metadata__` maps each case to its
+//! JSON parameters and whose tensors are named `<case>.<role>` (format:
+//! `tensor/tests/fixtures/README.md`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -13,9 +14,11 @@ pub struct Fixture {
     bytes: Vec<u8>,
     /// Case name → parameters.
     pub cases: BTreeMap<String, Value>,
+    /// The file's name without extension, for messages.
     pub family: String,
 }
 
+/// The kernel fixtures' folder, `tensor/tests/fixtures/`.
 fn dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tensor/tests/fixtures")
 }

@@ -1,0 +1,8 @@
+//! The integration tests of `fathom-models`, one module per file, linked into one test binary
+//! (one link of the dependency tree instead of one per file). `cargo test -p fathom-models --test it
+//! MODULE::` runs one file's tests.
+
+mod fastdepth;
+mod kd_models;
+mod param_counts;
+mod parity;

@@ -1,0 +1,9 @@
+//! The integration tests of `fathom`, one module per file, linked into one test binary
+//! (one link of the dependency tree instead of one per file). `cargo test -p fathom --test it
+//! MODULE::` runs one file's tests.
+
+mod cli;
+mod fused_paths;
+mod guidedepth_original;
+mod module_modes;
+mod trainer;
