@@ -40,11 +40,14 @@ fn write_buffer(path: &Path, buf: &[u8], w: u32, h: u32) -> Result<()> {
     )
 }
 
+/// A named curve of (x, y) points in its colour.
+type Series<'a> = (&'a str, Vec<(f64, f64)>, RGBColor);
+
 /// Draws one series (x, y) in a chart area with a title; empty series draw an empty frame.
 fn draw_series<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
-    series: &[(&str, Vec<(f64, f64)>, RGBColor)],
+    series: &[Series<'_>],
     log_y: bool,
 ) -> Result<()>
 where

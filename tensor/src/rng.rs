@@ -103,6 +103,15 @@ impl Rng {
     }
 }
 
+/// SplitMix64's finaliser: mixes a 64-bit value into a well-spread one (for deriving independent
+/// seeds from `(seed, epoch, index)`-style tuples).
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -139,13 +148,4 @@ mod tests {
             v.sqrt()
         );
     }
-}
-
-/// SplitMix64's finaliser: mixes a 64-bit value into a well-spread one (for deriving independent
-/// seeds from `(seed, epoch, index)`-style tuples).
-pub fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }

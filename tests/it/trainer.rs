@@ -66,7 +66,7 @@ impl TinyTask {
         let o = Conv2dOptions::new().padding(1);
         TinyTask {
             net: TinyNet {
-                conv1: Conv2d::new(3, 8, 3, o.clone(), true, &mut rng),
+                conv1: Conv2d::new(3, 8, 3, o, true, &mut rng),
                 conv2: Conv2d::new(8, 1, 3, o, true, &mut rng),
             },
             poison_at: vec![],

@@ -136,13 +136,13 @@ proptest! {
     #[test]
     fn broadcast_to_and_indexing(d0 in 1usize..4, d1 in 1usize..4, dim in 0usize..2, seed in any::<u64>()) {
         let x = rand(&[d0, 1, d1], -1.0, 1.0, seed);
-        check("broadcast_to", |v| v[0].broadcast_to(&[2, d0, 3, d1]), &[x.clone()]);
+        check("broadcast_to", |v| v[0].broadcast_to(&[2, d0, 3, d1]), std::slice::from_ref(&x));
         let shape = [d0, d1];
         let mut r = Rng::seed(seed);
         let idx: Vec<usize> = (0..5).map(|_| r.below(shape[dim] as u64) as usize).collect();
         let y = rand(&shape, -1.0, 1.0, seed ^ 3);
         let i2 = idx.clone();
-        check("index_select", move |v| v[0].index_select(dim, &i2), &[y.clone()]);
+        check("index_select", move |v| v[0].index_select(dim, &i2), std::slice::from_ref(&y));
         let mut ishape = shape.to_vec();
         ishape[dim] = 3;
         let n: usize = ishape.iter().product();

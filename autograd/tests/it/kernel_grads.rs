@@ -21,7 +21,7 @@ proptest! {
     ) {
         let (c_in, c_out, groups) = if depthwise { (3, 3 * opg, 3) } else { (cpg * groups, opg * groups, groups) };
         let o = Conv2dOptions { stride: (sh, sw), padding: pad, dilation: (dh, dw), groups };
-        prop_assume!(h + pad[0] + pad[1] >= dh * (kh - 1) + 1 && w + pad[2] + pad[3] >= dw * (kw - 1) + 1);
+        prop_assume!(h + pad[0] + pad[1] > dh * (kh - 1) && w + pad[2] + pad[3] > dw * (kw - 1));
         let x = rand(&[n, c_in, h, w], -1.0, 1.0, seed);
         let wt = rand(&[c_out, c_in / groups, kh, kw], -1.0, 1.0, seed ^ 1);
         let b = rand(&[c_out], -1.0, 1.0, seed ^ 2);
@@ -57,7 +57,7 @@ proptest! {
         let p = p.min(k / 2);
         let d = if which < 2 { d } else { 1 };
         let o = Pool2dOptions { kernel: (k, k), stride: Some((s, s)), padding: (p, p), dilation: (d, d), ceil_mode: ceil };
-        prop_assume!(h + 2 * p >= d * (k - 1) + 1 && w + 2 * p >= d * (k - 1) + 1);
+        prop_assume!(h + 2 * p > d * (k - 1) && w + 2 * p > d * (k - 1));
         let x = distinct(&[2, 2, h, w], seed);
         match which {
             0 => check("max_pool2d", |v| v[0].max_pool2d(&o), &[x]),

@@ -191,7 +191,7 @@ fn lr_finder_sweeps_stops_on_divergence_and_restores_weights() {
             let loss = d.square().sum_all().mul_scalar(500.0);
             let g = loss.backward()?;
             opt.step(&g)?;
-            Ok(loss.value().item()?)
+            loss.value().item()
         },
     )
     .unwrap();

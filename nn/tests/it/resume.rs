@@ -165,7 +165,9 @@ fn counters_and_generator_states_are_read_with_dtype_and_shape_checks() {
         counter.expect("a BatchNorm counter"),
         generator.expect("a dropout generator"),
     );
-    let cases: Vec<(&str, &String, Dtype, Vec<usize>, Vec<u8>)> = vec![
+    // (what, tensor name, dtype, shape, bytes)
+    type Case<'a> = (&'a str, &'a String, Dtype, Vec<usize>, Vec<u8>);
+    let cases: Vec<Case> = vec![
         (
             "counter as F32",
             &counter,
