@@ -136,6 +136,52 @@ pub trait Forward<T: Float = f32>: Module<T> {
     }
 }
 
+/// A boxed module is the module: `Box<dyn Forward>` (layers chosen at run time) goes wherever a
+/// module does, in a `Sequential`, a `Vec` of blocks or a field.
+impl<T: Float, M: Module<T> + ?Sized> Module<T> for Box<M> {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        (**self).visit_own(prefix, f)
+    }
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        (**self).children(f)
+    }
+    fn set_own_training(&self, training: bool) {
+        (**self).set_own_training(training)
+    }
+    fn training(&self) -> Option<bool> {
+        (**self).training()
+    }
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        (**self).visit(prefix, f)
+    }
+    fn set_training(&self, training: bool) {
+        (**self).set_training(training)
+    }
+}
+
+impl<T: Float, M: Forward<T> + ?Sized> Forward<T> for Box<M> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        (**self).forward(x)
+    }
+    fn forward_fused(&self, x: &Var<T>, act: Activation) -> Option<Result<Var<T>>> {
+        (**self).forward_fused(x, act)
+    }
+    fn as_fusable_activation(&self) -> Option<Activation> {
+        (**self).as_fusable_activation()
+    }
+    fn as_conv2d(&self) -> Option<&Conv2d<T>> {
+        (**self).as_conv2d()
+    }
+    fn forward_folded(
+        &self,
+        conv: &Conv2d<T>,
+        x: &Var<T>,
+        act: Activation,
+    ) -> Option<Result<Var<T>>> {
+        (**self).forward_folded(conv, x, act)
+    }
+}
+
 /// A shared training flag (PyTorch's `module.training`).
 #[derive(Clone)]
 pub struct Training(Arc<AtomicBool>);

@@ -154,7 +154,7 @@ impl MobileNetV2 {
 impl Module for MobileNetV2 {
     fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
         for (i, l) in self.features.iter().enumerate() {
-            f(&format!("features.{i}"), l.as_ref());
+            f(&format!("features.{i}"), l);
         }
         f("classifier", &self.classifier);
     }

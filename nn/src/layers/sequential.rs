@@ -23,7 +23,8 @@ impl<T: Float> Sequential<T> {
         self.layers.push(Box::new(layer));
         self
     }
-    /// Appends a boxed layer (builder style), for layers chosen at run time.
+    /// Appends a boxed layer (builder style), for layers chosen at run time; the same as
+    /// [`Sequential::push`] (a `Box<dyn Forward>` is a layer) without a second box.
     pub fn push_boxed(mut self, layer: Box<dyn Forward<T>>) -> Self {
         self.layers.push(layer);
         self
@@ -41,7 +42,7 @@ impl<T: Float> Sequential<T> {
 impl<T: Float> Module<T> for Sequential<T> {
     fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
         for (i, l) in self.layers.iter().enumerate() {
-            f(&i.to_string(), l.as_ref());
+            f(&i.to_string(), l);
         }
     }
 }

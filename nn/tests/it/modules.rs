@@ -466,3 +466,29 @@ fn sequential_folds_conv_batch_norm_and_activation_at_inference() {
     assert_eq!(ops.len(), 2, "{ops:?}");
     assert!(max_abs_diff(y.unwrap().value(), plain.value()) <= 1e-12);
 }
+
+#[test]
+fn a_boxed_layer_is_a_layer() {
+    use fathom_nn::layers::{BatchNorm2d, Sequential};
+    use fathom_nn::{named_parameters, training_modes, Forward};
+    // A Box<dyn Forward> pushed like any layer: the same names, modes and output as unboxed.
+    let boxed: Box<dyn Forward> = Box::new(BatchNorm2d::new(3));
+    let s = Sequential::new().push(boxed).push(BatchNorm2d::new(3));
+    let names: Vec<String> = named_parameters(&s).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(names, ["0.weight", "0.bias", "1.weight", "1.bias"]);
+    s.set_training(false);
+    assert_eq!(
+        training_modes(&s),
+        vec![("0.".to_string(), false), ("1.".to_string(), false)]
+    );
+    let x = fathom_autograd::Var::constant(fathom_tensor::Tensor::<f32>::ones(&[1, 3, 2, 2]));
+    let y = s.forward(&x).unwrap();
+    // Two evaluation-mode BatchNorms with fresh statistics: x / (1 + eps).
+    let want = 1.0 / (1.0 + 1e-5f64);
+    assert_eq!(y.value().shape(), &[1, 3, 2, 2]);
+    assert!(y
+        .value()
+        .data()
+        .iter()
+        .all(|&v| (v as f64 - want).abs() < 1e-6));
+}
