@@ -84,8 +84,11 @@ impl Forward for BasicBlock {
             Some(d) => d.forward(x)?,
             None => x.clone(),
         };
-        let out = out.add(&residual)?;
-        Ok(if self.no_relu { out } else { out.relu() })
+        if self.no_relu {
+            out.add(&residual)
+        } else {
+            out.add_relu(&residual)
+        }
     }
 }
 
@@ -419,16 +422,18 @@ impl Forward for Ddrnet23Slim {
         let x = self.conv1.forward(x)?;
         let l1 = self.layers[0].forward(&x)?;
         let l2 = self.layers[1].forward(&l1.relu())?;
-        let l3 = self.layers[2].forward(&l2.relu())?;
-        let x_ = self.layer3_.forward(&l2.relu())?;
-        let x = l3.add(&self.down3.forward(&x_.relu())?)?;
-        let x_ = x_.add(&resize(&self.compression3.forward(&l3.relu())?, ho, wo)?)?;
-        let l4 = self.layers[3].forward(&x.relu())?;
-        let x_ = self.layer4_.forward(&x_.relu())?;
-        let x = l4.add(&self.down4.forward(&x_.relu())?)?;
-        let x_ = x_.add(&resize(&self.compression4.forward(&l4.relu())?, ho, wo)?)?;
-        let x_ = self.layer5_.forward(&x_.relu())?;
-        let x = resize(&self.spp.forward(&self.layer5.forward(&x.relu())?)?, ho, wo)?;
+        let l2 = l2.relu();
+        let l3 = self.layers[2].forward(&l2)?;
+        let x_ = self.layer3_.forward(&l2)?;
+        // Each fusion's sum is only ever read through a ReLU: `add_relu` makes both in one pass.
+        let x = l3.add_relu(&self.down3.forward(&x_.relu())?)?;
+        let x_ = x_.add_relu(&resize(&self.compression3.forward(&l3.relu())?, ho, wo)?)?;
+        let l4 = self.layers[3].forward(&x)?;
+        let x_ = self.layer4_.forward(&x_)?;
+        let x = l4.add_relu(&self.down4.forward(&x_.relu())?)?;
+        let x_ = x_.add_relu(&resize(&self.compression4.forward(&l4.relu())?, ho, wo)?)?;
+        let x_ = self.layer5_.forward(&x_)?;
+        let x = resize(&self.spp.forward(&self.layer5.forward(&x)?)?, ho, wo)?;
         self.final_layer.forward(&x.add(&x_)?)
     }
 }

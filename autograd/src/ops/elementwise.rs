@@ -3,6 +3,7 @@
 //! Binary backward rules reduce each gradient back to its operand's shape with
 //! [`Tensor::sum_to`] — the step a broadcast gradient needs.
 
+use fathom_tensor::ops::par_zip;
 use fathom_tensor::{Float, Result, Tensor};
 
 use crate::op::{BackwardCtx, Op};
@@ -112,6 +113,38 @@ impl<T: Float> Op<T> for UnaryOp<T> {
     }
 }
 
+/// ReLU and ReLU6 (and `add_relu`, whose two inputs both receive the gradient): the derivative is
+/// 1 where the output lies strictly inside `(0, hi)` and 0 elsewhere, read off the output alone in
+/// one branch-free pass (`x > 0 ⟺ relu(x) > 0`; `0 < x < 6 ⟺ 0 < relu6(x) < 6`; NaN gives 0).
+struct ClampOp<T: Float> {
+    name: &'static str,
+    hi: Option<T>,
+}
+
+impl<T: Float> Op<T> for ClampOp<T> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
+        let y = ctx.output().data();
+        let d = match self.hi {
+            None => par_zip(g.data(), y, |g, y| if y > T::ZERO { g } else { T::ZERO }),
+            Some(hi) => par_zip(g.data(), y, move |g, y| {
+                // `&`, not `&&`: both comparisons always run, so the loop stays a vector blend.
+                if (y > T::ZERO) & (y < hi) {
+                    g
+                } else {
+                    T::ZERO
+                }
+            }),
+        };
+        let d = Tensor::from_vec(d, g.shape())?;
+        Ok((0..ctx.len())
+            .map(|i| ctx.needs(i).then(|| d.clone()))
+            .collect())
+    }
+}
+
 impl<T: Float> Var<T> {
     fn binary(&self, other: &Var<T>, op: Binary, value: Result<Tensor<T>>) -> Result<Var<T>> {
         Ok(Var::from_op(BinaryOp(op), &[self, other], value?))
@@ -218,23 +251,51 @@ impl<T: Float> Var<T> {
     }
     /// `max(x, 0)` (gradient 0 at 0, as PyTorch).
     pub fn relu(&self) -> Var<T> {
-        self.unary("relu", self.value().relu(), |x, _| {
-            if x > T::ZERO {
-                T::ONE
-            } else {
-                T::ZERO
-            }
-        })
+        Var::from_op(
+            ClampOp {
+                name: "relu",
+                hi: None,
+            },
+            &[self],
+            self.value().relu(),
+        )
     }
     /// `min(max(x, 0), 6)` (gradient 1 strictly inside (0, 6)).
     pub fn relu6(&self) -> Var<T> {
-        self.unary("relu6", self.value().relu6(), |x, _| {
-            if x > T::ZERO && x < T::from_f64(6.0) {
-                T::ONE
+        Var::from_op(
+            ClampOp {
+                name: "relu6",
+                hi: Some(T::from_f64(6.0)),
+            },
+            &[self],
+            self.value().relu6(),
+        )
+    }
+    /// `relu(self + other)` in one pass, the residual join of ResNet-type blocks: no tensor for the
+    /// sum, one mask for both gradients. Values and gradients are those of `add` then `relu`
+    /// (broadcasting operands take that path).
+    pub fn add_relu(&self, other: &Var<T>) -> Result<Var<T>> {
+        let (a, b) = (self.value(), other.value());
+        if a.shape() != b.shape() {
+            return Ok(self.add(other)?.relu());
+        }
+        let y = par_zip(a.data(), b.data(), |x, y| {
+            let s = x + y;
+            if s > T::ZERO {
+                s
             } else {
                 T::ZERO
             }
-        })
+        });
+        let y = Tensor::from_vec(y, a.shape())?;
+        Ok(Var::from_op(
+            ClampOp {
+                name: "add_relu",
+                hi: None,
+            },
+            &[self, other],
+            y,
+        ))
     }
     /// Leaky ReLU with negative `slope`.
     pub fn leaky_relu(&self, slope: T) -> Var<T> {

@@ -76,6 +76,25 @@ proptest! {
     }
 
     #[test]
+    fn add_relu_is_add_then_relu(shape in prop::collection::vec(1usize..5, 1..4), broadcast in any::<bool>(), seed in any::<u64>()) {
+        // Sums kept away from the kink at 0: `a` is ±[0.05, 2], `b` within ±0.01.
+        let a = rand(&shape, 0.05, 2.0, seed).mul(&rand(&shape, 0.0, 1.0, seed ^ 2).map(|v| if v < 0.5 { -1.0 } else { 1.0 })).unwrap();
+        let b_shape: Vec<usize> = if broadcast { shape.iter().enumerate().map(|(i, &d)| if i == 0 { d } else { 1 }).collect() } else { shape.clone() };
+        let b = rand(&b_shape, -0.01, 0.01, seed ^ 3);
+        check("add_relu", |v| v[0].add_relu(&v[1]), &[a.clone(), b.clone()]);
+        // The same values and gradients, bit for bit, as the two ops it replaces.
+        let (va, vb) = (Var::param(a.clone()), Var::param(b.clone()));
+        let fused = va.add_relu(&vb).unwrap();
+        let (wa, wb) = (Var::param(a), Var::param(b));
+        let plain = wa.add(&wb).unwrap().relu();
+        prop_assert_eq!(fused.value().data(), plain.value().data());
+        let gf = fused.mul(&fused).unwrap().sum_all().backward().unwrap();
+        let gp = plain.mul(&plain).unwrap().sum_all().backward().unwrap();
+        prop_assert_eq!(gf.get(&va).unwrap().data(), gp.get(&wa).unwrap().data());
+        prop_assert_eq!(gf.get(&vb).unwrap().data(), gp.get(&wb).unwrap().data());
+    }
+
+    #[test]
     fn reductions(shape in prop::collection::vec(1usize..4, 1..4), mask in any::<u8>(), keep in any::<bool>(), op in 0usize..5, seed in any::<u64>()) {
         let axes: Vec<usize> = (0..shape.len()).filter(|&d| (mask >> d) & 1 == 1).collect();
         let n: usize = if axes.is_empty() { shape.iter().product() } else { axes.iter().map(|&a| shape[a]).product() };
