@@ -328,25 +328,27 @@ pub fn upsample_bilinear2d_forward<T: Float>(
     let (w, ow) = (g.w, g.out_w);
     out.par_chunks_mut(g.out_h * ow)
         .zip(x.par_chunks(g.h * w))
-        .for_each(|(o, plane)| {
-            // Two cached horizontally interpolated input rows, keyed by input row index.
-            let mut keys = [usize::MAX; 2];
-            let mut bufs = [vec![T::ZERO; ow], vec![T::ZERO; ow]];
-            for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-                for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
-                    if keys[0] != key && keys[1] != key {
-                        let victim = if keys[0] == other { 1 } else { 0 };
-                        hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
-                        keys[victim] = key;
+        .for_each_init(
+            || [vec![T::ZERO; ow], vec![T::ZERO; ow]],
+            |bufs, (o, plane)| {
+                // Two cached horizontally interpolated input rows, keyed by input row index.
+                let mut keys = [usize::MAX; 2];
+                for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                    for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
+                        if keys[0] != key && keys[1] != key {
+                            let victim = if keys[0] == other { 1 } else { 0 };
+                            hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
+                            keys[victim] = key;
+                        }
+                    }
+                    let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
+                    let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
+                    for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
+                        *v = r.l0 * p + r.l1 * q;
                     }
                 }
-                let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
-                let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
-                for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
-                    *v = r.l0 * p + r.l1 * q;
-                }
-            }
-        });
+            },
+        );
     Ok(out)
 }
 
@@ -368,18 +370,28 @@ pub fn upsample_bilinear2d_backward<T: Float>(
         return Ok(dx);
     }
     let (w, ow) = (g.w, g.out_w);
+    // Separably: each output row's gradient is first spread over one input-width row (the
+    // column taps, two scatters per element instead of four), which is then added to its two
+    // input rows with the row weights (two vector passes of width w).
     dx.par_chunks_mut(g.h * w)
         .zip(dy.par_chunks(g.out_h * ow))
-        .for_each(|(d, gy)| {
-            for (r, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
-                for (c, &v) in cols.iter().zip(grow) {
-                    let (t0, t1) = (r.l0 * v, r.l1 * v);
-                    d[r.i0 * w + c.i0] += t0 * c.l0;
-                    d[r.i0 * w + c.i1] += t0 * c.l1;
-                    d[r.i1 * w + c.i0] += t1 * c.l0;
-                    d[r.i1 * w + c.i1] += t1 * c.l1;
+        .for_each_init(
+            || vec![T::ZERO; w],
+            |row, (d, gy)| {
+                for (r, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
+                    row.fill(T::ZERO);
+                    for (c, &v) in cols.iter().zip(grow) {
+                        row[c.i0] += c.l0 * v;
+                        row[c.i1] += c.l1 * v;
+                    }
+                    for (dst, &v) in d[r.i0 * w..r.i0 * w + w].iter_mut().zip(row.iter()) {
+                        *dst += r.l0 * v;
+                    }
+                    for (dst, &v) in d[r.i1 * w..r.i1 * w + w].iter_mut().zip(row.iter()) {
+                        *dst += r.l1 * v;
+                    }
                 }
-            }
-        });
+            },
+        );
     Ok(dx)
 }

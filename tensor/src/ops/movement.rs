@@ -4,6 +4,8 @@
 //! gather through one index map per dimension — so they share [`gather_axes`] and its adjoint
 //! [`scatter_axes`], which the backward passes of autograd use.
 
+use rayon::prelude::*;
+
 use super::for_each_offset;
 use crate::tensor::{numel, strides};
 use crate::{ensure, Error, Float, Result, Tensor};
@@ -227,12 +229,40 @@ impl<T: Float> Tensor<T> {
             "range {start}..{end} step {step} is invalid for dim {dim} of shape {:?}",
             self.shape()
         );
+        if step == 1 {
+            return Ok(self.narrow_contiguous(dim, start, end - start));
+        }
         let maps = self.slice_maps(dim, start, end, step);
         let shape: Vec<usize> = maps.iter().map(|m| m.len()).collect();
         Ok(Tensor::from_parts(
             gather_axes(self.data(), self.shape(), &maps, T::ZERO),
             shape,
         ))
+    }
+
+    /// `narrow` as block copies: for each index of the dimensions before `dim`, one contiguous run
+    /// of `len × (elements after dim)` values (the backward of `concat`, `split` and step-1
+    /// slices). The caller has checked the range.
+    fn narrow_contiguous(&self, dim: usize, start: usize, len: usize) -> Self {
+        let shape = self.shape();
+        let inner: usize = shape[dim + 1..].iter().product();
+        let (run, stride) = (len * inner, shape[dim] * inner);
+        let mut out_shape = shape.to_vec();
+        out_shape[dim] = len;
+        let src = self.data();
+        let mut out = vec![T::ZERO; numel(&out_shape)];
+        if run > 0 {
+            let copy = |(o, dst): (usize, &mut [T])| {
+                let at = o * stride + start * inner;
+                dst.copy_from_slice(&src[at..at + run]);
+            };
+            if out.len() >= crate::ops::PAR_THRESHOLD {
+                out.par_chunks_mut(run).enumerate().for_each(copy);
+            } else {
+                out.chunks_mut(run).enumerate().for_each(copy);
+            }
+        }
+        Tensor::from_parts(out, out_shape)
     }
 
     /// Index maps of [`Tensor::slice`] (used by its backward).

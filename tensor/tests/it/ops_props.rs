@@ -312,6 +312,33 @@ proptest! {
         let sl = x.slice(dim, 0, n, 2).unwrap();
         prop_assert_eq!(sl.shape()[dim], n.div_ceil(2));
     }
+
+    #[test]
+    fn slices_match_plain_indexing(shape in prop::collection::vec(1usize..6, 1..5), dim in any::<usize>(), a in any::<usize>(), b in any::<usize>(), step in 1usize..4, big in any::<bool>(), seed in any::<u64>()) {
+        // `big` scales the last dimension past the parallel threshold.
+        let mut shape = shape;
+        if big { *shape.last_mut().unwrap() *= 9000; }
+        let dim = dim % shape.len();
+        let n = shape[dim];
+        let (start, end) = { let (x, y) = (a % (n + 1), b % (n + 1)); (x.min(y), x.max(y)) };
+        let x = rand_t(&shape, seed);
+        let got = x.slice(dim, start, end, step).unwrap();
+        // The reference: every output index mapped back by hand.
+        let len = if end > start { (end - start).div_ceil(step) } else { 0 };
+        let mut want_shape = shape.clone();
+        want_shape[dim] = len;
+        prop_assert_eq!(got.shape(), &want_shape[..]);
+        let outer: usize = shape[..dim].iter().product();
+        let inner: usize = shape[dim + 1..].iter().product();
+        let mut want = Vec::with_capacity(outer * len * inner);
+        for o in 0..outer {
+            for k in 0..len {
+                let i = start + k * step;
+                want.extend_from_slice(&x.data()[(o * n + i) * inner..(o * n + i + 1) * inner]);
+            }
+        }
+        prop_assert_eq!(got.data(), &want[..]);
+    }
 }
 
 #[test]
