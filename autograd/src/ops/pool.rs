@@ -1,7 +1,7 @@
 //! Pooling: max (backward scatters through the saved argmax indices), min (as −max(−x)), average,
 //! adaptive average and global average, each backward a hand-written kernel.
 
-use fathom_tensor::kernels::pool::{self, Pool2dGeometry};
+use fathom_tensor::kernels::pool::{self, AdaptivePool2dGeometry, Pool2dGeometry};
 use fathom_tensor::ops::nn::{nchw, Pool2dOptions};
 use fathom_tensor::{Float, Result, Tensor};
 
@@ -35,10 +35,14 @@ impl<T: Float> Op<T> for PoolOp {
             Pool::Max(g, idx) => pool::max_pool2d_backward(g, dy.data(), idx)?,
             Pool::Min(g, idx) => pool::min_pool2d_backward(g, dy.data(), idx)?,
             Pool::Avg(g, cip) => pool::avg_pool2d_backward(g, dy.data(), *cip)?,
-            Pool::Adaptive(oh, ow) => {
-                pool::adaptive_avg_pool2d_backward(dy.data(), n, c, h, w, *oh, *ow)?
-            }
-            Pool::Global => pool::global_avg_pool2d_backward(dy.data(), n, c, h, w)?,
+            Pool::Adaptive(oh, ow) => pool::adaptive_avg_pool2d_backward(
+                &AdaptivePool2dGeometry::new(n, c, h, w, *oh, *ow),
+                dy.data(),
+            )?,
+            Pool::Global => pool::global_avg_pool2d_backward(
+                &AdaptivePool2dGeometry::global(n, c, h, w),
+                dy.data(),
+            )?,
         };
         Ok(vec![Some(Tensor::from_vec(dx, x.shape())?)])
     }

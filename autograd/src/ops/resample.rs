@@ -1,7 +1,7 @@
 //! Interpolation (nearest, bilinear) and pixel shuffle / unshuffle.
 
 use fathom_tensor::kernels::interp::{self, InterpGeometry};
-use fathom_tensor::kernels::pixel_shuffle as ps;
+use fathom_tensor::kernels::pixel_shuffle::{self as ps, PixelShuffleGeometry};
 use fathom_tensor::ops::nn::{nchw, InterpMode, InterpTarget};
 use fathom_tensor::{Float, Result, Tensor};
 
@@ -45,9 +45,9 @@ impl<T: Float> Op<T> for ShuffleOp {
         let x = ctx.input(0);
         let [n, c, h, w] = nchw(Op::<T>::name(self), "input", x)?;
         let dx = if self.unshuffle {
-            ps::pixel_unshuffle_backward(dy.data(), n, c, h, w, self.r)?
+            ps::pixel_unshuffle_backward(&PixelShuffleGeometry::new(n, c, h, w, self.r), dy.data())?
         } else {
-            ps::pixel_shuffle_backward(dy.data(), n, c, h, w, self.r)?
+            ps::pixel_shuffle_backward(&PixelShuffleGeometry::new(n, c, h, w, self.r), dy.data())?
         };
         Ok(vec![Some(Tensor::from_vec(dx, x.shape())?)])
     }

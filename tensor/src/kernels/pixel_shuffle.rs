@@ -6,17 +6,40 @@ use rayon::prelude::*;
 use super::pool::check_len;
 use crate::{ensure, Float, Result};
 
+/// The input of a pixel shuffle or unshuffle: an NCHW tensor and the factor `r`
+/// (`upscale_factor` or `downscale_factor`). The backward rules take the forward's geometry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PixelShuffleGeometry {
+    /// Batch.
+    pub n: usize,
+    /// Channels.
+    pub c: usize,
+    /// Height.
+    pub h: usize,
+    /// Width.
+    pub w: usize,
+    /// The factor `r`.
+    pub factor: usize,
+}
+
+impl PixelShuffleGeometry {
+    /// The geometry of an `n × c × h × w` input with factor `r`.
+    pub fn new(n: usize, c: usize, h: usize, w: usize, factor: usize) -> Self {
+        PixelShuffleGeometry { n, c, h, w, factor }
+    }
+}
+
 /// `pixel_shuffle(x, r)`: `(n, c, h, w) → (n, c / r², h·r, w·r)` with
 /// `out[n, k, i·r + a, j·r + b] = in[n, k·r² + a·r + b, i, j]` (PyTorch's rule). Fails unless
 /// `r > 0` and `c` is divisible by `r²`.
-pub fn pixel_shuffle<T: Float>(
-    x: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    r: usize,
-) -> Result<Vec<T>> {
+pub fn pixel_shuffle<T: Float>(g: &PixelShuffleGeometry, x: &[T]) -> Result<Vec<T>> {
+    let PixelShuffleGeometry {
+        n,
+        c,
+        h,
+        w,
+        factor: r,
+    } = *g;
     const OP: &str = "pixel_shuffle";
     ensure!(r > 0, OP, "upscale_factor must be positive, got {r}");
     ensure!(
@@ -54,14 +77,14 @@ pub fn pixel_shuffle<T: Float>(
 /// `pixel_unshuffle(x, r)`: `(n, c, h, w) → (n, c·r², h / r, w / r)`, the inverse of
 /// [`pixel_shuffle`]: `out[n, k·r² + a·r + b, i, j] = in[n, k, i·r + a, j·r + b]`. Fails unless
 /// `r > 0` and `h` and `w` are divisible by `r`.
-pub fn pixel_unshuffle<T: Float>(
-    x: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    r: usize,
-) -> Result<Vec<T>> {
+pub fn pixel_unshuffle<T: Float>(g: &PixelShuffleGeometry, x: &[T]) -> Result<Vec<T>> {
+    let PixelShuffleGeometry {
+        n,
+        c,
+        h,
+        w,
+        factor: r,
+    } = *g;
     const OP: &str = "pixel_unshuffle";
     ensure!(r > 0, OP, "downscale_factor must be positive, got {r}");
     ensure!(
@@ -95,14 +118,14 @@ pub fn pixel_unshuffle<T: Float>(
 
 /// Backward of [`pixel_shuffle`] for a forward input of shape `(n, c, h, w)`: `dy` has shape
 /// `(n, c / r², h·r, w·r)` and the gradient is `pixel_unshuffle(dy, r)`.
-pub fn pixel_shuffle_backward<T: Float>(
-    dy: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    r: usize,
-) -> Result<Vec<T>> {
+pub fn pixel_shuffle_backward<T: Float>(g: &PixelShuffleGeometry, dy: &[T]) -> Result<Vec<T>> {
+    let PixelShuffleGeometry {
+        n,
+        c,
+        h,
+        w,
+        factor: r,
+    } = *g;
     const OP: &str = "pixel_shuffle_backward";
     ensure!(r > 0, OP, "upscale_factor must be positive, got {r}");
     ensure!(
@@ -111,19 +134,22 @@ pub fn pixel_shuffle_backward<T: Float>(
         "channels {c} must be divisible by upscale_factor² = {}",
         r * r
     );
-    pixel_unshuffle(dy, n, c / (r * r), h * r, w * r, r)
+    pixel_unshuffle(
+        &PixelShuffleGeometry::new(n, c / (r * r), h * r, w * r, r),
+        dy,
+    )
 }
 
 /// Backward of [`pixel_unshuffle`] for a forward input of shape `(n, c, h, w)`: `dy` has shape
 /// `(n, c·r², h / r, w / r)` and the gradient is `pixel_shuffle(dy, r)`.
-pub fn pixel_unshuffle_backward<T: Float>(
-    dy: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    r: usize,
-) -> Result<Vec<T>> {
+pub fn pixel_unshuffle_backward<T: Float>(g: &PixelShuffleGeometry, dy: &[T]) -> Result<Vec<T>> {
+    let PixelShuffleGeometry {
+        n,
+        c,
+        h,
+        w,
+        factor: r,
+    } = *g;
     const OP: &str = "pixel_unshuffle_backward";
     ensure!(r > 0, OP, "downscale_factor must be positive, got {r}");
     ensure!(
@@ -131,5 +157,8 @@ pub fn pixel_unshuffle_backward<T: Float>(
         OP,
         "height {h} and width {w} must be divisible by downscale_factor {r}"
     );
-    pixel_shuffle(dy, n, c * r * r, h / r, w / r, r)
+    pixel_shuffle(
+        &PixelShuffleGeometry::new(n, c * r * r, h / r, w / r, r),
+        dy,
+    )
 }

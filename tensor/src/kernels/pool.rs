@@ -599,6 +599,42 @@ pub fn avg_pool2d_backward<T: Float>(
     Ok(dx)
 }
 
+/// Adaptive average pooling of an NCHW input to `out_h × out_w` (global pooling: 1 × 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AdaptivePool2dGeometry {
+    /// Batch.
+    pub n: usize,
+    /// Channels.
+    pub c: usize,
+    /// Input height.
+    pub h: usize,
+    /// Input width.
+    pub w: usize,
+    /// Output height.
+    pub out_h: usize,
+    /// Output width.
+    pub out_w: usize,
+}
+
+impl AdaptivePool2dGeometry {
+    /// Pooling of an `n × c × h × w` input to `out_h × out_w`.
+    pub fn new(n: usize, c: usize, h: usize, w: usize, out_h: usize, out_w: usize) -> Self {
+        AdaptivePool2dGeometry {
+            n,
+            c,
+            h,
+            w,
+            out_h,
+            out_w,
+        }
+    }
+
+    /// Global pooling of an `n × c × h × w` input (to 1 × 1).
+    pub fn global(n: usize, c: usize, h: usize, w: usize) -> Self {
+        Self::new(n, c, h, w, 1, 1)
+    }
+}
+
 /// PyTorch's adaptive-pool `start_index`: `floor(o · in / out)`.
 pub fn adaptive_start(o: usize, out: usize, input: usize) -> usize {
     (o * input) / out
@@ -609,17 +645,16 @@ pub fn adaptive_end(o: usize, out: usize, input: usize) -> usize {
     ((o + 1) * input).div_ceil(out)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn check_adaptive(
-    op: &'static str,
-    len: usize,
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    oh: usize,
-    ow: usize,
-) -> Result<()> {
+/// Checks an adaptive pooling geometry and the input length.
+fn check_adaptive(op: &'static str, len: usize, g: &AdaptivePool2dGeometry) -> Result<()> {
+    let AdaptivePool2dGeometry {
+        n,
+        c,
+        h,
+        w,
+        out_h: oh,
+        out_w: ow,
+    } = *g;
     ensure!(
         h > 0 && w > 0,
         op,
@@ -636,18 +671,20 @@ fn check_adaptive(
 /// Adaptive average pooling forward, as PyTorch's `adaptive_avg_pool2d` on CPU: output `(i, j)`
 /// averages rows `[floor(i·h/oh), ceil((i+1)·h/oh))` and columns `[floor(j·w/ow), ceil((j+1)·w/ow))`;
 /// the sum is divided by the window height and then by its width (`sum / kh / kw`), as PyTorch does.
-#[allow(clippy::too_many_arguments)]
 pub fn adaptive_avg_pool2d_forward<T: Float>(
+    g: &AdaptivePool2dGeometry,
     x: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    oh: usize,
-    ow: usize,
 ) -> Result<Vec<T>> {
+    let AdaptivePool2dGeometry {
+        n,
+        c,
+        h,
+        w,
+        out_h: oh,
+        out_w: ow,
+    } = *g;
     const OP: &str = "adaptive_avg_pool2d";
-    check_adaptive(OP, x.len(), n, c, h, w, oh, ow)?;
+    check_adaptive(OP, x.len(), g)?;
     let rows: Vec<(usize, usize)> = (0..oh)
         .map(|i| (adaptive_start(i, oh, h), adaptive_end(i, oh, h)))
         .collect();
@@ -679,16 +716,18 @@ pub fn adaptive_avg_pool2d_forward<T: Float>(
 /// Adaptive average pooling backward, as PyTorch's `adaptive_avg_pool2d_backward` on CPU: each output
 /// gradient, divided by the window height and then its width, is added to every input of its window
 /// (windows overlap when `h` is not a multiple of `oh`, and the contributions accumulate).
-#[allow(clippy::too_many_arguments)]
 pub fn adaptive_avg_pool2d_backward<T: Float>(
+    g: &AdaptivePool2dGeometry,
     dy: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    oh: usize,
-    ow: usize,
 ) -> Result<Vec<T>> {
+    let AdaptivePool2dGeometry {
+        n,
+        c,
+        h,
+        w,
+        out_h: oh,
+        out_w: ow,
+    } = *g;
     const OP: &str = "adaptive_avg_pool2d_backward";
     ensure!(
         h > 0 && w > 0,
@@ -730,15 +769,17 @@ pub fn adaptive_avg_pool2d_backward<T: Float>(
 
 /// Global average pooling forward: `adaptive_avg_pool2d(x, (1, 1))`, one value per `(n, c)` plane,
 /// computed directly as `sum / h / w` (the same rounding as the adaptive kernel).
-pub fn global_avg_pool2d_forward<T: Float>(
-    x: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-) -> Result<Vec<T>> {
+pub fn global_avg_pool2d_forward<T: Float>(g: &AdaptivePool2dGeometry, x: &[T]) -> Result<Vec<T>> {
+    let (h, w) = (g.h, g.w);
     const OP: &str = "global_avg_pool2d";
-    check_adaptive(OP, x.len(), n, c, h, w, 1, 1)?;
+    ensure!(
+        g.out_h == 1 && g.out_w == 1,
+        OP,
+        "global pooling outputs 1 × 1, got a geometry of {} × {}",
+        g.out_h,
+        g.out_w
+    );
+    check_adaptive(OP, x.len(), g)?;
     let (fh, fw) = (T::from_usize(h), T::from_usize(w));
     Ok(x.par_chunks(h * w)
         .map(|p| p.iter().copied().sum::<T>() / fh / fw)
@@ -747,12 +788,10 @@ pub fn global_avg_pool2d_forward<T: Float>(
 
 /// Global average pooling backward: every input of plane `p` receives `dy[p] / h / w`.
 pub fn global_avg_pool2d_backward<T: Float>(
+    g: &AdaptivePool2dGeometry,
     dy: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
 ) -> Result<Vec<T>> {
+    let AdaptivePool2dGeometry { n, c, h, w, .. } = *g;
     const OP: &str = "global_avg_pool2d_backward";
     ensure!(
         h > 0 && w > 0,

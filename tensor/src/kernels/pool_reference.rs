@@ -1,7 +1,7 @@
 //! Obvious, serial reference loops for the pooling kernels of [`super::pool`]: every window tap is
 //! visited and bounds-checked one by one, exactly as PyTorch's rules are written. Used by the tests.
 
-use super::pool::{adaptive_end, adaptive_start, Pool2dGeometry};
+use super::pool::{adaptive_end, adaptive_start, AdaptivePool2dGeometry, Pool2dGeometry};
 use crate::Float;
 
 /// Reference max pooling: visits every tap `(ki, kj)` of every window, skips padding, and replaces
@@ -103,16 +103,15 @@ pub fn avg_pool2d_forward_ref<T: Float>(
 }
 
 /// Reference adaptive average pooling (PyTorch's `start_index` / `end_index` windows, `sum / kh / kw`).
-#[allow(clippy::too_many_arguments)]
-pub fn adaptive_avg_pool2d_forward_ref<T: Float>(
-    x: &[T],
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    oh: usize,
-    ow: usize,
-) -> Vec<T> {
+pub fn adaptive_avg_pool2d_forward_ref<T: Float>(g: &AdaptivePool2dGeometry, x: &[T]) -> Vec<T> {
+    let AdaptivePool2dGeometry {
+        n,
+        c,
+        h,
+        w,
+        out_h: oh,
+        out_w: ow,
+    } = *g;
     assert_eq!(x.len(), n * c * h * w);
     let mut out = Vec::with_capacity(n * c * oh * ow);
     for plane in 0..n * c {

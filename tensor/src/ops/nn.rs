@@ -7,8 +7,8 @@
 use crate::kernels::batch_norm;
 use crate::kernels::conv::{self, Activation, Conv2dGeometry, ConvTranspose2dGeometry};
 use crate::kernels::interp::{self, InterpGeometry};
-use crate::kernels::pixel_shuffle;
-use crate::kernels::pool::{self, Pool2dGeometry};
+use crate::kernels::pixel_shuffle::{self, PixelShuffleGeometry};
+use crate::kernels::pool::{self, AdaptivePool2dGeometry, Pool2dGeometry};
 use crate::{ensure, Float, Result, Tensor};
 
 /// Parameters of [`Tensor::conv2d`] (PyTorch's defaults: stride 1, padding 0, dilation 1, groups 1).
@@ -361,7 +361,10 @@ impl<T: Float> Tensor<T> {
     /// Adaptive average pooling to `oh × ow` (`F.adaptive_avg_pool2d`).
     pub fn adaptive_avg_pool2d(&self, oh: usize, ow: usize) -> Result<Tensor<T>> {
         let [n, c, h, w] = nchw("adaptive_avg_pool2d", "input", self)?;
-        let y = pool::adaptive_avg_pool2d_forward(self.data(), n, c, h, w, oh, ow)?;
+        let y = pool::adaptive_avg_pool2d_forward(
+            &AdaptivePool2dGeometry::new(n, c, h, w, oh, ow),
+            self.data(),
+        )?;
         Tensor::from_vec(y, &[n, c, oh, ow])
     }
 
@@ -369,7 +372,10 @@ impl<T: Float> Tensor<T> {
     pub fn global_avg_pool2d(&self) -> Result<Tensor<T>> {
         let [n, c, h, w] = nchw("global_avg_pool2d", "input", self)?;
         Tensor::from_vec(
-            pool::global_avg_pool2d_forward(self.data(), n, c, h, w)?,
+            pool::global_avg_pool2d_forward(
+                &AdaptivePool2dGeometry::global(n, c, h, w),
+                self.data(),
+            )?,
             &[n, c, 1, 1],
         )
     }
@@ -408,7 +414,7 @@ impl<T: Float> Tensor<T> {
             r * r
         );
         Tensor::from_vec(
-            pixel_shuffle::pixel_shuffle(self.data(), n, c, h, w, r)?,
+            pixel_shuffle::pixel_shuffle(&PixelShuffleGeometry::new(n, c, h, w, r), self.data())?,
             &[n, c / (r * r), h * r, w * r],
         )
     }
@@ -423,7 +429,7 @@ impl<T: Float> Tensor<T> {
             self.shape()
         );
         Tensor::from_vec(
-            pixel_shuffle::pixel_unshuffle(self.data(), n, c, h, w, r)?,
+            pixel_shuffle::pixel_unshuffle(&PixelShuffleGeometry::new(n, c, h, w, r), self.data())?,
             &[n, c * r * r, h / r, w / r],
         )
     }

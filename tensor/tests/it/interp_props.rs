@@ -77,7 +77,7 @@ proptest! {
     ) {
         let c = k * r * r;
         let x: Vec<f64> = data(n * c * h * w, seed);
-        let y = pixel_shuffle(&x, n, c, h, w, r).unwrap();
+        let y = pixel_shuffle(&PixelShuffleGeometry::new(n, c, h, w, r), &x).unwrap();
         // The defining rule, element by element.
         let (oh, ow) = (h * r, w * r);
         for ni in 0..n {
@@ -90,17 +90,17 @@ proptest! {
                 }
             }
         }
-        prop_assert_eq!(&pixel_unshuffle(&y, n, k, oh, ow, r).unwrap(), &x);
+        prop_assert_eq!(&pixel_unshuffle(&PixelShuffleGeometry::new(n, k, oh, ow, r), &y).unwrap(), &x);
         let dy: Vec<f64> = data(y.len(), seed ^ 3);
-        let dx = pixel_shuffle_backward(&dy, n, c, h, w, r).unwrap();
+        let dx = pixel_shuffle_backward(&PixelShuffleGeometry::new(n, c, h, w, r), &dy).unwrap();
         prop_assert!((dot(&y, &dy) - dot(&x, &dx)).abs() < 1e-12 * (1.0 + dot(&y, &dy).abs()));
         // Unshuffle's backward is shuffle, again an adjoint pair.
-        let z = pixel_unshuffle(&x, n, c, h, w, 1).unwrap();
+        let z = pixel_unshuffle(&PixelShuffleGeometry::new(n, c, h, w, 1), &x).unwrap();
         prop_assert_eq!(&z, &x);
         let u: Vec<f64> = data(n * k * oh * ow, seed ^ 4);
-        let uy = pixel_unshuffle(&u, n, k, oh, ow, r).unwrap();
+        let uy = pixel_unshuffle(&PixelShuffleGeometry::new(n, k, oh, ow, r), &u).unwrap();
         let du: Vec<f64> = data(uy.len(), seed ^ 5);
-        let dub = pixel_unshuffle_backward(&du, n, k, oh, ow, r).unwrap();
+        let dub = pixel_unshuffle_backward(&PixelShuffleGeometry::new(n, k, oh, ow, r), &du).unwrap();
         prop_assert!((dot(&uy, &du) - dot(&u, &dub)).abs() < 1e-12 * (1.0 + dot(&uy, &du).abs()));
     }
 }
@@ -225,25 +225,25 @@ fn interp_and_shuffle_errors() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("output size"), "{e}");
-    let e = pixel_shuffle(&[0.0f32; 12], 1, 3, 2, 2, 2)
+    let e = pixel_shuffle(&PixelShuffleGeometry::new(1, 3, 2, 2, 2), &[0.0f32; 12])
         .unwrap_err()
         .to_string();
     assert!(
         e.contains("pixel_shuffle") && e.contains("divisible"),
         "{e}"
     );
-    let e = pixel_shuffle(&[0.0f32; 15], 1, 4, 2, 2, 2)
+    let e = pixel_shuffle(&PixelShuffleGeometry::new(1, 4, 2, 2, 2), &[0.0f32; 15])
         .unwrap_err()
         .to_string();
     assert!(e.contains("pixel_shuffle") && e.contains("16"), "{e}");
-    let e = pixel_unshuffle(&[0.0f32; 6], 1, 1, 2, 3, 2)
+    let e = pixel_unshuffle(&PixelShuffleGeometry::new(1, 1, 2, 3, 2), &[0.0f32; 6])
         .unwrap_err()
         .to_string();
     assert!(
         e.contains("pixel_unshuffle") && e.contains("divisible"),
         "{e}"
     );
-    let e = pixel_shuffle(&[0.0f32; 4], 1, 1, 2, 2, 0)
+    let e = pixel_shuffle(&PixelShuffleGeometry::new(1, 1, 2, 2, 0), &[0.0f32; 4])
         .unwrap_err()
         .to_string();
     assert!(e.contains("upscale_factor"), "{e}");

@@ -229,14 +229,14 @@ proptest! {
         seed in any::<u64>(),
     ) {
         let x: Vec<f64> = data(n * c * h * w, seed);
-        let y = adaptive_avg_pool2d_forward(&x, n, c, h, w, oh, ow).unwrap();
-        assert_close(&y, &adaptive_avg_pool2d_forward_ref(&x, n, c, h, w, oh, ow), 1e-12, 1e-12, "adaptive f64");
+        let y = adaptive_avg_pool2d_forward(&AdaptivePool2dGeometry::new(n, c, h, w, oh, ow), &x).unwrap();
+        assert_close(&y, &adaptive_avg_pool2d_forward_ref(&AdaptivePool2dGeometry::new(n, c, h, w, oh, ow), &x), 1e-12, 1e-12, "adaptive f64");
         let xf: Vec<f32> = data(n * c * h * w, seed);
-        let yf = adaptive_avg_pool2d_forward(&xf, n, c, h, w, oh, ow).unwrap();
-        assert_close(&yf, &adaptive_avg_pool2d_forward_ref(&xf, n, c, h, w, oh, ow), 1e-5, 1e-6, "adaptive f32");
+        let yf = adaptive_avg_pool2d_forward(&AdaptivePool2dGeometry::new(n, c, h, w, oh, ow), &xf).unwrap();
+        assert_close(&yf, &adaptive_avg_pool2d_forward_ref(&AdaptivePool2dGeometry::new(n, c, h, w, oh, ow), &xf), 1e-5, 1e-6, "adaptive f32");
         let dy: Vec<f64> = data(n * c * oh * ow, seed ^ 4);
         let lhs = dot(&y, &dy);
-        let rhs = dot(&x, &adaptive_avg_pool2d_backward(&dy, n, c, h, w, oh, ow).unwrap());
+        let rhs = dot(&x, &adaptive_avg_pool2d_backward(&AdaptivePool2dGeometry::new(n, c, h, w, oh, ow), &dy).unwrap());
         prop_assert!((lhs - rhs).abs() <= 1e-12 * (1.0 + lhs.abs()), "{} vs {}", lhs, rhs);
     }
 
@@ -246,11 +246,11 @@ proptest! {
         seed in any::<u64>(),
     ) {
         let x: Vec<f64> = data(n * c * h * w, seed);
-        let y = global_avg_pool2d_forward(&x, n, c, h, w).unwrap();
-        assert_close(&y, &adaptive_avg_pool2d_forward_ref(&x, n, c, h, w, 1, 1), 1e-12, 1e-12, "global f64");
+        let y = global_avg_pool2d_forward(&AdaptivePool2dGeometry::global(n, c, h, w), &x).unwrap();
+        assert_close(&y, &adaptive_avg_pool2d_forward_ref(&AdaptivePool2dGeometry::new(n, c, h, w, 1, 1), &x), 1e-12, 1e-12, "global f64");
         let dy: Vec<f64> = data(n * c, seed ^ 5);
-        let dx = global_avg_pool2d_backward(&dy, n, c, h, w).unwrap();
-        let want = adaptive_avg_pool2d_backward(&dy, n, c, h, w, 1, 1).unwrap();
+        let dx = global_avg_pool2d_backward(&AdaptivePool2dGeometry::global(n, c, h, w), &dy).unwrap();
+        let want = adaptive_avg_pool2d_backward(&AdaptivePool2dGeometry::new(n, c, h, w, 1, 1), &dy).unwrap();
         assert_close(&dx, &want, 1e-12, 1e-15, "global backward");
         let lhs = dot(&y, &dy);
         prop_assert!((lhs - dot(&x, &dx)).abs() <= 1e-12 * (1.0 + lhs.abs()));
@@ -406,12 +406,20 @@ fn errors_name_op_and_parameter() {
     assert!(e.contains("max_pool2d_backward") && e.contains("99"), "{e}");
     let e = msg(max_pool2d_backward(&g, &[0.0f32; 25], &[0u32; 2]).unwrap_err());
     assert!(e.contains("indices"), "{e}");
-    let e = msg(adaptive_avg_pool2d_forward(&[0.0f32; 25], 1, 1, 5, 5, 0, 2).unwrap_err());
+    let e = msg(adaptive_avg_pool2d_forward(
+        &AdaptivePool2dGeometry::new(1, 1, 5, 5, 0, 2),
+        &[0.0f32; 25],
+    )
+    .unwrap_err());
     assert!(
         e.contains("adaptive_avg_pool2d") && e.contains("output_size"),
         "{e}"
     );
-    let e = msg(global_avg_pool2d_forward(&[0.0f32; 24], 1, 1, 5, 5).unwrap_err());
+    let e = msg(global_avg_pool2d_forward(
+        &AdaptivePool2dGeometry::global(1, 1, 5, 5),
+        &[0.0f32; 24],
+    )
+    .unwrap_err());
     assert!(
         e.contains("global_avg_pool2d") && e.contains("input"),
         "{e}"
@@ -451,10 +459,15 @@ fn empty_batch_gives_empty_outputs() {
     assert!(avg_pool2d_backward::<f32>(&g, &[], true)
         .unwrap()
         .is_empty());
-    assert!(adaptive_avg_pool2d_forward::<f32>(&[], 0, 3, 5, 5, 2, 2)
-        .unwrap()
-        .is_empty());
-    assert!(global_avg_pool2d_forward::<f32>(&[], 2, 0, 5, 5)
-        .unwrap()
-        .is_empty());
+    assert!(adaptive_avg_pool2d_forward::<f32>(
+        &AdaptivePool2dGeometry::new(0, 3, 5, 5, 2, 2),
+        &[]
+    )
+    .unwrap()
+    .is_empty());
+    assert!(
+        global_avg_pool2d_forward::<f32>(&AdaptivePool2dGeometry::global(2, 0, 5, 5), &[])
+            .unwrap()
+            .is_empty()
+    );
 }

@@ -1,6 +1,8 @@
 //! The kernels against PyTorch: forward outputs and the backward kernels' gradients of
 //! L = Σ y·gy, for every case of the committed fixtures, in f64 (1e-10 relative) and in f32 (1e-5).
 
+use fathom_tensor::kernels::pixel_shuffle::PixelShuffleGeometry;
+use fathom_tensor::kernels::pool::AdaptivePool2dGeometry;
 use fathom_tensor::kernels::{batch_norm, conv, interp, pixel_shuffle, pool};
 use fathom_tensor::ops::nn::{
     Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
@@ -186,7 +188,11 @@ fn adaptive_cases<T: Float>() {
         );
         let s = x.shape();
         let gx = Tensor::from_vec(
-            pool::adaptive_avg_pool2d_backward(gy.data(), s[0], s[1], s[2], s[3], oh, ow).unwrap(),
+            pool::adaptive_avg_pool2d_backward(
+                &AdaptivePool2dGeometry::new(s[0], s[1], s[2], s[3], oh, ow),
+                gy.data(),
+            )
+            .unwrap(),
             s,
         )
         .unwrap();
@@ -242,14 +248,20 @@ fn pixel_shuffle_cases<T: Float>() {
         let (y, gx) = if p["op"] == "shuffle" {
             (
                 x.pixel_shuffle(r).unwrap(),
-                pixel_shuffle::pixel_shuffle_backward(gy.data(), s[0], s[1], s[2], s[3], r)
-                    .unwrap(),
+                pixel_shuffle::pixel_shuffle_backward(
+                    &PixelShuffleGeometry::new(s[0], s[1], s[2], s[3], r),
+                    gy.data(),
+                )
+                .unwrap(),
             )
         } else {
             (
                 x.pixel_unshuffle(r).unwrap(),
-                pixel_shuffle::pixel_unshuffle_backward(gy.data(), s[0], s[1], s[2], s[3], r)
-                    .unwrap(),
+                pixel_shuffle::pixel_unshuffle_backward(
+                    &PixelShuffleGeometry::new(s[0], s[1], s[2], s[3], r),
+                    gy.data(),
+                )
+                .unwrap(),
             )
         };
         close(&y, &fx.want(case, "y"), &format!("{what} y"));
