@@ -74,58 +74,13 @@ impl CandidateBlock {
     }
 
     /// Bit `i` set when the ray (direction squared length `dd`) certainly misses lane `i`'s
-    /// bounding sphere: `misses_sphere` on four lanes (the same arithmetic, so the same
-    /// answers; tested against it).
+    /// bounding sphere (`misses_sphere` per lane).
     #[inline]
     pub fn misses(&self, ray: &Ray, dd: f32) -> u32 {
-        #[cfg(target_arch = "x86_64")]
-        {
-            self.misses_sse2(ray, dd)
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            self.misses_one_by_one(ray, dd)
-        }
-    }
-
-    /// [`CandidateBlock::misses`] one lane at a time.
-    pub fn misses_one_by_one(&self, ray: &Ray, dd: f32) -> u32 {
         (0..4).fold(0, |m, i| {
             let c = v3(self.cx[i], self.cy[i], self.cz[i]);
             m | ((misses_sphere(ray, dd, c, self.r2[i]) as u32) << i)
         })
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[inline]
-    #[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
-    fn misses_sse2(&self, ray: &Ray, dd: f32) -> u32 {
-        use std::arch::x86_64::*;
-        // SAFETY: SSE2 is part of the x86-64 baseline; the loads read this block's arrays.
-        unsafe {
-            let ld = |a: &[f32; 4]| _mm_loadu_ps(a.as_ptr());
-            let ox = _mm_sub_ps(ld(&self.cx), _mm_set1_ps(ray.o.x));
-            let oy = _mm_sub_ps(ld(&self.cy), _mm_set1_ps(ray.o.y));
-            let oz = _mm_sub_ps(ld(&self.cz), _mm_set1_ps(ray.o.z));
-            let along = _mm_add_ps(
-                _mm_add_ps(
-                    _mm_mul_ps(ox, _mm_set1_ps(ray.d.x)),
-                    _mm_mul_ps(oy, _mm_set1_ps(ray.d.y)),
-                ),
-                _mm_mul_ps(oz, _mm_set1_ps(ray.d.z)),
-            );
-            let oc2 = _mm_add_ps(
-                _mm_add_ps(_mm_mul_ps(ox, ox), _mm_mul_ps(oy, oy)),
-                _mm_mul_ps(oz, oz),
-            );
-            let r2 = ld(&self.r2);
-            let behind = _mm_and_ps(_mm_cmplt_ps(along, _mm_setzero_ps()), _mm_cmpgt_ps(oc2, r2));
-            let off_axis = _mm_cmpgt_ps(
-                _mm_sub_ps(oc2, _mm_div_ps(_mm_mul_ps(along, along), _mm_set1_ps(dd))),
-                r2,
-            );
-            _mm_movemask_ps(_mm_or_ps(behind, off_axis)) as u32
-        }
     }
 }
 
@@ -247,10 +202,10 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
-        /// The four-lane sphere test answers as [`misses_sphere`] does, lane by lane, for rays
-        /// near, through and behind the spheres, unbounded lanes included.
+        /// A lane the block test rejects is really missed: the ray's half-line stays outside
+        /// its sphere (checked in f64), and unbounded lanes are never rejected.
         #[test]
-        fn block_sphere_test_is_the_lane_by_lane_test(
+        fn a_rejected_lane_is_missed(
             lanes in prop::array::uniform4((-20.0f32..20.0, -20.0f32..20.0, -20.0f32..20.0, prop_oneof![0.01f32..30.0, Just(f32::INFINITY)])),
             o in prop::array::uniform3(-20.0f32..20.0),
             d in prop::array::uniform3(-1.0f32..1.0),
@@ -265,8 +220,22 @@ mod tests {
             };
             let ray = Ray { o: v3(o[0], o[1], o[2]), d: v3(d[0], d[1], d[2] + 1.5) };
             let dd = ray.d.dot(ray.d);
-            prop_assert_eq!(block.misses(&ray, dd), block.misses_one_by_one(&ray, dd));
+            let m = block.misses(&ray, dd);
+            for (i, l) in lanes.iter().enumerate() {
+                if m >> i & 1 == 0 {
+                    continue;
+                }
+                prop_assert!(l.3.is_finite(), "lane {i}: an unbounded lane was rejected");
+                let (oc, dv) = (
+                    [l.0 as f64 - o[0] as f64, l.1 as f64 - o[1] as f64, l.2 as f64 - o[2] as f64],
+                    [ray.d.x as f64, ray.d.y as f64, ray.d.z as f64],
+                );
+                let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+                let t = (dot(oc, dv) / dot(dv, dv)).max(0.0);
+                let gap = [oc[0] - t * dv[0], oc[1] - t * dv[1], oc[2] - t * dv[2]];
+                let r2 = l.3 as f64 * l.3 as f64;
+                prop_assert!(dot(gap, gap) >= r2 * (1.0 - 1e-4), "lane {i}: the ray enters the sphere");
+            }
         }
-
     }
 }

@@ -296,7 +296,7 @@ impl Shape {
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let hit = match *self {
             Shape::Plane { n, dist } => plane(ray, n, dist),
-            Shape::Box { c, axes, half } => super::slab::oriented_box_lanes(ray, c, &axes, half),
+            Shape::Box { c, axes, half } => oriented_box(ray, c, &axes, half),
             Shape::Sphere { c, r } => ellipsoid(ray, c, v3(r, r, r)),
             Shape::Ellipsoid { c, r } => ellipsoid(ray, c, r),
             Shape::Cylinder { base, r, h } => cylinder(ray, base, r, h),
@@ -324,9 +324,7 @@ fn plane(ray: &Ray, n: Vec3, dist: f32) -> Option<Hit> {
 }
 
 /// The first hit of `ray` on the box of centre `c`, orthonormal `axes` and half extents `half`
-/// with `t > T_MIN`: the slab test one axis at a time (the reference of
-/// [`super::slab::oriented_box_lanes`], and the version on other targets).
-#[cfg_attr(all(target_arch = "x86_64", not(test)), allow(dead_code))]
+/// with `t > T_MIN`: the slab test (Kay and Kajiya 1986) one axis at a time.
 pub(crate) fn oriented_box(ray: &Ray, c: Vec3, axes: &[Vec3; 3], half: Vec3) -> Option<Hit> {
     let rel = ray.o - c;
     let h = [half.x, half.y, half.z];

@@ -12,13 +12,11 @@
 pub mod camera;
 pub mod culling;
 pub mod geometry;
-mod hash4;
 pub mod heightfield;
 pub mod lanes;
 pub mod lighting;
 pub mod render;
 pub mod scene;
-mod slab;
 pub mod terrain;
 pub mod texture;
 pub mod texture4;

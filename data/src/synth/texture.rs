@@ -44,8 +44,8 @@ fn smooth(t: f32) -> f32 {
 /// 3-D value noise in `[0, 1]`: hashed lattice values, smoothstep-interpolated.
 ///
 /// The eight corner hashes are formed side by side (`(i + 1)·K = i·K + K` in wrapping
-/// arithmetic, so each is `hash3` of its corner); on x86-64 four at a time in SSE2 registers.
-/// Bit for bit the corner-by-corner value (tested against it).
+/// arithmetic, so each is `hash3` of its corner): bit for bit the corner-by-corner value (tested
+/// against it).
 pub fn value_noise(p: Vec3, seed: u32) -> f32 {
     let ([ix, iy, iz], [tx, ty, tz]) = lattice_cell(p);
     let hx = (ix as u32).wrapping_mul(HASH_X);
@@ -59,23 +59,9 @@ pub fn value_noise(p: Vec3, seed: u32) -> f32 {
 }
 
 /// The lattice cell of `p` (the floor of each coordinate, `|p| < 2³¹`) and the smoothstepped
-/// position inside it, per axis: on x86-64 the three axes side by side in SSE2 lanes (the same
-/// operations as [`lattice_cell_portable`], so the same bits).
+/// position inside it, per axis.
 #[inline(always)]
 fn lattice_cell(p: Vec3) -> ([i32; 3], [f32; 3]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        lattice_cell_sse2(p)
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        lattice_cell_portable(p)
-    }
-}
-
-/// [`lattice_cell`] one axis at a time.
-#[cfg_attr(all(target_arch = "x86_64", not(test)), allow(dead_code))]
-fn lattice_cell_portable(p: Vec3) -> ([i32; 3], [f32; 3]) {
     let i = [floor_i32(p.x), floor_i32(p.y), floor_i32(p.z)];
     let t = [
         smooth(p.x - i[0] as f32),
@@ -83,23 +69,6 @@ fn lattice_cell_portable(p: Vec3) -> ([i32; 3], [f32; 3]) {
         smooth(p.z - i[2] as f32),
     ];
     (i, t)
-}
-
-/// [`lattice_cell`] in SSE2, the three axes in three lanes.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-#[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
-fn lattice_cell_sse2(p: Vec3) -> ([i32; 3], [f32; 3]) {
-    use std::arch::x86_64::*;
-    // SAFETY: SSE2 is part of the x86-64 baseline; the only memory accesses are unaligned
-    // stores into local arrays.
-    unsafe {
-        let (i, t) = super::hash4::lattice_axis(_mm_setr_ps(p.x, p.y, p.z, 0.0));
-        let (mut ia, mut ta) = ([0i32; 4], [0.0f32; 4]);
-        _mm_storeu_si128(ia.as_mut_ptr().cast(), i);
-        _mm_storeu_ps(ta.as_mut_ptr(), t);
-        ([ia[0], ia[1], ia[2]], [ta[0], ta[1], ta[2]])
-    }
 }
 
 /// The hash inputs of the four `(dy, dz)` corner pairs, without the x term.
@@ -113,44 +82,13 @@ fn yz_inputs(seed: u32, hy: u32, hz: u32) -> [u32; 4] {
     ]
 }
 
-/// The four x-interpolated corner pairs of [`value_noise`], portable version.
-#[cfg(not(target_arch = "x86_64"))]
-fn x_lerped_corners(seed: u32, h: [u32; 3], tx: f32) -> [f32; 4] {
-    x_lerped_corners_portable(seed, h, tx)
-}
-
-/// The four x-interpolated corner pairs of [`value_noise`], one lane at a time (the reference
-/// of the SSE2 version, and the version on other targets).
-#[cfg_attr(all(target_arch = "x86_64", not(test)), allow(dead_code))]
-fn x_lerped_corners_portable(seed: u32, [hx, hy, hz]: [u32; 3], tx: f32) -> [f32; 4] {
+/// The four x-interpolated corner pairs of [`value_noise`].
+fn x_lerped_corners(seed: u32, [hx, hy, hz]: [u32; 3], tx: f32) -> [f32; 4] {
     let hx1 = hx.wrapping_add(HASH_X);
     yz_inputs(seed, hy, hz).map(|yz| {
         let (v0, v1) = (unit(mix(yz ^ hx)), unit(mix(yz ^ hx1)));
         v0 + (v1 - v0) * tx
     })
-}
-
-/// The four x-interpolated corner pairs of [`value_noise`]: each mixer step on four lanes, the
-/// 32-bit multiply made of two `pmuludq` (SSE2 has no `pmulld`).
-#[cfg(target_arch = "x86_64")]
-#[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
-fn x_lerped_corners(seed: u32, [hx, hy, hz]: [u32; 3], tx: f32) -> [f32; 4] {
-    use super::hash4::{lerp, mix_unit};
-    use std::arch::x86_64::*;
-    // SAFETY: SSE2 is part of the x86-64 baseline, so these instructions always exist; the only
-    // memory access is the unaligned store into a local array.
-    unsafe {
-        let [a, b, c, d] = yz_inputs(seed, hy, hz).map(|v| v as i32);
-        let yz = _mm_setr_epi32(a, b, c, d);
-        let v0 = mix_unit(_mm_xor_si128(yz, _mm_set1_epi32(hx as i32)));
-        let v1 = mix_unit(_mm_xor_si128(
-            yz,
-            _mm_set1_epi32(hx.wrapping_add(HASH_X) as i32),
-        ));
-        let mut out = [0.0f32; 4];
-        _mm_storeu_ps(out.as_mut_ptr(), lerp(v0, v1, _mm_set1_ps(tx)));
-        out
-    }
 }
 
 /// Fractal (fBm) value noise in about `[0, 1]`: `octaves` octaves, each at twice the frequency and
@@ -440,24 +378,6 @@ mod tests {
     }
 
     proptest! {
-        /// Whichever version is compiled in gives the portable one's bits.
-        #[test]
-        fn corner_lanes_match_the_portable_version(seed in any::<u32>(), h in any::<[u32; 3]>(), tx in 0.0f32..1.0) {
-            let (a, b) = (x_lerped_corners(seed, h, tx), x_lerped_corners_portable(seed, h, tx));
-            prop_assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits));
-        }
-
-        /// The three-lane lattice cell is the one-axis-at-a-time cell, bit for bit.
-        #[test]
-        fn lattice_cell_lanes_match_the_portable_version(
-            x in -2.0e9f32..2.0e9, y in -3.0e4f32..3.0e4, z in prop_oneof![-2.0f32..2.0, Just(-0.0f32), Just(-1.0f32)]
-        ) {
-            let p = v3(x, y, z);
-            let ((ia, ta), (ib, tb)) = (lattice_cell(p), lattice_cell_portable(p));
-            prop_assert_eq!(ia, ib);
-            prop_assert_eq!(ta.map(f32::to_bits), tb.map(f32::to_bits));
-        }
-
         /// The side-by-side corner hashing gives the reference's value bit for bit.
         #[test]
         fn value_noise_matches_the_corner_by_corner_reference(

@@ -1,10 +1,8 @@
-//! Textures at four points at once (four pixels of a row that see the same surface): the
-//! points side by side in SSE2 lanes, the same operations per point as the one-point
-//! [`value_noise`](super::texture::value_noise), [`fbm`](super::texture::fbm) and
-//! [`Texture::color`], so the same bits (tested against them).
+//! Textures at four points at once (four pixels of a row that see the same surface): the same
+//! operations per point as the one-point [`value_noise`](super::texture::value_noise),
+//! [`fbm`](super::texture::fbm) and [`Texture::color`], so the same bits (tested against them).
 
 use super::geometry::{v3, Vec3};
-#[cfg(not(target_arch = "x86_64"))]
 use super::texture::value_noise;
 use super::texture::{roads_color, Texture};
 
@@ -54,55 +52,7 @@ pub fn fbm4(p: [Vec3; 4], octaves: u32, seed: u32) -> [f32; 4] {
 
 /// [`value_noise`](super::texture::value_noise) at four points.
 pub fn value_noise4(p: [Vec3; 4], seed: u32) -> [f32; 4] {
-    #[cfg(target_arch = "x86_64")]
-    {
-        sse2::value_noise4(p, seed)
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        p.map(|p| value_noise(p, seed))
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[allow(unused_unsafe)] // the SSE2 intrinsics are safe to call in newer Rust, unsafe in 1.85
-mod sse2 {
-    use std::arch::x86_64::*;
-
-    use crate::synth::geometry::Vec3;
-    use crate::synth::hash4::{lattice_axis, lerp, mix_unit, mul32};
-    use crate::synth::texture::{HASH_X, HASH_Y, HASH_Z};
-
-    pub(super) fn value_noise4(p: [Vec3; 4], seed: u32) -> [f32; 4] {
-        // SAFETY: SSE2 is part of the x86-64 baseline; the only memory access is the unaligned
-        // store into a local array.
-        unsafe {
-            let lanes = |f: fn(&Vec3) -> f32| _mm_setr_ps(f(&p[0]), f(&p[1]), f(&p[2]), f(&p[3]));
-            let (ix, tx) = lattice_axis(lanes(|p| p.x));
-            let (iy, ty) = lattice_axis(lanes(|p| p.y));
-            let (iz, tz) = lattice_axis(lanes(|p| p.z));
-            let k = |h: u32| _mm_set1_epi32(h as i32);
-            let (hx, hy, hz) = (mul32(ix, HASH_X), mul32(iy, HASH_Y), mul32(iz, HASH_Z));
-            let (hx1, hy1, hz1) = (
-                _mm_add_epi32(hx, k(HASH_X)),
-                _mm_add_epi32(hy, k(HASH_Y)),
-                _mm_add_epi32(hz, k(HASH_Z)),
-            );
-            let s = k(seed);
-            let x = |a: __m128i, b: __m128i, c: __m128i| {
-                mix_unit(_mm_xor_si128(_mm_xor_si128(s, a), _mm_xor_si128(b, c)))
-            };
-            // Along x first, for the four (dy, dz) corner pairs; then y; then z.
-            let l00 = lerp(x(hx, hy, hz), x(hx1, hy, hz), tx);
-            let l10 = lerp(x(hx, hy1, hz), x(hx1, hy1, hz), tx);
-            let l01 = lerp(x(hx, hy, hz1), x(hx1, hy, hz1), tx);
-            let l11 = lerp(x(hx, hy1, hz1), x(hx1, hy1, hz1), tx);
-            let v = lerp(lerp(l00, l10, ty), lerp(l01, l11, ty), tz);
-            let mut out = [0.0f32; 4];
-            _mm_storeu_ps(out.as_mut_ptr(), v);
-            out
-        }
-    }
+    p.map(|p| value_noise(p, seed))
 }
 
 #[cfg(test)]
