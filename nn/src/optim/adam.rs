@@ -2,6 +2,7 @@
 
 use fathom_autograd::Grads;
 use fathom_tensor::{Float, Result, Tensor};
+use rayon::prelude::*;
 
 use super::{find_state, Optimizer, ParamGroup};
 use crate::param::Param;
@@ -99,6 +100,59 @@ impl<T: Float> Adam<T> {
     }
 }
 
+/// Elements per task of the parameter update.
+const UPDATE_CHUNK: usize = 1 << 14;
+
+/// The per-step constants of the update, converted to `T` once.
+struct UpdateConstants<T: Float> {
+    flavor: AdamFlavor,
+    /// Adam's L2 term: `g += wd·w`.
+    l2: Option<T>,
+    /// AdamW's and fastai's decoupled decay: `w *= 1 − lr·wd`.
+    decay: Option<T>,
+    b1: T,
+    one_m_b1: T,
+    b2: T,
+    one_m_b2: T,
+    sqrt_bc2: T,
+    bc2: T,
+    eps: T,
+    step_size: T,
+}
+
+impl<T: Float> UpdateConstants<T> {
+    /// Updates the moments `m`, `v` in place and writes the new weights of `w` (gradient `g`)
+    /// into `out`, each source's operations in its order.
+    fn update(&self, w: &[T], g: &[T], m: &mut [T], v: &mut [T], out: &mut [T]) {
+        for i in 0..out.len() {
+            let mut gi = g[i];
+            if let Some(wd) = self.l2 {
+                gi += wd * w[i];
+            }
+            let wi = match self.decay {
+                Some(f) => w[i] * f,
+                None => w[i],
+            };
+            // v = β2·v + (1−β2)·g·g in both sources (mul_ then addcmul_).
+            v[i] = self.b2 * v[i] + self.one_m_b2 * gi * gi;
+            let denom = match self.flavor {
+                AdamFlavor::Adam | AdamFlavor::AdamW => {
+                    // PyTorch: m.lerp_(g, 1−β1) = m + (1−β1)(g − m); denom = √v / √bc2 + eps.
+                    m[i] = m[i] + self.one_m_b1 * (gi - m[i]);
+                    v[i].sqrt() / self.sqrt_bc2 + self.eps
+                }
+                AdamFlavor::Fastai => {
+                    // fastai: m = m·β1 + (1−β1)·g (dampened average); denom = √(v / bc2) + eps.
+                    m[i] = m[i] * self.b1 + self.one_m_b1 * gi;
+                    (v[i] / self.bc2).sqrt() + self.eps
+                }
+            };
+            // param.addcdiv_(m, denom, value = −lr/bc1)
+            out[i] = wi - self.step_size * (m[i] / denom);
+        }
+    }
+}
+
 impl<T: Float> Optimizer<T> for Adam<T> {
     fn step(&mut self, grads: &Grads<T>) -> Result<()> {
         let (b2, eps) = (T::from_f64(self.c.beta2), T::from_f64(self.c.eps));
@@ -116,40 +170,32 @@ impl<T: Float> Optimizer<T> for Adam<T> {
                 let t = st.step as i32;
                 let bc1 = 1.0 - b1.powi(t);
                 let bc2 = 1.0 - self.c.beta2.powi(t);
-                let mut wv = w.to_vec();
-                if self.c.flavor != AdamFlavor::Adam && wd != 0.0 {
-                    let f = T::from_f64(1.0 - lr * wd);
-                    wv.iter_mut().for_each(|x| *x *= f);
-                }
-                let (b1t, one_m_b1, one_m_b2) = (
-                    T::from_f64(b1),
-                    T::from_f64(1.0 - b1),
-                    T::from_f64(1.0 - self.c.beta2),
-                );
-                let step_size = T::from_f64(lr / bc1);
-                #[allow(clippy::needless_range_loop)] // four parallel arrays indexed together
-                for i in 0..wv.len() {
-                    let mut gi_ = g.data()[i];
-                    if self.c.flavor == AdamFlavor::Adam && wd != 0.0 {
-                        gi_ += T::from_f64(wd) * w.data()[i];
-                    }
-                    // v = β2·v + (1−β2)·g·g in both sources (mul_ then addcmul_).
-                    st.v[i] = b2 * st.v[i] + one_m_b2 * gi_ * gi_;
-                    let denom = match self.c.flavor {
-                        AdamFlavor::Adam | AdamFlavor::AdamW => {
-                            // PyTorch: m.lerp_(g, 1−β1) = m + (1−β1)(g − m); denom = √v / √bc2 + eps.
-                            st.m[i] = st.m[i] + one_m_b1 * (gi_ - st.m[i]);
-                            st.v[i].sqrt() / T::from_f64(bc2.sqrt()) + eps
-                        }
-                        AdamFlavor::Fastai => {
-                            // fastai: m = m·β1 + (1−β1)·g (dampened average); denom = √(v / bc2) + eps.
-                            st.m[i] = st.m[i] * b1t + one_m_b1 * gi_;
-                            (st.v[i] / T::from_f64(bc2)).sqrt() + eps
-                        }
-                    };
-                    // param.addcdiv_(m, denom, value = −lr/bc1)
-                    wv[i] -= step_size * (st.m[i] / denom);
-                }
+                let k = UpdateConstants {
+                    flavor: self.c.flavor,
+                    l2: (self.c.flavor == AdamFlavor::Adam && wd != 0.0).then(|| T::from_f64(wd)),
+                    decay: (self.c.flavor != AdamFlavor::Adam && wd != 0.0)
+                        .then(|| T::from_f64(1.0 - lr * wd)),
+                    b1: T::from_f64(b1),
+                    one_m_b1: T::from_f64(1.0 - b1),
+                    b2,
+                    one_m_b2: T::from_f64(1.0 - self.c.beta2),
+                    sqrt_bc2: T::from_f64(bc2.sqrt()),
+                    bc2: T::from_f64(bc2),
+                    eps,
+                    step_size: T::from_f64(lr / bc1),
+                };
+                let (wd_, gd) = (w.data(), g.data());
+                let mut wv = vec![T::ZERO; wd_.len()];
+                // Elementwise, so any split over threads gives the same bits.
+                wv.par_chunks_mut(UPDATE_CHUNK)
+                    .zip(st.m.par_chunks_mut(UPDATE_CHUNK))
+                    .zip(st.v.par_chunks_mut(UPDATE_CHUNK))
+                    .enumerate()
+                    .for_each(|(c, ((out, m), v))| {
+                        let at = c * UPDATE_CHUNK;
+                        let n = out.len();
+                        k.update(&wd_[at..at + n], &gd[at..at + n], m, v, out);
+                    });
                 p.set(Tensor::from_vec(wv, w.shape())?)?;
             }
         }
