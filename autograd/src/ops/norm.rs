@@ -19,6 +19,9 @@ fn op_name(train: bool, act: Activation) -> &'static str {
         (false, Activation::None) => "batch_norm_eval",
         (false, Activation::Relu) => "batch_norm_eval+relu",
         (false, Activation::Relu6) => "batch_norm_eval+relu6",
+        // The kernels refuse these with an error naming the activation.
+        (true, _) => "batch_norm+activation",
+        (false, _) => "batch_norm_eval+activation",
     }
 }
 

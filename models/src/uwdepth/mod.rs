@@ -11,7 +11,7 @@ pub mod mvit;
 pub mod prior;
 
 use fathom_autograd::Var;
-use fathom_nn::layers::{Activation, Sequential};
+use fathom_nn::layers::{Sequential, Softmax};
 use fathom_nn::Module;
 use fathom_tensor::{Error, Result, Rng, Tensor};
 
@@ -78,7 +78,7 @@ impl UwDepth {
             mvit: MViT::new(48, n_bins, rng),
             conv_out: Sequential::new()
                 .push(conv(48, n_bins, 1, 1, 0, true, rng))
-                .push(Activation::Softmax(1)),
+                .push(Softmax(1)),
             max_depth: None,
             n_bins,
         }

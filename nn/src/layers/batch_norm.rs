@@ -4,9 +4,9 @@
 
 use std::cell::Cell;
 
+use super::activation::{activate, Activation};
 use fathom_autograd::Var;
 use fathom_tensor::kernels::batch_norm::update_running_stats;
-use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::{Float, Result, Tensor};
 
 use super::conv::Conv2d;
@@ -108,11 +108,7 @@ pub(crate) fn fusion_enabled() -> bool {
 }
 
 fn activation<T: Float>(y: Var<T>, act: Activation) -> Var<T> {
-    match act {
-        Activation::None => y,
-        Activation::Relu => y.relu(),
-        Activation::Relu6 => y.relu6(),
-    }
+    activate(&y, act)
 }
 
 impl<T: Float> BatchNorm2d<T> {
@@ -123,6 +119,9 @@ impl<T: Float> BatchNorm2d<T> {
     /// unbiased variance); evaluation mode uses the running statistics. Inside [`unfused`] the
     /// same result comes from separate ops.
     pub fn forward_act(&self, x: &Var<T>, act: Activation) -> Result<Var<T>> {
+        if !act.fusable() {
+            return Ok(activate(&self.forward_act(x, Activation::None)?, act));
+        }
         let (g, b) = (self.weight.var(), self.bias.var());
         let fused = fusion_enabled();
         if !self.training.get() {
@@ -187,7 +186,7 @@ impl<T: Float> Forward<T> for BatchNorm2d<T> {
         self.forward_act(x, Activation::None)
     }
     fn forward_fused(&self, x: &Var<T>, act: Activation) -> Option<Result<Var<T>>> {
-        Some(self.forward_act(x, act))
+        act.fusable().then(|| self.forward_act(x, act))
     }
     fn forward_folded(
         &self,

@@ -1,6 +1,7 @@
 //! Layers, each in a small file and named after its PyTorch counterpart; state names follow the
 //! PyTorch module's `state_dict`.
 
+pub mod activation;
 pub mod attention;
 pub mod batch_norm;
 pub mod conv;
@@ -13,6 +14,7 @@ pub mod sequential;
 pub mod shape;
 pub mod spectral_norm;
 
+pub use activation::{activate, Activation, Softmax};
 pub use attention::{MultiheadAttention, TransformerEncoderLayer};
 pub use batch_norm::{unfused, BatchNorm1d, BatchNorm2d};
 pub use conv::Conv2d;
@@ -21,6 +23,6 @@ pub use dropout::Dropout;
 pub use linear::Linear;
 pub use misc::{ConvTranspose2d, GatedConv2d, PRelu, SqueezeExcitation};
 pub use norm::{GroupNorm, InstanceNorm2d, LayerNorm};
-pub use sequential::{Activation, Sequential};
+pub use sequential::Sequential;
 pub use shape::Spatial;
 pub use spectral_norm::SpectralNormConv2d;

@@ -1,9 +1,9 @@
-//! `Sequential` and the activation layers.
+//! `Sequential`: layers applied in order, fusing where the values stay the same.
 
 use fathom_autograd::Var;
 use fathom_tensor::{Float, Result};
 
-use fathom_tensor::kernels::conv::Activation as Fused;
+use super::activation::Activation as Fused;
 
 use crate::module::{Forward, Module};
 
@@ -77,53 +77,5 @@ impl<T: Float> Forward<T> for Sequential<T> {
             }
         }
         Ok(h)
-    }
-}
-
-/// Parameter-free activations as layers (they still take an index in a `Sequential`, as in PyTorch).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Activation {
-    /// `nn.ReLU`.
-    Relu,
-    /// `nn.ReLU6`.
-    Relu6,
-    /// `nn.LeakyReLU(slope)`.
-    LeakyRelu(f64),
-    /// `nn.ELU(alpha)`.
-    Elu(f64),
-    /// `nn.GELU()`.
-    Gelu,
-    /// `nn.Sigmoid`.
-    Sigmoid,
-    /// `nn.Tanh`.
-    Tanh,
-    /// `nn.Softplus()` (β = 1, threshold 20).
-    Softplus,
-    /// `nn.Softmax(dim)`.
-    Softmax(usize),
-}
-
-impl<T: Float> Module<T> for Activation {}
-
-impl<T: Float> Forward<T> for Activation {
-    fn as_fusable_activation(&self) -> Option<Fused> {
-        match self {
-            Activation::Relu => Some(Fused::Relu),
-            Activation::Relu6 => Some(Fused::Relu6),
-            _ => None,
-        }
-    }
-    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
-        Ok(match *self {
-            Activation::Relu => x.relu(),
-            Activation::Relu6 => x.relu6(),
-            Activation::LeakyRelu(s) => x.leaky_relu(T::from_f64(s)),
-            Activation::Elu(a) => x.elu(T::from_f64(a)),
-            Activation::Gelu => x.gelu(),
-            Activation::Sigmoid => x.sigmoid(),
-            Activation::Tanh => x.tanh(),
-            Activation::Softplus => x.softplus(T::ONE, T::from_f64(20.0)),
-            Activation::Softmax(d) => return x.softmax(d),
-        })
     }
 }

@@ -492,3 +492,62 @@ fn a_boxed_layer_is_a_layer() {
         .iter()
         .all(|&v| (v as f64 - want).abs() < 1e-6));
 }
+
+#[test]
+fn one_activation_type_for_layers_and_kernels() {
+    use fathom_nn::layers::{activate, conv_bn_act, Activation, BatchNorm2d, Conv2d, Sequential};
+    use fathom_nn::Forward;
+    use fathom_tensor::ops::nn::Conv2dOptions;
+    let mut rng = fathom_tensor::Rng::seed(3);
+    let x = fathom_autograd::Var::constant(fathom_tensor::Tensor::<f32>::rand_uniform(
+        &[2, 3, 6, 6],
+        -1.0,
+        1.0,
+        &mut rng,
+    ));
+    let conv = Conv2d::new(3, 4, 3, Conv2dOptions::new().padding(1), true, &mut rng);
+    let bn = BatchNorm2d::new(4);
+    for act in [
+        Activation::Gelu,
+        Activation::LeakyRelu(0.2),
+        Activation::Relu6,
+    ] {
+        for training in [true, false] {
+            bn.set_training(training);
+            // conv → BN → act as one call (folded at inference) against the three layers.
+            let fused = fathom_autograd::no_grad(|| conv_bn_act(&conv, &bn, &x, act)).unwrap();
+            bn.set_training(training);
+            let plain = activate(&bn.forward(&conv.forward(&x).unwrap()).unwrap(), act);
+            let (f, p) = (fused.value(), plain.value());
+            for (a, b) in f.data().iter().zip(p.data()) {
+                assert!(
+                    (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                    "{act:?} training={training}: {a} vs {b}"
+                );
+            }
+        }
+    }
+    // The same value is a Sequential layer.
+    let s = Sequential::new().push(Activation::Gelu);
+    let y = s.forward(&x).unwrap();
+    assert_eq!(
+        y.value().data()[0],
+        Activation::Gelu.of(x.value().data()[0])
+    );
+    // A kernel that cannot fuse an activation says so instead of computing something else.
+    let e = fathom_tensor::kernels::batch_norm::batch_norm_forward_act(
+        &[0.0f32; 8],
+        2,
+        1,
+        4,
+        &[0.0],
+        &[1.0],
+        None,
+        None,
+        1e-5,
+        Activation::Gelu,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("Gelu"), "{e}");
+}

@@ -138,6 +138,7 @@ macro_rules! with_act {
                 type $a = Relu6;
                 $body
             }
+            other => unreachable!("{other:?}: every entry point accepts the ReLU family only"),
         }
     };
 }
@@ -303,6 +304,7 @@ pub fn batch_norm_forward_act<T: Float>(
     act: Activation,
 ) -> Result<Vec<T>> {
     const OP: &str = "batch_norm";
+    check_fusable(OP, act)?;
     check_shape(OP, x.len(), n, c, hw)?;
     check_len(OP, "mean", mean.len(), c)?;
     check_len(OP, "var", var.len(), c)?;
@@ -375,6 +377,16 @@ pub fn batch_norm_backward_training<T: Float>(
     )
 }
 
+/// Batch norm fuses the ReLU family only (its backward reads the mask off the output).
+fn check_fusable(op: &'static str, act: Activation) -> Result<()> {
+    ensure!(
+        act.fusable(),
+        op,
+        "cannot fuse {act:?}: batch norm fuses no activation, ReLU or ReLU6 (apply it as its own op)"
+    );
+    Ok(())
+}
+
 /// The operand checks of the backward kernels (`y` is only needed with an activation).
 #[allow(clippy::too_many_arguments)]
 fn check_backward<T: Float>(
@@ -389,6 +401,7 @@ fn check_backward<T: Float>(
     eps: f64,
     act: Activation,
 ) -> Result<()> {
+    check_fusable(op, act)?;
     check_shape(op, x.len(), n, c, hw)?;
     check_len(op, "grad_output", dy.len(), x.len())?;
     if act != Activation::None {

@@ -62,46 +62,9 @@ pub struct Conv2dGeometry {
     pub groups: usize,
 }
 
-/// The activation fused into the forward epilogue of [`conv2d_forward_fused`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Activation {
-    /// Identity.
-    #[default]
-    None,
-    /// `max(x, 0)`.
-    Relu,
-    /// `min(max(x, 0), 6)`.
-    Relu6,
-}
-
-impl Activation {
-    /// Applies the activation to every element of `v` in place.
-    #[inline]
-    pub fn apply<T: Float>(self, v: &mut [T]) {
-        self.apply_with_bias(v, T::ZERO);
-    }
-
-    /// `v ← act(v + bias)` for every element, in one pass. Every element is stored whatever its
-    /// value: a conditional store would compile to a branch per element, mispredicted about half
-    /// the time on activations, where this loop vectorises to compare-and-blend. NaN stays NaN.
-    #[inline]
-    pub fn apply_with_bias<T: Float>(self, v: &mut [T], bias: T) {
-        let six = T::from_f64(6.0);
-        match self {
-            Activation::None if bias == T::ZERO => {}
-            Activation::None => v.iter_mut().for_each(|x| *x += bias),
-            Activation::Relu => v.iter_mut().for_each(|x| {
-                let a = *x + bias;
-                *x = if a < T::ZERO { T::ZERO } else { a };
-            }),
-            Activation::Relu6 => v.iter_mut().for_each(|x| {
-                let a = *x + bias;
-                let a = if a < T::ZERO { T::ZERO } else { a };
-                *x = if a > six { six } else { a };
-            }),
-        }
-    }
-}
+/// The activation of the forward epilogues ([`conv2d_forward_fused`]): fathom's one activation
+/// type, defined in [`super::activation`].
+pub use super::activation::Activation;
 
 /// The algorithm for convolutions that can run either way (3×3, stride 1, dilation 1, not
 /// depthwise): tiled im2col + GEMM, or Winograd F(2×2, 3×3) (module `winograd`).

@@ -3,6 +3,7 @@
 //! Kernels work on slices and a geometry struct that describes the shapes; the
 //! [`Tensor`](crate::Tensor) methods in [`crate::ops::nn`] validate their operands and call in here.
 
+pub mod activation;
 pub mod batch_norm;
 pub mod conv;
 pub mod conv_reference;

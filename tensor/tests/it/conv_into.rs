@@ -56,7 +56,14 @@ fn forward_into_matches_allocating_forward_and_reference() {
         let x = rand(g.input_len(), &mut rng);
         let w = rand(g.weight_len(), &mut rng);
         let b = rand(g.c_out, &mut rng);
-        for act in [Activation::None, Activation::Relu, Activation::Relu6] {
+        for act in [
+            Activation::None,
+            Activation::Relu,
+            Activation::Relu6,
+            Activation::LeakyRelu(0.1),
+            Activation::Gelu,
+            Activation::Sigmoid,
+        ] {
             for algo in [ConvAlgo::Auto, ConvAlgo::Im2col, ConvAlgo::Winograd] {
                 let want = conv2d_forward_with_algo(&g, &x, &w, Some(&b), act, algo).unwrap();
                 let mut got = vec![f32::NAN; g.output_len()];
@@ -74,6 +81,8 @@ fn forward_into_matches_allocating_forward_and_reference() {
                 Activation::None => {}
                 Activation::Relu => Activation::Relu.apply(&mut r),
                 Activation::Relu6 => relu6(&mut r),
+                // The other activations in the epilogue are each value's function.
+                other => r.iter_mut().for_each(|v| *v = other.of(*v)),
             }
             let mut got = vec![f32::NAN; g.output_len()];
             conv2d_forward_into(&g, &x, &w, Some(&b), act, ConvAlgo::Auto, &mut got).unwrap();

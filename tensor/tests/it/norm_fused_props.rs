@@ -17,6 +17,7 @@ fn act_deriv<T: Float>(act: Activation, z: T) -> T {
         Activation::None => true,
         Activation::Relu => z > T::ZERO,
         Activation::Relu6 => z > T::ZERO && z < six,
+        other => panic!("batch norm fuses the ReLU family only, not {other:?}"),
     };
     if pass {
         T::ONE
