@@ -117,6 +117,12 @@ pub fn pair(v: &Value, key: &str) -> (usize, usize) {
     )
 }
 
+/// A symmetric padding `[h, h, w, w]` (top, bottom, left, right) from a JSON pair `[h, w]`.
+pub fn padding(v: &Value, key: &str) -> [usize; 4] {
+    let (h, w) = pair(v, key);
+    [h, h, w, w]
+}
+
 /// Tolerances of fixture comparisons: (rtol, atol) for f64 and for f32.
 pub fn tol<T: Float>() -> (f64, f64) {
     if T::NAME == "f64" {

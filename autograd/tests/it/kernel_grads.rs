@@ -40,7 +40,7 @@ proptest! {
     ) {
         let op = op % s.max(d);
         let (c_in, c_out) = (cpg * groups, opg * groups);
-        let o = ConvTranspose2dOptions { stride: (s, s), padding: (p, p), output_padding: (op, op), dilation: (d, d), groups };
+        let o = ConvTranspose2dOptions { stride: (s, s), padding: [p, p, p, p], output_padding: (op, op), dilation: (d, d), groups };
         prop_assume!((h - 1) * s + d * (k - 1) + op + 1 > 2 * p && (w - 1) * s + d * (k - 1) + op + 1 > 2 * p);
         let x = rand(&[n, c_in, h, w], -1.0, 1.0, seed);
         let wt = rand(&[c_in, opg, k, k], -1.0, 1.0, seed ^ 1);
@@ -56,7 +56,7 @@ proptest! {
     fn pooling_gradients(h in 1usize..8, w in 1usize..8, k in 1usize..4, s in 1usize..3, p in 0usize..2, d in 1usize..3, ceil in any::<bool>(), which in 0usize..5, cip in any::<bool>(), seed in any::<u64>()) {
         let p = p.min(k / 2);
         let d = if which < 2 { d } else { 1 };
-        let o = Pool2dOptions { kernel: (k, k), stride: Some((s, s)), padding: (p, p), dilation: (d, d), ceil_mode: ceil };
+        let o = Pool2dOptions { kernel: (k, k), stride: Some((s, s)), padding: [p, p, p, p], dilation: (d, d), ceil_mode: ceil };
         prop_assume!(h + 2 * p > d * (k - 1) && w + 2 * p > d * (k - 1));
         let x = distinct(&[2, 2, h, w], seed);
         match which {

@@ -73,7 +73,7 @@ fn conv_gradients_match_pytorch() {
     for (case, p) in &fx.cases {
         let o = ConvTranspose2dOptions {
             stride: pair(p, "stride"),
-            padding: pair(p, "padding"),
+            padding: fathom_testkit::fixtures::padding(p, "padding"),
             output_padding: pair(p, "output_padding"),
             dilation: pair(p, "dilation"),
             groups: p["groups"].as_u64().unwrap() as usize,
@@ -98,7 +98,7 @@ fn pool_gradients_match_pytorch() {
             let o = Pool2dOptions {
                 kernel: pair(p, "kernel"),
                 stride: Some(pair(p, "stride")),
-                padding: pair(p, "padding"),
+                padding: fathom_testkit::fixtures::padding(p, "padding"),
                 dilation: if p.get("dilation").is_some() {
                     pair(p, "dilation")
                 } else {

@@ -856,8 +856,9 @@ pub struct ConvTranspose2dGeometry {
     pub kw: usize,
     /// Stride (vertical, horizontal).
     pub stride: (usize, usize),
-    /// Padding (vertical, horizontal), removed from both sides of the output.
-    pub padding: (usize, usize),
+    /// Padding `[top, bottom, left, right]` removed from the output, the same on both sides of
+    /// each axis (as PyTorch's `(ph, pw)`).
+    pub padding: [usize; 4],
     /// Extra rows/columns added at the bottom/right of the output.
     pub output_padding: (usize, usize),
     /// Dilation (vertical, horizontal).
@@ -892,6 +893,12 @@ impl ConvTranspose2dGeometry {
     pub fn validate(&self) -> Result<()> {
         let op = "conv_transpose2d";
         let d = self.describe();
+        ensure!(
+            self.padding[0] == self.padding[1] && self.padding[2] == self.padding[3],
+            op,
+            "padding must be the same on both sides of each axis (PyTorch's (ph, pw)), got [top, bottom, left, right] = {:?} ({d})",
+            self.padding
+        );
         SharedChecks {
             n: self.n,
             c_in: self.c_in,
@@ -921,7 +928,7 @@ impl ConvTranspose2dGeometry {
             + self.output_padding.1
             + 1;
         ensure!(
-            full_h > 2 * self.padding.0 && full_w > 2 * self.padding.1,
+            full_h > 2 * self.padding[0] && full_w > 2 * self.padding[2],
             op,
             "padding {:?} leaves an empty output (unpadded output {full_h}×{full_w}) ({d})",
             self.padding
@@ -938,7 +945,7 @@ impl ConvTranspose2dGeometry {
             f(
                 self.h,
                 self.stride.0,
-                self.padding.0,
+                self.padding[0],
                 self.dilation.0,
                 self.kh,
                 self.output_padding.0,
@@ -946,7 +953,7 @@ impl ConvTranspose2dGeometry {
             f(
                 self.w,
                 self.stride.1,
-                self.padding.1,
+                self.padding[2],
                 self.dilation.1,
                 self.kw,
                 self.output_padding.1,
@@ -986,8 +993,8 @@ impl ConvTranspose2dGeometry {
     /// output pixels only.
     pub fn as_conv(&self) -> Conv2dGeometry {
         let (ho, wo) = self.out_hw();
-        let pb = (self.padding.0 + self.stride.0 - 1).saturating_sub(self.output_padding.0);
-        let pr = (self.padding.1 + self.stride.1 - 1).saturating_sub(self.output_padding.1);
+        let pb = (self.padding[0] + self.stride.0 - 1).saturating_sub(self.output_padding.0);
+        let pr = (self.padding[2] + self.stride.1 - 1).saturating_sub(self.output_padding.1);
         Conv2dGeometry {
             n: self.n,
             c_in: self.c_out,
@@ -997,7 +1004,7 @@ impl ConvTranspose2dGeometry {
             kh: self.kh,
             kw: self.kw,
             stride: self.stride,
-            padding: [self.padding.0, pb, self.padding.1, pr],
+            padding: [self.padding[0], pb, self.padding[2], pr],
             dilation: self.dilation,
             groups: self.groups,
         }
@@ -1220,7 +1227,7 @@ mod tests {
                 kh: k,
                 kw: k,
                 stride: (s, s),
-                padding: (p, p),
+                padding: [p, p, p, p],
                 output_padding: (op, op),
                 dilation: (d, d),
                 groups: 1,

@@ -154,13 +154,13 @@ pub fn conv_transpose2d_forward_ref<T: Float>(
                         let co = grp * cog + j;
                         for ky in 0..g.kh {
                             let Some(oh) =
-                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho)
+                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding[0], ho)
                             else {
                                 continue;
                             };
                             for kx in 0..g.kw {
                                 let Some(ow) =
-                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo)
+                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding[2], wo)
                                 else {
                                     continue;
                                 };
@@ -205,13 +205,13 @@ pub fn conv_transpose2d_backward_input_ref<T: Float>(
                         let co = grp * cog + j;
                         for ky in 0..g.kh {
                             let Some(oh) =
-                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho)
+                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding[0], ho)
                             else {
                                 continue;
                             };
                             for kx in 0..g.kw {
                                 let Some(ow) =
-                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo)
+                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding[2], wo)
                                 else {
                                     continue;
                                 };
@@ -247,13 +247,13 @@ pub fn conv_transpose2d_backward_weight_ref<T: Float>(
                         let co = grp * cog + j;
                         for ky in 0..g.kh {
                             let Some(oh) =
-                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding.0, ho)
+                                scatter(ih, g.stride.0, ky, g.dilation.0, g.padding[0], ho)
                             else {
                                 continue;
                             };
                             for kx in 0..g.kw {
                                 let Some(ow) =
-                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding.1, wo)
+                                    scatter(iw, g.stride.1, kx, g.dilation.1, g.padding[2], wo)
                                 else {
                                     continue;
                                 };

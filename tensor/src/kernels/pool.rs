@@ -62,8 +62,9 @@ pub struct Pool2dGeometry {
     pub kw: usize,
     /// Stride `(sh, sw)`.
     pub stride: (usize, usize),
-    /// Padding `(ph, pw)` on each side.
-    pub padding: (usize, usize),
+    /// Zero padding `[top, bottom, left, right]`, the same on both sides of each axis (as
+    /// PyTorch's `(ph, pw)`).
+    pub padding: [usize; 4],
     /// Dilation `(dh, dw)`; must be `(1, 1)` for average pooling.
     pub dilation: (usize, usize),
     /// Round the output size up instead of down (PyTorch `ceil_mode`).
@@ -82,7 +83,7 @@ impl Pool2dGeometry {
             kh,
             kw,
             stride: (kh, kw),
-            padding: (0, 0),
+            padding: [0, 0, 0, 0],
             dilation: (1, 1),
             ceil_mode: false,
         }
@@ -97,6 +98,12 @@ impl Pool2dGeometry {
 
     pub(crate) fn validate_for(&self, op: &'static str) -> Result<()> {
         let g = self;
+        ensure!(
+            g.padding[0] == g.padding[1] && g.padding[2] == g.padding[3],
+            op,
+            "pooling pads both sides alike (PyTorch's padding = (ph, pw)), got [top, bottom, left, right] = {:?}",
+            g.padding
+        );
         ensure!(
             g.kh > 0 && g.kw > 0,
             op,
@@ -126,11 +133,11 @@ impl Pool2dGeometry {
             g.w
         );
         ensure!(
-            g.padding.0 <= g.kh / 2 && g.padding.1 <= g.kw / 2,
+            g.padding[0] <= g.kh / 2 && g.padding[2] <= g.kw / 2,
             op,
             "padding ({}, {}) must be at most half the kernel_size ({}, {})",
-            g.padding.0,
-            g.padding.1,
+            g.padding[0],
+            g.padding[2],
             g.kh,
             g.kw
         );
@@ -138,7 +145,7 @@ impl Pool2dGeometry {
             g.h,
             g.kh,
             g.stride.0,
-            g.padding.0,
+            g.padding[0],
             g.dilation.0,
             g.ceil_mode,
         );
@@ -146,7 +153,7 @@ impl Pool2dGeometry {
             g.w,
             g.kw,
             g.stride.1,
-            g.padding.1,
+            g.padding[2],
             g.dilation.1,
             g.ceil_mode,
         );
@@ -161,8 +168,8 @@ impl Pool2dGeometry {
             g.kw,
             g.stride.0,
             g.stride.1,
-            g.padding.0,
-            g.padding.1,
+            g.padding[0],
+            g.padding[2],
             g.dilation.0,
             g.dilation.1
         );
@@ -177,7 +184,7 @@ impl Pool2dGeometry {
             g.h,
             g.kh,
             g.stride.0,
-            g.padding.0,
+            g.padding[0],
             g.dilation.0,
             g.ceil_mode,
         );
@@ -185,7 +192,7 @@ impl Pool2dGeometry {
             g.w,
             g.kw,
             g.stride.1,
-            g.padding.1,
+            g.padding[2],
             g.dilation.1,
             g.ceil_mode,
         );
@@ -296,8 +303,8 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
     );
     let (oh, ow) = g.out_hw();
     let (w, ohw) = (g.w, oh * ow);
-    let rows = max_taps(oh, g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0);
-    let cols = max_taps(ow, g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1);
+    let rows = max_taps(oh, g.h, g.kh, g.stride.0, g.padding[0], g.dilation.0);
+    let cols = max_taps(ow, g.w, g.kw, g.stride.1, g.padding[2], g.dilation.1);
     let (dh, dw) = g.dilation;
     let mut out = vec![T::ZERO; g.output_len()];
     let mut idx = vec![0u32; g.output_len()];
@@ -308,7 +315,7 @@ pub fn max_pool2d_forward<T: Float>(g: &Pool2dGeometry, x: &[T]) -> Result<(Vec<
     // there every tap is valid, so the taps can be applied to the whole run at once (independent
     // outputs in the inner loop instead of one long dependency chain per output).
     let (sw, kw) = (g.stride.1, g.kw);
-    let full = |j: usize| j * sw >= g.padding.1 && cols[j].count == kw;
+    let full = |j: usize| j * sw >= g.padding[2] && cols[j].count == kw;
     let lo = (0..ow).find(|&j| full(j)).unwrap_or(ow);
     let hi = (lo..ow).find(|&j| !full(j)).unwrap_or(ow);
     // With a stride s > 1 each plane is first split into s column phases (phase q holds columns
@@ -419,8 +426,8 @@ pub fn max_pool2d_backward<T: Float>(
     let hw = g.h * g.w;
     let (oh, ow) = g.out_hw();
     let ohw = oh * ow;
-    let rows = max_taps(oh, g.h, g.kh, g.stride.0, g.padding.0, g.dilation.0);
-    let cols = max_taps(ow, g.w, g.kw, g.stride.1, g.padding.1, g.dilation.1);
+    let rows = max_taps(oh, g.h, g.kh, g.stride.0, g.padding[0], g.dilation.0);
+    let cols = max_taps(ow, g.w, g.kw, g.stride.1, g.padding[2], g.dilation.1);
     let mut dx = vec![T::ZERO; g.input_len()];
     if ohw == 0 || hw == 0 {
         return Ok(dx);
@@ -523,8 +530,8 @@ pub fn avg_pool2d_forward<T: Float>(
     check_len(OP, "input", x.len(), g.input_len())?;
     let (oh, ow) = g.out_hw();
     let (w, ohw) = (g.w, oh * ow);
-    let rows = avg_spans(oh, g.h, g.kh, g.stride.0, g.padding.0);
-    let cols = avg_spans(ow, g.w, g.kw, g.stride.1, g.padding.1);
+    let rows = avg_spans(oh, g.h, g.kh, g.stride.0, g.padding[0]);
+    let cols = avg_spans(ow, g.w, g.kw, g.stride.1, g.padding[2]);
     let mut out = vec![T::ZERO; g.output_len()];
     if ohw == 0 {
         return Ok(out);
@@ -568,8 +575,8 @@ pub fn avg_pool2d_backward<T: Float>(
     check_len(OP, "grad_output", dy.len(), g.output_len())?;
     let (oh, ow) = g.out_hw();
     let (w, ohw, hw) = (g.w, oh * ow, g.h * g.w);
-    let rows = avg_spans(oh, g.h, g.kh, g.stride.0, g.padding.0);
-    let cols = avg_spans(ow, g.w, g.kw, g.stride.1, g.padding.1);
+    let rows = avg_spans(oh, g.h, g.kh, g.stride.0, g.padding[0]);
+    let cols = avg_spans(ow, g.w, g.kw, g.stride.1, g.padding[2]);
     let mut dx = vec![T::ZERO; g.input_len()];
     if ohw == 0 || hw == 0 {
         return Ok(dx);

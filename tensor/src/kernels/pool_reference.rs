@@ -18,8 +18,8 @@ pub fn max_pool2d_forward_ref<T: Float>(g: &Pool2dGeometry, x: &[T]) -> (Vec<T>,
         let base = plane * g.h * g.w;
         for i in 0..oh {
             for j in 0..ow {
-                let hs = (i * g.stride.0) as i64 - g.padding.0 as i64;
-                let ws = (j * g.stride.1) as i64 - g.padding.1 as i64;
+                let hs = (i * g.stride.0) as i64 - g.padding[0] as i64;
+                let ws = (j * g.stride.1) as i64 - g.padding[2] as i64;
                 // First in-bounds start, as PyTorch's `while (ih0 < 0) ih0 += dilation`.
                 let mut h0 = hs;
                 while h0 < 0 {
@@ -65,7 +65,7 @@ pub fn avg_pool2d_forward_ref<T: Float>(
     assert_eq!(x.len(), g.input_len());
     let (oh, ow) = g.out_hw();
     let (h, w) = (g.h as i64, g.w as i64);
-    let (ph, pw) = (g.padding.0 as i64, g.padding.1 as i64);
+    let (ph, pw) = (g.padding[0] as i64, g.padding[2] as i64);
     let mut out = Vec::with_capacity(g.output_len());
     for plane in 0..g.n * g.c {
         let base = plane * g.h * g.w;

@@ -77,8 +77,9 @@ impl Conv2dOptions {
 pub struct ConvTranspose2dOptions {
     /// Stride (vertical, horizontal).
     pub stride: (usize, usize),
-    /// Padding (vertical, horizontal).
-    pub padding: (usize, usize),
+    /// Padding `[top, bottom, left, right]`, the same on both sides of each axis (as PyTorch's
+    /// `(ph, pw)`).
+    pub padding: [usize; 4],
     /// Output padding (vertical, horizontal).
     pub output_padding: (usize, usize),
     /// Dilation (vertical, horizontal).
@@ -91,7 +92,7 @@ impl Default for ConvTranspose2dOptions {
     fn default() -> Self {
         ConvTranspose2dOptions {
             stride: (1, 1),
-            padding: (0, 0),
+            padding: [0, 0, 0, 0],
             output_padding: (0, 0),
             dilation: (1, 1),
             groups: 1,
@@ -109,9 +110,14 @@ impl ConvTranspose2dOptions {
         self.stride = (s, s);
         self
     }
-    /// The same padding in both directions.
+    /// The same padding on every side.
     pub fn padding(mut self, p: usize) -> Self {
-        self.padding = (p, p);
+        self.padding = [p; 4];
+        self
+    }
+    /// Padding `ph` above and below, `pw` left and right.
+    pub fn padding2(mut self, ph: usize, pw: usize) -> Self {
+        self.padding = [ph, ph, pw, pw];
         self
     }
     /// The same output padding in both directions.
@@ -138,8 +144,9 @@ pub struct Pool2dOptions {
     pub kernel: (usize, usize),
     /// Stride (height, width); `None` means the kernel size.
     pub stride: Option<(usize, usize)>,
-    /// Padding (height, width) on each side.
-    pub padding: (usize, usize),
+    /// Zero padding `[top, bottom, left, right]`, the same on both sides of each axis (as
+    /// PyTorch's `(ph, pw)`).
+    pub padding: [usize; 4],
     /// Dilation (max pooling only).
     pub dilation: (usize, usize),
     /// Round output sizes up.
@@ -152,7 +159,7 @@ impl Pool2dOptions {
         Pool2dOptions {
             kernel: (k, k),
             stride: None,
-            padding: (0, 0),
+            padding: [0, 0, 0, 0],
             dilation: (1, 1),
             ceil_mode: false,
         }
@@ -162,9 +169,14 @@ impl Pool2dOptions {
         self.stride = Some((s, s));
         self
     }
-    /// The same padding in both directions.
+    /// The same padding on every side.
     pub fn padding(mut self, p: usize) -> Self {
-        self.padding = (p, p);
+        self.padding = [p; 4];
+        self
+    }
+    /// Padding `ph` above and below, `pw` left and right.
+    pub fn padding2(mut self, ph: usize, pw: usize) -> Self {
+        self.padding = [ph, ph, pw, pw];
         self
     }
     /// The same dilation in both directions.

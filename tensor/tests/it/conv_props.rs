@@ -144,7 +144,7 @@ fn trans_case_sized(lo: usize, hi: usize) -> impl Strategy<Value = TransCase> {
                 kh,
                 kw,
                 stride: (sh, sw),
-                padding: (ph, pw),
+                padding: [ph, ph, pw, pw],
                 output_padding: (oph, opw),
                 dilation: (dh, dw),
                 groups,
@@ -500,7 +500,7 @@ fn big_transposed_matches_reference() {
             kh: 4,
             kw: 4,
             stride: (2, 2),
-            padding: (1, 1),
+            padding: [1, 1, 1, 1],
             output_padding: (0, 1),
             dilation: (1, 1),
             groups,
@@ -528,7 +528,7 @@ fn transposed_with_large_output_padding() {
         kh: 2,
         kw: 3,
         stride: (1, 1),
-        padding: (0, 0),
+        padding: [0, 0, 0, 0],
         output_padding: (2, 1),
         dilation: (3, 2),
         groups: 1,
@@ -601,7 +601,7 @@ fn wrong_slice_lengths_are_errors_naming_the_tensor() {
         kh: 2,
         kw: 2,
         stride: (2, 2),
-        padding: (0, 0),
+        padding: [0, 0, 0, 0],
         output_padding: (0, 0),
         dilation: (1, 1),
         groups: 1,
@@ -669,7 +669,7 @@ fn bad_geometries_are_errors_naming_the_parameter() {
         kh: 2,
         kw: 2,
         stride: (2, 2),
-        padding: (0, 0),
+        padding: [0, 0, 0, 0],
         output_padding: (2, 0),
         dilation: (1, 1),
         groups: 1,
@@ -691,7 +691,7 @@ fn bad_geometries_are_errors_naming_the_parameter() {
         .contains("c_in 4 is not divisible by groups 3"));
     let t = ConvTranspose2dGeometry {
         groups: 1,
-        padding: (3, 0),
+        padding: [3, 3, 0, 0],
         ..t
     };
     assert!(t
@@ -785,7 +785,10 @@ fn dw_trans_case() -> impl Strategy<Value = TransCase> {
                     kh,
                     kw,
                     stride: (sh, sw),
-                    padding: (ph.min((full_h - 1) / 2), pw.min((full_w - 1) / 2)),
+                    padding: {
+                        let (ph, pw) = (ph.min((full_h - 1) / 2), pw.min((full_w - 1) / 2));
+                        [ph, ph, pw, pw]
+                    },
                     output_padding: (oph, opw),
                     dilation: (d, d),
                     groups: c,

@@ -36,7 +36,12 @@ fn geometry(max_dilation: usize) -> impl Strategy<Value = Case> {
                     kh,
                     kw,
                     stride: (sh, sw),
-                    padding: (ph.min(kh / 2), pw.min(kw / 2)),
+                    padding: [
+                        ph.min(kh / 2),
+                        ph.min(kh / 2),
+                        pw.min(kw / 2),
+                        pw.min(kw / 2),
+                    ],
                     dilation: (dh, dw),
                     ceil_mode,
                 },
@@ -174,8 +179,8 @@ proptest! {
             let mut m = f64::INFINITY;
             for ki in 0..g.kh {
                 for kj in 0..g.kw {
-                    let ih = (i * g.stride.0 + ki * g.dilation.0) as i64 - g.padding.0 as i64;
-                    let iw = (j * g.stride.1 + kj * g.dilation.1) as i64 - g.padding.1 as i64;
+                    let ih = (i * g.stride.0 + ki * g.dilation.0) as i64 - g.padding[0] as i64;
+                    let iw = (j * g.stride.1 + kj * g.dilation.1) as i64 - g.padding[2] as i64;
                     if ih >= 0 && iw >= 0 && (ih as usize) < g.h && (iw as usize) < g.w {
                         m = m.min(x[p * hw + ih as usize * g.w + iw as usize]);
                     }
@@ -260,7 +265,7 @@ proptest! {
 fn geom(h: usize, w: usize, k: usize, s: usize, p: usize, ceil_mode: bool) -> Pool2dGeometry {
     Pool2dGeometry {
         stride: (s, s),
-        padding: (p, p),
+        padding: [p, p, p, p],
         ceil_mode,
         ..Pool2dGeometry::new(1, 1, h, w, k, k)
     }
@@ -356,7 +361,7 @@ fn max_pool_window_without_in_bounds_taps() {
     // PyTorch returns -inf with the index of the first tap advanced past the padding (row·w + 1),
     // which for rows above the last aliases a real element; the backward drops these gradients.
     let g = Pool2dGeometry {
-        padding: (0, 1),
+        padding: [0, 0, 1, 1],
         dilation: (1, 2),
         stride: (1, 1),
         ..Pool2dGeometry::new(1, 1, 3, 1, 1, 2)
@@ -431,7 +436,7 @@ fn max_pool_resnet_stem_shape_runs_fast() {
     // 8×64×112×112, k3 s2 p1 (PyTorch: ~5–10 ms). Only a loose bound here: test machines are shared.
     let g = Pool2dGeometry {
         stride: (2, 2),
-        padding: (1, 1),
+        padding: [1, 1, 1, 1],
         ..Pool2dGeometry::new(8, 64, 112, 112, 3, 3)
     };
     let x: Vec<f32> = data(g.input_len(), 9);
@@ -447,7 +452,7 @@ fn max_pool_resnet_stem_shape_runs_fast() {
 fn empty_batch_gives_empty_outputs() {
     let g = Pool2dGeometry {
         stride: (2, 2),
-        padding: (1, 1),
+        padding: [1, 1, 1, 1],
         ..Pool2dGeometry::new(0, 3, 5, 5, 3, 3)
     };
     let (y, i) = max_pool2d_forward::<f32>(&g, &[]).unwrap();
@@ -470,4 +475,33 @@ fn empty_batch_gives_empty_outputs() {
             .unwrap()
             .is_empty()
     );
+}
+
+#[test]
+fn one_padding_type_and_pooling_and_transposed_conv_refuse_uneven_sides() {
+    use fathom_tensor::kernels::conv::ConvTranspose2dGeometry;
+    let mut g = Pool2dGeometry::new(1, 1, 6, 6, 3, 3);
+    g.padding = [1, 0, 1, 1];
+    let e = max_pool2d_forward(&g, &[0.0f32; 36])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("[1, 0, 1, 1]"), "{e}");
+    g.padding = [1, 1, 0, 0];
+    assert!(max_pool2d_forward(&g, &[0.0f32; 36]).is_ok());
+    let t = ConvTranspose2dGeometry {
+        n: 1,
+        c_in: 1,
+        h: 4,
+        w: 4,
+        c_out: 1,
+        kh: 3,
+        kw: 3,
+        stride: (2, 2),
+        padding: [1, 1, 0, 1],
+        output_padding: (0, 0),
+        dilation: (1, 1),
+        groups: 1,
+    };
+    let e = t.validate().unwrap_err().to_string();
+    assert!(e.contains("[1, 1, 0, 1]"), "{e}");
 }

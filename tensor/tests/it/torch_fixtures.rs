@@ -73,7 +73,7 @@ fn conv_transpose2d_cases<T: Float>() {
         let b = p["bias"].as_bool().unwrap().then(|| fx.get::<T>(case, "b"));
         let o = ConvTranspose2dOptions {
             stride: pair(p, "stride"),
-            padding: pair(p, "padding"),
+            padding: fathom_testkit::fixtures::padding(p, "padding"),
             output_padding: pair(p, "output_padding"),
             dilation: pair(p, "dilation"),
             groups: p["groups"].as_u64().unwrap() as usize,
@@ -109,7 +109,7 @@ fn pool_opts(p: &serde_json::Value) -> Pool2dOptions {
     Pool2dOptions {
         kernel: pair(p, "kernel"),
         stride: Some(pair(p, "stride")),
-        padding: pair(p, "padding"),
+        padding: fathom_testkit::fixtures::padding(p, "padding"),
         dilation: if p.get("dilation").is_some() {
             pair(p, "dilation")
         } else {

@@ -247,7 +247,7 @@ fn stride_1_transposed_conv_matches_reference() {
         kh: 3,
         kw: 3,
         stride: (1, 1),
-        padding: (1, 0),
+        padding: [1, 1, 0, 0],
         output_padding: (0, 0),
         dilation: (1, 1),
         groups: 1,
