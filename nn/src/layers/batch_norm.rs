@@ -107,10 +107,6 @@ pub(crate) fn fusion_enabled() -> bool {
     FUSION.with(|f| f.get())
 }
 
-fn activation<T: Float>(y: Var<T>, act: Activation) -> Var<T> {
-    activate(&y, act)
-}
-
 impl<T: Float> BatchNorm2d<T> {
     /// The layer followed by `act` (ReLU or ReLU6) as one fused op, with the same values as
     /// `BatchNorm2d` then the activation: PyTorch's `Sequential(BatchNorm2d, ReLU)`.
@@ -126,7 +122,7 @@ impl<T: Float> BatchNorm2d<T> {
         let fused = fusion_enabled();
         if !self.training.get() {
             if !fused {
-                return Ok(activation(self.eval_unfused(x, &g, &b)?, act));
+                return Ok(activate(&self.eval_unfused(x, &g, &b)?, act));
             }
             return x.batch_norm_eval(
                 self.running_mean.value().data(),
@@ -140,7 +136,7 @@ impl<T: Float> BatchNorm2d<T> {
             x.batch_norm_train_act(Some((&g, &b)), self.eps, act)?
         } else {
             let (y, stats) = x.batch_norm_train(Some((&g, &b)), self.eps)?;
-            (activation(y, act), stats)
+            (activate(&y, act), stats)
         };
         let (mut rm, mut rv) = (
             self.running_mean.value().to_vec(),

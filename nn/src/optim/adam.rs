@@ -124,6 +124,36 @@ impl<T: Float> UpdateConstants<T> {
     /// Updates the moments `m`, `v` in place and writes the new weights of `w` (gradient `g`)
     /// into `out`, each source's operations in its order.
     fn update(&self, w: &[T], g: &[T], m: &mut [T], v: &mut [T], out: &mut [T]) {
+        // The flavour is chosen once per chunk; the loop body is monomorphised for each.
+        match self.flavor {
+            // PyTorch: m.lerp_(g, 1−β1) = m + (1−β1)(g − m); denom = √v / √bc2 + eps.
+            AdamFlavor::Adam | AdamFlavor::AdamW => self.update_with(w, g, m, v, out, |m, g, v| {
+                (
+                    m + self.one_m_b1 * (g - m),
+                    v.sqrt() / self.sqrt_bc2 + self.eps,
+                )
+            }),
+            // fastai: m = m·β1 + (1−β1)·g (dampened average); denom = √(v / bc2) + eps.
+            AdamFlavor::Fastai => self.update_with(w, g, m, v, out, |m, g, v| {
+                (
+                    m * self.b1 + self.one_m_b1 * g,
+                    (v / self.bc2).sqrt() + self.eps,
+                )
+            }),
+        }
+    }
+
+    /// The update with the flavour's `(m, g, v) → (new m, denominator)`.
+    #[inline(always)]
+    fn update_with(
+        &self,
+        w: &[T],
+        g: &[T],
+        m: &mut [T],
+        v: &mut [T],
+        out: &mut [T],
+        moment: impl Fn(T, T, T) -> (T, T),
+    ) {
         for i in 0..out.len() {
             let mut gi = g[i];
             if let Some(wd) = self.l2 {
@@ -135,20 +165,10 @@ impl<T: Float> UpdateConstants<T> {
             };
             // v = β2·v + (1−β2)·g·g in both sources (mul_ then addcmul_).
             v[i] = self.b2 * v[i] + self.one_m_b2 * gi * gi;
-            let denom = match self.flavor {
-                AdamFlavor::Adam | AdamFlavor::AdamW => {
-                    // PyTorch: m.lerp_(g, 1−β1) = m + (1−β1)(g − m); denom = √v / √bc2 + eps.
-                    m[i] = m[i] + self.one_m_b1 * (gi - m[i]);
-                    v[i].sqrt() / self.sqrt_bc2 + self.eps
-                }
-                AdamFlavor::Fastai => {
-                    // fastai: m = m·β1 + (1−β1)·g (dampened average); denom = √(v / bc2) + eps.
-                    m[i] = m[i] * self.b1 + self.one_m_b1 * gi;
-                    (v[i] / self.bc2).sqrt() + self.eps
-                }
-            };
+            let (mi, denom) = moment(m[i], gi, v[i]);
+            m[i] = mi;
             // param.addcdiv_(m, denom, value = −lr/bc1)
-            out[i] = wi - self.step_size * (m[i] / denom);
+            out[i] = wi - self.step_size * (mi / denom);
         }
     }
 }
