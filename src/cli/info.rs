@@ -143,6 +143,10 @@ pub struct BenchArgs {
     /// BatchNorm (`nn::layers::unfused`), to measure what the fusions buy
     #[arg(long)]
     unfused: bool,
+    /// Instead of the timings: every distinct forward convolution of one inference and one
+    /// training forward, timed on im2col + GEMM and on Winograd, with the automatic rule's pick
+    #[arg(long, conflicts_with_all = ["profile", "unfused"])]
+    convs: bool,
 }
 
 fn median_ms(mut v: Vec<f64>) -> f64 {
@@ -200,6 +204,25 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
         Tensor::rand_uniform(&[1, 3, a.height, a.width], 0.0, 1.0, &mut rng),
         None,
     )?;
+    if a.convs {
+        let mut batch = rgb_batch(
+            Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng),
+            None,
+        )?;
+        batch.depth = Tensor::full(&[a.batch, 1, a.height, a.width], 2.0);
+        batch.mask = Tensor::ones(&[a.batch, 1, a.height, a.width]);
+        let task = std::cell::RefCell::new(task);
+        return super::bench_convs::run(
+            || no_grad(|| task.borrow_mut().predict(&one)).map(|_| ()),
+            || {
+                let mut t = task.borrow_mut();
+                t.module().set_training(true);
+                t.loss(&batch).map(|_| ())
+            },
+            runs,
+            a.json,
+        );
+    }
     let mut inf = vec![];
     for i in 0..runs + 2 {
         let t = Instant::now();

@@ -1,6 +1,7 @@
 //! Subcommands of the `fathom` binary (clap). Each lives in its own file and is a thin layer over
 //! the library (`fathom::experiment`, `fathom::train`, `fathom::data`).
 
+mod bench_convs;
 mod common;
 mod eval;
 mod info;

@@ -133,12 +133,16 @@ impl<T: Float> Op<T> for ConvInferenceOp {
     }
 }
 
-/// The profile name of an inference convolution: its kind with `+bn` (a BatchNorm folded in).
-fn inference_name(g: &Conv2dGeometry) -> &'static str {
-    match ConvBackward::name(g) {
-        "conv2d(depthwise)" => "conv2d(depthwise)+bn",
-        "conv2d(1x1)" => "conv2d(1x1)+bn",
-        _ => "conv2d+bn",
+/// The profile name of an inference convolution: its kind with `+bn` (a BatchNorm folded in) or
+/// `+act` (only an activation fused into its epilogue).
+fn inference_name(g: &Conv2dGeometry, folded_bn: bool) -> &'static str {
+    match (ConvBackward::name(g), folded_bn) {
+        ("conv2d(depthwise)", true) => "conv2d(depthwise)+bn",
+        ("conv2d(1x1)", true) => "conv2d(1x1)+bn",
+        (_, true) => "conv2d+bn",
+        ("conv2d(depthwise)", false) => "conv2d(depthwise)+act",
+        ("conv2d(1x1)", false) => "conv2d(1x1)+act",
+        (_, false) => "conv2d+act",
     }
 }
 
@@ -154,6 +158,31 @@ impl<T: Float> Var<T> {
         o: &Conv2dOptions,
         act: conv::Activation,
     ) -> Result<Var<T>> {
+        self.inference_conv(w, Some(bias), o, act, true)
+    }
+
+    /// A forward-only 2-D convolution followed by `act` (any [`conv::Activation`]) in the kernel's
+    /// output epilogue, with the layer's own weights: a conv and the activation after it at
+    /// inference, one pass over the output instead of two. As [`Var::conv2d_inference`], an error
+    /// when a graph is being recorded through `self`.
+    pub fn conv2d_act_inference(
+        &self,
+        w: &Tensor<T>,
+        bias: Option<&Tensor<T>>,
+        o: &Conv2dOptions,
+        act: conv::Activation,
+    ) -> Result<Var<T>> {
+        self.inference_conv(w, bias, o, act, false)
+    }
+
+    fn inference_conv(
+        &self,
+        w: &Tensor<T>,
+        bias: Option<&Tensor<T>>,
+        o: &Conv2dOptions,
+        act: conv::Activation,
+        folded_bn: bool,
+    ) -> Result<Var<T>> {
         fathom_tensor::ensure!(
             !(crate::grad_enabled() && self.requires_grad()),
             "conv2d_inference",
@@ -161,9 +190,9 @@ impl<T: Float> Var<T> {
             self.shape()
         );
         let g = self.value().conv2d_geometry(w, o)?;
-        let y = self.value().conv2d_fused(w, Some(bias), o, act)?;
+        let y = self.value().conv2d_fused(w, bias, o, act)?;
         Ok(Var::from_op(
-            ConvInferenceOp(inference_name(&g)),
+            ConvInferenceOp(inference_name(&g, folded_bn)),
             &[self],
             y,
         ))

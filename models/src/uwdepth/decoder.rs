@@ -2,7 +2,7 @@
 //! `model/layers.py` `CombinedUpsample`), width 0.6 (1280 → 768 channels).
 
 use fathom_autograd::Var;
-use fathom_nn::layers::Conv2d;
+use fathom_nn::layers::{Activation, Conv2d};
 use fathom_nn::{Forward, Module};
 use fathom_tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom_tensor::{Error, Result, Rng};
@@ -43,8 +43,8 @@ impl CombinedUpsample {
         let up = resize_ac(x, h, w)?;
         let p = resize_ac(prior, h, w)?;
         let out = Var::concat(&[&up, skip, &p], 1)?;
-        let out = self.conv_a.forward(&out)?.leaky_relu(0.2);
-        Ok(self.conv_b.forward(&out)?.leaky_relu(0.2))
+        let out = self.conv_a.forward_act(&out, Activation::LeakyRelu(0.2))?;
+        self.conv_b.forward_act(&out, Activation::LeakyRelu(0.2))
     }
 }
 

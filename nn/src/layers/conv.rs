@@ -1,6 +1,7 @@
 //! `Conv2d` (PyTorch's `nn.Conv2d`): weight `[C_out, C_in/groups, kh, kw]`, optional bias `[C_out]`.
 
-use fathom_autograd::Var;
+use fathom_autograd::{grad_enabled, Var};
+use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::ops::nn::Conv2dOptions;
 use fathom_tensor::{Float, Result, Rng};
 
@@ -41,6 +42,21 @@ impl<T: Float> Conv2d<T> {
     }
 }
 
+impl<T: Float> Conv2d<T> {
+    /// `act(conv(x))`: PyTorch's `Sequential(Conv2d, act)`. With no graph being recorded (inside
+    /// [`no_grad`](fathom_autograd::no_grad), fusion not switched off by
+    /// [`unfused`](super::unfused)) the activation runs in the conv's output epilogue, one pass
+    /// over the output; otherwise the conv, then the activation as its own op. Both give the same
+    /// values to float rounding.
+    pub fn forward_act(&self, x: &Var<T>, act: Activation) -> Result<Var<T>> {
+        if !grad_enabled() && super::batch_norm::fusion_enabled() {
+            let bias = self.bias.as_ref().map(|b| b.value());
+            return x.conv2d_act_inference(&self.weight.value(), bias.as_ref(), &self.options, act);
+        }
+        Ok(super::activation::activate(&self.forward(x)?, act))
+    }
+}
+
 impl<T: Float> Module<T> for Conv2d<T> {
     fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
         f(&format!("{prefix}weight"), Entry::Param(&self.weight));
@@ -57,5 +73,9 @@ impl<T: Float> Forward<T> for Conv2d<T> {
     }
     fn as_conv2d(&self) -> Option<&Conv2d<T>> {
         Some(self)
+    }
+    /// At inference, the ReLU or ReLU6 after the conv in its epilogue ([`Conv2d::forward_act`]).
+    fn forward_fused(&self, x: &Var<T>, act: Activation) -> Option<Result<Var<T>>> {
+        (!grad_enabled() && super::batch_norm::fusion_enabled()).then(|| self.forward_act(x, act))
     }
 }

@@ -468,6 +468,64 @@ fn sequential_folds_conv_batch_norm_and_activation_at_inference() {
 }
 
 #[test]
+fn conv_forward_act_fuses_every_activation_at_inference() {
+    use fathom_autograd::no_grad;
+    use fathom_autograd::profile::profile;
+    use fathom_nn::layers::unfused;
+    let mut rng = Rng::seed(12);
+    let acts = [
+        Activation::None,
+        Activation::Relu,
+        Activation::Relu6,
+        Activation::LeakyRelu(0.2),
+        Activation::Elu(1.0),
+        Activation::Gelu,
+        Activation::Sigmoid,
+        Activation::Tanh,
+        Activation::Softplus,
+    ];
+    for (i, act) in acts.into_iter().enumerate() {
+        // (k, groups, bias) cycle through a 3×3, a grouped 3×3 without bias and a 1×1.
+        let (k, groups, bias) = [(3, 1, true), (3, 2, false), (1, 1, true)][i % 3];
+        let o = Conv2dOptions::new().padding(k / 2).groups(groups);
+        let conv = Conv2d::<f64>::new(4, 6, k, o, bias, &mut rng);
+        let x = Var::constant(Tensor::rand_uniform(&[2, 4, 7, 9], -3.0, 3.0, &mut rng));
+        let plain = unfused(|| no_grad(|| conv.forward_act(&x, act))).unwrap();
+        let want = fathom_nn::layers::activate(&conv.forward(&x).unwrap(), act);
+        assert!(max_abs_diff(plain.value(), want.value()) == 0.0, "{act:?}");
+        let (fused, p) = profile(|| no_grad(|| conv.forward_act(&x, act)));
+        let ops: Vec<&str> = p.ops.iter().map(|r| r.op).collect();
+        assert!(
+            ops.len() == 1 && ops[0].ends_with("+act"),
+            "{act:?}: {ops:?}"
+        );
+        let d = max_abs_diff(fused.unwrap().value(), plain.value());
+        assert!(d <= 1e-12, "{act:?}: fused vs plain differ by {d:e}");
+        // With a graph the conv and the activation stay separate ops, and gradients flow.
+        let y = conv.forward_act(&x, act).unwrap();
+        let g = y.sum_all().backward().unwrap();
+        assert!(conv.weight.grad(&g).is_some(), "{act:?}");
+    }
+    // A `Sequential` runs a conv and the ReLU after it as one convolution at inference.
+    let seq = Sequential::<f64>::new()
+        .push(Conv2d::new(
+            3,
+            5,
+            3,
+            Conv2dOptions::new().padding(1),
+            true,
+            &mut rng,
+        ))
+        .push(Activation::Relu);
+    let x = Var::constant(Tensor::rand_uniform(&[1, 3, 6, 6], -1.0, 1.0, &mut rng));
+    let plain = unfused(|| no_grad(|| seq.forward(&x))).unwrap();
+    let (y, p) = profile(|| no_grad(|| seq.forward(&x)));
+    let ops: Vec<&str> = p.ops.iter().map(|r| r.op).collect();
+    assert_eq!(ops, ["conv2d+act"]);
+    assert!(max_abs_diff(y.unwrap().value(), plain.value()) <= 1e-12);
+}
+
+#[test]
 fn a_boxed_layer_is_a_layer() {
     use fathom_nn::layers::{BatchNorm2d, Sequential};
     use fathom_nn::{named_parameters, training_modes, Forward};

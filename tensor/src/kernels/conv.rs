@@ -70,7 +70,7 @@ pub use super::activation::Activation;
 /// depthwise): tiled im2col + GEMM, or Winograd F(2×2, 3×3) (module `winograd`).
 ///
 /// The entry points without an explicit algorithm use [`ConvAlgo::from_env`]. `Auto` picks Winograd
-/// when `C_in/g ≥ 16`, `C_out/g ≥ 16`, the output is at least 4×4 and the batch has at least 64 2×2 output tiles (of the conv itself, or of
+/// when `C_in/g ≥ 16`, `C_out/g ≥ 16`, the output is at least 4×4 and the batch has at least 200 2×2 output tiles (of the conv itself, or of
 /// the forward conv that computes a stride-1 input gradient); `Winograd` forces it wherever it
 /// applies (3×3, stride 1, dilation 1, not depthwise; the input gradient additionally needs padding
 /// at most 2 per side) and falls back to im2col elsewhere; `Im2col` never uses it.
@@ -383,6 +383,7 @@ pub fn conv2d_forward_with_algo<T: Float>(
         check_len(op, "bias", b, g.c_out, &d)?;
     }
     let plan = g.plan();
+    record(g);
     if g.is_depthwise() {
         return Ok(depthwise::forward(&plan, x, w, bias, act));
     }
@@ -421,6 +422,30 @@ pub fn conv2d_forward_into<T: Float>(
         gemm_forward_into(&plan, x, w, bias, act, y);
     }
     Ok(())
+}
+
+thread_local! {
+    static RECORDED: std::cell::RefCell<Option<Vec<Conv2dGeometry>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` and returns, with its result, the geometry of every forward convolution it ran on this
+/// thread through [`conv2d_forward_fused`] / [`conv2d_forward_with_algo`], in call order (what
+/// `fathom bench --convs` times each algorithm on). Recordings do not nest: an inner call takes
+/// its own convolutions and the outer one continues after it without them.
+pub fn record_geometries<R>(f: impl FnOnce() -> R) -> (R, Vec<Conv2dGeometry>) {
+    let outer = RECORDED.with(|r| r.borrow_mut().replace(Vec::new()));
+    let out = f();
+    let inner = RECORDED.with(|r| std::mem::replace(&mut *r.borrow_mut(), outer));
+    (out, inner.unwrap_or_default())
+}
+
+fn record(g: &Conv2dGeometry) {
+    RECORDED.with(|r| {
+        if let Some(v) = r.borrow_mut().as_mut() {
+            v.push(*g);
+        }
+    });
 }
 
 /// Input gradient of a 2-D convolution: `dL/dx` (`N × C_in × H × W`) from `dy` (`N × C_out × Ho × Wo`).
@@ -576,6 +601,20 @@ pub(crate) fn gemm_forward<T: Float>(
     y
 }
 
+/// Output-channel blocks per `(image, group, tile)` item of the forward: 1 while those items
+/// already give every thread two, else halved blocks of at least 16 rows (a multiple of 8) until
+/// they do. Small-spatial convs at batch 1 (a 7×8 decoder, a 1×1 at 7×7) are one pixel tile and
+/// ran on one thread before; the rows of `W_g` split them without any extra work for a 1×1 and
+/// only a repeated im2col of the tile otherwise.
+fn row_blocks(items: usize, cog: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    let mut blocks = 1;
+    while items * blocks < 2 * threads && cog / (2 * blocks) >= 16 {
+        blocks *= 2;
+    }
+    blocks
+}
+
 /// [`gemm_forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`, fully overwritten).
 pub(crate) fn gemm_forward_into<T: Float>(
     p: &ConvPlan,
@@ -589,7 +628,10 @@ pub(crate) fn gemm_forward_into<T: Float>(
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
     let ntiles = howo.div_ceil(tp);
-    let items = p.n * p.groups * ntiles;
+    let tiles = p.n * p.groups * ntiles;
+    let blocks = row_blocks(tiles, cog);
+    let rows = cog.div_ceil(blocks).div_ceil(8) * 8;
+    let blocks = cog.div_ceil(rows);
     assert_eq!(
         y.len(),
         p.n * c_out * howo,
@@ -598,8 +640,10 @@ pub(crate) fn gemm_forward_into<T: Float>(
     let yp = SendPtr(y.as_mut_ptr());
     let pointwise = p.is_pointwise();
     let col_len = if pointwise { 0 } else { k * tp };
-    (0..items).into_par_iter().for_each(|it| {
-        with_scratch(col_len + cog * tp, |buf: &mut [T]| {
+    (0..tiles * blocks).into_par_iter().for_each(|it| {
+        let (it, bi) = (it / blocks, it % blocks);
+        let (r0, rlen) = (bi * rows, rows.min(cog - bi * rows));
+        with_scratch(col_len + rlen * tp, |buf: &mut [T]| {
             let (col, out) = buf.split_at_mut(col_len);
             let t = it % ntiles;
             let ng = it / ntiles;
@@ -608,27 +652,28 @@ pub(crate) fn gemm_forward_into<T: Float>(
             let plen = tp.min(howo - p0);
             let x_img = &x[(ni * c_in + gi * p.cig) * hw..][..p.cig * hw];
             let (rhs, rl) = col_view(p, x_img, p0, plen, col);
-            let wg = &w[gi * cog * k..][..cog * k];
-            let out = &mut out[..cog * plen];
+            let wg = &w[(gi * cog + r0) * k..][..rlen * k];
+            let out = &mut out[..rlen * plen];
             T::gemm(
                 out,
-                MatLayout::row_major(cog, plen),
+                MatLayout::row_major(rlen, plen),
                 wg,
-                MatLayout::row_major(cog, k),
+                MatLayout::row_major(rlen, k),
                 rhs,
                 rl,
                 T::ONE,
                 false,
                 false,
             );
-            for co in 0..cog {
-                let row = &mut out[co * plen..][..plen];
-                act.apply_with_bias(row, bias.map_or(T::ZERO, |b| b[gi * cog + co]));
-                let dst = ((ni * c_out + gi * cog + co) * howo + p0) as isize;
+            for r in 0..rlen {
+                let co = gi * cog + r0 + r;
+                let row = &mut out[r * plen..][..plen];
+                act.apply_with_bias(row, bias.map_or(T::ZERO, |b| b[co]));
+                let dst = ((ni * c_out + co) * howo + p0) as isize;
                 // SAFETY: `y` has n·c_out·howo elements and `p0 + plen <= howo`, so the destination is
-                // in bounds. Each (image, group, tile) item writes the pixels p0..p0+plen of its own
-                // output channels only, so no two tasks write the same element, and `y` is not
-                // otherwise accessed until the parallel loop has finished.
+                // in bounds. Each (image, group, tile, row block) item writes the pixels p0..p0+plen
+                // of its own output channels only, so no two tasks write the same element, and `y`
+                // is not otherwise accessed until the parallel loop has finished.
                 unsafe { std::ptr::copy_nonoverlapping(row.as_ptr(), yp.get().offset(dst), plen) };
             }
         })

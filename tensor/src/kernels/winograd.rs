@@ -47,10 +47,12 @@ pub(crate) fn applicable(p: &ConvPlan) -> bool {
     p.kh == 3 && p.kw == 3 && p.sh == 1 && p.sw == 1 && p.dh == 1 && p.dw == 1
 }
 
-/// Fewest 2×2 output tiles (over the whole batch) for which the automatic choice picks Winograd:
-/// the weight transform costs as much as a few tiles' GEMMs, and on small outputs (a batch-1
-/// decoder at 7×8, 16 tiles) it made the conv slower than im2col.
-pub(crate) const MIN_TILES: usize = 64;
+/// Fewest 2×2 output tiles (over the whole batch) for which the automatic choice picks Winograd.
+/// The weight transform costs as much as a few tiles' GEMMs, and the sixteen transformed-domain
+/// GEMMs are only `C_out × C_in × tiles` each: with 196 tiles or fewer (a 28×28 output at batch 1,
+/// 7×8 at batch 8) they ran slower than one im2col GEMM on every conv of the zoo measured, with
+/// 224 or more faster (`docs/conv_algorithms.md`).
+pub(crate) const MIN_TILES: usize = 200;
 
 /// The automatic rule: applicable, at least [`MIN_CHANNELS`] input and output channels per group,
 /// an output of at least 4×4 (otherwise most tiles are partial) and at least [`MIN_TILES`] tiles.

@@ -181,11 +181,14 @@ fn geo(n: usize, c_in: usize, hw: (usize, usize), c_out: usize, groups: usize) -
 fn auto_rule_picks_winograd_for_wide_3x3_stride_1() {
     let a = ConvAlgo::Auto;
     assert!(geo(8, 64, (56, 56), 64, 1).uses_winograd(a));
-    assert!(geo(4, 32, (7, 9), 48, 2).uses_winograd(a));
-    // Too few tiles over the batch (4×5 at batch 1, 4×4 at 8×8): im2col.
-    assert!(!geo(1, 32, (7, 9), 48, 2).uses_winograd(a));
+    assert!(geo(1, 96, (28, 32), 96, 1).uses_winograd(a));
+    // 200 tiles of 2×2 over the batch at least: 4×5 tiles at batch 10 is 200, at batch 9 180.
+    assert!(geo(10, 32, (7, 9), 48, 2).uses_winograd(a));
+    assert!(!geo(9, 32, (7, 9), 48, 2).uses_winograd(a));
+    // Too few tiles: 14×14 at batch 1, 4×4 at batch 8 and at batch 1.
+    assert!(!geo(1, 64, (28, 28), 64, 1).uses_winograd(a));
+    assert!(!geo(8, 384, (7, 8), 384, 1).uses_winograd(a));
     assert!(!geo(1, 384, (7, 8), 384, 1).uses_winograd(a));
-    assert!(geo(8, 384, (7, 8), 384, 1).uses_winograd(a));
     assert!(!geo(1, 8, (56, 56), 8, 1).uses_winograd(a));
     assert!(!geo(1, 64, (3, 3), 64, 1).uses_winograd(a));
     assert!(!geo(1, 64, (56, 56), 64, 64).uses_winograd(a));
@@ -209,7 +212,7 @@ fn auto_winograd_matches_reference() {
     for (i, (g, act)) in [
         (geo(2, 16, (21, 19), 16, 1), Activation::Relu),
         (geo(1, 32, (33, 40), 32, 2), Activation::None),
-        (geo(1, 24, (64, 5), 20, 1), Activation::Relu6),
+        (geo(1, 24, (64, 13), 20, 1), Activation::Relu6),
     ]
     .into_iter()
     .enumerate()
@@ -239,7 +242,7 @@ fn auto_winograd_matches_reference() {
 #[test]
 fn stride_1_transposed_conv_matches_reference() {
     let g = ConvTranspose2dGeometry {
-        n: 2,
+        n: 5,
         c_in: 24,
         h: 11,
         w: 14,
