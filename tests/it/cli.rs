@@ -500,6 +500,62 @@ fn info_lists_models_and_counts_parameters_and_flops() {
 }
 
 #[test]
+fn bench_convs_times_each_distinct_conv_on_both_algorithms() {
+    let dir = workdir("bench-convs");
+    let args = [
+        "bench",
+        "guidedepth",
+        "--height",
+        "64",
+        "--width",
+        "64",
+        "--batch",
+        "2",
+        "--runs",
+        "1",
+        "--convs",
+    ];
+    let o = fathom(&[&args[..], &["--json"]].concat(), &dir);
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
+    let rows = v.as_array().unwrap_or_else(|| panic!("{v}"));
+    for phase in ["inference", "train forward"] {
+        assert!(
+            rows.iter().any(|r| r["phase"] == phase),
+            "no {phase} row: {v}"
+        );
+    }
+    for r in rows {
+        assert!(
+            r["count"].as_u64().unwrap() >= 1 && r["im2col_ms"].as_f64().unwrap() > 0.0,
+            "{r}"
+        );
+        assert!(r["gflop"].as_f64().unwrap() > 0.0, "{r}");
+        // The automatic pick is Winograd only where Winograd runs at all.
+        if r["auto"] == "winograd" {
+            assert!(r["winograd_ms"].as_f64().unwrap() > 0.0, "{r}");
+        }
+    }
+    // GuideDepth's 16→16 decoder convs at 64×64 (1024 tiles) take Winograd; its 3×3 convs at
+    // 8×8 and below (16 tiles or fewer at batch 1) could but do not.
+    assert!(rows.iter().any(|r| r["auto"] == "winograd"), "{v}");
+    assert!(
+        rows.iter()
+            .any(|r| r["auto"] == "im2col" && r["winograd_ms"].is_f64()),
+        "{v}"
+    );
+    let o = fathom(&args, &dir);
+    assert!(
+        o.status.success() && text(&o).contains("on the automatic choice"),
+        "{}",
+        text(&o)
+    );
+    let o = fathom(&[&args[..], &["--profile"]].concat(), &dir);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn lr_find_writes_its_plot_and_a_suggestion() {
     let dir = workdir("lrfind");
     let o = fathom(
