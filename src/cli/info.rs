@@ -4,6 +4,7 @@ use std::time::Instant;
 
 use fathom::autograd::no_grad;
 use fathom::autograd::profile::{profile, region, Profile};
+use fathom::data::Batch;
 use fathom::nn::optim::{Adam, AdamConfig, Optimizer};
 use fathom::nn::{named_parameters, parameter_count};
 use fathom::tensor::{Result, Rng, Tensor};
@@ -194,6 +195,17 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     }
 }
 
+/// The benchmark's training batch: random RGB, a constant 2 m depth, every pixel valid.
+fn training_batch(a: &BenchArgs, rng: &mut Rng) -> Result<Batch> {
+    let mut batch = rgb_batch(
+        Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, rng),
+        None,
+    )?;
+    batch.depth = Tensor::full(&[a.batch, 1, a.height, a.width], 2.0);
+    batch.mask = Tensor::ones(&[a.batch, 1, a.height, a.width]);
+    Ok(batch)
+}
+
 /// The timings and profiles of `fathom bench`.
 fn bench_timed(a: BenchArgs) -> Result<()> {
     let mut task = task_for(&a.model, None, a.height, a.width, 0.0)?;
@@ -205,12 +217,7 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
         None,
     )?;
     if a.convs {
-        let mut batch = rgb_batch(
-            Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng),
-            None,
-        )?;
-        batch.depth = Tensor::full(&[a.batch, 1, a.height, a.width], 2.0);
-        batch.mask = Tensor::ones(&[a.batch, 1, a.height, a.width]);
+        let batch = training_batch(&a, &mut rng)?;
         let task = std::cell::RefCell::new(task);
         return super::bench_convs::run(
             || no_grad(|| task.borrow_mut().predict(&one)).map(|_| ()),
@@ -240,12 +247,7 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
     // Blocks cached for the batch-1 inference fit no training buffer: hand them back, so that the
     // training step's peak memory is its own.
     fathom::tensor::memory::release_cache();
-    let mut batch = rgb_batch(
-        Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, &mut rng),
-        None,
-    )?;
-    batch.depth = Tensor::full(&[a.batch, 1, a.height, a.width], 2.0);
-    batch.mask = Tensor::ones(&[a.batch, 1, a.height, a.width]);
+    let batch = training_batch(&a, &mut rng)?;
     let params: Vec<_> = named_parameters(task.module())
         .into_iter()
         .map(|(_, p)| p)
