@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use fathom_tensor::ops::nn::Conv2dOptions;
 use fathom_tensor::{Float, Tensor};
 use safetensors::{Dtype, SafeTensors};
 use serde_json::Value;
@@ -121,6 +122,25 @@ pub fn pair(v: &Value, key: &str) -> (usize, usize) {
 pub fn padding(v: &Value, key: &str) -> [usize; 4] {
     let (h, w) = pair(v, key);
     [h, h, w, w]
+}
+
+/// The `Conv2dOptions` of a conv fixture case: `stride` and `dilation` pairs, `padding` as
+/// `[top, bottom, left, right]`, `groups`.
+pub fn conv2d_options(v: &Value) -> Conv2dOptions {
+    let pad: Vec<usize> = v["padding"]
+        .as_array()
+        .unwrap_or_else(|| panic!("missing padding in {v}"))
+        .iter()
+        .map(|p| p.as_u64().unwrap() as usize)
+        .collect();
+    Conv2dOptions {
+        stride: pair(v, "stride"),
+        padding: pad
+            .try_into()
+            .unwrap_or_else(|_| panic!("padding needs 4 values in {v}")),
+        dilation: pair(v, "dilation"),
+        groups: v["groups"].as_u64().unwrap() as usize,
+    }
 }
 
 /// Tolerances of fixture comparisons: (rtol, atol) for f64 and for f32.

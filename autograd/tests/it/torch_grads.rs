@@ -7,7 +7,7 @@ use fathom_tensor::ops::nn::{
     Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
 };
 use fathom_tensor::{Result, Tensor};
-use fathom_testkit::fixtures::{pair, Fixture};
+use fathom_testkit::fixtures::{conv2d_options, pair, Fixture};
 
 /// Runs `f` on parameters made from `inputs`, backpropagates `gy` and compares each input's
 /// gradient with the fixture role in `roles` (f32, 1e-5 relative + 1e-5 absolute).
@@ -47,18 +47,7 @@ fn check(
 fn conv_gradients_match_pytorch() {
     let fx = Fixture::load("conv2d");
     for (case, p) in &fx.cases {
-        let pad: Vec<usize> = p["padding"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_u64().unwrap() as usize)
-            .collect();
-        let o = Conv2dOptions {
-            stride: pair(p, "stride"),
-            padding: [pad[0], pad[1], pad[2], pad[3]],
-            dilation: pair(p, "dilation"),
-            groups: p["groups"].as_u64().unwrap() as usize,
-        };
+        let o = conv2d_options(p);
         if p["bias"].as_bool().unwrap() {
             check(&fx, case, &["x", "w", "b"], &["gx", "gw", "gb"], |v| {
                 v[0].conv2d(&v[1], Some(&v[2]), &o)

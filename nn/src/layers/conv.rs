@@ -74,8 +74,8 @@ impl<T: Float> Forward<T> for Conv2d<T> {
     fn as_conv2d(&self) -> Option<&Conv2d<T>> {
         Some(self)
     }
-    /// At inference, the ReLU or ReLU6 after the conv in its epilogue ([`Conv2d::forward_act`]).
+    /// The conv and the ReLU or ReLU6 after it ([`Conv2d::forward_act`]: one op at inference).
     fn forward_fused(&self, x: &Var<T>, act: Activation) -> Option<Result<Var<T>>> {
-        (!grad_enabled() && super::batch_norm::fusion_enabled()).then(|| self.forward_act(x, act))
+        Some(self.forward_act(x, act))
     }
 }

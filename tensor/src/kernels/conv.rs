@@ -601,18 +601,22 @@ pub(crate) fn gemm_forward<T: Float>(
     y
 }
 
-/// Output-channel blocks per `(image, group, tile)` item of the forward: 1 while those items
-/// already give every thread two, else halved blocks of at least 16 rows (a multiple of 8) until
-/// they do. Small-spatial convs at batch 1 (a 7×8 decoder, a 1×1 at 7×7) are one pixel tile and
-/// ran on one thread before; the rows of `W_g` split them without any extra work for a 1×1 and
-/// only a repeated im2col of the tile otherwise.
-fn row_blocks(items: usize, cog: usize) -> usize {
+/// Output channels per task of the forward, which splits each `(image, group, tile)` item into
+/// blocks of that many rows of `W_g`: all `cog` while the items already give every thread two,
+/// else halved (to a multiple of 8, at least 16) until they do. Small-spatial convs at batch 1 (a
+/// 7×8 decoder, a 1×1 at 7×7) are one pixel tile and ran on one thread before; the row blocks
+/// split them without extra work for a 1×1 and with only a repeated im2col of the tile otherwise.
+fn rows_per_task(items: usize, cog: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let mut blocks = 1;
     while items * blocks < 2 * threads && cog / (2 * blocks) >= 16 {
         blocks *= 2;
     }
-    blocks
+    if blocks == 1 {
+        cog
+    } else {
+        cog.div_ceil(blocks).div_ceil(8) * 8
+    }
 }
 
 /// [`gemm_forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`, fully overwritten).
@@ -629,9 +633,8 @@ pub(crate) fn gemm_forward_into<T: Float>(
     let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
     let ntiles = howo.div_ceil(tp);
     let tiles = p.n * p.groups * ntiles;
-    let blocks = row_blocks(tiles, cog);
-    let rows = cog.div_ceil(blocks).div_ceil(8) * 8;
-    let blocks = cog.div_ceil(rows);
+    let rows = rows_per_task(tiles, cog);
+    let blocks = cog.div_ceil(rows.max(1));
     assert_eq!(
         y.len(),
         p.n * c_out * howo,

@@ -9,7 +9,7 @@ use fathom_tensor::ops::nn::{
 };
 use fathom_tensor::{Float, Tensor};
 use fathom_testkit::assert_close;
-use fathom_testkit::fixtures::{pair, tol, Fixture};
+use fathom_testkit::fixtures::{conv2d_options, pair, tol, Fixture};
 
 fn close<T: Float>(got: &Tensor<T>, want: &Tensor<T>, what: &str) {
     assert_eq!(got.shape(), want.shape(), "{what}: shape");
@@ -26,18 +26,7 @@ fn conv2d_cases<T: Float>() {
             fx.get::<T>(case, "gy"),
         );
         let b = p["bias"].as_bool().unwrap().then(|| fx.get::<T>(case, "b"));
-        let pad: Vec<usize> = p["padding"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_u64().unwrap() as usize)
-            .collect();
-        let o = Conv2dOptions {
-            stride: pair(p, "stride"),
-            padding: [pad[0], pad[1], pad[2], pad[3]],
-            dilation: pair(p, "dilation"),
-            groups: p["groups"].as_u64().unwrap() as usize,
-        };
+        let o = conv2d_options(p);
         let y = x.conv2d(&w, b.as_ref(), &o).unwrap();
         let what = format!("conv2d/{case} ({})", T::NAME);
         close(&y, &fx.want(case, "y"), &format!("{what} y"));
