@@ -3,9 +3,7 @@
 //! interpolation, pixel shuffle and training-mode batch norm.
 
 use fathom_autograd::Var;
-use fathom_tensor::ops::nn::{
-    Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
-};
+use fathom_tensor::ops::nn::{ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions};
 use fathom_tensor::{Result, Tensor};
 use fathom_testkit::fixtures::{conv2d_options, pair, Fixture};
 

@@ -4,9 +4,7 @@
 use fathom_tensor::kernels::pixel_shuffle::PixelShuffleGeometry;
 use fathom_tensor::kernels::pool::AdaptivePool2dGeometry;
 use fathom_tensor::kernels::{batch_norm, conv, interp, pixel_shuffle, pool};
-use fathom_tensor::ops::nn::{
-    Conv2dOptions, ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions,
-};
+use fathom_tensor::ops::nn::{ConvTranspose2dOptions, InterpMode, InterpTarget, Pool2dOptions};
 use fathom_tensor::{Float, Tensor};
 use fathom_testkit::assert_close;
 use fathom_testkit::fixtures::{conv2d_options, pair, tol, Fixture};
