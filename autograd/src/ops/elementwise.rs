@@ -3,7 +3,7 @@
 //! Binary backward rules reduce each gradient back to its operand's shape with
 //! [`Tensor::sum_to`] — the step a broadcast gradient needs.
 
-use fathom_tensor::ops::par_zip;
+use fathom_tensor::ops::{par_zip, par_zip3};
 use fathom_tensor::{Float, Result, Tensor};
 
 use crate::op::{BackwardCtx, Op};
@@ -102,13 +102,32 @@ impl<T: Float> Op<T> for UnaryOp<T> {
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let (x, y) = (ctx.input(0).data(), ctx.output().data());
-        let d: Vec<T> = g
-            .data()
-            .iter()
-            .zip(x)
-            .zip(y)
-            .map(|((&g, &x), &y)| g * (self.deriv)(x, y))
-            .collect();
+        let deriv = &self.deriv;
+        let d = par_zip3(g.data(), x, y, move |g, x, y| g * deriv(x, y));
+        Ok(vec![Some(Tensor::from_vec(d, g.shape())?)])
+    }
+}
+
+/// Leaky ReLU: the gradient is `g` where the input is positive and `slope·g` elsewhere, in one
+/// branch-free pass over the gradient and the input (the generic [`UnaryOp`] calls a boxed
+/// derivative per element, which does not vectorise).
+struct LeakyReluOp<T: Float> {
+    slope: T,
+}
+
+impl<T: Float> Op<T> for LeakyReluOp<T> {
+    fn name(&self) -> &'static str {
+        "leaky_relu"
+    }
+    fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
+        let slope = self.slope;
+        let d = par_zip(g.data(), ctx.input(0).data(), move |g, x| {
+            if x > T::ZERO {
+                g
+            } else {
+                g * slope
+            }
+        });
         Ok(vec![Some(Tensor::from_vec(d, g.shape())?)])
     }
 }
@@ -299,13 +318,11 @@ impl<T: Float> Var<T> {
     }
     /// Leaky ReLU with negative `slope`.
     pub fn leaky_relu(&self, slope: T) -> Var<T> {
-        self.unary("leaky_relu", self.value().leaky_relu(slope), move |x, _| {
-            if x > T::ZERO {
-                T::ONE
-            } else {
-                slope
-            }
-        })
+        Var::from_op(
+            LeakyReluOp { slope },
+            &[self],
+            self.value().leaky_relu(slope),
+        )
     }
     /// ELU with `alpha`.
     pub fn elu(&self, alpha: T) -> Var<T> {

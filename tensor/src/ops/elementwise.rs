@@ -116,14 +116,14 @@ pub fn zip_broadcast<T: Float>(
         ));
     }
     if b.numel() == 1 && b.ndim() <= a.ndim() {
-        let s = b.data()[0];
+        let (s, f) = (b.data()[0], &f);
         let shape = broadcast_shape(op, a.shape(), b.shape())?;
-        return Ok(Tensor::from_parts(par_map(a.data(), |x| f(x, s)), shape));
+        return Ok(Tensor::from_parts(par_map(a.data(), move |x| f(x, s)), shape));
     }
     if a.numel() == 1 && a.ndim() <= b.ndim() {
-        let s = a.data()[0];
+        let (s, f) = (a.data()[0], &f);
         let shape = broadcast_shape(op, a.shape(), b.shape())?;
-        return Ok(Tensor::from_parts(par_map(b.data(), |y| f(s, y)), shape));
+        return Ok(Tensor::from_parts(par_map(b.data(), move |y| f(s, y)), shape));
     }
     let out = broadcast_shape(op, a.shape(), b.shape())?;
     if a.shape() == out.as_slice() {
@@ -337,47 +337,47 @@ impl<T: Float> Tensor<T> {
     }
     /// `self + s`.
     pub fn add_scalar(&self, s: T) -> Self {
-        self.map(|v| v + s)
+        self.map(move |v| v + s)
     }
     /// `self * s`.
     pub fn mul_scalar(&self, s: T) -> Self {
-        self.map(|v| v * s)
+        self.map(move |v| v * s)
     }
     /// `self ^ e` for a scalar exponent.
     pub fn powf(&self, e: T) -> Self {
-        self.map(|v| v.powf(e))
+        self.map(move |v| v.powf(e))
     }
     /// `-self`.
     pub fn neg(&self) -> Self {
-        self.map(|v| -v)
+        self.map(move |v| -v)
     }
     /// `|self|`.
     pub fn abs(&self) -> Self {
-        self.map(|v| v.abs())
+        self.map(move |v| v.abs())
     }
     /// `e^self`.
     pub fn exp(&self) -> Self {
-        self.map(|v| v.exp())
+        self.map(move |v| v.exp())
     }
     /// Natural logarithm.
     pub fn ln(&self) -> Self {
-        self.map(|v| v.ln())
+        self.map(move |v| v.ln())
     }
     /// Square root.
     pub fn sqrt(&self) -> Self {
-        self.map(|v| v.sqrt())
+        self.map(move |v| v.sqrt())
     }
     /// `1 / sqrt(self)`.
     pub fn rsqrt(&self) -> Self {
-        self.map(|v| T::ONE / v.sqrt())
+        self.map(move |v| T::ONE / v.sqrt())
     }
     /// `self²`.
     pub fn square(&self) -> Self {
-        self.map(|v| v * v)
+        self.map(move |v| v * v)
     }
     /// `1 / self`.
     pub fn recip(&self) -> Self {
-        self.map(|v| T::ONE / v)
+        self.map(move |v| T::ONE / v)
     }
     /// Logistic sigmoid `1 / (1 + e^-x)`, computed without overflow for large |x|.
     pub fn sigmoid(&self) -> Self {
@@ -385,15 +385,15 @@ impl<T: Float> Tensor<T> {
     }
     /// Hyperbolic tangent.
     pub fn tanh(&self) -> Self {
-        self.map(|v| v.tanh())
+        self.map(move |v| v.tanh())
     }
     /// `max(x, 0)`.
     pub fn relu(&self) -> Self {
-        self.map(|v| if v > T::ZERO { v } else { T::ZERO })
+        self.map(move |v| if v > T::ZERO { v } else { T::ZERO })
     }
     /// `min(max(x, 0), 6)`.
     pub fn relu6(&self) -> Self {
-        self.map(|v| {
+        self.map(move |v| {
             if v <= T::ZERO {
                 T::ZERO
             } else if v >= T::from_f64(6.0) {
@@ -405,11 +405,11 @@ impl<T: Float> Tensor<T> {
     }
     /// `x` for `x > 0`, else `slope·x`.
     pub fn leaky_relu(&self, slope: T) -> Self {
-        self.map(|v| if v > T::ZERO { v } else { v * slope })
+        self.map(move |v| if v > T::ZERO { v } else { v * slope })
     }
     /// `x` for `x > 0`, else `alpha·(e^x − 1)`.
     pub fn elu(&self, alpha: T) -> Self {
-        self.map(|v| if v > T::ZERO { v } else { alpha * v.exp_m1() })
+        self.map(move |v| if v > T::ZERO { v } else { alpha * v.exp_m1() })
     }
     /// Exact GELU `x·Φ(x) = x/2·(1 + erf(x/√2))` (PyTorch's default `approximate='none'`).
     pub fn gelu(&self) -> Self {
@@ -417,18 +417,18 @@ impl<T: Float> Tensor<T> {
     }
     /// GELU with PyTorch's `approximate='tanh'`.
     pub fn gelu_tanh(&self) -> Self {
-        self.map(|x| {
+        self.map(move |x| {
             let k = T::from_f64((2.0 / std::f64::consts::PI).sqrt());
             T::from_f64(0.5) * x * (T::ONE + (k * (x + T::from_f64(0.044715) * x * x * x)).tanh())
         })
     }
     /// `softplus(x) = 1/β · ln(1 + e^{βx})`, linear where `βx > threshold` (PyTorch: β=1, threshold=20).
     pub fn softplus(&self, beta: T, threshold: T) -> Self {
-        self.map(|x| softplus(x, beta, threshold))
+        self.map(move |x| softplus(x, beta, threshold))
     }
     /// Clamps into `[lo, hi]`; either bound may be absent (NaN stays NaN).
     pub fn clamp(&self, lo: Option<T>, hi: Option<T>) -> Self {
-        self.map(|v| {
+        self.map(move |v| {
             let mut v = v;
             if let Some(l) = lo {
                 if v < l {

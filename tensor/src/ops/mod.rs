@@ -17,52 +17,78 @@ use crate::Float;
 /// Below this many elements an elementwise op runs on one thread (rayon's overhead dominates).
 pub const PAR_THRESHOLD: usize = 1 << 15;
 
-/// `src.map(f)` into a new `Vec`, in parallel for large inputs.
-pub fn par_map<T: Float, U: Send>(src: &[T], f: impl Fn(T) -> U + Sync + Send) -> Vec<U> {
-    if src.len() >= PAR_THRESHOLD {
-        src.par_iter().with_min_len(4096).map(|&v| f(v)).collect()
+/// Elements per parallel task of [`par_map`], [`par_zip`] and [`par_zip3`].
+const CHUNK: usize = 16 << 10;
+
+/// `f(i, out)` for consecutive chunks `out` of an uninitialised `Vec` of `len` elements, in
+/// parallel for large `len`, where `i` is the chunk's first index; `f` must write every element.
+/// The chunks are plain `&mut` slices, so the loops inside `f` vectorise (rayon's `collect` writes
+/// through its consumer one element at a time instead).
+fn fill_chunks<U: Send>(
+    len: usize,
+    f: impl Fn(usize, &mut [std::mem::MaybeUninit<U>]) + Sync + Send,
+) -> Vec<U> {
+    let mut out: Vec<U> = Vec::with_capacity(len);
+    let spare = &mut out.spare_capacity_mut()[..len];
+    if len >= PAR_THRESHOLD {
+        spare
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, o)| f(c * CHUNK, o));
     } else {
-        src.iter().map(|&v| f(v)).collect()
+        f(0, spare);
     }
+    // SAFETY: `f` initialised all `len` elements (every chunk is written in full by the callers
+    // below, which zip it with input slices of the same length).
+    unsafe { out.set_len(len) };
+    out
 }
 
-/// `a.zip(b).map(f)` into a new `Vec`, in parallel for large inputs.
+/// `src.map(f)` into a new `Vec`, in parallel for large inputs.
+///
+/// Let `f` capture what it needs by value (`move |v| v * s`): a captured reference is reloaded
+/// for every element, and the loop then neither vectorises nor avoids its branches.
+pub fn par_map<T: Float, U: Send>(src: &[T], f: impl Fn(T) -> U + Sync + Send) -> Vec<U> {
+    fill_chunks(src.len(), |i, out| {
+        let s = &src[i..i + out.len()];
+        for (o, &v) in out.iter_mut().zip(s) {
+            o.write(f(v));
+        }
+    })
+}
+
+/// `a.zip(b).map(f)` into a new `Vec`, in parallel for large inputs (capture by value, as for
+/// [`par_map`]).
 pub fn par_zip<T: Float>(a: &[T], b: &[T], f: impl Fn(T, T) -> T + Sync + Send) -> Vec<T> {
-    debug_assert_eq!(a.len(), b.len());
-    if a.len() >= PAR_THRESHOLD {
-        a.par_iter()
-            .zip(b.par_iter())
-            .with_min_len(4096)
-            .map(|(&x, &y)| f(x, y))
-            .collect()
-    } else {
-        a.iter().zip(b).map(|(&x, &y)| f(x, y)).collect()
-    }
+    assert_eq!(a.len(), b.len(), "par_zip: operand lengths");
+    fill_chunks(a.len(), |i, out| {
+        let n = out.len();
+        let (a, b) = (&a[i..i + n], &b[i..i + n]);
+        for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+            o.write(f(x, y));
+        }
+    })
 }
 
 /// `f(a[i], b[i], c[i])` for every `i` into a new `Vec`, in parallel for large inputs (the shape of
-/// a pointwise backward: gradient, input, output).
+/// a pointwise backward: gradient, input, output; capture by value, as for [`par_map`]).
 pub fn par_zip3<T: Float>(
     a: &[T],
     b: &[T],
     c: &[T],
     f: impl Fn(T, T, T) -> T + Sync + Send,
 ) -> Vec<T> {
-    debug_assert!(a.len() == b.len() && b.len() == c.len());
-    if a.len() >= PAR_THRESHOLD {
-        a.par_iter()
-            .zip(b.par_iter())
-            .zip(c.par_iter())
-            .with_min_len(4096)
-            .map(|((&x, &y), &z)| f(x, y, z))
-            .collect()
-    } else {
-        a.iter()
-            .zip(b)
-            .zip(c)
-            .map(|((&x, &y), &z)| f(x, y, z))
-            .collect()
-    }
+    assert!(
+        a.len() == b.len() && b.len() == c.len(),
+        "par_zip3: operand lengths"
+    );
+    fill_chunks(a.len(), |i, out| {
+        let n = out.len();
+        let (a, b, c) = (&a[i..i + n], &b[i..i + n], &c[i..i + n]);
+        for (((o, &x), &y), &z) in out.iter_mut().zip(a).zip(b).zip(c) {
+            o.write(f(x, y, z));
+        }
+    })
 }
 
 /// Calls `f(offset)` for each index of `shape` in row-major order, where offset = Σ index·strides.

@@ -176,12 +176,8 @@ impl<T: Float> Tensor<T> {
         if perm.iter().enumerate().all(|(i, &p)| i == p) {
             return Ok(self.clone());
         }
-        let st = strides(self.shape());
         let out_shape: Vec<usize> = perm.iter().map(|&p| self.shape()[p]).collect();
-        let pst: Vec<usize> = perm.iter().map(|&p| st[p]).collect();
-        let src = self.data();
-        let mut out = Vec::with_capacity(self.numel());
-        for_each_offset(&out_shape, &pst, |o| out.push(src[o]));
+        let out = permute_data(self.data(), self.shape(), perm);
         Ok(Tensor::from_parts(out, out_shape))
     }
 
@@ -438,5 +434,100 @@ impl<T: Float> Tensor<T> {
     /// Expands size-1 dimensions to `shape` (a copy; broadcasting rules).
     pub fn broadcast_to(&self, shape: &[usize]) -> Result<Self> {
         super::elementwise::broadcast_to(self, shape)
+    }
+}
+
+/// The data of `src` (shape `shape`) permuted by `perm`, row-major.
+///
+/// Output dims that are consecutive, in order, in the input are merged first, so most permutes of
+/// the models reduce to one of two block forms: the last dim kept in place (a copy of contiguous
+/// rows, e.g. `[1, 0, 2]`) or a batched 2-D transpose (`[0, 2, 1]`, and `[2, 0, 1]` = `[1, 0]`
+/// after merging), done in cache-sized tiles. Anything else gathers element by element.
+pub fn permute_data<T: Float>(src: &[T], shape: &[usize], perm: &[usize]) -> Vec<T> {
+    let n: usize = shape.iter().product();
+    // Merge runs of output dims that are adjacent and in order in the input.
+    let mut groups: Vec<(usize, usize)> = Vec::new(); // (first input dim, count), in output order
+    for &p in perm {
+        match groups.last_mut() {
+            Some((first, count)) if *first + *count == p => *count += 1,
+            _ => groups.push((p, 1)),
+        }
+    }
+    let mut by_input: Vec<usize> = (0..groups.len()).collect();
+    by_input.sort_by_key(|&g| groups[g].0);
+    let size = |g: usize| -> usize { shape[groups[g].0..][..groups[g].1].iter().product() };
+    let mshape: Vec<usize> = by_input.iter().map(|&g| size(g)).collect();
+    // mperm[o] = merged input dim of output group o.
+    let mut mperm = vec![0; groups.len()];
+    for (i, &g) in by_input.iter().enumerate() {
+        mperm[g] = i;
+    }
+    let m = mperm.len();
+    if m == 1 || n == 0 {
+        return src.to_vec();
+    }
+    if mperm[m - 1] == m - 1 {
+        // Contiguous rows of the last dim.
+        let row = mshape[m - 1];
+        let st = strides(&mshape);
+        let oshape: Vec<usize> = mperm[..m - 1].iter().map(|&p| mshape[p]).collect();
+        let ost: Vec<usize> = mperm[..m - 1].iter().map(|&p| st[p]).collect();
+        let mut out = Vec::with_capacity(n);
+        for_each_offset(&oshape, &ost, |o| out.extend_from_slice(&src[o..o + row]));
+        return out;
+    }
+    let (batch, r, c) = match mperm.as_slice() {
+        [1, 0] => (1, mshape[0], mshape[1]),
+        [0, 2, 1] => (mshape[0], mshape[1], mshape[2]),
+        _ => {
+            let st = strides(shape);
+            let pst: Vec<usize> = perm.iter().map(|&p| st[p]).collect();
+            let out_shape: Vec<usize> = perm.iter().map(|&p| shape[p]).collect();
+            let mut out = Vec::with_capacity(n);
+            for_each_offset(&out_shape, &pst, |o| out.push(src[o]));
+            return out;
+        }
+    };
+    let mut out = vec![T::ZERO; n];
+    transpose_batched(src, &mut out, batch, r, c);
+    out
+}
+
+/// `dst[b][j][i] = src[b][i][j]` for `batch` matrices `r × c`, in 32 × 32 tiles, in parallel over
+/// the tile rows of large inputs.
+fn transpose_batched<T: Float>(src: &[T], dst: &mut [T], batch: usize, r: usize, c: usize) {
+    const TILE: usize = 32;
+    let plane = r * c;
+    // One task per (matrix, band of TILE output rows = source columns).
+    let bands = c.div_ceil(TILE);
+    let task = |(b, band): (usize, usize), out: &mut [T]| {
+        // `out` is rows j0..j1 of output matrix b (each r long).
+        let (j0, j1) = (band * TILE, ((band + 1) * TILE).min(c));
+        let s = &src[b * plane..][..plane];
+        for i0 in (0..r).step_by(TILE) {
+            let i1 = (i0 + TILE).min(r);
+            for j in j0..j1 {
+                let o = &mut out[(j - j0) * r..][..r];
+                for i in i0..i1 {
+                    o[i] = s[i * c + j];
+                }
+            }
+        }
+    };
+    // Output rows of all matrices, banded: matrix b's rows j0..j1 are contiguous.
+    let mut chunks: Vec<((usize, usize), &mut [T])> = Vec::with_capacity(batch * bands);
+    let mut rest = dst;
+    for b in 0..batch {
+        for band in 0..bands {
+            let rows = TILE.min(c - band * TILE);
+            let (head, tail) = rest.split_at_mut(rows * r);
+            chunks.push(((b, band), head));
+            rest = tail;
+        }
+    }
+    if batch * plane >= super::PAR_THRESHOLD {
+        chunks.into_par_iter().for_each(|(k, out)| task(k, out));
+    } else {
+        chunks.into_iter().for_each(|(k, out)| task(k, out));
     }
 }

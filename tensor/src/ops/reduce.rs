@@ -253,7 +253,7 @@ impl<T: Float> Tensor<T> {
         let axes = self.norm_axes("var", axes)?;
         let n: usize = axes.iter().map(|&a| self.shape()[a]).product();
         let denom = T::from_f64((n as f64 - correction as f64).max(0.0));
-        Ok(ss.map(|v| v / denom))
+        Ok(ss.map(move |v| v / denom))
     }
 
     /// Sum of all elements as a scalar value.

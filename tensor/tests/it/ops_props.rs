@@ -108,6 +108,30 @@ proptest! {
     }
 
     #[test]
+    fn permute_block_paths_match_index_reference(
+        shape in prop::collection::vec(1usize..70, 2..4), case in 0usize..4, seed in any::<u64>(),
+    ) {
+        // Larger dims than above, so the 32×32 transpose tiles and their ragged edges are covered:
+        // the last dim kept, a batched transpose, a rotation (a plain transpose after merging),
+        // and a reversal (the element-wise fallback for three dims).
+        let nd = shape.len();
+        let perm: Vec<usize> = match case {
+            0 => { let mut p: Vec<usize> = (0..nd).collect(); p.swap(0, nd - 2); p }
+            1 => { let mut p: Vec<usize> = (0..nd).collect(); p.swap(nd - 2, nd - 1); p }
+            2 => (0..nd).map(|i| (i + nd - 1) % nd).collect(),
+            _ => (0..nd).rev().collect(),
+        };
+        let x = rand_t(&shape, seed);
+        let y = x.permute(&perm).unwrap();
+        for k in 0..y.numel() {
+            let oi = unravel(k, y.shape());
+            let mut ii = vec![0; nd];
+            for (o, &p) in perm.iter().enumerate() { ii[p] = oi[o]; }
+            prop_assert_eq!(y.data()[k], x.data()[ravel(&ii, &shape)]);
+        }
+    }
+
+    #[test]
     fn pad_matches_formula_and_backward_is_adjoint(
         h in 1usize..6, w in 1usize..6, t in 0usize..4, b in 0usize..4, l in 0usize..4, rr in 0usize..4,
         mode in 0u8..3, seed in any::<u64>(),
