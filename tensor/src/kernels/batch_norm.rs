@@ -5,11 +5,14 @@
 //! Statistics and reductions accumulate in `f64` (PyTorch's CPU `acc_type` for `f32` is `double`)
 //! and run in parallel over channels; the elementwise passes run in parallel over planes.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::conv::Activation;
 use super::pool::check_len;
 use super::simd::dispatch;
+use crate::ops::written_vec;
 use crate::{ensure, Float, Result};
 
 /// Independent `f64` partial sums per reduction: they break the add-latency chain and let the
@@ -220,11 +223,11 @@ fn check_param<T>(op: &'static str, what: &str, v: Option<&[T]>, c: usize) -> Re
 
 /// Runs `f(channel, plane)` over every `(n, c)` plane of `out` in parallel (whole samples at a time
 /// when planes are small, so that `N × C` inputs do not spawn one task per element).
-fn for_each_plane<T: Float>(
-    out: &mut [T],
+fn for_each_plane<U: Send>(
+    out: &mut [U],
     c: usize,
     hw: usize,
-    f: impl Fn(usize, usize, &mut [T]) + Sync,
+    f: impl Fn(usize, usize, &mut [U]) + Sync,
 ) {
     if hw >= 512 {
         out.par_chunks_mut(hw)
@@ -324,21 +327,24 @@ pub fn batch_norm_forward_act<T: Float>(
             (alpha, shift)
         })
         .collect();
-    let mut y = vec![T::ZERO; x.len()];
-    for_each_plane(&mut y, c, hw, |ch, off, o| {
-        let (a, b) = coef[ch];
-        let len = o.len();
-        let xs = &x[off..off + len];
-        with_act!(act, A => dispatch(
-            #[inline(always)]
-            || {
-                for (v, &xv) in o.iter_mut().zip(xs) {
-                    *v = A::apply(xv * a + b);
-                }
-            },
-        ))
-    });
-    Ok(y)
+    let fill = |y: &mut [MaybeUninit<T>]| {
+        for_each_plane(y, c, hw, |ch, off, o| {
+            let (a, b) = coef[ch];
+            let len = o.len();
+            let xs = &x[off..off + len];
+            with_act!(act, A => dispatch(
+                #[inline(always)]
+                || {
+                    for (v, &xv) in o.iter_mut().zip(xs) {
+                        v.write(A::apply(xv * a + b));
+                    }
+                },
+            ))
+        })
+    };
+    // SAFETY: the planes of `for_each_plane` cover the output, and each is written in full (zipped
+    // with the input plane of the same length).
+    Ok(unsafe { written_vec(x.len(), fill) })
 }
 
 /// Fused training-mode batch-norm backward (PyTorch's `batch_norm_backward` with
@@ -493,21 +499,25 @@ pub fn batch_norm_act_backward_training<T: Float>(
             )
         })
         .collect();
-    let mut dx = vec![T::ZERO; x.len()];
-    for_each_plane(&mut dx, c, hw, |ch, off, o| {
-        let (mdy, proj, scale, mu) = coef[ch];
-        let len = o.len();
-        let (xs, dys) = (&x[off..off + len], &dy[off..off + len]);
-        let ys = act_output(act, y, dy, off..off + len);
-        with_act!(act, A => dispatch(
-            #[inline(always)]
-            || {
-                for (((d, &xv), &yv), &g) in o.iter_mut().zip(xs).zip(ys).zip(dys) {
-                    *d = (A::grad(yv, g) - mdy - (xv - mu) * proj) * scale;
-                }
-            },
-        ))
-    });
+    let fill = |dx: &mut [MaybeUninit<T>]| {
+        for_each_plane(dx, c, hw, |ch, off, o| {
+            let (mdy, proj, scale, mu) = coef[ch];
+            let len = o.len();
+            let (xs, dys) = (&x[off..off + len], &dy[off..off + len]);
+            let ys = act_output(act, y, dy, off..off + len);
+            with_act!(act, A => dispatch(
+                #[inline(always)]
+                || {
+                    for (((d, &xv), &yv), &g) in o.iter_mut().zip(xs).zip(ys).zip(dys) {
+                        d.write((A::grad(yv, g) - mdy - (xv - mu) * proj) * scale);
+                    }
+                },
+            ))
+        })
+    };
+    // SAFETY: every plane is written in full (zipped with input planes of its length; `ys` is a
+    // plane of `y`, or of `dy` when there is no activation).
+    let dx = unsafe { written_vec(x.len(), fill) };
     Ok((dx, dgamma, dbeta))
 }
 
@@ -543,21 +553,24 @@ pub fn batch_norm_act_backward_eval<T: Float>(
     let scale: Vec<T> = (0..c)
         .map(|ch| T::from_f64(invstd[ch] * gamma.map_or(1.0, |g| g[ch].to_f64())))
         .collect();
-    let mut dx = vec![T::ZERO; x.len()];
-    for_each_plane(&mut dx, c, hw, |ch, off, o| {
-        let len = o.len();
-        let dys = &dy[off..off + len];
-        let ys = act_output(act, y, dy, off..off + len);
-        let k = scale[ch];
-        with_act!(act, A => dispatch(
-            #[inline(always)]
-            || {
-                for ((d, &yv), &g) in o.iter_mut().zip(ys).zip(dys) {
-                    *d = A::grad(yv, g) * k;
-                }
-            },
-        ))
-    });
+    let fill = |dx: &mut [MaybeUninit<T>]| {
+        for_each_plane(dx, c, hw, |ch, off, o| {
+            let len = o.len();
+            let dys = &dy[off..off + len];
+            let ys = act_output(act, y, dy, off..off + len);
+            let k = scale[ch];
+            with_act!(act, A => dispatch(
+                #[inline(always)]
+                || {
+                    for ((d, &yv), &g) in o.iter_mut().zip(ys).zip(dys) {
+                        d.write(A::grad(yv, g) * k);
+                    }
+                },
+            ))
+        })
+    };
+    // SAFETY: as in the training backward, every plane is written in full.
+    let dx = unsafe { written_vec(x.len(), fill) };
     Ok((dx, dgamma, dbeta))
 }
 

@@ -596,9 +596,14 @@ pub(crate) fn gemm_forward<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Vec<T> {
-    let mut y = vec![T::ZERO; p.n * p.c_out() * p.howo()];
-    gemm_forward_into(p, x, w, bias, act, &mut y);
-    y
+    let len = p.n * p.c_out() * p.howo();
+    // SAFETY: the raw forward writes every element of its `len`-element output (each
+    // `(image, group, tile, row block)` item its own pixels and channels, together all of them).
+    unsafe {
+        crate::ops::written_vec(len, |y| {
+            gemm_forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr().cast::<T>()), len)
+        })
+    }
 }
 
 /// Output channels per task of the forward, which splits each `(image, group, tile)` item into
@@ -628,6 +633,25 @@ pub(crate) fn gemm_forward_into<T: Float>(
     act: Activation,
     y: &mut [T],
 ) {
+    // SAFETY: `y` is a live, exclusively borrowed slice of `y.len()` elements.
+    unsafe { gemm_forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr()), y.len()) }
+}
+
+/// [`gemm_forward_into`] through a raw output pointer, so that [`gemm_forward`] can write a fresh
+/// allocation without clearing it first. Writes every one of the `y_len` elements, reads none.
+///
+/// # Safety
+/// `yp` must be valid for writes of `y_len` elements, and nothing else may access them during
+/// the call.
+unsafe fn gemm_forward_raw<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    yp: SendPtr<T>,
+    y_len: usize,
+) {
     let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
@@ -635,12 +659,7 @@ pub(crate) fn gemm_forward_into<T: Float>(
     let tiles = p.n * p.groups * ntiles;
     let rows = rows_per_task(tiles, cog);
     let blocks = cog.div_ceil(rows.max(1));
-    assert_eq!(
-        y.len(),
-        p.n * c_out * howo,
-        "gemm_forward_into: output length"
-    );
-    let yp = SendPtr(y.as_mut_ptr());
+    assert_eq!(y_len, p.n * c_out * howo, "gemm_forward_into: output length");
     let pointwise = p.is_pointwise();
     let col_len = if pointwise { 0 } else { k * tp };
     (0..tiles * blocks).into_par_iter().for_each(|it| {

@@ -254,9 +254,14 @@ pub(crate) fn forward<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Vec<T> {
-    let mut y = vec![T::ZERO; p.n * p.c_out() * p.ho * p.wo];
-    forward_into(p, x, w, bias, act, &mut y);
-    y
+    let len = p.n * p.c_out() * p.ho * p.wo;
+    // SAFETY: the raw forward writes every element of its `len`-element output (the output
+    // transforms of all tile blocks cover every pixel of every channel).
+    unsafe {
+        crate::ops::written_vec(len, |y| {
+            forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr().cast::<T>()), len)
+        })
+    }
 }
 
 /// [`forward`] into a caller-provided output `y` of `N × C_out × Ho × Wo` elements, every one of
@@ -269,6 +274,25 @@ pub(crate) fn forward_into<T: Float>(
     act: Activation,
     y: &mut [T],
 ) {
+    // SAFETY: `y` is a live, exclusively borrowed slice of `y.len()` elements.
+    unsafe { forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr()), y.len()) }
+}
+
+/// [`forward_into`] through a raw output pointer (see `conv::gemm_forward_raw`): writes every one
+/// of the `y_len` elements, reads none.
+///
+/// # Safety
+/// `yp` must be valid for writes of `y_len` elements, and nothing else may access them during
+/// the call.
+unsafe fn forward_raw<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    yp: SendPtr<T>,
+    y_len: usize,
+) {
     debug_assert!(applicable(p));
     let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
     let (c_in, c_out) = (p.c_in(), p.c_out());
@@ -277,12 +301,7 @@ pub(crate) fn forward_into<T: Float>(
     let rows_per = block_rows(p, th, tw, std::mem::size_of::<T>());
     let nblocks = th.div_ceil(rows_per);
     let items = p.n * p.groups * nblocks;
-    assert_eq!(
-        y.len(),
-        p.n * c_out * ho * wo,
-        "winograd::forward_into: output length"
-    );
-    let yp = SendPtr(y.as_mut_ptr());
+    assert_eq!(y_len, p.n * c_out * ho * wo, "winograd::forward_into: output length");
     (0..items).into_par_iter().for_each(|it| {
         let b = it % nblocks;
         let ng = it / nblocks;

@@ -3,9 +3,11 @@
 //! Broadcasting follows NumPy/PyTorch: shapes are aligned at their last dimension; each pair of
 //! sizes must be equal or one of them 1. Masks are tensors of the same element type holding 0 or 1.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
-use super::{for_each_offset, par_map, par_zip, PAR_THRESHOLD};
+use super::{for_each_offset, par_map, par_zip, written_vec, PAR_THRESHOLD};
 use crate::tensor::{numel, strides};
 use crate::{Error, Float, Result, Tensor};
 
@@ -217,34 +219,40 @@ fn zip_blocks<T: Float>(
     };
     // Several units per task when they are short.
     let units = (4096 / unit.max(1)).max(1);
-    let body = |(k, (d, x)): (usize, (&mut [T], &[T]))| {
+    let body = |(k, (d, x)): (usize, (&mut [MaybeUninit<T>], &[T]))| {
         for (u, (d, x)) in d.chunks_mut(unit).zip(x.chunks(unit)).enumerate() {
             match blocks {
                 Blocks::Runs(_) => {
                     let v = small[k * units + u];
-                    d.iter_mut().zip(x).for_each(|(o, &a)| *o = f(a, v));
+                    d.iter_mut().zip(x).for_each(|(o, &a)| {
+                        o.write(f(a, v));
+                    });
                 }
                 Blocks::Repeats => {
                     for ((o, &a), &b) in d.iter_mut().zip(x).zip(small) {
-                        *o = f(a, b);
+                        o.write(f(a, b));
                     }
                 }
             }
         }
     };
-    let mut dst = vec![T::ZERO; full.len()];
-    if full.len() >= PAR_THRESHOLD {
-        dst.par_chunks_mut(unit * units)
-            .zip(full.par_chunks(unit * units))
-            .enumerate()
-            .for_each(body);
-    } else {
-        dst.chunks_mut(unit * units)
-            .zip(full.chunks(unit * units))
-            .enumerate()
-            .for_each(body);
-    }
-    Some(dst)
+    let fill = |dst: &mut [MaybeUninit<T>]| {
+        if full.len() >= PAR_THRESHOLD {
+            dst.par_chunks_mut(unit * units)
+                .zip(full.par_chunks(unit * units))
+                .enumerate()
+                .for_each(body);
+        } else {
+            dst.chunks_mut(unit * units)
+                .zip(full.chunks(unit * units))
+                .enumerate()
+                .for_each(body);
+        }
+    };
+    // SAFETY: `dst` is chunked exactly as `full` (same length), and every chunk is zipped with
+    // the chunk of `full` of its length, element by element; a repeat's unit is `small.len()`
+    // long, so the zip with `small` covers it too.
+    Some(unsafe { written_vec(full.len(), fill) })
 }
 
 macro_rules! binary_ops {

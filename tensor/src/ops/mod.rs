@@ -28,18 +28,35 @@ fn fill_chunks<U: Send>(
     len: usize,
     f: impl Fn(usize, &mut [std::mem::MaybeUninit<U>]) + Sync + Send,
 ) -> Vec<U> {
-    let mut out: Vec<U> = Vec::with_capacity(len);
-    let spare = &mut out.spare_capacity_mut()[..len];
-    if len >= PAR_THRESHOLD {
-        spare
-            .par_chunks_mut(CHUNK)
-            .enumerate()
-            .for_each(|(c, o)| f(c * CHUNK, o));
-    } else {
-        f(0, spare);
+    // SAFETY: every chunk is written in full by the callers below, which zip it with input
+    // slices of the same length.
+    unsafe {
+        written_vec(len, |spare| {
+            if len >= PAR_THRESHOLD {
+                spare
+                    .par_chunks_mut(CHUNK)
+                    .enumerate()
+                    .for_each(|(c, o)| f(c * CHUNK, o));
+            } else {
+                f(0, spare);
+            }
+        })
     }
-    // SAFETY: `f` initialised all `len` elements (every chunk is written in full by the callers
-    // below, which zip it with input slices of the same length).
+}
+
+/// A `Vec` of `len` elements that `write` fills, without clearing the memory first.
+///
+/// `vec![T::ZERO; len]` writes every byte once before the kernel writes it again: for the
+/// activations of a training step (a GiB and more) that memset is a pass over memory of its own,
+/// on the allocating thread. Kernels that overwrite their whole output allocate it here instead.
+///
+/// # Safety
+/// `write` must initialise all `len` elements of the slice it is given (through
+/// `MaybeUninit::write` or a raw pointer); none may be read before it is written.
+pub unsafe fn written_vec<U>(len: usize, write: impl FnOnce(&mut [std::mem::MaybeUninit<U>])) -> Vec<U> {
+    let mut out: Vec<U> = Vec::with_capacity(len);
+    write(&mut out.spare_capacity_mut()[..len]);
+    // SAFETY: the caller guarantees that `write` initialised all `len` elements.
     unsafe { out.set_len(len) };
     out
 }
