@@ -659,7 +659,11 @@ unsafe fn gemm_forward_raw<T: Float>(
     let tiles = p.n * p.groups * ntiles;
     let rows = rows_per_task(tiles, cog);
     let blocks = cog.div_ceil(rows.max(1));
-    assert_eq!(y_len, p.n * c_out * howo, "gemm_forward_into: output length");
+    assert_eq!(
+        y_len,
+        p.n * c_out * howo,
+        "gemm_forward_into: output length"
+    );
     let pointwise = p.is_pointwise();
     let col_len = if pointwise { 0 } else { k * tp };
     (0..tiles * blocks).into_par_iter().for_each(|it| {

@@ -252,22 +252,25 @@ pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Resu
     let cols: Vec<usize> = (0..g.out_w)
         .map(|j| nearest_source_index(j, g.w, g.out_w, g.scale_w))
         .collect();
-    let mut out = vec![T::ZERO; g.output_len()];
-    if out.is_empty() {
-        return Ok(out);
+    if g.output_len() == 0 {
+        return Ok(Vec::new());
     }
     let (w, ow) = (g.w, g.out_w);
-    out.par_chunks_mut(g.out_h * ow)
-        .zip(x.par_chunks(g.h * w))
-        .for_each(|(o, plane)| {
-            for (&ih, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-                let src = &plane[ih * w..ih * w + w];
-                for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
-                    *v = src[iw];
+    let fill = |out: &mut [std::mem::MaybeUninit<T>]| {
+        out.par_chunks_mut(g.out_h * ow)
+            .zip(x.par_chunks(g.h * w))
+            .for_each(|(o, plane)| {
+                for (&ih, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                    let src = &plane[ih * w..ih * w + w];
+                    for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
+                        v.write(src[iw]);
+                    }
                 }
-            }
-        });
-    Ok(out)
+            });
+    };
+    // SAFETY: the output is `n·c` planes of `out_h` rows of `ow` (one per input plane, which
+    // `check_len` matched); every row is zipped with the `ow` column indices and written in full.
+    Ok(unsafe { crate::ops::written_vec(g.output_len(), fill) })
 }
 
 /// Nearest interpolation backward, as PyTorch's `upsample_nearest2d_backward`: every output gradient
@@ -321,35 +324,39 @@ pub fn upsample_bilinear2d_forward<T: Float>(
     check_len(OP, "input", x.len(), g.input_len())?;
     let rows = linear_table::<T>(g.h, g.out_h, align_corners, g.scale_h);
     let cols = linear_table::<T>(g.w, g.out_w, align_corners, g.scale_w);
-    let mut out = vec![T::ZERO; g.output_len()];
-    if out.is_empty() {
-        return Ok(out);
+    if g.output_len() == 0 {
+        return Ok(Vec::new());
     }
     let (w, ow) = (g.w, g.out_w);
-    out.par_chunks_mut(g.out_h * ow)
-        .zip(x.par_chunks(g.h * w))
-        .for_each_init(
-            || [vec![T::ZERO; ow], vec![T::ZERO; ow]],
-            |bufs, (o, plane)| {
-                // Two cached horizontally interpolated input rows, keyed by input row index.
-                let mut keys = [usize::MAX; 2];
-                for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-                    for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
-                        if keys[0] != key && keys[1] != key {
-                            let victim = if keys[0] == other { 1 } else { 0 };
-                            hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
-                            keys[victim] = key;
+    let fill = |out: &mut [std::mem::MaybeUninit<T>]| {
+        out.par_chunks_mut(g.out_h * ow)
+            .zip(x.par_chunks(g.h * w))
+            .for_each_init(
+                || [vec![T::ZERO; ow], vec![T::ZERO; ow]],
+                |bufs, (o, plane)| {
+                    // Two cached horizontally interpolated input rows, keyed by input row index.
+                    let mut keys = [usize::MAX; 2];
+                    for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                        for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
+                            if keys[0] != key && keys[1] != key {
+                                let victim = if keys[0] == other { 1 } else { 0 };
+                                hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
+                                keys[victim] = key;
+                            }
+                        }
+                        let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
+                        let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
+                        for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
+                            v.write(r.l0 * p + r.l1 * q);
                         }
                     }
-                    let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
-                    let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
-                    for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
-                        *v = r.l0 * p + r.l1 * q;
-                    }
-                }
-            },
-        );
-    Ok(out)
+                },
+            );
+    };
+    // SAFETY: the output is `n·c` planes of `out_h` rows of `ow` (one per input plane, which
+    // `check_len` matched), every row is zipped with the two `ow`-long row buffers and written in
+    // full.
+    Ok(unsafe { crate::ops::written_vec(g.output_len(), fill) })
 }
 
 /// Bilinear interpolation backward, as PyTorch's `upsample_bilinear2d_backward`: each output gradient

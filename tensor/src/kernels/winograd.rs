@@ -301,7 +301,11 @@ unsafe fn forward_raw<T: Float>(
     let rows_per = block_rows(p, th, tw, std::mem::size_of::<T>());
     let nblocks = th.div_ceil(rows_per);
     let items = p.n * p.groups * nblocks;
-    assert_eq!(y_len, p.n * c_out * ho * wo, "winograd::forward_into: output length");
+    assert_eq!(
+        y_len,
+        p.n * c_out * ho * wo,
+        "winograd::forward_into: output length"
+    );
     (0..items).into_par_iter().for_each(|it| {
         let b = it % nblocks;
         let ng = it / nblocks;

@@ -120,12 +120,18 @@ pub fn zip_broadcast<T: Float>(
     if b.numel() == 1 && b.ndim() <= a.ndim() {
         let (s, f) = (b.data()[0], &f);
         let shape = broadcast_shape(op, a.shape(), b.shape())?;
-        return Ok(Tensor::from_parts(par_map(a.data(), move |x| f(x, s)), shape));
+        return Ok(Tensor::from_parts(
+            par_map(a.data(), move |x| f(x, s)),
+            shape,
+        ));
     }
     if a.numel() == 1 && a.ndim() <= b.ndim() {
         let (s, f) = (a.data()[0], &f);
         let shape = broadcast_shape(op, a.shape(), b.shape())?;
-        return Ok(Tensor::from_parts(par_map(b.data(), move |y| f(s, y)), shape));
+        return Ok(Tensor::from_parts(
+            par_map(b.data(), move |y| f(s, y)),
+            shape,
+        ));
     }
     let out = broadcast_shape(op, a.shape(), b.shape())?;
     if a.shape() == out.as_slice() {

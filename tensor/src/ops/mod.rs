@@ -53,7 +53,10 @@ fn fill_chunks<U: Send>(
 /// # Safety
 /// `write` must initialise all `len` elements of the slice it is given (through
 /// `MaybeUninit::write` or a raw pointer); none may be read before it is written.
-pub unsafe fn written_vec<U>(len: usize, write: impl FnOnce(&mut [std::mem::MaybeUninit<U>])) -> Vec<U> {
+pub unsafe fn written_vec<U>(
+    len: usize,
+    write: impl FnOnce(&mut [std::mem::MaybeUninit<U>]),
+) -> Vec<U> {
     let mut out: Vec<U> = Vec::with_capacity(len);
     write(&mut out.spare_capacity_mut()[..len]);
     // SAFETY: the caller guarantees that `write` initialised all `len` elements.

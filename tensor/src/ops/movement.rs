@@ -4,6 +4,8 @@
 //! gather through one index map per dimension — so they share [`gather_axes`] and its adjoint
 //! [`scatter_axes`], which the backward passes of autograd use.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::for_each_offset;
@@ -246,18 +248,30 @@ impl<T: Float> Tensor<T> {
         let mut out_shape = shape.to_vec();
         out_shape[dim] = len;
         let src = self.data();
-        let mut out = vec![T::ZERO; numel(&out_shape)];
-        if run > 0 {
-            let copy = |(o, dst): (usize, &mut [T])| {
+        let n = numel(&out_shape);
+        let fill = |out: &mut [MaybeUninit<T>]| {
+            if run == 0 {
+                return;
+            }
+            let copy = |(o, dst): (usize, &mut [MaybeUninit<T>])| {
                 let at = o * stride + start * inner;
-                dst.copy_from_slice(&src[at..at + run]);
+                let from = &src[at..at + run];
+                assert_eq!(dst.len(), run, "narrow: run length");
+                // SAFETY: `dst` and `from` both hold `run` elements and do not overlap (`dst` is
+                // part of a fresh allocation).
+                unsafe {
+                    std::ptr::copy_nonoverlapping(from.as_ptr(), dst.as_mut_ptr().cast::<T>(), run)
+                };
             };
             if out.len() >= crate::ops::PAR_THRESHOLD {
                 out.par_chunks_mut(run).enumerate().for_each(copy);
             } else {
                 out.chunks_mut(run).enumerate().for_each(copy);
             }
-        }
+        };
+        // SAFETY: the output is `outer` runs of `run` elements (`n = outer · run`; empty when
+        // `run == 0`), and every run is copied in full.
+        let out = unsafe { crate::ops::written_vec(n, fill) };
         Tensor::from_parts(out, out_shape)
     }
 
@@ -488,19 +502,25 @@ pub fn permute_data<T: Float>(src: &[T], shape: &[usize], perm: &[usize]) -> Vec
             return out;
         }
     };
-    let mut out = vec![T::ZERO; n];
-    transpose_batched(src, &mut out, batch, r, c);
-    out
+    // SAFETY: the bands of `transpose_batched` cover every output row of every matrix, and each
+    // output row of `r` elements is written for every `i < r`.
+    unsafe { crate::ops::written_vec(n, |out| transpose_batched(src, out, batch, r, c)) }
 }
 
 /// `dst[b][j][i] = src[b][i][j]` for `batch` matrices `r × c`, in 32 × 32 tiles, in parallel over
 /// the tile rows of large inputs.
-fn transpose_batched<T: Float>(src: &[T], dst: &mut [T], batch: usize, r: usize, c: usize) {
+fn transpose_batched<T: Float>(
+    src: &[T],
+    dst: &mut [MaybeUninit<T>],
+    batch: usize,
+    r: usize,
+    c: usize,
+) {
     const TILE: usize = 32;
     let plane = r * c;
     // One task per (matrix, band of TILE output rows = source columns).
     let bands = c.div_ceil(TILE);
-    let task = |(b, band): (usize, usize), out: &mut [T]| {
+    let task = |(b, band): (usize, usize), out: &mut [MaybeUninit<T>]| {
         // `out` is rows j0..j1 of output matrix b (each r long).
         let (j0, j1) = (band * TILE, ((band + 1) * TILE).min(c));
         let s = &src[b * plane..][..plane];
@@ -509,13 +529,14 @@ fn transpose_batched<T: Float>(src: &[T], dst: &mut [T], batch: usize, r: usize,
             for j in j0..j1 {
                 let o = &mut out[(j - j0) * r..][..r];
                 for i in i0..i1 {
-                    o[i] = s[i * c + j];
+                    o[i].write(s[i * c + j]);
                 }
             }
         }
     };
     // Output rows of all matrices, banded: matrix b's rows j0..j1 are contiguous.
-    let mut chunks: Vec<((usize, usize), &mut [T])> = Vec::with_capacity(batch * bands);
+    type Band<'a, T> = ((usize, usize), &'a mut [MaybeUninit<T>]);
+    let mut chunks: Vec<Band<T>> = Vec::with_capacity(batch * bands);
     let mut rest = dst;
     for b in 0..batch {
         for band in 0..bands {
