@@ -513,9 +513,12 @@ pub(crate) fn forward<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Vec<T> {
-    let mut y = vec![T::ZERO; p.n * p.c_out() * p.howo()];
-    forward_into(p, x, w, bias, act, &mut y);
-    y
+    // SAFETY: the row kernel writes every output element (every plane, every row of `wo`).
+    unsafe {
+        crate::ops::written_vec(p.n * p.c_out() * p.howo(), |y| {
+            super::depthwise_rows::forward_uninit(p, x, w, bias, act, y)
+        })
+    }
 }
 
 /// [`forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`, fully overwritten).
@@ -552,7 +555,6 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
         pl: ew - p.pl,
         ..*p
     };
-    let mut v = vec![T::ZERO; p.n * c_out * hw];
     if m == 1 {
         // One output channel per input channel: the NCHW row kernel, with the kernel flipped.
         let taps = p.kh * p.kw;
@@ -560,9 +562,14 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
             .chunks_exact(taps)
             .flat_map(|k| k.iter().rev().copied())
             .collect();
-        super::depthwise_rows::forward_into(&q, dy, &flipped, None, Activation::None, &mut v);
-        return v;
+        // SAFETY: the row kernel writes every output element.
+        return unsafe {
+            crate::ops::written_vec(p.n * c_out * hw, |v| {
+                super::depthwise_rows::forward_uninit(&q, dy, &flipped, None, Activation::None, v)
+            })
+        };
     }
+    let mut v = vec![T::ZERO; p.n * c_out * hw];
     blocked_forward_any(
         &q,
         c_out,

@@ -13,6 +13,8 @@
 //! writes the output once, where the blocked one transposes both; that matters most for the
 //! small batch-1 planes of inference, where the transposes are most of the work.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan};
@@ -151,6 +153,15 @@ fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: us
     }
 }
 
+/// Applies `act` to a finished output row and writes it to its place `dst` in the output.
+#[inline(always)]
+fn store_row<T: Float>(act: Activation, row: &mut [T], dst: &mut [MaybeUninit<T>]) {
+    act.apply(row);
+    for (d, &v) in dst.iter_mut().zip(row.iter()) {
+        d.write(v);
+    }
+}
+
 /// One plane with a `KH × KW` kernel known at compile time (at most 64 taps): fill the
 /// scratch, then every output row through `row` (`wo_pad` long).
 #[inline(always)]
@@ -158,7 +169,7 @@ fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const 
     job: &Plane<'_, T>,
     s: &mut [T],
     row: &mut [T],
-    y: &mut [T],
+    y: &mut [MaybeUninit<T>],
 ) {
     let Plane {
         p,
@@ -185,15 +196,13 @@ fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const 
             chunk::<T, L, 1, KH, KW>(row_step, cols, s, &wk, bias, row0, x0, row);
             x0 += L;
         }
-        let dst = &mut y[oh * p.wo..][..p.wo];
-        dst.copy_from_slice(&row[..p.wo]);
-        act.apply(dst);
+        store_row(act, &mut row[..p.wo], &mut y[oh * p.wo..][..p.wo]);
     }
 }
 
 /// One plane with any kernel: each tap adds `w · (shifted scratch row)` to the output row.
 #[inline(always)]
-fn plane_any<T: Float>(job: &Plane<'_, T>, s: &mut [T], row: &mut [T], y: &mut [T]) {
+fn plane_any<T: Float>(job: &Plane<'_, T>, s: &mut [T], row: &mut [T], y: &mut [MaybeUninit<T>]) {
     let Plane {
         p,
         lay,
@@ -217,9 +226,7 @@ fn plane_any<T: Float>(job: &Plane<'_, T>, s: &mut [T], row: &mut [T], y: &mut [
                 }
             }
         }
-        let dst = &mut y[oh * p.wo..][..p.wo];
-        dst.copy_from_slice(&row[..p.wo]);
-        act.apply(dst);
+        store_row(act, &mut row[..p.wo], &mut y[oh * p.wo..][..p.wo]);
     }
 }
 
@@ -229,7 +236,7 @@ fn forward_lanes<T: Float, const L: usize, const R: usize>(
     w: &[T],
     bias: Option<&[T]>,
     act: Activation,
-    y: &mut [T],
+    y: &mut [MaybeUninit<T>],
 ) {
     let (c_in, c_out, m) = (p.c_in(), p.c_out(), p.cog);
     let (hw, howo, taps) = (p.h * p.w, p.ho * p.wo, p.kh * p.kw);
@@ -279,6 +286,21 @@ pub(crate) fn forward_into<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
     y: &mut [T],
+) {
+    // SAFETY: `MaybeUninit<T>` has the layout of `T`, and the kernel only ever writes initialised
+    // values through the view, so `y` stays initialised.
+    let y = unsafe { &mut *(y as *mut [T] as *mut [MaybeUninit<T>]) };
+    forward_uninit(p, x, w, bias, act, y)
+}
+
+/// [`forward_into`] into memory that need not be initialised: every element of `y` is written.
+pub(crate) fn forward_uninit<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    y: &mut [MaybeUninit<T>],
 ) {
     assert_eq!(
         y.len(),
