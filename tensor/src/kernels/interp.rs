@@ -7,6 +7,8 @@
 //! rows are cached) and blends rows with a vectorisable loop. [`super::interp_reference`] holds the
 //! per-element loops these kernels are tested against.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::pool::check_len;
@@ -256,20 +258,45 @@ pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Resu
         return Ok(Vec::new());
     }
     let (w, ow) = (g.w, g.out_w);
-    let fill = |out: &mut [std::mem::MaybeUninit<T>]| {
+    // An integer upscale of the width (every input column repeated `rep` times, the common ×2):
+    // rows are filled run by run instead of gathered column by column.
+    let rep = ow / w;
+    let repeats = rep > 0 && ow == rep * w && cols.iter().enumerate().all(|(j, &c)| c == j / rep);
+    let fill = |out: &mut [MaybeUninit<T>]| {
         out.par_chunks_mut(g.out_h * ow)
             .zip(x.par_chunks(g.h * w))
             .for_each(|(o, plane)| {
-                for (&ih, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                for (oh, &ih) in rows.iter().enumerate() {
+                    let (done, rest) = o.split_at_mut(oh * ow);
+                    let orow = &mut rest[..ow];
+                    if oh > 0 && rows[oh - 1] == ih {
+                        // The same input row as the output row above: copy that row.
+                        let prev = &done[(oh - 1) * ow..];
+                        // SAFETY: `prev` (written in the previous iteration) and `orow` are `ow`
+                        // elements each, in disjoint halves of the split.
+                        unsafe {
+                            std::ptr::copy_nonoverlapping(prev.as_ptr(), orow.as_mut_ptr(), ow)
+                        };
+                        continue;
+                    }
                     let src = &plane[ih * w..ih * w + w];
-                    for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
-                        v.write(src[iw]);
+                    if repeats {
+                        for (run, &v) in orow.chunks_exact_mut(rep).zip(src) {
+                            run.iter_mut().for_each(|d| {
+                                d.write(v);
+                            });
+                        }
+                    } else {
+                        for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
+                            v.write(src[iw]);
+                        }
                     }
                 }
             });
     };
     // SAFETY: the output is `n·c` planes of `out_h` rows of `ow` (one per input plane, which
-    // `check_len` matched); every row is zipped with the `ow` column indices and written in full.
+    // `check_len` matched); every row is either copied in full from the row above, filled in
+    // `w` runs of `rep` (`ow = rep·w`), or zipped with the `ow` column indices.
     Ok(unsafe { crate::ops::written_vec(g.output_len(), fill) })
 }
 
@@ -290,13 +317,30 @@ pub fn upsample_nearest2d_backward<T: Float>(g: &InterpGeometry, dy: &[T]) -> Re
         return Ok(dx);
     }
     let (w, ow) = (g.w, g.out_w);
+    // An integer upscale of the width adds each run of `rep` gradients into one input column,
+    // in the same order as the general scatter (so the sums are bit-identical).
+    let rep = ow / w;
+    let repeats = rep > 0 && ow == rep * w && cols.iter().enumerate().all(|(j, &c)| c == j / rep);
     dx.par_chunks_mut(g.h * w)
         .zip(dy.par_chunks(g.out_h * ow))
         .for_each(|(d, gy)| {
             for (&ih, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
                 let dst = &mut d[ih * w..ih * w + w];
-                for (&iw, &v) in cols.iter().zip(grow) {
-                    dst[iw] += v;
+                if repeats && rep == 2 {
+                    // Pairs of a fixed size, so the loop vectorises (de-interleaving loads).
+                    for (t, pair) in dst.iter_mut().zip(grow.chunks_exact(2)) {
+                        *t = *t + pair[0] + pair[1];
+                    }
+                } else if repeats {
+                    for (t, run) in dst.iter_mut().zip(grow.chunks_exact(rep)) {
+                        for &v in run {
+                            *t += v;
+                        }
+                    }
+                } else {
+                    for (&iw, &v) in cols.iter().zip(grow) {
+                        dst[iw] += v;
+                    }
                 }
             }
         });
@@ -328,7 +372,7 @@ pub fn upsample_bilinear2d_forward<T: Float>(
         return Ok(Vec::new());
     }
     let (w, ow) = (g.w, g.out_w);
-    let fill = |out: &mut [std::mem::MaybeUninit<T>]| {
+    let fill = |out: &mut [MaybeUninit<T>]| {
         out.par_chunks_mut(g.out_h * ow)
             .zip(x.par_chunks(g.h * w))
             .for_each_init(

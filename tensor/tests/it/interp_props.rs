@@ -53,6 +53,37 @@ proptest! {
     }
 
     #[test]
+    fn nearest_integer_upscales_match_reference(
+        (n, c, h, w) in (1usize..=2, 1usize..=3, 1usize..=9, 1usize..=9),
+        (fh, fw) in (1usize..=4, 1usize..=4),
+        by_scale in any::<bool>(),
+        seed in any::<u64>(),
+    ) {
+        // The whole-row copies and the per-column runs of an integer upscale (the ×2 of the
+        // decoders), given as an output size or as a scale factor.
+        let g = if by_scale {
+            InterpGeometry::with_scale(n, c, h, w, fh as f64, fw as f64).unwrap()
+        } else {
+            InterpGeometry::with_size(n, c, h, w, h * fh, w * fw)
+        };
+        let x: Vec<f32> = data(g.input_len(), seed);
+        prop_assert_eq!(upsample_nearest2d_forward(&g, &x).unwrap(), upsample_nearest2d_forward_ref(&g, &x));
+        // The backward against a plain scatter in output order (the kernel's order, so equal bits).
+        let dy: Vec<f32> = data(g.output_len(), seed ^ 1);
+        let rows = nearest_row(g.h, g.out_h, g.scale_h);
+        let cols = nearest_row(g.w, g.out_w, g.scale_w);
+        let mut want = vec![0f32; g.input_len()];
+        for p in 0..g.n * g.c {
+            for (oh, &ih) in rows.iter().enumerate() {
+                for (ow, &iw) in cols.iter().enumerate() {
+                    want[(p * g.h + ih) * g.w + iw] += dy[(p * g.out_h + oh) * g.out_w + ow];
+                }
+            }
+        }
+        prop_assert_eq!(upsample_nearest2d_backward(&g, &dy).unwrap(), want);
+    }
+
+    #[test]
     fn bilinear_matches_reference_and_adjoint((g, seed) in geometry(), align in any::<bool>()) {
         let x: Vec<f64> = data(g.input_len(), seed);
         let y = upsample_bilinear2d_forward(&g, &x, align).unwrap();
