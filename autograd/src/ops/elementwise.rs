@@ -90,19 +90,20 @@ fn opt<T: Float>(needed: bool, f: impl FnOnce() -> Result<Tensor<T>>) -> Result<
     needed.then(f).transpose()
 }
 
-/// A unary op whose derivative dy/dx is a pointwise function of x and y.
-struct UnaryOp<T: Float> {
+/// A unary op whose derivative dy/dx is a pointwise function of x and y. The derivative is a
+/// type parameter, not a boxed closure, so the backward loop inlines and vectorises it.
+struct UnaryOp<F> {
     name: &'static str,
-    deriv: Box<dyn Fn(T, T) -> T + Send + Sync>,
+    deriv: F,
 }
 
-impl<T: Float> Op<T> for UnaryOp<T> {
+impl<T: Float, F: Fn(T, T) -> T + Clone + Send + Sync + 'static> Op<T> for UnaryOp<F> {
     fn name(&self) -> &'static str {
         self.name
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let (x, y) = (ctx.input(0).data(), ctx.output().data());
-        let deriv = &self.deriv;
+        let deriv = self.deriv.clone();
         let d = par_zip3(g.data(), x, y, move |g, x, y| g * deriv(x, y));
         Ok(vec![Some(Tensor::from_vec(d, g.shape())?)])
     }
@@ -170,21 +171,16 @@ impl<T: Float> Var<T> {
     }
 
     /// A unary op `y = f(x)` with derivative `deriv(x, y)`; the building block of the activations,
-    /// public so users can add their own pointwise functions in one line.
+    /// public so users can add their own pointwise functions in one line. `deriv` is inlined into
+    /// the backward loop: let it capture its parameters by value (`move`), as in
+    /// [`fathom_tensor::ops::par_map`].
     pub fn unary(
         &self,
         name: &'static str,
         y: Tensor<T>,
-        deriv: impl Fn(T, T) -> T + Send + Sync + 'static,
+        deriv: impl Fn(T, T) -> T + Clone + Send + Sync + 'static,
     ) -> Var<T> {
-        Var::from_op(
-            UnaryOp {
-                name,
-                deriv: Box::new(deriv),
-            },
-            &[self],
-            y,
-        )
+        Var::from_op(UnaryOp { name, deriv }, &[self], y)
     }
 
     /// `self + other`, broadcasting.
