@@ -143,9 +143,12 @@ pub fn exp_f32_branchless(x: f32) -> f32 {
     let scale_a = f32::from_bits(((half + 127) as u32) << 23);
     let scale_b = f32::from_bits((((ni - half) + 127) as u32) << 23);
     let y = p * scale_a * scale_b;
-    // A NaN argument gives itself back (the bit tricks above garble it); flush the underflow.
+    // A NaN argument gives a NaN back (the bit tricks above garble it); flush the underflow.
+    // `x + x` rather than `x`: returning the argument itself lets LLVM turn `*v = exp(*v)` into a
+    // masked store that skips NaN lanes (`vmaskmovps`, microcoded and about ten times slower
+    // than a blend on AMD Zen); the sum is the same quiet NaN.
     if x.is_nan() {
-        x
+        x + x
     } else if x < EXP_F32_LO {
         0.0
     } else {
