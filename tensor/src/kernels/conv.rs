@@ -25,6 +25,8 @@
 //! Every entry point checks slice lengths and geometry and returns an [`Error`](crate::Error)
 //! naming the tensor, the expected and actual lengths and the geometry.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::depthwise;
@@ -414,12 +416,12 @@ pub fn conv2d_forward_into<T: Float>(
         check_len(op, "bias", b, g.c_out, &d)?;
     }
     let plan = g.plan();
+    // SAFETY: the kernels write only initialised values.
+    let y = unsafe { crate::ops::as_uninit_mut(y) };
     if g.is_depthwise() {
-        depthwise::forward_into(&plan, x, w, bias, act, y);
-    } else if algo.winograd(&plan) {
-        winograd::forward_into(&plan, x, w, bias, act, y);
+        depthwise::forward_uninit(&plan, x, w, bias, act, y);
     } else {
-        gemm_forward_into(&plan, x, w, bias, act, y);
+        forward_plan_uninit(&plan, x, w, bias, act, algo, y);
     }
     Ok(())
 }
@@ -573,10 +575,29 @@ fn forward_plan<T: Float>(
     act: Activation,
     algo: ConvAlgo,
 ) -> Vec<T> {
+    // SAFETY: both kernels write every element of their output (`N × C_out × Ho × Wo`).
+    unsafe {
+        crate::ops::written_vec(p.n * p.c_out() * p.howo(), |y| {
+            forward_plan_uninit(p, x, w, bias, act, algo, y)
+        })
+    }
+}
+
+/// [`forward_plan`] into a caller-provided output (`N × C_out × Ho × Wo`), every element of which
+/// is written; its previous contents, initialised or not, are never read.
+fn forward_plan_uninit<T: Float>(
+    p: &ConvPlan,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    algo: ConvAlgo,
+    y: &mut [MaybeUninit<T>],
+) {
     if algo.winograd(p) {
-        winograd::forward(p, x, w, bias, act)
+        winograd::forward_uninit(p, x, w, bias, act, y)
     } else {
-        gemm_forward(p, x, w, bias, act)
+        gemm_forward_uninit(p, x, w, bias, act, y)
     }
 }
 
@@ -586,23 +607,6 @@ fn backward_weight_plan<T: Float>(p: &ConvPlan, x: &[T], dy: &[T], algo: ConvAlg
         winograd::backward_weight(p, x, dy)
     } else {
         gemm_backward_weight(p, x, dy)
-    }
-}
-
-pub(crate) fn gemm_forward<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-) -> Vec<T> {
-    let len = p.n * p.c_out() * p.howo();
-    // SAFETY: the raw forward writes every element of its `len`-element output (each
-    // `(image, group, tile, row block)` item its own pixels and channels, together all of them).
-    unsafe {
-        crate::ops::written_vec(len, |y| {
-            gemm_forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr().cast::<T>()), len)
-        })
     }
 }
 
@@ -624,33 +628,15 @@ fn rows_per_task(items: usize, cog: usize) -> usize {
     }
 }
 
-/// [`gemm_forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`, fully overwritten).
-pub(crate) fn gemm_forward_into<T: Float>(
+/// The tiled im2col + GEMM forward into `y` (`N × C_out × Ho × Wo`): every element is written,
+/// none is read.
+fn gemm_forward_uninit<T: Float>(
     p: &ConvPlan,
     x: &[T],
     w: &[T],
     bias: Option<&[T]>,
     act: Activation,
-    y: &mut [T],
-) {
-    // SAFETY: `y` is a live, exclusively borrowed slice of `y.len()` elements.
-    unsafe { gemm_forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr()), y.len()) }
-}
-
-/// [`gemm_forward_into`] through a raw output pointer, so that [`gemm_forward`] can write a fresh
-/// allocation without clearing it first. Writes every one of the `y_len` elements, reads none.
-///
-/// # Safety
-/// `yp` must be valid for writes of `y_len` elements, and nothing else may access them during
-/// the call.
-unsafe fn gemm_forward_raw<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-    yp: SendPtr<T>,
-    y_len: usize,
+    y: &mut [MaybeUninit<T>],
 ) {
     let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
     let (c_in, c_out) = (p.c_in(), p.c_out());
@@ -659,11 +645,8 @@ unsafe fn gemm_forward_raw<T: Float>(
     let tiles = p.n * p.groups * ntiles;
     let rows = rows_per_task(tiles, cog);
     let blocks = cog.div_ceil(rows.max(1));
-    assert_eq!(
-        y_len,
-        p.n * c_out * howo,
-        "gemm_forward_into: output length"
-    );
+    assert_eq!(y.len(), p.n * c_out * howo, "gemm_forward: output length");
+    let yp = SendPtr(y.as_mut_ptr().cast::<T>());
     let pointwise = p.is_pointwise();
     let col_len = if pointwise { 0 } else { k * tp };
     (0..tiles * blocks).into_par_iter().for_each(|it| {

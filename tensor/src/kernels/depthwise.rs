@@ -27,6 +27,8 @@
 //! The plane loops run under [`super::simd::dispatch`], compiled for the widest instruction set
 //! of the CPU. Forward and input-gradient tasks are `(image, channel block)` pairs.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan};
@@ -516,21 +518,22 @@ pub(crate) fn forward<T: Float>(
     // SAFETY: the row kernel writes every output element (every plane, every row of `wo`).
     unsafe {
         crate::ops::written_vec(p.n * p.c_out() * p.howo(), |y| {
-            super::depthwise_rows::forward_uninit(p, x, w, bias, act, y)
+            forward_uninit(p, x, w, bias, act, y)
         })
     }
 }
 
-/// [`forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`, fully overwritten).
-pub(crate) fn forward_into<T: Float>(
+/// [`forward`] into a caller-provided output `y` (`N × C_out × Ho × Wo`), every element of which
+/// is written and none read.
+pub(crate) fn forward_uninit<T: Float>(
     p: &ConvPlan,
     x: &[T],
     w: &[T],
     bias: Option<&[T]>,
     act: Activation,
-    y: &mut [T],
+    y: &mut [MaybeUninit<T>],
 ) {
-    super::depthwise_rows::forward_into(p, x, w, bias, act, y)
+    super::depthwise_rows::forward_uninit(p, x, w, bias, act, y)
 }
 
 /// Depthwise input gradient: `dx[n][g] = Σ_j w[g·m + j] ⋆ᵀ dy[n][g·m + j]`.
@@ -562,12 +565,7 @@ pub(crate) fn backward_input<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T
             .chunks_exact(taps)
             .flat_map(|k| k.iter().rev().copied())
             .collect();
-        // SAFETY: the row kernel writes every output element.
-        return unsafe {
-            crate::ops::written_vec(p.n * c_out * hw, |v| {
-                super::depthwise_rows::forward_uninit(&q, dy, &flipped, None, Activation::None, v)
-            })
-        };
+        return forward(&q, dy, &flipped, None, Activation::None);
     }
     let mut v = vec![T::ZERO; p.n * c_out * hw];
     blocked_forward_any(

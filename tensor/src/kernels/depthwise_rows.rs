@@ -157,9 +157,7 @@ fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: us
 #[inline(always)]
 fn store_row<T: Float>(act: Activation, row: &mut [T], dst: &mut [MaybeUninit<T>]) {
     act.apply(row);
-    for (d, &v) in dst.iter_mut().zip(row.iter()) {
-        d.write(v);
-    }
+    crate::ops::write_copy(dst, row);
 }
 
 /// One plane with a `KH × KW` kernel known at compile time (at most 64 taps): fill the
@@ -279,21 +277,6 @@ fn forward_lanes<T: Float, const L: usize, const R: usize>(
 
 /// Depthwise forward `y[n][co] = act(bias[co] + x[n][co / m] ⋆ w[co])` on NCHW rows; `y`
 /// (`N × C_out × Ho × Wo`) is fully overwritten. Any stride, dilation, padding and multiplier.
-pub(crate) fn forward_into<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-    y: &mut [T],
-) {
-    // SAFETY: `MaybeUninit<T>` has the layout of `T`, and the kernel only ever writes initialised
-    // values through the view, so `y` stays initialised.
-    let y = unsafe { &mut *(y as *mut [T] as *mut [MaybeUninit<T>]) };
-    forward_uninit(p, x, w, bias, act, y)
-}
-
-/// [`forward_into`] into memory that need not be initialised: every element of `y` is written.
 pub(crate) fn forward_uninit<T: Float>(
     p: &ConvPlan,
     x: &[T],

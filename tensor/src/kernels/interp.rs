@@ -242,6 +242,14 @@ fn linear_table<T: Float>(
         .collect()
 }
 
+/// `Some(rep)` when the nearest column map `cols` of an input `w` wide repeats every input column
+/// `rep` times in order (an integer upscale of the width, `cols[j] = j / rep`), else `None`.
+fn width_repeat(cols: &[usize], w: usize) -> Option<usize> {
+    let rep = cols.len() / w.max(1);
+    (rep > 0 && cols.len() == rep * w && cols.iter().enumerate().all(|(j, &c)| c == j / rep))
+        .then_some(rep)
+}
+
 /// Nearest upsampling/downsampling forward, as PyTorch's `upsample_nearest2d`:
 /// `out[i, j] = in[nearest_source_index(i), nearest_source_index(j)]`.
 pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Result<Vec<T>> {
@@ -260,8 +268,7 @@ pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Resu
     let (w, ow) = (g.w, g.out_w);
     // An integer upscale of the width (every input column repeated `rep` times, the common ×2):
     // rows are filled run by run instead of gathered column by column.
-    let rep = ow / w;
-    let repeats = rep > 0 && ow == rep * w && cols.iter().enumerate().all(|(j, &c)| c == j / rep);
+    let repeat = width_repeat(&cols, w);
     let fill = |out: &mut [MaybeUninit<T>]| {
         out.par_chunks_mut(g.out_h * ow)
             .zip(x.par_chunks(g.h * w))
@@ -280,7 +287,7 @@ pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Resu
                         continue;
                     }
                     let src = &plane[ih * w..ih * w + w];
-                    if repeats {
+                    if let Some(rep) = repeat {
                         for (run, &v) in orow.chunks_exact_mut(rep).zip(src) {
                             run.iter_mut().for_each(|d| {
                                 d.write(v);
@@ -319,27 +326,30 @@ pub fn upsample_nearest2d_backward<T: Float>(g: &InterpGeometry, dy: &[T]) -> Re
     let (w, ow) = (g.w, g.out_w);
     // An integer upscale of the width adds each run of `rep` gradients into one input column,
     // in the same order as the general scatter (so the sums are bit-identical).
-    let rep = ow / w;
-    let repeats = rep > 0 && ow == rep * w && cols.iter().enumerate().all(|(j, &c)| c == j / rep);
+    let repeat = width_repeat(&cols, w);
     dx.par_chunks_mut(g.h * w)
         .zip(dy.par_chunks(g.out_h * ow))
         .for_each(|(d, gy)| {
             for (&ih, grow) in rows.iter().zip(gy.chunks_exact(ow)) {
                 let dst = &mut d[ih * w..ih * w + w];
-                if repeats && rep == 2 {
-                    // Pairs of a fixed size, so the loop vectorises (de-interleaving loads).
-                    for (t, pair) in dst.iter_mut().zip(grow.chunks_exact(2)) {
-                        *t = *t + pair[0] + pair[1];
-                    }
-                } else if repeats {
-                    for (t, run) in dst.iter_mut().zip(grow.chunks_exact(rep)) {
-                        for &v in run {
-                            *t += v;
+                match repeat {
+                    Some(2) => {
+                        // Pairs of a fixed size, so the loop vectorises (de-interleaving loads).
+                        for (t, pair) in dst.iter_mut().zip(grow.chunks_exact(2)) {
+                            *t = *t + pair[0] + pair[1];
                         }
                     }
-                } else {
-                    for (&iw, &v) in cols.iter().zip(grow) {
-                        dst[iw] += v;
+                    Some(rep) => {
+                        for (t, run) in dst.iter_mut().zip(grow.chunks_exact(rep)) {
+                            for &v in run {
+                                *t += v;
+                            }
+                        }
+                    }
+                    None => {
+                        for (&iw, &v) in cols.iter().zip(grow) {
+                            dst[iw] += v;
+                        }
                     }
                 }
             }

@@ -28,6 +28,8 @@
 //! error is of the order of im2col's, see `tests/it/winograd_props.rs`). F(4×4, 3×3), with 2.25× fewer
 //! multiplies again but larger, non-dyadic transform coefficients, is not implemented.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan, SendPtr};
@@ -245,53 +247,16 @@ fn input_transform<T: Float>(
     }
 }
 
-/// Forward conv through F(2×2, 3×3): `y = conv(x, w) + bias`, then `act`. The plan must satisfy
-/// [`applicable`].
-pub(crate) fn forward<T: Float>(
+/// Forward conv through F(2×2, 3×3): `y = conv(x, w) + bias`, then `act`, into `y`
+/// (`N × C_out × Ho × Wo`), every element of which is written and none read. The plan must
+/// satisfy [`applicable`].
+pub(crate) fn forward_uninit<T: Float>(
     p: &ConvPlan,
     x: &[T],
     w: &[T],
     bias: Option<&[T]>,
     act: Activation,
-) -> Vec<T> {
-    let len = p.n * p.c_out() * p.ho * p.wo;
-    // SAFETY: the raw forward writes every element of its `len`-element output (the output
-    // transforms of all tile blocks cover every pixel of every channel).
-    unsafe {
-        crate::ops::written_vec(len, |y| {
-            forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr().cast::<T>()), len)
-        })
-    }
-}
-
-/// [`forward`] into a caller-provided output `y` of `N × C_out × Ho × Wo` elements, every one of
-/// which is overwritten.
-pub(crate) fn forward_into<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-    y: &mut [T],
-) {
-    // SAFETY: `y` is a live, exclusively borrowed slice of `y.len()` elements.
-    unsafe { forward_raw(p, x, w, bias, act, SendPtr(y.as_mut_ptr()), y.len()) }
-}
-
-/// [`forward_into`] through a raw output pointer (see `conv::gemm_forward_raw`): writes every one
-/// of the `y_len` elements, reads none.
-///
-/// # Safety
-/// `yp` must be valid for writes of `y_len` elements, and nothing else may access them during
-/// the call.
-unsafe fn forward_raw<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-    yp: SendPtr<T>,
-    y_len: usize,
+    y: &mut [MaybeUninit<T>],
 ) {
     debug_assert!(applicable(p));
     let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
@@ -302,10 +267,11 @@ unsafe fn forward_raw<T: Float>(
     let nblocks = th.div_ceil(rows_per);
     let items = p.n * p.groups * nblocks;
     assert_eq!(
-        y_len,
+        y.len(),
         p.n * c_out * ho * wo,
-        "winograd::forward_into: output length"
+        "winograd::forward: output length"
     );
+    let yp = SendPtr(y.as_mut_ptr().cast::<T>());
     (0..items).into_par_iter().for_each(|it| {
         let b = it % nblocks;
         let ng = it / nblocks;

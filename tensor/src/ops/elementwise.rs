@@ -363,35 +363,35 @@ impl<T: Float> Tensor<T> {
     }
     /// `-self`.
     pub fn neg(&self) -> Self {
-        self.map(move |v| -v)
+        self.map(|v| -v)
     }
     /// `|self|`.
     pub fn abs(&self) -> Self {
-        self.map(move |v| v.abs())
+        self.map(|v| v.abs())
     }
     /// `e^self`.
     pub fn exp(&self) -> Self {
-        self.map(move |v| v.exp())
+        self.map(|v| v.exp())
     }
     /// Natural logarithm.
     pub fn ln(&self) -> Self {
-        self.map(move |v| v.ln())
+        self.map(|v| v.ln())
     }
     /// Square root.
     pub fn sqrt(&self) -> Self {
-        self.map(move |v| v.sqrt())
+        self.map(|v| v.sqrt())
     }
     /// `1 / sqrt(self)`.
     pub fn rsqrt(&self) -> Self {
-        self.map(move |v| T::ONE / v.sqrt())
+        self.map(|v| T::ONE / v.sqrt())
     }
     /// `self²`.
     pub fn square(&self) -> Self {
-        self.map(move |v| v * v)
+        self.map(|v| v * v)
     }
     /// `1 / self`.
     pub fn recip(&self) -> Self {
-        self.map(move |v| T::ONE / v)
+        self.map(|v| T::ONE / v)
     }
     /// Logistic sigmoid `1 / (1 + e^-x)`, computed without overflow for large |x|.
     pub fn sigmoid(&self) -> Self {
@@ -399,15 +399,15 @@ impl<T: Float> Tensor<T> {
     }
     /// Hyperbolic tangent.
     pub fn tanh(&self) -> Self {
-        self.map(move |v| v.tanh())
+        self.map(|v| v.tanh())
     }
     /// `max(x, 0)`.
     pub fn relu(&self) -> Self {
-        self.map(move |v| if v > T::ZERO { v } else { T::ZERO })
+        self.map(|v| if v > T::ZERO { v } else { T::ZERO })
     }
     /// `min(max(x, 0), 6)`.
     pub fn relu6(&self) -> Self {
-        self.map(move |v| {
+        self.map(|v| {
             if v <= T::ZERO {
                 T::ZERO
             } else if v >= T::from_f64(6.0) {
@@ -431,7 +431,7 @@ impl<T: Float> Tensor<T> {
     }
     /// GELU with PyTorch's `approximate='tanh'`.
     pub fn gelu_tanh(&self) -> Self {
-        self.map(move |x| {
+        self.map(|x| {
             let k = T::from_f64((2.0 / std::f64::consts::PI).sqrt());
             T::from_f64(0.5) * x * (T::ONE + (k * (x + T::from_f64(0.044715) * x * x * x)).tanh())
         })

@@ -64,6 +64,25 @@ pub unsafe fn written_vec<U>(
     out
 }
 
+/// `slice` viewed as possibly uninitialised memory, for kernels that write their output through
+/// `MaybeUninit` (so that [`written_vec`] can hand them a fresh allocation).
+///
+/// # Safety
+/// Only initialised values may be written through the view (`MaybeUninit::write`, or a raw copy
+/// of initialised data): `slice` must stay initialised.
+pub(crate) unsafe fn as_uninit_mut<T>(slice: &mut [T]) -> &mut [std::mem::MaybeUninit<T>] {
+    // SAFETY: `MaybeUninit<T>` has the layout of `T`; the caller keeps the contents initialised.
+    unsafe { &mut *(slice as *mut [T] as *mut [std::mem::MaybeUninit<T>]) }
+}
+
+/// Copies `src` into `dst` (equal lengths), initialising it.
+pub(crate) fn write_copy<T: Copy>(dst: &mut [std::mem::MaybeUninit<T>], src: &[T]) {
+    assert_eq!(dst.len(), src.len(), "write_copy: lengths");
+    for (d, &v) in dst.iter_mut().zip(src) {
+        d.write(v);
+    }
+}
+
 /// `src.map(f)` into a new `Vec`, in parallel for large inputs.
 ///
 /// Let `f` capture what it needs by value (`move |v| v * s`): a captured reference is reloaded

@@ -255,13 +255,7 @@ impl<T: Float> Tensor<T> {
             }
             let copy = |(o, dst): (usize, &mut [MaybeUninit<T>])| {
                 let at = o * stride + start * inner;
-                let from = &src[at..at + run];
-                assert_eq!(dst.len(), run, "narrow: run length");
-                // SAFETY: `dst` and `from` both hold `run` elements and do not overlap (`dst` is
-                // part of a fresh allocation).
-                unsafe {
-                    std::ptr::copy_nonoverlapping(from.as_ptr(), dst.as_mut_ptr().cast::<T>(), run)
-                };
+                crate::ops::write_copy(dst, &src[at..at + run]);
             };
             if out.len() >= crate::ops::PAR_THRESHOLD {
                 out.par_chunks_mut(run).enumerate().for_each(copy);
@@ -518,9 +512,8 @@ fn transpose_batched<T: Float>(
 ) {
     const TILE: usize = 32;
     let plane = r * c;
-    // One task per (matrix, band of TILE output rows = source columns).
-    let bands = c.div_ceil(TILE);
-    let task = |(b, band): (usize, usize), out: &mut [MaybeUninit<T>]| {
+    // One task per band of TILE output rows (= source columns) of one matrix.
+    let task = |b: usize, band: usize, out: &mut [MaybeUninit<T>]| {
         // `out` is rows j0..j1 of output matrix b (each r long).
         let (j0, j1) = (band * TILE, ((band + 1) * TILE).min(c));
         let s = &src[b * plane..][..plane];
@@ -534,21 +527,17 @@ fn transpose_batched<T: Float>(
             }
         }
     };
-    // Output rows of all matrices, banded: matrix b's rows j0..j1 are contiguous.
-    type Band<'a, T> = ((usize, usize), &'a mut [MaybeUninit<T>]);
-    let mut chunks: Vec<Band<T>> = Vec::with_capacity(batch * bands);
-    let mut rest = dst;
-    for b in 0..batch {
-        for band in 0..bands {
-            let rows = TILE.min(c - band * TILE);
-            let (head, tail) = rest.split_at_mut(rows * r);
-            chunks.push(((b, band), head));
-            rest = tail;
-        }
-    }
     if batch * plane >= super::PAR_THRESHOLD {
-        chunks.into_par_iter().for_each(|(k, out)| task(k, out));
+        dst.par_chunks_mut(plane).enumerate().for_each(|(b, m)| {
+            m.par_chunks_mut(TILE * r)
+                .enumerate()
+                .for_each(|(band, out)| task(b, band, out))
+        });
     } else {
-        chunks.into_iter().for_each(|(k, out)| task(k, out));
+        for (b, m) in dst.chunks_mut(plane).enumerate() {
+            for (band, out) in m.chunks_mut(TILE * r).enumerate() {
+                task(b, band, out);
+            }
+        }
     }
 }
