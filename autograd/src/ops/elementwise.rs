@@ -110,8 +110,8 @@ impl<T: Float, F: Fn(T, T) -> T + Clone + Send + Sync + 'static> Op<T> for Unary
 }
 
 /// Leaky ReLU: the gradient is `g` where the input is positive and `slope·g` elsewhere, in one
-/// branch-free pass over the gradient and the input (the generic [`UnaryOp`] calls a boxed
-/// derivative per element, which does not vectorise).
+/// branch-free pass over the gradient and the input (two streams, where [`UnaryOp`] reads the
+/// output as well).
 struct LeakyReluOp<T: Float> {
     slope: T,
 }
