@@ -2,14 +2,14 @@
 //!
 //! The geometries come from one batch-1 inference and one training forward
 //! ([`record_geometries`]); each distinct non-depthwise one is run on random data with tiled
-//! im2col + GEMM and, where it applies, Winograd F(2×2, 3×3), and the table shows which one the
+//! im2col + GEMM and, where they apply, Winograd F(2×2, 3×3) and F(4×4, 3×3), and the table shows which one the
 //! automatic rule ([`ConvAlgo::Auto`]) picks. This is the measurement behind that rule
 //! (`docs/conv_algorithms.md`).
 
 use std::time::Instant;
 
 use fathom::tensor::kernels::conv::{
-    conv2d_forward_with_algo, record_geometries, Activation, Conv2dGeometry, ConvAlgo,
+    conv2d_forward_with_algo, record_geometries, Activation, Conv2dGeometry, ConvAlgo, ConvKernel,
 };
 use fathom::tensor::{Result, Rng};
 
@@ -57,19 +57,33 @@ struct Row {
     count: usize,
     im2col_ms: f64,
     winograd_ms: Option<f64>,
-    auto_winograd: bool,
+    winograd4_ms: Option<f64>,
+    auto: ConvKernel,
 }
 
 impl Row {
     fn auto_ms(&self) -> f64 {
-        match (self.auto_winograd, self.winograd_ms) {
-            (true, Some(w)) => w,
+        match (self.auto, self.winograd_ms, self.winograd4_ms) {
+            (ConvKernel::WinogradF2, Some(w), _) => w,
+            (ConvKernel::WinogradF4, _, Some(w)) => w,
             _ => self.im2col_ms,
         }
     }
     fn best_ms(&self) -> f64 {
-        self.winograd_ms
-            .map_or(self.im2col_ms, |w| w.min(self.im2col_ms))
+        [self.winograd_ms, self.winograd4_ms]
+            .into_iter()
+            .flatten()
+            .fold(self.im2col_ms, f64::min)
+    }
+}
+
+/// The name of a kernel in the table and the JSON rows: the value of `FATHOM_CONV_ALGO` that
+/// forces it.
+fn kernel_name(k: ConvKernel) -> &'static str {
+    match k {
+        ConvKernel::Im2col => "im2col",
+        ConvKernel::WinogradF2 => "winograd",
+        ConvKernel::WinogradF4 => "winograd4",
     }
 }
 
@@ -91,10 +105,13 @@ pub fn run(
             if g.is_depthwise() {
                 continue;
             }
-            let winograd_ms = if g.uses_winograd(ConvAlgo::Winograd) {
-                Some(time_algo(&g, ConvAlgo::Winograd, runs)?)
+            let (winograd_ms, winograd4_ms) = if g.uses_winograd(ConvAlgo::Winograd) {
+                (
+                    Some(time_algo(&g, ConvAlgo::Winograd, runs)?),
+                    Some(time_algo(&g, ConvAlgo::Winograd4, runs)?),
+                )
             } else {
-                None
+                (None, None)
             };
             rows.push(Row {
                 phase,
@@ -102,7 +119,8 @@ pub fn run(
                 count,
                 im2col_ms: time_algo(&g, ConvAlgo::Im2col, runs)?,
                 winograd_ms,
-                auto_winograd: g.uses_winograd(ConvAlgo::Auto),
+                winograd4_ms,
+                auto: g.forward_kernel(ConvAlgo::Auto),
             });
         }
     }
@@ -113,7 +131,8 @@ pub fn run(
                 serde_json::json!({
                     "phase": r.phase, "count": r.count, "geometry": r.g.describe(),
                     "gflop": r.g.flops() / 1e9, "im2col_ms": r.im2col_ms,
-                    "winograd_ms": r.winograd_ms, "auto": if r.auto_winograd { "winograd" } else { "im2col" },
+                    "winograd_ms": r.winograd_ms, "winograd4_ms": r.winograd4_ms,
+                    "auto": kernel_name(r.auto),
                 })
             })
             .collect();
@@ -121,13 +140,14 @@ pub fn run(
         return Ok(());
     }
     println!(
-        "{:<14} {:>5}  {:<44} {:>10} {:>8} {:>11}  {:<8}",
+        "{:<14} {:>5}  {:<44} {:>10} {:>8} {:>12} {:>12}  {:<9}",
         "phase",
         "calls",
         "conv (N, C_in→C_out, k, stride, H×W)",
         "im2col ms",
         "GFLOP/s",
         "winograd ms",
+        "winograd4 ms",
         "auto"
     );
     for r in &rows {
@@ -149,18 +169,15 @@ pub fn run(
             }
         );
         println!(
-            "{:<14} {:>5}  {:<44} {:>10.3} {:>8.1} {:>11}  {:<8}",
+            "{:<14} {:>5}  {:<44} {:>10.3} {:>8.1} {:>12} {:>12}  {:<9}",
             r.phase,
             r.count,
             shape,
             r.im2col_ms,
             g.flops() / r.im2col_ms / 1e6,
             r.winograd_ms.map_or("-".into(), |w| format!("{w:.3}")),
-            if r.auto_winograd {
-                "winograd"
-            } else {
-                "im2col"
-            }
+            r.winograd4_ms.map_or("-".into(), |w| format!("{w:.3}")),
+            kernel_name(r.auto)
         );
     }
     for phase in ["inference", "train forward"] {
@@ -171,7 +188,7 @@ pub fn run(
                 .sum()
         };
         println!(
-            "{phase}: {:.2} ms on the automatic choice, {:.2} ms on the faster of the two per conv",
+            "{phase}: {:.2} ms on the automatic choice, {:.2} ms on the fastest kernel per conv",
             sum(&|r| r.auto_ms()),
             sum(&|r| r.best_ms())
         );

@@ -531,14 +531,18 @@ fn bench_convs_times_each_distinct_conv_on_both_algorithms() {
             "{r}"
         );
         assert!(r["gflop"].as_f64().unwrap() > 0.0, "{r}");
-        // The automatic pick is Winograd only where Winograd runs at all.
+        // The automatic pick is a Winograd kernel only where that kernel runs at all.
         if r["auto"] == "winograd" {
             assert!(r["winograd_ms"].as_f64().unwrap() > 0.0, "{r}");
         }
+        if r["auto"] == "winograd4" {
+            assert!(r["winograd4_ms"].as_f64().unwrap() > 0.0, "{r}");
+        }
     }
-    // GuideDepth's 16→16 decoder convs at 64×64 (1024 tiles) take Winograd; its 3×3 convs at
-    // 8×8 and below (16 tiles or fewer at batch 1) could but do not.
-    assert!(rows.iter().any(|r| r["auto"] == "winograd"), "{v}");
+    // GuideDepth's 16→16 decoder convs at 64×64 (1024 2×2 tiles, 256 4×4 tiles) take
+    // F(4×4, 3×3); its 3×3 convs at 8×8 and below (16 2×2 tiles or fewer at batch 1) could but
+    // do not.
+    assert!(rows.iter().any(|r| r["auto"] == "winograd4"), "{v}");
     assert!(
         rows.iter()
             .any(|r| r["auto"] == "im2col" && r["winograd_ms"].is_f64()),

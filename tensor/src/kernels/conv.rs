@@ -14,10 +14,12 @@
 //!   per-task buffers and then summed.
 //! * Depthwise convs (`groups == C_in`) use direct kernels (module `depthwise`), not GEMM.
 //! * 3×3, stride-1, dilation-1 convs with at least 16 input and output channels per group (and an
-//!   output of at least 4×4) run on Winograd F(2×2, 3×3) instead (module `winograd`): the forward,
-//!   the stride-1 input gradient (through the flipped-weight forward above) and the weight gradient.
-//!   [`ConvAlgo`] documents the rule; `FATHOM_CONV_ALGO=im2col|winograd|auto` overrides it, and the
-//!   `*_with_algo` entry points take the choice explicitly.
+//!   output of at least 4×4) run on Winograd instead: F(2×2, 3×3) (module `winograd`) for the
+//!   forward, the stride-1 input gradient (through the flipped-weight forward above) and the weight
+//!   gradient, and F(4×4, 3×3) (module `winograd4`) for the forward and the stride-1 input gradient
+//!   of those with enough 4×4 tiles. [`ConvAlgo`] documents the rule;
+//!   `FATHOM_CONV_ALGO=im2col|winograd|winograd4|auto` overrides it, and the `*_with_algo` entry
+//!   points take the choice explicitly.
 //! * `conv_transpose2d` is the adjoint of the conv returned by [`ConvTranspose2dGeometry::as_conv`]:
 //!   its forward is that conv's input gradient, its input gradient is that conv's forward and its
 //!   weight gradient is that conv's weight gradient with the roles of input and output swapped.
@@ -31,7 +33,7 @@ use rayon::prelude::*;
 
 use super::depthwise;
 use super::im2col::{col2im_tile_add, im2col_tile, with_scratch};
-use super::winograd;
+use super::{winograd, winograd4};
 use crate::{ensure, Float, MatLayout, Result};
 
 /// Shapes and parameters of one 2-D convolution (PyTorch semantics).
@@ -68,14 +70,19 @@ pub struct Conv2dGeometry {
 /// type, defined in [`super::activation`].
 pub use super::activation::Activation;
 
-/// The algorithm for convolutions that can run either way (3×3, stride 1, dilation 1, not
-/// depthwise): tiled im2col + GEMM, or Winograd F(2×2, 3×3) (module `winograd`).
+/// The algorithm for convolutions that can run more than one way (3×3, stride 1, dilation 1, not
+/// depthwise): tiled im2col + GEMM, Winograd F(2×2, 3×3) (module `winograd`) or Winograd
+/// F(4×4, 3×3) (module `winograd4`, forward passes only).
 ///
 /// The entry points without an explicit algorithm use [`ConvAlgo::from_env`]. `Auto` picks Winograd
-/// when `C_in/g ≥ 16`, `C_out/g ≥ 16`, the output is at least 4×4 and the batch has at least 200 2×2 output tiles (of the conv itself, or of
-/// the forward conv that computes a stride-1 input gradient); `Winograd` forces it wherever it
-/// applies (3×3, stride 1, dilation 1, not depthwise; the input gradient additionally needs padding
-/// at most 2 per side) and falls back to im2col elsewhere; `Im2col` never uses it.
+/// when `C_in/g ≥ 16`, `C_out/g ≥ 16`, the output is at least 4×4 and the batch has at least 200
+/// 2×2 output tiles (of the conv itself, or of the forward conv that computes a stride-1 input
+/// gradient); among those, the forward runs on F(4×4, 3×3) when the batch has at least 64 4×4
+/// tiles and `C_in/g + C_out/g ≤ 512`, else on F(2×2, 3×3) (`docs/conv_algorithms.md`). The weight
+/// gradient of a conv whose forward runs on either Winograd kernel runs on F(2×2, 3×3).
+/// `Winograd` and `Winograd4` force their kernel wherever it applies (3×3, stride 1, dilation 1,
+/// not depthwise; the input gradient additionally needs padding at most 2 per side) and fall back
+/// to im2col elsewhere; `Im2col` never uses Winograd.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum ConvAlgo {
     /// The documented size rule.
@@ -83,13 +90,27 @@ pub enum ConvAlgo {
     Auto,
     /// Always tiled im2col + GEMM.
     Im2col,
-    /// Winograd wherever it applies.
+    /// Winograd F(2×2, 3×3) wherever it applies.
     Winograd,
+    /// Winograd F(4×4, 3×3) for the forward (and the stride-1 input gradient) wherever it
+    /// applies, F(2×2, 3×3) for the weight gradient.
+    Winograd4,
+}
+
+/// The kernel a non-depthwise conv's forward runs on ([`Conv2dGeometry::forward_kernel`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConvKernel {
+    /// Tiled im2col + GEMM.
+    Im2col,
+    /// Winograd F(2×2, 3×3) (module `winograd`).
+    WinogradF2,
+    /// Winograd F(4×4, 3×3) (module `winograd4`).
+    WinogradF4,
 }
 
 impl ConvAlgo {
-    /// The algorithm named by the environment variable `FATHOM_CONV_ALGO` (`im2col`, `winograd` or
-    /// `auto`; anything else or unset means `auto`), read once per process.
+    /// The algorithm named by the environment variable `FATHOM_CONV_ALGO` (`im2col`, `winograd`,
+    /// `winograd4` or `auto`; anything else or unset means `auto`), read once per process.
     pub fn from_env() -> ConvAlgo {
         static ALGO: std::sync::OnceLock<ConvAlgo> = std::sync::OnceLock::new();
         *ALGO.get_or_init(|| {
@@ -100,26 +121,48 @@ impl ConvAlgo {
             {
                 "im2col" => ConvAlgo::Im2col,
                 "winograd" => ConvAlgo::Winograd,
+                "winograd4" => ConvAlgo::Winograd4,
                 _ => ConvAlgo::Auto,
             }
         })
     }
 
-    /// Whether a non-depthwise conv with this plan runs on the Winograd kernel.
-    fn winograd(self, p: &ConvPlan) -> bool {
+    /// The kernel of the forward pass of a non-depthwise conv with this plan.
+    fn forward_kernel(self, p: &ConvPlan) -> ConvKernel {
+        let applies = winograd::applicable(p);
         match self {
-            ConvAlgo::Im2col => false,
-            ConvAlgo::Winograd => winograd::applicable(p),
-            ConvAlgo::Auto => winograd::preferred(p),
+            ConvAlgo::Im2col => ConvKernel::Im2col,
+            ConvAlgo::Winograd if applies => ConvKernel::WinogradF2,
+            ConvAlgo::Winograd4 if applies => ConvKernel::WinogradF4,
+            ConvAlgo::Auto if winograd4::preferred(p) => ConvKernel::WinogradF4,
+            ConvAlgo::Auto if winograd::preferred(p) => ConvKernel::WinogradF2,
+            _ => ConvKernel::Im2col,
         }
+    }
+
+    /// Whether the weight gradient of a non-depthwise conv with this plan runs on Winograd
+    /// F(2×2, 3×3) (the only Winograd weight gradient): whenever its forward runs on a Winograd
+    /// kernel.
+    fn winograd(self, p: &ConvPlan) -> bool {
+        self.forward_kernel(p) != ConvKernel::Im2col
     }
 }
 
 impl Conv2dGeometry {
-    /// Whether `algo` runs this conv's forward pass and weight gradient on the Winograd
-    /// F(2×2, 3×3) kernel (the input gradient is decided on its own equivalent forward conv).
+    /// Whether `algo` runs this conv's forward pass on a Winograd kernel, and so its weight
+    /// gradient on F(2×2, 3×3) (the input gradient is decided on its own equivalent forward conv).
     pub fn uses_winograd(&self, algo: ConvAlgo) -> bool {
-        self.validate().is_ok() && !self.is_depthwise() && algo.winograd(&self.plan())
+        self.forward_kernel(algo) != ConvKernel::Im2col
+    }
+
+    /// The kernel `algo` runs this conv's forward pass on (depthwise convs, which have kernels of
+    /// their own, and invalid geometries report `Im2col`).
+    pub fn forward_kernel(&self, algo: ConvAlgo) -> ConvKernel {
+        if self.validate().is_ok() && !self.is_depthwise() {
+            algo.forward_kernel(&self.plan())
+        } else {
+            ConvKernel::Im2col
+        }
     }
 
     /// A one-line description of the shapes and parameters, used in error messages.
@@ -594,10 +637,10 @@ fn forward_plan_uninit<T: Float>(
     algo: ConvAlgo,
     y: &mut [MaybeUninit<T>],
 ) {
-    if algo.winograd(p) {
-        winograd::forward_uninit(p, x, w, bias, act, y)
-    } else {
-        gemm_forward_uninit(p, x, w, bias, act, y)
+    match algo.forward_kernel(p) {
+        ConvKernel::WinogradF4 => winograd4::forward_uninit(p, x, w, bias, act, y),
+        ConvKernel::WinogradF2 => winograd::forward_uninit(p, x, w, bias, act, y),
+        ConvKernel::Im2col => gemm_forward_uninit(p, x, w, bias, act, y),
     }
 }
 

@@ -18,3 +18,4 @@ pub mod pool;
 pub mod pool_reference;
 pub mod simd;
 mod winograd;
+mod winograd4;

@@ -1,4 +1,4 @@
-//! Property tests of the Winograd F(2×2, 3×3) kernels: forced onto random 3×3, stride-1 geometries
+//! Property tests of the Winograd F(2×2, 3×3) and F(4×4, 3×3) kernels: forced onto random 3×3, stride-1 geometries
 //! (odd sizes, asymmetric padding, groups, batch, bias, activation), the forward pass, input gradient
 //! and weight gradient agree with the reference loops at the tolerances of `conv_props.rs` (f64
 //! ~1e-10); the automatic rule picks Winograd for wide convs (and for the stride-1 transposed conv
@@ -128,6 +128,18 @@ proptest! {
         check::<f32>(&c, ConvAlgo::Winograd);
     }
 
+    #[test]
+    fn forced_winograd4_matches_reference_f64(c in case()) {
+        prop_assert_eq!(c.g.forward_kernel(ConvAlgo::Winograd4), ConvKernel::WinogradF4);
+        check::<f64>(&c, ConvAlgo::Winograd4);
+    }
+
+    #[test]
+    fn forced_winograd4_matches_reference_f32(c in case()) {
+        prop_assert_eq!(c.g.forward_kernel(ConvAlgo::Winograd4), ConvKernel::WinogradF4);
+        check::<f32>(&c, ConvAlgo::Winograd4);
+    }
+
     /// Winograd and im2col agree with each other on the same data, to f64 rounding.
     #[test]
     fn winograd_agrees_with_im2col_f64(c in case()) {
@@ -203,6 +215,46 @@ fn auto_rule_picks_winograd_for_wide_3x3_stride_1() {
     g.kw = 5;
     assert!(!g.uses_winograd(ConvAlgo::Winograd));
     assert!(!geo(8, 64, (56, 56), 64, 1).uses_winograd(ConvAlgo::Im2col));
+}
+
+/// Among the convs on Winograd, the automatic rule runs the forward on F(4×4, 3×3) with at least
+/// 64 4×4 tiles and at most 512 input plus output channels per group, else on F(2×2, 3×3); the
+/// forced choices run their own kernel wherever Winograd applies.
+#[test]
+fn auto_rule_picks_winograd4_for_many_tiles_and_moderate_channels() {
+    let a = ConvAlgo::Auto;
+    let k = |g: Conv2dGeometry, algo| g.forward_kernel(algo);
+    assert_eq!(k(geo(1, 32, (56, 56), 32, 1), a), ConvKernel::WinogradF4);
+    assert_eq!(k(geo(8, 64, (28, 28), 64, 1), a), ConvKernel::WinogradF4);
+    assert_eq!(k(geo(8, 192, (14, 16), 192, 1), a), ConvKernel::WinogradF4);
+    // 7×8 4×4 tiles at batch 1 (56) is too few, 16×16 tiles of 2×2 enough for F(2×2, 3×3).
+    assert_eq!(k(geo(1, 226, (28, 32), 96, 1), a), ConvKernel::WinogradF2);
+    assert_eq!(k(geo(1, 32, (32, 32), 32, 1), a), ConvKernel::WinogradF4);
+    // 450 + 192 channels: F(2×2, 3×3) even with 128 4×4 tiles.
+    assert_eq!(k(geo(8, 450, (14, 16), 192, 1), a), ConvKernel::WinogradF2);
+    assert_eq!(k(geo(8, 256, (14, 16), 256, 1), a), ConvKernel::WinogradF4);
+    assert_eq!(k(geo(8, 257, (14, 16), 256, 1), a), ConvKernel::WinogradF2);
+    // Below F(2×2, 3×3)'s own rule neither runs.
+    assert_eq!(k(geo(1, 64, (28, 28), 64, 1), a), ConvKernel::Im2col);
+    assert_eq!(k(geo(1, 8, (56, 56), 8, 1), a), ConvKernel::Im2col);
+    // Forced.
+    assert_eq!(
+        k(geo(1, 8, (5, 5), 8, 1), ConvAlgo::Winograd4),
+        ConvKernel::WinogradF4
+    );
+    assert_eq!(
+        k(geo(1, 32, (56, 56), 32, 1), ConvAlgo::Winograd),
+        ConvKernel::WinogradF2
+    );
+    assert_eq!(
+        k(geo(1, 32, (56, 56), 32, 1), ConvAlgo::Im2col),
+        ConvKernel::Im2col
+    );
+    assert_eq!(
+        k(geo(1, 64, (56, 56), 64, 64), ConvAlgo::Winograd4),
+        ConvKernel::Im2col
+    );
+    assert!(geo(1, 32, (56, 56), 32, 1).uses_winograd(a));
 }
 
 /// The default entry points (automatic rule) on convs that take the Winograd path, including several
@@ -343,5 +395,101 @@ fn f32_error_at_wide_channels_is_bounded() {
             "C_in {c_in}: forward max rel err (vs max|y|) winograd {ew:.2e} im2col {ei:.2e}, \
              elementwise {eew:.2e} / {eei:.2e}; dx {edx:.2e}; dw {edw:.2e}"
         );
+    }
+}
+
+/// f32 Winograd F(4×4, 3×3) against the f64 reference at C_in = 64, 128, 256 and planes wide
+/// enough for its vector paths: the forward and the input gradient (its forward with the flipped
+/// weight) stay within the f32 tolerances of `conv_props.rs`, and the forward's error relative to
+/// the output's magnitude stays below 3e-5 and within 40× that of im2col. Its transform
+/// coefficients reach 8 and 1/24 where F(2×2, 3×3)'s are ±1 and ½, so its rounding error is
+/// larger: measured 5.1e-6 / 6.6e-6 / 1.1e-5 of max|y| at C_in 64 / 128 / 256, 9–24× im2col's
+/// (`docs/conv_algorithms.md`).
+#[test]
+fn f32_error_of_winograd4_is_bounded() {
+    for (c_in, h, w) in [(64usize, 14usize, 37usize), (128, 10, 33), (256, 8, 41)] {
+        let g = geo(1, c_in, (h, w), 32, 1);
+        assert_eq!(
+            g.forward_kernel(ConvAlgo::Winograd4),
+            ConvKernel::WinogradF4
+        );
+        let mut rng = Rng::seed(c_in as u64 + 1);
+        let x: Vec<f32> = rng.uniform_vec(g.input_len(), -1.0, 1.0);
+        let wt: Vec<f32> = rng.uniform_vec(g.weight_len(), -1.0, 1.0);
+        let dy: Vec<f32> = rng.uniform_vec(g.output_len(), -1.0, 1.0);
+        let (xd, wd, dyd) = (to_f64(&x), to_f64(&wt), to_f64(&dy));
+        let want = conv2d_forward_ref(&g, &xd, &wd, None);
+        let fw =
+            |algo| conv2d_forward_with_algo(&g, &x, &wt, None, Activation::None, algo).unwrap();
+        let (wino, im2col) = (fw(ConvAlgo::Winograd4), fw(ConvAlgo::Im2col));
+        let (ew, _) = rel_errors(&wino, &want);
+        let (ei, _) = rel_errors(&im2col, &want);
+        let (rt, at) = tol::<f32>(c_in * 9, 1.0, 1.0);
+        assert_close(
+            &to_f64(&wino),
+            &want,
+            rt,
+            at,
+            &format!("forward C_in {c_in}"),
+        );
+        assert!(
+            ew <= 3e-5 && ew <= 40.0 * ei,
+            "C_in {c_in}: winograd4 {ew:e} vs im2col {ei:e}"
+        );
+        let dx = conv2d_backward_input_with_algo(&g, &dy, &wt, ConvAlgo::Winograd4).unwrap();
+        let want_dx = conv2d_backward_input_ref(&g, &dyd, &wd);
+        let (edx, _) = rel_errors(&dx, &want_dx);
+        let (rt, at) = tol::<f32>(32 * 9, 1.0, 1.0);
+        assert_close(
+            &to_f64(&dx),
+            &want_dx,
+            rt,
+            at,
+            &format!("backward_input C_in {c_in}"),
+        );
+        println!(
+            "C_in {c_in}: forward max rel err (vs max|y|) winograd4 {ew:.2e} im2col {ei:.2e}; dx {edx:.2e}"
+        );
+    }
+}
+
+/// Random 3×3 stride-1 convs (2–4 input channels per group, never depthwise) on planes 29–90 wide (so that F(4×4, 3×3)'s chunked row passes,
+/// deinterleave and interleave run, with their overlapping last chunk), any padding up to 2.
+fn wide_case() -> impl Strategy<Value = Case> {
+    (
+        (1usize..=2, 2usize..=4, 1usize..=4),
+        (0usize..=2, 0usize..=2, 0usize..=2, 0usize..=2),
+        (3usize..=9, 29usize..=90, any::<bool>(), any::<u64>()),
+    )
+        .prop_map(
+            |((groups, cig, cog), (pt, pb, pl, pr), (h, w, bias, seed))| Case {
+                g: Conv2dGeometry {
+                    n: 1,
+                    c_in: groups * cig,
+                    h,
+                    w,
+                    c_out: groups * cog,
+                    kh: 3,
+                    kw: 3,
+                    stride: (1, 1),
+                    padding: [pt, pb, pl, pr],
+                    dilation: (1, 1),
+                    groups,
+                },
+                bias,
+                act: Activation::Relu,
+                seed,
+            },
+        )
+}
+
+proptest! {
+    #![proptest_config(config(64))]
+
+    #[test]
+    fn forced_winograd4_matches_reference_on_wide_planes(c in wide_case()) {
+        prop_assert_eq!(c.g.forward_kernel(ConvAlgo::Winograd4), ConvKernel::WinogradF4);
+        check::<f64>(&c, ConvAlgo::Winograd4);
+        check::<f32>(&c, ConvAlgo::Winograd4);
     }
 }
