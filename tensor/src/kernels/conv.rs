@@ -16,8 +16,8 @@
 //! * 3×3, stride-1, dilation-1 convs with at least 16 input and output channels per group (and an
 //!   output of at least 4×4) run on Winograd instead: F(2×2, 3×3) (module `winograd`) for the
 //!   forward, the stride-1 input gradient (through the flipped-weight forward above) and the weight
-//!   gradient, and F(4×4, 3×3) (module `winograd4`) for the forward and the stride-1 input gradient
-//!   of those with enough 4×4 tiles. [`ConvAlgo`] documents the rule;
+//!   gradient, and F(4×4, 3×3) (module `winograd4`) for all three on those with enough 4×4
+//!   tiles. [`ConvAlgo`] documents the rule;
 //!   `FATHOM_CONV_ALGO=im2col|winograd|winograd4|auto` overrides it, and the `*_with_algo` entry
 //!   points take the choice explicitly.
 //! * `conv_transpose2d` is the adjoint of the conv returned by [`ConvTranspose2dGeometry::as_conv`]:
@@ -72,14 +72,15 @@ pub use super::activation::Activation;
 
 /// The algorithm for convolutions that can run more than one way (3×3, stride 1, dilation 1, not
 /// depthwise): tiled im2col + GEMM, Winograd F(2×2, 3×3) (module `winograd`) or Winograd
-/// F(4×4, 3×3) (module `winograd4`, forward passes only).
+/// F(4×4, 3×3) (module `winograd4`).
 ///
 /// The entry points without an explicit algorithm use [`ConvAlgo::from_env`]. `Auto` picks Winograd
 /// when `C_in/g ≥ 16`, `C_out/g ≥ 16`, the output is at least 4×4 and the batch has at least 200
 /// 2×2 output tiles (of the conv itself, or of the forward conv that computes a stride-1 input
 /// gradient); among those, the forward runs on F(4×4, 3×3) when the batch has at least 64 4×4
 /// tiles and `C_in/g + C_out/g ≤ 512`, else on F(2×2, 3×3) (`docs/conv_algorithms.md`). The weight
-/// gradient of a conv whose forward runs on either Winograd kernel runs on F(2×2, 3×3).
+/// gradient follows the forward, except that a conv whose forward runs on F(4×4, 3×3) computes
+/// its weight gradient on F(2×2, 3×3) when its output is less than 29 wide.
 /// `Winograd` and `Winograd4` force their kernel wherever it applies (3×3, stride 1, dilation 1,
 /// not depthwise; the input gradient additionally needs padding at most 2 per side) and fall back
 /// to im2col elsewhere; `Im2col` never uses Winograd.
@@ -92,8 +93,7 @@ pub enum ConvAlgo {
     Im2col,
     /// Winograd F(2×2, 3×3) wherever it applies.
     Winograd,
-    /// Winograd F(4×4, 3×3) for the forward (and the stride-1 input gradient) wherever it
-    /// applies, F(2×2, 3×3) for the weight gradient.
+    /// Winograd F(4×4, 3×3) wherever it applies.
     Winograd4,
 }
 
@@ -140,19 +140,37 @@ impl ConvAlgo {
         }
     }
 
-    /// Whether the weight gradient of a non-depthwise conv with this plan runs on Winograd
-    /// F(2×2, 3×3) (the only Winograd weight gradient): whenever its forward runs on a Winograd
-    /// kernel.
-    fn winograd(self, p: &ConvPlan) -> bool {
-        self.forward_kernel(p) != ConvKernel::Im2col
+    /// The kernel of the weight gradient of a non-depthwise conv with this plan: F(4×4, 3×3)
+    /// where forced, or under `Auto` where the forward runs on it and the output is at least 29
+    /// wide (8 tiles per row); otherwise F(2×2, 3×3) whenever the forward runs on a Winograd
+    /// kernel, else im2col.
+    fn weight_kernel(self, p: &ConvPlan) -> ConvKernel {
+        match (self, self.forward_kernel(p)) {
+            (ConvAlgo::Winograd4, ConvKernel::WinogradF4) => ConvKernel::WinogradF4,
+            (ConvAlgo::Auto, ConvKernel::WinogradF4) if winograd4::preferred_weight_grad(p) => {
+                ConvKernel::WinogradF4
+            }
+            (_, ConvKernel::Im2col) => ConvKernel::Im2col,
+            _ => ConvKernel::WinogradF2,
+        }
     }
 }
 
 impl Conv2dGeometry {
-    /// Whether `algo` runs this conv's forward pass on a Winograd kernel, and so its weight
-    /// gradient on F(2×2, 3×3) (the input gradient is decided on its own equivalent forward conv).
+    /// Whether `algo` runs this conv's forward pass, and so its weight gradient, on a Winograd
+    /// kernel (the input gradient is decided on its own equivalent forward conv).
     pub fn uses_winograd(&self, algo: ConvAlgo) -> bool {
         self.forward_kernel(algo) != ConvKernel::Im2col
+    }
+
+    /// The kernel `algo` runs this conv's weight gradient on (`Im2col` for depthwise convs and
+    /// invalid geometries, as [`Conv2dGeometry::forward_kernel`]).
+    pub fn weight_kernel(&self, algo: ConvAlgo) -> ConvKernel {
+        if self.validate().is_ok() && !self.is_depthwise() {
+            algo.weight_kernel(&self.plan())
+        } else {
+            ConvKernel::Im2col
+        }
     }
 
     /// The kernel `algo` runs this conv's forward pass on (depthwise convs, which have kernels of
@@ -646,10 +664,10 @@ fn forward_plan_uninit<T: Float>(
 
 /// Weight gradient of a non-depthwise plan on the kernel `algo` picks.
 fn backward_weight_plan<T: Float>(p: &ConvPlan, x: &[T], dy: &[T], algo: ConvAlgo) -> Vec<T> {
-    if algo.winograd(p) {
-        winograd::backward_weight(p, x, dy)
-    } else {
-        gemm_backward_weight(p, x, dy)
+    match algo.weight_kernel(p) {
+        ConvKernel::WinogradF4 => winograd4::backward_weight(p, x, dy),
+        ConvKernel::WinogradF2 => winograd::backward_weight(p, x, dy),
+        ConvKernel::Im2col => gemm_backward_weight(p, x, dy),
     }
 }
 

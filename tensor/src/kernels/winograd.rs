@@ -26,8 +26,7 @@
 //!
 //! The transforms only add, subtract and halve, so F(2×2, 3×3) loses little accuracy (in f32 its
 //! error is of the order of im2col's, see `tests/it/winograd_props.rs`). F(4×4, 3×3), with 2.25× fewer
-//! multiplies again but larger, non-dyadic transform coefficients, is the forward of module
-//! `winograd4`; the weight gradient of convs it runs stays here.
+//! multiplies again but larger, non-dyadic transform coefficients, is module `winograd4`.
 
 use std::mem::MaybeUninit;
 

@@ -21,10 +21,13 @@
 //! output instead of 4), which is what makes it pay on the narrow, wide-plane convs of the
 //! decoders, whose time goes into the transforms.
 //!
-//! Only the forward pass is here (it also serves the stride-1 input gradient, which `conv` runs as
-//! a forward conv); the weight gradient of a conv on this kernel runs on F(2×2, 3×3). The
-//! coefficients are not dyadic, so the f32 result carries a few times F(2×2, 3×3)'s rounding error
-//! (bounded in `tests/it/winograd_props.rs`); in f64 it is exact to ~1e-14.
+//! * Forward (which also serves the stride-1 input gradient, run by `conv` as a forward conv of
+//!   `dy`): per task one image, group and block of tile rows, as in `winograd`.
+//! * Weight gradient: the adjoint, `Ū_e = Σ_tiles (A dY Aᵀ)_e · V_eᵀ` and `dW = Gᵀ Ū G`.
+//!
+//! The coefficients are not dyadic, so the f32 result carries several times F(2×2, 3×3)'s
+//! rounding error (bounded in `tests/it/winograd_props.rs`); in f64 it agrees with the reference
+//! loops to ~1e-12.
 
 use std::mem::MaybeUninit;
 
@@ -196,42 +199,42 @@ fn at<T: Float>(m: [T; 6], bias: T) -> [T; 4] {
     ]
 }
 
-/// `o[k][j] = f(i[0][j], …, i[5][j])[k]` for `j` in `0..n`: six input rows, `K` output rows
+/// `o[k][j] = f(i[0][j], …, i[I-1][j])[k]` for `j` in `0..n`: `I` input rows, `K` output rows
 /// (none aliasing an input), [`LANES`] elements at a time through local arrays (see
 /// [`chunk_starts`]); rows shorter than `LANES` one element at a time.
 #[inline(always)]
-fn rows_map<T: Float, const K: usize>(
-    i: [&[T]; 6],
+fn rows_map<T: Float, const I: usize, const K: usize>(
+    i: [&[T]; I],
     o: [&mut [T]; K],
     n: usize,
-    f: impl Fn([T; 6]) -> [T; K],
+    f: impl Fn([T; I]) -> [T; K],
 ) {
-    let i = [
-        &i[0][..n],
-        &i[1][..n],
-        &i[2][..n],
-        &i[3][..n],
-        &i[4][..n],
-        &i[5][..n],
-    ];
     let mut o = o;
     if n < LANES {
         for j in 0..n {
-            let v = f([i[0][j], i[1][j], i[2][j], i[3][j], i[4][j], i[5][j]]);
-            for k in 0..K {
-                o[k][j] = v[k];
+            let mut col = [T::ZERO; I];
+            for (c, r) in col.iter_mut().zip(&i) {
+                *c = r[j];
+            }
+            for (ok, vk) in o.iter_mut().zip(f(col)) {
+                ok[j] = vk;
             }
         }
         return;
     }
     for j in chunk_starts(n) {
-        let ld = |r: &[T]| -> [T; LANES] { r[j..j + LANES].try_into().unwrap() };
-        let a = [ld(i[0]), ld(i[1]), ld(i[2]), ld(i[3]), ld(i[4]), ld(i[5])];
+        let mut a = [[T::ZERO; LANES]; I];
+        for (ar, r) in a.iter_mut().zip(&i) {
+            ar.copy_from_slice(&r[j..j + LANES]);
+        }
         let mut r = [[T::ZERO; LANES]; K];
         for l in 0..LANES {
-            let v = f([a[0][l], a[1][l], a[2][l], a[3][l], a[4][l], a[5][l]]);
-            for k in 0..K {
-                r[k][l] = v[k];
+            let mut col = [T::ZERO; I];
+            for (c, ar) in col.iter_mut().zip(&a) {
+                *c = ar[l];
+            }
+            for (rk, vk) in r.iter_mut().zip(f(col)) {
+                rk[l] = vk;
             }
         }
         for (ok, rk) in o.iter_mut().zip(&r) {
@@ -503,6 +506,192 @@ pub(crate) fn forward_uninit<T: Float>(
             );
         })
     });
+}
+
+/// `A y` for one column `y` of four values (`A = (Aᵀ)ᵀ`, 6×4): the adjoint of [`at`].
+#[inline(always)]
+fn a_col<T: Float>(y: [T; 4]) -> [T; 6] {
+    let (two, four, eight) = (T::from_f64(2.0), T::from_f64(4.0), T::from_f64(8.0));
+    let [y0, y1, y2, y3] = y;
+    let (e, o) = (y0 + four * y2, two * y1 + eight * y3);
+    [y0, y0 + y1 + y2 + y3, y0 - y1 + y2 - y3, e + o, e - o, y3]
+}
+
+/// `Gᵀ u` for one column `u` of six values (3×6): the adjoint of the weight transform's `G`.
+#[inline(always)]
+fn gt_col<T: Float>(u: [T; 6]) -> [T; 3] {
+    let c = |v: f64| T::from_f64(v);
+    let (q, s, t, tw) = (c(0.25), c(1.0 / 6.0), c(1.0 / 24.0), c(1.0 / 12.0));
+    let [u0, u1, u2, u3, u4, u5] = u;
+    [
+        u0 * q - (u1 + u2) * s + (u3 + u4) * t,
+        (u2 - u1) * s + (u3 - u4) * tw,
+        (u3 + u4 - u1 - u2) * s + u5,
+    ]
+}
+
+/// Scratch elements `output_grad_transform` needs for `tw` tiles.
+fn grad_rows_len(tw: usize) -> usize {
+    (16 + 24) * tw
+}
+
+/// `M̄[e][co][t] = (A dY Aᵀ)[e]` for tile rows `ty0..ty1` of one image and group (`dy_img` is
+/// `cog × Ho × Wo`, zero beyond the output); `dm` holds `36 × cog × nt`, `rows` is scratch of
+/// `grad_rows_len(tw)` elements.
+#[inline(always)]
+fn output_grad_transform<T: Float>(
+    p: &ConvPlan,
+    dy_img: &[T],
+    ty0: usize,
+    ty1: usize,
+    tw: usize,
+    dm: &mut [T],
+    rows: &mut [T],
+) {
+    let (ho, wo) = (p.ho, p.wo);
+    let nt = (ty1 - ty0) * tw;
+    let es = p.cog * nt;
+    // ph[4·i + c]: output row i of each tile of the tile row, column phase c; q[4·k + c]: row k
+    // of A dY, column phase c.
+    let (ph, q) = rows[..grad_rows_len(tw)].split_at_mut(16 * tw);
+    for co in 0..p.cog {
+        let plane = &dy_img[co * ho * wo..][..ho * wo];
+        for ty in ty0..ty1 {
+            for (i, r) in ph.chunks_exact_mut(4 * tw).enumerate() {
+                let oh = 4 * ty + i;
+                if oh < ho {
+                    deinterleave4(&plane[oh * wo..][..wo], 0, tw, r);
+                } else {
+                    r.fill(T::ZERO);
+                }
+            }
+            // Down the tile's rows, phase by phase: four output rows give six rows of A dY.
+            for c in 0..4 {
+                let y = |i: usize| &ph[(4 * i + c) * tw..][..tw];
+                let out: [&mut [T]; 6] = {
+                    let mut it = q.chunks_exact_mut(tw).skip(c).step_by(4);
+                    let mut next = || it.next().unwrap();
+                    [next(), next(), next(), next(), next(), next()]
+                };
+                rows_map([y(0), y(1), y(2), y(3)], out, tw, a_col);
+            }
+            // Along the columns: the four phases of row k give elements 6k..6k + 6.
+            let off = co * nt + (ty - ty0) * tw;
+            for k in 0..6 {
+                let c = |c: usize| &q[(4 * k + c) * tw..][..tw];
+                rows_map(
+                    [c(0), c(1), c(2), c(3)],
+                    rows_mut6(dm, es, 6 * k, off, tw),
+                    tw,
+                    a_col,
+                );
+            }
+        }
+    }
+}
+
+/// Weight gradient through F(4×4, 3×3) (the adjoint of [`forward_uninit`]): with
+/// `M̄_e = A dY Aᵀ` per tile (zero beyond the output), `Ū_e = Σ_tiles M̄_e · V_eᵀ` (per-task
+/// accumulators, summed at the end) and `dW = Gᵀ Ū G`, as `C_out × C_in/g × 3 × 3`. The plan
+/// must satisfy [`applicable`].
+pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
+    debug_assert!(applicable(p));
+    let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
+    let (c_in, c_out) = (p.c_in(), p.c_out());
+    let (th, tw) = (ho.div_ceil(4), wo.div_ceil(4));
+    let threads = rayon::current_num_threads().max(1);
+    let rows_per = block_rows(p, th, tw, E * std::mem::size_of::<T>(), 4);
+    let nblocks = th.div_ceil(rows_per);
+    let items = p.n * p.groups * nblocks;
+    let parts = threads.min(items).max(1);
+    let per = items.div_ceil(parts);
+    let ulen = p.groups * E * cog * cig;
+    let scratch =
+        E * (cig + cog) * rows_per * tw + input_rows_len(rows_per, tw).max(grad_rows_len(tw));
+    let bufs: Vec<Vec<T>> = (0..parts)
+        .into_par_iter()
+        .map(|pi| {
+            let mut acc = vec![T::ZERO; ulen];
+            with_scratch(scratch, |buf: &mut [T]| {
+                for it in (pi * per).min(items)..((pi + 1) * per).min(items) {
+                    // Group-major order keeps one group's accumulator hot.
+                    let gi = it / (p.n * nblocks);
+                    let ni = (it / nblocks) % p.n;
+                    let b = it % nblocks;
+                    let ty0 = b * rows_per;
+                    let ty1 = (ty0 + rows_per).min(th);
+                    let nt = (ty1 - ty0) * tw;
+                    let (v, rest) = buf.split_at_mut(E * cig * nt);
+                    let (dm, rows) = rest.split_at_mut(E * cog * nt);
+                    let x_img = &x[(ni * c_in + gi * cig) * hw..][..cig * hw];
+                    let dy_img = &dy[(ni * c_out + gi * cog) * ho * wo..][..cog * ho * wo];
+                    dispatch(
+                        #[inline(always)]
+                        || {
+                            input_transform(p, x_img, ty0, ty1, tw, v, rows);
+                            output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows);
+                        },
+                    );
+                    let ag = &mut acc[gi * E * cog * cig..][..E * cog * cig];
+                    for e in 0..E {
+                        T::gemm(
+                            &mut ag[e * cog * cig..][..cog * cig],
+                            MatLayout::row_major(cog, cig),
+                            &dm[e * cog * nt..][..cog * nt],
+                            MatLayout::row_major(cog, nt),
+                            &v[e * cig * nt..][..cig * nt],
+                            MatLayout::row_major(cig, nt).t(),
+                            T::ONE,
+                            true,
+                            parts == 1 && threads > 1,
+                        );
+                    }
+                }
+            });
+            acc
+        })
+        .collect();
+    let mut it = bufs.into_iter();
+    let mut du = it.next().unwrap_or_else(|| vec![T::ZERO; ulen]);
+    for b in it {
+        du.iter_mut().zip(&b).for_each(|(d, &v)| *d += v);
+    }
+    let mut dw = vec![T::ZERO; c_out * cig * 9];
+    dw.par_chunks_mut(cig * 9)
+        .enumerate()
+        .for_each(|(oc, dwo)| {
+            let (gi, co) = (oc / cog, oc % cog);
+            let ug = &du[gi * E * cog * cig..][..E * cog * cig];
+            for ci in 0..cig {
+                let uv = |e: usize| ug[(e * cog + co) * cig + ci];
+                // cols[j] = Gᵀ applied down column j of Ū (3 values), then Gᵀ along each row.
+                let cols: [[T; 3]; 6] = [0, 1, 2, 3, 4, 5].map(|j| {
+                    gt_col([
+                        uv(j),
+                        uv(6 + j),
+                        uv(12 + j),
+                        uv(18 + j),
+                        uv(24 + j),
+                        uv(30 + j),
+                    ])
+                });
+                let out = &mut dwo[ci * 9..][..9];
+                for (i, row) in out.chunks_exact_mut(3).enumerate() {
+                    row.copy_from_slice(&gt_col([
+                        cols[0][i], cols[1][i], cols[2][i], cols[3][i], cols[4][i], cols[5][i],
+                    ]));
+                }
+            }
+        });
+    dw
+}
+
+/// Whether the automatic choice runs the weight gradient of a conv whose forward
+/// [`preferred`] puts here on this kernel too: with fewer than 8 tiles per tile row the blocks
+/// hold so few tiles that the accumulation into the 36 `C_out × C_in` accumulators dominates
+/// (`docs/conv_algorithms.md`).
+pub(crate) fn preferred_weight_grad(p: &ConvPlan) -> bool {
+    preferred(p) && p.wo.div_ceil(4) >= 8
 }
 
 /// Fewest 4×4 output tiles (over the whole batch) for which the automatic choice picks

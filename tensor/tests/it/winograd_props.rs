@@ -399,8 +399,8 @@ fn f32_error_at_wide_channels_is_bounded() {
 }
 
 /// f32 Winograd F(4×4, 3×3) against the f64 reference at C_in = 64, 128, 256 and planes wide
-/// enough for its vector paths: the forward and the input gradient (its forward with the flipped
-/// weight) stay within the f32 tolerances of `conv_props.rs`, and the forward's error relative to
+/// enough for its vector paths: the forward, the input gradient (its forward with the flipped
+/// weight) and the weight gradient stay within the f32 tolerances of `conv_props.rs`, and the forward's error relative to
 /// the output's magnitude stays below 3e-5 and within 40× that of im2col. Its transform
 /// coefficients reach 8 and 1/24 where F(2×2, 3×3)'s are ±1 and ½, so its rounding error is
 /// larger: measured 5.1e-6 / 6.6e-6 / 1.1e-5 of max|y| at C_in 64 / 128 / 256, 9–24× im2col's
@@ -447,8 +447,20 @@ fn f32_error_of_winograd4_is_bounded() {
             at,
             &format!("backward_input C_in {c_in}"),
         );
+        let dw = conv2d_backward_weight_with_algo(&g, &x, &dy, ConvAlgo::Winograd4).unwrap();
+        let want_dw = conv2d_backward_weight_ref(&g, &xd, &dyd);
+        let (edw, _) = rel_errors(&dw, &want_dw);
+        let (rt, at) = tol::<f32>(h * w, 1.0, 1.0);
+        assert_close(
+            &to_f64(&dw),
+            &want_dw,
+            rt,
+            at,
+            &format!("backward_weight C_in {c_in}"),
+        );
         println!(
-            "C_in {c_in}: forward max rel err (vs max|y|) winograd4 {ew:.2e} im2col {ei:.2e}; dx {edx:.2e}"
+            "C_in {c_in}: forward max rel err (vs max|y|) winograd4 {ew:.2e} im2col {ei:.2e}; \
+             dx {edx:.2e}; dw {edw:.2e}"
         );
     }
 }
@@ -492,4 +504,28 @@ proptest! {
         check::<f64>(&c, ConvAlgo::Winograd4);
         check::<f32>(&c, ConvAlgo::Winograd4);
     }
+}
+
+/// The weight gradient follows the forward onto F(4×4, 3×3) under the automatic rule only where
+/// the output is at least 29 wide; forced, it always does.
+#[test]
+fn weight_gradient_kernel_follows_the_forward() {
+    let a = ConvAlgo::Auto;
+    let g = geo(8, 64, (56, 56), 64, 1);
+    assert_eq!(g.forward_kernel(a), ConvKernel::WinogradF4);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF4);
+    let g = geo(8, 192, (14, 16), 192, 1);
+    assert_eq!(g.forward_kernel(a), ConvKernel::WinogradF4);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
+    assert_eq!(g.weight_kernel(ConvAlgo::Winograd4), ConvKernel::WinogradF4);
+    let g = geo(8, 64, (28, 29), 64, 1);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF4);
+    let g = geo(8, 64, (28, 28), 64, 1);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
+    let g = geo(8, 450, (14, 16), 192, 1);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
+    let g = geo(1, 64, (28, 28), 64, 1);
+    assert_eq!(g.weight_kernel(a), ConvKernel::Im2col);
+    assert_eq!(g.weight_kernel(ConvAlgo::Winograd), ConvKernel::WinogradF2);
+    assert_eq!(g.weight_kernel(ConvAlgo::Im2col), ConvKernel::Im2col);
 }
