@@ -500,7 +500,7 @@ fn info_lists_models_and_counts_parameters_and_flops() {
 }
 
 #[test]
-fn bench_convs_times_each_distinct_conv_on_both_algorithms() {
+fn bench_convs_times_each_distinct_conv_on_every_kernel() {
     let dir = workdir("bench-convs");
     let args = [
         "bench",

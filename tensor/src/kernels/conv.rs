@@ -16,8 +16,10 @@
 //! * 3×3, stride-1, dilation-1 convs with at least 16 input and output channels per group (and an
 //!   output of at least 4×4) run on Winograd instead: F(2×2, 3×3) (module `winograd`) for the
 //!   forward, the stride-1 input gradient (through the flipped-weight forward above) and the weight
-//!   gradient, and F(4×4, 3×3) (module `winograd4`) for all three on those with enough 4×4
-//!   tiles. [`ConvAlgo`] documents the rule;
+//!   gradient, and F(4×4, 3×3) (module `winograd4`) instead where the batch has enough 4×4 tiles
+//!   and the channels are not too many (its weight gradient only on outputs at least 29 wide
+//!   with at most 384 channels).
+//!   [`ConvAlgo`] documents the rule;
 //!   `FATHOM_CONV_ALGO=im2col|winograd|winograd4|auto` overrides it, and the `*_with_algo` entry
 //!   points take the choice explicitly.
 //! * `conv_transpose2d` is the adjoint of the conv returned by [`ConvTranspose2dGeometry::as_conv`]:
@@ -80,7 +82,8 @@ pub use super::activation::Activation;
 /// gradient); among those, the forward runs on F(4×4, 3×3) when the batch has at least 64 4×4
 /// tiles and `C_in/g + C_out/g ≤ 512`, else on F(2×2, 3×3) (`docs/conv_algorithms.md`). The weight
 /// gradient follows the forward, except that a conv whose forward runs on F(4×4, 3×3) computes
-/// its weight gradient on F(2×2, 3×3) when its output is less than 29 wide.
+/// its weight gradient on F(2×2, 3×3) when its output is less than 29 wide or it has more than
+/// 384 input plus output channels per group.
 /// `Winograd` and `Winograd4` force their kernel wherever it applies (3×3, stride 1, dilation 1,
 /// not depthwise; the input gradient additionally needs padding at most 2 per side) and fall back
 /// to im2col elsewhere; `Im2col` never uses Winograd.
@@ -97,7 +100,8 @@ pub enum ConvAlgo {
     Winograd4,
 }
 
-/// The kernel a non-depthwise conv's forward runs on ([`Conv2dGeometry::forward_kernel`]).
+/// A kernel a non-depthwise conv's forward pass or weight gradient runs on
+/// ([`Conv2dGeometry::forward_kernel`], [`Conv2dGeometry::weight_kernel`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConvKernel {
     /// Tiled im2col + GEMM.
@@ -141,9 +145,9 @@ impl ConvAlgo {
     }
 
     /// The kernel of the weight gradient of a non-depthwise conv with this plan: F(4×4, 3×3)
-    /// where forced, or under `Auto` where the forward runs on it and the output is at least 29
-    /// wide (8 tiles per row); otherwise F(2×2, 3×3) whenever the forward runs on a Winograd
-    /// kernel, else im2col.
+    /// where forced, or under `Auto` where the forward runs on it, the output is at least 29
+    /// wide (8 tiles per row) and `C_in/g + C_out/g ≤ 384`; otherwise F(2×2, 3×3) whenever the
+    /// forward runs on a Winograd kernel, else im2col.
     fn weight_kernel(self, p: &ConvPlan) -> ConvKernel {
         match (self, self.forward_kernel(p)) {
             (ConvAlgo::Winograd4, ConvKernel::WinogradF4) => ConvKernel::WinogradF4,

@@ -71,17 +71,11 @@ pub(crate) fn preferred(p: &ConvPlan) -> bool {
 /// Tile rows per task: `V` and `M` of the block within [`BLOCK_BYTES`] (at least one tile row),
 /// and at least 4 tasks per thread when the batch allows it. `elem_bytes` is the size of one
 /// channel's transformed tile (16 or 36 elements).
-pub(crate) fn block_rows(
-    p: &ConvPlan,
-    th: usize,
-    tw: usize,
-    elem_bytes: usize,
-    tasks_per_thread: usize,
-) -> usize {
+pub(crate) fn block_rows(p: &ConvPlan, th: usize, tw: usize, elem_bytes: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let per_tile = (p.cig + p.cog) * elem_bytes;
     let mut rows = (BLOCK_BYTES / per_tile / tw).clamp(1, th);
-    while rows > 1 && p.n * p.groups * th.div_ceil(rows) < tasks_per_thread * threads {
+    while rows > 1 && p.n * p.groups * th.div_ceil(rows) < 4 * threads {
         rows = rows.div_ceil(2);
     }
     // Even out the blocks.
@@ -270,7 +264,7 @@ pub(crate) fn forward_uninit<T: Float>(
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let (th, tw) = (ho.div_ceil(2), wo.div_ceil(2));
     let u = transform_weight(p, w);
-    let rows_per = block_rows(p, th, tw, 16 * std::mem::size_of::<T>(), 4);
+    let rows_per = block_rows(p, th, tw, 16 * std::mem::size_of::<T>());
     let nblocks = th.div_ceil(rows_per);
     let items = p.n * p.groups * nblocks;
     assert_eq!(
@@ -457,7 +451,7 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let (th, tw) = (ho.div_ceil(2), wo.div_ceil(2));
     let threads = rayon::current_num_threads().max(1);
-    let rows_per = block_rows(p, th, tw, 16 * std::mem::size_of::<T>(), 4);
+    let rows_per = block_rows(p, th, tw, 16 * std::mem::size_of::<T>());
     let nblocks = th.div_ceil(rows_per);
     let items = p.n * p.groups * nblocks;
     let parts = threads.min(items).max(1);

@@ -1,5 +1,5 @@
-//! Winograd F(4×4, 3×3) forward convolution (Lavin & Gray 2015, interpolation points 0, ±1, ±2,
-//! ∞) for 3×3, stride-1, dilation-1 convs.
+//! Winograd F(4×4, 3×3) convolution (Lavin & Gray 2015, interpolation points 0, ±1, ±2, ∞) for
+//! 3×3, stride-1, dilation-1 convs: forward and weight gradient.
 //!
 //! The output plane is cut into 4×4 tiles; tile `(ty, tx)` reads the 6×6 input patch starting at
 //! row `4·ty - pt`, column `4·tx - pl` (zero outside the input). With
@@ -26,8 +26,8 @@
 //! * Weight gradient: the adjoint, `Ū_e = Σ_tiles (A dY Aᵀ)_e · V_eᵀ` and `dW = Gᵀ Ū G`.
 //!
 //! The coefficients are not dyadic, so the f32 result carries several times F(2×2, 3×3)'s
-//! rounding error (bounded in `tests/it/winograd_props.rs`); in f64 it agrees with the reference
-//! loops to ~1e-12.
+//! rounding error (bounded in `tests/it/winograd_props.rs`); in f64 the property tests hold it
+//! to the reference loops within 1e-10 like the other kernels.
 
 use std::mem::MaybeUninit;
 
@@ -42,19 +42,24 @@ use crate::{Float, MatLayout};
 /// Elements of the transformed domain: a 6×6 tile.
 const E: usize = 36;
 
+/// Elements per step of the row transforms. With six input and up to six output rows a plain
+/// loop over slices does not vectorise (LLVM gives up on the runtime alias checks between twelve
+/// pointers), so the rows are read into fixed-size local arrays, transformed there and stored.
+const LANES: usize = 8;
+
 /// `U[g][e][co][ci] = (G w[g·cog + co][ci] Gᵀ)[e]`, `groups × 36 × cog × cig`.
 fn transform_weight<T: Float>(p: &ConvPlan, w: &[T]) -> Vec<T> {
     let (cig, cog) = (p.cig, p.cog);
     let c = |v: f64| T::from_f64(v);
-    let (q, s, t, tw) = (c(0.25), c(1.0 / 6.0), c(1.0 / 24.0), c(1.0 / 12.0));
+    let (q, s, t, twelfth) = (c(0.25), c(1.0 / 6.0), c(1.0 / 24.0), c(1.0 / 12.0));
     // G applied to a column (g0, g1, g2).
     let gcol = move |g0: T, g1: T, g2: T| -> [T; 6] {
         [
             g0 * q,
             -(g0 + g1 + g2) * s,
             -(g0 - g1 + g2) * s,
-            g0 * t + g1 * tw + g2 * s,
-            g0 * t - g1 * tw + g2 * s,
+            g0 * t + g1 * twelfth + g2 * s,
+            g0 * t - g1 * twelfth + g2 * s,
             g2,
         ]
     };
@@ -165,14 +170,9 @@ fn chunk_starts(n: usize) -> impl Iterator<Item = usize> {
         .chain(std::iter::once(n - LANES))
 }
 
-/// Elements per step of the row transforms. With six input and up to six output rows a plain
-/// loop over slices does not vectorise (LLVM gives up on the runtime alias checks between twelve
-/// pointers), so the rows are read into fixed-size local arrays, transformed there and stored.
-const LANES: usize = 8;
-
 /// `Bᵀ d` for one column `d` of six values.
 #[inline(always)]
-fn bt<T: Float>(d: [T; 6]) -> [T; 6] {
+fn bt_col<T: Float>(d: [T; 6]) -> [T; 6] {
     let (two, four, five) = (T::from_f64(2.0), T::from_f64(4.0), T::from_f64(5.0));
     let [d0, d1, d2, d3, d4, d5] = d;
     [
@@ -187,7 +187,7 @@ fn bt<T: Float>(d: [T; 6]) -> [T; 6] {
 
 /// `Aᵀ m + bias` for one column `m` of six values.
 #[inline(always)]
-fn at<T: Float>(m: [T; 6], bias: T) -> [T; 4] {
+fn at_col<T: Float>(m: [T; 6], bias: T) -> [T; 4] {
     let (two, four, eight) = (T::from_f64(2.0), T::from_f64(4.0), T::from_f64(8.0));
     let (a, b) = (m[1] + m[2], m[1] - m[2]);
     let (c, d) = (m[3] + m[4], m[3] - m[4]);
@@ -246,14 +246,14 @@ fn rows_map<T: Float, const I: usize, const K: usize>(
 /// `o = Bᵀ d` for six input rows `d` and six output rows `o`, element by element over `n`.
 #[inline(always)]
 fn bt_rows<T: Float>(d: [&[T]; 6], o: [&mut [T]; 6], n: usize) {
-    rows_map(d, o, n, bt);
+    rows_map(d, o, n, bt_col);
 }
 
 /// `o = Aᵀ m + bias` for six input rows `m` and four output rows `o`, element by element over
 /// `n`.
 #[inline(always)]
 fn at_rows<T: Float>(m: [&[T]; 6], o: [&mut [T]; 4], n: usize, bias: T) {
-    rows_map(m, o, n, |v| at(v, bias));
+    rows_map(m, o, n, |v| at_col(v, bias));
 }
 
 /// Four rows of `len` elements of `v` starting at row `r0` (rows `stride` apart), each sliced
@@ -291,9 +291,14 @@ fn output_rows_len(nt: usize) -> usize {
     (24 + 16) * nt
 }
 
-/// Scratch elements of one task: `V`, `M` and the row buffers.
+/// Scratch elements of one forward task: `V`, `M` and the row buffers.
 fn scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
     E * (p.cig + p.cog) * rows * tw + input_rows_len(rows, tw).max(output_rows_len(rows * tw))
+}
+
+/// Scratch elements of one weight-gradient task: `V`, `M̄` and the row buffers.
+fn weight_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
+    E * (p.cig + p.cog) * rows * tw + input_rows_len(rows, tw).max(grad_rows_len(tw))
 }
 
 /// `V[e][ci][t] = (Bᵀ d B)[e]` for the tiles of tile rows `ty0..ty1` of one image and group
@@ -461,15 +466,15 @@ pub(crate) fn forward_uninit<T: Float>(
     let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let (th, tw) = (ho.div_ceil(4), wo.div_ceil(4));
-    let u = transform_weight(p, w);
-    let rows_per = block_rows(p, th, tw, E * std::mem::size_of::<T>(), 4);
-    let nblocks = th.div_ceil(rows_per);
-    let items = p.n * p.groups * nblocks;
     assert_eq!(
         y.len(),
         p.n * c_out * ho * wo,
         "winograd4::forward: output length"
     );
+    let u = transform_weight(p, w);
+    let rows_per = block_rows(p, th, tw, E * std::mem::size_of::<T>());
+    let nblocks = th.div_ceil(rows_per);
+    let items = p.n * p.groups * nblocks;
     let yp = SendPtr(y.as_mut_ptr().cast::<T>());
     (0..items).into_par_iter().for_each(|it| {
         let b = it % nblocks;
@@ -508,7 +513,7 @@ pub(crate) fn forward_uninit<T: Float>(
     });
 }
 
-/// `A y` for one column `y` of four values (`A = (Aᵀ)ᵀ`, 6×4): the adjoint of [`at`].
+/// `A y` for one column `y` of four values (`A = (Aᵀ)ᵀ`, 6×4): the adjoint of [`at_col`].
 #[inline(always)]
 fn a_col<T: Float>(y: [T; 4]) -> [T; 6] {
     let (two, four, eight) = (T::from_f64(2.0), T::from_f64(4.0), T::from_f64(8.0));
@@ -521,11 +526,11 @@ fn a_col<T: Float>(y: [T; 4]) -> [T; 6] {
 #[inline(always)]
 fn gt_col<T: Float>(u: [T; 6]) -> [T; 3] {
     let c = |v: f64| T::from_f64(v);
-    let (q, s, t, tw) = (c(0.25), c(1.0 / 6.0), c(1.0 / 24.0), c(1.0 / 12.0));
+    let (q, s, t, twelfth) = (c(0.25), c(1.0 / 6.0), c(1.0 / 24.0), c(1.0 / 12.0));
     let [u0, u1, u2, u3, u4, u5] = u;
     [
         u0 * q - (u1 + u2) * s + (u3 + u4) * t,
-        (u2 - u1) * s + (u3 - u4) * tw,
+        (u2 - u1) * s + (u3 - u4) * twelfth,
         (u3 + u4 - u1 - u2) * s + u5,
     ]
 }
@@ -578,9 +583,9 @@ fn output_grad_transform<T: Float>(
             // Along the columns: the four phases of row k give elements 6k..6k + 6.
             let off = co * nt + (ty - ty0) * tw;
             for k in 0..6 {
-                let c = |c: usize| &q[(4 * k + c) * tw..][..tw];
+                let phase = |c: usize| &q[(4 * k + c) * tw..][..tw];
                 rows_map(
-                    [c(0), c(1), c(2), c(3)],
+                    [phase(0), phase(1), phase(2), phase(3)],
                     rows_mut6(dm, es, 6 * k, off, tw),
                     tw,
                     a_col,
@@ -600,14 +605,13 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
     let (c_in, c_out) = (p.c_in(), p.c_out());
     let (th, tw) = (ho.div_ceil(4), wo.div_ceil(4));
     let threads = rayon::current_num_threads().max(1);
-    let rows_per = block_rows(p, th, tw, E * std::mem::size_of::<T>(), 4);
+    let rows_per = block_rows(p, th, tw, E * std::mem::size_of::<T>());
     let nblocks = th.div_ceil(rows_per);
     let items = p.n * p.groups * nblocks;
     let parts = threads.min(items).max(1);
     let per = items.div_ceil(parts);
     let ulen = p.groups * E * cog * cig;
-    let scratch =
-        E * (cig + cog) * rows_per * tw + input_rows_len(rows_per, tw).max(grad_rows_len(tw));
+    let scratch = weight_scratch_len(p, rows_per, tw);
     let bufs: Vec<Vec<T>> = (0..parts)
         .into_par_iter()
         .map(|pi| {
@@ -686,12 +690,16 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
     dw
 }
 
+/// Most `C_in/g + C_out/g` for which the automatic choice runs a weight gradient here.
+pub(crate) const MAX_WEIGHT_GRAD_CHANNELS: usize = 384;
+
 /// Whether the automatic choice runs the weight gradient of a conv whose forward
-/// [`preferred`] puts here on this kernel too: with fewer than 8 tiles per tile row the blocks
-/// hold so few tiles that the accumulation into the 36 `C_out × C_in` accumulators dominates
-/// (`docs/conv_algorithms.md`).
+/// [`preferred`] puts here on this kernel too: at least 8 tiles per tile row and at most
+/// [`MAX_WEIGHT_GRAD_CHANNELS`] channels. Narrower outputs or wider channels leave so few tiles
+/// per cache block that the accumulation into the 36 `C_out × C_in` accumulators, not the GEMMs,
+/// dominates (`docs/conv_algorithms.md`).
 pub(crate) fn preferred_weight_grad(p: &ConvPlan) -> bool {
-    preferred(p) && p.wo.div_ceil(4) >= 8
+    preferred(p) && p.wo.div_ceil(4) >= 8 && p.cig + p.cog <= MAX_WEIGHT_GRAD_CHANNELS
 }
 
 /// Fewest 4×4 output tiles (over the whole batch) for which the automatic choice picks

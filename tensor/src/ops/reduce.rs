@@ -372,26 +372,56 @@ impl<T: Float> Tensor<T> {
     }
 
     fn softmax_impl(&self, op: &'static str, axis: usize, log: bool) -> Result<Self> {
-        let (_, n, inner) = self.around(op, axis)?;
+        let (outer, n, inner) = self.around(op, axis)?;
         let d = self.data();
         let mut out = vec![T::ZERO; d.len()];
-        let body = |o: usize, dst: &mut [T]| {
-            let src = &d[o * n * inner..(o + 1) * n * inner];
-            if inner == 1 {
-                softmax_row(src, dst, log);
+        let par = d.len() >= super::PAR_THRESHOLD;
+        if n * inner == 0 {
+            return Ok(Tensor::from_parts(out, self.shape().to_vec()));
+        }
+        if inner == 1 {
+            let body = |(o, dst): (usize, &mut [T])| softmax_row(&d[o * n..][..n], dst, log);
+            if par {
+                out.par_chunks_mut(n).enumerate().for_each(body);
             } else {
-                softmax_columns(src, dst, n, inner, log);
+                out.chunks_mut(n).enumerate().for_each(body);
             }
-        };
-        if n * inner > 0 {
-            if d.len() >= super::PAR_THRESHOLD {
-                out.par_chunks_mut(n * inner)
-                    .enumerate()
-                    .for_each(|(o, c)| body(o, c));
+        } else {
+            // Tasks over (block, column range): a channel softmax of one image (N = 1, along C)
+            // is a single block and ran on one thread.
+            let threads = if par { rayon::current_num_threads() } else { 1 };
+            let ranges = (2 * threads)
+                .div_ceil(outer)
+                .clamp(1, inner.div_ceil(COLUMN_TILE));
+            let per = inner
+                .div_ceil(ranges)
+                .next_multiple_of(COLUMN_TILE)
+                .min(inner);
+            let ranges = inner.div_ceil(per);
+            let op = crate::kernels::conv::SendPtr(out.as_mut_ptr());
+            let task = |t: usize| {
+                let (o, r) = (t / ranges, t % ranges);
+                let cols = r * per..((r + 1) * per).min(inner);
+                // SAFETY: `out` has `outer·n·inner` elements and block `o` starts at `o·n·inner`;
+                // the task writes only the columns `cols` of that block's `n` rows, and no two
+                // tasks share a (block, column) pair. `out` is not otherwise accessed until the
+                // loop has finished.
+                unsafe {
+                    softmax_columns(
+                        &d[o * n * inner..][..n * inner],
+                        op,
+                        o * n * inner,
+                        n,
+                        inner,
+                        cols,
+                        log,
+                    )
+                };
+            };
+            if par {
+                (0..outer * ranges).into_par_iter().for_each(task);
             } else {
-                out.chunks_mut(n * inner)
-                    .enumerate()
-                    .for_each(|(o, c)| body(o, c));
+                (0..outer * ranges).for_each(task);
             }
         }
         Ok(Tensor::from_parts(out, self.shape().to_vec()))
@@ -428,16 +458,37 @@ fn softmax_row<T: Float>(x: &[T], dst: &mut [T], log: bool) {
     }
 }
 
-/// Softmax over the `n` rows of an `n × inner` block (row stride `inner`), column by column but
-/// walking memory in order: a tile of columns at a time, three contiguous passes (max, exp and
-/// sum, scale), one `exp` per element. The stride-`inner` walk of the plain loop misses the TLB
-/// on every element for channel softmaxes of feature maps (N×C×H×W along C).
-fn softmax_columns<T: Float>(x: &[T], dst: &mut [T], n: usize, inner: usize, log: bool) {
-    const TILE: usize = 256;
+/// Columns [`softmax_columns`] takes at a time.
+const COLUMN_TILE: usize = 256;
+
+/// Softmax over the `n` rows of an `n × inner` block `x` (row stride `inner`) for the columns
+/// `cols`, written to the block at `out + at`, column by column but walking memory in order: a
+/// tile of columns at a time, three contiguous passes (max, exp and sum, scale), one `exp` per
+/// element. The stride-`inner` walk of the plain loop misses the TLB on every element for channel
+/// softmaxes of feature maps (N×C×H×W along C).
+///
+/// # Safety
+/// `out + at` must point at `n·inner` writable elements, of which no other thread reads or writes
+/// the columns `cols` of any row while this runs.
+unsafe fn softmax_columns<T: Float>(
+    x: &[T],
+    out: crate::kernels::conv::SendPtr<T>,
+    at: usize,
+    n: usize,
+    inner: usize,
+    cols: std::ops::Range<usize>,
+    log: bool,
+) {
+    const TILE: usize = COLUMN_TILE;
     let mut m = [T::ZERO; TILE];
     let mut s = [T::ZERO; TILE];
-    for c0 in (0..inner).step_by(TILE) {
-        let w = TILE.min(inner - c0);
+    // SAFETY (of every use): row `k`'s columns `c0..c0 + w` lie within `cols` and within the
+    // block, which the caller gives this call alone.
+    let row_out = |k: usize, c0: usize, w: usize| unsafe {
+        std::slice::from_raw_parts_mut(out.get().add(at + k * inner + c0), w)
+    };
+    for c0 in cols.clone().step_by(TILE) {
+        let w = TILE.min(cols.end - c0);
         let (m, s) = (&mut m[..w], &mut s[..w]);
         m.fill(T::NEG_INFINITY);
         s.fill(T::ZERO);
@@ -452,7 +503,7 @@ fn softmax_columns<T: Float>(x: &[T], dst: &mut [T], n: usize, inner: usize, log
             .for_each(|mj| *mj = T::ZERO);
         for k in 0..n {
             let row = &x[k * inner + c0..k * inner + c0 + w];
-            let out = &mut dst[k * inner + c0..k * inner + c0 + w];
+            let out = row_out(k, c0, w);
             for j in 0..w {
                 out[j] = row[j] - m[j];
             }
@@ -466,7 +517,7 @@ fn softmax_columns<T: Float>(x: &[T], dst: &mut [T], n: usize, inner: usize, log
         }
         for k in 0..n {
             let row = &x[k * inner + c0..k * inner + c0 + w];
-            let out = &mut dst[k * inner + c0..k * inner + c0 + w];
+            let out = row_out(k, c0, w);
             if log {
                 for j in 0..w {
                     out[j] = row[j] - m[j] - s[j];

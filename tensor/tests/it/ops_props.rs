@@ -487,3 +487,44 @@ fn conversions_round_trip() {
     let c: Tensor<f64> = x.cast();
     assert_eq!(c.cast::<f32>(), x);
 }
+
+/// Channel softmax of one large image (N = 1, above the parallel threshold): the columns are
+/// split into ranges on several threads, the last range partial, and every column still matches
+/// the reference; the same for two images and for log-softmax.
+#[test]
+fn softmax_over_channels_of_one_large_image_splits_columns() {
+    for (shape, seed) in [
+        ([1usize, 9, 5000], 3u64),
+        ([2, 3, 6001], 4),
+        ([1, 80, 1000], 5),
+    ] {
+        let x = rand_t(&shape, seed);
+        let [n, c, inner] = shape;
+        for (log, y) in [
+            (false, x.softmax(1).unwrap()),
+            (true, x.log_softmax(1).unwrap()),
+        ] {
+            for o in 0..n {
+                for i in 0..inner {
+                    let at = |k: usize| (o * c + k) * inner + i;
+                    let m = (0..c)
+                        .map(|k| x.data()[at(k)])
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    let z: f64 = (0..c).map(|k| (x.data()[at(k)] - m).exp()).sum();
+                    for k in 0..c {
+                        let want = if log {
+                            x.data()[at(k)] - m - z.ln()
+                        } else {
+                            (x.data()[at(k)] - m).exp() / z
+                        };
+                        let got = y.data()[at(k)];
+                        assert!(
+                            (got - want).abs() < 1e-13,
+                            "{shape:?} log={log} o={o} k={k} i={i}: {got} vs {want}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

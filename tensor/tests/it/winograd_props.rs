@@ -227,7 +227,8 @@ fn auto_rule_picks_winograd4_for_many_tiles_and_moderate_channels() {
     assert_eq!(k(geo(1, 32, (56, 56), 32, 1), a), ConvKernel::WinogradF4);
     assert_eq!(k(geo(8, 64, (28, 28), 64, 1), a), ConvKernel::WinogradF4);
     assert_eq!(k(geo(8, 192, (14, 16), 192, 1), a), ConvKernel::WinogradF4);
-    // 7×8 4×4 tiles at batch 1 (56) is too few, 16×16 tiles of 2×2 enough for F(2×2, 3×3).
+    // 7×8 4×4 tiles at batch 1 (56) is too few, 14×16 tiles of 2×2 (224) enough for
+    // F(2×2, 3×3).
     assert_eq!(k(geo(1, 226, (28, 32), 96, 1), a), ConvKernel::WinogradF2);
     assert_eq!(k(geo(1, 32, (32, 32), 32, 1), a), ConvKernel::WinogradF4);
     // 450 + 192 channels: F(2×2, 3×3) even with 128 4×4 tiles.
@@ -507,7 +508,7 @@ proptest! {
 }
 
 /// The weight gradient follows the forward onto F(4×4, 3×3) under the automatic rule only where
-/// the output is at least 29 wide; forced, it always does.
+/// the output is at least 29 wide and there are at most 384 channels; forced, it always does.
 #[test]
 fn weight_gradient_kernel_follows_the_forward() {
     let a = ConvAlgo::Auto;
@@ -524,8 +525,52 @@ fn weight_gradient_kernel_follows_the_forward() {
     assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
     let g = geo(8, 450, (14, 16), 192, 1);
     assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
+    let g = geo(8, 226, (28, 32), 96, 1);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF4);
+    let g = geo(8, 256, (32, 32), 128, 1);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF4);
+    let g = geo(8, 256, (32, 32), 129, 1);
+    assert_eq!(g.forward_kernel(a), ConvKernel::WinogradF4);
+    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
     let g = geo(1, 64, (28, 28), 64, 1);
     assert_eq!(g.weight_kernel(a), ConvKernel::Im2col);
     assert_eq!(g.weight_kernel(ConvAlgo::Winograd), ConvKernel::WinogradF2);
     assert_eq!(g.weight_kernel(ConvAlgo::Im2col), ConvKernel::Im2col);
+}
+
+/// F(4×4, 3×3) forced on geometries at the edges of its vector paths: output widths 29–36 (8–9
+/// tiles per row, 7–9 whole quads), 17–38 input channels per group (a partial chunk of the
+/// weight transform after a full one), padding up to 3 on each side (a whole zero phase in the
+/// deinterleave); forward, input and weight gradient in f64 and f32 against the reference.
+#[test]
+fn winograd4_at_the_edges_of_its_vector_paths() {
+    for (i, wo) in (29usize..=36).enumerate() {
+        let (pt, pb, pl, pr) = (i % 4, (i + 1) % 4, 3 - i % 4, i % 3);
+        let g = Conv2dGeometry {
+            n: 1 + i % 2,
+            c_in: 17 + 3 * i,
+            h: 6 + i,
+            w: wo + 2 - pl - pr,
+            c_out: 5 + i,
+            kh: 3,
+            kw: 3,
+            stride: (1, 1),
+            padding: [pt, pb, pl, pr],
+            dilation: (1, 1),
+            groups: 1,
+        };
+        assert_eq!(g.out_hw().1, wo);
+        assert_eq!(
+            g.forward_kernel(ConvAlgo::Winograd4),
+            ConvKernel::WinogradF4
+        );
+        let c = Case {
+            g,
+            bias: true,
+            act: Activation::Relu,
+            seed: i as u64,
+        };
+        check::<f64>(&c, ConvAlgo::Winograd4);
+        check::<f32>(&c, ConvAlgo::Winograd4);
+    }
 }
