@@ -35,7 +35,9 @@ use rayon::prelude::*;
 
 use super::depthwise;
 use super::im2col::{col2im_tile_add, im2col_tile, with_scratch};
-use super::{winograd, winograd4};
+use super::winograd::F2;
+use super::winograd4::F4;
+use super::{winograd, winograd4, winograd_driver};
 use crate::{ensure, Float, MatLayout, Result};
 
 /// Shapes and parameters of one 2-D convolution (PyTorch semantics).
@@ -660,8 +662,8 @@ fn forward_plan_uninit<T: Float>(
     y: &mut [MaybeUninit<T>],
 ) {
     match algo.forward_kernel(p) {
-        ConvKernel::WinogradF4 => winograd4::forward_uninit(p, x, w, bias, act, y),
-        ConvKernel::WinogradF2 => winograd::forward_uninit(p, x, w, bias, act, y),
+        ConvKernel::WinogradF4 => winograd_driver::forward_uninit::<F4, T>(p, x, w, bias, act, y),
+        ConvKernel::WinogradF2 => winograd_driver::forward_uninit::<F2, T>(p, x, w, bias, act, y),
         ConvKernel::Im2col => gemm_forward_uninit(p, x, w, bias, act, y),
     }
 }
@@ -669,8 +671,8 @@ fn forward_plan_uninit<T: Float>(
 /// Weight gradient of a non-depthwise plan on the kernel `algo` picks.
 fn backward_weight_plan<T: Float>(p: &ConvPlan, x: &[T], dy: &[T], algo: ConvAlgo) -> Vec<T> {
     match algo.weight_kernel(p) {
-        ConvKernel::WinogradF4 => winograd4::backward_weight(p, x, dy),
-        ConvKernel::WinogradF2 => winograd::backward_weight(p, x, dy),
+        ConvKernel::WinogradF4 => winograd_driver::backward_weight::<F4, T>(p, x, dy),
+        ConvKernel::WinogradF2 => winograd_driver::backward_weight::<F2, T>(p, x, dy),
         ConvKernel::Im2col => gemm_backward_weight(p, x, dy),
     }
 }

@@ -19,3 +19,4 @@ pub mod pool_reference;
 pub mod simd;
 mod winograd;
 mod winograd4;
+mod winograd_driver;

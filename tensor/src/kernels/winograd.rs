@@ -14,35 +14,25 @@
 //! channel and tile instead of 36. Over all channels the 16 elements of the transformed domain are
 //! 16 independent GEMMs `M_e (C_out/g × tiles) = U_e (C_out/g × C_in/g) · V_e (C_in/g × tiles)`.
 //!
-//! * Forward: the weight transform `U` is computed once per call. A rayon task takes one image, one
-//!   group and a block of whole tile rows sized so that `V` and `M` stay in L2 (~1 MiB), transforms
-//!   the input into `V`, runs the 16 GEMMs and transforms `M` back, cropping the partial tiles at
-//!   the bottom and right edges and applying bias and activation on the way out.
-//! * Input gradient (stride 1): the caller runs it as the forward conv of `dy` with the flipped,
-//!   transposed weight (see `conv::backward_input_as_forward`), which lands here.
-//! * Weight gradient: the adjoint of the forward. With `M̄_e = A dY Aᵀ` (the 2×2 output-gradient
-//!   tile, zero beyond the output, lifted to 4×4), `Ū_e += M̄_e · V_eᵀ` over all tiles (per-task
-//!   accumulators, summed at the end), and `dW = Gᵀ Ū G`.
+//! The shared driver (`winograd_driver`, through [`F2`]) runs the forward (which also serves the
+//! stride-1 input gradient: the caller runs it as the forward conv of `dy` with the flipped,
+//! transposed weight, see `conv::backward_input_as_forward`) and the weight gradient, the adjoint:
+//! with `M̄_e = A dY Aᵀ` (the 2×2 output-gradient tile, zero beyond the output, lifted to 4×4),
+//! `Ū_e = Σ_tiles M̄_e · V_eᵀ` and `dW = Gᵀ Ū G`. This module holds the transforms and the rule.
 //!
 //! The transforms only add, subtract and halve, so F(2×2, 3×3) loses little accuracy (in f32 its
 //! error is of the order of im2col's, see `tests/it/winograd_props.rs`). F(4×4, 3×3), with 2.25× fewer
 //! multiplies again but larger, non-dyadic transform coefficients, is module `winograd4`.
 
-use std::mem::MaybeUninit;
-
 use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan, SendPtr};
-use super::im2col::with_scratch;
-use super::simd::dispatch;
-use crate::{Float, MatLayout};
+use super::winograd_driver::Variant;
+use crate::Float;
 
 /// Smallest `C_in/g` and `C_out/g` for which the automatic choice picks Winograd: below it the
 /// transforms, not the GEMMs, dominate and im2col is as fast.
 pub(crate) const MIN_CHANNELS: usize = 16;
-
-/// Bytes of `V` and `M` one task aims to keep in cache.
-const BLOCK_BYTES: usize = 1024 * 1024;
 
 /// True when the kernel can run the conv: 3×3, stride 1, dilation 1 (any padding and groups).
 pub(crate) fn applicable(p: &ConvPlan) -> bool {
@@ -66,20 +56,6 @@ pub(crate) fn preferred(p: &ConvPlan) -> bool {
         && p.ho >= 4
         && p.wo >= 4
         && tiles >= MIN_TILES
-}
-
-/// Tile rows per task: `V` and `M` of the block within [`BLOCK_BYTES`] (at least one tile row),
-/// and at least 4 tasks per thread when the batch allows it. `elem_bytes` is the size of one
-/// channel's transformed tile (16 or 36 elements).
-pub(crate) fn block_rows(p: &ConvPlan, th: usize, tw: usize, elem_bytes: usize) -> usize {
-    let threads = rayon::current_num_threads().max(1);
-    let per_tile = (p.cig + p.cog) * elem_bytes;
-    let mut rows = (BLOCK_BYTES / per_tile / tw).clamp(1, th);
-    while rows > 1 && p.n * p.groups * th.div_ceil(rows) < 4 * threads {
-        rows = rows.div_ceil(2);
-    }
-    // Even out the blocks.
-    th.div_ceil(th.div_ceil(rows))
 }
 
 /// `U[g][e][co][ci] = (G w[g·cog + co][ci] Gᵀ)[e]`, `groups × 16 × cog × cig`.
@@ -248,68 +224,6 @@ fn input_transform<T: Float>(
     }
 }
 
-/// Forward conv through F(2×2, 3×3): `y = conv(x, w) + bias`, then `act`, into `y`
-/// (`N × C_out × Ho × Wo`), every element of which is written and none read. The plan must
-/// satisfy [`applicable`].
-pub(crate) fn forward_uninit<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-    y: &mut [MaybeUninit<T>],
-) {
-    debug_assert!(applicable(p));
-    let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
-    let (c_in, c_out) = (p.c_in(), p.c_out());
-    let (th, tw) = (ho.div_ceil(2), wo.div_ceil(2));
-    let u = transform_weight(p, w);
-    let rows_per = block_rows(p, th, tw, 16 * std::mem::size_of::<T>());
-    let nblocks = th.div_ceil(rows_per);
-    let items = p.n * p.groups * nblocks;
-    assert_eq!(
-        y.len(),
-        p.n * c_out * ho * wo,
-        "winograd::forward: output length"
-    );
-    let yp = SendPtr(y.as_mut_ptr().cast::<T>());
-    (0..items).into_par_iter().for_each(|it| {
-        let b = it % nblocks;
-        let ng = it / nblocks;
-        let (ni, gi) = (ng / p.groups, ng % p.groups);
-        let ty0 = b * rows_per;
-        let ty1 = (ty0 + rows_per).min(th);
-        let nt = (ty1 - ty0) * tw;
-        with_scratch(scratch_len(p, rows_per, tw), |buf: &mut [T]| {
-            let (v, rest) = buf.split_at_mut(16 * cig * nt);
-            let (m, rows) = rest.split_at_mut(16 * cog * nt);
-            let x_img = &x[(ni * c_in + gi * cig) * hw..][..cig * hw];
-            dispatch(
-                #[inline(always)]
-                || input_transform(p, x_img, ty0, ty1, tw, v, rows),
-            );
-            let ug = &u[gi * 16 * cog * cig..][..16 * cog * cig];
-            for e in 0..16 {
-                T::gemm(
-                    &mut m[e * cog * nt..][..cog * nt],
-                    MatLayout::row_major(cog, nt),
-                    &ug[e * cog * cig..][..cog * cig],
-                    MatLayout::row_major(cog, cig),
-                    &v[e * cig * nt..][..cig * nt],
-                    MatLayout::row_major(cig, nt),
-                    T::ONE,
-                    false,
-                    false,
-                );
-            }
-            dispatch(
-                #[inline(always)]
-                || output_transform(p, m, ty0, ty1, tw, ni, gi, bias, act, yp, rows),
-            );
-        })
-    });
-}
-
 /// `y = Aᵀ m A` per tile for tile rows `ty0..ty1` of image `ni`, group `gi`, plus bias, then the
 /// activation, cropped to the output and written through `yp` (`N × C_out × Ho × Wo`).
 #[allow(clippy::too_many_arguments)]
@@ -443,68 +357,10 @@ fn output_grad_transform<T: Float>(
     }
 }
 
-/// Weight gradient through F(2×2, 3×3) (the adjoint of [`forward`]): `dW` as
-/// `C_out × C_in/g × 3 × 3`. The plan must satisfy [`applicable`].
-pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
-    debug_assert!(applicable(p));
-    let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
-    let (c_in, c_out) = (p.c_in(), p.c_out());
-    let (th, tw) = (ho.div_ceil(2), wo.div_ceil(2));
-    let threads = rayon::current_num_threads().max(1);
-    let rows_per = block_rows(p, th, tw, 16 * std::mem::size_of::<T>());
-    let nblocks = th.div_ceil(rows_per);
-    let items = p.n * p.groups * nblocks;
-    let parts = threads.min(items).max(1);
-    let per = items.div_ceil(parts);
-    let ulen = p.groups * 16 * cog * cig;
-    let bufs: Vec<Vec<T>> = (0..parts)
-        .into_par_iter()
-        .map(|pi| {
-            let mut acc = vec![T::ZERO; ulen];
-            with_scratch(scratch_len(p, rows_per, tw), |buf: &mut [T]| {
-                for it in (pi * per).min(items)..((pi + 1) * per).min(items) {
-                    // Group-major order keeps one group's accumulator hot.
-                    let gi = it / (p.n * nblocks);
-                    let ni = (it / nblocks) % p.n;
-                    let b = it % nblocks;
-                    let ty0 = b * rows_per;
-                    let ty1 = (ty0 + rows_per).min(th);
-                    let nt = (ty1 - ty0) * tw;
-                    let (v, rest) = buf.split_at_mut(16 * cig * nt);
-                    let (dm, rows) = rest.split_at_mut(16 * cog * nt);
-                    let x_img = &x[(ni * c_in + gi * cig) * hw..][..cig * hw];
-                    let dy_img = &dy[(ni * c_out + gi * cog) * ho * wo..][..cog * ho * wo];
-                    dispatch(
-                        #[inline(always)]
-                        || {
-                            input_transform(p, x_img, ty0, ty1, tw, v, rows);
-                            output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows);
-                        },
-                    );
-                    let ag = &mut acc[gi * 16 * cog * cig..][..16 * cog * cig];
-                    for e in 0..16 {
-                        T::gemm(
-                            &mut ag[e * cog * cig..][..cog * cig],
-                            MatLayout::row_major(cog, cig),
-                            &dm[e * cog * nt..][..cog * nt],
-                            MatLayout::row_major(cog, nt),
-                            &v[e * cig * nt..][..cig * nt],
-                            MatLayout::row_major(cig, nt).t(),
-                            T::ONE,
-                            true,
-                            parts == 1 && threads > 1,
-                        );
-                    }
-                }
-            });
-            acc
-        })
-        .collect();
-    let mut it = bufs.into_iter();
-    let mut du = it.next().unwrap_or_else(|| vec![T::ZERO; ulen]);
-    for b in it {
-        du.iter_mut().zip(&b).for_each(|(d, &v)| *d += v);
-    }
+/// `dW = Gᵀ Ū G` of the summed weight-gradient accumulators `du` (`groups × 16 × cog × cig`), as
+/// `C_out × C_in/g × 3 × 3`.
+fn weight_from_transformed<T: Float>(p: &ConvPlan, du: &[T]) -> Vec<T> {
+    let (cig, cog, c_out) = (p.cig, p.cog, p.c_out());
     // dW = Gᵀ Ū G; Gᵀ maps (u0, u1, u2, u3) to (u0 + ½(u1 + u2), ½(u1 - u2), ½(u1 + u2) + u3).
     let half = T::from_f64(0.5);
     let gt = |u: [T; 4]| {
@@ -529,4 +385,71 @@ pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<
             }
         });
     dw
+}
+
+/// F(2×2, 3×3) as a [`Variant`] of the shared Winograd driver.
+pub(crate) struct F2;
+
+impl Variant for F2 {
+    const TILE: usize = 2;
+    const E: usize = 16;
+
+    fn transform_weight<T: Float>(p: &ConvPlan, w: &[T]) -> Vec<T> {
+        transform_weight(p, w)
+    }
+
+    fn forward_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
+        scratch_len(p, rows, tw)
+    }
+
+    fn weight_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
+        scratch_len(p, rows, tw)
+    }
+
+    #[inline(always)]
+    fn input_transform<T: Float>(
+        p: &ConvPlan,
+        x_img: &[T],
+        ty0: usize,
+        ty1: usize,
+        tw: usize,
+        v: &mut [T],
+        rows: &mut [T],
+    ) {
+        input_transform(p, x_img, ty0, ty1, tw, v, rows)
+    }
+
+    #[inline(always)]
+    fn output_transform<T: Float>(
+        p: &ConvPlan,
+        m: &[T],
+        ty0: usize,
+        ty1: usize,
+        tw: usize,
+        ni: usize,
+        gi: usize,
+        bias: Option<&[T]>,
+        act: Activation,
+        yp: SendPtr<T>,
+        rows: &mut [T],
+    ) {
+        output_transform(p, m, ty0, ty1, tw, ni, gi, bias, act, yp, rows)
+    }
+
+    #[inline(always)]
+    fn output_grad_transform<T: Float>(
+        p: &ConvPlan,
+        dy_img: &[T],
+        ty0: usize,
+        ty1: usize,
+        tw: usize,
+        dm: &mut [T],
+        rows: &mut [T],
+    ) {
+        output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows)
+    }
+
+    fn weight_from_transformed<T: Float>(p: &ConvPlan, du: &[T]) -> Vec<T> {
+        weight_from_transformed(p, du)
+    }
 }

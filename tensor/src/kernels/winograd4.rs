@@ -21,23 +21,20 @@
 //! output instead of 4), which is what makes it pay on the narrow, wide-plane convs of the
 //! decoders, whose time goes into the transforms.
 //!
-//! * Forward (which also serves the stride-1 input gradient, run by `conv` as a forward conv of
-//!   `dy`): per task one image, group and block of tile rows, as in `winograd`.
-//! * Weight gradient: the adjoint, `Ū_e = Σ_tiles (A dY Aᵀ)_e · V_eᵀ` and `dW = Gᵀ Ū G`.
+//! The shared driver (`winograd_driver`, through [`F4`]) runs the forward (which also serves the
+//! stride-1 input gradient, run by `conv` as a forward conv of `dy`) and the weight gradient, the
+//! adjoint: `Ū_e = Σ_tiles (A dY Aᵀ)_e · V_eᵀ` and `dW = Gᵀ Ū G`. This module holds the
+//! transforms and the rule.
 //!
 //! The coefficients are not dyadic, so the f32 result carries several times F(2×2, 3×3)'s
 //! rounding error (bounded in `tests/it/winograd_props.rs`); in f64 the property tests hold it
 //! to the reference loops within 1e-10 like the other kernels.
 
-use std::mem::MaybeUninit;
-
 use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan, SendPtr};
-use super::im2col::with_scratch;
-use super::simd::dispatch;
-use super::winograd::{applicable, block_rows};
-use crate::{Float, MatLayout};
+use super::winograd_driver::Variant;
+use crate::Float;
 
 /// Elements of the transformed domain: a 6×6 tile.
 const E: usize = 36;
@@ -451,68 +448,6 @@ fn interleave4<T: Float>(ph: [&[T]; 4], dst: &mut [T]) {
     }
 }
 
-/// Forward conv through F(4×4, 3×3): `y = conv(x, w) + bias`, then `act`, into `y`
-/// (`N × C_out × Ho × Wo`), every element of which is written and none read. The plan must
-/// satisfy [`applicable`].
-pub(crate) fn forward_uninit<T: Float>(
-    p: &ConvPlan,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-    y: &mut [MaybeUninit<T>],
-) {
-    debug_assert!(applicable(p));
-    let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
-    let (c_in, c_out) = (p.c_in(), p.c_out());
-    let (th, tw) = (ho.div_ceil(4), wo.div_ceil(4));
-    assert_eq!(
-        y.len(),
-        p.n * c_out * ho * wo,
-        "winograd4::forward: output length"
-    );
-    let u = transform_weight(p, w);
-    let rows_per = block_rows(p, th, tw, E * std::mem::size_of::<T>());
-    let nblocks = th.div_ceil(rows_per);
-    let items = p.n * p.groups * nblocks;
-    let yp = SendPtr(y.as_mut_ptr().cast::<T>());
-    (0..items).into_par_iter().for_each(|it| {
-        let b = it % nblocks;
-        let ng = it / nblocks;
-        let (ni, gi) = (ng / p.groups, ng % p.groups);
-        let ty0 = b * rows_per;
-        let ty1 = (ty0 + rows_per).min(th);
-        let nt = (ty1 - ty0) * tw;
-        with_scratch(scratch_len(p, rows_per, tw), |buf: &mut [T]| {
-            let (v, rest) = buf.split_at_mut(E * cig * nt);
-            let (m, rows) = rest.split_at_mut(E * cog * nt);
-            let x_img = &x[(ni * c_in + gi * cig) * hw..][..cig * hw];
-            dispatch(
-                #[inline(always)]
-                || input_transform(p, x_img, ty0, ty1, tw, v, rows),
-            );
-            let ug = &u[gi * E * cog * cig..][..E * cog * cig];
-            for e in 0..E {
-                T::gemm(
-                    &mut m[e * cog * nt..][..cog * nt],
-                    MatLayout::row_major(cog, nt),
-                    &ug[e * cog * cig..][..cog * cig],
-                    MatLayout::row_major(cog, cig),
-                    &v[e * cig * nt..][..cig * nt],
-                    MatLayout::row_major(cig, nt),
-                    T::ONE,
-                    false,
-                    false,
-                );
-            }
-            dispatch(
-                #[inline(always)]
-                || output_transform(p, m, ty0, ty1, tw, ni, gi, bias, act, yp, rows),
-            );
-        })
-    });
-}
-
 /// `A y` for one column `y` of four values (`A = (Aᵀ)ᵀ`, 6×4): the adjoint of [`at_col`].
 #[inline(always)]
 fn a_col<T: Float>(y: [T; 4]) -> [T; 6] {
@@ -595,71 +530,10 @@ fn output_grad_transform<T: Float>(
     }
 }
 
-/// Weight gradient through F(4×4, 3×3) (the adjoint of [`forward_uninit`]): with
-/// `M̄_e = A dY Aᵀ` per tile (zero beyond the output), `Ū_e = Σ_tiles M̄_e · V_eᵀ` (per-task
-/// accumulators, summed at the end) and `dW = Gᵀ Ū G`, as `C_out × C_in/g × 3 × 3`. The plan
-/// must satisfy [`applicable`].
-pub(crate) fn backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
-    debug_assert!(applicable(p));
-    let (cig, cog, hw, ho, wo) = (p.cig, p.cog, p.hw(), p.ho, p.wo);
-    let (c_in, c_out) = (p.c_in(), p.c_out());
-    let (th, tw) = (ho.div_ceil(4), wo.div_ceil(4));
-    let threads = rayon::current_num_threads().max(1);
-    let rows_per = block_rows(p, th, tw, E * std::mem::size_of::<T>());
-    let nblocks = th.div_ceil(rows_per);
-    let items = p.n * p.groups * nblocks;
-    let parts = threads.min(items).max(1);
-    let per = items.div_ceil(parts);
-    let ulen = p.groups * E * cog * cig;
-    let scratch = weight_scratch_len(p, rows_per, tw);
-    let bufs: Vec<Vec<T>> = (0..parts)
-        .into_par_iter()
-        .map(|pi| {
-            let mut acc = vec![T::ZERO; ulen];
-            with_scratch(scratch, |buf: &mut [T]| {
-                for it in (pi * per).min(items)..((pi + 1) * per).min(items) {
-                    // Group-major order keeps one group's accumulator hot.
-                    let gi = it / (p.n * nblocks);
-                    let ni = (it / nblocks) % p.n;
-                    let b = it % nblocks;
-                    let ty0 = b * rows_per;
-                    let ty1 = (ty0 + rows_per).min(th);
-                    let nt = (ty1 - ty0) * tw;
-                    let (v, rest) = buf.split_at_mut(E * cig * nt);
-                    let (dm, rows) = rest.split_at_mut(E * cog * nt);
-                    let x_img = &x[(ni * c_in + gi * cig) * hw..][..cig * hw];
-                    let dy_img = &dy[(ni * c_out + gi * cog) * ho * wo..][..cog * ho * wo];
-                    dispatch(
-                        #[inline(always)]
-                        || {
-                            input_transform(p, x_img, ty0, ty1, tw, v, rows);
-                            output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows);
-                        },
-                    );
-                    let ag = &mut acc[gi * E * cog * cig..][..E * cog * cig];
-                    for e in 0..E {
-                        T::gemm(
-                            &mut ag[e * cog * cig..][..cog * cig],
-                            MatLayout::row_major(cog, cig),
-                            &dm[e * cog * nt..][..cog * nt],
-                            MatLayout::row_major(cog, nt),
-                            &v[e * cig * nt..][..cig * nt],
-                            MatLayout::row_major(cig, nt).t(),
-                            T::ONE,
-                            true,
-                            parts == 1 && threads > 1,
-                        );
-                    }
-                }
-            });
-            acc
-        })
-        .collect();
-    let mut it = bufs.into_iter();
-    let mut du = it.next().unwrap_or_else(|| vec![T::ZERO; ulen]);
-    for b in it {
-        du.iter_mut().zip(&b).for_each(|(d, &v)| *d += v);
-    }
+/// `dW = Gᵀ Ū G` of the summed weight-gradient accumulators `du` (`groups × 36 × cog × cig`), as
+/// `C_out × C_in/g × 3 × 3`.
+fn weight_from_transformed<T: Float>(p: &ConvPlan, du: &[T]) -> Vec<T> {
+    let (cig, cog, c_out) = (p.cig, p.cog, p.c_out());
     let mut dw = vec![T::ZERO; c_out * cig * 9];
     dw.par_chunks_mut(cig * 9)
         .enumerate()
@@ -717,4 +591,71 @@ pub(crate) const MAX_CHANNELS: usize = 512;
 pub(crate) fn preferred(p: &ConvPlan) -> bool {
     let tiles = p.n * p.ho.div_ceil(4) * p.wo.div_ceil(4);
     super::winograd::preferred(p) && tiles >= MIN_TILES && p.cig + p.cog <= MAX_CHANNELS
+}
+
+/// F(4×4, 3×3) as a [`Variant`] of the shared Winograd driver.
+pub(crate) struct F4;
+
+impl Variant for F4 {
+    const TILE: usize = 4;
+    const E: usize = 36;
+
+    fn transform_weight<T: Float>(p: &ConvPlan, w: &[T]) -> Vec<T> {
+        transform_weight(p, w)
+    }
+
+    fn forward_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
+        scratch_len(p, rows, tw)
+    }
+
+    fn weight_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
+        weight_scratch_len(p, rows, tw)
+    }
+
+    #[inline(always)]
+    fn input_transform<T: Float>(
+        p: &ConvPlan,
+        x_img: &[T],
+        ty0: usize,
+        ty1: usize,
+        tw: usize,
+        v: &mut [T],
+        rows: &mut [T],
+    ) {
+        input_transform(p, x_img, ty0, ty1, tw, v, rows)
+    }
+
+    #[inline(always)]
+    fn output_transform<T: Float>(
+        p: &ConvPlan,
+        m: &[T],
+        ty0: usize,
+        ty1: usize,
+        tw: usize,
+        ni: usize,
+        gi: usize,
+        bias: Option<&[T]>,
+        act: Activation,
+        yp: SendPtr<T>,
+        rows: &mut [T],
+    ) {
+        output_transform(p, m, ty0, ty1, tw, ni, gi, bias, act, yp, rows)
+    }
+
+    #[inline(always)]
+    fn output_grad_transform<T: Float>(
+        p: &ConvPlan,
+        dy_img: &[T],
+        ty0: usize,
+        ty1: usize,
+        tw: usize,
+        dm: &mut [T],
+        rows: &mut [T],
+    ) {
+        output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows)
+    }
+
+    fn weight_from_transformed<T: Float>(p: &ConvPlan, du: &[T]) -> Vec<T> {
+        weight_from_transformed(p, du)
+    }
 }
