@@ -399,16 +399,22 @@ fn f32_error_at_wide_channels_is_bounded() {
     }
 }
 
-/// f32 Winograd F(4×4, 3×3) against the f64 reference at C_in = 64, 128, 256 and planes wide
-/// enough for its vector paths: the forward, the input gradient (its forward with the flipped
-/// weight) and the weight gradient stay within the f32 tolerances of `conv_props.rs`, and the forward's error relative to
-/// the output's magnitude stays below 3e-5 and within 40× that of im2col. Its transform
+/// f32 Winograd F(4×4, 3×3) against the f64 reference at C_in = 64, 128, 256 and 480 (with 32
+/// outputs the widest conv the automatic rule gives it), on planes wide enough for its vector
+/// paths: the forward, the input gradient (its forward with the flipped weight) and the weight
+/// gradient stay within the f32 tolerances of `conv_props.rs`, and the forward's error relative
+/// to the output's magnitude stays below 3e-5 and within 40× that of im2col. Its transform
 /// coefficients reach 8 and 1/24 where F(2×2, 3×3)'s are ±1 and ½, so its rounding error is
-/// larger: measured 5.1e-6 / 6.6e-6 / 1.1e-5 of max|y| at C_in 64 / 128 / 256, 9–24× im2col's
-/// (`docs/conv_algorithms.md`).
+/// larger: measured 5.1e-6 / 6.6e-6 / 1.1e-5 / 1.3e-5 of max|y| at C_in 64 / 128 / 256 / 480,
+/// 9–29× im2col's (`docs/conv_algorithms.md`).
 #[test]
 fn f32_error_of_winograd4_is_bounded() {
-    for (c_in, h, w) in [(64usize, 14usize, 37usize), (128, 10, 33), (256, 8, 41)] {
+    for (c_in, h, w) in [
+        (64usize, 14usize, 37usize),
+        (128, 10, 33),
+        (256, 8, 41),
+        (480, 6, 33),
+    ] {
         let g = geo(1, c_in, (h, w), 32, 1);
         assert_eq!(
             g.forward_kernel(ConvAlgo::Winograd4),
