@@ -44,56 +44,6 @@ const E: usize = 36;
 /// pointers), so the rows are read into fixed-size local arrays, transformed there and stored.
 const LANES: usize = 8;
 
-/// `U[g][e][co][ci] = (G w[g·cog + co][ci] Gᵀ)[e]`, `groups × 36 × cog × cig`.
-fn transform_weight<T: Float>(p: &ConvPlan, w: &[T]) -> Vec<T> {
-    let (cig, cog) = (p.cig, p.cog);
-    let c = |v: f64| T::from_f64(v);
-    let (q, s, t, twelfth) = (c(0.25), c(1.0 / 6.0), c(1.0 / 24.0), c(1.0 / 12.0));
-    // G applied to a column (g0, g1, g2).
-    let gcol = move |g0: T, g1: T, g2: T| -> [T; 6] {
-        [
-            g0 * q,
-            -(g0 + g1 + g2) * s,
-            -(g0 - g1 + g2) * s,
-            g0 * t + g1 * twelfth + g2 * s,
-            g0 * t - g1 * twelfth + g2 * s,
-            g2,
-        ]
-    };
-    let mut u = vec![T::ZERO; p.groups * E * cog * cig];
-    let up = SendPtr(u.as_mut_ptr());
-    // One task per (group, output channel), as in `winograd::transform_weight`. A chunk of
-    // input channels is transformed into `local` first, so that each of the 36 element rows is
-    // written as a run of `CHUNK` values rather than one value per row and channel.
-    const CHUNK: usize = 16;
-    (0..p.groups * cog).into_par_iter().for_each(|gc| {
-        let (gi, co) = (gc / cog, gc % cog);
-        let mut local = [[T::ZERO; CHUNK]; E];
-        for c0 in (0..cig).step_by(CHUNK) {
-            let len = CHUNK.min(cig - c0);
-            for k in 0..len {
-                let g = &w[((gi * cog + co) * cig + c0 + k) * 9..][..9];
-                // a = G g (6×3), column by column; then each row of a times Gᵀ.
-                let cols: [[T; 6]; 3] = std::array::from_fn(|j| gcol(g[j], g[3 + j], g[6 + j]));
-                for i in 0..6 {
-                    let r = gcol(cols[0][i], cols[1][i], cols[2][i]);
-                    for (j, &rj) in r.iter().enumerate() {
-                        local[6 * i + j][k] = rj;
-                    }
-                }
-            }
-            for (e, le) in local.iter().enumerate() {
-                let at = gi * E * cog * cig + (e * cog + co) * cig + c0;
-                // SAFETY: `at + len <= u.len()`, and the task for (gi, co) is the only one
-                // writing the elements of output channel `co` of group `gi`; `u` is not read
-                // until the loop has finished.
-                unsafe { std::ptr::copy_nonoverlapping(le.as_ptr(), up.get().add(at), len) };
-            }
-        }
-    });
-    u
-}
-
 /// Splits one padded row into its four column phases: `ph[r][k] = row[4k + r]` where
 /// `row[j] = src[j - pl]` (zero outside `src`), for `k` in `0..n4`; `ph` is `4 × n4`.
 #[inline(always)]
@@ -298,128 +248,6 @@ fn weight_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
     E * (p.cig + p.cog) * rows * tw + input_rows_len(rows, tw).max(grad_rows_len(tw))
 }
 
-/// `V[e][ci][t] = (Bᵀ d B)[e]` for the tiles of tile rows `ty0..ty1` of one image and group
-/// (`x_img` is `cig × H × W`); `v` holds `36 × cig × nt` with `nt = (ty1 - ty0)·tw`, the tile
-/// index `t = (ty - ty0)·tw + tx`. `rows` is scratch of `input_rows_len(ty1 - ty0, tw)` elements.
-///
-/// The input rows of a channel are first split into their four column phases, so that tile `tx`
-/// reads `(ph0[tx], ph1[tx], ph2[tx], ph3[tx], ph0[tx+1], ph1[tx+1])` and every loop over `tx`
-/// is contiguous.
-#[inline(always)]
-fn input_transform<T: Float>(
-    p: &ConvPlan,
-    x_img: &[T],
-    ty0: usize,
-    ty1: usize,
-    tw: usize,
-    v: &mut [T],
-    rows: &mut [T],
-) {
-    let nt = (ty1 - ty0) * tw;
-    let n4 = tw + 1;
-    let rl = 4 * n4;
-    let nrows = 4 * (ty1 - ty0) + 2;
-    let (h, w) = (p.h, p.w);
-    let es = p.cig * nt;
-    let (d, t) = rows[..(nrows + 6) * rl].split_at_mut(nrows * rl);
-    for ci in 0..p.cig {
-        let plane = &x_img[ci * h * w..][..h * w];
-        // d row r: input row 4·ty0 + r - pt, split into its column phases.
-        for (r, dr) in d.chunks_exact_mut(rl).enumerate() {
-            let ih = (4 * ty0 + r) as isize - p.pt as isize;
-            if ih < 0 || ih >= h as isize {
-                dr.fill(T::ZERO);
-            } else {
-                deinterleave4(&plane[ih as usize * w..][..w], p.pl, n4, dr);
-            }
-        }
-        for ty in ty0..ty1 {
-            let r0 = 4 * (ty - ty0);
-            // t = Bᵀ d, row by row (on all phases alike).
-            bt_rows(rows6(d, rl, r0, 1, rl), rows_mut6(t, rl, 0, 0, rl), rl);
-            // v = t B, tile by tile: row i of t gives elements 6i..6i + 6.
-            let off = ci * nt + (ty - ty0) * tw;
-            for (i, tr) in t.chunks_exact(rl).enumerate() {
-                let q = |c: usize, from: usize| &tr[c * n4 + from..][..tw];
-                let cols = [q(0, 0), q(1, 0), q(2, 0), q(3, 0), q(0, 1), q(1, 1)];
-                bt_rows(cols, rows_mut6(v, es, 6 * i, off, tw), tw);
-            }
-        }
-    }
-}
-
-/// `y = Aᵀ m A` per tile for tile rows `ty0..ty1` of image `ni`, group `gi`, plus bias, then the
-/// activation, cropped to the output and written through `yp` (`N × C_out × Ho × Wo`). `rows` is
-/// scratch of `output_rows_len(nt)` elements. Both 1-D transforms run over all `nt` tiles of the
-/// block at once, the interleave into output rows per tile row.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn output_transform<T: Float>(
-    p: &ConvPlan,
-    m: &[T],
-    ty0: usize,
-    ty1: usize,
-    tw: usize,
-    ni: usize,
-    gi: usize,
-    bias: Option<&[T]>,
-    act: Activation,
-    yp: SendPtr<T>,
-    rows: &mut [T],
-) {
-    let (cog, ho, wo) = (p.cog, p.ho, p.wo);
-    let c_out = p.c_out();
-    let nt = (ty1 - ty0) * tw;
-    let es = cog * nt;
-    // s[6·i + j]: element (i, j) of Aᵀ m (4×6); yr[4·i + c]: output row i of each tile, column
-    // phase c. Each row holds all `nt` tiles of the block.
-    let (s, yr) = rows[..output_rows_len(nt)].split_at_mut(24 * nt);
-    for co in 0..cog {
-        let bv = bias.map_or(T::ZERO, |b| b[gi * cog + co]);
-        let ch = ni * c_out + gi * cog + co;
-        let mc = &m[co * nt..];
-        // Down the columns: column j of m gives column j of s.
-        for j in 0..6 {
-            let out: [&mut [T]; 4] = {
-                let mut it = s.chunks_exact_mut(nt).skip(j).step_by(6);
-                let mut next = || it.next().unwrap();
-                [next(), next(), next(), next()]
-            };
-            at_rows(rows6(mc, es, j, 6, nt), out, nt, T::ZERO);
-        }
-        // Along the rows: row i of s gives output row i of each tile.
-        for i in 0..4 {
-            at_rows(
-                rows6(s, nt, 6 * i, 1, nt),
-                rows_mut4(yr, nt, 4 * i, 0, nt),
-                nt,
-                bv,
-            );
-        }
-        act.apply(&mut yr[..16 * nt]);
-        for ty in ty0..ty1 {
-            for i in 0..4 {
-                let oh = 4 * ty + i;
-                if oh >= ho {
-                    break;
-                }
-                // SAFETY: `yp` points at n·c_out·ho·wo elements, `ch < n·c_out` and `oh < ho`, so
-                // the row `(ch·ho + oh)·wo .. + wo` is in bounds. Each (image, group, tile block)
-                // task writes the output rows 4·ty0..4·ty1 of its own image and group's channels
-                // only, so no two tasks write the same element, and the output is not otherwise
-                // accessed until the parallel loop has finished.
-                let dst = unsafe {
-                    std::slice::from_raw_parts_mut(yp.get().add((ch * ho + oh) * wo), wo)
-                };
-                let t0 = (ty - ty0) * tw;
-                let ph = |c: usize| &yr[(4 * i + c) * nt + t0..][..tw];
-                let ph = [ph(0), ph(1), ph(2), ph(3)];
-                interleave4(ph, dst);
-            }
-        }
-    }
-}
-
 /// `dst[4k + c] = ph[c][k]`, the last partial quad (when `dst.len()` is not a multiple of 4)
 /// taken from the first phases of `k = dst.len() / 4`.
 #[inline(always)]
@@ -475,95 +303,6 @@ fn grad_rows_len(tw: usize) -> usize {
     (16 + 24) * tw
 }
 
-/// `M̄[e][co][t] = (A dY Aᵀ)[e]` for tile rows `ty0..ty1` of one image and group (`dy_img` is
-/// `cog × Ho × Wo`, zero beyond the output); `dm` holds `36 × cog × nt`, `rows` is scratch of
-/// `grad_rows_len(tw)` elements.
-#[inline(always)]
-fn output_grad_transform<T: Float>(
-    p: &ConvPlan,
-    dy_img: &[T],
-    ty0: usize,
-    ty1: usize,
-    tw: usize,
-    dm: &mut [T],
-    rows: &mut [T],
-) {
-    let (ho, wo) = (p.ho, p.wo);
-    let nt = (ty1 - ty0) * tw;
-    let es = p.cog * nt;
-    // ph[4·i + c]: output row i of each tile of the tile row, column phase c; q[4·k + c]: row k
-    // of A dY, column phase c.
-    let (ph, q) = rows[..grad_rows_len(tw)].split_at_mut(16 * tw);
-    for co in 0..p.cog {
-        let plane = &dy_img[co * ho * wo..][..ho * wo];
-        for ty in ty0..ty1 {
-            for (i, r) in ph.chunks_exact_mut(4 * tw).enumerate() {
-                let oh = 4 * ty + i;
-                if oh < ho {
-                    deinterleave4(&plane[oh * wo..][..wo], 0, tw, r);
-                } else {
-                    r.fill(T::ZERO);
-                }
-            }
-            // Down the tile's rows, phase by phase: four output rows give six rows of A dY.
-            for c in 0..4 {
-                let y = |i: usize| &ph[(4 * i + c) * tw..][..tw];
-                let out: [&mut [T]; 6] = {
-                    let mut it = q.chunks_exact_mut(tw).skip(c).step_by(4);
-                    let mut next = || it.next().unwrap();
-                    [next(), next(), next(), next(), next(), next()]
-                };
-                rows_map([y(0), y(1), y(2), y(3)], out, tw, a_col);
-            }
-            // Along the columns: the four phases of row k give elements 6k..6k + 6.
-            let off = co * nt + (ty - ty0) * tw;
-            for k in 0..6 {
-                let phase = |c: usize| &q[(4 * k + c) * tw..][..tw];
-                rows_map(
-                    [phase(0), phase(1), phase(2), phase(3)],
-                    rows_mut6(dm, es, 6 * k, off, tw),
-                    tw,
-                    a_col,
-                );
-            }
-        }
-    }
-}
-
-/// `dW = Gᵀ Ū G` of the summed weight-gradient accumulators `du` (`groups × 36 × cog × cig`), as
-/// `C_out × C_in/g × 3 × 3`.
-fn weight_from_transformed<T: Float>(p: &ConvPlan, du: &[T]) -> Vec<T> {
-    let (cig, cog, c_out) = (p.cig, p.cog, p.c_out());
-    let mut dw = vec![T::ZERO; c_out * cig * 9];
-    dw.par_chunks_mut(cig * 9)
-        .enumerate()
-        .for_each(|(oc, dwo)| {
-            let (gi, co) = (oc / cog, oc % cog);
-            let ug = &du[gi * E * cog * cig..][..E * cog * cig];
-            for ci in 0..cig {
-                let uv = |e: usize| ug[(e * cog + co) * cig + ci];
-                // cols[j] = Gᵀ applied down column j of Ū (3 values), then Gᵀ along each row.
-                let cols: [[T; 3]; 6] = [0, 1, 2, 3, 4, 5].map(|j| {
-                    gt_col([
-                        uv(j),
-                        uv(6 + j),
-                        uv(12 + j),
-                        uv(18 + j),
-                        uv(24 + j),
-                        uv(30 + j),
-                    ])
-                });
-                let out = &mut dwo[ci * 9..][..9];
-                for (i, row) in out.chunks_exact_mut(3).enumerate() {
-                    row.copy_from_slice(&gt_col([
-                        cols[0][i], cols[1][i], cols[2][i], cols[3][i], cols[4][i], cols[5][i],
-                    ]));
-                }
-            }
-        });
-    dw
-}
-
 /// Most `C_in/g + C_out/g` for which the automatic choice runs a weight gradient here.
 pub(crate) const MAX_WEIGHT_GRAD_CHANNELS: usize = 384;
 
@@ -600,8 +339,54 @@ impl Variant for F4 {
     const TILE: usize = 4;
     const E: usize = 36;
 
+    /// `U[g][e][co][ci] = (G w[g·cog + co][ci] Gᵀ)[e]`, `groups × 36 × cog × cig`.
     fn transform_weight<T: Float>(p: &ConvPlan, w: &[T]) -> Vec<T> {
-        transform_weight(p, w)
+        let (cig, cog) = (p.cig, p.cog);
+        let c = |v: f64| T::from_f64(v);
+        let (q, s, t, twelfth) = (c(0.25), c(1.0 / 6.0), c(1.0 / 24.0), c(1.0 / 12.0));
+        // G applied to a column (g0, g1, g2).
+        let gcol = move |g0: T, g1: T, g2: T| -> [T; 6] {
+            [
+                g0 * q,
+                -(g0 + g1 + g2) * s,
+                -(g0 - g1 + g2) * s,
+                g0 * t + g1 * twelfth + g2 * s,
+                g0 * t - g1 * twelfth + g2 * s,
+                g2,
+            ]
+        };
+        let mut u = vec![T::ZERO; p.groups * E * cog * cig];
+        let up = SendPtr(u.as_mut_ptr());
+        // One task per (group, output channel), as in `winograd::transform_weight`. A chunk of
+        // input channels is transformed into `local` first, so that each of the 36 element rows is
+        // written as a run of `CHUNK` values rather than one value per row and channel.
+        const CHUNK: usize = 16;
+        (0..p.groups * cog).into_par_iter().for_each(|gc| {
+            let (gi, co) = (gc / cog, gc % cog);
+            let mut local = [[T::ZERO; CHUNK]; E];
+            for c0 in (0..cig).step_by(CHUNK) {
+                let len = CHUNK.min(cig - c0);
+                for k in 0..len {
+                    let g = &w[((gi * cog + co) * cig + c0 + k) * 9..][..9];
+                    // a = G g (6×3), column by column; then each row of a times Gᵀ.
+                    let cols: [[T; 6]; 3] = std::array::from_fn(|j| gcol(g[j], g[3 + j], g[6 + j]));
+                    for i in 0..6 {
+                        let r = gcol(cols[0][i], cols[1][i], cols[2][i]);
+                        for (j, &rj) in r.iter().enumerate() {
+                            local[6 * i + j][k] = rj;
+                        }
+                    }
+                }
+                for (e, le) in local.iter().enumerate() {
+                    let at = gi * E * cog * cig + (e * cog + co) * cig + c0;
+                    // SAFETY: `at + len <= u.len()`, and the task for (gi, co) is the only one
+                    // writing the elements of output channel `co` of group `gi`; `u` is not read
+                    // until the loop has finished.
+                    unsafe { std::ptr::copy_nonoverlapping(le.as_ptr(), up.get().add(at), len) };
+                }
+            }
+        });
+        u
     }
 
     fn forward_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
@@ -612,6 +397,13 @@ impl Variant for F4 {
         weight_scratch_len(p, rows, tw)
     }
 
+    /// `V[e][ci][t] = (Bᵀ d B)[e]` for the tiles of tile rows `ty0..ty1` of one image and group
+    /// (`x_img` is `cig × H × W`); `v` holds `36 × cig × nt` with `nt = (ty1 - ty0)·tw`, the tile
+    /// index `t = (ty - ty0)·tw + tx`. `rows` is scratch of `input_rows_len(ty1 - ty0, tw)` elements.
+    ///
+    /// The input rows of a channel are first split into their four column phases, so that tile `tx`
+    /// reads `(ph0[tx], ph1[tx], ph2[tx], ph3[tx], ph0[tx+1], ph1[tx+1])` and every loop over `tx`
+    /// is contiguous.
     #[inline(always)]
     fn input_transform<T: Float>(
         p: &ConvPlan,
@@ -622,9 +414,44 @@ impl Variant for F4 {
         v: &mut [T],
         rows: &mut [T],
     ) {
-        input_transform(p, x_img, ty0, ty1, tw, v, rows)
+        let nt = (ty1 - ty0) * tw;
+        let n4 = tw + 1;
+        let rl = 4 * n4;
+        let nrows = 4 * (ty1 - ty0) + 2;
+        let (h, w) = (p.h, p.w);
+        let es = p.cig * nt;
+        let (d, t) = rows[..(nrows + 6) * rl].split_at_mut(nrows * rl);
+        for ci in 0..p.cig {
+            let plane = &x_img[ci * h * w..][..h * w];
+            // d row r: input row 4·ty0 + r - pt, split into its column phases.
+            for (r, dr) in d.chunks_exact_mut(rl).enumerate() {
+                let ih = (4 * ty0 + r) as isize - p.pt as isize;
+                if ih < 0 || ih >= h as isize {
+                    dr.fill(T::ZERO);
+                } else {
+                    deinterleave4(&plane[ih as usize * w..][..w], p.pl, n4, dr);
+                }
+            }
+            for ty in ty0..ty1 {
+                let r0 = 4 * (ty - ty0);
+                // t = Bᵀ d, row by row (on all phases alike).
+                bt_rows(rows6(d, rl, r0, 1, rl), rows_mut6(t, rl, 0, 0, rl), rl);
+                // v = t B, tile by tile: row i of t gives elements 6i..6i + 6.
+                let off = ci * nt + (ty - ty0) * tw;
+                for (i, tr) in t.chunks_exact(rl).enumerate() {
+                    let q = |c: usize, from: usize| &tr[c * n4 + from..][..tw];
+                    let cols = [q(0, 0), q(1, 0), q(2, 0), q(3, 0), q(0, 1), q(1, 1)];
+                    bt_rows(cols, rows_mut6(v, es, 6 * i, off, tw), tw);
+                }
+            }
+        }
     }
 
+    /// `y = Aᵀ m A` per tile for tile rows `ty0..ty1` of image `ni`, group `gi`, plus bias, then the
+    /// activation, cropped to the output and written through `yp` (`N × C_out × Ho × Wo`). `rows` is
+    /// scratch of `output_rows_len(nt)` elements. Both 1-D transforms run over all `nt` tiles of the
+    /// block at once, the interleave into output rows per tile row.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn output_transform<T: Float>(
         p: &ConvPlan,
@@ -639,9 +466,62 @@ impl Variant for F4 {
         yp: SendPtr<T>,
         rows: &mut [T],
     ) {
-        output_transform(p, m, ty0, ty1, tw, ni, gi, bias, act, yp, rows)
+        let (cog, ho, wo) = (p.cog, p.ho, p.wo);
+        let c_out = p.c_out();
+        let nt = (ty1 - ty0) * tw;
+        let es = cog * nt;
+        // s[6·i + j]: element (i, j) of Aᵀ m (4×6); yr[4·i + c]: output row i of each tile, column
+        // phase c. Each row holds all `nt` tiles of the block.
+        let (s, yr) = rows[..output_rows_len(nt)].split_at_mut(24 * nt);
+        for co in 0..cog {
+            let bv = bias.map_or(T::ZERO, |b| b[gi * cog + co]);
+            let ch = ni * c_out + gi * cog + co;
+            let mc = &m[co * nt..];
+            // Down the columns: column j of m gives column j of s.
+            for j in 0..6 {
+                let out: [&mut [T]; 4] = {
+                    let mut it = s.chunks_exact_mut(nt).skip(j).step_by(6);
+                    let mut next = || it.next().unwrap();
+                    [next(), next(), next(), next()]
+                };
+                at_rows(rows6(mc, es, j, 6, nt), out, nt, T::ZERO);
+            }
+            // Along the rows: row i of s gives output row i of each tile.
+            for i in 0..4 {
+                at_rows(
+                    rows6(s, nt, 6 * i, 1, nt),
+                    rows_mut4(yr, nt, 4 * i, 0, nt),
+                    nt,
+                    bv,
+                );
+            }
+            act.apply(&mut yr[..16 * nt]);
+            for ty in ty0..ty1 {
+                for i in 0..4 {
+                    let oh = 4 * ty + i;
+                    if oh >= ho {
+                        break;
+                    }
+                    // SAFETY: `yp` points at n·c_out·ho·wo elements, `ch < n·c_out` and `oh < ho`, so
+                    // the row `(ch·ho + oh)·wo .. + wo` is in bounds. Each (image, group, tile block)
+                    // task writes the output rows 4·ty0..4·ty1 of its own image and group's channels
+                    // only, so no two tasks write the same element, and the output is not otherwise
+                    // accessed until the parallel loop has finished.
+                    let dst = unsafe {
+                        std::slice::from_raw_parts_mut(yp.get().add((ch * ho + oh) * wo), wo)
+                    };
+                    let t0 = (ty - ty0) * tw;
+                    let ph = |c: usize| &yr[(4 * i + c) * nt + t0..][..tw];
+                    let ph = [ph(0), ph(1), ph(2), ph(3)];
+                    interleave4(ph, dst);
+                }
+            }
+        }
     }
 
+    /// `M̄[e][co][t] = (A dY Aᵀ)[e]` for tile rows `ty0..ty1` of one image and group (`dy_img` is
+    /// `cog × Ho × Wo`, zero beyond the output); `dm` holds `36 × cog × nt`, `rows` is scratch of
+    /// `grad_rows_len(tw)` elements.
     #[inline(always)]
     fn output_grad_transform<T: Float>(
         p: &ConvPlan,
@@ -652,10 +532,79 @@ impl Variant for F4 {
         dm: &mut [T],
         rows: &mut [T],
     ) {
-        output_grad_transform(p, dy_img, ty0, ty1, tw, dm, rows)
+        let (ho, wo) = (p.ho, p.wo);
+        let nt = (ty1 - ty0) * tw;
+        let es = p.cog * nt;
+        // ph[4·i + c]: output row i of each tile of the tile row, column phase c; q[4·k + c]: row k
+        // of A dY, column phase c.
+        let (ph, q) = rows[..grad_rows_len(tw)].split_at_mut(16 * tw);
+        for co in 0..p.cog {
+            let plane = &dy_img[co * ho * wo..][..ho * wo];
+            for ty in ty0..ty1 {
+                for (i, r) in ph.chunks_exact_mut(4 * tw).enumerate() {
+                    let oh = 4 * ty + i;
+                    if oh < ho {
+                        deinterleave4(&plane[oh * wo..][..wo], 0, tw, r);
+                    } else {
+                        r.fill(T::ZERO);
+                    }
+                }
+                // Down the tile's rows, phase by phase: four output rows give six rows of A dY.
+                for c in 0..4 {
+                    let y = |i: usize| &ph[(4 * i + c) * tw..][..tw];
+                    let out: [&mut [T]; 6] = {
+                        let mut it = q.chunks_exact_mut(tw).skip(c).step_by(4);
+                        let mut next = || it.next().unwrap();
+                        [next(), next(), next(), next(), next(), next()]
+                    };
+                    rows_map([y(0), y(1), y(2), y(3)], out, tw, a_col);
+                }
+                // Along the columns: the four phases of row k give elements 6k..6k + 6.
+                let off = co * nt + (ty - ty0) * tw;
+                for k in 0..6 {
+                    let phase = |c: usize| &q[(4 * k + c) * tw..][..tw];
+                    rows_map(
+                        [phase(0), phase(1), phase(2), phase(3)],
+                        rows_mut6(dm, es, 6 * k, off, tw),
+                        tw,
+                        a_col,
+                    );
+                }
+            }
+        }
     }
 
+    /// `dW = Gᵀ Ū G` of the summed weight-gradient accumulators `du` (`groups × 36 × cog × cig`), as
+    /// `C_out × C_in/g × 3 × 3`.
     fn weight_from_transformed<T: Float>(p: &ConvPlan, du: &[T]) -> Vec<T> {
-        weight_from_transformed(p, du)
+        let (cig, cog, c_out) = (p.cig, p.cog, p.c_out());
+        let mut dw = vec![T::ZERO; c_out * cig * 9];
+        dw.par_chunks_mut(cig * 9)
+            .enumerate()
+            .for_each(|(oc, dwo)| {
+                let (gi, co) = (oc / cog, oc % cog);
+                let ug = &du[gi * E * cog * cig..][..E * cog * cig];
+                for ci in 0..cig {
+                    let uv = |e: usize| ug[(e * cog + co) * cig + ci];
+                    // cols[j] = Gᵀ applied down column j of Ū (3 values), then Gᵀ along each row.
+                    let cols: [[T; 3]; 6] = [0, 1, 2, 3, 4, 5].map(|j| {
+                        gt_col([
+                            uv(j),
+                            uv(6 + j),
+                            uv(12 + j),
+                            uv(18 + j),
+                            uv(24 + j),
+                            uv(30 + j),
+                        ])
+                    });
+                    let out = &mut dwo[ci * 9..][..9];
+                    for (i, row) in out.chunks_exact_mut(3).enumerate() {
+                        row.copy_from_slice(&gt_col([
+                            cols[0][i], cols[1][i], cols[2][i], cols[3][i], cols[4][i], cols[5][i],
+                        ]));
+                    }
+                }
+            });
+        dw
     }
 }
