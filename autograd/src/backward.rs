@@ -112,7 +112,11 @@ impl<T: Float> Var<T> {
                     ))
                 }
                 Some(rec) => {
-                    let ctx = BackwardCtx { inputs: &rec.inputs, output: &node.value };
+                    let ctx = BackwardCtx {
+                        op: rec.op.name(),
+                        inputs: &rec.inputs,
+                        output: rec.output.as_ref(),
+                    };
                     let grads = crate::profile::time_backward(rec.op.name(), || rec.op.backward(&ctx, &g))?;
                     if grads.len() != rec.inputs.len() {
                         return Err(Error::invalid(
@@ -120,18 +124,18 @@ impl<T: Float> Var<T> {
                             format!("op {} returned {} gradients for {} inputs", rec.op.name(), grads.len(), rec.inputs.len()),
                         ));
                     }
-                    for (input, gi) in rec.inputs.iter().zip(grads) {
+                    for (input, gi) in rec.inputs.iter().map(|e| &e.node).zip(grads) {
                         let Some(gi) = gi else { continue };
-                        if !input.requires_grad() {
+                        if !input.requires_grad {
                             continue;
                         }
-                        if gi.shape() != input.shape() {
+                        if gi.shape() != input.shape {
                             return Err(Error::invalid(
                                 "backward",
-                                format!("op {} returned a gradient of shape {:?} for an input of shape {:?}", rec.op.name(), gi.shape(), input.shape()),
+                                format!("op {} returned a gradient of shape {:?} for an input of shape {:?}", rec.op.name(), gi.shape(), input.shape),
                             ));
                         }
-                        Grads::accumulate(&mut pending, input.id(), gi)?;
+                        Grads::accumulate(&mut pending, input.id, gi)?;
                     }
                     // `rec` (the op's saved state and its references to the inputs) drops here.
                 }
@@ -180,8 +184,8 @@ fn children<T: Float>(node: &Arc<Node<T>>) -> Vec<Arc<Node<T>>> {
         .map(|r| {
             r.inputs
                 .iter()
-                .filter(|v| v.requires_grad())
-                .map(|v| v.node.clone())
+                .filter(|e| e.node.requires_grad)
+                .map(|e| e.node.clone())
                 .collect()
         })
         .unwrap_or_default()

@@ -1,9 +1,16 @@
 //! [`Var`]: a tensor tracked by the autograd graph.
 //!
-//! A `Var` is a cheap handle (an `Arc`) to a node holding the forward value and, when a gradient is
-//! needed, the [`Op`] that made it and the `Var`s it was made from. Ops whose inputs need no gradient
-//! record nothing, and inside [`no_grad`] no op records anything, so inference pays only for the
-//! forward kernels.
+//! A `Var` is a cheap handle: the forward value (an `Arc`-shared tensor) and an `Arc` to a node
+//! holding, when a gradient is needed, the [`Op`] that made it and edges to the nodes it was made
+//! from. Ops whose inputs need no gradient record nothing, and inside [`no_grad`] no op records
+//! anything, so inference pays only for the forward kernels.
+//!
+//! The graph keeps a forward value only where a backward rule reads it, as PyTorch's saved
+//! tensors do: an edge holds its input's value when the consuming op says so
+//! ([`Op::saves_input`]), and a node holds its own value when its op says so
+//! ([`Op::saves_output`]). Every other intermediate is freed as soon as the last `Var` handle to
+//! it is dropped, in the middle of the forward pass. The output of an interpolation that only
+//! feeds a concatenation, for one, never outlives the concatenation.
 
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -40,12 +47,22 @@ pub fn grad_enabled() -> bool {
 /// What the backward pass needs of a node that was made by an op.
 pub(crate) struct Recorded<T: Float> {
     pub op: Box<dyn Op<T>>,
-    pub inputs: Vec<Var<T>>,
+    pub inputs: Vec<Input<T>>,
+    /// The node's forward value, when the op's backward reads it ([`Op::saves_output`]).
+    pub output: Option<Tensor<T>>,
+}
+
+/// An op's edge to one of its inputs: the input's node, and its forward value when the op's
+/// backward reads it ([`Op::saves_input`]).
+pub(crate) struct Input<T: Float> {
+    pub node: Arc<Node<T>>,
+    pub value: Option<Tensor<T>>,
 }
 
 pub(crate) struct Node<T: Float> {
     pub id: usize,
-    pub value: Tensor<T>,
+    /// Shape of the forward value (which the node itself does not hold).
+    pub shape: Vec<usize>,
     pub requires_grad: bool,
     /// `Some` for an op's output that needs a gradient, until backward consumes it.
     pub recorded: Mutex<Option<Recorded<T>>>,
@@ -53,15 +70,17 @@ pub(crate) struct Node<T: Float> {
     pub from_op: bool,
 }
 
-/// A tensor in the autograd graph. Cloning is cheap and shares the node.
+/// A tensor in the autograd graph. Cloning is cheap and shares the node and the value.
 pub struct Var<T: Float = f32> {
     pub(crate) node: Arc<Node<T>>,
+    value: Tensor<T>,
 }
 
 impl<T: Float> Clone for Var<T> {
     fn clone(&self) -> Self {
         Var {
             node: self.node.clone(),
+            value: self.value.clone(),
         }
     }
 }
@@ -71,7 +90,7 @@ impl<T: Float> std::fmt::Debug for Var<T> {
         write!(
             f,
             "Var#{}(requires_grad={}, {:?})",
-            self.node.id, self.node.requires_grad, self.node.value
+            self.node.id, self.node.requires_grad, self.value
         )
     }
 }
@@ -82,11 +101,12 @@ impl<T: Float> Var<T> {
         Var {
             node: Arc::new(Node {
                 id,
-                value,
+                shape: value.shape().to_vec(),
                 requires_grad,
                 recorded: Mutex::new(None),
                 from_op: false,
             }),
+            value,
         }
     }
 
@@ -111,28 +131,37 @@ impl<T: Float> Var<T> {
         let requires_grad = grad_enabled() && inputs.iter().any(|v| v.requires_grad());
         let id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
         let recorded = requires_grad.then(|| Recorded {
+            inputs: inputs
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| Input {
+                    node: v.node.clone(),
+                    value: op.saves_input(i).then(|| v.value.clone()),
+                })
+                .collect(),
+            output: op.saves_output().then(|| value.clone()),
             op: Box::new(op),
-            inputs: inputs.iter().map(|&v| v.clone()).collect(),
         });
         Var {
             node: Arc::new(Node {
                 id,
-                value,
+                shape: value.shape().to_vec(),
                 requires_grad,
                 recorded: Mutex::new(recorded),
                 from_op: requires_grad,
             }),
+            value,
         }
     }
 
     /// The forward value.
     pub fn value(&self) -> &Tensor<T> {
-        &self.node.value
+        &self.value
     }
 
     /// Shape of the value.
     pub fn shape(&self) -> &[usize] {
-        self.node.value.shape()
+        self.value.shape()
     }
 
     /// True when a backward pass through this value reaches a parameter.
@@ -147,7 +176,7 @@ impl<T: Float> Var<T> {
 
     /// The same value cut from the graph: no gradient flows through the result.
     pub fn detach(&self) -> Self {
-        Self::constant(self.node.value.clone())
+        Self::constant(self.value.clone())
     }
 
     /// True for a leaf (made by [`Var::param`] or [`Var::constant`], not by an op).

@@ -259,6 +259,8 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
         region("adam step", || opt.step(&g))
     };
     let rss_before_train = proc_status_mib("VmRSS");
+    let live_before_train = mib(fathom::tensor::memory::live_bytes());
+    fathom::tensor::memory::reset_peak_live();
     let mut train = vec![];
     for i in 0..a.train_runs.unwrap_or(runs.min(5)).max(1) + 1 {
         let t = Instant::now();
@@ -272,6 +274,7 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
         .then(|| profile(&mut step))
         .map(|(r, p)| r.map(|_| p))
         .transpose()?;
+    let peak_live_train = mib(fathom::tensor::memory::peak_live_bytes());
     let threads = rayon::current_num_threads();
     let simd = format!("{:?}", fathom::tensor::kernels::simd::level()).to_lowercase();
     let (im, tm) = (median_ms(inf), median_ms(train));
@@ -290,6 +293,10 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
             "rss_before_train_mib": rss_before_train,
             "peak_rss_mib": proc_status_mib("VmHWM"),
         });
+        if fathom::tensor::memory::is_counting() {
+            j["live_before_train_mib"] = live_before_train.into();
+            j["peak_live_train_mib"] = peak_live_train.into();
+        }
         if let (Some(ip), Some(tp)) = (&inf_profile, &train_profile) {
             j["inference_profile"] = profile_json(ip);
             j["train_profile"] = profile_json(tp);
@@ -310,6 +317,12 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
     if let (Some(before), Some(peak)) = (rss_before_train, proc_status_mib("VmHWM")) {
         println!("  resident memory: {before:.0} MiB before training, peak {peak:.0} MiB");
     }
+    if fathom::tensor::memory::is_counting() {
+        println!(
+            "  live (allocated, not yet freed) memory: {live_before_train:.0} MiB before training, \
+             peak {peak_live_train:.0} MiB during it"
+        );
+    }
     if let (Some(ip), Some(tp)) = (&inf_profile, &train_profile) {
         if !fathom::tensor::memory::is_counting() {
             println!("  (allocation counts need the counting allocator of the fathom binary)");
@@ -318,4 +331,9 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
         println!("\nprofile of one inference, batch 1:\n{ip}");
     }
     Ok(())
+}
+
+/// Bytes in MiB.
+fn mib(bytes: usize) -> f64 {
+    bytes as f64 / (1 << 20) as f64
 }

@@ -9,6 +9,12 @@
 //! larger than asked for) and serves later requests of the same class from them, the way
 //! PyTorch's caching allocators do. Smaller blocks go straight to the system allocator.
 //!
+//! When a request's own class has no free block, a cached block of one of the next [`BORROW`]
+//! classes (at most twice the size) is lent to it before the system is asked for a new one.
+//! Without that, blocks freed early in a step (forward temporaries) sat in their classes while
+//! later parts of the step (the backward's gradients) allocated new blocks of other sizes, and
+//! the resident set of UwDepth's training step grew by a fifth over its live bytes.
+//!
 //! A binary opts in by declaring it (the `fathom` CLI and the examples do):
 //!
 //! ```ignore
@@ -34,11 +40,19 @@ const CLASSES: usize = (MAX_EXP - MIN_EXP + 1) as usize * STEPS;
 const SLOTS: usize = 64; // cached blocks per class
 /// Alignment of every cached block (a cache line; requests for more bypass the cache).
 const ALIGN: usize = 64;
+/// Bytes in front of every block of a cacheable size, holding its size class: a block lent to a
+/// request of a smaller class (see [`BORROW`]) goes back to its own class when freed.
+const HEADER: usize = ALIGN;
+/// How many classes above its own a request may borrow a cached block from when its own class
+/// has none (one octave: a block at most twice the size asked for).
+const BORROW: usize = STEPS;
 
 static BYTES: AtomicU64 = AtomicU64::new(0);
 static COUNT: AtomicU64 = AtomicU64::new(0);
 static INSTALLED: AtomicBool = AtomicBool::new(false);
 static LIMIT: AtomicUsize = AtomicUsize::new(4 << 30);
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK_LIVE: AtomicUsize = AtomicUsize::new(0);
 
 /// Allocations and bytes allocated since the process started (frees are not subtracted).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -65,6 +79,22 @@ pub fn read() -> AllocCount {
         allocations: COUNT.load(Ordering::Relaxed),
         bytes: BYTES.load(Ordering::Relaxed),
     }
+}
+
+/// Bytes requested and not yet freed right now (zero unless [`CachingAllocator`] is the global
+/// allocator). Unlike the resident set it leaves out the cache and size-class rounding.
+pub fn live_bytes() -> usize {
+    LIVE.load(Ordering::Relaxed)
+}
+
+/// The most [`live_bytes`] since the process started or the last [`reset_peak_live`].
+pub fn peak_live_bytes() -> usize {
+    PEAK_LIVE.load(Ordering::Relaxed)
+}
+
+/// Starts a new [`peak_live_bytes`] window at the current live bytes.
+pub fn reset_peak_live() {
+    PEAK_LIVE.store(LIVE.load(Ordering::Relaxed), Ordering::Relaxed);
 }
 
 /// True once [`CachingAllocator`] has served an allocation, i.e. when it is the global allocator.
@@ -98,8 +128,8 @@ pub fn release_cache() {
     for class in 0..CLASSES {
         let size = class_size(class);
         for p in &mut slots[class][..counts[class] as usize] {
-            // SAFETY: every cached pointer was allocated by `System` with this class's layout.
-            unsafe { System.dealloc(*p, Layout::from_size_align_unchecked(size, ALIGN)) };
+            // SAFETY: every cached pointer is a block of this class (`system_block`).
+            unsafe { free_block(*p, class) };
             *p = null_mut();
         }
         CACHE
@@ -167,17 +197,19 @@ impl Cache {
         Guard
     }
 
-    fn pop(&self, class: usize, size: usize) -> *mut u8 {
+    /// A cached block of `class` or, failing that, of the smallest of the next [`BORROW`]
+    /// classes that has one; null when none has.
+    fn pop(&self, class: usize) -> *mut u8 {
         let _guard = self.lock();
         // SAFETY: the lock is held.
         let (slots, counts) = unsafe { (&mut *self.slots.get(), &mut *self.counts.get()) };
-        let n = counts[class] as usize;
-        if n == 0 {
+        let last = (class + BORROW).min(CLASSES - 1);
+        let Some(c) = (class..=last).find(|&c| counts[c] > 0) else {
             return null_mut();
-        }
-        counts[class] -= 1;
-        self.held.fetch_sub(size, Ordering::Relaxed);
-        std::mem::replace(&mut slots[class][n - 1], null_mut())
+        };
+        counts[c] -= 1;
+        self.held.fetch_sub(class_size(c), Ordering::Relaxed);
+        std::mem::replace(&mut slots[c][counts[c] as usize], null_mut())
     }
 
     /// Keeps `p` unless the class is full or the limit would be passed; false if it was not kept.
@@ -196,13 +228,55 @@ impl Cache {
     }
 }
 
+/// The system-allocator layout of a block of `class`, header included.
+fn block_layout(class: usize) -> Layout {
+    // SAFETY: ALIGN is a power of two and class sizes stay far below `isize::MAX`.
+    unsafe { Layout::from_size_align_unchecked(class_size(class) + HEADER, ALIGN) }
+}
+
+/// A new block of `class` from the system, its class written in the header; null on failure.
+///
+/// # Safety
+/// As `GlobalAlloc::alloc`.
+unsafe fn system_block(class: usize, zeroed: bool) -> *mut u8 {
+    let base = if zeroed {
+        System.alloc_zeroed(block_layout(class))
+    } else {
+        System.alloc(block_layout(class))
+    };
+    if base.is_null() {
+        return base;
+    }
+    base.cast::<usize>().write(class);
+    base.add(HEADER)
+}
+
+/// The class of a block made by [`system_block`].
+///
+/// # Safety
+/// `p` must come from [`system_block`] and not have been freed.
+unsafe fn block_class(p: *mut u8) -> usize {
+    p.sub(HEADER).cast::<usize>().read()
+}
+
+/// Returns a block of `class` made by [`system_block`] to the system.
+///
+/// # Safety
+/// `p` must come from [`system_block`] with this `class`, and is dangling afterwards.
+unsafe fn free_block(p: *mut u8, class: usize) {
+    System.dealloc(p.sub(HEADER), block_layout(class));
+}
+
 /// The system allocator with a cache of large freed blocks and allocation counts (module docs).
 pub struct CachingAllocator;
 
+/// Counts an allocation of `size` bytes (live from now on).
 #[inline]
 fn count(size: usize) {
     COUNT.fetch_add(1, Ordering::Relaxed);
     BYTES.fetch_add(size as u64, Ordering::Relaxed);
+    let live = LIVE.fetch_add(size, Ordering::Relaxed) + size;
+    PEAK_LIVE.fetch_max(live, Ordering::Relaxed);
     if !INSTALLED.load(Ordering::Relaxed) {
         INSTALLED.store(true, Ordering::Relaxed);
     }
@@ -221,33 +295,29 @@ impl CachingAllocator {
     /// Allocates from the cache or, failing that, the system; `zeroed` clears the block.
     unsafe fn get(&self, layout: Layout, zeroed: bool) -> *mut u8 {
         count(layout.size());
-        let Some((class, size)) = cacheable(layout) else {
+        let Some((class, _)) = cacheable(layout) else {
             return if zeroed {
                 System.alloc_zeroed(layout)
             } else {
                 System.alloc(layout)
             };
         };
-        let p = CACHE.pop(class, size);
+        let p = CACHE.pop(class);
         if !p.is_null() {
             if zeroed {
                 p.write_bytes(0, layout.size());
             }
             return p;
         }
-        let l = Layout::from_size_align_unchecked(size, ALIGN);
-        if zeroed {
-            System.alloc_zeroed(l)
-        } else {
-            System.alloc(l)
-        }
+        system_block(class, zeroed)
     }
 }
 
-// SAFETY: blocks of cacheable layouts are always allocated and freed with their class's layout
-// (size and alignment are derived from the request alone, so `dealloc` finds the same class as
-// `alloc` did); a cached block is handed out to one caller at a time, under the lock; everything
-// else is forwarded to `System` unchanged.
+// SAFETY: a request of a cacheable layout always gets a block made by `system_block` (new or
+// cached), whose header records its class, and `dealloc`, seeing the same layout, knows to read
+// it: blocks go back to the system with the layout they were made with. A block is at least as
+// large as the request it serves (its class is the request's or larger); a cached block is handed
+// out to one caller at a time, under the lock; every other layout is forwarded to `System`.
 unsafe impl GlobalAlloc for CachingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         self.get(layout, false)
@@ -256,23 +326,26 @@ unsafe impl GlobalAlloc for CachingAllocator {
         self.get(layout, true)
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        match cacheable(layout) {
-            None => System.dealloc(ptr, layout),
-            Some((class, size)) => {
-                if !CACHE.push(class, size, ptr) {
-                    System.dealloc(ptr, Layout::from_size_align_unchecked(size, ALIGN));
-                }
-            }
+        LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
+        if cacheable(layout).is_none() {
+            return System.dealloc(ptr, layout);
+        }
+        let class = block_class(ptr);
+        if !CACHE.push(class, class_size(class), ptr) {
+            free_block(ptr, class);
         }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         let new_layout = Layout::from_size_align_unchecked(new_size, layout.align());
         match (cacheable(layout), cacheable(new_layout)) {
             (None, None) => {
+                LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
                 count(new_size);
                 System.realloc(ptr, layout, new_size)
             }
-            (Some((a, _)), Some((b, _))) if a == b => {
+            // The block holds the new size and is not more than twice as large as it needs.
+            (Some(_), Some((b, _))) if (b..=b + BORROW).contains(&block_class(ptr)) => {
+                LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
                 count(new_size);
                 ptr
             }
@@ -349,6 +422,33 @@ mod tests {
             a.dealloc(s, l);
             assert_eq!(cached_bytes(), 0);
             set_cache_limit(4 << 30);
+            // A request whose class is empty borrows a cached block up to twice its size, which
+            // goes back to its own class when freed; a block more than twice as large is not lent.
+            release_cache();
+            let big = Layout::from_size_align(6 << 20, 8).unwrap();
+            let (big_class, big_size) = class_of(big.size()).unwrap();
+            let b = a.alloc(big);
+            a.dealloc(b, big);
+            assert_eq!(cached_bytes(), big_size);
+            let half = Layout::from_size_align((3 << 20) + 1, 8).unwrap();
+            assert!(class_of(half.size()).unwrap().0 + BORROW >= big_class);
+            let lent = a.alloc(half);
+            assert_eq!(lent, b, "the cached 6 MiB block serves a 3 MiB request");
+            assert_eq!(cached_bytes(), 0);
+            lent.write_bytes(3, half.size());
+            a.dealloc(lent, half);
+            assert_eq!(cached_bytes(), big_size, "back in its own class");
+            let small = Layout::from_size_align(2 << 20, 8).unwrap();
+            assert!(class_of(small.size()).unwrap().0 + BORROW < big_class);
+            let fresh = a.alloc(small);
+            assert_ne!(
+                fresh, b,
+                "a block over twice the size asked for stays cached"
+            );
+            assert_eq!(cached_bytes(), big_size);
+            a.dealloc(fresh, small);
+            release_cache();
+            assert_eq!(cached_bytes(), 0);
             // Small and over-aligned requests bypass the cache.
             let small = Layout::from_size_align(1024, 8).unwrap();
             let t = a.alloc(small);

@@ -62,21 +62,36 @@ impl ConvBackward for ConvTranspose2dGeometry {
 }
 
 /// Inputs `(x, w[, bias])`; each gradient is computed only when its input needs it.
-struct ConvOp<G: ConvBackward>(G);
+/// A convolution's backward: `G` has the geometry and kernels. The input is kept for the weight
+/// gradient only when the weight needs one (`keep_x`); the output is never read.
+struct ConvOp<G: ConvBackward> {
+    g: G,
+    keep_x: bool,
+}
 
 impl<T: Float, G: ConvBackward> Op<T> for ConvOp<G> {
     fn name(&self) -> &'static str {
-        self.0.name()
+        self.g.name()
+    }
+    fn saves_input(&self, i: usize) -> bool {
+        match i {
+            0 => self.keep_x,
+            1 => true,
+            _ => false,
+        }
+    }
+    fn saves_output(&self) -> bool {
+        false
     }
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let (x, w, g) = (ctx.input(0), ctx.input(1), &self.0);
+        let g = &self.g;
         let dx = ctx
             .needs(0)
-            .then(|| Tensor::from_vec(g.dx(dy.data(), w.data())?, x.shape()))
+            .then(|| Tensor::from_vec(g.dx(dy.data(), ctx.input(1).data())?, ctx.input_shape(0)))
             .transpose()?;
         let dw = ctx
             .needs(1)
-            .then(|| Tensor::from_vec(g.dw(x.data(), dy.data())?, w.shape()))
+            .then(|| Tensor::from_vec(g.dw(ctx.input(0).data(), dy.data())?, ctx.input_shape(1)))
             .transpose()?;
         let mut out = vec![dx, dw];
         if ctx.len() == 3 {
@@ -97,7 +112,8 @@ impl<T: Float> Var<T> {
         let y = self.value().conv2d(w.value(), bias.map(|b| b.value()), o)?;
         let mut inputs = vec![self, w];
         inputs.extend(bias);
-        Ok(Var::from_op(ConvOp(g), &inputs, y))
+        let keep_x = w.requires_grad();
+        Ok(Var::from_op(ConvOp { g, keep_x }, &inputs, y))
     }
 
     /// Transposed 2-D convolution (`F.conv_transpose2d`); weight C_in×(C_out/groups)×kh×kw.
@@ -113,7 +129,8 @@ impl<T: Float> Var<T> {
             .conv_transpose2d(w.value(), bias.map(|b| b.value()), o)?;
         let mut inputs = vec![self, w];
         inputs.extend(bias);
-        Ok(Var::from_op(ConvOp(g), &inputs, y))
+        let keep_x = w.requires_grad();
+        Ok(Var::from_op(ConvOp { g, keep_x }, &inputs, y))
     }
 }
 
@@ -124,6 +141,12 @@ struct ConvInferenceOp(&'static str);
 impl<T: Float> Op<T> for ConvInferenceOp {
     fn name(&self) -> &'static str {
         self.0
+    }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn saves_output(&self) -> bool {
+        false
     }
     fn backward(&self, _: &BackwardCtx<T>, _: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         Err(fathom_tensor::Error::invalid(

@@ -3,7 +3,7 @@
 //! Binary backward rules reduce each gradient back to its operand's shape with
 //! [`Tensor::sum_to`] — the step a broadcast gradient needs.
 
-use fathom_tensor::ops::{par_zip, par_zip3};
+use fathom_tensor::ops::{par_map, par_zip, par_zip3};
 use fathom_tensor::{Float, Result, Tensor};
 
 use crate::op::{BackwardCtx, Op};
@@ -36,8 +36,22 @@ impl<T: Float> Op<T> for BinaryOp {
         }
     }
 
+    /// Sums and differences need only the shapes; a quotient's gradient needs the divisor and
+    /// the output, not the dividend.
+    fn saves_input(&self, i: usize) -> bool {
+        match self.0 {
+            Binary::Add | Binary::Sub => false,
+            Binary::Div => i == 1,
+            Binary::Mul | Binary::Pow | Binary::Maximum | Binary::Minimum => true,
+        }
+    }
+
+    fn saves_output(&self) -> bool {
+        matches!(self.0, Binary::Div | Binary::Pow)
+    }
+
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let (a, b) = (ctx.input(0), ctx.input(1));
+        let (a, b) = (|| ctx.input(0), || ctx.input(1));
         let (ga, gb): (Option<Tensor<T>>, Option<Tensor<T>>) = match self.0 {
             Binary::Add => (
                 ctx.needs(0).then(|| g.clone()),
@@ -48,23 +62,27 @@ impl<T: Float> Op<T> for BinaryOp {
                 ctx.needs(1).then(|| g.neg()),
             ),
             Binary::Mul => (
-                opt(ctx.needs(0), || g.mul(b))?,
-                opt(ctx.needs(1), || g.mul(a))?,
+                opt(ctx.needs(0), || g.mul(b()))?,
+                opt(ctx.needs(1), || g.mul(a()))?,
             ),
             // d(a/b)/da = 1/b, d(a/b)/db = -a/b² = -y/b
             Binary::Div => (
-                opt(ctx.needs(0), || g.div(b))?,
-                opt(ctx.needs(1), || g.mul(&ctx.output().div(b)?.neg()))?,
+                opt(ctx.needs(0), || g.div(b()))?,
+                opt(ctx.needs(1), || g.mul(&ctx.output().div(b())?.neg()))?,
             ),
             // d(a^b)/da = b·a^(b-1), d(a^b)/db = a^b·ln a
-            Binary::Pow => (
-                opt(ctx.needs(0), || {
-                    g.mul(&b.mul(&a.pow(&b.add_scalar(-T::ONE))?)?)
-                })?,
-                opt(ctx.needs(1), || g.mul(&ctx.output().mul(&a.ln())?))?,
-            ),
+            Binary::Pow => {
+                let (a, b) = (a(), b());
+                (
+                    opt(ctx.needs(0), || {
+                        g.mul(&b.mul(&a.pow(&b.add_scalar(-T::ONE))?)?)
+                    })?,
+                    opt(ctx.needs(1), || g.mul(&ctx.output().mul(&a.ln())?))?,
+                )
+            }
             // PyTorch splits the gradient evenly where a == b.
             Binary::Maximum | Binary::Minimum => {
+                let (a, b) = (a(), b());
                 let sel = if self.0 == Binary::Maximum {
                     a.gt(b)?
                 } else {
@@ -79,8 +97,8 @@ impl<T: Float> Op<T> for BinaryOp {
             }
         };
         Ok(vec![
-            ga.map(|t| t.sum_to(a.shape())).transpose()?,
-            gb.map(|t| t.sum_to(b.shape())).transpose()?,
+            ga.map(|t| t.sum_to(ctx.input_shape(0))).transpose()?,
+            gb.map(|t| t.sum_to(ctx.input_shape(1))).transpose()?,
         ])
     }
 }
@@ -95,40 +113,94 @@ fn opt<T: Float>(needed: bool, f: impl FnOnce() -> Result<Tensor<T>>) -> Result<
 struct UnaryOp<F> {
     name: &'static str,
     deriv: F,
+    reads: Reads,
+}
+
+/// Which forward values a [`UnaryOp`]'s derivative reads; the one it does not read is passed as
+/// zero, and the graph does not keep it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Reads {
+    /// Neither: the derivative is a constant (`add_scalar`, `mul_scalar`, `neg`).
+    Nothing,
+    /// The input `x` alone.
+    X,
+    /// The output `y` alone.
+    Y,
+    /// Both.
+    Both,
 }
 
 impl<T: Float, F: Fn(T, T) -> T + Clone + Send + Sync + 'static> Op<T> for UnaryOp<F> {
     fn name(&self) -> &'static str {
         self.name
     }
+    fn saves_input(&self, _: usize) -> bool {
+        matches!(self.reads, Reads::X | Reads::Both)
+    }
+
+    fn saves_output(&self) -> bool {
+        matches!(self.reads, Reads::Y | Reads::Both)
+    }
+
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let (x, y) = (ctx.input(0).data(), ctx.output().data());
         let deriv = self.deriv.clone();
-        let d = par_zip3(g.data(), x, y, move |g, x, y| g * deriv(x, y));
+        let z = T::ZERO;
+        let d = match self.reads {
+            Reads::Nothing => par_map(g.data(), move |g| g * deriv(z, z)),
+            Reads::X => par_zip(g.data(), ctx.input(0).data(), move |g, x| g * deriv(x, z)),
+            Reads::Y => par_zip(g.data(), ctx.output().data(), move |g, y| g * deriv(z, y)),
+            Reads::Both => {
+                let (x, y) = (ctx.input(0).data(), ctx.output().data());
+                par_zip3(g.data(), x, y, move |g, x, y| g * deriv(x, y))
+            }
+        };
         Ok(vec![Some(Tensor::from_vec(d, g.shape())?)])
     }
 }
 
 /// Leaky ReLU: the gradient is `g` where the input is positive and `slope·g` elsewhere, in one
-/// branch-free pass over the gradient and the input (two streams, where [`UnaryOp`] reads the
-/// output as well).
+/// branch-free pass over the gradient and one forward value (two streams, where [`UnaryOp`] reads
+/// both). With `slope ≥ 0` the output has the input's sign (`x > 0 ⟺ y > 0`, NaN in both
+/// cases false), so the output is the value kept, and the input (often a conv's output nothing
+/// else needs) is freed; a negative slope flips the sign and keeps the input.
 struct LeakyReluOp<T: Float> {
     slope: T,
+}
+
+impl<T: Float> LeakyReluOp<T> {
+    fn reads_output(&self) -> bool {
+        self.slope >= T::ZERO
+    }
 }
 
 impl<T: Float> Op<T> for LeakyReluOp<T> {
     fn name(&self) -> &'static str {
         "leaky_relu"
     }
+    fn saves_input(&self, _: usize) -> bool {
+        !self.reads_output()
+    }
+    fn saves_output(&self) -> bool {
+        self.reads_output()
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let slope = self.slope;
-        let d = par_zip(g.data(), ctx.input(0).data(), move |g, x| {
-            if x > T::ZERO {
-                g
-            } else {
-                g * slope
-            }
-        });
+        let v = if self.reads_output() {
+            ctx.output()
+        } else {
+            ctx.input(0)
+        };
+        let d = par_zip(
+            g.data(),
+            v.data(),
+            move |g, x| {
+                if x > T::ZERO {
+                    g
+                } else {
+                    g * slope
+                }
+            },
+        );
         Ok(vec![Some(Tensor::from_vec(d, g.shape())?)])
     }
 }
@@ -144,6 +216,9 @@ struct ClampOp<T: Float> {
 impl<T: Float> Op<T> for ClampOp<T> {
     fn name(&self) -> &'static str {
         self.name
+    }
+    fn saves_input(&self, _: usize) -> bool {
+        false
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let y = ctx.output().data();
@@ -180,7 +255,18 @@ impl<T: Float> Var<T> {
         y: Tensor<T>,
         deriv: impl Fn(T, T) -> T + Clone + Send + Sync + 'static,
     ) -> Var<T> {
-        Var::from_op(UnaryOp { name, deriv }, &[self], y)
+        self.unary_reading(name, y, Reads::Both, deriv)
+    }
+
+    /// [`Var::unary`] for a derivative that reads only the values `reads` names.
+    fn unary_reading(
+        &self,
+        name: &'static str,
+        y: Tensor<T>,
+        reads: Reads,
+        deriv: impl Fn(T, T) -> T + Clone + Send + Sync + 'static,
+    ) -> Var<T> {
+        Var::from_op(UnaryOp { name, deriv, reads }, &[self], y)
     }
 
     /// `self + other`, broadcasting.
@@ -214,55 +300,69 @@ impl<T: Float> Var<T> {
 
     /// `self + s`.
     pub fn add_scalar(&self, s: T) -> Var<T> {
-        self.unary("add_scalar", self.value().add_scalar(s), |_, _| T::ONE)
+        self.unary_reading(
+            "add_scalar",
+            self.value().add_scalar(s),
+            Reads::Nothing,
+            |_, _| T::ONE,
+        )
     }
     /// `self * s`.
     pub fn mul_scalar(&self, s: T) -> Var<T> {
-        self.unary("mul_scalar", self.value().mul_scalar(s), move |_, _| s)
+        self.unary_reading(
+            "mul_scalar",
+            self.value().mul_scalar(s),
+            Reads::Nothing,
+            move |_, _| s,
+        )
     }
     /// `self ^ e` for a constant exponent.
     pub fn powf(&self, e: T) -> Var<T> {
-        self.unary("powf", self.value().powf(e), move |x, _| {
+        self.unary_reading("powf", self.value().powf(e), Reads::X, move |x, _| {
             e * x.powf(e - T::ONE)
         })
     }
     /// `-self`.
     pub fn neg(&self) -> Var<T> {
-        self.unary("neg", self.value().neg(), |_, _| -T::ONE)
+        self.unary_reading("neg", self.value().neg(), Reads::Nothing, |_, _| -T::ONE)
     }
     /// `|self|` (gradient 0 at 0, as PyTorch's sign).
     pub fn abs(&self) -> Var<T> {
-        self.unary("abs", self.value().abs(), |x, _| sign(x))
+        self.unary_reading("abs", self.value().abs(), Reads::X, |x, _| sign(x))
     }
     /// `e^self`.
     pub fn exp(&self) -> Var<T> {
-        self.unary("exp", self.value().exp(), |_, y| y)
+        self.unary_reading("exp", self.value().exp(), Reads::Y, |_, y| y)
     }
     /// Natural logarithm.
     pub fn ln(&self) -> Var<T> {
-        self.unary("ln", self.value().ln(), |x, _| T::ONE / x)
+        self.unary_reading("ln", self.value().ln(), Reads::X, |x, _| T::ONE / x)
     }
     /// Square root.
     pub fn sqrt(&self) -> Var<T> {
-        self.unary("sqrt", self.value().sqrt(), |_, y| T::from_f64(0.5) / y)
+        self.unary_reading("sqrt", self.value().sqrt(), Reads::Y, |_, y| {
+            T::from_f64(0.5) / y
+        })
     }
     /// `1/sqrt(self)`.
     pub fn rsqrt(&self) -> Var<T> {
-        self.unary("rsqrt", self.value().rsqrt(), |x, y| {
+        self.unary_reading("rsqrt", self.value().rsqrt(), Reads::Both, |x, y| {
             T::from_f64(-0.5) * y / x
         })
     }
     /// `self²`.
     pub fn square(&self) -> Var<T> {
-        self.unary("square", self.value().square(), |x, _| x + x)
+        self.unary_reading("square", self.value().square(), Reads::X, |x, _| x + x)
     }
     /// Logistic sigmoid.
     pub fn sigmoid(&self) -> Var<T> {
-        self.unary("sigmoid", self.value().sigmoid(), |_, y| y * (T::ONE - y))
+        self.unary_reading("sigmoid", self.value().sigmoid(), Reads::Y, |_, y| {
+            y * (T::ONE - y)
+        })
     }
     /// Hyperbolic tangent.
     pub fn tanh(&self) -> Var<T> {
-        self.unary("tanh", self.value().tanh(), |_, y| T::ONE - y * y)
+        self.unary_reading("tanh", self.value().tanh(), Reads::Y, |_, y| T::ONE - y * y)
     }
     /// `max(x, 0)` (gradient 0 at 0, as PyTorch).
     pub fn relu(&self) -> Var<T> {
@@ -322,7 +422,7 @@ impl<T: Float> Var<T> {
     }
     /// ELU with `alpha`.
     pub fn elu(&self, alpha: T) -> Var<T> {
-        self.unary("elu", self.value().elu(alpha), move |x, y| {
+        self.unary_reading("elu", self.value().elu(alpha), Reads::Both, move |x, y| {
             if x > T::ZERO {
                 T::ONE
             } else {
@@ -332,7 +432,7 @@ impl<T: Float> Var<T> {
     }
     /// Exact (erf) GELU.
     pub fn gelu(&self) -> Var<T> {
-        self.unary("gelu", self.value().gelu(), |x, _| {
+        self.unary_reading("gelu", self.value().gelu(), Reads::X, |x, _| {
             let cdf = T::from_f64(0.5)
                 * (T::ONE + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf());
             let pdf = (T::from_f64(-0.5) * x * x).exp()
@@ -342,9 +442,10 @@ impl<T: Float> Var<T> {
     }
     /// Softplus `ln(1 + e^{βx})/β`, linear above `threshold` (PyTorch's rule).
     pub fn softplus(&self, beta: T, threshold: T) -> Var<T> {
-        self.unary(
+        self.unary_reading(
             "softplus",
             self.value().softplus(beta, threshold),
+            Reads::X,
             move |x, _| {
                 if x * beta > threshold {
                     T::ONE
@@ -358,15 +459,20 @@ impl<T: Float> Var<T> {
     /// bounds themselves**, as PyTorch's `clamp` with number bounds (so `clamp(x, 0)` has relu's
     /// gradient at 0).
     pub fn clamp(&self, lo: Option<T>, hi: Option<T>) -> Var<T> {
-        self.unary("clamp", self.value().clamp(lo, hi), move |x, _| {
-            let below = lo.is_some_and(|l| x <= l);
-            let above = hi.is_some_and(|h| x >= h);
-            if below || above {
-                T::ZERO
-            } else {
-                T::ONE
-            }
-        })
+        self.unary_reading(
+            "clamp",
+            self.value().clamp(lo, hi),
+            Reads::X,
+            move |x, _| {
+                let below = lo.is_some_and(|l| x <= l);
+                let above = hi.is_some_and(|h| x >= h);
+                if below || above {
+                    T::ZERO
+                } else {
+                    T::ONE
+                }
+            },
+        )
     }
 }
 
@@ -395,13 +501,19 @@ impl<T: Float> Op<T> for WhereOp<T> {
     fn name(&self) -> &'static str {
         "where"
     }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn saves_output(&self) -> bool {
+        false
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let zero = Tensor::zeros(&[]);
         let ga = opt(ctx.needs(0), || {
-            fathom_tensor::where_(&self.mask, g, &zero)?.sum_to(ctx.input(0).shape())
+            fathom_tensor::where_(&self.mask, g, &zero)?.sum_to(ctx.input_shape(0))
         })?;
         let gb = opt(ctx.needs(1), || {
-            fathom_tensor::where_(&self.mask, &zero, g)?.sum_to(ctx.input(1).shape())
+            fathom_tensor::where_(&self.mask, &zero, g)?.sum_to(ctx.input_shape(1))
         })?;
         Ok(vec![ga, gb])
     }

@@ -12,15 +12,18 @@ impl<T: Float> Op<T> for MatmulOp {
     fn name(&self) -> &'static str {
         "matmul"
     }
+    /// `dA` needs `B` and `dB` needs `A`; the product itself is not read.
+    fn saves_output(&self) -> bool {
+        false
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let (a, b) = (ctx.input(0), ctx.input(1));
         let ga = if ctx.needs(0) {
-            Some(matmul_t(g, false, b, true)?.sum_to(a.shape())?)
+            Some(matmul_t(g, false, ctx.input(1), true)?.sum_to(ctx.input_shape(0))?)
         } else {
             None
         };
         let gb = if ctx.needs(1) {
-            Some(matmul_t(a, true, g, false)?.sum_to(b.shape())?)
+            Some(matmul_t(ctx.input(0), true, g, false)?.sum_to(ctx.input_shape(1))?)
         } else {
             None
         };

@@ -30,8 +30,14 @@ impl<T: Float> Op<T> for MoveOp {
             Move::GatherIdx(..) => "gather",
         }
     }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn saves_output(&self) -> bool {
+        false
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let shape = ctx.input(0).shape();
+        let shape = ctx.input_shape(0);
         let gx = match &self.0 {
             Move::Reshape => g.reshape(shape)?,
             Move::Permute(p) => {
@@ -58,9 +64,15 @@ impl<T: Float> Op<T> for ConcatOp {
     fn name(&self) -> &'static str {
         "concat"
     }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn saves_output(&self) -> bool {
+        false
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let sizes: Vec<usize> = (0..ctx.len())
-            .map(|i| ctx.input(i).shape()[self.dim])
+            .map(|i| ctx.input_shape(i)[self.dim])
             .collect();
         let parts = g.split(self.dim, &sizes)?;
         Ok(parts

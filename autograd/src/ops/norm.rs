@@ -39,11 +39,23 @@ impl<T: Float> Op<T> for BatchNormOp<T> {
     fn name(&self) -> &'static str {
         op_name(self.train, self.act)
     }
+    /// The input and γ; β's gradient needs no forward value.
+    fn saves_input(&self, i: usize) -> bool {
+        i < 2
+    }
+    /// The output only for the fused activation's mask.
+    fn saves_output(&self) -> bool {
+        self.act != Activation::None
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let x = ctx.input(0);
         let (n, c, hw) = x.batch_norm_dims()?;
         let gamma = (ctx.len() > 1).then(|| ctx.input(1).data());
-        let y = ctx.output().data();
+        let y = if self.saves_output() {
+            ctx.output().data()
+        } else {
+            &[]
+        };
         let kernel = if self.train {
             batch_norm::batch_norm_act_backward_training
         } else {

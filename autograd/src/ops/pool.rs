@@ -2,7 +2,7 @@
 //! adaptive average and global average, each backward a hand-written kernel.
 
 use fathom_tensor::kernels::pool::{self, AdaptivePool2dGeometry, Pool2dGeometry};
-use fathom_tensor::ops::nn::{nchw, Pool2dOptions};
+use fathom_tensor::ops::nn::Pool2dOptions;
 use fathom_tensor::{Float, Result, Tensor};
 
 use crate::op::{BackwardCtx, Op};
@@ -28,9 +28,15 @@ impl<T: Float> Op<T> for PoolOp {
             Pool::Global => "global_avg_pool2d",
         }
     }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn saves_output(&self) -> bool {
+        false
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let x = ctx.input(0);
-        let [n, c, h, w] = nchw("pool backward", "input", x)?;
+        let shape = ctx.input_shape(0);
+        let [n, c, h, w] = super::nchw_shape("pool backward", shape)?;
         let dx = match &self.0 {
             Pool::Max(g, idx) => pool::max_pool2d_backward(g, dy.data(), idx)?,
             Pool::Min(g, idx) => pool::min_pool2d_backward(g, dy.data(), idx)?,
@@ -44,7 +50,7 @@ impl<T: Float> Op<T> for PoolOp {
                 dy.data(),
             )?,
         };
-        Ok(vec![Some(Tensor::from_vec(dx, x.shape())?)])
+        Ok(vec![Some(Tensor::from_vec(dx, shape)?)])
     }
 }
 

@@ -51,17 +51,25 @@ impl<T: Float> Op<T> for ReduceOp {
             Kind::Var(_) => "var",
         }
     }
+    /// Sums and means need only the input's shape; max/min and the variance need its values.
+    fn saves_input(&self, _: usize) -> bool {
+        matches!(self.kind, Kind::Extreme | Kind::Var(_))
+    }
+    fn saves_output(&self) -> bool {
+        self.kind == Kind::Extreme
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let x = ctx.input(0);
-        let keep = kept_shape(x.shape(), &self.axes);
+        let shape = ctx.input_shape(0);
+        let keep = kept_shape(shape, &self.axes);
         let g = g.reshape(&keep)?;
-        let n = count(x.shape(), &self.axes);
+        let n = count(shape, &self.axes);
         let gx = match self.kind {
-            Kind::Sum => g.broadcast_to(x.shape())?,
+            Kind::Sum => g.broadcast_to(shape)?,
             Kind::Mean => g
                 .mul_scalar(T::ONE / T::from_usize(n))
-                .broadcast_to(x.shape())?,
+                .broadcast_to(shape)?,
             Kind::Extreme => {
+                let x = ctx.input(0);
                 // Split evenly among the positions that attain the extreme (PyTorch's amax/amin rule).
                 let y = ctx.output().reshape(&keep)?;
                 let hit = x.eq(&y)?;
@@ -69,6 +77,7 @@ impl<T: Float> Op<T> for ReduceOp {
                 hit.mul(&g.div(&ties)?)?
             }
             Kind::Var(c) => {
+                let x = ctx.input(0);
                 let mean = x.mean(&self.axes, true)?;
                 let scale = T::from_f64(2.0 / (n as f64 - c as f64));
                 x.sub(&mean)?.mul(&g)?.mul_scalar(scale)
@@ -90,6 +99,9 @@ impl<T: Float> Op<T> for SoftmaxOp {
         } else {
             "softmax"
         }
+    }
+    fn saves_input(&self, _: usize) -> bool {
+        false
     }
     fn backward(&self, ctx: &BackwardCtx<T>, g: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let y = ctx.output();

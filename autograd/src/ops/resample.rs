@@ -2,7 +2,7 @@
 
 use fathom_tensor::kernels::interp::{self, InterpGeometry};
 use fathom_tensor::kernels::pixel_shuffle::{self as ps, PixelShuffleGeometry};
-use fathom_tensor::ops::nn::{nchw, InterpMode, InterpTarget};
+use fathom_tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom_tensor::{Float, Result, Tensor};
 
 use crate::op::{BackwardCtx, Op};
@@ -17,6 +17,12 @@ impl<T: Float> Op<T> for InterpOp {
     fn name(&self) -> &'static str {
         "interpolate"
     }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn saves_output(&self) -> bool {
+        false
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
         let dx = match self.mode {
             InterpMode::Nearest => interp::upsample_nearest2d_backward(&self.g, dy.data())?,
@@ -24,7 +30,7 @@ impl<T: Float> Op<T> for InterpOp {
                 interp::upsample_bilinear2d_backward(&self.g, dy.data(), align_corners)?
             }
         };
-        Ok(vec![Some(Tensor::from_vec(dx, ctx.input(0).shape())?)])
+        Ok(vec![Some(Tensor::from_vec(dx, ctx.input_shape(0))?)])
     }
 }
 
@@ -41,15 +47,21 @@ impl<T: Float> Op<T> for ShuffleOp {
             "pixel_shuffle"
         }
     }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn saves_output(&self) -> bool {
+        false
+    }
     fn backward(&self, ctx: &BackwardCtx<T>, dy: &Tensor<T>) -> Result<Vec<Option<Tensor<T>>>> {
-        let x = ctx.input(0);
-        let [n, c, h, w] = nchw(Op::<T>::name(self), "input", x)?;
+        let shape = ctx.input_shape(0);
+        let [n, c, h, w] = super::nchw_shape(Op::<T>::name(self), shape)?;
         let dx = if self.unshuffle {
             ps::pixel_unshuffle_backward(&PixelShuffleGeometry::new(n, c, h, w, self.r), dy.data())?
         } else {
             ps::pixel_shuffle_backward(&PixelShuffleGeometry::new(n, c, h, w, self.r), dy.data())?
         };
-        Ok(vec![Some(Tensor::from_vec(dx, x.shape())?)])
+        Ok(vec![Some(Tensor::from_vec(dx, shape)?)])
     }
 }
 

@@ -164,3 +164,143 @@ fn operators_panic_with_the_op_and_shapes() {
     let b = Var::param(Tensor::<f32>::ones(&[3]));
     let _ = &a + &b;
 }
+
+/// True when the graph (or anything else) still shares the storage of `t`, a clone of a forward
+/// value whose own `Var` handles are gone.
+fn still_held(t: &mut Tensor<f64>) -> bool {
+    t.data_mut_unshared().is_none()
+}
+
+#[test]
+fn values_no_backward_reads_are_freed_with_their_last_handle() {
+    use fathom_tensor::ops::nn::{InterpMode, InterpTarget};
+    let x = Var::param(rand(&[1, 2, 3, 3], -1.0, 1.0, 11));
+    let w = Var::param(rand(&[1, 2, 6, 6], -1.0, 1.0, 12));
+    // interpolate → concat → square → sum: neither the interpolation nor the concatenation
+    // reads a forward value; the square reads its input (the concatenation's output).
+    let up = x.interpolate(
+        InterpTarget::Size(6, 6),
+        InterpMode::Bilinear {
+            align_corners: false,
+        },
+    );
+    let up = up.unwrap();
+    let cat = Var::concat(&[&up, &w], 1).unwrap();
+    let (mut up_value, mut cat_value) = (up.value().clone(), cat.value().clone());
+    let loss = cat.square().sum_all();
+    drop((up, cat));
+    assert!(
+        !still_held(&mut up_value),
+        "the interpolation's output outlived its handles"
+    );
+    assert!(
+        still_held(&mut cat_value),
+        "the square's input must stay for its backward"
+    );
+    let g = loss.backward().unwrap();
+    assert!(
+        !still_held(&mut cat_value),
+        "the consumed graph let go of the square's input"
+    );
+    // The gradient is that of the whole chain all the same: d/dw Σ cat² = 2·w.
+    let gw = g.get(&w).unwrap();
+    let want = w.value().mul_scalar(2.0);
+    assert_eq!(gw.data(), want.data());
+    assert_eq!(g.get(&x).unwrap().shape(), &[1, 2, 3, 3]);
+}
+
+#[test]
+fn a_conv_keeps_its_input_only_when_the_weight_needs_a_gradient() {
+    use fathom_tensor::ops::nn::Conv2dOptions;
+    let o = Conv2dOptions::default();
+    for trainable in [true, false] {
+        let x = Var::param(rand(&[1, 2, 4, 4], -1.0, 1.0, 13));
+        let wv = rand(&[3, 2, 3, 3], -1.0, 1.0, 14);
+        let w = if trainable {
+            Var::param(wv)
+        } else {
+            Var::constant(wv)
+        };
+        // A fresh value for the conv's input, which the scaling's backward does not read.
+        let h = x.mul_scalar(2.0);
+        let mut h_value = h.value().clone();
+        let loss = h.conv2d(&w, None, &o).unwrap().sum_all();
+        drop(h);
+        assert_eq!(
+            still_held(&mut h_value),
+            trainable,
+            "trainable weight: {trainable}"
+        );
+        let g = loss.backward().unwrap();
+        assert_eq!(g.get(&w).is_some(), trainable);
+        assert!(g.get(&x).is_some());
+    }
+}
+
+#[test]
+fn leaky_relu_keeps_the_output_for_a_non_negative_slope_and_the_input_otherwise() {
+    for slope in [0.1, 0.0, -0.3] {
+        let x = Var::param(rand(&[64], -1.0, 1.0, 15));
+        let h = x.exp().add_scalar(-1.5); // both signs, a fresh value
+        let mut h_value = h.value().clone();
+        let y = h.leaky_relu(slope);
+        let mut y_value = y.value().clone();
+        let loss = y.sum_all();
+        drop((h, y));
+        assert_eq!(
+            still_held(&mut h_value),
+            slope < 0.0,
+            "input, slope {slope}"
+        );
+        assert_eq!(
+            still_held(&mut y_value),
+            slope >= 0.0,
+            "output, slope {slope}"
+        );
+        let g = loss.backward().unwrap();
+        // d/dx Σ leaky(eˣ - 1.5) = eˣ · (1 or slope).
+        let gx = g.get(&x).unwrap();
+        for ((&gi, &hi), &xi) in gx.data().iter().zip(h_value.data()).zip(x.value().data()) {
+            let want = xi.exp() * if hi > 0.0 { 1.0 } else { slope };
+            assert!((gi - want).abs() < 1e-12, "slope {slope}: {gi} vs {want}");
+        }
+    }
+    // And numerically, on both sides of zero, for a negative slope too.
+    let x0 = rand(&[2, 5], -1.0, 1.0, 16);
+    let r = gradcheck(
+        |v| Ok(v[0].leaky_relu(-0.3)),
+        &[x0],
+        &GradcheckOptions::default(),
+    )
+    .unwrap();
+    assert!(r.passed(), "{r}");
+}
+
+/// `2·x`, declaring that its backward does not read the input, and reading it all the same.
+struct ReadsWhatItDidNotSave;
+impl Op<f64> for ReadsWhatItDidNotSave {
+    fn name(&self) -> &'static str {
+        "reads_what_it_did_not_save"
+    }
+    fn saves_input(&self, _: usize) -> bool {
+        false
+    }
+    fn backward(
+        &self,
+        ctx: &BackwardCtx<f64>,
+        g: &Tensor<f64>,
+    ) -> Result<Vec<Option<Tensor<f64>>>> {
+        let _ = ctx.input(0);
+        Ok(vec![Some(g.mul_scalar(2.0))])
+    }
+}
+
+#[test]
+#[should_panic(
+    expected = "op reads_what_it_did_not_save: backward read the value of input 0, but saves_input(0) is false"
+)]
+fn reading_an_unsaved_input_names_the_op() {
+    let x = Var::param(Tensor::<f64>::ones(&[3]));
+    let y = Var::from_op(ReadsWhatItDidNotSave, &[&x], x.value().mul_scalar(2.0));
+    let _ = y.sum_all().backward();
+}
