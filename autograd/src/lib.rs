@@ -8,6 +8,11 @@
 //! - [`Var::backward`] walks the graph in iterative topological order, visits only branches that
 //!   lead to a parameter, sums gradients of values used several times, and releases each op's state
 //!   once its backward has run.
+//! - The graph keeps a forward value only where a backward rule reads it: each [`Op`] says which
+//!   of its inputs and whether its output it needs ([`Op::saves_input`], [`Op::saves_output`]),
+//!   like PyTorch's saved tensors. An intermediate nothing reads (an interpolation feeding a
+//!   concatenation, a conv output feeding a leaky ReLU) is freed with its last `Var` handle,
+//!   during the forward pass.
 //! - [`no_grad`] turns recording off; [`Var::detach`] cuts the graph.
 //! - [`gradcheck`] compares any function's backward against central differences in f64.
 //!
