@@ -1,7 +1,7 @@
 //! The [`Op`] trait: the backward half of an op. Built-in ops and user ops implement it alike.
 //!
 //! # Writing your own op
-//! Compute the forward with tensor ops, then enter the graph with [`Var::from_op`]:
+//! Compute the forward with tensor ops, then enter the graph with [`Var::from_op`](crate::Var::from_op):
 //!
 //! ```
 //! use fathom_autograd::{BackwardCtx, Op, Var};
