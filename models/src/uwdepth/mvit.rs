@@ -230,12 +230,11 @@ impl MViT {
                 format!("kernel length {e} must equal the head input's {c} channels"),
             ));
         }
-        // PixelWiseDotProduct: (N×hw×C) · (N×C×NK) → N×NK×h×w.
-        let r = x
-            .reshape(&[n, c, h * w])?
-            .permute(&[0, 2, 1])?
-            .matmul(&kernels.permute(&[0, 2, 1])?)?
-            .permute(&[0, 2, 1])?
+        // PixelWiseDotProduct: r[n, k, p] = Σ_c x[n, c, p] · kernels[n, k, c]. The original
+        // computes it as (N×hw×C) · (N×C×NK) and transposes the product back; as (N×NK×C) ·
+        // (N×C×hw) it is the same sums with no transposed copy of the feature map or the product.
+        let r = kernels
+            .matmul(&x.reshape(&[n, c, h * w])?)?
             .reshape(&[n, nk, h, w])?;
         Ok(MViTOutput {
             max_depth,
