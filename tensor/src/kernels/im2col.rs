@@ -132,6 +132,9 @@ pub(crate) fn im2col_tile<T: Float>(
 ) {
     let (kh, kw, hw) = (p.kh, p.kw, p.hw());
     debug_assert!(col.len() >= p.k() * plen && x_img.len() >= p.cig * hw);
+    if is_patchify(p) {
+        return im2col_patches(p, x_img, p0, plen, col);
+    }
     for ci in 0..p.cig {
         let xc = &x_img[ci * hw..][..hw];
         for ky in 0..kh {
@@ -162,6 +165,37 @@ pub(crate) fn im2col_tile<T: Float>(
                     }
                 });
             }
+        }
+    }
+}
+
+/// True for non-overlapping patches that all lie inside the input: stride = kernel, no padding
+/// read, no dilation (a ViT-style patch embedding, UwDepth's 16×16 stride-16 conv).
+fn is_patchify(p: &ConvPlan) -> bool {
+    (p.sh, p.sw) == (p.kh, p.kw)
+        && (p.dh, p.dw, p.pt, p.pl) == (1, 1, 0, 0)
+        && p.ho * p.kh <= p.h
+        && p.wo * p.kw <= p.w
+}
+
+/// [`im2col_tile`] for [`is_patchify`] geometries. Per input channel, kernel row and output row,
+/// the patches' rows are one contiguous input run, dealt out to the `kw` column-matrix rows of
+/// that kernel row. The general path gathers each of those rows with stride `kw` in a separate
+/// pass over the segments, which made the im2col two thirds of a 48→48 16×16 conv at 112×128.
+fn im2col_patches<T: Float>(p: &ConvPlan, x_img: &[T], p0: usize, plen: usize, col: &mut [T]) {
+    let (kh, kw, hw) = (p.kh, p.kw, p.hw());
+    for ci in 0..p.cig {
+        let xc = &x_img[ci * hw..][..hw];
+        for ky in 0..kh {
+            let rows = &mut col[(ci * kh + ky) * kw * plen..][..kw * plen];
+            for_segments(p.wo, p0, plen, |oh, ow0, ow1, at| {
+                let run = &xc[(oh * kh + ky) * p.w + ow0 * kw..][..(ow1 - ow0) * kw];
+                for (j, patch) in run.chunks_exact(kw).enumerate() {
+                    for (kx, &v) in patch.iter().enumerate() {
+                        rows[kx * plen + at + j] = v;
+                    }
+                }
+            });
         }
     }
 }

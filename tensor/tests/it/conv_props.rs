@@ -489,6 +489,23 @@ fn small_outputs_split_over_channel_blocks_match_reference() {
     run_conv_case(g, 10);
 }
 
+/// Non-overlapping patches (stride = kernel, unpadded: the patch-embedding im2col): exact and
+/// ragged input sizes (rows and columns no patch reads), rectangular patches, groups, batch 2,
+/// and images of several im2col tiles, so that tiles start and end mid-row.
+#[test]
+fn patch_embeddings_match_reference() {
+    let patch = |n, c_in, hw, c_out, k: (usize, usize), groups| {
+        let mut g = geo(n, c_in, hw, c_out, k, groups);
+        g.stride = k;
+        g.padding = [0; 4];
+        g
+    };
+    run_conv_case(patch(1, 3, (64, 80), 8, (16, 16), 1), 21);
+    run_conv_case(patch(1, 5, (70, 85), 6, (16, 16), 1), 22);
+    run_conv_case(patch(2, 4, (31, 20), 6, (3, 2), 2), 23);
+    run_conv_case(patch(1, 4, (130, 98), 8, (2, 2), 1), 24);
+}
+
 /// Depthwise (multiplier 1 and 3) on a large image, strided and not.
 #[test]
 fn big_depthwise_matches_reference() {
