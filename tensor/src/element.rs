@@ -334,6 +334,33 @@ macro_rules! impl_float {
                     }
                     return;
                 }
+                #[cfg(target_arch = "x86_64")]
+                if crate::gemm_capped::capped_below_avx512() {
+                    let elem = if std::mem::size_of::<Self>() == 4 {
+                        crate::gemm_capped::Elem::F32
+                    } else {
+                        crate::gemm_capped::Elem::F64
+                    };
+                    // SAFETY: capped below AVX-512 on an AVX-512 CPU means AVX2 and FMA are
+                    // there; `check_gemm` verified the views lie inside their slices (and the
+                    // shapes agree); `dst` is borrowed mutably, so it aliases neither operand.
+                    unsafe {
+                        crate::gemm_capped::gemm_avx2(
+                            elem,
+                            dst.as_mut_ptr().cast(),
+                            d,
+                            lhs.as_ptr().cast(),
+                            l,
+                            rhs.as_ptr().cast(),
+                            r,
+                            (&raw const alpha).cast(),
+                            accumulate,
+                            parallel,
+                        )
+                    };
+                    crate::kernels::simd::clear_upper_state_everywhere();
+                    return;
+                }
                 // SAFETY: `check_gemm` verified that every element each view addresses lies inside
                 // its slice, and `dst` is borrowed mutably so it cannot alias `lhs` or `rhs`.
                 let (dm, lm, rm) = unsafe {

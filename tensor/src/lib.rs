@@ -15,6 +15,7 @@ pub mod element;
 pub mod error;
 pub mod flops;
 pub mod fs;
+mod gemm_capped;
 pub mod kernels;
 pub mod memory;
 pub mod ops;

@@ -25,7 +25,9 @@ pub enum SimdLevel {
 /// The best level this CPU supports (detected once, then cached).
 ///
 /// Setting the environment variable `FATHOM_SIMD=portable` (or `avx2`) caps the level, which lets
-/// tests and benchmarks compare the paths.
+/// tests and benchmarks compare the paths. A cap below AVX-512 on an AVX-512 CPU also moves every
+/// GEMM to the AVX2 kernels (`src/gemm_capped.rs`); GEMM has no portable kernels of its own and
+/// stays at AVX2 under `portable`.
 pub fn level() -> SimdLevel {
     static LEVEL: OnceLock<SimdLevel> = OnceLock::new();
     *LEVEL.get_or_init(|| {
