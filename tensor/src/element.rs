@@ -342,20 +342,11 @@ macro_rules! impl_float {
                         crate::gemm_capped::Elem::F64
                     };
                     // SAFETY: capped below AVX-512 on an AVX-512 CPU means AVX2 and FMA are
-                    // there; `check_gemm` verified the views lie inside their slices (and the
-                    // shapes agree); `dst` is borrowed mutably, so it aliases neither operand.
+                    // there; `elem` names `Self`; `check_gemm` verified the shapes and that the
+                    // views lie inside their slices.
                     unsafe {
                         crate::gemm_capped::gemm_avx2(
-                            elem,
-                            dst.as_mut_ptr().cast(),
-                            d,
-                            lhs.as_ptr().cast(),
-                            l,
-                            rhs.as_ptr().cast(),
-                            r,
-                            (&raw const alpha).cast(),
-                            accumulate,
-                            parallel,
+                            elem, dst, d, lhs, l, rhs, r, alpha, accumulate, parallel,
                         )
                     };
                     crate::kernels::simd::clear_upper_state_everywhere();

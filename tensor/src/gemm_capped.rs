@@ -42,20 +42,19 @@ pub(crate) enum Elem {
 /// rule). Strides are in elements, as in [`MatLayout`].
 ///
 /// # Safety
-/// The CPU must have AVX2 and FMA; `elem` must be the element type behind the pointers (`alpha`
-/// included); every element the layouts address must lie in its allocation; `dst` must not
-/// alias `lhs` or `rhs`; `lhs.cols == rhs.rows`, and `dst` is `lhs.rows × rhs.cols`.
+/// The CPU must have AVX2 and FMA; `elem` must name `T`; every element the layouts address must
+/// lie in its slice; `lhs.cols == rhs.rows`, and `dst` is `lhs.rows × rhs.cols`.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn gemm_avx2(
+pub(crate) unsafe fn gemm_avx2<T: Copy>(
     elem: Elem,
-    dst: *mut (),
+    dst: &mut [T],
     d: MatLayout,
-    lhs: *const (),
+    lhs: &[T],
     l: MatLayout,
-    rhs: *const (),
+    rhs: &[T],
     r: MatLayout,
-    alpha: *const (),
+    alpha: T,
     accumulate: bool,
     parallel: bool,
 ) {
@@ -72,7 +71,8 @@ pub(crate) unsafe fn gemm_avx2(
         1
     };
     // SAFETY: the caller's contract is `private_gemm_x86::gemm`'s (full destination, no row or
-    // column indices, no diagonal scaling).
+    // column indices, no diagonal scaling); `dst` is borrowed mutably, so it aliases neither
+    // operand.
     unsafe {
         pg::gemm(
             dtype,
@@ -81,7 +81,7 @@ pub(crate) unsafe fn gemm_avx2(
             m,
             n,
             k,
-            dst,
+            dst.as_mut_ptr().cast(),
             d.row_stride,
             d.col_stride,
             std::ptr::null(),
@@ -92,17 +92,17 @@ pub(crate) unsafe fn gemm_avx2(
             } else {
                 pg::Accum::Replace
             },
-            lhs,
+            lhs.as_ptr().cast(),
             l.row_stride,
             l.col_stride,
             false,
             std::ptr::null(),
             0,
-            rhs,
+            rhs.as_ptr().cast(),
             r.row_stride,
             r.col_stride,
             false,
-            alpha,
+            (&raw const alpha).cast(),
             threads,
         )
     }
@@ -150,6 +150,23 @@ mod tests {
         }
     }
 
+    /// [`gemm_avx2`] for the test's dense layouts.
+    #[allow(clippy::too_many_arguments)]
+    fn run<T: Copy>(
+        elem: Elem,
+        dst: &mut [T],
+        lhs: &[T],
+        rhs: &[T],
+        alpha: T,
+        (d, l, r): (MatLayout, MatLayout, MatLayout),
+        accumulate: bool,
+        parallel: bool,
+    ) {
+        // SAFETY: the test checked AVX2 + FMA and passes `elem` for `T`; the layouts are dense
+        // over slices of their size.
+        unsafe { gemm_avx2(elem, dst, d, lhs, l, rhs, r, alpha, accumulate, parallel) };
+    }
+
     /// The AVX2 call agrees with the definition over shapes from tiny to several cache blocks, both
     /// storage orders of every operand, accumulation and threads, in f64 and f32 (the CPU needs
     /// AVX2 and FMA only, so this runs on AVX2 machines too).
@@ -177,21 +194,16 @@ mod tests {
                 let alpha = 0.75;
                 let want = reference(&dst0, d, &lhs, l, &rhs, r, alpha, accumulate);
                 let mut got = dst0.clone();
-                // SAFETY: AVX2 + FMA checked above; dense layouts over vectors of their size.
-                unsafe {
-                    gemm_avx2(
-                        Elem::F64,
-                        got.as_mut_ptr().cast(),
-                        d,
-                        lhs.as_ptr().cast(),
-                        l,
-                        rhs.as_ptr().cast(),
-                        r,
-                        (&raw const alpha).cast(),
-                        accumulate,
-                        parallel,
-                    )
-                };
+                run(
+                    Elem::F64,
+                    &mut got,
+                    &lhs,
+                    &rhs,
+                    alpha,
+                    (d, l, r),
+                    accumulate,
+                    parallel,
+                );
                 for (g, w) in got.iter().zip(&want) {
                     assert!(
                         (g - w).abs() <= 1e-12 * (k as f64),
@@ -201,21 +213,17 @@ mod tests {
                 let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
                 let (lhs32, rhs32, mut got32) = (f(&lhs), f(&rhs), f(&dst0));
                 let alpha32 = alpha as f32;
-                // SAFETY: as above, in f32.
-                unsafe {
-                    gemm_avx2(
-                        Elem::F32,
-                        got32.as_mut_ptr().cast(),
-                        d,
-                        lhs32.as_ptr().cast(),
-                        l,
-                        rhs32.as_ptr().cast(),
-                        r,
-                        (&raw const alpha32).cast(),
-                        accumulate,
-                        parallel,
-                    )
-                };
+                let layouts = (d, l, r);
+                run(
+                    Elem::F32,
+                    &mut got32,
+                    &lhs32,
+                    &rhs32,
+                    alpha32,
+                    layouts,
+                    accumulate,
+                    parallel,
+                );
                 for (g, w) in got32.iter().zip(&want) {
                     let tol = 1e-5 * (k as f64 + 2.0);
                     assert!(
