@@ -16,7 +16,7 @@ use fathom::tensor::kernels::batch_norm;
 use fathom::tensor::kernels::conv::{self, Conv2dGeometry, ConvTranspose2dGeometry};
 use fathom::tensor::kernels::interp::{self, InterpGeometry};
 use fathom::tensor::kernels::pool::{self, Pool2dGeometry};
-use fathom::tensor::{Float, MatLayout, Rng};
+use fathom::tensor::{Float, MatLayout, Rng, Tensor};
 
 /// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
 #[global_allocator]
@@ -31,6 +31,8 @@ enum Kind {
     Matmul(usize),
     /// Training-mode BatchNorm + ReLU6 over `(n, c, h·w)`.
     BnRelu6(usize, usize, usize),
+    /// `Tensor::exp` of a tensor of this shape; its backward is `dy · y`.
+    Exp([usize; 4]),
 }
 
 struct Case {
@@ -132,6 +134,10 @@ fn cases(n: usize, quick: bool) -> Vec<Case> {
             kind: Kind::BnRelu6(n, 32, 112 * 112),
         },
         Case {
+            name: "exp (80×112×128)",
+            kind: Kind::Exp([n, 80, 112, 128]),
+        },
+        Case {
             name: "matmul_1024",
             kind: Kind::Matmul(mm(1024)),
         },
@@ -213,6 +219,19 @@ fn run(case: &Case, warmup: usize, runs: usize) -> (f64, f64, Option<f64>) {
             let fb = time(warmup, runs, || {
                 black_box(interp::upsample_bilinear2d_forward(g, &x, false).unwrap());
                 black_box(interp::upsample_bilinear2d_backward(g, &dy, false).unwrap());
+            });
+            (f, fb, None)
+        }
+        Kind::Exp(shape) => {
+            let len = shape.iter().product();
+            let x = Tensor::from_vec(rand(len, 1), shape).unwrap();
+            let dy = Tensor::from_vec(rand(len, 3), shape).unwrap();
+            let f = time(warmup, runs, || {
+                black_box(x.exp());
+            });
+            let fb = time(warmup, runs, || {
+                let y = x.exp();
+                black_box(dy.mul(&y).unwrap());
             });
             (f, fb, None)
         }

@@ -93,6 +93,7 @@ CASES = [
     simple_case("bn_relu6_32 (112²)", (N, 32, 112, 112),
                 lambda x: F.relu6(F.batch_norm(x, None, None, torch.ones(32), torch.full((32,), 0.1),
                                                training=True))),
+    simple_case("exp (80×112×128)", (N, 80, 112, 128), torch.exp),
     matmul_case("matmul_1024", 1024),
     matmul_case("matmul_2048", 2048),
 ]

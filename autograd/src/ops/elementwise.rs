@@ -21,7 +21,9 @@ enum Binary {
     Minimum,
 }
 
-struct BinaryOp(Binary);
+/// A binary op, and which of its two operands need a gradient (a product keeps an operand
+/// only for the other one's gradient).
+struct BinaryOp(Binary, [bool; 2]);
 
 impl<T: Float> Op<T> for BinaryOp {
     fn name(&self) -> &'static str {
@@ -36,13 +38,14 @@ impl<T: Float> Op<T> for BinaryOp {
         }
     }
 
-    /// Sums and differences need only the shapes; a quotient's gradient needs the divisor and
-    /// the output, not the dividend.
+    /// Sums and differences need only the shapes; a product needs each operand for the other
+    /// one's gradient; a quotient's gradient needs the divisor and the output, not the dividend.
     fn saves_input(&self, i: usize) -> bool {
         match self.0 {
             Binary::Add | Binary::Sub => false,
+            Binary::Mul => self.1[1 - i],
             Binary::Div => i == 1,
-            Binary::Mul | Binary::Pow | Binary::Maximum | Binary::Minimum => true,
+            Binary::Pow | Binary::Maximum | Binary::Minimum => true,
         }
     }
 
@@ -242,7 +245,8 @@ impl<T: Float> Op<T> for ClampOp<T> {
 
 impl<T: Float> Var<T> {
     fn binary(&self, other: &Var<T>, op: Binary, value: Result<Tensor<T>>) -> Result<Var<T>> {
-        Ok(Var::from_op(BinaryOp(op), &[self, other], value?))
+        let needs = [self.requires_grad(), other.requires_grad()];
+        Ok(Var::from_op(BinaryOp(op, needs), &[self, other], value?))
     }
 
     /// A unary op `y = f(x)` with derivative `deriv(x, y)`; the building block of the activations,

@@ -6,13 +6,18 @@ use fathom_tensor::{Error, Float, Result, Tensor};
 use crate::op::{BackwardCtx, Op};
 use crate::Var;
 
-struct MatmulOp;
+/// A matrix product, and which of its two operands need a gradient.
+struct MatmulOp([bool; 2]);
 
 impl<T: Float> Op<T> for MatmulOp {
     fn name(&self) -> &'static str {
         "matmul"
     }
-    /// `dA` needs `B` and `dB` needs `A`; the product itself is not read.
+    /// `dA` needs `B` and `dB` needs `A`, so an operand is kept only when the other one needs a
+    /// gradient; the product itself is not read.
+    fn saves_input(&self, i: usize) -> bool {
+        self.0[1 - i]
+    }
     fn saves_output(&self) -> bool {
         false
     }
@@ -52,7 +57,7 @@ impl<T: Float> Var<T> {
                 r.squeeze(d)
             }
             _ => Ok(Var::from_op(
-                MatmulOp,
+                MatmulOp([self.requires_grad(), other.requires_grad()]),
                 &[self, other],
                 matmul_t(self.value(), false, other.value(), false)?,
             )),

@@ -304,3 +304,48 @@ fn reading_an_unsaved_input_names_the_op() {
     let y = Var::from_op(ReadsWhatItDidNotSave, &[&x], x.value().mul_scalar(2.0));
     let _ = y.sum_all().backward();
 }
+
+#[test]
+fn products_keep_an_operand_only_for_the_other_ones_gradient() {
+    for trainable in [false, true] {
+        let x = Var::param(rand(&[4, 3], -1.0, 1.0, 17));
+        let (mv, wv) = (rand(&[4, 3], -1.0, 1.0, 18), rand(&[3, 5], -1.0, 1.0, 19));
+        let (m, w) = if trainable {
+            (Var::param(mv), Var::param(wv))
+        } else {
+            (Var::constant(mv), Var::constant(wv))
+        };
+        // Fresh values that the scalings' backwards do not read: only the products can hold them.
+        let (h1, h2) = (x.mul_scalar(2.0), x.mul_scalar(3.0));
+        let (mut h1_value, mut h2_value) = (h1.value().clone(), h2.value().clone());
+        let loss = h1
+            .mul(&m)
+            .unwrap()
+            .sum_all()
+            .add(&h2.matmul(&w).unwrap().sum_all());
+        let loss = loss.unwrap();
+        drop((h1, h2));
+        assert_eq!(
+            still_held(&mut h1_value),
+            trainable,
+            "mul, trainable {trainable}"
+        );
+        assert_eq!(
+            still_held(&mut h2_value),
+            trainable,
+            "matmul, trainable {trainable}"
+        );
+        let g = loss.backward().unwrap();
+        // d/dx = 2·m + 3·Σ_j w[k][j] (the row sums of w, broadcast over the rows of x).
+        let (gx, mvals, wvals) = (g.get(&x).unwrap(), m.value().data(), w.value().data());
+        for (i, &gi) in gx.data().iter().enumerate() {
+            let k = i % 3;
+            let want = 2.0 * mvals[i] + 3.0 * wvals[k * 5..k * 5 + 5].iter().sum::<f64>();
+            assert!(
+                (gi - want).abs() < 1e-12,
+                "trainable {trainable}: {gi} vs {want}"
+            );
+        }
+        assert_eq!(g.get(&m).is_some(), trainable);
+    }
+}

@@ -369,9 +369,11 @@ impl<T: Float> Tensor<T> {
     pub fn abs(&self) -> Self {
         self.map(|v| v.abs())
     }
-    /// `e^self`.
+    /// `e^self`, on the vector `exp` of [`Float::exp_in_place`] (for `f32`: within 2 ulp, 0 where
+    /// the exact value is subnormal; see `special::exp_f32_branchless`).
     pub fn exp(&self) -> Self {
-        self.map(|v| v.exp())
+        let v = super::par_copy_apply(self.data(), T::exp_in_place);
+        Tensor::from_parts(v, self.shape().to_vec())
     }
     /// Natural logarithm.
     pub fn ln(&self) -> Self {

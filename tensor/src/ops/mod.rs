@@ -96,6 +96,19 @@ pub fn par_map<T: Float, U: Send>(src: &[T], f: impl Fn(T) -> U + Sync + Send) -
     })
 }
 
+/// `src` copied into a new `Vec` chunk by chunk, each chunk then transformed in place by `f`
+/// while it is in cache, in parallel for large inputs: the way to run an in-place slice kernel
+/// (the vector `exp`) as a map.
+pub(crate) fn par_copy_apply<T: Float>(src: &[T], f: impl Fn(&mut [T]) + Sync + Send) -> Vec<T> {
+    fill_chunks(src.len(), |i, out| {
+        write_copy(out, &src[i..i + out.len()]);
+        // SAFETY: `write_copy` initialised every element of `out`, and `MaybeUninit<T>` has the
+        // layout of `T`.
+        let out = unsafe { &mut *(out as *mut [std::mem::MaybeUninit<T>] as *mut [T]) };
+        f(out);
+    })
+}
+
 /// `a.zip(b).map(f)` into a new `Vec`, in parallel for large inputs (capture by value, as for
 /// [`par_map`]).
 pub fn par_zip<T: Float>(a: &[T], b: &[T], f: impl Fn(T, T) -> T + Sync + Send) -> Vec<T> {
