@@ -153,6 +153,42 @@ fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: us
     }
 }
 
+/// `L` output pixels starting at `x0` of each of the `R` output rows whose first kernel rows
+/// start at scratch offsets `row0`, `row0 + row_gap`, …, into `out[r·out_step + x0..][..L]`. For
+/// planes narrower than `L·R`, where [`chunk`] would keep a single accumulator whose additions
+/// form one dependency chain per tap: `R` rows give `R` independent chains. Each output sums its
+/// taps in the same order as in [`chunk`], so the results are the same.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn chunk_rows<T: Float, const L: usize, const R: usize, const KH: usize, const KW: usize>(
+    row_step: usize,
+    row_gap: usize,
+    cols: &[usize; KW],
+    s: &[T],
+    w: &[T; 64],
+    bias: T,
+    row0: usize,
+    x0: usize,
+    out: &mut [T],
+    out_step: usize,
+) {
+    let mut acc = [[bias; L]; R];
+    for ky in 0..KH {
+        for kx in 0..KW {
+            let wv = w[ky * KW + kx];
+            for (r, a) in acc.iter_mut().enumerate() {
+                let src = &s[row0 + r * row_gap + ky * row_step + x0 + cols[kx]..][..L];
+                for (a, &v) in a.iter_mut().zip(src) {
+                    *a += wv * v;
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        out[r * out_step + x0..][..L].copy_from_slice(a);
+    }
+}
+
 /// Applies `act` to a finished output row and writes it to its place `dst` in the output.
 #[inline(always)]
 fn store_row<T: Float>(act: Activation, row: &mut [T], dst: &mut [MaybeUninit<T>]) {
@@ -183,7 +219,23 @@ fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const 
     wk[..KH * KW].copy_from_slice(&w[..KH * KW]);
     fill(p, lay, x, s);
     let row_step = p.dh * lay.width;
-    for oh in 0..p.ho {
+    let mut oh = 0;
+    if lay.wo_pad < L * R {
+        // Narrow planes: `R` output rows at a time (see `chunk_rows`), into `R` row buffers.
+        let (gap, n) = (p.sh * lay.width, lay.wo_pad);
+        while oh + R <= p.ho {
+            let row0 = oh * gap;
+            for x0 in (0..n).step_by(L) {
+                chunk_rows::<T, L, R, KH, KW>(row_step, gap, cols, s, &wk, bias, row0, x0, row, n);
+            }
+            for r in 0..R {
+                let dst = &mut y[(oh + r) * p.wo..][..p.wo];
+                store_row(act, &mut row[r * n..][..p.wo], dst);
+            }
+            oh += R;
+        }
+    }
+    for oh in oh..p.ho {
         let row0 = oh * p.sh * lay.width;
         let mut x0 = 0;
         while x0 + L * R <= lay.wo_pad {
@@ -245,7 +297,7 @@ fn forward_lanes<T: Float, const L: usize, const R: usize>(
     y.par_chunks_mut(howo * per_task)
         .enumerate()
         .for_each(|(t, ys)| {
-            with_scratch(lay.len() + lay.wo_pad, |buf: &mut [T]| {
+            with_scratch(lay.len() + R * lay.wo_pad, |buf: &mut [T]| {
                 let (s, row) = buf.split_at_mut(lay.len());
                 s.fill(T::ZERO);
                 dispatch(
