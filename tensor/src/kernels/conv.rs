@@ -894,10 +894,28 @@ pub(crate) fn gemm_backward_input<T: Float>(
             })
             .collect();
         for b in &bufs {
-            dxc.iter_mut().zip(b).for_each(|(d, &v)| *d += v);
+            add_into(dxc, b);
         }
     });
     dx
+}
+
+/// `dst += src`, elementwise (equal lengths): the reduction step of per-thread partial sums.
+fn add_into<T: Float>(dst: &mut [T], src: &[T]) {
+    dst.iter_mut().zip(src).for_each(|(d, &v)| *d += v);
+}
+
+/// The sum of the per-thread partial buffers `bufs` (each `len` long; zeros when there are
+/// none), accumulated into the first.
+pub(crate) fn sum_buffers<T: Float>(bufs: Vec<Vec<T>>, len: usize) -> Vec<T> {
+    let mut bufs = bufs.into_iter();
+    let Some(mut sum) = bufs.next() else {
+        return vec![T::ZERO; len];
+    };
+    for b in bufs {
+        add_into(&mut sum, &b);
+    }
+    sum
 }
 
 pub(crate) fn gemm_backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) -> Vec<T> {
@@ -942,12 +960,7 @@ pub(crate) fn gemm_backward_weight<T: Float>(p: &ConvPlan, x: &[T], dy: &[T]) ->
             acc
         })
         .collect();
-    let mut it = bufs.into_iter();
-    let mut dw = it.next().unwrap_or_else(|| vec![T::ZERO; wlen]);
-    for b in it {
-        dw.iter_mut().zip(&b).for_each(|(d, &v)| *d += v);
-    }
-    dw
+    sum_buffers(bufs, wlen)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -121,7 +121,9 @@ fn col_offsets(p: &ConvPlan, lay: &Layout) -> Vec<usize> {
 
 /// `L·R` output pixels starting at `x0` of the output row whose first kernel row starts at
 /// scratch offset `row0`, into `out[x0..x0 + L·R]`. `KH × KW` is the kernel: called with
-/// constants it unrolls the tap loops and keeps the `R` accumulators in registers.
+/// constants it unrolls the tap loops and keeps the `R` accumulators in registers. It is
+/// [`chunk_rows`] with a gap of `L`, kept apart because one contiguous `L·R` load run per tap
+/// compiles to tighter code: wide planes ran 15–40 % slower through `chunk_rows`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: usize>(

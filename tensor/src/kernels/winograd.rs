@@ -162,10 +162,6 @@ impl Variant for F2 {
         scratch_len(p, rows, tw)
     }
 
-    fn weight_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
-        scratch_len(p, rows, tw)
-    }
-
     /// `V[e][ci][t] = (Bᵀ d B)[e]` for the tiles of tile rows `ty0..ty1` of one image and group
     /// (`x_img` is `cig × H × W`); `v` holds `16 × cig × nt` with `nt = (ty1 - ty0)·tw`, the tile
     /// index `t = (ty - ty0)·tw + tx`. `rows` is scratch of `input_rows_len(ty1 - ty0, tw)` elements.

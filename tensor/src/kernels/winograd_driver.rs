@@ -37,8 +37,11 @@ pub(crate) trait Variant {
     /// row buffers of both transforms.
     fn forward_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize;
 
-    /// Scratch elements of one weight-gradient task: `V`, `M̄` and the row buffers.
-    fn weight_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize;
+    /// Scratch elements of one weight-gradient task: `V`, `M̄` and the row buffers (the forward's
+    /// unless the output-gradient transform needs more row scratch).
+    fn weight_scratch_len(p: &ConvPlan, rows: usize, tw: usize) -> usize {
+        Self::forward_scratch_len(p, rows, tw)
+    }
 
     /// `V[e][ci][t] = (Bᵀ d B)[e]` for the tiles of tile rows `ty0..ty1` of one image and group
     /// (`x_img` is `cig × H × W`, `t = (ty - ty0)·tw + tx`); `rows` is the row scratch.
@@ -233,10 +236,5 @@ pub(crate) fn backward_weight<V: Variant, T: Float>(p: &ConvPlan, x: &[T], dy: &
             acc
         })
         .collect();
-    let mut it = bufs.into_iter();
-    let mut du = it.next().unwrap_or_else(|| vec![T::ZERO; ulen]);
-    for b in it {
-        du.iter_mut().zip(&b).for_each(|(d, &v)| *d += v);
-    }
-    V::weight_from_transformed(p, &du)
+    V::weight_from_transformed(p, &super::conv::sum_buffers(bufs, ulen))
 }
