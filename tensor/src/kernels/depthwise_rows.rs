@@ -7,7 +7,11 @@
 //! `kx` read phase `(kx·d) mod s` at index `ox + ⌊kx·d / s⌋` — a contiguous run for every tap,
 //! whatever the stride and dilation. Each output row is then computed `L·R` pixels at a time
 //! with the accumulators in registers (`acc += w[ky][kx] · row[ox + off]` over the taps),
-//! biased from the start, and written out with the activation applied.
+//! biased from the start, and written out with the activation applied; the vectors left over
+//! run in one block of as many accumulators. Planes of one or two vectors per row (14×14 and
+//! 7×7 in f32 on AVX2) compute two or four rows at a time instead, so that every block keeps
+//! `R` independent addition chains. The tap loops check their scratch window once per block
+//! and load without bounds checks.
 //!
 //! Against the channel-blocked kernel of [`super::depthwise`], this reads the input once and
 //! writes the output once, where the blocked one transposes both; that matters most for the
@@ -119,11 +123,24 @@ fn col_offsets(p: &ConvPlan, lay: &Layout) -> Vec<usize> {
         .collect()
 }
 
+/// The `L` elements of `s` from `at`, without a bounds check: the tap loops check their whole
+/// window once instead of every load, which kept LLVM from scheduling the loads and adds.
+///
+/// # Safety
+/// `at + L <= s.len()`.
+#[inline(always)]
+unsafe fn load<T: Float, const L: usize>(s: &[T], at: usize) -> [T; L] {
+    debug_assert!(at + L <= s.len());
+    // SAFETY: the caller guarantees the range is inside `s`; `[T; L]` has `T`'s alignment,
+    // and `read_unaligned` asks for none.
+    unsafe { (s.as_ptr().add(at) as *const [T; L]).read_unaligned() }
+}
+
 /// `L·R` output pixels starting at `x0` of the output row whose first kernel row starts at
 /// scratch offset `row0`, into `out[x0..x0 + L·R]`. `KH × KW` is the kernel: called with
 /// constants it unrolls the tap loops and keeps the `R` accumulators in registers. It is
-/// [`chunk_rows`] with a gap of `L`, kept apart because one contiguous `L·R` load run per tap
-/// compiles to tighter code: wide planes ran 15–40 % slower through `chunk_rows`.
+/// [`chunk_grid`] with one row, kept apart because one contiguous `L·R` load run per tap
+/// compiles to tighter code: wide planes ran 15–40 % slower through a merged kernel.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: usize>(
@@ -137,13 +154,20 @@ fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: us
     out: &mut [T],
 ) {
     let mut acc = [[bias; L]; R];
+    let far = (KH - 1) * row_step + cols.iter().max().copied().unwrap_or(0);
+    assert!(
+        row0 + x0 + far + L * R <= s.len(),
+        "depthwise rows: scratch window"
+    );
     for ky in 0..KH {
         let base = row0 + ky * row_step + x0;
         for kx in 0..KW {
-            let src = &s[base + cols[kx]..][..L * R];
             let wv = w[ky * KW + kx];
-            for (a, v) in acc.iter_mut().zip(src.chunks_exact(L)) {
-                for (a, &v) in a.iter_mut().zip(v) {
+            for (j, a) in acc.iter_mut().enumerate() {
+                // SAFETY: base + cols[kx] + j·L + L ≤ row0 + x0 + far + L·R ≤ s.len(), as
+                // asserted above.
+                let v = unsafe { load::<T, L>(s, base + cols[kx] + j * L) };
+                for (a, &v) in a.iter_mut().zip(&v) {
                     *a += wv * v;
                 }
             }
@@ -155,14 +179,22 @@ fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: us
     }
 }
 
-/// `L` output pixels starting at `x0` of each of the `R` output rows whose first kernel rows
-/// start at scratch offsets `row0`, `row0 + row_gap`, …, into `out[r·out_step + x0..][..L]`. For
-/// planes narrower than `L·R`, where [`chunk`] would keep a single accumulator whose additions
-/// form one dependency chain per tap: `R` rows give `R` independent chains. Each output sums its
-/// taps in the same order as in [`chunk`], so the results are the same.
+/// `V·L` output pixels starting at `x0` of each of the `RW` output rows whose first kernel rows
+/// start at scratch offsets `row0`, `row0 + row_gap`, …, into `out[r·out_step + x0..][..V·L]`.
+/// For planes narrower than `L·R`, where [`chunk`] would keep fewer than `R` accumulators
+/// whose additions form one dependency chain each: `RW` rows of `V` vectors give `V·RW`
+/// independent chains. Each output sums its taps in the same order as in [`chunk`], so the
+/// results are the same.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn chunk_rows<T: Float, const L: usize, const R: usize, const KH: usize, const KW: usize>(
+fn chunk_grid<
+    T: Float,
+    const L: usize,
+    const V: usize,
+    const RW: usize,
+    const KH: usize,
+    const KW: usize,
+>(
     row_step: usize,
     row_gap: usize,
     cols: &[usize; KW],
@@ -174,21 +206,48 @@ fn chunk_rows<T: Float, const L: usize, const R: usize, const KH: usize, const K
     out: &mut [T],
     out_step: usize,
 ) {
-    let mut acc = [[bias; L]; R];
+    let mut acc = [[[bias; L]; V]; RW];
+    let base = row0 + x0;
+    let far = (RW - 1) * row_gap + (KH - 1) * row_step + cols.iter().max().copied().unwrap_or(0);
+    assert!(
+        base + far + L * V <= s.len(),
+        "depthwise rows: scratch window"
+    );
     for ky in 0..KH {
         for kx in 0..KW {
             let wv = w[ky * KW + kx];
-            for (r, a) in acc.iter_mut().enumerate() {
-                let src = &s[row0 + r * row_gap + ky * row_step + x0 + cols[kx]..][..L];
-                for (a, &v) in a.iter_mut().zip(src) {
-                    *a += wv * v;
+            for (r, ar) in acc.iter_mut().enumerate() {
+                let off = base + r * row_gap + ky * row_step + cols[kx];
+                for (j, a) in ar.iter_mut().enumerate() {
+                    // SAFETY: off + j·L + L ≤ base + far + L·V ≤ s.len(), asserted above
+                    // (cols[kx] ≤ max(cols), r < RW, ky < KH, j < V).
+                    let v = unsafe { load::<T, L>(s, off + j * L) };
+                    for (a, &v) in a.iter_mut().zip(&v) {
+                        *a += wv * v;
+                    }
                 }
             }
         }
     }
-    for (r, a) in acc.iter().enumerate() {
-        out[r * out_step + x0..][..L].copy_from_slice(a);
+    for (r, ar) in acc.iter().enumerate() {
+        let o = &mut out[r * out_step + x0..][..L * V];
+        for (o, a) in o.chunks_exact_mut(L).zip(ar) {
+            o.copy_from_slice(a);
+        }
     }
+}
+
+/// Rows per block of a narrow plane with `nv` vectors per row: the larger of 4 and 2 rows
+/// whose `nv·rows` accumulators fit the level's `r` (at most 4) and that the plane has (`ho`);
+/// 1 when neither fits (the plane then runs row by row). Eight accumulators on AVX2 (`r = 8`,
+/// for wide rows as well) measured slower than four on the FastDepth planes: LLVM computes the
+/// products ahead of their strictly ordered additions and spills them.
+fn grid_rows(nv: usize, r: usize, ho: usize) -> usize {
+    debug_assert!(r <= 4, "grid! lists the blocks of at most 4 accumulators");
+    [4, 2]
+        .into_iter()
+        .find(|&rw| nv * rw <= r && rw <= ho)
+        .unwrap_or(1)
 }
 
 /// Applies `act` to a finished output row and writes it to its place `dst` in the output.
@@ -221,33 +280,53 @@ fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const 
     wk[..KH * KW].copy_from_slice(&w[..KH * KW]);
     fill(p, lay, x, s);
     let row_step = p.dh * lay.width;
-    let mut oh = 0;
-    if lay.wo_pad < L * R {
-        // Narrow planes: `R` output rows at a time (see `chunk_rows`), into `R` row buffers.
+    let nv = lay.wo_pad / L;
+    let rw = grid_rows(nv, R, p.ho);
+    if rw > 1 {
+        // Narrow planes: blocks of `rw` output rows (see `chunk_grid`), into `rw` row buffers;
+        // a last partial block starts at `ho - rw` and recomputes rows already written.
         let (gap, n) = (p.sh * lay.width, lay.wo_pad);
-        while oh + R <= p.ho {
-            let row0 = oh * gap;
-            for x0 in (0..n).step_by(L) {
-                chunk_rows::<T, L, R, KH, KW>(row_step, gap, cols, s, &wk, bias, row0, x0, row, n);
+        let mut oh = 0;
+        while oh < p.ho {
+            let top = oh.min(p.ho - rw);
+            let row0 = top * gap;
+            macro_rules! grid {
+                ($(($v:literal, $r:literal))*) => {
+                    match (nv, rw) {
+                        $(($v, $r) => chunk_grid::<T, L, $v, $r, KH, KW>(
+                            row_step, gap, cols, s, &wk, bias, row0, 0, row, n,
+                        ),)*
+                        _ => unreachable!("grid_rows picks one of the listed blocks"),
+                    }
+                };
             }
-            for r in 0..R {
-                let dst = &mut y[(oh + r) * p.wo..][..p.wo];
+            grid!((1, 2)(1, 4)(2, 2));
+            for r in 0..rw {
+                let dst = &mut y[(top + r) * p.wo..][..p.wo];
                 store_row(act, &mut row[r * n..][..p.wo], dst);
             }
-            oh += R;
+            oh = top + rw;
         }
+        return;
     }
-    for oh in oh..p.ho {
+    for oh in 0..p.ho {
         let row0 = oh * p.sh * lay.width;
         let mut x0 = 0;
         while x0 + L * R <= lay.wo_pad {
             chunk::<T, L, R, KH, KW>(row_step, cols, s, &wk, bias, row0, x0, row);
             x0 += L * R;
         }
-        while x0 < lay.wo_pad {
-            chunk::<T, L, 1, KH, KW>(row_step, cols, s, &wk, bias, row0, x0, row);
-            x0 += L;
+        // The remaining vectors in one pass, with as many accumulators as vectors.
+        macro_rules! tail {
+            ($($k:literal)*) => {
+                match (lay.wo_pad - x0) / L {
+                    0 => {}
+                    $($k => chunk::<T, L, $k, KH, KW>(row_step, cols, s, &wk, bias, row0, x0, row),)*
+                    _ => unreachable!("fewer than R vectors remain"),
+                }
+            };
         }
+        tail!(1 2 3);
         store_row(act, &mut row[..p.wo], &mut y[oh * p.wo..][..p.wo]);
     }
 }

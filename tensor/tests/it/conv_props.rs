@@ -779,6 +779,22 @@ fn dw_case(hi: usize) -> impl Strategy<Value = ConvCase> {
     )
 }
 
+/// [`dw_case`] with short planes of wide rows (40–150 pixels) and, in most cases, a square
+/// 3×3 or 5×5 kernel (the sizes the row kernel unrolls).
+fn dw_wide_case() -> impl Strategy<Value = ConvCase> {
+    (dw_case(6), 40usize..=150, 0usize..4).prop_map(|(mut c, w, k)| {
+        let g = &mut c.g;
+        if k < 3 {
+            (g.kh, g.kw) = ([3, 5, 3][k], [3, 5, 3][k]);
+            let [pt, pb, ..] = g.padding;
+            g.h =
+                g.h.max((g.dilation.0 * (g.kh - 1) + 1).saturating_sub(pt + pb));
+        }
+        g.w = w;
+        c
+    })
+}
+
 /// Random depthwise transposed convs (`groups == C_in == C_out / m`) with many channels.
 fn dw_trans_case() -> impl Strategy<Value = TransCase> {
     (
@@ -852,6 +868,15 @@ proptest! {
     fn depthwise_blocked_large_planes_match_reference(c in dw_case(40)) {
         prop_assume!(c.g.validate().is_ok());
         check_conv::<f32>(&c);
+    }
+
+    /// Rows of 40–150 pixels: several full register blocks of the row kernel and each
+    /// length of the remaining vectors.
+    #[test]
+    fn depthwise_wide_rows_match_reference(c in dw_wide_case()) {
+        prop_assume!(c.g.validate().is_ok());
+        check_conv::<f32>(&c);
+        check_conv::<f64>(&c);
     }
 }
 
