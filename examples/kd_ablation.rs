@@ -1,5 +1,6 @@
 //! The whole ablation of "Towards Lightweight Underwater Depth Estimation" (seed 000) in one
-//! command: the UwDepth teacher, the four student variants of Table I at α = 0.2, and the α sweep
+//! command: the UwDepth teacher, the four student variants of Table I at α = 0.2 (and GTM and
+//! GLFM on the paper's inputs, `kd-gtm-paper` and `kd-gtm-glfm-paper`), and the α sweep
 //! of Table II (0.2, 0.4, 0.6, 0.8 for KD-GTM+GLFM), then both tables in the paper's layout.
 //!
 //! ```sh
@@ -169,6 +170,8 @@ fn run() -> Result<()> {
         ("+ KD", "kd"),
         ("+ KD-GTM", "kd-gtm"),
         ("+ KD-GTM + GLFM", "kd-gtm-glfm"),
+        ("+ KD-GTM, the paper's inputs", "kd-gtm-paper"),
+        ("+ KD-GTM + GLFM, the paper's inputs", "kd-gtm-glfm-paper"),
     ];
     let alphas = [0.2, 0.4, 0.6, 0.8];
     let started = std::time::Instant::now();
@@ -198,7 +201,7 @@ fn run() -> Result<()> {
         rows2.push(row(&format!("α = {a}"), &s));
     }
     let text = format!(
-        "Table I — ablation ({}×{}, {} training samples, teacher {} / students {} epochs)\n\n{HEADER}\n{}\n\nTable II — α sweep (KD-GTM + GLFM)\n\n{HEADER}\n{}\n\nconstant-depth baseline on the same validation split: RMSE {:.3}, δ1 {:.3}\ntraining time of the eight runs: {:.1} min (teacher + Table I: {:.1} min); this invocation: {:.1} min\n",
+        "Table I — ablation ({}×{}, {} training samples, teacher {} / students {} epochs)\n\n{HEADER}\n{}\n\nTable II — α sweep (KD-GTM + GLFM)\n\n{HEADER}\n{}\n\nconstant-depth baseline on the same validation split: RMSE {:.3}, δ1 {:.3}\ntraining time of the runs: {:.1} min (teacher + Table I: {:.1} min); this invocation: {:.1} min\n",
         b.height,
         b.width,
         teacher_cfg.data.train_samples,

@@ -3,7 +3,7 @@
 //! α·L_KD` (eq. 7), through the one trainer.
 //!
 //! ```sh
-//! cargo run --release --example train_kd_student -- --variant baseline|kd|kd-gtm|kd-gtm-glfm
+//! cargo run --release --example train_kd_student -- --variant baseline|kd|kd-gtm|kd-gtm-glfm|kd-gtm-paper|kd-gtm-glfm-paper
 //!     [--alpha 0.2] [--teacher T.safetensors] [--height H --width W] [--samples N]
 //!     [--student-epochs N] [--paper-recipe] [--quick] [--set section.key=value]…
 //! ```

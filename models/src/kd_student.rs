@@ -8,7 +8,10 @@
 //! - every map is metric depth in metres through `softplus`; clamped to [0.1 m, the protocol's
 //!   maximum depth] only at evaluation ([`clamp_eval`]), the same cap the teacher's predictions
 //!   get from the protocol;
-//! - GTM reads GuideDepth's `up_2` output (16×H/2×W/2) and its KD tap F_S is 48×H/4×W/4;
+//! - GTM reads GuideDepth's `up_2` output (16×H/2×W/2) and GLFM cat[RGB, M_l, M_g]
+//!   ([`KdInputs::Taps`], the modules of the published tables), or, as the paper's Fig. 2 and
+//!   eqs. 3–6 give them, the RGB image and cat[M_l, M_g] ([`KdInputs::Paper`]); the KD tap F_S
+//!   is 48×H/4×W/4 either way;
 //! - the teacher tap F_T is UwDepth's range-attention maps R (48×H_T/2×W_T/2), the teacher
 //!   running at its native 480×640; both sides are max-pooled to the same 8×8-pixel cells
 //!   ([`kd_pool_options`]: teacher k4/s4, student k2/s2 at equal input sizes).
@@ -58,6 +61,31 @@ impl KdVariant {
     }
 }
 
+/// What GTM and GLFM read (docs/models/kd_student.md, "Module inputs").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum KdInputs {
+    /// GTM reads GuideDepth's `up_2` output (16×H/2×W/2, downsampled ×2 by a Conv3×3 s2), GLFM
+    /// reads cat[RGB, M_l, M_g] (5×H×W, downsampled ×2) and its M_f is upsampled ×2 **[ours]**:
+    /// the modules of the published tables (docs/results/kd_underwater.md).
+    #[default]
+    Taps,
+    /// The paper's (Fig. 2, eqs. 3–6): GTM reads the RGB image and GLFM cat[M_l, M_g], each
+    /// brought to H/4 by one downsample layer (a Conv4×4 s4 · BN · ReLU **[ours]**) before the
+    /// three 3×3 convs, so F_1 and F_2 are D^S×H/4×W/4; M_f is upsampled ×4.
+    Paper,
+}
+
+impl KdInputs {
+    /// The downsample layer of GTM and GLFM on `c_in` channels: (kernel, stride, padding, scale
+    /// back to the input size).
+    fn downsample(self) -> (usize, usize, usize, f64) {
+        match self {
+            KdInputs::Taps => (3, 2, 1, 2.0),
+            KdInputs::Paper => (4, 4, 0, 4.0),
+        }
+    }
+}
+
 fn conv_bn_relu(c_in: usize, c_out: usize, stride: usize, rng: &mut Rng) -> [Box<dyn Forward>; 3] {
     [
         Box::new(conv(c_in, c_out, 3, stride, 1, false, rng)),
@@ -72,10 +100,15 @@ fn seq(layers: Vec<Box<dyn Forward>>) -> Sequential {
         .fold(Sequential::new(), Sequential::push_boxed)
 }
 
-/// `downsample (Conv3×3 s2 · BN · ReLU)` then `n` × `(Conv3×3 · BN · ReLU)`, convs without bias
-/// (each is followed by a BN) **[ours]**; names `0, 1, 2, 3, …`.
-fn encoder_stack(c_in: usize, c: usize, n: usize, rng: &mut Rng) -> Sequential {
-    let mut layers: Vec<Box<dyn Forward>> = conv_bn_relu(c_in, c, 2, rng).into();
+/// The downsample layer of `inputs` (`Conv · BN · ReLU`) then `n` × `(Conv3×3 · BN · ReLU)`,
+/// convs without bias (each is followed by a BN) **[ours]**; names `0, 1, 2, 3, …`.
+fn encoder_stack(c_in: usize, c: usize, n: usize, inputs: KdInputs, rng: &mut Rng) -> Sequential {
+    let (k, stride, pad, _) = inputs.downsample();
+    let mut layers: Vec<Box<dyn Forward>> = vec![
+        Box::new(conv(c_in, c, k, stride, pad, false, rng)),
+        Box::new(bn(c)),
+        Box::new(Activation::Relu),
+    ];
     for _ in 0..n {
         layers.extend(conv_bn_relu(c, c, 1, rng));
     }
@@ -108,10 +141,11 @@ pub struct Gtm {
 }
 
 impl Gtm {
-    /// GTM on `c_in` input channels.
-    pub fn new(c_in: usize, rng: &mut Rng) -> Self {
+    /// GTM on `c_in` input channels with the downsample layer of `inputs` (16 channels of
+    /// `up_2` for [`KdInputs::Taps`], 3 of RGB for [`KdInputs::Paper`]).
+    pub fn new(c_in: usize, inputs: KdInputs, rng: &mut Rng) -> Self {
         Gtm {
-            encoder: encoder_stack(c_in, STUDENT_DIM, 3, rng),
+            encoder: encoder_stack(c_in, STUDENT_DIM, 3, inputs, rng),
             align: conv(STUDENT_DIM, TEACHER_DIM, 3, 1, 1, true, rng),
             head: Sequential::new()
                 .push(conv(TEACHER_DIM, 16, 3, 1, 1, true, rng))
@@ -120,7 +154,8 @@ impl Gtm {
         }
     }
 
-    /// Returns (F_S, M_g): N×48×H/4×W/4 features and N×1×H×W metres from N×c×H/2×W/2.
+    /// Returns (F_S, M_g): N×48×H/4×W/4 features and N×1×H×W metres from N×c×H/2×W/2
+    /// (`up_2`, [`KdInputs::Taps`]) or N×3×H×W (RGB, [`KdInputs::Paper`]).
     pub fn forward(&self, x: &Var<f32>) -> Result<(Var<f32>, Var<f32>)> {
         let f = self.align.forward(&self.encoder.forward(x)?)?;
         let m = softplus(&bilinear_up(&self.head.forward(&f)?, 4.0)?);
@@ -136,10 +171,13 @@ impl Module for Gtm {
     }
 }
 
-/// Global-Local Fusion Module (seed Fig. 2(c), docs/models/kd_student.md): on cat[RGB, M_l, M_g] (5 channels),
-/// downsample + three 3×3 convs (D^S), a 3×3 regression conv → bilinear ×2 · softplus = M_f;
-/// then the final head on cat[M_l, M_g, M_f]: Conv3×3 3→16 · ReLU · Conv3×3 16→1 · softplus.
+/// Global-Local Fusion Module (seed Fig. 2(c), docs/models/kd_student.md): on cat[RGB, M_l, M_g]
+/// (5 channels, [`KdInputs::Taps`]) or cat[M_l, M_g] (2, [`KdInputs::Paper`]), downsample + three
+/// 3×3 convs (D^S, F_2), a 3×3 regression conv → bilinear back to H×W · softplus = M_f; then the
+/// final head on cat[M_l, M_g, M_f]: Conv3×3 3→16 · ReLU · Conv3×3 16→1 · softplus.
 pub struct Glfm {
+    /// What the module reads.
+    pub inputs: KdInputs,
     /// `encoder.0` … `encoder.11`.
     pub encoder: Sequential,
     /// Conv3×3 D^S → 1 (bias).
@@ -149,10 +187,15 @@ pub struct Glfm {
 }
 
 impl Glfm {
-    /// The GLFM of docs/models/kd_student.md.
-    pub fn new(rng: &mut Rng) -> Self {
+    /// The GLFM of docs/models/kd_student.md with the inputs of `inputs`.
+    pub fn new(inputs: KdInputs, rng: &mut Rng) -> Self {
+        let c_in = match inputs {
+            KdInputs::Taps => 5,
+            KdInputs::Paper => 2,
+        };
         Glfm {
-            encoder: encoder_stack(5, STUDENT_DIM, 3, rng),
+            inputs,
+            encoder: encoder_stack(c_in, STUDENT_DIM, 3, inputs, rng),
             regress: conv(STUDENT_DIM, 1, 3, 1, 1, true, rng),
             final_head: Sequential::new()
                 .push(conv(3, 16, 3, 1, 1, true, rng))
@@ -168,9 +211,12 @@ impl Glfm {
         local: &Var<f32>,
         global: &Var<f32>,
     ) -> Result<(Var<f32>, Var<f32>)> {
-        let x = Var::concat(&[rgb, local, global], 1)?;
+        let x = match self.inputs {
+            KdInputs::Taps => Var::concat(&[rgb, local, global], 1)?,
+            KdInputs::Paper => Var::concat(&[local, global], 1)?,
+        };
         let h = self.regress.forward(&self.encoder.forward(&x)?)?;
-        let fused = softplus(&bilinear_up(&h, 2.0)?);
+        let fused = softplus(&bilinear_up(&h, self.inputs.downsample().3)?);
         let composite = Var::concat(&[local, global, &fused], 1)?;
         let y = softplus(&self.final_head.forward(&composite)?);
         Ok((fused, y))
@@ -204,6 +250,8 @@ pub struct StudentOutput {
 pub struct KdStudent {
     /// The variant.
     pub variant: KdVariant,
+    /// What GTM and GLFM read.
+    pub inputs: KdInputs,
     /// GuideDepth (C0 = 64).
     pub guidedepth: GuideDepth,
     /// `Kd` only: 1×1 conv 32→48 on `up_1`'s output.
@@ -215,16 +263,27 @@ pub struct KdStudent {
 }
 
 impl KdStudent {
-    /// The student of `variant` with GuideDepth (not GuideDepth-S), randomly initialised.
+    /// The student of `variant` with GuideDepth (not GuideDepth-S) and the modules of the
+    /// published tables ([`KdInputs::Taps`]), randomly initialised.
     pub fn new(variant: KdVariant, rng: &mut Rng) -> Self {
+        Self::with_inputs(variant, KdInputs::Taps, rng)
+    }
+
+    /// The student of `variant` whose GTM and GLFM read `inputs`, randomly initialised.
+    pub fn with_inputs(variant: KdVariant, inputs: KdInputs, rng: &mut Rng) -> Self {
         let guidedepth = GuideDepth::new(rng);
         let kd_align =
             (variant == KdVariant::Kd).then(|| conv(32, TEACHER_DIM, 1, 1, 0, true, rng));
-        let gtm =
-            matches!(variant, KdVariant::KdGtm | KdVariant::KdGtmGlfm).then(|| Gtm::new(16, rng));
-        let glfm = (variant == KdVariant::KdGtmGlfm).then(|| Glfm::new(rng));
+        let gtm_in = match inputs {
+            KdInputs::Taps => 16,
+            KdInputs::Paper => 3,
+        };
+        let gtm = matches!(variant, KdVariant::KdGtm | KdVariant::KdGtmGlfm)
+            .then(|| Gtm::new(gtm_in, inputs, rng));
+        let glfm = (variant == KdVariant::KdGtmGlfm).then(|| Glfm::new(inputs, rng));
         KdStudent {
             variant,
+            inputs,
             guidedepth,
             kd_align,
             gtm,
@@ -248,7 +307,10 @@ impl KdStudent {
             out.kd_features = Some(a.forward(&taps.up_1)?);
         }
         if let Some(gtm) = &self.gtm {
-            let (f, m) = gtm.forward(&taps.up_2)?;
+            let (f, m) = match self.inputs {
+                KdInputs::Taps => gtm.forward(&taps.up_2)?,
+                KdInputs::Paper => gtm.forward(x)?,
+            };
             out.kd_features = Some(f);
             out.depth = out.local.add(&m)?.mul_scalar(0.5);
             out.global = Some(m);

@@ -4,7 +4,7 @@
 use fathom_autograd::Var;
 use fathom_data::Batch;
 use fathom_models::kd_student::{
-    clamp_eval, kd_training_loss, teacher_features, KdStudent, KdVariant, TeacherTap,
+    clamp_eval, kd_training_loss, teacher_features, KdInputs, KdStudent, KdVariant, TeacherTap,
 };
 use fathom_models::uwdepth::prior::{
     prior_from_points, select_prior_points, PriorPoint, MAX_PRIOR_POINTS,
@@ -131,9 +131,15 @@ impl Task for UwDepthTask {
     }
 }
 
-/// Parses a KD variant name.
-pub fn parse_variant(s: &str) -> Result<KdVariant> {
-    Ok(match s {
+/// Parses a KD variant name: `baseline`, `kd`, `kd-gtm`, `kd-gtm-glfm` (GTM and GLFM on the
+/// inputs of the published tables, [`KdInputs::Taps`]), or `kd-gtm-paper`, `kd-gtm-glfm-paper`
+/// (the paper's inputs, [`KdInputs::Paper`]); empty = `kd-gtm-glfm`.
+pub fn parse_variant(s: &str) -> Result<(KdVariant, KdInputs)> {
+    let (v, inputs) = match s.strip_suffix("-paper") {
+        Some(v @ ("kd-gtm" | "kd-gtm-glfm")) => (v, KdInputs::Paper),
+        _ => (s, KdInputs::Taps),
+    };
+    let variant = match v {
         "baseline" => KdVariant::Baseline,
         "kd" => KdVariant::Kd,
         "kd-gtm" => KdVariant::KdGtm,
@@ -141,10 +147,14 @@ pub fn parse_variant(s: &str) -> Result<KdVariant> {
         other => {
             return Err(Error::invalid(
                 "model",
-                format!("unknown model.variant {other:?}; use baseline, kd, kd-gtm or kd-gtm-glfm"),
+                format!(
+                    "unknown model.variant {other:?}; use baseline, kd, kd-gtm, kd-gtm-glfm, \
+                     kd-gtm-paper or kd-gtm-glfm-paper"
+                ),
             ))
         }
-    })
+    };
+    Ok((variant, inputs))
 }
 
 /// The GuideDepth student with the loss of eq. 7, `0.3·RMSE + 0.7·SILog + α·L_KD`, distilling a
@@ -165,7 +175,7 @@ impl StudentTask {
         rng: &mut Rng,
         info: &DataInfo,
     ) -> Result<Self> {
-        let variant = parse_variant(variant)?;
+        let (variant, inputs) = parse_variant(variant)?;
         let teacher = if variant.distils() {
             if teacher.is_empty() {
                 return Err(Error::invalid(
@@ -183,7 +193,7 @@ impl StudentTask {
             None
         };
         Ok(StudentTask {
-            net: KdStudent::new(variant, rng),
+            net: KdStudent::with_inputs(variant, inputs, rng),
             teacher,
             alpha,
             eval: info.eval.clone(),
@@ -232,5 +242,32 @@ impl Task for StudentTask {
     }
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variant_names_choose_the_module_inputs() {
+        use KdInputs::{Paper, Taps};
+        let cases = [
+            ("", (KdVariant::KdGtmGlfm, Taps)),
+            ("baseline", (KdVariant::Baseline, Taps)),
+            ("kd", (KdVariant::Kd, Taps)),
+            ("kd-gtm", (KdVariant::KdGtm, Taps)),
+            ("kd-gtm-glfm", (KdVariant::KdGtmGlfm, Taps)),
+            ("kd-gtm-paper", (KdVariant::KdGtm, Paper)),
+            ("kd-gtm-glfm-paper", (KdVariant::KdGtmGlfm, Paper)),
+        ];
+        for (name, want) in cases {
+            assert_eq!(parse_variant(name).unwrap(), want, "{name:?}");
+        }
+        // Without GTM there are no module inputs to choose.
+        for bad in ["kd-paper", "baseline-paper", "-paper", "kd-gtm-glfm-taps"] {
+            let e = parse_variant(bad).unwrap_err().to_string();
+            assert!(e.contains("unknown model.variant"), "{bad:?}: {e}");
+        }
     }
 }

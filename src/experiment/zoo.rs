@@ -26,7 +26,7 @@ pub const MODELS: &[(&str, &str)] = &[
     ),
     (
         "kd-student",
-        "KD student (seed 000): GuideDepth + GTM + GLFM, model.variant = baseline | kd | kd-gtm | kd-gtm-glfm; eq. 7 loss with model.alpha and model.teacher",
+        "KD student (seed 000): GuideDepth + GTM + GLFM, model.variant = baseline | kd | kd-gtm | kd-gtm-glfm (| kd-gtm-paper | kd-gtm-glfm-paper: the paper's module inputs); eq. 7 loss with model.alpha and model.teacher",
     ),
     (
         "guidedepth",

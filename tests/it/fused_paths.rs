@@ -140,7 +140,7 @@ fn kd_students_fused_equal_unfused() {
     fathom::nn::checkpoint::save(t.module(), &teacher, fathom::nn::checkpoint::DiskDtype::F32)
         .unwrap();
     let teacher = teacher.to_str().unwrap();
-    for variant in ["kd", "kd-gtm", "kd-gtm-glfm"] {
+    for variant in ["kd", "kd-gtm", "kd-gtm-glfm", "kd-gtm-glfm-paper"] {
         check("kd-student", variant, teacher, 224, 224);
     }
     std::fs::remove_dir_all(&dir).ok();

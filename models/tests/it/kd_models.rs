@@ -4,7 +4,7 @@
 use fathom_autograd::Var;
 use fathom_models::guidedepth::{inverse_depth_to_metres, metres_to_inverse_depth, GuideDepth};
 use fathom_models::kd_student::{
-    clamp_eval, kd_pool_options, kd_training_loss, KdStudent, KdVariant, DEFAULT_ALPHA,
+    clamp_eval, kd_pool_options, kd_training_loss, KdInputs, KdStudent, KdVariant, DEFAULT_ALPHA,
 };
 use fathom_models::uwdepth::{
     parse_prior_csv, prior_from_points, prior_from_sparse_map, select_prior_points, PriorPoint,
@@ -209,13 +209,33 @@ fn sparse_prior_parametrisation() {
 
 #[test]
 fn kd_student_variants_train() {
-    for v in [
-        KdVariant::Baseline,
-        KdVariant::Kd,
-        KdVariant::KdGtm,
-        KdVariant::KdGtmGlfm,
+    use KdInputs::{Paper, Taps};
+    for (v, inputs) in [
+        (KdVariant::Baseline, Taps),
+        (KdVariant::Kd, Taps),
+        (KdVariant::KdGtm, Taps),
+        (KdVariant::KdGtmGlfm, Taps),
+        (KdVariant::KdGtm, Paper),
+        (KdVariant::KdGtmGlfm, Paper),
     ] {
-        let m = KdStudent::new(v, &mut Rng::seed(9));
+        let m = KdStudent::with_inputs(v, inputs, &mut Rng::seed(9));
+        let first_conv = |prefix: &str| {
+            named_parameters(&m)
+                .into_iter()
+                .find(|(n, _)| n == &format!("{prefix}.encoder.0.weight"))
+                .map(|(_, p)| p.shape())
+        };
+        // GTM reads up_2 (16 channels, 3×3 s2) or the RGB image (3, 4×4 s4); GLFM
+        // cat[RGB, M_l, M_g] (5, 3×3 s2) or cat[M_l, M_g] (2, 4×4 s4).
+        let (gtm, glfm) = match inputs {
+            Taps => (vec![32, 16, 3, 3], vec![32, 5, 3, 3]),
+            Paper => (vec![32, 3, 4, 4], vec![32, 2, 4, 4]),
+        };
+        assert_eq!(
+            first_conv("gtm"),
+            out_if(v != KdVariant::Baseline && v != KdVariant::Kd, gtm)
+        );
+        assert_eq!(first_conv("glfm"), out_if(v == KdVariant::KdGtmGlfm, glfm));
         m.set_training(true);
         let x = Var::constant(rand(&[2, 3, 64, 384], 0.0, 1.0, 10));
         let out = m.forward_all(&x).unwrap();
@@ -240,11 +260,22 @@ fn kd_student_variants_train() {
         assert!((total - want).abs() <= 1e-5 * want.abs(), "{v:?}: eq. 7");
         assert_all_grads(&m, &l.total, &[]);
         assert_eq!(
-            out.global.is_some(),
-            matches!(v, KdVariant::KdGtm | KdVariant::KdGtmGlfm)
+            out.global.as_ref().map(|g| g.shape().to_vec()),
+            out_if(
+                matches!(v, KdVariant::KdGtm | KdVariant::KdGtmGlfm),
+                vec![2, 1, 64, 384]
+            )
         );
-        assert_eq!(out.fused.is_some(), v == KdVariant::KdGtmGlfm);
+        assert_eq!(
+            out.fused.as_ref().map(|f| f.shape().to_vec()),
+            out_if(v == KdVariant::KdGtmGlfm, vec![2, 1, 64, 384])
+        );
     }
+}
+
+/// `Some(x)` when `cond`.
+fn out_if(cond: bool, x: Vec<usize>) -> Option<Vec<usize>> {
+    cond.then_some(x)
 }
 
 #[test]

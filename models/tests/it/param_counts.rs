@@ -133,7 +133,7 @@ fn uwdepth_counts_and_keys() {
 #[test]
 fn kd_student_counts() {
     use fathom_models::kd_blocks::parameter_table;
-    use fathom_models::kd_student::{KdStudent, KdVariant};
+    use fathom_models::kd_student::{KdInputs, KdStudent, KdVariant};
     let mut rng = Rng::seed(0);
     let mut counts = vec![];
     for v in [
@@ -151,4 +151,11 @@ fn kd_student_counts() {
     // The paper reports 5.83 / 5.83 / 6.03 / 6.16 M; with our D^S = 32 and layer choices
     // [ours] GTM adds 53,329 and GLFM 30,226 parameters.
     assert_eq!(counts, vec![5_824_513, 5_826_097, 5_877_842, 5_908_068]);
+    // The paper's inputs: GTM's downsample is a Conv4×4 s4 on 3 channels (1,536 weights instead
+    // of the 3×3 s2 conv's 4,608 on 16), GLFM's on 2 (1,024 instead of 1,440 on 5).
+    let paper: Vec<usize> = [KdVariant::KdGtm, KdVariant::KdGtmGlfm]
+        .into_iter()
+        .map(|v| parameter_count(&KdStudent::with_inputs(v, KdInputs::Paper, &mut rng)))
+        .collect();
+    assert_eq!(paper, vec![5_874_770, 5_904_580]);
 }
