@@ -86,9 +86,14 @@ impl KdInputs {
     }
 }
 
-fn conv_bn_relu(c_in: usize, c_out: usize, stride: usize, rng: &mut Rng) -> [Box<dyn Forward>; 3] {
+fn conv_bn_relu(
+    c_in: usize,
+    c_out: usize,
+    (k, stride, pad): (usize, usize, usize),
+    rng: &mut Rng,
+) -> [Box<dyn Forward>; 3] {
     [
-        Box::new(conv(c_in, c_out, 3, stride, 1, false, rng)),
+        Box::new(conv(c_in, c_out, k, stride, pad, false, rng)),
         Box::new(bn(c_out)),
         Box::new(Activation::Relu),
     ]
@@ -104,13 +109,9 @@ fn seq(layers: Vec<Box<dyn Forward>>) -> Sequential {
 /// convs without bias (each is followed by a BN) **[ours]**; names `0, 1, 2, 3, …`.
 fn encoder_stack(c_in: usize, c: usize, n: usize, inputs: KdInputs, rng: &mut Rng) -> Sequential {
     let (k, stride, pad, _) = inputs.downsample();
-    let mut layers: Vec<Box<dyn Forward>> = vec![
-        Box::new(conv(c_in, c, k, stride, pad, false, rng)),
-        Box::new(bn(c)),
-        Box::new(Activation::Relu),
-    ];
+    let mut layers: Vec<Box<dyn Forward>> = conv_bn_relu(c_in, c, (k, stride, pad), rng).into();
     for _ in 0..n {
-        layers.extend(conv_bn_relu(c, c, 1, rng));
+        layers.extend(conv_bn_relu(c, c, (3, 1, 1), rng));
     }
     seq(layers)
 }
@@ -141,9 +142,13 @@ pub struct Gtm {
 }
 
 impl Gtm {
-    /// GTM on `c_in` input channels with the downsample layer of `inputs` (16 channels of
-    /// `up_2` for [`KdInputs::Taps`], 3 of RGB for [`KdInputs::Paper`]).
-    pub fn new(c_in: usize, inputs: KdInputs, rng: &mut Rng) -> Self {
+    /// GTM on the input of `inputs`: the 16 channels of `up_2` ([`KdInputs::Taps`]) or the 3 of
+    /// the RGB image ([`KdInputs::Paper`]).
+    pub fn new(inputs: KdInputs, rng: &mut Rng) -> Self {
+        let c_in = match inputs {
+            KdInputs::Taps => 16,
+            KdInputs::Paper => 3,
+        };
         Gtm {
             encoder: encoder_stack(c_in, STUDENT_DIM, 3, inputs, rng),
             align: conv(STUDENT_DIM, TEACHER_DIM, 3, 1, 1, true, rng),
@@ -274,12 +279,8 @@ impl KdStudent {
         let guidedepth = GuideDepth::new(rng);
         let kd_align =
             (variant == KdVariant::Kd).then(|| conv(32, TEACHER_DIM, 1, 1, 0, true, rng));
-        let gtm_in = match inputs {
-            KdInputs::Taps => 16,
-            KdInputs::Paper => 3,
-        };
         let gtm = matches!(variant, KdVariant::KdGtm | KdVariant::KdGtmGlfm)
-            .then(|| Gtm::new(gtm_in, inputs, rng));
+            .then(|| Gtm::new(inputs, rng));
         let glfm = (variant == KdVariant::KdGtmGlfm).then(|| Glfm::new(inputs, rng));
         KdStudent {
             variant,

@@ -136,55 +136,12 @@ unsafe fn load<T: Float, const L: usize>(s: &[T], at: usize) -> [T; L] {
     unsafe { (s.as_ptr().add(at) as *const [T; L]).read_unaligned() }
 }
 
-/// `L·R` output pixels starting at `x0` of the output row whose first kernel row starts at
-/// scratch offset `row0`, into `out[x0..x0 + L·R]`. `KH × KW` is the kernel: called with
-/// constants it unrolls the tap loops and keeps the `R` accumulators in registers. It is
-/// [`chunk_grid`] with one row, kept apart because one contiguous `L·R` load run per tap
-/// compiles to tighter code: wide planes ran 15–40 % slower through a merged kernel.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn chunk<T: Float, const L: usize, const R: usize, const KH: usize, const KW: usize>(
-    row_step: usize,
-    cols: &[usize; KW],
-    s: &[T],
-    w: &[T; 64],
-    bias: T,
-    row0: usize,
-    x0: usize,
-    out: &mut [T],
-) {
-    let mut acc = [[bias; L]; R];
-    let far = (KH - 1) * row_step + cols.iter().max().copied().unwrap_or(0);
-    assert!(
-        row0 + x0 + far + L * R <= s.len(),
-        "depthwise rows: scratch window"
-    );
-    for ky in 0..KH {
-        let base = row0 + ky * row_step + x0;
-        for kx in 0..KW {
-            let wv = w[ky * KW + kx];
-            for (j, a) in acc.iter_mut().enumerate() {
-                // SAFETY: base + cols[kx] + j·L + L ≤ row0 + x0 + far + L·R ≤ s.len(), as
-                // asserted above.
-                let v = unsafe { load::<T, L>(s, base + cols[kx] + j * L) };
-                for (a, &v) in a.iter_mut().zip(&v) {
-                    *a += wv * v;
-                }
-            }
-        }
-    }
-    let out = &mut out[x0..][..L * R];
-    for r in 0..R {
-        out[r * L..][..L].copy_from_slice(&acc[r]);
-    }
-}
-
 /// `V·L` output pixels starting at `x0` of each of the `RW` output rows whose first kernel rows
 /// start at scratch offsets `row0`, `row0 + row_gap`, …, into `out[r·out_step + x0..][..V·L]`.
-/// For planes narrower than `L·R`, where [`chunk`] would keep fewer than `R` accumulators
-/// whose additions form one dependency chain each: `RW` rows of `V` vectors give `V·RW`
-/// independent chains. Each output sums its taps in the same order as in [`chunk`], so the
-/// results are the same.
+/// `KH × KW` is the kernel: called with constants it unrolls the tap loops and keeps the `V·RW`
+/// accumulators in registers, each its own addition chain. A wide row runs `RW = 1` blocks of
+/// `V = R` vectors; a plane narrower than `L·R` runs several rows at a time so that it still
+/// keeps `R` chains. Every output sums its taps in the same order whatever the block.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn chunk_grid<
@@ -313,7 +270,7 @@ fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const 
         let row0 = oh * p.sh * lay.width;
         let mut x0 = 0;
         while x0 + L * R <= lay.wo_pad {
-            chunk::<T, L, R, KH, KW>(row_step, cols, s, &wk, bias, row0, x0, row);
+            chunk_grid::<T, L, R, 1, KH, KW>(row_step, 0, cols, s, &wk, bias, row0, x0, row, 0);
             x0 += L * R;
         }
         // The remaining vectors in one pass, with as many accumulators as vectors.
@@ -321,7 +278,9 @@ fn plane_fixed<T: Float, const L: usize, const R: usize, const KH: usize, const 
             ($($k:literal)*) => {
                 match (lay.wo_pad - x0) / L {
                     0 => {}
-                    $($k => chunk::<T, L, $k, KH, KW>(row_step, cols, s, &wk, bias, row0, x0, row),)*
+                    $($k => chunk_grid::<T, L, $k, 1, KH, KW>(
+                        row_step, 0, cols, s, &wk, bias, row0, x0, row, 0,
+                    ),)*
                     _ => unreachable!("fewer than R vectors remain"),
                 }
             };
