@@ -82,6 +82,7 @@ fn input(h: usize, w: usize, ph: usize, pw: usize) -> Tensor<f32> {
 }
 
 fn main() {
+    fathom::tensor::threads::init();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut json = None;
     let (mut runs, mut warmup, mut profile_runs, mut plain) = (50usize, 5usize, 50usize, 0usize);

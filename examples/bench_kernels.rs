@@ -314,6 +314,7 @@ fn cpu_model() -> String {
 }
 
 fn main() {
+    fathom::tensor::threads::init();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut json = None;
     let (mut runs, mut warmup, mut quick, mut only) = (15usize, 3usize, false, None::<Vec<String>>);

@@ -153,6 +153,7 @@ fn row(label: &str, s: &Value) -> String {
 const HEADER: &str = "| model | RMSE ↓ | REL ↓ | log10 ↓ | δ1 ↑ | δ2 ↑ | δ3 ↑ | #params | train min |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|";
 
 fn main() {
+    fathom::tensor::threads::init();
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -81,6 +81,7 @@ fn block(p: &mut Params, x: &Var<f32>, c_out: usize, stride: usize) -> Result<Va
 }
 
 fn main() -> Result<()> {
+    fathom::tensor::threads::init();
     let before = status_kb("VmRSS:");
     let mut p = Params {
         rng: Rng::seed(0),

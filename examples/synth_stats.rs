@@ -178,6 +178,7 @@ fn render_batch(kind: SceneKind, indices: &[u64], h: usize, w: usize) -> Vec<Sam
 }
 
 fn main() -> fathom::tensor::Result<()> {
+    fathom::tensor::threads::init();
     let args: Vec<String> = std::env::args().collect();
     let n: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(200);
     let h: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(240);

@@ -47,6 +47,7 @@ const OUTDOOR_BUDGET: &[&str] = &[
 ];
 
 fn main() {
+    fathom::tensor::threads::init();
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

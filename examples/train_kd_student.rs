@@ -25,6 +25,7 @@ use fathom::train::OutputMode;
 static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
 
 fn main() {
+    fathom::tensor::threads::init();
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

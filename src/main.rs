@@ -28,6 +28,8 @@ fn main() -> ExitCode {
     {
         fathom::tensor::memory::set_cache_limit(mib << 20);
     }
+    // This thread runs the kernels' shares itself instead of sleeping while the pool does.
+    fathom::tensor::threads::init();
     let args = cli::Cli::parse();
     match cli::run(args) {
         Ok(code) => code,

@@ -22,6 +22,7 @@ pub mod ops;
 pub mod rng;
 pub mod special;
 pub mod tensor;
+pub mod threads;
 
 pub use element::{Float, MatLayout};
 pub use error::{Error, Result};

@@ -34,7 +34,7 @@ use std::mem::MaybeUninit;
 use rayon::prelude::*;
 
 use super::depthwise;
-use super::im2col::{col2im_tile_add, im2col_tile, with_scratch};
+use super::im2col::{col2im_tile_add, im2col_channels, im2col_tile, is_patchify, with_scratch};
 use super::winograd::F2;
 use super::winograd4::F4;
 use super::{winograd, winograd4, winograd_driver};
@@ -681,7 +681,8 @@ fn backward_weight_plan<T: Float>(p: &ConvPlan, x: &[T], dy: &[T], algo: ConvAlg
 /// blocks of that many rows of `W_g`: all `cog` while the items already give every thread two,
 /// else halved (to a multiple of 8, at least 16) until they do. Small-spatial convs at batch 1 (a
 /// 7×8 decoder, a 1×1 at 7×7) are one pixel tile and ran on one thread before; the row blocks
-/// split them without extra work for a 1×1 and with only a repeated im2col of the tile otherwise.
+/// split them without extra work (the forward builds each tile's column matrix once for all of
+/// its blocks).
 fn rows_per_task(items: usize, cog: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let mut blocks = 1;
@@ -695,6 +696,23 @@ fn rows_per_task(items: usize, cog: usize) -> usize {
     }
 }
 
+/// Item `it` (`(image · groups + group) · tiles + tile`) of the tiled forward: its image/group's
+/// input planes, first pixel and pixel count, for tiles of `tp` pixels.
+fn tile_input<'a, T: Float>(
+    p: &ConvPlan,
+    x: &'a [T],
+    it: usize,
+    tp: usize,
+) -> (&'a [T], usize, usize) {
+    let (howo, hw) = (p.howo(), p.hw());
+    let ntiles = howo.div_ceil(tp);
+    let (t, ng) = (it % ntiles, it / ntiles);
+    let (ni, gi) = (ng / p.groups, ng % p.groups);
+    let p0 = t * tp;
+    let x_img = &x[(ni * p.c_in() + gi * p.cig) * hw..][..p.cig * hw];
+    (x_img, p0, tp.min(howo - p0))
+}
+
 /// The tiled im2col + GEMM forward into `y` (`N × C_out × Ho × Wo`): every element is written,
 /// none is read.
 fn gemm_forward_uninit<T: Float>(
@@ -705,8 +723,8 @@ fn gemm_forward_uninit<T: Float>(
     act: Activation,
     y: &mut [MaybeUninit<T>],
 ) {
-    let (k, cog, howo, hw) = (p.k(), p.cog, p.howo(), p.hw());
-    let (c_in, c_out) = (p.c_in(), p.c_out());
+    let (k, cog, howo) = (p.k(), p.cog, p.howo());
+    let c_out = p.c_out();
     let tp = tile_pixels(k, howo, p.n * p.groups, std::mem::size_of::<T>());
     let ntiles = howo.div_ceil(tp);
     let tiles = p.n * p.groups * ntiles;
@@ -715,19 +733,54 @@ fn gemm_forward_uninit<T: Float>(
     assert_eq!(y.len(), p.n * c_out * howo, "gemm_forward: output length");
     let yp = SendPtr(y.as_mut_ptr().cast::<T>());
     let pointwise = p.is_pointwise();
-    let col_len = if pointwise { 0 } else { k * tp };
+    // Split into row blocks, a tile's column matrix is built once and read by all its blocks.
+    let shared = !pointwise && blocks > 1;
+    let threads = rayon::current_num_threads().max(1);
+    let shared_cols = if shared {
+        let mut cols = vec![T::ZERO; tiles * k * tp];
+        // Few tiles (that is why there are row blocks): each is built in slabs of channels too.
+        let per_chan = p.kh * p.kw;
+        let slabs = if is_patchify(p) {
+            1
+        } else {
+            (2 * threads).min(p.cig)
+        };
+        let chans_per = p.cig.div_ceil(slabs);
+        cols.par_chunks_mut(k * tp)
+            .enumerate()
+            .for_each(|(it, col)| {
+                let (x_img, p0, plen) = tile_input(p, x, it, tp);
+                if slabs == 1 {
+                    return im2col_tile(p, x_img, p0, plen, &mut col[..k * plen]);
+                }
+                col[..k * plen]
+                    .par_chunks_mut(chans_per * per_chan * plen)
+                    .enumerate()
+                    .for_each(|(si, slab)| {
+                        let c0 = si * chans_per;
+                        let chans = c0..(c0 + chans_per).min(p.cig);
+                        im2col_channels(p, x_img, p0, plen, chans, slab);
+                    });
+            });
+        cols
+    } else {
+        Vec::new()
+    };
+    let col_len = if pointwise || shared { 0 } else { k * tp };
     (0..tiles * blocks).into_par_iter().for_each(|it| {
         let (it, bi) = (it / blocks, it % blocks);
         let (r0, rlen) = (bi * rows, rows.min(cog - bi * rows));
         with_scratch(col_len + rlen * tp, |buf: &mut [T]| {
             let (col, out) = buf.split_at_mut(col_len);
-            let t = it % ntiles;
             let ng = it / ntiles;
             let (ni, gi) = (ng / p.groups, ng % p.groups);
-            let p0 = t * tp;
-            let plen = tp.min(howo - p0);
-            let x_img = &x[(ni * c_in + gi * p.cig) * hw..][..p.cig * hw];
-            let (rhs, rl) = col_view(p, x_img, p0, plen, col);
+            let (x_img, p0, plen) = tile_input(p, x, it, tp);
+            let (rhs, rl) = if shared {
+                let col = &shared_cols[it * k * tp..][..k * plen];
+                (col, MatLayout::row_major(k, plen))
+            } else {
+                col_view(p, x_img, p0, plen, col)
+            };
             let wg = &w[(gi * cog + r0) * k..][..rlen * k];
             let out = &mut out[..rlen * plen];
             T::gemm(

@@ -130,16 +130,30 @@ pub(crate) fn im2col_tile<T: Float>(
     plen: usize,
     col: &mut [T],
 ) {
-    let (kh, kw, hw) = (p.kh, p.kw, p.hw());
-    debug_assert!(col.len() >= p.k() * plen && x_img.len() >= p.cig * hw);
+    debug_assert!(col.len() >= p.k() * plen && x_img.len() >= p.cig * p.hw());
     if is_patchify(p) {
         return im2col_patches(p, x_img, p0, plen, col);
     }
-    for ci in 0..p.cig {
+    im2col_channels(p, x_img, p0, plen, 0..p.cig, col);
+}
+
+/// The rows of input channels `chans` of [`im2col_tile`]'s column matrix (`kh·kw` rows per
+/// channel, in order), into `col` (`chans.len()·kh·kw × plen`): a slab of the full matrix that
+/// another thread can build beside the rest.
+pub(crate) fn im2col_channels<T: Float>(
+    p: &ConvPlan,
+    x_img: &[T],
+    p0: usize,
+    plen: usize,
+    chans: std::ops::Range<usize>,
+    col: &mut [T],
+) {
+    let (kh, kw, hw) = (p.kh, p.kw, p.hw());
+    for (cj, ci) in chans.enumerate() {
         let xc = &x_img[ci * hw..][..hw];
         for ky in 0..kh {
             for kx in 0..kw {
-                let row = (ci * kh + ky) * kw + kx;
+                let row = (cj * kh + ky) * kw + kx;
                 let dst = &mut col[row * plen..][..plen];
                 let off = (kx * p.dw) as isize - p.pl as isize;
                 let (lo, hi) = valid_range(p.wo, p.w, p.sw, off);
@@ -171,7 +185,7 @@ pub(crate) fn im2col_tile<T: Float>(
 
 /// True for non-overlapping patches that all lie inside the input: stride = kernel, no padding
 /// read, no dilation (a ViT-style patch embedding, UwDepth's 16×16 stride-16 conv).
-fn is_patchify(p: &ConvPlan) -> bool {
+pub(crate) fn is_patchify(p: &ConvPlan) -> bool {
     (p.sh, p.sw) == (p.kh, p.kw)
         && (p.dh, p.dw, p.pt, p.pl) == (1, 1, 0, 0)
         && p.ho * p.kh <= p.h

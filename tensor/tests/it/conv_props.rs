@@ -478,10 +478,12 @@ fn pointwise_fast_path_matches_reference() {
 }
 
 /// Outputs of one pixel tile at batch 1 split over blocks of output channels (multiples of 8 rows,
-/// the last one ragged): 1×1 and 3×3, grouped, with the im2col tile rebuilt for every block.
+/// the last one ragged): 1×1 and 3×3, grouped; the 3×3 tiles' column matrix is built once for
+/// all blocks, in slabs of input channels (the last slab ragged for 10 channels).
 #[test]
 fn small_outputs_split_over_channel_blocks_match_reference() {
     run_conv_case(geo(1, 24, (5, 6), 40, (1, 1), 1), 7);
+    run_conv_case(geo(1, 10, (7, 8), 64, (3, 3), 1), 11);
     run_conv_case(geo(1, 20, (4, 4), 72, (3, 3), 1), 8);
     run_conv_case(geo(1, 12, (3, 5), 2 * 36, (3, 3), 2), 9);
     let mut g = geo(1, 9, (7, 8), 33, (3, 3), 1);
