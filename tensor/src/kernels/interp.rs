@@ -12,6 +12,7 @@ use std::mem::MaybeUninit;
 use rayon::prelude::*;
 
 use super::pool::check_len;
+use super::simd::dispatch;
 use crate::{ensure, Float, Result};
 
 /// PyTorch's output size for a scale factor: `floor(in · scale)` (computed in `f64`).
@@ -273,38 +274,64 @@ pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Resu
         out.par_chunks_mut(g.out_h * ow)
             .zip(x.par_chunks(g.h * w))
             .for_each(|(o, plane)| {
-                for (oh, &ih) in rows.iter().enumerate() {
-                    let (done, rest) = o.split_at_mut(oh * ow);
-                    let orow = &mut rest[..ow];
-                    if oh > 0 && rows[oh - 1] == ih {
-                        // The same input row as the output row above: copy that row.
-                        let prev = &done[(oh - 1) * ow..];
-                        // SAFETY: `prev` (written in the previous iteration) and `orow` are `ow`
-                        // elements each, in disjoint halves of the split.
-                        unsafe {
-                            std::ptr::copy_nonoverlapping(prev.as_ptr(), orow.as_mut_ptr(), ow)
-                        };
-                        continue;
-                    }
-                    let src = &plane[ih * w..ih * w + w];
-                    if let Some(rep) = repeat {
-                        for (run, &v) in orow.chunks_exact_mut(rep).zip(src) {
-                            run.iter_mut().for_each(|d| {
-                                d.write(v);
-                            });
-                        }
-                    } else {
-                        for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
-                            v.write(src[iw]);
-                        }
-                    }
-                }
+                dispatch(
+                    #[inline(always)]
+                    || nearest_plane(plane, o, &rows, &cols, w, ow, repeat),
+                )
             });
     };
     // SAFETY: the output is `n·c` planes of `out_h` rows of `ow` (one per input plane, which
-    // `check_len` matched); every row is either copied in full from the row above, filled in
-    // `w` runs of `rep` (`ow = rep·w`), or zipped with the `ow` column indices.
+    // `check_len` matched); `nearest_plane` writes every element of each.
     Ok(unsafe { crate::ops::written_vec(g.output_len(), fill) })
+}
+
+/// One output plane `o` (`rows.len() × ow`) of [`upsample_nearest2d_forward`] from input plane
+/// `plane` (`… × w`): every row is either copied in full from the row above (same input row),
+/// filled in `w` runs of `rep` when the width is an integer upscale (`ow = rep·w`; ×2 on its own
+/// loop, which vectorises), or gathered through the column map `cols`.
+#[inline(always)]
+fn nearest_plane<T: Float>(
+    plane: &[T],
+    o: &mut [MaybeUninit<T>],
+    rows: &[usize],
+    cols: &[usize],
+    w: usize,
+    ow: usize,
+    repeat: Option<usize>,
+) {
+    for (oh, &ih) in rows.iter().enumerate() {
+        let (done, rest) = o.split_at_mut(oh * ow);
+        let orow = &mut rest[..ow];
+        if oh > 0 && rows[oh - 1] == ih {
+            // The same input row as the output row above: copy that row.
+            let prev = &done[(oh - 1) * ow..];
+            // SAFETY: `prev` (written in the previous iteration) and `orow` are `ow`
+            // elements each, in disjoint halves of the split.
+            unsafe { std::ptr::copy_nonoverlapping(prev.as_ptr(), orow.as_mut_ptr(), ow) };
+            continue;
+        }
+        let src = &plane[ih * w..ih * w + w];
+        match repeat {
+            Some(2) => {
+                for (pair, &v) in orow.chunks_exact_mut(2).zip(src) {
+                    pair[0].write(v);
+                    pair[1].write(v);
+                }
+            }
+            Some(rep) => {
+                for (run, &v) in orow.chunks_exact_mut(rep).zip(src) {
+                    run.iter_mut().for_each(|d| {
+                        d.write(v);
+                    });
+                }
+            }
+            None => {
+                for (&iw, v) in cols.iter().zip(orow.iter_mut()) {
+                    v.write(src[iw]);
+                }
+            }
+        }
+    }
 }
 
 /// Nearest interpolation backward, as PyTorch's `upsample_nearest2d_backward`: every output gradient
@@ -357,6 +384,37 @@ pub fn upsample_nearest2d_backward<T: Float>(g: &InterpGeometry, dy: &[T]) -> Re
     Ok(dx)
 }
 
+/// One output plane `o` of [`upsample_bilinear2d_forward`] from input plane `plane` (`… × w`),
+/// with `bufs` holding two horizontally interpolated input rows (`ow` each), keyed by input row,
+/// so that each input row is interpolated once per plane.
+#[inline(always)]
+fn bilinear_plane<T: Float>(
+    plane: &[T],
+    o: &mut [MaybeUninit<T>],
+    rows: &[LinearTap<T>],
+    cols: &[LinearTap<T>],
+    w: usize,
+    ow: usize,
+    bufs: &mut [Vec<T>; 2],
+) {
+    let mut keys = [usize::MAX; 2];
+    for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+        for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
+            if keys[0] != key && keys[1] != key {
+                let victim = if keys[0] == other { 1 } else { 0 };
+                hinterp(&plane[key * w..key * w + w], cols, &mut bufs[victim]);
+                keys[victim] = key;
+            }
+        }
+        let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
+        let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
+        for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
+            v.write(r.l0 * p + r.l1 * q);
+        }
+    }
+}
+
+#[inline(always)]
 fn hinterp<T: Float>(src: &[T], cols: &[LinearTap<T>], dst: &mut [T]) {
     for (c, d) in cols.iter().zip(dst.iter_mut()) {
         *d = c.l0 * src[c.i0] + c.l1 * src[c.i1];
@@ -388,22 +446,10 @@ pub fn upsample_bilinear2d_forward<T: Float>(
             .for_each_init(
                 || [vec![T::ZERO; ow], vec![T::ZERO; ow]],
                 |bufs, (o, plane)| {
-                    // Two cached horizontally interpolated input rows, keyed by input row index.
-                    let mut keys = [usize::MAX; 2];
-                    for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-                        for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
-                            if keys[0] != key && keys[1] != key {
-                                let victim = if keys[0] == other { 1 } else { 0 };
-                                hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
-                                keys[victim] = key;
-                            }
-                        }
-                        let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
-                        let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
-                        for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
-                            v.write(r.l0 * p + r.l1 * q);
-                        }
-                    }
+                    dispatch(
+                        #[inline(always)]
+                        || bilinear_plane(plane, o, &rows, &cols, w, ow, bufs),
+                    )
                 },
             );
     };
