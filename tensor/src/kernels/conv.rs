@@ -733,8 +733,9 @@ fn gemm_forward_uninit<T: Float>(
     assert_eq!(y.len(), p.n * c_out * howo, "gemm_forward: output length");
     let yp = SendPtr(y.as_mut_ptr().cast::<T>());
     let pointwise = p.is_pointwise();
-    // Split into row blocks, a tile's column matrix is built once and read by all its blocks.
-    let shared = !pointwise && blocks > 1;
+    // Split into row blocks, a tile's column matrix is built once and read by all its blocks
+    // (while the tiles' matrices together stay within 16 MiB; else each block builds its own).
+    let shared = !pointwise && blocks > 1 && tiles * k * tp * std::mem::size_of::<T>() <= 16 << 20;
     let threads = rayon::current_num_threads().max(1);
     let shared_cols = if shared {
         let mut cols = vec![T::ZERO; tiles * k * tp];
