@@ -18,6 +18,7 @@
 //! | GuideDepth / -S | `GuideDepth::new`, `GuideDepth::small` | `Forward::forward(x)` | N×1×H×W inverse depth D/d |
 //! | UwDepth (80 bins) | `UwDepth::new` | `forward(rgb, prior)` | depth N×1×H/2×W/2 (m), bin edges, M, R |
 //! | KD student | `KdStudent::new(KdVariant)` | `Forward::forward(x)`, `forward_all(x)` | N×1×H×W metres (+ M_l, M_g, M_f, F_S) |
+//! | ResNet-34 / -50 (seed 001's encoders) | `ResNet::new(ResNetDepth, classes)` | `Forward::forward(x)`, `features(x)` | N×classes logits (+ the stem and the four stages) |
 
 #![warn(missing_docs)]
 
@@ -30,4 +31,5 @@ pub mod ddrnet23_slim;
 pub mod guidedepth;
 pub mod kd_blocks;
 pub mod kd_student;
+pub mod resnet;
 pub mod uwdepth;

@@ -6,3 +6,4 @@ mod fastdepth;
 mod kd_models;
 mod param_counts;
 mod parity;
+mod resnet;

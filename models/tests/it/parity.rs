@@ -12,21 +12,26 @@ use fathom_nn::{Entry, Forward, Module};
 use fathom_tensor::{Rng, Tensor};
 use safetensors::SafeTensors;
 
-struct Fixture {
+pub(crate) struct Fixture {
     bytes: Vec<u8>,
     meta: HashMap<String, String>,
 }
 
 impl Fixture {
     fn load() -> Fixture {
-        let path =
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/kd_models.safetensors");
+        Fixture::open("kd_models.safetensors")
+    }
+    /// `tests/fixtures/<file>` with its metadata.
+    pub(crate) fn open(file: &str) -> Fixture {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(file);
         let bytes = std::fs::read(&path).expect("fixture");
         let (_, m) = SafeTensors::read_metadata(&bytes).unwrap();
         let meta = m.metadata().clone().expect("metadata");
         Fixture { bytes, meta }
     }
-    fn get(&self, name: &str) -> Tensor<f32> {
+    pub(crate) fn get(&self, name: &str) -> Tensor<f32> {
         let st = SafeTensors::deserialize(&self.bytes).unwrap();
         let t = st.tensor(name).unwrap_or_else(|_| panic!("no {name}"));
         let v: Vec<f32> = t
@@ -36,13 +41,13 @@ impl Fixture {
             .collect();
         Tensor::from_vec(v, t.shape()).unwrap()
     }
-    fn keys(&self, case: &str) -> Vec<String> {
+    pub(crate) fn keys(&self, case: &str) -> Vec<String> {
         serde_json::from_str(&self.meta[case]).unwrap()
     }
 }
 
 /// The fixture script's `formula_weight`.
-fn formula(name: &str, shape: &[usize]) -> Tensor<f32> {
+pub(crate) fn formula(name: &str, shape: &[usize]) -> Tensor<f32> {
     let k = name
         .bytes()
         .enumerate()
@@ -73,7 +78,7 @@ fn formula(name: &str, shape: &[usize]) -> Tensor<f32> {
 }
 
 /// The fixture script's `det_tensor`: `offset + amp·sin(a·i + b)` over the flat index.
-fn det(shape: &[usize], a: f64, b: f64, amp: f64, offset: f64) -> Tensor<f32> {
+pub(crate) fn det(shape: &[usize], a: f64, b: f64, amp: f64, offset: f64) -> Tensor<f32> {
     let n: usize = shape.iter().product();
     let v = (0..n)
         .map(|i| (offset + amp * (i as f64 * a + b).sin()) as f32)
@@ -90,7 +95,7 @@ fn uw_input() -> Tensor<f32> {
 }
 
 /// `t[:, :, ::k, ::k]`.
-fn every(t: &Tensor<f32>, k: usize) -> Tensor<f32> {
+pub(crate) fn every(t: &Tensor<f32>, k: usize) -> Tensor<f32> {
     let s = t.shape();
     let (n, c, h, w) = (s[0], s[1], s[2], s[3]);
     let (oh, ow) = (h.div_ceil(k), w.div_ceil(k));
@@ -107,7 +112,7 @@ fn every(t: &Tensor<f32>, k: usize) -> Tensor<f32> {
 }
 
 /// Fills every parameter and buffer by the formula and returns the state keys in visiting order.
-fn fill(m: &dyn Module) -> Vec<String> {
+pub(crate) fn fill(m: &dyn Module) -> Vec<String> {
     let mut keys = vec![];
     m.visit("", &mut |name, e| match e {
         Entry::Param(p) => {
@@ -124,7 +129,7 @@ fn fill(m: &dyn Module) -> Vec<String> {
     keys
 }
 
-fn assert_close(what: &str, got: &Tensor<f32>, want: &Tensor<f32>, rel: f32) {
+pub(crate) fn assert_close(what: &str, got: &Tensor<f32>, want: &Tensor<f32>, rel: f32) {
     assert_eq!(got.shape(), want.shape(), "{what}: shape");
     let scale = want
         .data()

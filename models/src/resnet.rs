@@ -1,0 +1,217 @@
+//! torchvision's ResNet-34 and ResNet-50 (He et al. 2016, "Deep Residual Learning for Image
+//! Recognition", Table 1; torchvision `models/resnet.py`), the encoders of seed 001's Dynamic
+//! U-Net (docs/models/resnet.md).
+//!
+//! - stem: conv 7×7 stride 2 (64, no bias) · BN · ReLU · max-pool 3×3 stride 2 padding 1;
+//! - `layer1`…`layer4`: [3, 4, 6, 3] blocks of 64, 128, 256, 512 planes, stride 2 at the first
+//!   block of `layer2`…`layer4`; [`BasicBlock`] (expansion 1) for ResNet-34, [`Bottleneck`]
+//!   (expansion 4, the stride on its 3×3 conv: torchvision's "ResNet v1.5") for ResNet-50; a
+//!   `downsample` shortcut (1×1 conv with the stride · BN) where the stride or width changes;
+//! - head: global average pool · `fc` (512·expansion → classes).
+//!
+//! State names are torchvision's (`conv1.weight`, `layer1.0.conv1.weight`,
+//! `layer2.0.downsample.0.weight`, `layer4.2.bn3.running_var`, `fc.bias`, …), so a converted
+//! torchvision checkpoint loads strictly. Initialisation as torchvision's: convs
+//! `kaiming_normal_(mode='fan_out', nonlinearity='relu')`, BatchNorm γ = 1, β = 0, `fc` PyTorch's
+//! default (`zero_init_residual=False`).
+
+use fathom_autograd::Var;
+use fathom_nn::layers::{conv_bn_act, BatchNorm2d, Conv2d, Linear, Sequential};
+use fathom_nn::{Forward, Module};
+use fathom_tensor::kernels::conv::Activation as Fused;
+use fathom_tensor::ops::nn::Pool2dOptions;
+use fathom_tensor::{Result, Rng};
+
+use crate::ddrnet23_slim::BasicBlock;
+use crate::kd_blocks::{bn, check_input, conv, kaiming_fan_out_convs};
+
+/// The two depths of seed 001.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResNetDepth {
+    /// ResNet-34: [`BasicBlock`] × [3, 4, 6, 3], 512 output channels (21,797,672 parameters with
+    /// the 1000-class head).
+    R34,
+    /// ResNet-50: [`Bottleneck`] × [3, 4, 6, 3], 2048 output channels (25,557,032 parameters).
+    R50,
+}
+
+impl ResNetDepth {
+    /// Channels of `layer4`'s output (the input of `fc`).
+    pub fn out_channels(self) -> usize {
+        match self {
+            ResNetDepth::R34 => 512,
+            ResNetDepth::R50 => 2048,
+        }
+    }
+
+    /// The model's name in errors and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            ResNetDepth::R34 => "resnet34",
+            ResNetDepth::R50 => "resnet50",
+        }
+    }
+}
+
+/// torchvision's `Bottleneck` (expansion 4): 1×1 · BN · ReLU · 3×3 stride s · BN · ReLU · 1×1 → 4c
+/// · BN, plus the shortcut, then ReLU.
+pub struct Bottleneck {
+    /// 1×1, no bias.
+    pub conv1: Conv2d,
+    /// After `conv1`.
+    pub bn1: BatchNorm2d,
+    /// 3×3, stride s, no bias.
+    pub conv2: Conv2d,
+    /// After `conv2`.
+    pub bn2: BatchNorm2d,
+    /// 1×1 → 4c, no bias.
+    pub conv3: Conv2d,
+    /// After `conv3`.
+    pub bn3: BatchNorm2d,
+    /// 1×1 conv (stride s) + BN when the stride or the width changes.
+    pub downsample: Option<Sequential>,
+}
+
+impl Bottleneck {
+    /// `Bottleneck(inplanes, planes, stride, downsample)`; the output has `4·planes` channels.
+    pub fn new(c_in: usize, c: usize, stride: usize, rng: &mut Rng) -> Self {
+        let ds = (stride != 1 || c_in != 4 * c).then(|| {
+            Sequential::new()
+                .push(conv(c_in, 4 * c, 1, stride, 0, false, rng))
+                .push(bn(4 * c))
+        });
+        Bottleneck {
+            conv1: conv(c_in, c, 1, 1, 0, false, rng),
+            bn1: bn(c),
+            conv2: conv(c, c, 3, stride, 1, false, rng),
+            bn2: bn(c),
+            conv3: conv(c, 4 * c, 1, 1, 0, false, rng),
+            bn3: bn(4 * c),
+            downsample: ds,
+        }
+    }
+}
+
+impl Module for Bottleneck {
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv1", &self.conv1);
+        f("bn1", &self.bn1);
+        f("conv2", &self.conv2);
+        f("bn2", &self.bn2);
+        f("conv3", &self.conv3);
+        f("bn3", &self.bn3);
+        if let Some(d) = &self.downsample {
+            f("downsample", d);
+        }
+    }
+}
+
+impl Forward for Bottleneck {
+    fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
+        let out = conv_bn_act(&self.conv1, &self.bn1, x, Fused::Relu)?;
+        let out = conv_bn_act(&self.conv2, &self.bn2, &out, Fused::Relu)?;
+        let out = conv_bn_act(&self.conv3, &self.bn3, &out, Fused::None)?;
+        let residual = match &self.downsample {
+            Some(d) => d.forward(x)?,
+            None => x.clone(),
+        };
+        out.add_relu(&residual)
+    }
+}
+
+/// The feature maps a U-Net taps, each after its stage's last ReLU.
+pub struct ResNetFeatures {
+    /// Stem output (conv1 · bn1 · ReLU): 64 × H/2 × W/2.
+    pub stem: Var<f32>,
+    /// `layer1`…`layer4` outputs: H/4, H/8, H/16, H/32 (64/128/256/512 channels, ×4 for ResNet-50).
+    pub layers: [Var<f32>; 4],
+}
+
+/// torchvision's `ResNet` at depth 34 or 50.
+pub struct ResNet {
+    /// Which ResNet.
+    pub depth: ResNetDepth,
+    /// 7×7 stride 2, 3 → 64, no bias.
+    pub conv1: Conv2d,
+    /// After `conv1`.
+    pub bn1: BatchNorm2d,
+    /// `layer1`…`layer4`, blocks named `0`, `1`, ….
+    pub layers: [Sequential; 4],
+    /// The classifier, `out_channels → classes`.
+    pub fc: Linear,
+}
+
+/// Blocks per stage of both depths (Table 1 of the paper).
+const BLOCKS: [usize; 4] = [3, 4, 6, 3];
+/// Planes per stage.
+const PLANES: [usize; 4] = [64, 128, 256, 512];
+
+impl ResNet {
+    /// `torchvision.models.resnet34(num_classes=classes)` / `resnet50(…)` with torchvision's
+    /// initialisation.
+    pub fn new(depth: ResNetDepth, classes: usize, rng: &mut Rng) -> Self {
+        let expansion = depth.out_channels() / 512;
+        let conv1 = conv(3, 64, 7, 2, 3, false, rng);
+        let mut c_in = 64;
+        let layers = std::array::from_fn(|i| {
+            let mut layer = Sequential::new();
+            for b in 0..BLOCKS[i] {
+                let stride = if i > 0 && b == 0 { 2 } else { 1 };
+                layer = match depth {
+                    ResNetDepth::R34 => {
+                        layer.push(BasicBlock::new(c_in, PLANES[i], stride, false, rng))
+                    }
+                    ResNetDepth::R50 => layer.push(Bottleneck::new(c_in, PLANES[i], stride, rng)),
+                };
+                c_in = PLANES[i] * expansion;
+            }
+            layer
+        });
+        let fc = Linear::new(depth.out_channels(), classes, true, rng);
+        let net = ResNet {
+            depth,
+            conv1,
+            bn1: bn(64),
+            layers,
+            fc,
+        };
+        kaiming_fan_out_convs(&net, "", rng);
+        net
+    }
+
+    /// The stem and the four stages' outputs of an N×3×H×W image batch (no pooling, no `fc`).
+    pub fn features(&self, x: &Var<f32>) -> Result<ResNetFeatures> {
+        check_input(self.depth.name(), x, 3)?;
+        let stem = conv_bn_act(&self.conv1, &self.bn1, x, Fused::Relu)?;
+        let pooled = stem.max_pool2d(&Pool2dOptions::new(3).stride(2).padding(1))?;
+        let l1 = self.layers[0].forward(&pooled)?;
+        let l2 = self.layers[1].forward(&l1)?;
+        let l3 = self.layers[2].forward(&l2)?;
+        let l4 = self.layers[3].forward(&l3)?;
+        Ok(ResNetFeatures {
+            stem,
+            layers: [l1, l2, l3, l4],
+        })
+    }
+}
+
+impl Module for ResNet {
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("conv1", &self.conv1);
+        f("bn1", &self.bn1);
+        for (i, l) in self.layers.iter().enumerate() {
+            f(&format!("layer{}", i + 1), l);
+        }
+        f("fc", &self.fc);
+    }
+}
+
+impl Forward for ResNet {
+    /// Class logits, N × classes.
+    fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
+        let f = self.features(x)?;
+        let [.., last] = &f.layers;
+        let pooled = last.adaptive_avg_pool2d(1, 1)?.flatten_from(1)?;
+        self.fc.forward(&pooled)
+    }
+}
