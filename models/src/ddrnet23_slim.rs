@@ -92,8 +92,10 @@ impl Forward for BasicBlock {
     }
 }
 
-/// `Bottleneck` (expansion 2): 1×1·BN·ReLU · 3×3(s)·BN·ReLU · 1×1→2c·BN + shortcut, with no final
-/// ReLU (`no_relu=True` is its default and DDRNet never overrides it).
+/// The ResNet bottleneck: 1×1·BN·ReLU · 3×3(s)·BN·ReLU · 1×1→e·c·BN + shortcut, optionally
+/// followed by a ReLU. DDRNet's (`new`) has expansion 2 and no final ReLU (`no_relu=True` is its
+/// default and DDRNet never overrides it); torchvision's ResNet-50 block
+/// ([`Bottleneck::torchvision`]) has expansion 4 and the ReLU. Both put the stride on the 3×3.
 pub struct Bottleneck {
     /// 1×1, no bias.
     pub conv1: Conv2d,
@@ -103,26 +105,40 @@ pub struct Bottleneck {
     pub conv2: Conv2d,
     /// After `conv2`.
     pub bn2: BatchNorm2d,
-    /// 1×1 → 2c, no bias.
+    /// 1×1 → e·c, no bias.
     pub conv3: Conv2d,
     /// After `conv3`.
     pub bn3: BatchNorm2d,
     /// 1×1 conv (stride s) + BN when the stride or the width changes.
     pub downsample: Option<Sequential>,
+    /// A ReLU after the shortcut's addition.
+    pub final_relu: bool,
 }
 
 impl Bottleneck {
-    /// `Bottleneck(inplanes, planes, stride, downsample)`; the output has `2·planes` channels.
+    /// DDRNet's `Bottleneck(inplanes, planes, stride, downsample)`; the output has `2·planes`
+    /// channels.
     pub fn new(c_in: usize, c: usize, stride: usize, rng: &mut Rng) -> Self {
-        let ds = (stride != 1 || c_in != 2 * c).then(|| downsample(c_in, 2 * c, stride, rng));
+        Bottleneck::with(c_in, c, stride, 2, false, rng)
+    }
+
+    /// torchvision's `Bottleneck(inplanes, planes, stride, downsample)` ("ResNet v1.5"); the
+    /// output has `4·planes` channels.
+    pub fn torchvision(c_in: usize, c: usize, stride: usize, rng: &mut Rng) -> Self {
+        Bottleneck::with(c_in, c, stride, 4, true, rng)
+    }
+
+    fn with(c_in: usize, c: usize, stride: usize, e: usize, relu: bool, rng: &mut Rng) -> Self {
+        let ds = (stride != 1 || c_in != e * c).then(|| downsample(c_in, e * c, stride, rng));
         Bottleneck {
             conv1: conv(c_in, c, 1, 1, 0, false, rng),
             bn1: bn(c),
             conv2: conv(c, c, 3, stride, 1, false, rng),
             bn2: bn(c),
-            conv3: conv(c, 2 * c, 1, 1, 0, false, rng),
-            bn3: bn(2 * c),
+            conv3: conv(c, e * c, 1, 1, 0, false, rng),
+            bn3: bn(e * c),
             downsample: ds,
+            final_relu: relu,
         }
     }
 }
@@ -150,7 +166,11 @@ impl Forward for Bottleneck {
             Some(d) => d.forward(x)?,
             None => x.clone(),
         };
-        out.add(&residual)
+        if self.final_relu {
+            out.add_relu(&residual)
+        } else {
+            out.add(&residual)
+        }
     }
 }
 

@@ -4,8 +4,9 @@
 //!
 //! - stem: conv 7×7 stride 2 (64, no bias) · BN · ReLU · max-pool 3×3 stride 2 padding 1;
 //! - `layer1`…`layer4`: [3, 4, 6, 3] blocks of 64, 128, 256, 512 planes, stride 2 at the first
-//!   block of `layer2`…`layer4`; [`BasicBlock`] (expansion 1) for ResNet-34, [`Bottleneck`]
-//!   (expansion 4, the stride on its 3×3 conv: torchvision's "ResNet v1.5") for ResNet-50; a
+//!   block of `layer2`…`layer4`; [`BasicBlock`] (expansion 1) for ResNet-34,
+//!   [`Bottleneck::torchvision`] (expansion 4, the stride on its 3×3 conv: torchvision's "ResNet
+//!   v1.5") for ResNet-50 (both blocks shared with DDRNet, `crate::ddrnet23_slim`); a
 //!   `downsample` shortcut (1×1 conv with the stride · BN) where the stride or width changes;
 //! - head: global average pool · `fc` (512·expansion → classes).
 //!
@@ -22,7 +23,7 @@ use fathom_tensor::kernels::conv::Activation as Fused;
 use fathom_tensor::ops::nn::Pool2dOptions;
 use fathom_tensor::{Result, Rng};
 
-use crate::ddrnet23_slim::BasicBlock;
+use crate::ddrnet23_slim::{BasicBlock, Bottleneck};
 use crate::kd_blocks::{bn, check_input, conv, kaiming_fan_out_convs};
 
 /// The two depths of seed 001.
@@ -50,72 +51,6 @@ impl ResNetDepth {
             ResNetDepth::R34 => "resnet34",
             ResNetDepth::R50 => "resnet50",
         }
-    }
-}
-
-/// torchvision's `Bottleneck` (expansion 4): 1×1 · BN · ReLU · 3×3 stride s · BN · ReLU · 1×1 → 4c
-/// · BN, plus the shortcut, then ReLU.
-pub struct Bottleneck {
-    /// 1×1, no bias.
-    pub conv1: Conv2d,
-    /// After `conv1`.
-    pub bn1: BatchNorm2d,
-    /// 3×3, stride s, no bias.
-    pub conv2: Conv2d,
-    /// After `conv2`.
-    pub bn2: BatchNorm2d,
-    /// 1×1 → 4c, no bias.
-    pub conv3: Conv2d,
-    /// After `conv3`.
-    pub bn3: BatchNorm2d,
-    /// 1×1 conv (stride s) + BN when the stride or the width changes.
-    pub downsample: Option<Sequential>,
-}
-
-impl Bottleneck {
-    /// `Bottleneck(inplanes, planes, stride, downsample)`; the output has `4·planes` channels.
-    pub fn new(c_in: usize, c: usize, stride: usize, rng: &mut Rng) -> Self {
-        let ds = (stride != 1 || c_in != 4 * c).then(|| {
-            Sequential::new()
-                .push(conv(c_in, 4 * c, 1, stride, 0, false, rng))
-                .push(bn(4 * c))
-        });
-        Bottleneck {
-            conv1: conv(c_in, c, 1, 1, 0, false, rng),
-            bn1: bn(c),
-            conv2: conv(c, c, 3, stride, 1, false, rng),
-            bn2: bn(c),
-            conv3: conv(c, 4 * c, 1, 1, 0, false, rng),
-            bn3: bn(4 * c),
-            downsample: ds,
-        }
-    }
-}
-
-impl Module for Bottleneck {
-    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
-        f("conv1", &self.conv1);
-        f("bn1", &self.bn1);
-        f("conv2", &self.conv2);
-        f("bn2", &self.bn2);
-        f("conv3", &self.conv3);
-        f("bn3", &self.bn3);
-        if let Some(d) = &self.downsample {
-            f("downsample", d);
-        }
-    }
-}
-
-impl Forward for Bottleneck {
-    fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        let out = conv_bn_act(&self.conv1, &self.bn1, x, Fused::Relu)?;
-        let out = conv_bn_act(&self.conv2, &self.bn2, &out, Fused::Relu)?;
-        let out = conv_bn_act(&self.conv3, &self.bn3, &out, Fused::None)?;
-        let residual = match &self.downsample {
-            Some(d) => d.forward(x)?,
-            None => x.clone(),
-        };
-        out.add_relu(&residual)
     }
 }
 
@@ -161,7 +96,9 @@ impl ResNet {
                     ResNetDepth::R34 => {
                         layer.push(BasicBlock::new(c_in, PLANES[i], stride, false, rng))
                     }
-                    ResNetDepth::R50 => layer.push(Bottleneck::new(c_in, PLANES[i], stride, rng)),
+                    ResNetDepth::R50 => {
+                        layer.push(Bottleneck::torchvision(c_in, PLANES[i], stride, rng))
+                    }
                 };
                 c_in = PLANES[i] * expansion;
             }
