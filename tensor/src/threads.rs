@@ -12,16 +12,30 @@
 /// Makes the calling thread one of the global pool's `RAYON_NUM_THREADS` workers (default: one
 /// per CPU); call it first thing in `main`, before anything runs on rayon. Returns false, and
 /// changes nothing, when the global pool already exists (built by an earlier call or by a first
-/// parallel kernel) or when `FATHOM_MAIN_WORKER=0` asks for rayon's default (the caller outside
-/// the pool, to compare the two).
+/// parallel kernel), when `FATHOM_MAIN_WORKER=0` asks for rayon's default (the caller outside
+/// the pool, to compare the two), or when the pool has a single thread.
+///
+/// A single-thread pool keeps its own worker: the calling thread runs pool work only while it
+/// waits inside rayon, so work sent to the pool by another thread (the data loader's
+/// prefetching) would never run while the main thread waits on that thread for a batch.
 ///
 /// The calling thread must stay alive while the pool is used: call it from the main thread.
 pub fn init() -> bool {
-    if std::env::var("FATHOM_MAIN_WORKER").as_deref() == Ok("0") {
+    if std::env::var("FATHOM_MAIN_WORKER").as_deref() == Ok("0") || pool_threads() < 2 {
         return false;
     }
     rayon::ThreadPoolBuilder::new()
         .use_current_thread()
         .build_global()
         .is_ok()
+}
+
+/// The thread count rayon's global pool will have: `RAYON_NUM_THREADS` when it is a positive
+/// number, else the CPUs available to this process.
+fn pool_threads() -> usize {
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }

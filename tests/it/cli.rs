@@ -27,6 +27,38 @@ fn workdir(name: &str) -> PathBuf {
     d
 }
 
+/// On one thread the main thread must not become the pool's only worker: the data loader's
+/// thread hands its sample reading to the pool while the main thread waits for the batch, and
+/// would wait for ever (`fathom::tensor::threads::init`). A hang fails after two minutes.
+#[test]
+fn trains_on_one_thread() {
+    let dir = workdir("one-thread");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fathom"))
+        .args(["train", "--quick", "--quiet", "--set", "name=\"one\""])
+        .env("RAYON_NUM_THREADS", "1")
+        .current_dir(&dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("run fathom");
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > std::time::Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("fathom train on one thread did not finish in 120 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    assert!(
+        status.success(),
+        "fathom train on one thread failed: {status}"
+    );
+    assert!(dir.join("runs/one-quick/summary.json").is_file());
+}
+
 #[test]
 fn synth_train_eval_predict() {
     let dir = workdir("e2e");
