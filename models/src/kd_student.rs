@@ -76,12 +76,21 @@ pub enum KdInputs {
 }
 
 impl KdInputs {
-    /// The downsample layer of GTM and GLFM on `c_in` channels: (kernel, stride, padding, scale
-    /// back to the input size).
+    /// The downsample layer that opens GTM's and GLFM's encoders: (kernel, stride, padding,
+    /// scale back to the input size).
     fn downsample(self) -> (usize, usize, usize, f64) {
         match self {
             KdInputs::Taps => (3, 2, 1, 2.0),
             KdInputs::Paper => (4, 4, 0, 4.0),
+        }
+    }
+
+    /// Input channels of (GTM, GLFM): (`up_2`'s 16, cat[RGB, M_l, M_g]'s 5) or (RGB's 3,
+    /// cat[M_l, M_g]'s 2).
+    fn channels(self) -> (usize, usize) {
+        match self {
+            KdInputs::Taps => (16, 5),
+            KdInputs::Paper => (3, 2),
         }
     }
 }
@@ -145,12 +154,8 @@ impl Gtm {
     /// GTM on the input of `inputs`: the 16 channels of `up_2` ([`KdInputs::Taps`]) or the 3 of
     /// the RGB image ([`KdInputs::Paper`]).
     pub fn new(inputs: KdInputs, rng: &mut Rng) -> Self {
-        let c_in = match inputs {
-            KdInputs::Taps => 16,
-            KdInputs::Paper => 3,
-        };
         Gtm {
-            encoder: encoder_stack(c_in, STUDENT_DIM, 3, inputs, rng),
+            encoder: encoder_stack(inputs.channels().0, STUDENT_DIM, 3, inputs, rng),
             align: conv(STUDENT_DIM, TEACHER_DIM, 3, 1, 1, true, rng),
             head: Sequential::new()
                 .push(conv(TEACHER_DIM, 16, 3, 1, 1, true, rng))
@@ -194,13 +199,9 @@ pub struct Glfm {
 impl Glfm {
     /// The GLFM of docs/models/kd_student.md with the inputs of `inputs`.
     pub fn new(inputs: KdInputs, rng: &mut Rng) -> Self {
-        let c_in = match inputs {
-            KdInputs::Taps => 5,
-            KdInputs::Paper => 2,
-        };
         Glfm {
             inputs,
-            encoder: encoder_stack(c_in, STUDENT_DIM, 3, inputs, rng),
+            encoder: encoder_stack(inputs.channels().1, STUDENT_DIM, 3, inputs, rng),
             regress: conv(STUDENT_DIM, 1, 3, 1, 1, true, rng),
             final_head: Sequential::new()
                 .push(conv(3, 16, 3, 1, 1, true, rng))

@@ -37,12 +37,17 @@ pub enum ResNetDepth {
 }
 
 impl ResNetDepth {
+    /// Output channels of a block per plane: 1 (`BasicBlock`) or 4 (`Bottleneck`).
+    pub fn expansion(self) -> usize {
+        match self {
+            ResNetDepth::R34 => 1,
+            ResNetDepth::R50 => 4,
+        }
+    }
+
     /// Channels of `layer4`'s output (the input of `fc`).
     pub fn out_channels(self) -> usize {
-        match self {
-            ResNetDepth::R34 => 512,
-            ResNetDepth::R50 => 2048,
-        }
+        512 * self.expansion()
     }
 
     /// The model's name in errors and tables.
@@ -85,7 +90,6 @@ impl ResNet {
     /// `torchvision.models.resnet34(num_classes=classes)` / `resnet50(…)` with torchvision's
     /// initialisation.
     pub fn new(depth: ResNetDepth, classes: usize, rng: &mut Rng) -> Self {
-        let expansion = depth.out_channels() / 512;
         let conv1 = conv(3, 64, 7, 2, 3, false, rng);
         let mut c_in = 64;
         let layers = std::array::from_fn(|i| {
@@ -100,7 +104,7 @@ impl ResNet {
                         layer.push(Bottleneck::torchvision(c_in, PLANES[i], stride, rng))
                     }
                 };
-                c_in = PLANES[i] * expansion;
+                c_in = PLANES[i] * depth.expansion();
             }
             layer
         });
@@ -130,6 +134,13 @@ impl ResNet {
             layers: [l1, l2, l3, l4],
         })
     }
+
+    /// Class logits (N × classes) from [`ResNet::features`]: global average pool of `layer4`,
+    /// then `fc`.
+    pub fn head(&self, f: &ResNetFeatures) -> Result<Var<f32>> {
+        let pooled = f.layers[3].adaptive_avg_pool2d(1, 1)?.flatten_from(1)?;
+        self.fc.forward(&pooled)
+    }
 }
 
 impl Module for ResNet {
@@ -146,9 +157,6 @@ impl Module for ResNet {
 impl Forward for ResNet {
     /// Class logits, N × classes.
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
-        let f = self.features(x)?;
-        let [.., last] = &f.layers;
-        let pooled = last.adaptive_avg_pool2d(1, 1)?.flatten_from(1)?;
-        self.fc.forward(&pooled)
+        self.head(&self.features(x)?)
     }
 }

@@ -21,17 +21,19 @@
 ///
 /// The calling thread must stay alive while the pool is used: call it from the main thread.
 pub fn init() -> bool {
-    if std::env::var("FATHOM_MAIN_WORKER").as_deref() == Ok("0") || pool_threads() < 2 {
+    let threads = pool_threads();
+    if std::env::var("FATHOM_MAIN_WORKER").as_deref() == Ok("0") || threads < 2 {
         return false;
     }
     rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
         .use_current_thread()
         .build_global()
         .is_ok()
 }
 
-/// The thread count rayon's global pool will have: `RAYON_NUM_THREADS` when it is a positive
-/// number, else the CPUs available to this process.
+/// The pool's thread count: `RAYON_NUM_THREADS` when it is a positive number, else the CPUs
+/// available to this process (rayon's own rule, made explicit because [`init`] decides on it).
 fn pool_threads() -> usize {
     std::env::var("RAYON_NUM_THREADS")
         .ok()

@@ -16,7 +16,7 @@ fn keys(m: &dyn Module) -> Vec<String> {
     out
 }
 
-fn count_prefix(m: &dyn Module, prefix: &str) -> usize {
+pub(crate) fn count_prefix(m: &dyn Module, prefix: &str) -> usize {
     named_parameters(m)
         .iter()
         .filter(|(n, _)| n.starts_with(prefix))

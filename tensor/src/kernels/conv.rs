@@ -34,7 +34,7 @@ use std::mem::MaybeUninit;
 use rayon::prelude::*;
 
 use super::depthwise;
-use super::im2col::{col2im_tile_add, im2col_channels, im2col_tile, is_patchify, with_scratch};
+use super::im2col::{col2im_tile_add, im2col_tile, im2col_tile_parallel, with_scratch};
 use super::winograd::F2;
 use super::winograd4::F4;
 use super::{winograd, winograd4, winograd_driver};
@@ -696,21 +696,31 @@ fn rows_per_task(items: usize, cog: usize) -> usize {
     }
 }
 
-/// Item `it` (`(image · groups + group) · tiles + tile`) of the tiled forward: its image/group's
-/// input planes, first pixel and pixel count, for tiles of `tp` pixels.
-fn tile_input<'a, T: Float>(
-    p: &ConvPlan,
-    x: &'a [T],
-    it: usize,
-    tp: usize,
-) -> (&'a [T], usize, usize) {
-    let (howo, hw) = (p.howo(), p.hw());
-    let ntiles = howo.div_ceil(tp);
-    let (t, ng) = (it % ntiles, it / ntiles);
-    let (ni, gi) = (ng / p.groups, ng % p.groups);
-    let p0 = t * tp;
-    let x_img = &x[(ni * p.c_in() + gi * p.cig) * hw..][..p.cig * hw];
-    (x_img, p0, tp.min(howo - p0))
+/// Item `it` (`(image · groups + group) · tiles + tile`) of the tiled forward, for tiles of `tp`
+/// pixels: its image and group, the image/group's input planes, first pixel and pixel count.
+struct TileItem<'a, T> {
+    ni: usize,
+    gi: usize,
+    x_img: &'a [T],
+    p0: usize,
+    plen: usize,
+}
+
+impl<'a, T: Float> TileItem<'a, T> {
+    fn new(p: &ConvPlan, x: &'a [T], it: usize, tp: usize) -> Self {
+        let (howo, hw) = (p.howo(), p.hw());
+        let ntiles = howo.div_ceil(tp);
+        let (t, ng) = (it % ntiles, it / ntiles);
+        let (ni, gi) = (ng / p.groups, ng % p.groups);
+        let p0 = t * tp;
+        TileItem {
+            ni,
+            gi,
+            x_img: &x[(ni * p.c_in() + gi * p.cig) * hw..][..p.cig * hw],
+            p0,
+            plen: tp.min(howo - p0),
+        }
+    }
 }
 
 /// The tiled im2col + GEMM forward into `y` (`N × C_out × Ho × Wo`): every element is written,
@@ -736,32 +746,13 @@ fn gemm_forward_uninit<T: Float>(
     // Split into row blocks, a tile's column matrix is built once and read by all its blocks
     // (while the tiles' matrices together stay within 16 MiB; else each block builds its own).
     let shared = !pointwise && blocks > 1 && tiles * k * tp * std::mem::size_of::<T>() <= 16 << 20;
-    let threads = rayon::current_num_threads().max(1);
     let shared_cols = if shared {
         let mut cols = vec![T::ZERO; tiles * k * tp];
-        // Few tiles (that is why there are row blocks): each is built in slabs of channels too.
-        let per_chan = p.kh * p.kw;
-        let slabs = if is_patchify(p) {
-            1
-        } else {
-            (2 * threads).min(p.cig)
-        };
-        let chans_per = p.cig.div_ceil(slabs);
         cols.par_chunks_mut(k * tp)
             .enumerate()
             .for_each(|(it, col)| {
-                let (x_img, p0, plen) = tile_input(p, x, it, tp);
-                if slabs == 1 {
-                    return im2col_tile(p, x_img, p0, plen, &mut col[..k * plen]);
-                }
-                col[..k * plen]
-                    .par_chunks_mut(chans_per * per_chan * plen)
-                    .enumerate()
-                    .for_each(|(si, slab)| {
-                        let c0 = si * chans_per;
-                        let chans = c0..(c0 + chans_per).min(p.cig);
-                        im2col_channels(p, x_img, p0, plen, chans, slab);
-                    });
+                let t = TileItem::new(p, x, it, tp);
+                im2col_tile_parallel(p, t.x_img, t.p0, t.plen, &mut col[..k * t.plen]);
             });
         cols
     } else {
@@ -773,9 +764,13 @@ fn gemm_forward_uninit<T: Float>(
         let (r0, rlen) = (bi * rows, rows.min(cog - bi * rows));
         with_scratch(col_len + rlen * tp, |buf: &mut [T]| {
             let (col, out) = buf.split_at_mut(col_len);
-            let ng = it / ntiles;
-            let (ni, gi) = (ng / p.groups, ng % p.groups);
-            let (x_img, p0, plen) = tile_input(p, x, it, tp);
+            let TileItem {
+                ni,
+                gi,
+                x_img,
+                p0,
+                plen,
+            } = TileItem::new(p, x, it, tp);
             let (rhs, rl) = if shared {
                 let col = &shared_cols[it * k * tp..][..k * plen];
                 (col, MatLayout::row_major(k, plen))

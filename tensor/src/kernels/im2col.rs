@@ -10,6 +10,8 @@
 
 use std::cell::Cell;
 
+use rayon::prelude::*;
+
 use super::conv::ConvPlan;
 use crate::Float;
 
@@ -137,10 +139,34 @@ pub(crate) fn im2col_tile<T: Float>(
     im2col_channels(p, x_img, p0, plen, 0..p.cig, col);
 }
 
+/// [`im2col_tile`] on all threads: in slabs of input channels (two per thread), for the few
+/// tiles of a batch-1 conv whose column matrix several tasks share; a patch embedding's tile
+/// is built whole.
+pub(crate) fn im2col_tile_parallel<T: Float>(
+    p: &ConvPlan,
+    x_img: &[T],
+    p0: usize,
+    plen: usize,
+    col: &mut [T],
+) {
+    let slabs = (2 * rayon::current_num_threads()).min(p.cig);
+    if is_patchify(p) || slabs <= 1 {
+        return im2col_tile(p, x_img, p0, plen, col);
+    }
+    let chans_per = p.cig.div_ceil(slabs);
+    col[..p.k() * plen]
+        .par_chunks_mut(chans_per * p.kh * p.kw * plen)
+        .enumerate()
+        .for_each(|(si, slab)| {
+            let c0 = si * chans_per;
+            im2col_channels(p, x_img, p0, plen, c0..(c0 + chans_per).min(p.cig), slab);
+        });
+}
+
 /// The rows of input channels `chans` of [`im2col_tile`]'s column matrix (`kh·kw` rows per
 /// channel, in order), into `col` (`chans.len()·kh·kw × plen`): a slab of the full matrix that
 /// another thread can build beside the rest.
-pub(crate) fn im2col_channels<T: Float>(
+fn im2col_channels<T: Float>(
     p: &ConvPlan,
     x_img: &[T],
     p0: usize,
@@ -185,7 +211,7 @@ pub(crate) fn im2col_channels<T: Float>(
 
 /// True for non-overlapping patches that all lie inside the input: stride = kernel, no padding
 /// read, no dilation (a ViT-style patch embedding, UwDepth's 16×16 stride-16 conv).
-pub(crate) fn is_patchify(p: &ConvPlan) -> bool {
+fn is_patchify(p: &ConvPlan) -> bool {
     (p.sh, p.sw) == (p.kh, p.kw)
         && (p.dh, p.dw, p.pt, p.pl) == (1, 1, 0, 0)
         && p.ho * p.kh <= p.h

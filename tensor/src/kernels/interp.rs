@@ -384,37 +384,6 @@ pub fn upsample_nearest2d_backward<T: Float>(g: &InterpGeometry, dy: &[T]) -> Re
     Ok(dx)
 }
 
-/// One output plane `o` of [`upsample_bilinear2d_forward`] from input plane `plane` (`… × w`),
-/// with `bufs` holding two horizontally interpolated input rows (`ow` each), keyed by input row,
-/// so that each input row is interpolated once per plane.
-#[inline(always)]
-fn bilinear_plane<T: Float>(
-    plane: &[T],
-    o: &mut [MaybeUninit<T>],
-    rows: &[LinearTap<T>],
-    cols: &[LinearTap<T>],
-    w: usize,
-    ow: usize,
-    bufs: &mut [Vec<T>; 2],
-) {
-    let mut keys = [usize::MAX; 2];
-    for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
-        for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
-            if keys[0] != key && keys[1] != key {
-                let victim = if keys[0] == other { 1 } else { 0 };
-                hinterp(&plane[key * w..key * w + w], cols, &mut bufs[victim]);
-                keys[victim] = key;
-            }
-        }
-        let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
-        let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
-        for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
-            v.write(r.l0 * p + r.l1 * q);
-        }
-    }
-}
-
-#[inline(always)]
 fn hinterp<T: Float>(src: &[T], cols: &[LinearTap<T>], dst: &mut [T]) {
     for (c, d) in cols.iter().zip(dst.iter_mut()) {
         *d = c.l0 * src[c.i0] + c.l1 * src[c.i1];
@@ -446,10 +415,22 @@ pub fn upsample_bilinear2d_forward<T: Float>(
             .for_each_init(
                 || [vec![T::ZERO; ow], vec![T::ZERO; ow]],
                 |bufs, (o, plane)| {
-                    dispatch(
-                        #[inline(always)]
-                        || bilinear_plane(plane, o, &rows, &cols, w, ow, bufs),
-                    )
+                    // Two cached horizontally interpolated input rows, keyed by input row index.
+                    let mut keys = [usize::MAX; 2];
+                    for (r, orow) in rows.iter().zip(o.chunks_exact_mut(ow)) {
+                        for (key, other) in [(r.i0, r.i1), (r.i1, r.i0)] {
+                            if keys[0] != key && keys[1] != key {
+                                let victim = if keys[0] == other { 1 } else { 0 };
+                                hinterp(&plane[key * w..key * w + w], &cols, &mut bufs[victim]);
+                                keys[victim] = key;
+                            }
+                        }
+                        let a = &bufs[if keys[0] == r.i0 { 0 } else { 1 }];
+                        let b = &bufs[if keys[0] == r.i1 { 0 } else { 1 }];
+                        for ((v, &p), &q) in orow.iter_mut().zip(a.iter()).zip(b.iter()) {
+                            v.write(r.l0 * p + r.l1 * q);
+                        }
+                    }
                 },
             );
     };
