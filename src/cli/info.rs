@@ -5,6 +5,7 @@ use std::time::Instant;
 use fathom::autograd::no_grad;
 use fathom::autograd::profile::{profile, region, Profile};
 use fathom::data::Batch;
+use fathom::experiment::{task_for_benchmark, ModelConfig};
 use fathom::nn::optim::{Adam, AdamConfig, Optimizer};
 use fathom::nn::{named_parameters, parameter_count};
 use fathom::tensor::{Result, Rng, Tensor};
@@ -118,6 +119,11 @@ pub struct BenchArgs {
     /// Model name.
     #[arg(value_parser = model_names())]
     model: String,
+    /// Model variant (`model.variant`: the KD student's `baseline`, `kd`, `kd-gtm`,
+    /// `kd-gtm-glfm`, `kd-gtm-paper`, `kd-gtm-glfm-paper`); a distilling variant's training step
+    /// runs a randomly initialised UwDepth teacher.
+    #[arg(long, default_value = "")]
+    variant: String,
     /// Input height.
     #[arg(long, default_value_t = 224)]
     height: usize,
@@ -208,7 +214,12 @@ fn training_batch(a: &BenchArgs, rng: &mut Rng) -> Result<Batch> {
 
 /// The timings and profiles of `fathom bench`.
 fn bench_timed(a: BenchArgs) -> Result<()> {
-    let mut task = task_for(&a.model, None, a.height, a.width, 0.0)?;
+    let model = ModelConfig {
+        name: a.model.clone(),
+        variant: a.variant.clone(),
+        ..ModelConfig::default()
+    };
+    let mut task = task_for_benchmark(&model, a.height, a.width)?;
     let mut rng = Rng::seed(0);
     let runs = a.runs.max(1);
     task.module().set_training(false);
@@ -281,6 +292,7 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
     if a.json {
         let mut j = serde_json::json!({
             "model": a.model,
+            "variant": a.variant,
             "height": a.height,
             "width": a.width,
             "batch": a.batch,
@@ -306,7 +318,9 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
     }
     println!(
         "{} at {}×{} on {threads} threads, {simd} kernels (medians)",
-        a.model, a.height, a.width
+        task.name(),
+        a.height,
+        a.width
     );
     println!("  inference, batch 1, eval mode (graph-free): {im:.2} ms");
     println!(

@@ -175,23 +175,40 @@ impl StudentTask {
         rng: &mut Rng,
         info: &DataInfo,
     ) -> Result<Self> {
-        let (variant, inputs) = parse_variant(variant)?;
-        let teacher = if variant.distils() {
+        let (kind, _) = parse_variant(variant)?;
+        let teacher = if kind.distils() {
             if teacher.is_empty() {
                 return Err(Error::invalid(
                     "model",
                     format!(
-                        "variant {variant:?} distils a teacher: set model.teacher to UwDepth weights (train one with model.name = \"uwdepth\")"
+                        "variant {kind:?} distils a teacher: set model.teacher to UwDepth weights (train one with model.name = \"uwdepth\")"
                     ),
                 ));
             }
             let t = UwDepth::new(rng);
             load_weights(&t, teacher, "uwdepth (teacher)")?;
-            t.set_training(false);
             Some(t)
         } else {
             None
         };
+        Self::with_teacher(variant, alpha, teacher, rng, info)
+    }
+
+    /// A student of `variant` distilling `teacher` as it is (a distilling variant without one
+    /// trains without the KD term). `fathom bench` passes a randomly initialised UwDepth: the
+    /// time of a step does not depend on the teacher's weights.
+    pub fn with_teacher(
+        variant: &str,
+        alpha: f64,
+        teacher: Option<UwDepth>,
+        rng: &mut Rng,
+        info: &DataInfo,
+    ) -> Result<Self> {
+        let (variant, inputs) = parse_variant(variant)?;
+        let teacher = teacher.filter(|_| variant.distils());
+        if let Some(t) = &teacher {
+            t.set_training(false);
+        }
         Ok(StudentTask {
             net: KdStudent::with_inputs(variant, inputs, rng),
             teacher,
@@ -203,7 +220,10 @@ impl StudentTask {
 
 impl Task for StudentTask {
     fn name(&self) -> String {
-        format!("kd-student ({:?})", self.net.variant)
+        format!(
+            "kd-student ({:?}, {:?} inputs)",
+            self.net.variant, self.net.inputs
+        )
     }
     fn module(&self) -> &dyn Module<f32> {
         &self.net

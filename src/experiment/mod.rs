@@ -15,4 +15,4 @@ pub use run::{
     evaluate_run, evaluate_weights, metrics_table, train_run, write_panel, RunEvaluation,
     RunSummary,
 };
-pub use zoo::{build_task, task_for_model, MODELS};
+pub use zoo::{build_task, task_for_benchmark, task_for_model, MODELS};

@@ -101,6 +101,36 @@ pub fn load_weights(m: &dyn Module<f32>, path: &str, model: &str) -> Result<()> 
 /// The task of `model` for `h × w` inputs outside any run: the data protocol and depth range
 /// are the defaults of a config with that size (what `fathom info`, `bench` and `predict` use).
 pub fn task_for_model(model: &ModelConfig, h: usize, w: usize) -> Result<Box<dyn Task>> {
+    let (cfg, info) = config_outside_run(model, h, w)?;
+    build_task(&cfg, &info)
+}
+
+/// The task `fathom bench` times: [`task_for_model`], except that a distilling `kd-student`
+/// variant without `model.teacher` gets a randomly initialised UwDepth teacher, so that its
+/// training step runs the teacher as training would.
+pub fn task_for_benchmark(model: &ModelConfig, h: usize, w: usize) -> Result<Box<dyn Task>> {
+    if model.name != "kd-student" || !model.teacher.is_empty() {
+        return task_for_model(model, h, w);
+    }
+    let (cfg, info) = config_outside_run(model, h, w)?;
+    let mut rng = Rng::seed(cfg.train.seed ^ 0x5EED);
+    let teacher = fathom_models::uwdepth::UwDepth::new(&mut rng);
+    let task = super::kd_tasks::StudentTask::with_teacher(
+        &model.variant,
+        model.alpha,
+        Some(teacher),
+        &mut rng,
+        &info,
+    )?;
+    Ok(Box::new(task))
+}
+
+/// The default config and data description of `model` at `h × w`, outside any run.
+fn config_outside_run(
+    model: &ModelConfig,
+    h: usize,
+    w: usize,
+) -> Result<(ExperimentConfig, DataInfo)> {
     let mut cfg = ExperimentConfig {
         model: model.clone(),
         ..ExperimentConfig::default()
@@ -115,7 +145,7 @@ pub fn task_for_model(model: &ModelConfig, h: usize, w: usize) -> Result<Box<dyn
         root: Default::default(),
         notes: vec![],
     };
-    build_task(&cfg, &info)
+    Ok((cfg, info))
 }
 
 /// Builds the task `cfg.model.name` for data described by `info`.

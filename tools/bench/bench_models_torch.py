@@ -2,7 +2,8 @@
 """PyTorch (and ONNX Runtime) side of the model-zoo benchmark (reference numbers; not a dependency).
 
 For one model of fathom's zoo, as re-implemented in tools/fixtures/ with the original modules:
-- training step: forward in train mode + L1 loss on the depth output + backward + Adam
+- training step: forward in train mode + L1 loss on the depth output (+ 0.2 · the MAE-KD term
+  against a frozen teacher for a distilling KD student variant, --variant) + backward + Adam
   (lr 1e-5), batch --batch, median of --runs steps after 2 warm-up steps;
 - batch-1 inference in eval mode under torch.inference_mode(), median of --runs;
 - with --onnx: the same eval network exported to ONNX (opset 17) and run by onnxruntime's CPU
@@ -29,7 +30,7 @@ import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "fixtures"))
-from kd_nets import GuideDepth, UwDepth  # noqa: E402
+from kd_nets import GuideDepth, KdStudent, UwDepth  # noqa: E402
 from make_fastdepth_fixtures import MobileNetSkipAdd  # noqa: E402
 
 
@@ -44,7 +45,38 @@ class UwDepthDepth(torch.nn.Module):
         return self.net(rgb, prior)[0]
 
 
-def build(name):
+class KdStudentWithTeacher(torch.nn.Module):
+    """The KD student; a distilling variant's training forward also runs the frozen UwDepth
+    teacher (eval mode, no graph, the all-zero prior) and returns the MAE-KD term of eq. 3 on
+    max-pooled features, as `fathom bench kd-student` does. Eval mode: the prediction only."""
+
+    def __init__(self, variant):
+        super().__init__()
+        self.student = KdStudent(variant)
+        self.teacher = UwDepth(80) if variant != "baseline" else None
+        if self.teacher is not None:
+            self.teacher.requires_grad_(False)
+
+    def train(self, mode=True):
+        super().train(mode)
+        if self.teacher is not None:
+            self.teacher.eval()
+        return self
+
+    def forward(self, rgb):
+        y, fs = self.student(rgb)
+        if not self.training or self.teacher is None:
+            return y
+        n, _, h, w = rgb.shape
+        with torch.no_grad():
+            ft = self.teacher(rgb, torch.zeros(n, 2, h // 2, w // 2))[2]
+        k = ft.shape[2] // (fs.shape[2] // 2)
+        return y, (F.max_pool2d(ft, k) - F.max_pool2d(fs, 2)).abs().mean()
+
+
+def build(name, variant=""):
+    if name == "kd-student":
+        return KdStudentWithTeacher(variant or "kd-gtm-glfm")
     if name == "fastdepth":
         return MobileNetSkipAdd()
     if name == "guidedepth":
@@ -53,7 +85,8 @@ def build(name):
         return GuideDepth((32, 8, 4), (32, 8, 4))
     if name == "uwdepth":
         return UwDepthDepth()
-    raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth)")
+    raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
+                     "kd-student)")
 
 
 def inputs(name, n, h, w):
@@ -87,6 +120,7 @@ def median_ms(f, runs, warmup):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("model")
+    ap.add_argument("--variant", default="", help="the KD student's variant (as fathom bench)")
     ap.add_argument("--height", type=int, default=224)
     ap.add_argument("--width", type=int, default=224)
     ap.add_argument("--batch", type=int, default=8)
@@ -99,9 +133,9 @@ def main():
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    model = build(a.model)
+    model = build(a.model, a.variant)
     out = {"framework": "pytorch", "version": torch.__version__, "model": a.model,
-           "height": a.height, "width": a.width, "batch": a.batch, "threads": a.threads}
+           "variant": a.variant, "height": a.height, "width": a.width, "batch": a.batch, "threads": a.threads}
 
     model.eval()
     one = inputs(a.model, 1, a.height, a.width)
@@ -132,9 +166,12 @@ def main():
     def step():
         opt.zero_grad(set_to_none=True)
         y = model(*batch)
+        kd = 0.0
+        if isinstance(y, tuple):
+            y, kd = y[0], 0.2 * y[1]
         if y.shape[-2:] != target.shape[-2:]:
             y = F.interpolate(y, size=target.shape[-2:], mode="bilinear", align_corners=False)
-        F.l1_loss(y, target).backward()
+        (F.l1_loss(y, target) + kd).backward()
         opt.step()
 
     out["rss_before_train_mib"] = rss_kib("VmRSS") / 1024

@@ -6,7 +6,8 @@
 # Setup of the reference venv (once, outside the repo):
 #   python3 -m venv ~/fathom-torch && ~/fathom-torch/bin/pip install torch safetensors numpy onnx onnxruntime
 #
-# Usage: tools/bench/bench_zoo.sh [--repeat K] [--out FILE.jsonl] [--models a,b]
+# Usage: tools/bench/bench_zoo.sh [--repeat K] [--out FILE.jsonl] [--models a,b | --kd | --all]
+#   (default: the four networks; --kd: the six KD student variants; --all: both)
 # Environment: FATHOM_TORCH_PY (default ~/fathom-torch/bin/python), RAYON_NUM_THREADS (default
 # nproc), FATHOM_SIMD=avx2|portable to force a lower instruction set for fathom.
 set -euo pipefail
@@ -14,11 +15,17 @@ set -euo pipefail
 repeat=3
 out=/tmp/fathom_zoo.jsonl
 models="fastdepth:224x224,guidedepth:224x224,guidedepth-s:224x224,uwdepth:224x256"
+# The KD student's variants (model/variant:HxW), with --models "$kd_models" or appended to it.
+kd_models="kd-student/baseline:224x224,kd-student/kd:224x224,kd-student/kd-gtm:224x224"
+kd_models+=",kd-student/kd-gtm-glfm:224x224,kd-student/kd-gtm-paper:224x224"
+kd_models+=",kd-student/kd-gtm-glfm-paper:224x224"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --repeat) repeat="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --models) models="$2"; shift 2 ;;
+    --all) models="$models,$kd_models"; shift ;;
+    --kd) models="$kd_models"; shift ;;
     *) echo "unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -35,11 +42,12 @@ cargo build --release --bin fathom >&2
 for ((i = 1; i <= repeat; i++)); do
   for spec in ${models//,/ }; do
     m="${spec%%:*}"; hw="${spec#*:}"; h="${hw%x*}"; w="${hw#*x}"
-    echo "== [$i/$repeat] $m ${h}x${w}" >&2
-    ./target/release/fathom bench "$m" --height "$h" --width "$w" --batch 8 --runs 10 --json \
-      | sed 's/^{/{"framework":"fathom",/' >> "$out"
-    "$py" tools/bench/bench_models_torch.py "$m" --height "$h" --width "$w" --batch 8 \
-      --runs 10 --threads "$threads" --onnx >> "$out"
+    v=""; [[ "$m" == */* ]] && { v="${m#*/}"; m="${m%%/*}"; }
+    echo "== [$i/$repeat] $m ${v:+($v) }${h}x${w}" >&2
+    ./target/release/fathom bench "$m" --variant "$v" --height "$h" --width "$w" --batch 8 \
+      --runs 10 --json | sed 's/^{/{"framework":"fathom",/' >> "$out"
+    "$py" tools/bench/bench_models_torch.py "$m" --variant "$v" --height "$h" --width "$w" \
+      --batch 8 --runs 10 --threads "$threads" --onnx >> "$out"
   done
 done
 python3 tools/bench/zoo_table.py "$out"

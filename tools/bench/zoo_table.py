@@ -20,7 +20,8 @@ def main():
         if not line.startswith("{"):
             continue
         r = json.loads(line)
-        key = (r["model"], r["height"], r["width"])
+        model = r["model"] + (f" ({r['variant']})" if r.get("variant") else "")
+        key = (model, r["height"], r["width"])
         if key not in order:
             order.append(key)
         fw = r["framework"]
