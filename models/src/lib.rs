@@ -18,7 +18,8 @@
 //! | GuideDepth / -S | `GuideDepth::new`, `GuideDepth::small` | `Forward::forward(x)` | N×1×H×W inverse depth D/d |
 //! | UwDepth (80 bins) | `UwDepth::new` | `forward(rgb, prior)` | depth N×1×H/2×W/2 (m), bin edges, M, R |
 //! | KD student | `KdStudent::new(KdVariant)` | `Forward::forward(x)`, `forward_all(x)` | N×1×H×W metres (+ M_l, M_g, M_f, F_S) |
-//! | ResNet-34 / -50 (seed 001's encoders) | `ResNet::new(ResNetDepth, classes)` | `Forward::forward(x)`, `features(x)` | N×classes logits (+ the stem and the four stages) |
+//! | ResNet-34 / -50 (seed 001's encoders) | `ResNet::new(ResNetDepth, classes)`, `ResNet::body` | `Forward::forward(x)`, `features(x)` | N×classes logits (+ the stem and the four stages) |
+//! | Dynamic U-Net (seed 001, fastai's) | `DynamicUnet::new(ResNetDepth, img_size, UnetOptions)` | `Forward::forward(x)` | N×n_out×H×W |
 
 #![warn(missing_docs)]
 
@@ -32,4 +33,5 @@ pub mod guidedepth;
 pub mod kd_blocks;
 pub mod kd_student;
 pub mod resnet;
+pub mod unet;
 pub mod uwdepth;

@@ -21,7 +21,7 @@ use fathom_nn::layers::{conv_bn_act, BatchNorm2d, Conv2d, Linear, Sequential};
 use fathom_nn::{Forward, Module};
 use fathom_tensor::kernels::conv::Activation as Fused;
 use fathom_tensor::ops::nn::Pool2dOptions;
-use fathom_tensor::{Result, Rng};
+use fathom_tensor::{Error, Result, Rng};
 
 use crate::ddrnet23_slim::{BasicBlock, Bottleneck};
 use crate::kd_blocks::{bn, check_input, conv, kaiming_fan_out_convs};
@@ -77,8 +77,8 @@ pub struct ResNet {
     pub bn1: BatchNorm2d,
     /// `layer1`…`layer4`, blocks named `0`, `1`, ….
     pub layers: [Sequential; 4],
-    /// The classifier, `out_channels → classes`.
-    pub fc: Linear,
+    /// The classifier, `out_channels → classes`; `None` in a [`ResNet::body`].
+    pub fc: Option<Linear>,
 }
 
 /// Blocks per stage of both depths (Table 1 of the paper).
@@ -90,6 +90,17 @@ impl ResNet {
     /// `torchvision.models.resnet34(num_classes=classes)` / `resnet50(…)` with torchvision's
     /// initialisation.
     pub fn new(depth: ResNetDepth, classes: usize, rng: &mut Rng) -> Self {
+        Self::build(depth, Some(classes), rng)
+    }
+
+    /// The body a U-Net keeps (fastai's `create_body(resnet, cut=-2)`: no average pool, no
+    /// `fc`), with torchvision's initialisation and the random draws of `ResNet::new` but the
+    /// classifier's.
+    pub fn body(depth: ResNetDepth, rng: &mut Rng) -> Self {
+        Self::build(depth, None, rng)
+    }
+
+    fn build(depth: ResNetDepth, classes: Option<usize>, rng: &mut Rng) -> Self {
         let conv1 = conv(3, 64, 7, 2, 3, false, rng);
         let mut c_in = 64;
         let layers = std::array::from_fn(|i| {
@@ -108,7 +119,7 @@ impl ResNet {
             }
             layer
         });
-        let fc = Linear::new(depth.out_channels(), classes, true, rng);
+        let fc = classes.map(|c| Linear::new(depth.out_channels(), c, true, rng));
         let net = ResNet {
             depth,
             conv1,
@@ -136,10 +147,16 @@ impl ResNet {
     }
 
     /// Class logits (N × classes) from [`ResNet::features`]: global average pool of `layer4`,
-    /// then `fc`.
+    /// then `fc` (an error for a [`ResNet::body`]).
     pub fn head(&self, f: &ResNetFeatures) -> Result<Var<f32>> {
+        let Some(fc) = &self.fc else {
+            return Err(Error::invalid(
+                self.depth.name(),
+                "this ResNet is a body without the classifier (ResNet::body)",
+            ));
+        };
         let pooled = f.layers[3].adaptive_avg_pool2d(1, 1)?.flatten_from(1)?;
-        self.fc.forward(&pooled)
+        fc.forward(&pooled)
     }
 }
 
@@ -150,7 +167,9 @@ impl Module for ResNet {
         for (i, l) in self.layers.iter().enumerate() {
             f(&format!("layer{}", i + 1), l);
         }
-        f("fc", &self.fc);
+        if let Some(fc) = &self.fc {
+            f("fc", fc);
+        }
     }
 }
 

@@ -7,3 +7,4 @@ mod kd_models;
 mod param_counts;
 mod parity;
 mod resnet;
+mod unet;

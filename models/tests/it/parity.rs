@@ -44,6 +44,10 @@ impl Fixture {
     pub(crate) fn keys(&self, case: &str) -> Vec<String> {
         serde_json::from_str(&self.meta[case]).unwrap()
     }
+    /// The metadata entry `key`.
+    pub(crate) fn meta(&self, key: &str) -> String {
+        self.meta[key].clone()
+    }
 }
 
 /// The fixture script's `formula_weight`.

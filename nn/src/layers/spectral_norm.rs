@@ -1,7 +1,8 @@
 //! Spectral normalisation of a convolution (`torch.nn.utils.spectral_norm`, as pix2pix/CycleGAN
 //! variants use): the weight is divided by its largest singular value, estimated by one step of
 //! power iteration per training-mode forward. State names as PyTorch: `weight_orig`, `weight_u`,
-//! `weight_v`.
+//! `weight_v`. [`SpectralNorm`] is the estimator; [`SpectralNormConv2d`] and
+//! [`SpectralNormConv1d`] (1×1, fastai's self-attention) wrap it around a weight.
 
 use std::sync::Mutex;
 
@@ -11,7 +12,7 @@ use fathom_tensor::{Float, Result, Rng, Tensor};
 
 use super::Conv2d;
 use crate::module::{Entry, Forward, Module, Training};
-use crate::param::Buffer;
+use crate::param::{Buffer, Param};
 
 /// `v / max(‖v‖, eps)` (PyTorch's `F.normalize`).
 fn normalize<T: Float>(v: &Tensor<T>, eps: f64) -> Tensor<T> {
@@ -25,10 +26,10 @@ fn normalize<T: Float>(v: &Tensor<T>, eps: f64) -> Tensor<T> {
     v.mul_scalar(T::from_f64(1.0 / n))
 }
 
-/// A `Conv2d` whose weight is spectrally normalised.
-pub struct SpectralNormConv2d<T: Float = f32> {
-    /// The wrapped convolution; its `weight` is PyTorch's `weight_orig`.
-    pub conv: Conv2d<T>,
+/// The power-iteration state of one spectrally normalised weight (PyTorch's `SpectralNorm`
+/// hook): `u` (`[rows]`) and `v` (`[cols]`) of the weight viewed as `rows × cols` (its first
+/// dimension against the rest).
+pub struct SpectralNorm<T: Float = f32> {
     /// Left singular vector estimate, `[C_out]`.
     pub u: Buffer<T>,
     /// Right singular vector estimate, `[C_in/groups·kh·kw]`.
@@ -42,15 +43,14 @@ pub struct SpectralNormConv2d<T: Float = f32> {
     lock: Mutex<()>,
 }
 
-impl<T: Float> SpectralNormConv2d<T> {
-    /// Wraps `conv`; u and v start as normalised Gaussian vectors, as in PyTorch.
-    pub fn new(conv: Conv2d<T>, rng: &mut Rng) -> Self {
-        let s = conv.weight.shape();
-        let (h, w) = (s[0], s[1..].iter().product::<usize>());
+impl<T: Float> SpectralNorm<T> {
+    /// The state for a weight of `shape`; u and v start as normalised Gaussian vectors, as in
+    /// PyTorch.
+    pub fn new(shape: &[usize], rng: &mut Rng) -> Self {
+        let (h, w) = (shape[0], shape[1..].iter().product::<usize>());
         let u = normalize(&Tensor::randn(&[h], 0.0, 1.0, rng), 1e-12);
         let v = normalize(&Tensor::randn(&[w], 0.0, 1.0, rng), 1e-12);
-        SpectralNormConv2d {
-            conv,
+        SpectralNorm {
             u: Buffer::new(u),
             v: Buffer::new(v),
             power_iterations: 1,
@@ -60,10 +60,11 @@ impl<T: Float> SpectralNormConv2d<T> {
         }
     }
 
-    /// The normalised weight `W / σ(W)` as a graph value (σ's gradient flows to W, as PyTorch).
-    pub fn weight(&self) -> Result<Var<T>> {
+    /// `w / σ(w)` as a graph value (σ's gradient flows to `w`, as PyTorch's). In training mode
+    /// `power_iterations` steps update u and v first, without a graph; in evaluation mode the
+    /// stored u and v are used as they are.
+    pub fn normalise(&self, w: &Var<T>) -> Result<Var<T>> {
         let _guard = self.lock.lock().unwrap();
-        let w = self.conv.weight.var();
         let s = w.shape().to_vec();
         let (h, cols) = (s[0], s[1..].iter().product::<usize>());
         let wm = w.reshape(&[h, cols])?;
@@ -92,6 +93,33 @@ impl<T: Float> SpectralNormConv2d<T> {
         let sigma = u.matmul(&wm.matmul(&v)?)?.reshape(&[])?;
         w.div(&sigma)
     }
+
+    /// Visits `{prefix}weight_u` and `{prefix}weight_v`.
+    fn visit_buffers(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        f(&format!("{prefix}weight_u"), Entry::Buffer(&self.u));
+        f(&format!("{prefix}weight_v"), Entry::Buffer(&self.v));
+    }
+}
+
+/// A `Conv2d` whose weight is spectrally normalised.
+pub struct SpectralNormConv2d<T: Float = f32> {
+    /// The wrapped convolution; its `weight` is PyTorch's `weight_orig`.
+    pub conv: Conv2d<T>,
+    /// The power-iteration state.
+    pub norm: SpectralNorm<T>,
+}
+
+impl<T: Float> SpectralNormConv2d<T> {
+    /// Wraps `conv`; u and v start as normalised Gaussian vectors, as in PyTorch.
+    pub fn new(conv: Conv2d<T>, rng: &mut Rng) -> Self {
+        let norm = SpectralNorm::new(&conv.weight.shape(), rng);
+        SpectralNormConv2d { conv, norm }
+    }
+
+    /// The normalised weight `W / σ(W)` as a graph value (σ's gradient flows to W, as PyTorch).
+    pub fn weight(&self) -> Result<Var<T>> {
+        self.norm.normalise(&self.conv.weight.var())
+    }
 }
 
 impl<T: Float> Module<T> for SpectralNormConv2d<T> {
@@ -103,14 +131,13 @@ impl<T: Float> Module<T> for SpectralNormConv2d<T> {
             &format!("{prefix}weight_orig"),
             Entry::Param(&self.conv.weight),
         );
-        f(&format!("{prefix}weight_u"), Entry::Buffer(&self.u));
-        f(&format!("{prefix}weight_v"), Entry::Buffer(&self.v));
+        self.norm.visit_buffers(prefix, f);
     }
     fn set_own_training(&self, on: bool) {
-        self.training.set(on);
+        self.norm.training.set(on);
     }
     fn training(&self) -> Option<bool> {
-        Some(self.training.get())
+        Some(self.norm.training.get())
     }
 }
 
@@ -118,5 +145,58 @@ impl<T: Float> Forward<T> for SpectralNormConv2d<T> {
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
         let b = self.conv.bias.as_ref().map(|b| b.var());
         x.conv2d(&self.weight()?, b.as_ref(), &self.conv.options)
+    }
+}
+
+/// A spectrally normalised `nn.Conv1d(c_in, c_out, 1, bias=False)` (fastai's self-attention
+/// projections): weight `[C_out, C_in, 1]` (`weight_orig`), applied to `N × C_in × L` as one
+/// matrix product per sample.
+pub struct SpectralNormConv1d<T: Float = f32> {
+    /// `[C_out, C_in, 1]`, PyTorch's `weight_orig`.
+    pub weight: Param<T>,
+    /// The power-iteration state.
+    pub norm: SpectralNorm<T>,
+}
+
+impl<T: Float> SpectralNormConv1d<T> {
+    /// `spectral_norm(nn.Conv1d(c_in, c_out, 1, bias=False))` with PyTorch's default weight
+    /// initialisation.
+    pub fn new(c_in: usize, c_out: usize, rng: &mut Rng) -> Self {
+        let shape = [c_out, c_in, 1];
+        SpectralNormConv1d {
+            weight: Param::new(crate::init::torch_default_weight(&shape, rng)),
+            norm: SpectralNorm::new(&shape, rng),
+        }
+    }
+}
+
+impl<T: Float> Module<T> for SpectralNormConv1d<T> {
+    fn visit_own(&self, prefix: &str, f: &mut dyn FnMut(&str, Entry<'_, T>)) {
+        f(&format!("{prefix}weight_orig"), Entry::Param(&self.weight));
+        self.norm.visit_buffers(prefix, f);
+    }
+    fn set_own_training(&self, on: bool) {
+        self.norm.training.set(on);
+    }
+    fn training(&self) -> Option<bool> {
+        Some(self.norm.training.get())
+    }
+}
+
+impl<T: Float> Forward<T> for SpectralNormConv1d<T> {
+    /// `N × C_in × L` → `N × C_out × L`.
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        let s = self.weight.shape();
+        if x.shape().len() != 3 || x.shape()[1] != s[1] {
+            return Err(fathom_tensor::Error::invalid(
+                "SpectralNormConv1d",
+                format!("input must be N×{}×L, got {:?}", s[1], x.shape()),
+            ));
+        }
+        let w = self
+            .norm
+            .normalise(&self.weight.var())?
+            .reshape(&[s[0], s[1]])?;
+        w.matmul(x)
     }
 }

@@ -127,12 +127,16 @@ fn spectral_norm_matches_pytorch_power_iteration() {
         "spectral norm output"
     );
     assert!(
-        m.u.value()
+        m.norm
+            .u
+            .value()
             .all_close(&fx.get("spectral_norm", "u_out"), 1e-5, 1e-6),
         "u after one power iteration"
     );
     assert!(
-        m.v.value()
+        m.norm
+            .v
+            .value()
             .all_close(&fx.get("spectral_norm", "v_out"), 1e-5, 1e-6),
         "v after one power iteration"
     );

@@ -6,6 +6,7 @@ mod layers;
 mod losses;
 mod metrics;
 mod modules;
+mod normalised_layers;
 mod optim;
 mod resume;
 
