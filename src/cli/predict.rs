@@ -33,7 +33,8 @@ pub struct Args {
     #[arg(long, default_value_t = 1e-3)]
     png_scale: f32,
     /// GuideDepth / GuideDepth-S: the depth scale D of their inverse-depth output, metres
-    /// (`clamp(D/out, D/100, D)`): 10 for NYU weights, 80 for KITTI weights.
+    /// (`clamp(D/out, D/100, D)`): 10 for NYU weights, 80 for KITTI weights. The U-Nets: the
+    /// top of their `y_range` (0, D), as the weights were trained with.
     #[arg(long, default_value_t = 10.0)]
     max_depth: f64,
     /// Print one JSON object (the files written, the depth's shape and range) instead of text.

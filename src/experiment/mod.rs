@@ -8,6 +8,7 @@ pub mod guidedepth_task;
 pub mod kd_recipe;
 pub mod kd_tasks;
 pub mod run;
+pub mod unet_task;
 pub mod zoo;
 
 pub use config::{DataConfig, ExperimentConfig, ModelConfig, OutputConfig};

@@ -12,7 +12,9 @@ use fathom_tensor::{Error, Result, Rng, Tensor};
 use super::config::{ExperimentConfig, ModelConfig};
 use super::data::DataInfo;
 use super::guidedepth_task::{GuideDepthSize, GuideDepthTask};
+use super::unet_task::UnetTask;
 use crate::train::{DepthStats, LossOutput, Task};
+use fathom_models::resnet::ResNetDepth;
 
 /// Every model name [`build_task`] knows, with a one-line description.
 pub const MODELS: &[(&str, &str)] = &[
@@ -35,6 +37,14 @@ pub const MODELS: &[(&str, &str)] = &[
     (
         "guidedepth-s",
         "GuideDepth-S, the small decoder [32, 8, 4] of GuidedDecoding, 5.72 M; otherwise as guidedepth",
+    ),
+    (
+        "unet-resnet34",
+        "fastai's Dynamic U-Net (seed 001) on ResNet-34 as the thesis's learner (blur, weight norm, self-attention, y_range (0, model.max_depth)), 41.4 M; ImageNet-normalised input; scale-invariant loss",
+    ),
+    (
+        "unet-resnet50",
+        "the same U-Net on ResNet-50, 342 M; otherwise as unet-resnet34",
     ),
 ];
 
@@ -171,6 +181,15 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
                 GuideDepthSize::Small
             };
             Box::new(GuideDepthTask::new(size, m.max_depth, &mut rng, info)?)
+        }
+        "unet-resnet34" | "unet-resnet50" => {
+            let depth = if m.name == "unet-resnet34" {
+                ResNetDepth::R34
+            } else {
+                ResNetDepth::R50
+            };
+            let size = (cfg.data.height, cfg.data.width);
+            Box::new(UnetTask::new(depth, size, m.max_depth, &mut rng, info)?)
         }
         other => {
             let names: Vec<&str> = MODELS.iter().map(|(n, _)| *n).collect();

@@ -127,6 +127,11 @@ fn guidedepth_fused_equals_unfused() {
 }
 
 #[test]
+fn unet_fused_equals_unfused() {
+    check("unet-resnet34", "", "", 64, 64);
+}
+
+#[test]
 fn uwdepth_fused_equals_unfused() {
     check("uwdepth", "", "", 224, 224);
 }

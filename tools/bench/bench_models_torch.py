@@ -74,7 +74,19 @@ class KdStudentWithTeacher(torch.nn.Module):
         return y, (F.max_pool2d(ft, k) - F.max_pool2d(fs, 2)).abs().mean()
 
 
-def build(name, variant=""):
+def unet(arch, h, w):
+    """The thesis's learner network (src/experiment/unet_task.rs) built by fastai itself."""
+    from fastai.layers import NormType
+    from fastai.vision.learner import create_unet_model
+    from torchvision.models import resnet34, resnet50
+    return create_unet_model({"resnet34": resnet34, "resnet50": resnet50}[arch], 1, (h, w),
+                             pretrained=False, blur=True, norm_type=NormType.Weight,
+                             self_attention=True, y_range=(0.0, 10.0))
+
+
+def build(name, variant="", h=224, w=224):
+    if name in ("unet-resnet34", "unet-resnet50"):
+        return unet(name[len("unet-"):], h, w)
     if name == "kd-student":
         return KdStudentWithTeacher(variant or "kd-gtm-glfm")
     if name == "fastdepth":
@@ -86,7 +98,7 @@ def build(name, variant=""):
     if name == "uwdepth":
         return UwDepthDepth()
     raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
-                     "kd-student)")
+                     "kd-student, unet-resnet34, unet-resnet50)")
 
 
 def inputs(name, n, h, w):
@@ -133,7 +145,7 @@ def main():
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    model = build(a.model, a.variant)
+    model = build(a.model, a.variant, a.height, a.width)
     out = {"framework": "pytorch", "version": torch.__version__, "model": a.model,
            "variant": a.variant, "height": a.height, "width": a.width, "batch": a.batch, "threads": a.threads}
 

@@ -210,6 +210,19 @@ impl DynamicUnet {
     pub fn depth(&self) -> ResNetDepth {
         self.encoder.depth
     }
+
+    /// fastai's layer group (0, 1 or 2) of the parameter or buffer `name` of a ResNet U-Net
+    /// (`_resnet_split`: `m[0][:6]`, `m[0][6:]`, `m[1:]`): conv1 … layer2, then layer3 and
+    /// layer4, then the whole decoder. Discriminative learning rates and `freeze` work on these.
+    pub fn layer_group(name: &str) -> usize {
+        match name.strip_prefix("layers.0.") {
+            Some(rest) => match rest.split('.').next().and_then(|c| c.parse::<usize>().ok()) {
+                Some(child) if child < 6 => 0,
+                _ => 1,
+            },
+            None => 2,
+        }
+    }
 }
 
 impl Module for DynamicUnet {

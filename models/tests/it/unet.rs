@@ -72,6 +72,22 @@ fn resnet50_unet_count_and_keys() {
     assert_eq!(keys, fx.keys("r50_out1_sa.keys"));
 }
 
+/// fastai's three layer groups (`_resnet_split`) for every parameter.
+#[test]
+fn layer_groups_are_fastai_s() {
+    let fx = Fixture::open("unet.safetensors");
+    let want: Vec<(String, usize)> = serde_json::from_str(&fx.meta("sa.groups")).unwrap();
+    let m = DynamicUnet::new(ResNetDepth::R34, SIZE, options("sa"), &mut Rng::seed(0)).unwrap();
+    let got: Vec<(String, usize)> = named_parameters(&m)
+        .into_iter()
+        .map(|(n, _)| {
+            let g = DynamicUnet::layer_group(&n);
+            (n, g)
+        })
+        .collect();
+    assert_eq!(got, want);
+}
+
 fn case(cfg: &str) {
     let fx = Fixture::open("unet.safetensors");
     let m = DynamicUnet::new(ResNetDepth::R34, SIZE, options(cfg), &mut Rng::seed(1)).unwrap();
