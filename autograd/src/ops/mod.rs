@@ -8,6 +8,7 @@ pub mod norm;
 pub mod pool;
 pub mod reduce;
 pub mod resample;
+pub mod weight_norm;
 
 /// The `[N, C, H, W]` of a 4-D shape, or an error naming `op`.
 fn nchw_shape(op: &'static str, shape: &[usize]) -> fathom_tensor::Result<[usize; 4]> {

@@ -75,6 +75,25 @@ proptest! {
         check(&format!("unary op {op}"), f, &[x]);
     }
 
+    /// The fused weight norm against central differences, and its values against the composed
+    /// `g · v / ‖v‖`.
+    #[test]
+    fn weight_norm(c in 1usize..4, rest in prop::collection::vec(1usize..4, 1..4), seed in any::<u64>()) {
+        let mut shape = vec![c];
+        shape.extend(&rest);
+        let v = rand(&shape, 0.5, 2.0, seed);
+        let mut gs = vec![1; shape.len()];
+        gs[0] = c;
+        let g = rand(&gs, 0.5, 2.0, seed ^ 3);
+        check(&format!("weight_norm {shape:?}"), |x: &[Var<f64>]| x[0].weight_norm(&x[1]), &[v.clone(), g.clone()]);
+        let (vv, gv) = (Var::constant(v), Var::constant(g));
+        let axes: Vec<usize> = (1..shape.len()).collect();
+        let composed = gv.mul(&vv.div(&vv.square().sum(&axes, true).unwrap().sqrt()).unwrap()).unwrap();
+        let fused = vv.weight_norm(&gv).unwrap();
+        let d = fused.value().data().iter().zip(composed.value().data()).fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+        prop_assert!(d <= 1e-12, "fused and composed differ by {d}");
+    }
+
     #[test]
     fn add_relu_is_add_then_relu(shape in prop::collection::vec(1usize..5, 1..4), broadcast in any::<bool>(), seed in any::<u64>()) {
         // Sums kept away from the kink at 0: `a` is ±[0.05, 2], `b` within ±0.01.

@@ -48,12 +48,10 @@ impl<T: Float> WeightNormConv2d<T> {
         self.g.set(channel_norms(&self.conv.weight.value()))
     }
 
-    /// The effective weight `g · v / ‖v‖` as a graph value (gradients flow to `g` and `v`).
+    /// The effective weight `g · v / ‖v‖` as a graph value (gradients flow to `g` and `v`;
+    /// one fused op, `Var::weight_norm`).
     pub fn weight(&self) -> Result<Var<T>> {
-        let v = self.conv.weight.var();
-        let axes: Vec<usize> = (1..v.shape().len()).collect();
-        let norm = v.square().sum(&axes, true)?.sqrt();
-        self.g.var().mul(&v.div(&norm)?)
+        self.conv.weight.var().weight_norm(&self.g.var())
     }
 }
 

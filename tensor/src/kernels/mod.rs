@@ -17,6 +17,7 @@ pub mod pointwise;
 pub mod pool;
 pub mod pool_reference;
 pub mod simd;
+pub mod weight_norm;
 mod winograd;
 mod winograd4;
 mod winograd_driver;
