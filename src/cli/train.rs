@@ -199,6 +199,7 @@ pub fn lr_find(a: LrFindArgs) -> Result<()> {
             "valley": result.valley,
             "minimum": result.minimum,
             "steep": result.steep,
+            "slide": result.slide,
             "steps": result.lrs.len(),
             "plot": a.plot.display().to_string(),
             "lrs": result.lrs,
@@ -208,10 +209,11 @@ pub fn lr_find(a: LrFindArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "suggested learning rates: valley {:.2e}, minimum/10 {:.2e}, steepest {:.2e} ({} steps; plot {})",
+        "suggested learning rates: valley {:.2e}, minimum/10 {:.2e}, steepest {:.2e}, slide {:.2e} ({} steps; plot {})",
         result.valley,
         result.minimum,
         result.steep,
+        result.slide,
         result.lrs.len(),
         a.plot.display()
     );

@@ -148,7 +148,7 @@ pub const PROTOCOLS: [&str; 5] = ["nyu", "kitti", "flsea", "transcg", "uav"];
 pub const CROPS: [&str; 5] = ["auto", "garg", "eigen", "guidedepth", "none"];
 
 /// The training augmentation named by `data.augment`, ending at the network size.
-fn train_pipeline(d: &DataConfig) -> Result<Compose> {
+pub fn train_pipeline(d: &DataConfig) -> Result<Compose> {
     let size = Some((d.height, d.width));
     let resize = Resize::new(d.height, d.width, ImageInterp::Bilinear);
     Ok(match d.augment.as_str() {
@@ -163,9 +163,10 @@ fn train_pipeline(d: &DataConfig) -> Result<Compose> {
         "guidedepth_kitti" => pipelines::guidedepth_train(pipelines::GuideDepthData::Kitti, size),
         "uwdepth" => pipelines::uwdepth_train(size),
         "kd_student" => pipelines::kd_student_train(size),
+        "unet_kitti" => pipelines::unet_kitti_train(size),
         other => {
             return Err(data_err(format!(
-                "unknown data.augment {other:?}; use basic, none, fastdepth_nyu, fastdepth_kitti, guidedepth_nyu, guidedepth_kitti, uwdepth or kd_student"
+                "unknown data.augment {other:?}; use basic, none, fastdepth_nyu, fastdepth_kitti, guidedepth_nyu, guidedepth_kitti, uwdepth, kd_student or unet_kitti"
             )))
         }
     })
@@ -180,6 +181,7 @@ fn val_pipeline(d: &DataConfig) -> Compose {
         "guidedepth_nyu" => pipelines::guidedepth_val(pipelines::GuideDepthData::Nyu, size),
         "guidedepth_kitti" => pipelines::guidedepth_val(pipelines::GuideDepthData::Kitti, size),
         "uwdepth" | "kd_student" => pipelines::uwdepth_val(size),
+        "unet_kitti" => pipelines::unet_kitti_val(size),
         _ => Compose::new().then(Resize::new(d.height, d.width, ImageInterp::Bilinear)),
     }
 }

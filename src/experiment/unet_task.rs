@@ -26,8 +26,10 @@ use crate::train::{LossOutput, Task};
 pub const SILOG_LAMBDA: f64 = 0.5;
 
 /// The thesis's learner options for a `max_depth`-metre range: blur, weight norm, self-attention,
-/// `y_range = (0, max_depth)` **[ours: the thesis does not give its y_range]**, one output channel
-/// **[ours: depth has one; the thesis's parameter count matches fastai's with three]**.
+/// `y_range = (0, max_depth)` **[ours: the thesis does not give its y_range, and its later runs
+/// drop the sigmoid (its Figs. 5.1–5.5, "without sigmoid layer"); the scale-invariant loss needs a
+/// positive output, which the range keeps]**, one output channel **[ours: depth has one; the
+/// thesis's parameter count matches fastai's with three]**.
 pub fn thesis_options(max_depth: f32) -> UnetOptions {
     UnetOptions {
         n_out: 1,
@@ -99,5 +101,9 @@ impl Task for UnetTask {
     }
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
+    }
+    /// fastai's three groups of a ResNet U-Net (`_resnet_split`).
+    fn layer_group(&self, name: &str) -> Option<usize> {
+        Some(DynamicUnet::layer_group(name))
     }
 }

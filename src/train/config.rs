@@ -28,6 +28,11 @@ pub enum ScheduleKind {
     Step,
     /// Cosine annealing from `lr` to 0 over the run.
     Cosine,
+    /// fastai's `fine_tune`: the first `freeze_epochs` epochs with every layer group but the
+    /// last frozen (norm layers training) in one cycle at `lr` (`pct_start` 0.99), then all
+    /// unfrozen (optimizer state cleared) in one cycle at `lr/2` (`pct_start` 0.3, `div` 5) with
+    /// the groups at `slice(lr/200, lr/2)`.
+    FineTune,
 }
 
 /// What to do when the loss is NaN or infinite.
@@ -56,6 +61,10 @@ pub struct TrainConfig {
     pub optimizer: OptimizerKind,
     /// Peak / base learning rate.
     pub lr: f64,
+    /// fastai's `slice(lr_min, lr)` (0 = off): the model's layer groups (the U-Nets: fastai's
+    /// three) get rates geometrically spaced from `lr_min` (the group nearest the input) to `lr`,
+    /// each shaped by the schedule.
+    pub lr_min: f64,
     /// Weight decay (L2 for `adam` and `sgd`, decoupled for `adamw` and `fastai`).
     pub weight_decay: f64,
     /// SGD momentum.
@@ -92,7 +101,12 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Parameter-name prefixes frozen at the start (e.g. `["encoder."]`).
     pub freeze: Vec<String>,
-    /// Epoch at which the frozen prefixes are unfrozen (0 = never).
+    /// `fine_tune`: epochs trained frozen before unfreezing (fastai's `freeze_epochs`, 1).
+    pub freeze_epochs: usize,
+    /// fastai's `freeze_to(n)`: the model's first `freeze_groups` layer groups are frozen at the
+    /// start, their norm layers' parameters excepted (fastai's `train_bn`), 0 = none.
+    pub freeze_groups: usize,
+    /// Epoch at which the frozen prefixes and groups are unfrozen (0 = never).
     pub unfreeze_epoch: usize,
     /// Validation images drawn in the prediction panel after each validation.
     pub panel_images: usize,
@@ -109,6 +123,7 @@ impl Default for TrainConfig {
             accumulate: 1,
             optimizer: OptimizerKind::Adam,
             lr: 1e-4,
+            lr_min: 0.0,
             weight_decay: 0.0,
             momentum: 0.9,
             schedule: ScheduleKind::Constant,
@@ -127,6 +142,8 @@ impl Default for TrainConfig {
             nan_policy: NanPolicy::Stop,
             seed: 0,
             freeze: vec![],
+            freeze_epochs: 1,
+            freeze_groups: 0,
             unfreeze_epoch: 0,
             panel_images: 4,
             prefetch: 2,

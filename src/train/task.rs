@@ -55,6 +55,13 @@ pub trait Task {
         Ok(())
     }
 
+    /// The layer group of parameter `name` (0 nearest the input), for discriminative learning
+    /// rates (`train.lr_min`) and group freezing (`train.freeze_groups`) — fastai's `splitter`.
+    /// `None` (the default): the model is one group.
+    fn layer_group(&self, _name: &str) -> Option<usize> {
+        None
+    }
+
     /// A training step the task runs itself (several optimizers, as a GAN needs). Return `None`
     /// (the default) to let the trainer run loss → backward → optimizer step.
     fn custom_step(

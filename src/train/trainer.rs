@@ -32,7 +32,10 @@ use super::evaluate::{evaluate, Evaluation};
 use super::plot::draw_run_plot;
 use super::report::{OutputMode, Reporter};
 use super::run_dir::{MetricRow, RunDir};
-use super::setup::{build_optimizer, schedule_at, validate_config, Plan};
+use super::setup::{
+    build_optimizer, fine_tune_boundary, group_freezing, group_frozen_params, layer_lr_mults,
+    schedule_at, validate_config, Plan,
+};
 use super::task::Task;
 
 /// Set by the SIGINT/SIGTERM handler; the loop checks it after every step.
@@ -175,6 +178,15 @@ struct Fit<'a> {
     opts: &'a FitOptions,
     plan: Plan,
     opt: Box<dyn Optimizer<f32>>,
+    /// The layer group of each optimizer group, and how many there are (`train.lr_min`,
+    /// `fine_tune`).
+    layer_of: Vec<usize>,
+    layers: usize,
+    /// Layer groups frozen at the start (`train.freeze_groups`, `fine_tune`), their parameters,
+    /// and the epoch that unfreezes them (with the prefixes of `train.freeze`; 0 = never).
+    frozen_groups: usize,
+    group_frozen: Vec<Param<f32>>,
+    unfreeze_epoch: usize,
     params: Vec<Param<f32>>,
     reporter: Reporter,
     progress: Progress,
@@ -193,7 +205,12 @@ impl<'a> Fit<'a> {
         run: &'a RunDir,
         opts: &'a FitOptions,
     ) -> Result<Self> {
-        let opt = build_optimizer(task, cfg);
+        let setup = build_optimizer(task, cfg);
+        let (frozen_groups, unfreeze_epoch) = group_freezing(cfg, setup.layers);
+        let group_frozen = group_frozen_params(task, frozen_groups)?;
+        for p in &group_frozen {
+            p.set_trainable(false);
+        }
         let params: Vec<Param<f32>> = named_parameters(task.module())
             .into_iter()
             .map(|(_, p)| p)
@@ -216,7 +233,12 @@ impl<'a> Fit<'a> {
             cfg,
             run,
             opts,
-            opt,
+            opt: setup.opt,
+            layer_of: setup.layer_of,
+            layers: setup.layers,
+            frozen_groups,
+            group_frozen,
+            unfreeze_epoch,
             params,
             reporter: Reporter::new(opts.output),
             progress: Progress {
@@ -233,7 +255,7 @@ impl<'a> Fit<'a> {
     /// Continues from `last.safetensors` when resuming (weights, optimizer, position, trainer
     /// state; `metrics.csv` rows past the checkpoint dropped), or starts `metrics.csv` afresh.
     fn resume(&mut self) -> Result<()> {
-        let (run, cfg) = (self.run, self.cfg);
+        let run = self.run;
         if self.opts.resume && run.last_checkpoint().is_file() {
             self.progress = load_training(
                 &run.last_checkpoint(),
@@ -264,16 +286,19 @@ impl<'a> Fit<'a> {
         } else {
             run.write_metrics(&[])?;
         }
-        if cfg.unfreeze_epoch > 0 && self.progress.epoch as usize >= cfg.unfreeze_epoch {
+        if self.unfreeze_epoch > 0 && self.progress.epoch as usize >= self.unfreeze_epoch {
             self.unfreeze();
         }
         Ok(())
     }
 
-    /// Makes the `train.freeze` prefixes trainable again.
+    /// Makes the `train.freeze` prefixes and the frozen layer groups trainable again.
     fn unfreeze(&self) {
         for prefix in &self.cfg.freeze {
             set_trainable(self.task.module(), prefix, true);
+        }
+        for p in &self.group_frozen {
+            p.set_trainable(true);
         }
     }
 
@@ -285,10 +310,21 @@ impl<'a> Fit<'a> {
         let (cfg, plan) = (self.cfg, self.plan);
         while (self.progress.epoch as usize) < plan.epochs && self.progress.step < plan.total {
             let epoch = self.progress.epoch;
-            if cfg.unfreeze_epoch > 0 && epoch as usize == cfg.unfreeze_epoch {
+            if self.unfreeze_epoch > 0 && epoch as usize == self.unfreeze_epoch {
                 self.unfreeze();
-                self.reporter
-                    .line(&format!("epoch {}: unfreezing {:?}", epoch + 1, cfg.freeze));
+                // fastai's `freeze_to` clears the optimizer state when it unfreezes groups.
+                if self.frozen_groups > 0 {
+                    self.opt.load_state(&[])?;
+                }
+                let groups = match self.frozen_groups {
+                    0 => String::new(),
+                    n => format!(" and the first {n} layer group(s), optimizer state cleared"),
+                };
+                self.reporter.line(&format!(
+                    "epoch {}: unfreezing {:?}{groups}",
+                    epoch + 1,
+                    cfg.freeze
+                ));
             }
             if let Some(status) = self.run_epoch(epoch, on_validation)? {
                 return Ok(status);
@@ -391,7 +427,11 @@ impl<'a> Fit<'a> {
         let step = self.progress.step;
         let (lr, momentum) = schedule_at(cfg, step, plan.total, plan.steps_per_epoch);
         self.lr = lr;
-        self.opt.set_lr(lr);
+        let phase2 = step >= fine_tune_boundary(cfg, plan.total, plan.steps_per_epoch);
+        let mults = layer_lr_mults(cfg, self.layers, phase2);
+        for (g, &l) in self.opt.groups_mut().iter_mut().zip(&self.layer_of) {
+            g.lr = lr * mults[l];
+        }
         if let Some(m) = momentum {
             self.opt.set_momentum(m);
         }

@@ -3,6 +3,7 @@
 //! MODULE::` runs one file's tests.
 
 mod cli;
+mod configs;
 mod fused_paths;
 mod guidedepth_original;
 mod module_modes;

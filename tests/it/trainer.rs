@@ -58,6 +58,8 @@ struct TinyTask {
     /// Makes the loss NaN at these steps (counted in calls to `loss`).
     poison_at: Vec<usize>,
     calls: usize,
+    /// Two layer groups (conv1, conv2) instead of none.
+    grouped: bool,
 }
 
 impl TinyTask {
@@ -71,6 +73,7 @@ impl TinyTask {
             },
             poison_at: vec![],
             calls: 0,
+            grouped: false,
         }
     }
     fn forward(&self, x: &Var<f32>) -> Result<Var<f32>> {
@@ -110,6 +113,10 @@ impl Task for TinyTask {
             crop: fathom::nn::metrics::Crop::None,
             ..EvalOptions::nyu()
         }
+    }
+    fn layer_group(&self, name: &str) -> Option<usize> {
+        self.grouped
+            .then(|| usize::from(name.starts_with("conv2.")))
     }
 }
 
@@ -598,4 +605,39 @@ fn a_custom_step_drives_its_own_update() {
         "parts are logged"
     );
     let _ = std::fs::remove_dir_all(p);
+}
+
+/// fastai's `fine_tune`: during the `freeze_epochs` epoch only the last layer group trains; after
+/// it every group does.
+#[test]
+fn fine_tune_trains_the_last_group_first() {
+    let run_for = |epochs: usize, name: &str| {
+        let (run, path) = run_dir(name);
+        let mut task = TinyTask::new(0);
+        task.grouped = true;
+        let before = weights(&task);
+        let cfg = TrainConfig {
+            epochs,
+            schedule: ScheduleKind::FineTune,
+            freeze_epochs: 1,
+            ..config()
+        };
+        fit(&mut task, &data(4), &cfg, &run, &opts(), &mut |_, _, _| {
+            Ok(())
+        })
+        .unwrap();
+        let _ = std::fs::remove_dir_all(path);
+        let after = weights(&task);
+        before
+            .iter()
+            .zip(&after)
+            .map(|((n, a), (_, b))| (n.clone(), a != b))
+            .collect::<Vec<_>>()
+    };
+    let changed = |v: &[(String, bool)], name: &str| v.iter().find(|(n, _)| n == name).unwrap().1;
+    let frozen_only = run_for(1, "fine-tune-1");
+    assert!(!changed(&frozen_only, "conv1.weight") && !changed(&frozen_only, "conv1.bias"));
+    assert!(changed(&frozen_only, "conv2.weight") && changed(&frozen_only, "conv2.bias"));
+    let both = run_for(2, "fine-tune-2");
+    assert!(both.iter().all(|(_, c)| *c), "{both:?}");
 }

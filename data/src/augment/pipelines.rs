@@ -5,8 +5,8 @@
 //! paper's.
 
 use super::{
-    CenterCrop, ChannelPermute, ColorJitter, Compose, Crop, DepthScale, HFlip, ImageInterp,
-    RandomScale, Resize, ResizeBy, Rotate,
+    CenterCrop, ChannelGain, ChannelPermute, ColorJitter, Compose, Crop, DepthScale, HFlip,
+    ImageInterp, RandomCrop, RandomScale, Resize, ResizeBy, Rotate,
 };
 
 /// FastDepth's NYU output size (224×224).
@@ -19,6 +19,28 @@ pub const GUIDEDEPTH_NYU_SIZE: (usize, usize) = (480, 640);
 pub const GUIDEDEPTH_KITTI_SIZE: (usize, usize) = (384, 1280);
 /// UwDepth's ground-truth / output grid (240×320).
 pub const UWDEPTH_SIZE: (usize, usize) = (240, 320);
+/// The Dynamic U-Net thesis's network input (seed 001: KITTI down-sampled to 224×224).
+pub const UNET_KITTI_SIZE: (usize, usize) = (224, 224);
+
+/// The Dynamic U-Net thesis's KITTI augmentation (seed 001, §4.1.2.4, after Eigen et al.):
+/// `Resize` to the network size (bilinear image) → scale `s ~ U[1, 1.05)` with depth ÷ s →
+/// `RandomCrop` back to the network size (the "translation") → each of R, G, B multiplied by
+/// its own `U[0.9, 1.1)` (clamped to [0, 1]) → `HFlip(0.5)`. `size` replaces 224×224.
+pub fn unet_kitti_train(size: Option<(usize, usize)>) -> Compose {
+    let (h, w) = size.unwrap_or(UNET_KITTI_SIZE);
+    Compose::new()
+        .then(Resize::new(h, w, ImageInterp::Bilinear))
+        .then(RandomScale::new(1.0, 1.05, ImageInterp::Bilinear))
+        .then(RandomCrop::new(h, w))
+        .then(ChannelGain { lo: 0.9, hi: 1.1 })
+        .then(HFlip::new(0.5))
+}
+
+/// Its validation transform: the resize to the network size.
+pub fn unet_kitti_val(size: Option<(usize, usize)>) -> Compose {
+    let (h, w) = size.unwrap_or(UNET_KITTI_SIZE);
+    Compose::new().then(Resize::new(h, w, ImageInterp::Bilinear))
+}
 
 /// FastDepth NYU training (FD `dataloaders/nyu.py`), for 480×640 input, in the original's order:
 /// `ResizeBy(250/480)` → `Rotate(U[−5°, 5°))` → `RandomScale(U[1, 1.5)`, depth ÷ s) →

@@ -732,6 +732,39 @@ fn paper_pipelines_produce_their_sizes() {
             .unwrap();
         assert!(o.depth.data().iter().all(|v| input.contains(&v.to_bits())));
     }
+    // The U-Net thesis's: the network size out, depth divided by the zoom s ∈ [1, 1.05) (a
+    // constant-depth scene stays within [d/1.05, d]), colours within [0, 1].
+    assert_eq!(
+        pipelines::unet_kitti_train(None).names(),
+        [
+            "Resize",
+            "RandomScale",
+            "RandomCrop",
+            "ChannelGain",
+            "HFlip"
+        ]
+    );
+    let mut flat = random(40, 60, 5);
+    flat.depth = flat.depth.map(|_| 20.0);
+    for seed in 0..8 {
+        let o = pipelines::unet_kitti_train(Some((24, 32)))
+            .apply(flat.clone(), &mut Rng::seed(seed))
+            .unwrap();
+        assert_eq!(o.hw(), (24, 32));
+        assert!(o
+            .depth
+            .data()
+            .iter()
+            .all(|&d| (20.0 / 1.05..=20.0).contains(&d)));
+        assert!(o.rgb.data().iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+    assert_eq!(
+        pipelines::unet_kitti_val(Some((24, 32)))
+            .apply(flat, &mut r)
+            .unwrap()
+            .hw(),
+        (24, 32)
+    );
     assert_eq!(
         pipelines::fastdepth_nyu_train(None).names(),
         [

@@ -31,10 +31,28 @@ impl<T: Float> ParamGroup<T> {
     }
 }
 
-/// Splits `m`'s trainable parameters into (with decay, without decay) the way fastai does with
-/// `wd_bn_bias=False`: biases and batch-norm affine parameters get no weight decay. A parameter is
-/// a norm parameter when its module also holds a `running_mean` buffer.
-pub fn split_decay_groups<T: Float>(m: &dyn Module<T>) -> (Vec<Param<T>>, Vec<Param<T>>) {
+/// A parameter with its name and the roles fastai's optimizer setup asks about.
+#[derive(Clone)]
+pub struct ParamRole<T: Float> {
+    /// The `state_dict` name.
+    pub name: String,
+    /// The parameter.
+    pub param: Param<T>,
+    /// An affine parameter of a norm layer (its module also holds a `running_mean` buffer).
+    pub norm: bool,
+    /// A bias.
+    pub bias: bool,
+}
+
+impl<T: Float> ParamRole<T> {
+    /// fastai's `wd_bn_bias=False`: biases and norm parameters get no weight decay.
+    pub fn decay_exempt(&self) -> bool {
+        self.norm || self.bias
+    }
+}
+
+/// Every parameter of `m`, in `state_dict` order, with its [`ParamRole`].
+pub fn param_roles<T: Float>(m: &dyn Module<T>) -> Vec<ParamRole<T>> {
     let mut norm_prefixes = vec![];
     let mut all = vec![];
     m.visit("", &mut |name, e| match e {
@@ -44,16 +62,32 @@ pub fn split_decay_groups<T: Float>(m: &dyn Module<T>) -> (Vec<Param<T>>, Vec<Pa
         Entry::Param(p) => all.push((name.to_string(), p.clone())),
         _ => {}
     });
+    all.into_iter()
+        .map(|(name, param)| {
+            let norm = norm_prefixes.iter().any(|pre| {
+                name.strip_prefix(pre.as_str())
+                    .is_some_and(|rest| !rest.contains('.'))
+            });
+            let bias = name.ends_with("bias");
+            ParamRole {
+                name,
+                param,
+                norm,
+                bias,
+            }
+        })
+        .collect()
+}
+
+/// Splits `m`'s parameters into (with decay, without decay) the way fastai does with
+/// `wd_bn_bias=False`: biases and batch-norm affine parameters get no weight decay.
+pub fn split_decay_groups<T: Float>(m: &dyn Module<T>) -> (Vec<Param<T>>, Vec<Param<T>>) {
     let (mut decay, mut no_decay) = (vec![], vec![]);
-    for (name, p) in all {
-        let is_norm = norm_prefixes.iter().any(|pre| {
-            name.strip_prefix(pre.as_str())
-                .is_some_and(|rest| !rest.contains('.'))
-        });
-        if name.ends_with("bias") || is_norm {
-            no_decay.push(p);
+    for r in param_roles(m) {
+        if r.decay_exempt() {
+            no_decay.push(r.param);
         } else {
-            decay.push(p);
+            decay.push(r.param);
         }
     }
     (decay, no_decay)

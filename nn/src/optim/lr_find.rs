@@ -1,5 +1,5 @@
 //! fastai's learning-rate finder: an exponential sweep with smoothed losses, a divergence stop,
-//! and the valley / minimum / steep suggestions; the weights and optimizer state are restored after.
+//! and the valley / minimum / steep / slide suggestions; the weights and optimizer state are restored after.
 
 use fathom_tensor::{Float, Result};
 
@@ -46,6 +46,8 @@ pub struct LrFindResult {
     pub minimum: f64,
     /// fastai's `steep`: the lr of the steepest descent.
     pub steep: f64,
+    /// fastai's `slide`: the interval slide rule (see [`slide`]).
+    pub slide: f64,
 }
 
 /// Runs fastai's sweep: at step `i` the rate is `start·(end/start)^(i/num_it)`; `step(lr)` must run
@@ -86,20 +88,81 @@ pub fn lr_find<T: Float, O: Optimizer<T>>(
         .zip(saved_lrs)
         .for_each(|(g, lr)| g.lr = lr);
     let (valley, minimum, steep) = suggestions(&lrs, &losses, opts.num_it);
+    let (l, y) = trimmed(&lrs, &losses, opts.num_it);
+    let slide = slide(l, y, SlideOptions::default());
     Ok(LrFindResult {
         lrs,
         losses,
         valley,
         minimum,
         steep,
+        slide,
     })
+}
+
+/// The part of a sweep fastai's suggestions read: `[num_it/10 .. len − 5]`, cut at the first
+/// non-finite loss.
+pub fn trimmed<'a>(lrs: &'a [f64], losses: &'a [f64], num_it: usize) -> (&'a [f64], &'a [f64]) {
+    let lo = (num_it / 10).min(lrs.len().saturating_sub(1));
+    let hi = lrs.len().saturating_sub(5).max(lo + 1).min(lrs.len());
+    let (l, y) = (&lrs[lo..hi], &losses[lo..hi]);
+    let end = y.iter().position(|v| !v.is_finite()).unwrap_or(y.len());
+    (&l[..end], &y[..end])
+}
+
+/// The settings of fastai's `slide` suggestion (its defaults in `Default`).
+#[derive(Clone, Copy, Debug)]
+pub struct SlideOptions {
+    /// Width of the sliding interval, in sweep steps (15).
+    pub lr_diff: usize,
+    /// Largest difference of the loss slopes at the interval's ends that stops the slide (0.005).
+    pub thresh: f64,
+    /// Factor applied to the suggestion (1).
+    pub adjust_value: f64,
+}
+
+impl Default for SlideOptions {
+    fn default() -> Self {
+        SlideOptions {
+            lr_diff: 15,
+            thresh: 0.005,
+            adjust_value: 1.0,
+        }
+    }
+}
+
+/// fastai's `slide` (an interval slide rule) on a trimmed sweep: with `g` the loss's gradient
+/// over the steps (`np.gradient`: central differences, one-sided at the ends), an interval of
+/// `lr_diff` steps slides left from the end while `|g[right] − g[left]| > thresh`; the
+/// suggestion is the lr at the interval's left end where it stops, times `adjust_value`. NaN
+/// for a sweep shorter than `lr_diff + 1` steps (fastai raises there).
+pub fn slide(lrs: &[f64], losses: &[f64], o: SlideOptions) -> f64 {
+    let n = losses.len().min(lrs.len());
+    if n <= o.lr_diff || n < 2 {
+        return f64::NAN;
+    }
+    let y = losses;
+    let g: Vec<f64> = (0..n)
+        .map(|i| match i {
+            0 => y[1] - y[0],
+            i if i == n - 1 => y[n - 1] - y[n - 2],
+            i => (y[i + 1] - y[i - 1]) / 2.0,
+        })
+        .collect();
+    let mut r = n - 1;
+    let mut l = r as isize - o.lr_diff as isize;
+    let mut local = lrs[l as usize];
+    while l >= 0 && (g[r] - g[l as usize]).abs() > o.thresh {
+        local = lrs[l as usize];
+        r -= 1;
+        l -= 1;
+    }
+    local * o.adjust_value
 }
 
 /// fastai's suggestions over the trimmed sweep `[num_it/10 .. len−5]`.
 pub fn suggestions(lrs: &[f64], losses: &[f64], num_it: usize) -> (f64, f64, f64) {
-    let lo = (num_it / 10).min(lrs.len().saturating_sub(1));
-    let hi = lrs.len().saturating_sub(5).max(lo + 1).min(lrs.len());
-    let (l, y) = (&lrs[lo..hi], &losses[lo..hi]);
+    let (l, y) = trimmed(lrs, losses, num_it);
     if l.is_empty() {
         return (f64::NAN, f64::NAN, f64::NAN);
     }

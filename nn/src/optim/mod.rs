@@ -12,8 +12,8 @@ use fathom_tensor::{Float, Result, Tensor};
 
 pub use adam::{Adam, AdamConfig, AdamFlavor};
 pub use clip::clip_grad_norm;
-pub use groups::{discriminative_lrs, split_decay_groups, ParamGroup};
-pub use lr_find::{lr_find, LrFindOptions, LrFindResult};
+pub use groups::{discriminative_lrs, param_roles, split_decay_groups, ParamGroup, ParamRole};
+pub use lr_find::{lr_find, slide, trimmed, LrFindOptions, LrFindResult, SlideOptions};
 pub use sgd::{Sgd, SgdConfig};
 
 /// An optimizer: one update of every trainable parameter of its groups from their gradients.

@@ -279,3 +279,43 @@ fn optimizer_state_round_trips_for_an_exact_resume() {
         .to_string()
         .contains("exp_avg_sq"));
 }
+
+/// fastai's four suggestions (valley, slide, minimum, steep) from fastai's own functions on fixed
+/// sweeps (nn/tests/fixtures/lr_find.json, tools/fixtures/make_lr_find_fixtures.py), the sweeps
+/// rounded to float32 first as fastai's `lr_find` holds them.
+#[test]
+fn lr_finder_suggestions_are_fastai_s() {
+    use fathom_nn::optim::lr_find::suggestions;
+    use fathom_nn::optim::{slide, trimmed, SlideOptions};
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/lr_find.json");
+    let cases: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert_eq!(cases.len(), 4);
+    let f32s = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32 as f64)
+            .collect()
+    };
+    for c in &cases {
+        let name = c["name"].as_str().unwrap();
+        let num_it = c["num_it"].as_u64().unwrap() as usize;
+        let (lrs, losses) = (f32s(&c["lrs"]), f32s(&c["losses"]));
+        let (valley, minimum, steep) = suggestions(&lrs, &losses, num_it);
+        let (l, y) = trimmed(&lrs, &losses, num_it);
+        let got = [
+            ("valley", valley),
+            ("minimum", minimum),
+            ("steep", steep),
+            ("slide", slide(l, y, SlideOptions::default())),
+        ];
+        for (k, v) in got {
+            let want = c[k].as_f64().unwrap();
+            assert!(
+                (v - want).abs() <= 1e-6 * want,
+                "{name} {k}: {v} against fastai's {want}"
+            );
+        }
+    }
+}
