@@ -31,6 +31,25 @@ pub struct DataInfo {
     pub notes: Vec<String>,
 }
 
+impl DataInfo {
+    /// `model.max_depth` when it is set (> 0), else the data's maximum depth; an error unless
+    /// the result is a positive number of metres.
+    pub fn model_max_depth(&self, model_max_depth: f64) -> Result<f64> {
+        let d = if model_max_depth > 0.0 {
+            model_max_depth
+        } else {
+            self.max_depth
+        };
+        if !(d.is_finite() && d > 0.0) {
+            return Err(Error::invalid(
+                "model",
+                format!("model.max_depth must be a positive number of metres, got {d}"),
+            ));
+        }
+        Ok(d)
+    }
+}
+
 /// Says each of the datasets' notes (what opening them dropped or ignored) and returns them.
 fn collect_notes(sets: &[&Arc<dyn Dataset>], say: &dyn Fn(&str)) -> Vec<String> {
     // Splits of one folder can report the same file (AirSim lists the folder's orphans in each).

@@ -16,7 +16,7 @@ use fathom_nn::loss::depth::l1;
 use fathom_nn::loss::structure::{gradient_l1_loss, ssim_loss, SsimOptions};
 use fathom_nn::metrics::EvalOptions;
 use fathom_nn::{Forward, Module};
-use fathom_tensor::{Error, Result, Rng, Tensor};
+use fathom_tensor::{Result, Rng, Tensor};
 
 use super::data::DataInfo;
 use crate::train::{LossOutput, Task};
@@ -48,17 +48,7 @@ impl GuideDepthTask {
         rng: &mut Rng,
         info: &DataInfo,
     ) -> Result<Self> {
-        let d = if max_depth > 0.0 {
-            max_depth
-        } else {
-            info.max_depth
-        };
-        if !(d.is_finite() && d > 0.0) {
-            return Err(Error::invalid(
-                "model",
-                format!("model.max_depth must be a positive number of metres, got {d}"),
-            ));
-        }
+        let d = info.model_max_depth(max_depth)?;
         let net = match size {
             GuideDepthSize::Full => GuideDepth::new(rng),
             GuideDepthSize::Small => GuideDepth::small(rng),

@@ -15,7 +15,7 @@ use fathom_models::unet::{DynamicUnet, UnetNorm, UnetOptions};
 use fathom_nn::loss::depth::silog_eigen;
 use fathom_nn::metrics::EvalOptions;
 use fathom_nn::{Forward, Module};
-use fathom_tensor::{Error, Result, Rng, Tensor};
+use fathom_tensor::{Result, Rng, Tensor};
 
 use super::data::DataInfo;
 use crate::train::{LossOutput, Task};
@@ -57,17 +57,7 @@ impl UnetTask {
         rng: &mut Rng,
         info: &DataInfo,
     ) -> Result<Self> {
-        let d = if max_depth > 0.0 {
-            max_depth
-        } else {
-            info.max_depth
-        };
-        if !(d.is_finite() && d > 0.0) {
-            return Err(Error::invalid(
-                "model",
-                format!("model.max_depth must be a positive number of metres, got {d}"),
-            ));
-        }
+        let d = info.model_max_depth(max_depth)?;
         Ok(UnetTask {
             net: DynamicUnet::new(depth, (h, w), thesis_options(d as f32), rng)?,
             eval: info.eval.clone(),
