@@ -312,8 +312,9 @@ impl<'a> Fit<'a> {
             let epoch = self.progress.epoch;
             if self.unfreeze_epoch > 0 && epoch as usize == self.unfreeze_epoch {
                 self.unfreeze();
-                // fastai's `freeze_to` clears the optimizer state when it unfreezes groups.
-                if self.frozen_groups > 0 {
+                // fastai's `freeze_to` clears the optimizer state when it unfreezes groups; a
+                // run resumed inside this epoch already holds the state built since.
+                if self.frozen_groups > 0 && plan.steps_into(epoch, self.progress.step) == 0 {
                     self.opt.load_state(&[])?;
                 }
                 let groups = match self.frozen_groups {

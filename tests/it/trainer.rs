@@ -641,3 +641,45 @@ fn fine_tune_trains_the_last_group_first() {
     let both = run_for(2, "fine-tune-2");
     assert!(both.iter().all(|(_, c)| *c), "{both:?}");
 }
+
+/// A `fine_tune` run stopped inside its first unfrozen epoch resumes to the uninterrupted run's
+/// weights: the optimizer state cleared at the unfreezing is not cleared again on resuming.
+#[test]
+fn a_fine_tune_run_resumes_exactly_inside_the_unfrozen_phase() {
+    let d = data(4);
+    let cfg = TrainConfig {
+        schedule: ScheduleKind::FineTune,
+        freeze_epochs: 1,
+        optimizer: OptimizerKind::Fastai,
+        val_every_steps: 12,
+        ..config()
+    };
+    let grouped = |seed| {
+        let mut t = TinyTask::new(seed);
+        t.grouped = true;
+        t
+    };
+    let (run_a, pa) = run_dir("fine-tune-straight");
+    let mut a = grouped(7);
+    fit(&mut a, &d, &cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    // Stopped at the step-12 validation (epoch 2 of 4, 8 steps an epoch, unfrozen at step 8).
+    let (run_b, pb) = run_dir("fine-tune-resumed");
+    let stopper = FitOptions {
+        resume: false,
+        ..opts()
+    };
+    let flag = stopper.stop.clone();
+    let mut b = grouped(7);
+    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
+        if step == 12 {
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 12));
+    let mut c = grouped(98);
+    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    assert_eq!(weights(&a), weights(&c), "resumed weights differ");
+    let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
+}
