@@ -57,14 +57,19 @@ impl Plan {
     }
 }
 
-/// The optimizer of a run and which layer group each of its parameter groups holds.
+/// The optimizer of a run and its number of layer groups: optimizer group `i` holds layer group
+/// [`layer_of_group`]`(i)`.
 pub(crate) struct OptimizerSetup {
     /// The optimizer.
     pub opt: Box<dyn Optimizer<f32>>,
-    /// The layer group of each optimizer group.
-    pub layer_of: Vec<usize>,
     /// The number of layer groups.
     pub layers: usize,
+}
+
+/// The layer group of optimizer group `i`: [`build_optimizer`] makes two per layer group (with
+/// weight decay, without).
+pub(crate) fn layer_of_group(i: usize) -> usize {
+    i / 2
 }
 
 /// The number of layer groups of `task` (1 when it has none).
@@ -115,7 +120,6 @@ pub(crate) fn build_optimizer(task: &dyn Task, cfg: &TrainConfig) -> OptimizerSe
         let g = task.layer_group(&r.name).unwrap_or(0).min(n - 1);
         split[g][usize::from(r.decay_exempt())].push(r.param);
     }
-    let layer_of: Vec<usize> = (0..n).flat_map(|g| [g, g]).collect();
     let groups = |momentum: f64| -> Vec<ParamGroup<f32>> {
         let mut out = vec![];
         for ([decay, no_decay], m) in split.iter().zip(&mults) {
@@ -147,11 +151,7 @@ pub(crate) fn build_optimizer(task: &dyn Task, cfg: &TrainConfig) -> OptimizerSe
             Box::new(Adam::with_groups(groups(c.beta1), c))
         }
     };
-    OptimizerSetup {
-        opt,
-        layer_of,
-        layers: n,
-    }
+    OptimizerSetup { opt, layers: n }
 }
 
 /// How many layer groups are frozen at the start and the epoch that unfreezes them:
@@ -400,7 +400,8 @@ mod tests {
             assert_eq!((*n, *wd), (wn, wwd));
             assert!((lr - wlr).abs() <= 1e-12 * wlr, "{lr} against {wlr}");
         }
-        assert_eq!(s.layer_of, [0, 0, 1, 1, 2, 2]);
+        let layers: Vec<usize> = (0..6).map(layer_of_group).collect();
+        assert_eq!(layers, [0, 0, 1, 1, 2, 2]);
         // Without lr_min: one rate, the same groups.
         let s = build_optimizer(
             &task,

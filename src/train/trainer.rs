@@ -34,7 +34,7 @@ use super::report::{OutputMode, Reporter};
 use super::run_dir::{MetricRow, RunDir};
 use super::setup::{
     build_optimizer, fine_tune_boundary, group_freezing, group_frozen_params, layer_lr_mults,
-    schedule_at, validate_config, Plan,
+    layer_of_group, schedule_at, validate_config, Plan,
 };
 use super::task::Task;
 
@@ -178,9 +178,7 @@ struct Fit<'a> {
     opts: &'a FitOptions,
     plan: Plan,
     opt: Box<dyn Optimizer<f32>>,
-    /// The layer group of each optimizer group, and how many there are (`train.lr_min`,
-    /// `fine_tune`).
-    layer_of: Vec<usize>,
+    /// How many layer groups the optimizer's groups cover (`train.lr_min`, `fine_tune`).
     layers: usize,
     /// Layer groups frozen at the start (`train.freeze_groups`, `fine_tune`), their parameters,
     /// and the epoch that unfreezes them (with the prefixes of `train.freeze`; 0 = never).
@@ -234,7 +232,6 @@ impl<'a> Fit<'a> {
             run,
             opts,
             opt: setup.opt,
-            layer_of: setup.layer_of,
             layers: setup.layers,
             frozen_groups,
             group_frozen,
@@ -430,8 +427,8 @@ impl<'a> Fit<'a> {
         self.lr = lr;
         let phase2 = step >= fine_tune_boundary(cfg, plan.total, plan.steps_per_epoch);
         let mults = layer_lr_mults(cfg, self.layers, phase2);
-        for (g, &l) in self.opt.groups_mut().iter_mut().zip(&self.layer_of) {
-            g.lr = lr * mults[l];
+        for (i, g) in self.opt.groups_mut().iter_mut().enumerate() {
+            g.lr = lr * mults[layer_of_group(i)];
         }
         if let Some(m) = momentum {
             self.opt.set_momentum(m);

@@ -60,16 +60,20 @@ fn case(name: &str, depth: ResNetDepth) {
     close("logits", y.value(), "logits", 1e-4);
     let g = Var::constant(det(y.shape(), 0.41, 0.3, 1.0, 0.0));
     let params: HashMap<String, _> = named_parameters(&m).into_iter().collect();
-    let grads = y.mul(&g).unwrap().sum_all().backward().unwrap();
-    for k in fx.keys("grads") {
-        let got = params[&k].grad(&grads).unwrap();
-        close(
-            &format!("eval grad {k}"),
-            got,
-            &format!("eval.grad.{k}"),
-            1e-4,
-        );
-    }
+    // The gradients of sum(y · g) of the metadata's `list` against `<mode>.grad.<key>`.
+    let close_grads = |mode: &str, y: &Var<f32>, list: &str, rel: f32| {
+        let grads = y.mul(&g).unwrap().sum_all().backward().unwrap();
+        for k in fx.keys(list) {
+            let got = params[&k].grad(&grads).unwrap();
+            close(
+                &format!("{mode} grad {k}"),
+                got,
+                &format!("{mode}.grad.{k}"),
+                rel,
+            );
+        }
+    };
+    close_grads("eval", &y, "grads", 1e-4);
 
     // Training mode: the logits and only the head's gradients, since batch statistics over the
     // few pixels per channel of layer4 make the earlier ones ill-conditioned (the fixture
@@ -77,16 +81,7 @@ fn case(name: &str, depth: ResNetDepth) {
     m.set_training(true);
     let y = m.forward(&x).unwrap();
     close("train logits", y.value(), "train.logits", 5e-4);
-    let grads = y.mul(&g).unwrap().sum_all().backward().unwrap();
-    for k in fx.keys("train_grads") {
-        let got = params[&k].grad(&grads).unwrap();
-        close(
-            &format!("train grad {k}"),
-            got,
-            &format!("train.grad.{k}"),
-            1e-3,
-        );
-    }
+    close_grads("train", &y, "train_grads", 1e-3);
 }
 
 #[test]

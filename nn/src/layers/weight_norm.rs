@@ -4,6 +4,7 @@
 //! `weight_g` (`[C_out, 1, 1, 1]`), `weight_v`.
 
 use fathom_autograd::Var;
+use fathom_tensor::kernels::weight_norm;
 use fathom_tensor::{Float, Result, Tensor};
 
 use super::Conv2d;
@@ -21,18 +22,10 @@ pub struct WeightNormConv2d<T: Float = f32> {
 /// `‖v‖` per output channel of a `[C_out, …]` kernel, shaped `[C_out, 1, 1, 1]`.
 fn channel_norms<T: Float>(v: &Tensor<T>) -> Tensor<T> {
     let s = v.shape();
-    let k: usize = s[1..].iter().product();
-    let norms = v
-        .data()
-        .chunks(k)
-        .map(|c| {
-            let n = c.iter().map(|x| x.to_f64() * x.to_f64()).sum::<f64>();
-            T::from_f64(n.sqrt())
-        })
-        .collect();
     let mut shape = vec![1; s.len()];
     shape[0] = s[0];
-    Tensor::from_vec(norms, &shape).expect("one norm per channel")
+    let k = v.numel() / s[0].max(1);
+    Tensor::from_vec(weight_norm::norms(v.data(), k), &shape).expect("one norm per channel")
 }
 
 impl<T: Float> WeightNormConv2d<T> {

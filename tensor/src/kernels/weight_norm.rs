@@ -17,6 +17,21 @@ fn slices_per_task(k: usize) -> usize {
     (MIN_TASK / k.max(1)).max(1)
 }
 
+/// `‖s‖` in f64.
+fn slice_norm<T: Float>(s: &[T]) -> f64 {
+    s.iter()
+        .map(|x| x.to_f64() * x.to_f64())
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The norm of each slice of `k` elements of `v` (the magnitudes at which `w = v`).
+pub fn norms<T: Float>(v: &[T], k: usize) -> Vec<T> {
+    v.chunks(k.max(1))
+        .map(|s| T::from_f64(slice_norm(s)))
+        .collect()
+}
+
 /// `(w, norms)` for `v` of `norms.len()` slices of `k` elements and magnitudes `g`.
 pub fn forward<T: Float>(v: &[T], g: &[T], k: usize) -> (Vec<T>, Vec<T>) {
     let c = g.len();
@@ -30,11 +45,7 @@ pub fn forward<T: Float>(v: &[T], g: &[T], k: usize) -> (Vec<T>, Vec<T>) {
             for (j, (ws, n)) in wt.chunks_mut(k).zip(nt.iter_mut()).enumerate() {
                 let i = t * per + j;
                 let vs = &v[i * k..(i + 1) * k];
-                let norm = vs
-                    .iter()
-                    .map(|x| x.to_f64() * x.to_f64())
-                    .sum::<f64>()
-                    .sqrt();
+                let norm = slice_norm(vs);
                 *n = T::from_f64(norm);
                 let f = T::from_f64(g[i].to_f64() / norm);
                 ws.iter_mut().zip(vs).for_each(|(o, &x)| *o = x * f);
