@@ -3,10 +3,13 @@
 //! resnet34|resnet50 [--data PATH] [--epochs N] [--set key=value]… [--paper] [--quick]`.
 //!
 //! `--paper` runs `configs/unet_kitti_{resnet34,resnet50}.toml` as they are: the thesis's network
-//! and augmentation at 224×224, batch 32 / 8, fastai's Adam and one-cycle at lr 1e-3 for the first
-//! block of 5 epochs. The defaults keep the network and the recipe but shrink the budget for 2
-//! cores: 96×320 crops of the synthetic driving scenes (KITTI's aspect), 400 training images,
-//! batch 4. `--data PATH` trains on a real KITTI folder (raw/ and depth/).
+//! and augmentation at 224×224, batch 32 / 8, fastai's Adam and its final hyper-parameters (Table
+//! 4.2): blocks of epochs at falling learning rates, each one `fit_one_cycle` (50 epochs for
+//! ResNet-34, 20 for ResNet-50). The defaults keep the network and the recipe but shrink the
+//! budget for 2 cores, the blocks in proportion: ResNet-34 on 96×320 crops of the synthetic
+//! driving scenes (KITTI's aspect), 400 training images, batch 4, 8 epochs in blocks of 5 / 2 / 1;
+//! ResNet-50 (13× the step time) on 64×224 crops, 200 images, 4 epochs in blocks of 2 / 1 / 1.
+//! `--data PATH` trains on a real KITTI folder (raw/ and depth/).
 
 use fathom::experiment::{metrics_table, train_run, ExperimentConfig};
 use fathom::train::OutputMode;
@@ -15,8 +18,8 @@ use fathom::train::OutputMode;
 #[global_allocator]
 static ALLOC: fathom::tensor::memory::CachingAllocator = fathom::tensor::memory::CachingAllocator;
 
-/// The reduced budget of the default runs (on top of the paper config).
-const BUDGET: &[&str] = &[
+/// The reduced budget of the default ResNet-34 run (on top of the paper config).
+const BUDGET_RESNET34: &[&str] = &[
     "data.render_height=192",
     "data.render_width=640",
     "data.height=96",
@@ -24,6 +27,21 @@ const BUDGET: &[&str] = &[
     "data.train_samples=400",
     "data.val_samples=50",
     "train.batch_size=4",
+    "train.epochs=8",
+    "train.cycles=[{epochs=5,lr=1e-3},{epochs=2,lr=1e-5},{epochs=1,lr=1e-6}]",
+];
+
+/// The reduced budget of the default ResNet-50 run.
+const BUDGET_RESNET50: &[&str] = &[
+    "data.render_height=192",
+    "data.render_width=640",
+    "data.height=64",
+    "data.width=224",
+    "data.train_samples=200",
+    "data.val_samples=50",
+    "train.batch_size=4",
+    "train.epochs=4",
+    "train.cycles=[{epochs=2,lr=1e-3},{epochs=1,lr=1e-4},{epochs=1,lr=1e-6}]",
 ];
 
 fn main() {
@@ -57,14 +75,16 @@ fn run() -> fathom::tensor::Result<()> {
             }
         }
     }
-    let (config, source) = match encoder.as_str() {
+    let (config, source, budget) = match encoder.as_str() {
         "resnet34" => (
             include_str!("../configs/unet_kitti_resnet34.toml"),
             "configs/unet_kitti_resnet34.toml",
+            BUDGET_RESNET34,
         ),
         "resnet50" => (
             include_str!("../configs/unet_kitti_resnet50.toml"),
             "configs/unet_kitti_resnet50.toml",
+            BUDGET_RESNET50,
         ),
         other => {
             return Err(bad(format!(
@@ -75,7 +95,7 @@ fn run() -> fathom::tensor::Result<()> {
     let mut all: Vec<String> = if paper {
         vec![]
     } else {
-        BUDGET.iter().map(|s| s.to_string()).collect()
+        budget.iter().map(|s| s.to_string()).collect()
     };
     if !data.is_empty() {
         all.push("data.dataset=\"kitti\"".into());
@@ -90,6 +110,7 @@ fn run() -> fathom::tensor::Result<()> {
                 "data.width=64",
                 "train.batch_size=2",
                 "train.epochs=1",
+                "train.cycles=[{epochs=1,lr=1e-3}]",
             ]
             .iter()
             .map(|s| s.to_string()),

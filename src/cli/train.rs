@@ -6,10 +6,10 @@ use std::process::ExitCode;
 use fathom::experiment::data::build_data;
 use fathom::experiment::{build_task, metrics_table, train_run, ExperimentConfig};
 use fathom::nn::named_parameters;
-use fathom::nn::optim::{lr_find as sweep, Adam, AdamConfig, LrFindOptions, Optimizer};
+use fathom::nn::optim::{lr_find as sweep, LrFindOptions, Optimizer};
 use fathom::tensor::{Error, Result};
 use fathom::train::plot::draw_lr_plot;
-use fathom::train::{FitStatus, OutputMode, RunDir};
+use fathom::train::{optimizer_for, FitStatus, OutputMode, RunDir};
 use serde_json::json;
 
 /// Arguments of `fathom train`.
@@ -156,7 +156,9 @@ pub struct LrFindArgs {
     json: bool,
 }
 
-/// Runs `fathom lr-find`: fastai's exponential sweep with Adam, weights restored afterwards.
+/// Runs `fathom lr-find`: fastai's exponential sweep with the config's optimizer (`train.optimizer`
+/// with its weight decay and parameter groups, as fastai's `lr_find` steps the learner's own),
+/// weights and optimizer state restored afterwards.
 pub fn lr_find(a: LrFindArgs) -> Result<()> {
     let cfg = ExperimentConfig::load(a.config.as_deref(), &a.set)?;
     let say = |m: &str| eprintln!("{m}");
@@ -166,7 +168,7 @@ pub fn lr_find(a: LrFindArgs) -> Result<()> {
         .into_iter()
         .map(|(_, p)| p)
         .collect();
-    let mut opt = Adam::new(params.clone(), AdamConfig::adam(a.start));
+    let mut opt = optimizer_for(task.as_ref(), &cfg.train);
     let opts = LrFindOptions {
         start_lr: a.start,
         end_lr: a.end,
@@ -176,24 +178,39 @@ pub fn lr_find(a: LrFindArgs) -> Result<()> {
     let mut epoch = 0u64;
     let mut batches = data.train.epoch(epoch);
     task.module().set_training(true);
-    let result = sweep(&params, &mut opt, &opts, |opt: &mut Adam<f32>, _lr| {
-        let batch = match batches.next() {
-            Some(b) => b?,
-            None => {
-                epoch += 1;
-                batches = data.train.epoch(epoch);
-                batches
-                    .next()
-                    .ok_or_else(|| Error::invalid("lr-find", "the training set is empty"))??
-            }
-        };
-        let out = task.loss(&batch)?;
-        let loss = out.loss.value().data()[0] as f64;
-        let grads = out.loss.backward()?;
-        opt.step(&grads)?;
-        Ok(loss)
-    })?;
-    draw_lr_plot(&a.plot, &result.lrs, &result.losses, result.valley)?;
+    let result = sweep(
+        &params,
+        &mut opt,
+        &opts,
+        |opt: &mut Box<dyn Optimizer<f32>>, _lr| {
+            let batch = match batches.next() {
+                Some(b) => b?,
+                None => {
+                    epoch += 1;
+                    batches = data.train.epoch(epoch);
+                    batches
+                        .next()
+                        .ok_or_else(|| Error::invalid("lr-find", "the training set is empty"))??
+                }
+            };
+            let out = task.loss(&batch)?;
+            let loss = out.loss.value().data()[0] as f64;
+            let grads = out.loss.backward()?;
+            opt.step(&grads)?;
+            Ok(loss)
+        },
+    )?;
+    draw_lr_plot(
+        &a.plot,
+        &result.lrs,
+        &result.losses,
+        &[
+            ("valley", result.valley),
+            ("minimum/10", result.minimum),
+            ("steep", result.steep),
+            ("slide", result.slide),
+        ],
+    )?;
     if a.json {
         let v = json!({
             "valley": result.valley,

@@ -92,6 +92,16 @@ impl Task for UnetTask {
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
     }
+    /// fastai's `valid_loss`: the training criterion on the validation prediction.
+    fn val_loss(&self, batch: &Batch, pred: &Tensor<f32>) -> Option<Result<f64>> {
+        let l = silog_eigen(
+            &Var::constant(pred.clone()),
+            &batch.depth,
+            Some(&batch.mask),
+            SILOG_LAMBDA,
+        );
+        Some(l.map(|l| l.value().data()[0] as f64))
+    }
     /// fastai's three groups of a ResNet U-Net (`_resnet_split`).
     fn layer_group(&self, name: &str) -> Option<usize> {
         Some(DynamicUnet::layer_group(name))

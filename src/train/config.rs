@@ -33,6 +33,25 @@ pub enum ScheduleKind {
     /// unfrozen (optimizer state cleared) in one cycle at `lr/2` (`pct_start` 0.3, `div` 5) with
     /// the groups at `slice(lr/200, lr/2)`.
     FineTune,
+    /// Successive `fit_one_cycle` calls on the same learner (`train.cycles`), its optimizer
+    /// state kept from one to the next, as a fastai user trains block after block.
+    Cycles,
+}
+
+/// One `fit_one_cycle(epochs, lr)` call of a `cycles` schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CycleConfig {
+    /// Epochs of the cycle.
+    pub epochs: usize,
+    /// Its peak learning rate (`lr_max`).
+    pub lr: f64,
+    /// Its `slice(lr_min, lr)` over the layer groups (0 = every group at `lr`).
+    #[serde(default)]
+    pub lr_min: f64,
+    /// Its warm-up fraction (default `train.pct_start`).
+    #[serde(default)]
+    pub pct_start: Option<f64>,
 }
 
 /// What to do when the loss is NaN or infinite.
@@ -59,7 +78,7 @@ pub struct TrainConfig {
     pub accumulate: usize,
     /// Optimizer.
     pub optimizer: OptimizerKind,
-    /// Peak / base learning rate.
+    /// Peak / base learning rate (the `cycles` schedule takes each cycle's own instead).
     pub lr: f64,
     /// fastai's `slice(lr_min, lr)` (0 = off): the model's layer groups (the U-Nets: fastai's
     /// three) get rates geometrically spaced from `lr_min` (the group nearest the input) to `lr`,
@@ -77,6 +96,11 @@ pub struct TrainConfig {
     pub div: f64,
     /// One-cycle: end at `lr / div / div_final`.
     pub div_final: f64,
+    /// One-cycle momentum (β1 for Adam) at the start, middle and end of each cycle: fastai's
+    /// `moms`, three values, or two (fastai v1's `(max, min)`, ending where it started).
+    pub moms: Vec<f64>,
+    /// The `cycles` schedule's cycles, in order; their epochs add up to `epochs`.
+    pub cycles: Vec<CycleConfig>,
     /// Step schedule: period in epochs.
     pub step_epochs: usize,
     /// Step schedule: factor.
@@ -130,6 +154,8 @@ impl Default for TrainConfig {
             pct_start: 0.25,
             div: 25.0,
             div_final: 1e5,
+            moms: vec![0.95, 0.85, 0.95],
+            cycles: vec![],
             step_epochs: 15,
             gamma: 0.1,
             clip_grad_norm: 0.0,
@@ -155,5 +181,15 @@ impl TrainConfig {
     /// True when a larger value of `best_metric` is better (the δ accuracies `delta1..3`).
     pub fn higher_is_better(&self) -> bool {
         self.best_metric.starts_with("delta")
+    }
+
+    /// `moms` as (start, middle, end); a pair `(max, min)` ends at `max`. Checked to hold two or
+    /// three values before a run starts.
+    pub fn moms_triple(&self) -> (f64, f64, f64) {
+        match self.moms[..] {
+            [a, b, c] => (a, b, c),
+            [a, b] => (a, b, a),
+            _ => (0.95, 0.85, 0.95),
+        }
     }
 }

@@ -13,6 +13,9 @@ use super::task::Task;
 pub struct Evaluation {
     /// Both averages, image count and skipped images.
     pub summary: MetricSummary,
+    /// The task's [`Task::val_loss`] averaged over the batches weighted by their sizes (fastai's
+    /// `valid_loss`), when the task has one.
+    pub loss: Option<f64>,
 }
 
 impl Evaluation {
@@ -24,13 +27,17 @@ impl Evaluation {
             .ok_or_else(|| Error::invalid("evaluate", "no image had a valid ground-truth pixel"))
     }
 
-    /// `(name, value)` of the per-image means, empty if there were no images.
+    /// `(name, value)` of the per-image means (empty if there were no images), then
+    /// `valid_loss` when the task has one.
     pub fn named(&self) -> Vec<(String, f64)> {
-        self.summary
+        let mut named = self
+            .summary
             .image_mean
             .as_ref()
             .map(|m| m.named())
-            .unwrap_or_default()
+            .unwrap_or_default();
+        named.extend(self.loss.map(|l| ("valid_loss".to_string(), l)));
+        named
     }
 }
 
@@ -62,6 +69,8 @@ pub fn evaluate_each(
             .iter()
             .map(|o| MetricAccumulator::new(o.clone()))
             .collect();
+        // Σ loss · batch size and Σ batch size; None once a batch has no loss.
+        let mut loss: Option<(f64, usize)> = Some((0.0, 0));
         for batch in loader.epoch(0) {
             let batch = batch?;
             let pred = no_grad(|| task.predict(&batch))?;
@@ -79,12 +88,18 @@ pub fn evaluate_each(
             for acc in &mut accs {
                 acc.add_batch(&pred, &batch.depth, Some(&batch.mask))?;
             }
+            loss = match (loss, task.val_loss(&batch, &pred)) {
+                (Some((sum, n)), Some(l)) => Some((sum + l? * batch.len() as f64, n + batch.len())),
+                _ => None,
+            };
             on_batch(&batch, &pred)?;
         }
+        let loss = loss.and_then(|(sum, n)| (n > 0).then(|| sum / n as f64));
         Ok(accs
             .iter()
             .map(|a| Evaluation {
                 summary: a.summary(),
+                loss,
             })
             .collect())
     })();
@@ -102,6 +117,7 @@ pub fn constant_baseline(depth: f32, loader: &Loader, opts: &EvalOptions) -> Res
     }
     Ok(Evaluation {
         summary: acc.summary(),
+        loss: None,
     })
 }
 

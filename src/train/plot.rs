@@ -194,9 +194,26 @@ pub fn draw_run_plot(
     write_buffer(path, &buf, w, h)
 }
 
-/// Draws fastai's LR-finder curve (smoothed loss against a log-scaled learning rate) with the
-/// suggested rate marked.
-pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -> Result<()> {
+/// The loss of the sweep at `lr`: interpolated in log-lr between the two nearest steps (the
+/// first or last step's outside the sweep).
+fn loss_at(pts: &[(f64, f64)], lr: f64) -> Option<f64> {
+    let i = pts.iter().position(|p| p.0 >= lr)?;
+    if i == 0 {
+        return Some(pts[0].1);
+    }
+    let ((xa, ya), (xb, yb)) = (pts[i - 1], pts[i]);
+    let t = (lr.ln() - xa.ln()) / (xb.ln() - xa.ln());
+    Some(ya + t * (yb - ya))
+}
+
+/// Writes fastai's `plot_lr_find`: the smoothed loss against the learning rate (log axis), each
+/// suggestion `(name, lr)` a marker on the curve with its rate in the legend.
+pub fn draw_lr_plot(
+    path: &Path,
+    lrs: &[f64],
+    losses: &[f64],
+    suggestions: &[(&str, f64)],
+) -> Result<()> {
     ensure_font();
     let (w, h) = (640u32, 420u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
@@ -218,10 +235,7 @@ pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -
             .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
         let (y0, y1) = if y0 < y1 { (y0, y1) } else { (0.0, 1.0) };
         let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("LR finder (suggestion {suggestion:.2e})"),
-                ("sans-serif", 18),
-            )
+            .caption("Learning-rate finder", ("sans-serif", 18))
             .margin(10)
             .x_label_area_size(36)
             .y_label_area_size(56)
@@ -236,15 +250,74 @@ pub fn draw_lr_plot(path: &Path, lrs: &[f64], losses: &[f64], suggestion: f64) -
             .draw()
             .map_err(plot_err)?;
         chart
-            .draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
+            .draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2)))
             .map_err(plot_err)?;
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                vec![(suggestion, y0), (suggestion, y1)],
-                RED.stroke_width(1),
-            )))
-            .map_err(plot_err)?;
+        let colours = [RED, GREEN, MAGENTA, CYAN, BLACK];
+        for (i, &(name, lr)) in suggestions.iter().enumerate() {
+            let Some(loss) = loss_at(&pts, lr).filter(|_| lr.is_finite() && lr > 0.0) else {
+                continue;
+            };
+            let c = colours[i % colours.len()];
+            chart
+                .draw_series(std::iter::once(Circle::new((lr, loss), 5, c.filled())))
+                .map_err(plot_err)?
+                .label(format!("{name}: {lr:.2e}"))
+                .legend(move |(x, y)| Circle::new((x, y), 5, c.filled()));
+        }
+        if !suggestions.is_empty() {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 12))
+                .position(SeriesLabelPosition::LowerLeft)
+                .draw()
+                .map_err(plot_err)?;
+        }
         root.present().map_err(plot_err)?;
     }
     write_buffer(path, &buf, w, h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_suggestion_sits_on_the_curve_interpolated_in_log_lr() {
+        let pts = [(1e-4, 2.0), (1e-2, 1.0), (1.0, 3.0)];
+        assert_eq!(loss_at(&pts, 1e-5), Some(2.0));
+        assert!((loss_at(&pts, 1e-3).unwrap() - 1.5).abs() < 1e-12);
+        assert!((loss_at(&pts, 1e-1).unwrap() - 2.0).abs() < 1e-12);
+        assert_eq!(loss_at(&pts, 10.0), None, "beyond the sweep: no marker");
+    }
+
+    /// Every suggestion gets its own marker colour in the written plot.
+    #[test]
+    fn every_suggestion_is_marked() {
+        let dir = std::env::temp_dir().join(format!("fathom-lr-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let lrs: Vec<f64> = (0..50).map(|i| 1e-6 * 10f64.powf(i as f64 / 7.0)).collect();
+        let losses: Vec<f64> = lrs
+            .iter()
+            .map(|l| 1.0 + (l.log10() + 2.0).powi(2) * 0.1)
+            .collect();
+        let count = |path: &Path, rgb: [f32; 3]| {
+            let img = fathom_data::io::read_rgb_png(path).unwrap();
+            let (c, n) = (img.shape()[0], img.shape()[1] * img.shape()[2]);
+            assert_eq!(c, 3);
+            let d = img.data();
+            (0..n)
+                .filter(|&p| (0..3).all(|k| (d[k * n + p] - rgb[k]).abs() < 0.02))
+                .count()
+        };
+        let (red, green) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
+        let bare = dir.join("bare.png");
+        draw_lr_plot(&bare, &lrs, &losses, &[]).unwrap();
+        let marked = dir.join("marked.png");
+        draw_lr_plot(&marked, &lrs, &losses, &[("valley", 1e-3), ("steep", 1e-4)]).unwrap();
+        assert_eq!((count(&bare, red), count(&bare, green)), (0, 0));
+        assert!(count(&marked, red) > 20 && count(&marked, green) > 20);
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

@@ -1,15 +1,13 @@
 //! What a run's configuration sets up before the first step: the optimizer with its parameter
-//! groups, the learning-rate schedule, the step plan (steps per epoch, steps in all) and the
+//! groups (their rates at each step: `schedule.rs`), the step plan (steps per epoch, steps in all) and the
 //! checks of the configuration against the data.
 
-use fathom_nn::optim::{
-    discriminative_lrs, param_roles, Adam, AdamConfig, Optimizer, ParamGroup, Sgd, SgdConfig,
-};
-use fathom_nn::schedule::{OneCycle, Schedule};
+use fathom_nn::optim::{param_roles, Adam, AdamConfig, Optimizer, ParamGroup, Sgd, SgdConfig};
 use fathom_nn::Param;
 use fathom_tensor::{Error, Result};
 
 use super::config::{OptimizerKind, ScheduleKind, TrainConfig};
+use super::schedule::layer_lr_mults;
 use super::task::Task;
 use super::trainer::TrainData;
 
@@ -81,39 +79,13 @@ pub(crate) fn layer_group_count(task: &dyn Task) -> usize {
         .map_or(1, |g| g + 1)
 }
 
-/// The learning-rate multiplier of each of `layers` layer groups (the rate of the last group is
-/// the schedule's): with `train.lr_min`, fastai's `slice(lr_min, lr)` (`even_mults`); under
-/// `fine_tune`, `slice(lr)` = 1/10 for all but the last group while frozen (`phase2` false) and
-/// `slice(lr/200, lr/2)` after (the rate the schedule gives is already lr/2); 1 otherwise.
-pub(crate) fn layer_lr_mults(cfg: &TrainConfig, layers: usize, phase2: bool) -> Vec<f64> {
-    let even = |lo: f64, hi: f64| -> Vec<f64> {
-        discriminative_lrs(lo, hi, layers)
-            .into_iter()
-            .map(|lr| lr / hi)
-            .collect()
-    };
-    match cfg.schedule {
-        ScheduleKind::FineTune if layers > 1 && !phase2 => {
-            let mut m = vec![0.1; layers];
-            m[layers - 1] = 1.0;
-            m
-        }
-        ScheduleKind::FineTune if layers > 1 => even(1.0 / FINE_TUNE_LR_MULT, 1.0),
-        _ if cfg.lr_min > 0.0 && layers > 1 => even(cfg.lr_min, cfg.lr),
-        _ => vec![1.0; layers],
-    }
-}
-
-/// fastai's `fine_tune(lr_mult=100)`: the unfrozen phase's first group runs 100× slower.
-pub(crate) const FINE_TUNE_LR_MULT: f64 = 100.0;
-
 /// The optimizer the config asks for, over every parameter of `task` (frozen ones included, so
 /// unfreezing later trains them); biases and norm parameters get no weight decay. Parameter
 /// groups: (with decay, without) for each of the task's layer groups, in order, each at the
 /// rate of [`layer_lr_mults`] (set again at every step).
 pub(crate) fn build_optimizer(task: &dyn Task, cfg: &TrainConfig) -> OptimizerSetup {
     let n = layer_group_count(task);
-    let mults = layer_lr_mults(cfg, n, false);
+    let mults = layer_lr_mults(cfg, n, 0, 1, 1);
     // Per layer group: (with decay, without).
     let mut split: Vec<[Vec<Param<f32>>; 2]> = vec![[vec![], vec![]]; n];
     for r in param_roles(task.module()) {
@@ -154,6 +126,13 @@ pub(crate) fn build_optimizer(task: &dyn Task, cfg: &TrainConfig) -> OptimizerSe
     OptimizerSetup { opt, layers: n }
 }
 
+/// The optimizer `cfg` asks for over every parameter of `task`, with the trainer's parameter
+/// groups (layer groups, no weight decay on biases and norms) at the rate `cfg.lr` — for tools
+/// that step a task outside [`fit`](super::fit), such as the learning-rate finder.
+pub fn optimizer_for(task: &dyn Task, cfg: &TrainConfig) -> Box<dyn Optimizer<f32>> {
+    build_optimizer(task, cfg).opt
+}
+
 /// How many layer groups are frozen at the start and the epoch that unfreezes them:
 /// `train.freeze_groups` and `train.unfreeze_epoch`, or under `fine_tune` fastai's `freeze()`
 /// (all groups but the last) until `train.freeze_epochs`.
@@ -188,74 +167,6 @@ pub(crate) fn group_frozen_params(task: &dyn Task, frozen: usize) -> Result<Vec<
         .collect())
 }
 
-/// Learning rate and (for one-cycle) momentum at `step` of `total`.
-pub(crate) fn schedule_at(
-    cfg: &TrainConfig,
-    step: u64,
-    total: u64,
-    steps_per_epoch: u64,
-) -> (f64, Option<f64>) {
-    match cfg.schedule {
-        ScheduleKind::Constant => (cfg.lr, None),
-        ScheduleKind::OneCycle => {
-            let s = OneCycle {
-                pct_start: cfg.pct_start,
-                div: cfg.div,
-                div_final: cfg.div_final,
-                ..OneCycle::new(cfg.lr, total as usize)
-            };
-            (s.lr(step as usize), s.momentum(step as usize))
-        }
-        ScheduleKind::Step => {
-            let epoch = step / steps_per_epoch.max(1);
-            (
-                cfg.lr
-                    * cfg
-                        .gamma
-                        .powi((epoch / cfg.step_epochs.max(1) as u64) as i32),
-                None,
-            )
-        }
-        ScheduleKind::Cosine => {
-            let t = (step as f64 / total.max(1) as f64).min(1.0);
-            (
-                cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()),
-                None,
-            )
-        }
-        // fastai's `fine_tune(epochs, base_lr=lr, freeze_epochs)`: one cycle over the frozen
-        // epochs at `lr` with `pct_start=0.99`, then one over the rest at `lr/2` with
-        // `pct_start=0.3, div=5` (`div_final` both times).
-        ScheduleKind::FineTune => {
-            let b = fine_tune_boundary(cfg, total, steps_per_epoch);
-            let (s, t) = if step < b {
-                let s = OneCycle {
-                    pct_start: 0.99,
-                    div: 25.0,
-                    div_final: cfg.div_final,
-                    ..OneCycle::new(cfg.lr, b as usize)
-                };
-                (s, step)
-            } else {
-                let s = OneCycle {
-                    pct_start: 0.3,
-                    div: 5.0,
-                    div_final: cfg.div_final,
-                    ..OneCycle::new(cfg.lr / 2.0, (total - b) as usize)
-                };
-                (s, step - b)
-            };
-            (s.lr(t as usize), s.momentum(t as usize))
-        }
-    }
-}
-
-/// The first step of `fine_tune`'s unfrozen phase: `train.freeze_epochs` epochs in (at most the
-/// run's length).
-pub(crate) fn fine_tune_boundary(cfg: &TrainConfig, total: u64, steps_per_epoch: u64) -> u64 {
-    (cfg.freeze_epochs as u64 * steps_per_epoch).min(total)
-}
-
 /// Checks the configuration against the data before anything runs.
 pub(crate) fn validate_config(cfg: &TrainConfig, data: &TrainData) -> Result<()> {
     let bad = |m: String| Err(Error::invalid("train config", m));
@@ -268,11 +179,62 @@ pub(crate) fn validate_config(cfg: &TrainConfig, data: &TrainData) -> Result<()>
     if !(cfg.lr.is_finite() && cfg.lr > 0.0) {
         return bad(format!("lr must be a positive number, got {}", cfg.lr));
     }
+    check_schedule(cfg)?;
     if data.train.batches_per_epoch() < cfg.accumulate {
         return bad(format!(
             "the training set gives {} batches per epoch, fewer than accumulate = {} (use a smaller batch_size or more data)",
             data.train.batches_per_epoch(),
             cfg.accumulate
+        ));
+    }
+    Ok(())
+}
+
+/// `train.moms` (two or three momentums in [0, 1)) and `train.cycles` against `train.schedule`
+/// and `train.epochs`: cycles only with the `cycles` schedule, at least one, each with epochs
+/// and a positive rate, their epochs adding up to the run's.
+fn check_schedule(cfg: &TrainConfig) -> Result<()> {
+    let bad = |m: String| Err(Error::invalid("train config", m));
+    if !matches!(cfg.moms.len(), 2 | 3) || cfg.moms.iter().any(|m| !(0.0..1.0).contains(m)) {
+        return bad(format!(
+            "moms must be two (max, min) or three (start, middle, end) momentums in [0, 1), got {:?}",
+            cfg.moms
+        ));
+    }
+    let cycled = cfg.schedule == ScheduleKind::Cycles;
+    if !cycled {
+        if !cfg.cycles.is_empty() {
+            return bad(format!(
+                "train.cycles is set but schedule = {:?}; use schedule = \"cycles\"",
+                cfg.schedule
+            ));
+        }
+        return Ok(());
+    }
+    if cfg.cycles.is_empty() {
+        return bad(
+            "schedule = \"cycles\" needs train.cycles = [{ epochs = …, lr = … }, …]".into(),
+        );
+    }
+    for (i, c) in cfg.cycles.iter().enumerate() {
+        if c.epochs == 0 || !(c.lr.is_finite() && c.lr > 0.0) {
+            return bad(format!(
+                "train.cycles[{i}] needs epochs ≥ 1 and a positive lr, got epochs = {}, lr = {}",
+                c.epochs, c.lr
+            ));
+        }
+        if !(0.0..c.lr).contains(&c.lr_min) {
+            return bad(format!(
+                "train.cycles[{i}]: lr_min = {} must be in [0, lr = {})",
+                c.lr_min, c.lr
+            ));
+        }
+    }
+    let sum: usize = cfg.cycles.iter().map(|c| c.epochs).sum();
+    if sum != cfg.epochs {
+        return bad(format!(
+            "train.cycles add up to {sum} epochs but train.epochs = {}",
+            cfg.epochs
         ));
     }
     Ok(())
@@ -309,20 +271,6 @@ mod tests {
         // max_steps above the epochs' total changes nothing.
         let p = Plan::new(&cfg(2, 100, 2), 10);
         assert_eq!((p.total, p.epochs), (10, 2));
-    }
-
-    #[test]
-    fn schedules_start_where_they_should() {
-        let mut c = cfg(1, 0, 1);
-        c.lr = 0.1;
-        c.schedule = ScheduleKind::Cosine;
-        assert_eq!(schedule_at(&c, 0, 100, 10).0, 0.1);
-        assert!(schedule_at(&c, 100, 100, 10).0.abs() < 1e-12);
-        c.schedule = ScheduleKind::Step;
-        c.gamma = 0.5;
-        c.step_epochs = 2;
-        assert_eq!(schedule_at(&c, 39, 100, 10).0, 0.1 * 0.5);
-        assert_eq!(schedule_at(&c, 40, 100, 10).0, 0.1 * 0.25);
     }
 
     /// A three-group model: a conv and its BatchNorm (group 0), a conv (1), a conv (2).
@@ -442,37 +390,66 @@ mod tests {
         );
     }
 
-    /// fastai's `fine_tune(3, base_lr=1e-3, freeze_epochs=1)` over 10 steps an epoch: one cycle
-    /// over the frozen epoch (start lr/25, `pct_start` 0.99), then one at lr/2 (start lr/2/5,
-    /// peak after 30 % of the rest), the groups at `slice(lr)` then `slice(lr/200, lr/2)`, all
-    /// but the last group frozen for the first epoch.
+    /// fastai's `fine_tune` freezes all groups but the last for `freeze_epochs`.
     #[test]
-    fn fine_tune_follows_fastai() {
+    fn fine_tune_freezes_all_but_the_last_group() {
         let c = TrainConfig {
-            lr: 1e-3,
             schedule: ScheduleKind::FineTune,
             ..TrainConfig::default()
         };
-        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1e-30);
-        let lr = |step| schedule_at(&c, step, 40, 10).0;
-        assert_eq!(fine_tune_boundary(&c, 40, 10), 10);
-        assert!(close(lr(0), 1e-3 / 25.0));
-        assert!(close(lr(10), 5e-4 / 5.0), "{}", lr(10));
-        assert!(close(lr(19), 5e-4), "{}", lr(19));
-        let fastai = |pct: f64, lo: f64, hi: f64, end: f64, pos: f64| {
-            fathom_nn::schedule::combined_cos(pct, lo, hi, end, pos)
-        };
-        assert!(close(lr(5), fastai(0.99, 1e-3 / 25.0, 1e-3, 1e-8, 0.5)));
-        assert!(close(lr(30), fastai(0.3, 1e-4, 5e-4, 5e-9, 20.0 / 30.0)));
-        let m = schedule_at(&c, 10, 40, 10).1.unwrap();
-        assert!(close(m, 0.95), "momentum restarts with the second cycle");
-        let (p1, p2) = (layer_lr_mults(&c, 3, false), layer_lr_mults(&c, 3, true));
-        assert_eq!(p1, [0.1, 0.1, 1.0]);
-        assert!(
-            p2.iter().zip([0.01, 0.1, 1.0]).all(|(a, b)| close(*a, b)),
-            "{p2:?}"
-        );
         assert_eq!(group_freezing(&c, 3), (2, 1));
         assert_eq!(group_freezing(&c, 1), (0, 1));
+    }
+
+    /// Bad `moms` and `cycles` are refused before a run starts, naming the key.
+    #[test]
+    fn schedule_settings_are_checked() {
+        use super::super::config::CycleConfig;
+        let cycle = |epochs, lr| CycleConfig {
+            epochs,
+            lr,
+            lr_min: 0.0,
+            pct_start: None,
+        };
+        let ok = TrainConfig {
+            epochs: 15,
+            schedule: ScheduleKind::Cycles,
+            moms: vec![0.975, 0.93],
+            cycles: vec![cycle(5, 1e-3), cycle(10, 1e-5)],
+            ..TrainConfig::default()
+        };
+        assert!(check_schedule(&ok).is_ok());
+        assert_eq!(ok.moms_triple(), (0.975, 0.93, 0.975));
+        let err = |c: TrainConfig| check_schedule(&c).unwrap_err().to_string();
+        let e = err(TrainConfig {
+            epochs: 20,
+            ..ok.clone()
+        });
+        assert!(
+            e.contains("add up to 15 epochs") && e.contains("epochs = 20"),
+            "{e}"
+        );
+        let e = err(TrainConfig {
+            cycles: vec![],
+            ..ok.clone()
+        });
+        assert!(e.contains("needs train.cycles"), "{e}");
+        let e = err(TrainConfig {
+            cycles: vec![cycle(5, 1e-3), cycle(10, 0.0)],
+            ..ok.clone()
+        });
+        assert!(e.contains("train.cycles[1]"), "{e}");
+        let e = err(TrainConfig {
+            schedule: ScheduleKind::OneCycle,
+            ..ok.clone()
+        });
+        assert!(e.contains("train.cycles is set"), "{e}");
+        for moms in [vec![0.9], vec![0.95, 0.85, 0.95, 0.9], vec![1.2, 0.9]] {
+            let e = err(TrainConfig {
+                moms: moms.clone(),
+                ..ok.clone()
+            });
+            assert!(e.contains("moms must be"), "{moms:?}: {e}");
+        }
     }
 }

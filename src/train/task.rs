@@ -62,6 +62,13 @@ pub trait Task {
         None
     }
 
+    /// The training criterion on a validation batch's prediction (from [`Task::predict`]), for
+    /// fastai's `valid_loss`: [`evaluate`](super::evaluate()) reports its mean over the validation
+    /// images as the metric `valid_loss`. `None` (the default): not reported.
+    fn val_loss(&self, _batch: &Batch, _pred: &Tensor<f32>) -> Option<Result<f64>> {
+        None
+    }
+
     /// A training step the task runs itself (several optimizers, as a GAN needs). Return `None`
     /// (the default) to let the trainer run loss → backward → optimizer step.
     fn custom_step(

@@ -32,9 +32,9 @@ use super::evaluate::{evaluate, Evaluation};
 use super::plot::draw_run_plot;
 use super::report::{OutputMode, Reporter};
 use super::run_dir::{MetricRow, RunDir};
+use super::schedule::{layer_lr_mults, schedule_at};
 use super::setup::{
-    build_optimizer, fine_tune_boundary, group_freezing, group_frozen_params, layer_lr_mults,
-    layer_of_group, schedule_at, validate_config, Plan,
+    build_optimizer, group_freezing, group_frozen_params, layer_of_group, validate_config, Plan,
 };
 use super::task::Task;
 
@@ -425,8 +425,7 @@ impl<'a> Fit<'a> {
         let step = self.progress.step;
         let (lr, momentum) = schedule_at(cfg, step, plan.total, plan.steps_per_epoch);
         self.lr = lr;
-        let phase2 = step >= fine_tune_boundary(cfg, plan.total, plan.steps_per_epoch);
-        let mults = layer_lr_mults(cfg, self.layers, phase2);
+        let mults = layer_lr_mults(cfg, self.layers, step, plan.total, plan.steps_per_epoch);
         for (i, g) in self.opt.groups_mut().iter_mut().enumerate() {
             g.lr = lr * mults[layer_of_group(i)];
         }

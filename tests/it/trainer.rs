@@ -118,6 +118,14 @@ impl Task for TinyTask {
         self.grouped
             .then(|| usize::from(name.starts_with("conv2.")))
     }
+    fn val_loss(&self, batch: &fathom::data::Batch, pred: &Tensor<f32>) -> Option<Result<f64>> {
+        let l = mse(
+            &Var::constant(pred.clone()),
+            &batch.depth,
+            Some(&batch.mask),
+        );
+        Some(l.map(|l| l.value().data()[0] as f64))
+    }
 }
 
 fn data(batch: usize) -> TrainData {
@@ -682,4 +690,116 @@ fn a_fine_tune_run_resumes_exactly_inside_the_unfrozen_phase() {
     fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
     assert_eq!(weights(&a), weights(&c), "resumed weights differ");
     let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
+}
+
+/// A `cycles` run (two `fit_one_cycle` calls, the second with its own rate and slice over the
+/// layer groups) stopped inside its second cycle resumes to the uninterrupted run's weights,
+/// and the second cycle's rates are not the first's continued.
+#[test]
+fn a_cycles_run_resumes_exactly_inside_its_second_cycle() {
+    let d = data(4);
+    let cycle = |epochs, lr, lr_min| CycleConfig {
+        epochs,
+        lr,
+        lr_min,
+        pct_start: Some(0.5),
+    };
+    let cfg = TrainConfig {
+        schedule: ScheduleKind::Cycles,
+        cycles: vec![cycle(2, 3e-3, 0.0), cycle(2, 1e-3, 1e-5)],
+        moms: vec![0.975, 0.93],
+        optimizer: OptimizerKind::Fastai,
+        val_every_steps: 20,
+        ..config()
+    };
+    let grouped = |seed| {
+        let mut t = TinyTask::new(seed);
+        t.grouped = true;
+        t
+    };
+    let (run_a, pa) = run_dir("cycles-straight");
+    let mut a = grouped(7);
+    fit(&mut a, &d, &cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    // Stopped at the step-20 validation: 8 steps an epoch, the second cycle from step 16.
+    let (run_b, pb) = run_dir("cycles-resumed");
+    let stopper = FitOptions {
+        resume: false,
+        ..opts()
+    };
+    let flag = stopper.stop.clone();
+    let mut b = grouped(7);
+    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
+        if step == 20 {
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 20));
+    let mut c = grouped(98);
+    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    assert_eq!(weights(&a), weights(&c), "resumed weights differ");
+    // One cycle over all four epochs trains to other weights.
+    let (run_o, po) = run_dir("cycles-as-one");
+    let mut o = grouped(7);
+    let one = TrainConfig {
+        schedule: ScheduleKind::OneCycle,
+        cycles: vec![],
+        ..cfg.clone()
+    };
+    fit(&mut o, &d, &one, &run_o, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    assert_ne!(weights(&a), weights(&o));
+    let _ = (
+        std::fs::remove_dir_all(pa),
+        std::fs::remove_dir_all(pb),
+        std::fs::remove_dir_all(po),
+    );
+}
+
+/// fastai's `valid_loss`: the task's criterion on each validation batch, averaged weighted by
+/// the batch sizes (batches of 4, 4 and 2 here), reported beside the metrics and in the run's
+/// validation rows.
+#[test]
+fn the_validation_loss_is_the_batch_size_weighted_mean() {
+    let task = TinyTask::new(5);
+    let val = Loader::new(Arc::new(RedDepth { n: 10, seed: 2 }), LoaderConfig::eval(4)).unwrap();
+    let eval = evaluate(&task, &val, &task.eval_options(), &mut |_, _| Ok(())).unwrap();
+    let (mut sum, mut n, mut batches) = (0.0, 0, 0);
+    for batch in val.epoch(0) {
+        let batch = batch.unwrap();
+        let pred = task.predict(&batch).unwrap();
+        let d: Vec<f64> = pred
+            .data()
+            .iter()
+            .zip(batch.depth.data())
+            .map(|(p, t)| (*p as f64 - *t as f64).powi(2))
+            .collect();
+        sum += d.iter().sum::<f64>() / d.len() as f64 * batch.len() as f64;
+        n += batch.len();
+        batches += 1;
+    }
+    assert_eq!((batches, n), (3, 10));
+    let got = eval.loss.unwrap();
+    assert!(
+        (got - sum / 10.0).abs() <= 1e-5 * got,
+        "{got} against {}",
+        sum / 10.0
+    );
+    let named = eval.named();
+    assert_eq!(named.last().unwrap(), &("valid_loss".to_string(), got));
+    // In the run's validation rows.
+    let (run, p) = run_dir("valid-loss");
+    let mut t = TinyTask::new(5);
+    let cfg = TrainConfig {
+        epochs: 1,
+        ..config()
+    };
+    fit(&mut t, &data(4), &cfg, &run, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    let rows = run.read_metrics().unwrap();
+    let val_row = rows.iter().find(|r| r.kind == "val").unwrap();
+    assert!(val_row
+        .values
+        .iter()
+        .any(|(k, v)| k == "valid_loss" && v.is_finite()));
+    let _ = std::fs::remove_dir_all(p);
 }

@@ -47,6 +47,31 @@ pub trait Optimizer<T: Float> {
     }
 }
 
+/// A boxed optimizer is one (the trainer picks the update rule from the config at run time).
+impl<T: Float, O: Optimizer<T> + ?Sized> Optimizer<T> for Box<O> {
+    fn step(&mut self, grads: &Grads<T>) -> Result<()> {
+        (**self).step(grads)
+    }
+    fn groups(&self) -> &[ParamGroup<T>] {
+        (**self).groups()
+    }
+    fn groups_mut(&mut self) -> &mut [ParamGroup<T>] {
+        (**self).groups_mut()
+    }
+    fn state(&self) -> Vec<(String, Tensor<T>)> {
+        (**self).state()
+    }
+    fn load_state(&mut self, state: &[(String, Tensor<T>)]) -> Result<()> {
+        (**self).load_state(state)
+    }
+    fn set_lr(&mut self, lr: f64) {
+        (**self).set_lr(lr)
+    }
+    fn set_momentum(&mut self, m: f64) {
+        (**self).set_momentum(m)
+    }
+}
+
 /// Looks up `name` in a saved state list, checking its shape.
 pub(crate) fn find_state<T: Float>(
     state: &[(String, Tensor<T>)],
