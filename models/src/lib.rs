@@ -20,6 +20,7 @@
 //! | KD student | `KdStudent::new(KdVariant)` | `Forward::forward(x)`, `forward_all(x)` | N×1×H×W metres (+ M_l, M_g, M_f, F_S) |
 //! | ResNet-34 / -50 (seed 001's encoders) | `ResNet::new(ResNetDepth, classes)`, `ResNet::body` | `Forward::forward(x)`, `features(x)` | N×classes logits (+ the stem and the four stages) |
 //! | Dynamic U-Net (seed 001, fastai's) | `DynamicUnet::new(ResNetDepth, img_size, UnetOptions)` | `Forward::forward(x)` | N×n_out×H×W |
+//! | Pix2Pix `unet_256` generator, PatchGAN (seed 002) | `UnetGenerator::unet_256`, `NLayerDiscriminator::patch_gan` | `Forward::forward(x)` | N×out×H×W in (−1, 1); N×1×(H/8−2)×(W/8−2) logits |
 
 #![warn(missing_docs)]
 
@@ -32,6 +33,7 @@ pub mod ddrnet23_slim;
 pub mod guidedepth;
 pub mod kd_blocks;
 pub mod kd_student;
+pub mod pix2pix;
 pub mod resnet;
 pub mod unet;
 pub mod uwdepth;

@@ -6,5 +6,6 @@ mod fastdepth;
 mod kd_models;
 mod param_counts;
 mod parity;
+mod pix2pix;
 mod resnet;
 mod unet;

@@ -44,6 +44,12 @@ impl Fixture {
     pub(crate) fn keys(&self, case: &str) -> Vec<String> {
         serde_json::from_str(&self.meta[case]).unwrap()
     }
+    /// The key list `case`, if the fixture has one.
+    pub(crate) fn try_keys(&self, case: &str) -> Option<Vec<String>> {
+        self.meta
+            .get(case)
+            .map(|s| serde_json::from_str(s).unwrap())
+    }
     /// The metadata entry `key`.
     pub(crate) fn meta(&self, key: &str) -> String {
         self.meta[key].clone()

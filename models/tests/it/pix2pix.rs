@@ -1,0 +1,167 @@
+//! Pix2Pix's generator and discriminator against PyTorch networks written after the original
+//! repository's `models/networks.py` (tools/fixtures/make_pix2pix_fixtures.py): state keys and
+//! order, parameter counts of the full-size networks, eval- and training-mode outputs, and
+//! gradients, weights from the shared formula on both sides.
+
+use std::collections::HashMap;
+
+use fathom_autograd::Var;
+use fathom_models::pix2pix::{GanNorm, NLayerDiscriminator, UnetGenerator};
+use fathom_nn::{named_parameters, parameter_count, Entry, Forward, Module};
+use fathom_tensor::{Rng, Tensor};
+
+use super::parity::{assert_close, det, fill, Fixture};
+
+fn fixture() -> Fixture {
+    Fixture::open("pix2pix.safetensors")
+}
+
+/// State keys in visiting order, as `state_dict()` lists them (dropout generators left out).
+fn keys(m: &dyn Module) -> Vec<String> {
+    let mut out = vec![];
+    m.visit("", &mut |n, e| {
+        if !matches!(e, Entry::Rng(_)) {
+            out.push(n.to_string());
+        }
+    });
+    out
+}
+
+#[test]
+fn full_size_networks_have_the_original_counts_and_keys() {
+    let fx = fixture();
+    let mut rng = Rng::seed(0);
+    let cases: [(&str, Box<dyn Module>); 4] = [
+        (
+            "unet_256_3_3",
+            Box::new(UnetGenerator::unet_256(3, 3, &mut rng)),
+        ),
+        (
+            "unet_256_3_1",
+            Box::new(UnetGenerator::unet_256(3, 1, &mut rng)),
+        ),
+        (
+            "patch_gan_6_batch",
+            Box::new(NLayerDiscriminator::patch_gan(6, GanNorm::Batch, &mut rng)),
+        ),
+        (
+            "patch_gan_3_instance",
+            Box::new(NLayerDiscriminator::patch_gan(
+                3,
+                GanNorm::Instance,
+                &mut rng,
+            )),
+        ),
+    ];
+    for (name, m) in &cases {
+        assert_eq!(
+            parameter_count(m.as_ref()).to_string(),
+            fx.meta(&format!("{name}.count")),
+            "{name}"
+        );
+        assert_eq!(keys(m.as_ref()), fx.keys(&format!("{name}.keys")), "{name}");
+    }
+    // The spec's counts (docs/models/pix2pix.md), independent of the fixture.
+    let counts: Vec<usize> = cases
+        .iter()
+        .map(|(_, m)| parameter_count(m.as_ref()))
+        .collect();
+    assert_eq!(counts, [54_413_955, 54_409_857, 2_768_705, 2_764_737]);
+}
+
+/// One case of the fixture: keys, eval output, gradients (when listed) and training output.
+fn case(name: &str, m: &dyn Forward, x: Tensor<f32>) {
+    let fx = fixture();
+    assert_eq!(fill(m), fx.keys(&format!("{name}.keys")), "{name}: keys");
+    m.set_training(false);
+    let x = Var::constant(x);
+    let y = m.forward(&x).unwrap();
+    assert_close(
+        &format!("{name} eval"),
+        y.value(),
+        &fx.get(&format!("{name}.eval.y")),
+        1e-4,
+    );
+    let Some(grads) = fx.try_keys(&format!("{name}.grads")) else {
+        return;
+    };
+    let r = Var::constant(det(y.shape(), 0.41, 0.3, 1.0, 0.0));
+    let g = y.mul(&r).unwrap().sum_all().backward().unwrap();
+    let params: HashMap<String, _> = named_parameters(m).into_iter().collect();
+    for k in grads {
+        let got = params[&k].grad(&g).unwrap();
+        let want = fx.get(&format!("{name}.eval.grad.{k}"));
+        assert_close(&format!("{name} grad {k}"), got, &want, 1e-4);
+    }
+    m.set_training(true);
+    let y = m.forward(&x).unwrap();
+    assert_close(
+        &format!("{name} train"),
+        y.value(),
+        &fx.get(&format!("{name}.train.y")),
+        1e-4,
+    );
+}
+
+fn small_generator(norm: GanNorm) -> UnetGenerator {
+    UnetGenerator::new(3, 1, 5, 8, norm, false, &mut Rng::seed(1)).unwrap()
+}
+
+fn generator_input() -> Tensor<f32> {
+    det(&[2, 3, 32, 32], 0.613, 0.2, 0.9, 0.0)
+}
+
+fn discriminator_input() -> Tensor<f32> {
+    det(&[2, 6, 64, 64], 0.29, 0.7, 0.9, 0.0)
+}
+
+#[test]
+fn the_unet_generator_matches_pytorch() {
+    case("g", &small_generator(GanNorm::Batch), generator_input());
+}
+
+#[test]
+fn the_unet_generator_with_instance_norm_matches_pytorch() {
+    case("gi", &small_generator(GanNorm::Instance), generator_input());
+}
+
+#[test]
+fn the_patch_gan_matches_pytorch() {
+    let d = NLayerDiscriminator::new(6, 8, 3, GanNorm::Batch, &mut Rng::seed(2));
+    case("d", &d, discriminator_input());
+}
+
+#[test]
+fn the_patch_gan_with_instance_norm_matches_pytorch() {
+    let d = NLayerDiscriminator::new(3, 8, 3, GanNorm::Instance, &mut Rng::seed(2));
+    let x = discriminator_input().narrow(1, 0, 3).unwrap();
+    case("di", &d, x);
+}
+
+/// Output sizes, the generator's size rule as an error, too few levels refused.
+#[test]
+fn shapes_and_bad_input() {
+    let g = small_generator(GanNorm::Batch);
+    g.set_training(false);
+    let y = g
+        .forward(&Var::constant(Tensor::zeros(&[1, 3, 64, 96])))
+        .unwrap();
+    assert_eq!(y.shape(), [1, 1, 64, 96]);
+    let e = g
+        .forward(&Var::constant(Tensor::zeros(&[1, 3, 48, 64])))
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("multiples of 32") && e.contains("48"), "{e}");
+    let d = NLayerDiscriminator::patch_gan(6, GanNorm::Batch, &mut Rng::seed(0));
+    d.set_training(false);
+    let y = d
+        .forward(&Var::constant(Tensor::zeros(&[1, 6, 256, 256])))
+        .unwrap();
+    assert_eq!(
+        y.shape(),
+        [1, 1, 30, 30],
+        "70×70 patches: 30×30 logits at 256²"
+    );
+    assert!(UnetGenerator::new(3, 1, 4, 8, GanNorm::Batch, false, &mut Rng::seed(0)).is_err());
+}
