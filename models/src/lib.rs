@@ -21,6 +21,7 @@
 //! | ResNet-34 / -50 (seed 001's encoders) | `ResNet::new(ResNetDepth, classes)`, `ResNet::body` | `Forward::forward(x)`, `features(x)` | N×classes logits (+ the stem and the four stages) |
 //! | Dynamic U-Net (seed 001, fastai's) | `DynamicUnet::new(ResNetDepth, img_size, UnetOptions)` | `Forward::forward(x)` | N×n_out×H×W |
 //! | Pix2Pix `unet_256` generator, PatchGAN (seed 002) | `UnetGenerator::unet_256`, `NLayerDiscriminator::patch_gan` | `Forward::forward(x)` | N×out×H×W in (−1, 1); N×1×(H/8−2)×(W/8−2) logits |
+//! | CycleGAN `resnet_9blocks` generator (seed 002) | `ResnetGenerator::resnet_9blocks` | `Forward::forward(x)` | N×out×H×W in (−1, 1) |
 
 #![warn(missing_docs)]
 
@@ -29,6 +30,7 @@ pub mod fastdepth;
 pub use fastdepth::FastDepth;
 pub use fathom_tensor as tensor;
 
+pub mod cyclegan;
 pub mod ddrnet23_slim;
 pub mod guidedepth;
 pub mod kd_blocks;

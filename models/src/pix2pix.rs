@@ -1,7 +1,7 @@
 //! Pix2Pix's networks (seed 002's first baseline), as the original CycleGAN-and-pix2pix
 //! repository builds them (`models/networks.py`): the U-Net generator `unet_256` and the 70×70
 //! PatchGAN discriminator (`NLayerDiscriminator`, `n_layers` 3). Layer tables, initialisation and
-//! parameter counts: docs/models/pix2pix.md. State names are the original `state_dict` keys
+//! parameter counts: docs/models/gan_nets.md. State names are the original `state_dict` keys
 //! (`model.model.1.model.3.…` for the generator's nested skip blocks, `model.0.weight` … for the
 //! discriminator), so weights converted from a PyTorch checkpoint load strictly.
 
@@ -69,8 +69,24 @@ pub fn gan_conv(
 
 /// `nn.ConvTranspose2d(c_in, c_out, 4, stride 2, padding 1)` initialised as [`gan_conv`].
 pub fn gan_up_conv(c_in: usize, c_out: usize, bias: bool, rng: &mut Rng) -> ConvTranspose2d {
-    let o = ConvTranspose2dOptions::new().stride(2).padding(1);
-    let conv = ConvTranspose2d::new(c_in, c_out, 4, o, bias, rng);
+    gan_conv_transpose(c_in, c_out, 4, 0, bias, rng)
+}
+
+/// `nn.ConvTranspose2d(c_in, c_out, k, stride 2, padding 1, output_padding)` initialised as
+/// [`gan_conv`]: doubles the size (k 4, or k 3 with output padding 1).
+pub fn gan_conv_transpose(
+    c_in: usize,
+    c_out: usize,
+    k: usize,
+    output_padding: usize,
+    bias: bool,
+    rng: &mut Rng,
+) -> ConvTranspose2d {
+    let o = ConvTranspose2dOptions::new()
+        .stride(2)
+        .padding(1)
+        .output_padding(output_padding);
+    let conv = ConvTranspose2d::new(c_in, c_out, k, o, bias, rng);
     gan_init(&conv.weight, conv.bias.as_ref(), rng);
     conv
 }
@@ -99,7 +115,7 @@ enum Level {
 /// `model(x)`), its `model` the down path, the inner block and the up path in one `Sequential`.
 /// The original's down path starts with an in-place LeakyReLU, so its concatenation reads
 /// `LeakyReLU(x)`, not `x`; the ReLU that starts the enclosing block's up path makes the two the
-/// same, values and gradients (docs/models/pix2pix.md).
+/// same, values and gradients (docs/models/gan_nets.md).
 pub struct UnetSkipBlock {
     /// `model.{i}`: the original's layer order (module docs of [`UnetGenerator`]).
     pub model: Sequential,

@@ -3,9 +3,9 @@
 //! MODULE::` runs one file's tests.
 
 mod fastdepth;
+mod gan_nets;
 mod kd_models;
 mod param_counts;
 mod parity;
-mod pix2pix;
 mod resnet;
 mod unet;

@@ -1,11 +1,13 @@
-//! Pix2Pix's generator and discriminator against PyTorch networks written after the original
-//! repository's `models/networks.py` (tools/fixtures/make_pix2pix_fixtures.py): state keys and
+//! Pix2Pix's generator and discriminator and CycleGAN's generator against PyTorch networks
+//! written after the original repository's `models/networks.py`
+//! (tools/fixtures/make_gan_fixtures.py): state keys and
 //! order, parameter counts of the full-size networks, eval- and training-mode outputs, and
 //! gradients, weights from the shared formula on both sides.
 
 use std::collections::HashMap;
 
 use fathom_autograd::Var;
+use fathom_models::cyclegan::ResnetGenerator;
 use fathom_models::pix2pix::{GanNorm, NLayerDiscriminator, UnetGenerator};
 use fathom_nn::{named_parameters, parameter_count, Entry, Forward, Module};
 use fathom_tensor::{Rng, Tensor};
@@ -13,7 +15,7 @@ use fathom_tensor::{Rng, Tensor};
 use super::parity::{assert_close, det, fill, Fixture};
 
 fn fixture() -> Fixture {
-    Fixture::open("pix2pix.safetensors")
+    Fixture::open("gan_nets.safetensors")
 }
 
 /// State keys in visiting order, as `state_dict()` lists them (dropout generators left out).
@@ -31,7 +33,7 @@ fn keys(m: &dyn Module) -> Vec<String> {
 fn full_size_networks_have_the_original_counts_and_keys() {
     let fx = fixture();
     let mut rng = Rng::seed(0);
-    let cases: [(&str, Box<dyn Module>); 4] = [
+    let cases: [(&str, Box<dyn Module>); 6] = [
         (
             "unet_256_3_3",
             Box::new(UnetGenerator::unet_256(3, 3, &mut rng)),
@@ -52,6 +54,14 @@ fn full_size_networks_have_the_original_counts_and_keys() {
                 &mut rng,
             )),
         ),
+        (
+            "resnet_9blocks_3_3",
+            Box::new(ResnetGenerator::resnet_9blocks(3, 3, &mut rng)),
+        ),
+        (
+            "resnet_9blocks_3_1",
+            Box::new(ResnetGenerator::resnet_9blocks(3, 1, &mut rng)),
+        ),
     ];
     for (name, m) in &cases {
         assert_eq!(
@@ -61,12 +71,15 @@ fn full_size_networks_have_the_original_counts_and_keys() {
         );
         assert_eq!(keys(m.as_ref()), fx.keys(&format!("{name}.keys")), "{name}");
     }
-    // The spec's counts (docs/models/pix2pix.md), independent of the fixture.
+    // The spec's counts (docs/models/gan_nets.md), independent of the fixture.
     let counts: Vec<usize> = cases
         .iter()
         .map(|(_, m)| parameter_count(m.as_ref()))
         .collect();
-    assert_eq!(counts, [54_413_955, 54_409_857, 2_768_705, 2_764_737]);
+    assert_eq!(
+        counts,
+        [54_413_955, 54_409_857, 2_768_705, 2_764_737, 11_378_179, 11_371_905]
+    );
 }
 
 /// One case of the fixture: keys, eval output, gradients (when listed) and training output.
@@ -138,7 +151,29 @@ fn the_patch_gan_with_instance_norm_matches_pytorch() {
     case("di", &d, x);
 }
 
-/// Output sizes, the generator's size rule as an error, too few levels refused.
+fn small_resnet_generator(norm: GanNorm) -> ResnetGenerator {
+    ResnetGenerator::new(3, 1, 8, norm, false, 2, &mut Rng::seed(3))
+}
+
+#[test]
+fn the_resnet_generator_matches_pytorch() {
+    case(
+        "c",
+        &small_resnet_generator(GanNorm::Instance),
+        generator_input(),
+    );
+}
+
+#[test]
+fn the_resnet_generator_with_batch_norm_matches_pytorch() {
+    case(
+        "cb",
+        &small_resnet_generator(GanNorm::Batch),
+        generator_input(),
+    );
+}
+
+/// Output sizes, the generators' size rules as errors, too few levels refused.
 #[test]
 fn shapes_and_bad_input() {
     let g = small_generator(GanNorm::Batch);
@@ -164,4 +199,17 @@ fn shapes_and_bad_input() {
         "70×70 patches: 30×30 logits at 256²"
     );
     assert!(UnetGenerator::new(3, 1, 4, 8, GanNorm::Batch, false, &mut Rng::seed(0)).is_err());
+    let c = small_resnet_generator(GanNorm::Instance);
+    let y = c
+        .forward(&Var::constant(Tensor::zeros(&[1, 3, 40, 24])))
+        .unwrap();
+    assert_eq!(y.shape(), [1, 1, 40, 24]);
+    for bad in [[1, 3, 42, 24], [1, 3, 4, 8]] {
+        let e = c
+            .forward(&Var::constant(Tensor::zeros(&bad)))
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("multiples of 4 and at least 8"), "{e}");
+    }
 }
