@@ -7,6 +7,7 @@ pub mod data;
 pub mod guidedepth_task;
 pub mod kd_recipe;
 pub mod kd_tasks;
+pub mod pix2pix_task;
 pub mod run;
 pub mod unet_task;
 pub mod zoo;

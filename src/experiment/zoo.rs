@@ -46,6 +46,10 @@ pub const MODELS: &[(&str, &str)] = &[
         "unet-resnet50",
         "the same U-Net on ResNet-50, 342 M; otherwise as unet-resnet34",
     ),
+    (
+        "pix2pix",
+        "Pix2Pix (seed 002): the unet_256 generator (fewer levels below 256² inputs) on RGB → depth image and the 70×70 PatchGAN, 54.4 M + 2.8 M; vanilla GAN + 100·L1, Adam β (0.5, 0.999), D then G each step",
+    ),
 ];
 
 /// FastDepth trained with a masked L1 loss on metres (the original's criterion).
@@ -191,6 +195,13 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
             let size = (cfg.data.height, cfg.data.width);
             Box::new(UnetTask::new(depth, size, m.max_depth, &mut rng, info)?)
         }
+        "pix2pix" => Box::new(super::pix2pix_task::Pix2PixTask::new(
+            (cfg.data.height, cfg.data.width),
+            cfg.train.lr,
+            m.max_depth,
+            &mut rng,
+            info,
+        )?),
         other => {
             let names: Vec<&str> = MODELS.iter().map(|(n, _)| *n).collect();
             return Err(Error::invalid(

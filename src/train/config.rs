@@ -33,6 +33,9 @@ pub enum ScheduleKind {
     /// unfrozen (optimizer state cleared) in one cycle at `lr/2` (`pct_start` 0.3, `div` 5) with
     /// the groups at `slice(lr/200, lr/2)`.
     FineTune,
+    /// pix2pix's and CycleGAN's `linear` policy: `lr` for the first `epochs − decay_epochs`
+    /// epochs, then falling by `lr / (decay_epochs + 1)` each epoch.
+    LinearDecay,
     /// Successive `fit_one_cycle` calls on the same learner (`train.cycles`), its optimizer
     /// state kept from one to the next, as a fastai user trains block after block.
     Cycles,
@@ -101,6 +104,9 @@ pub struct TrainConfig {
     pub moms: Vec<f64>,
     /// The `cycles` schedule's cycles, in order; their epochs add up to `epochs`.
     pub cycles: Vec<CycleConfig>,
+    /// `linear_decay`: the epochs at the end over which the rate falls (pix2pix's
+    /// `n_epochs_decay`).
+    pub decay_epochs: usize,
     /// Step schedule: period in epochs.
     pub step_epochs: usize,
     /// Step schedule: factor.
@@ -156,6 +162,7 @@ impl Default for TrainConfig {
             div_final: 1e5,
             moms: vec![0.95, 0.85, 0.95],
             cycles: vec![],
+            decay_epochs: 0,
             step_epochs: 15,
             gamma: 0.1,
             clip_grad_norm: 0.0,

@@ -2,6 +2,7 @@
 //! the run folder it writes ([`RunDir`]), evaluation against ground truth and the constant-depth
 //! baseline ([`evaluate`], [`constant_baseline`]), progress reporting and the curve plot.
 
+mod checkpointed;
 pub mod config;
 pub mod evaluate;
 pub mod plot;

@@ -144,8 +144,9 @@ where
     Ok(())
 }
 
-/// Redraws the run's plot from its metric rows: training loss (log scale) and the validation
-/// metric `metric` (and the constant baseline, if given).
+/// Redraws the run's plot from its metric rows: training loss and its logged parts (a GAN's
+/// `d_loss`, `g_gan`, `g_l1`, …; log scale) and the validation metric `metric` (and the constant
+/// baseline, if given).
 pub fn draw_run_plot(
     path: &Path,
     rows: &[MetricRow],
@@ -159,17 +160,40 @@ pub fn draw_run_plot(
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let (left, right) = root.split_horizontally(w / 2);
-        let loss: Vec<(f64, f64)> = rows
+        let steps: Vec<&MetricRow> = rows.iter().filter(|r| r.kind == "step").collect();
+        let mut names: Vec<&str> = vec!["loss"];
+        for r in &steps {
+            for (k, _) in &r.values {
+                if !names.contains(&k.as_str()) {
+                    names.push(k);
+                }
+            }
+        }
+        let colours = [
+            BLUE,
+            RGBColor(230, 120, 0),
+            RGBColor(0, 150, 60),
+            MAGENTA,
+            RGBColor(120, 80, 40),
+            CYAN,
+        ];
+        let series: Vec<Series<'_>> = names
             .iter()
-            .filter(|r| r.kind == "step")
-            .filter_map(|r| {
-                r.values
+            .enumerate()
+            .map(|(i, &name)| {
+                let pts = steps
                     .iter()
-                    .find(|(k, _)| k == "loss")
-                    .map(|(_, v)| (r.step as f64, *v))
+                    .filter_map(|r| {
+                        r.values
+                            .iter()
+                            .find(|(k, _)| k == name)
+                            .map(|(_, v)| (r.step as f64, *v))
+                    })
+                    .collect();
+                (name, pts, colours[i % colours.len()])
             })
             .collect();
-        draw_series(&left, "training loss", &[("loss", loss, BLUE)], true)?;
+        draw_series(&left, "training loss", &series, true)?;
         let val: Vec<(f64, f64)> = rows
             .iter()
             .filter(|r| r.kind == "val")

@@ -6,7 +6,7 @@
 //! `slice(lr_min, lr)` over the layer groups.
 
 use fathom_nn::optim::discriminative_lrs;
-use fathom_nn::schedule::{OneCycle, Schedule};
+use fathom_nn::schedule::{OneCycle, Schedule, TorchSchedule};
 
 use super::config::{ScheduleKind, TrainConfig};
 
@@ -90,6 +90,16 @@ pub(crate) fn schedule_at(
                     step - b,
                 )
             }
+        }
+        // The scheduler steps once per epoch: epoch t (from 0) runs at the rate of step t.
+        ScheduleKind::LinearDecay => {
+            let s = TorchSchedule::LinearDecay {
+                base: cfg.lr,
+                n_epochs: cfg.epochs.saturating_sub(cfg.decay_epochs),
+                n_epochs_decay: cfg.decay_epochs,
+                epoch_count: 1,
+            };
+            (s.lr((step / steps_per_epoch.max(1)) as usize), None)
         }
         // `fit_one_cycle(epochs, lr)` called once per cycle on the same learner: each cycle
         // starts its own warm-up from its own `lr / div`.
@@ -209,6 +219,24 @@ mod tests {
             p2.iter().zip([0.01, 0.1, 1.0]).all(|(a, b)| close(*a, b)),
             "{p2:?}"
         );
+    }
+
+    /// pix2pix's 100 + 100 epochs: constant, then 1/101 less each epoch, reaching lr/101 in the
+    /// last.
+    #[test]
+    fn linear_decay_is_pix2pix_s() {
+        let c = TrainConfig {
+            lr: 2e-4,
+            epochs: 200,
+            decay_epochs: 100,
+            schedule: ScheduleKind::LinearDecay,
+            ..TrainConfig::default()
+        };
+        let at = |epoch: u64| schedule_at(&c, epoch * 3 + 1, 600, 3).0;
+        assert_eq!(at(0), 2e-4);
+        assert_eq!(at(99), 2e-4);
+        assert!(close(at(100), 2e-4 * (1.0 - 1.0 / 101.0)));
+        assert!(close(at(199), 2e-4 / 101.0));
     }
 
     /// The thesis's ResNet-34 blocks as three `fit_one_cycle` calls (5 epochs at 1e-3 with

@@ -201,6 +201,12 @@ fn check_schedule(cfg: &TrainConfig) -> Result<()> {
             cfg.moms
         ));
     }
+    if cfg.schedule == ScheduleKind::LinearDecay && cfg.decay_epochs > cfg.epochs {
+        return bad(format!(
+            "decay_epochs = {} is more than epochs = {}",
+            cfg.decay_epochs, cfg.epochs
+        ));
+    }
     let cycled = cfg.schedule == ScheduleKind::Cycles;
     if !cycled {
         if !cfg.cycles.is_empty() {

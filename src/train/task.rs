@@ -69,6 +69,28 @@ pub trait Task {
         None
     }
 
+    /// The state of the optimizers the task steps itself in [`Task::custom_step`] (a GAN's
+    /// generator and discriminator optimizers), under names unique among them; the trainer
+    /// keeps it in the resumable checkpoint beside its own optimizer's. Empty by default.
+    fn optimizer_state(&self) -> Vec<(String, Tensor<f32>)> {
+        vec![]
+    }
+
+    /// Restores what [`Task::optimizer_state`] returned when a run resumes; fails naming a
+    /// missing or mis-shaped entry. The default accepts only an empty list.
+    fn load_optimizer_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
+        match state.first() {
+            None => Ok(()),
+            Some((k, _)) => Err(fathom_tensor::Error::invalid(
+                "resume",
+                format!(
+                    "{} keeps no optimizer of its own, but the checkpoint has {k}",
+                    self.name()
+                ),
+            )),
+        }
+    }
+
     /// A training step the task runs itself (several optimizers, as a GAN needs). Return `None`
     /// (the default) to let the trainer run loss → backward → optimizer step.
     fn custom_step(

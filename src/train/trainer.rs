@@ -27,6 +27,7 @@ use fathom_nn::{checkpoint, named_parameters, set_trainable, Param};
 use fathom_tensor::{Error, Result, Rng};
 use serde::{Deserialize, Serialize};
 
+use super::checkpointed::Checkpointed;
 use super::config::{NanPolicy, TrainConfig};
 use super::evaluate::{evaluate, Evaluation};
 use super::plot::draw_run_plot;
@@ -254,11 +255,13 @@ impl<'a> Fit<'a> {
     fn resume(&mut self) -> Result<()> {
         let run = self.run;
         if self.opts.resume && run.last_checkpoint().is_file() {
-            self.progress = load_training(
-                &run.last_checkpoint(),
-                self.task.module(),
-                self.opt.as_mut(),
-            )?;
+            let mut opts = Checkpointed {
+                main: self.opt.as_mut(),
+                task: vec![],
+            };
+            self.progress = load_training(&run.last_checkpoint(), self.task.module(), &mut opts)?;
+            let task_state = opts.task;
+            self.task.load_optimizer_state(&task_state)?;
             if let Ok(text) = std::fs::read_to_string(run.trainer_state()) {
                 self.state = serde_json::from_str(&text).map_err(|e| {
                     Error::invalid("resume", format!("{}: {e}", run.trainer_state().display()))
@@ -604,12 +607,15 @@ impl<'a> Fit<'a> {
     }
 
     /// Writes the resumable checkpoint and the trainer state beside it.
-    fn save(&self) -> Result<()> {
+    fn save(&mut self) -> Result<()> {
         let run = self.run;
         save_training(
             &run.last_checkpoint(),
             self.task.module(),
-            self.opt.as_ref(),
+            &Checkpointed {
+                main: self.opt.as_mut(),
+                task: self.task.optimizer_state(),
+            },
             &self.progress,
         )?;
         let text = serde_json::to_string_pretty(&self.state)

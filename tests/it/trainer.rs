@@ -25,19 +25,44 @@ impl Dataset for RedDepth {
         self.n
     }
     fn get(&self, i: usize) -> Result<Sample> {
-        let mut rng = Rng::seed(self.seed * 1000 + i as u64);
-        let rgb = Tensor::rand_uniform(&[3, 8, 8], 0.0, 1.0, &mut rng);
+        red_depth(self.seed, i, 8)
+    }
+    fn describe(&self, i: usize) -> String {
+        format!("r{i}")
+    }
+}
+
+/// [`RedDepth`] at `size × size` (32 for Pix2Pix's smallest U-Net).
+struct RedDepthAt {
+    n: usize,
+    seed: u64,
+    size: usize,
+}
+
+impl Dataset for RedDepthAt {
+    fn len(&self) -> usize {
+        self.n
+    }
+    fn get(&self, i: usize) -> Result<Sample> {
+        red_depth(self.seed, i, self.size)
+    }
+    fn describe(&self, i: usize) -> String {
+        format!("r{i}")
+    }
+}
+
+fn red_depth(seed: u64, i: usize, size: usize) -> Result<Sample> {
+    {
+        let mut rng = Rng::seed(seed * 1000 + i as u64);
+        let rgb = Tensor::rand_uniform(&[3, size, size], 0.0, 1.0, &mut rng);
         let red = rgb.narrow(0, 0, 1)?;
         let depth = red.mul_scalar(3.0).add_scalar(1.0);
         Ok(Sample::new(
             format!("r{i}"),
             rgb,
             depth,
-            Tensor::ones(&[1, 8, 8]),
+            Tensor::ones(&[1, size, size]),
         ))
-    }
-    fn describe(&self, i: usize) -> String {
-        format!("r{i}")
     }
 }
 
@@ -165,7 +190,7 @@ fn opts() -> FitOptions {
     }
 }
 
-fn weights(t: &TinyTask) -> Vec<(String, Vec<f32>)> {
+fn weights(t: &dyn Task) -> Vec<(String, Vec<f32>)> {
     named_parameters(t.module())
         .into_iter()
         .map(|(n, p)| (n, p.value().data().to_vec()))
@@ -802,4 +827,107 @@ fn the_validation_loss_is_the_batch_size_weighted_mean() {
         .iter()
         .any(|(k, v)| k == "valid_loss" && v.is_finite()));
     let _ = std::fs::remove_dir_all(p);
+}
+
+/// Pix2Pix through the trainer's custom step: the discriminator's and the generator's updates
+/// each step (their losses logged), both Adam optimizers' state in the checkpoint, so a run
+/// stopped mid-way resumes to the uninterrupted run's weights (dropout generators and BatchNorm
+/// statistics included) under pix2pix's linear decay; the discriminator trains again after each
+/// generator update.
+#[test]
+fn a_pix2pix_run_resumes_exactly() {
+    use fathom::experiment::data::DataInfo;
+    use fathom::experiment::pix2pix_task::Pix2PixTask;
+    let d = TrainData {
+        train: Loader::new(
+            Arc::new(RedDepthAt {
+                n: 8,
+                seed: 1,
+                size: 32,
+            }),
+            LoaderConfig {
+                seed: 3,
+                ..LoaderConfig::train(2)
+            },
+        )
+        .unwrap(),
+        val: Loader::new(
+            Arc::new(RedDepthAt {
+                n: 2,
+                seed: 2,
+                size: 32,
+            }),
+            LoaderConfig::eval(2),
+        )
+        .unwrap(),
+    };
+    let info = DataInfo {
+        eval: EvalOptions {
+            max_depth: 10.0,
+            crop: fathom::nn::metrics::Crop::None,
+            ..EvalOptions::nyu()
+        },
+        protocol: "nyu".into(),
+        root: Default::default(),
+        max_depth: 10.0,
+        notes: vec![],
+    };
+    let cfg = TrainConfig {
+        epochs: 2,
+        batch_size: 2,
+        lr: 2e-4,
+        schedule: ScheduleKind::LinearDecay,
+        decay_epochs: 1,
+        val_every_steps: 6,
+        log_every_steps: 1,
+        ..config()
+    };
+    let task = |seed| Pix2PixTask::new((32, 32), 2e-4, 0.0, &mut Rng::seed(seed), &info).unwrap();
+    let (run_a, pa) = run_dir("pix2pix-straight");
+    let mut a = task(5);
+    let before = weights(&a);
+    let out = fit(&mut a, &d, &cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    assert_eq!(out.steps, 8);
+    let after = weights(&a);
+    let moved = |prefix: &str| {
+        before
+            .iter()
+            .zip(&after)
+            .any(|((n, x), (_, y))| n.starts_with(prefix) && x != y)
+    };
+    assert!(moved("netG.") && moved("netD."), "both networks train");
+    assert!(
+        named_parameters(a.module())
+            .iter()
+            .all(|(_, p)| p.trainable()),
+        "the discriminator is trainable again after the generator's update"
+    );
+    let rows = run_a.read_metrics().unwrap();
+    for part in ["d_loss", "g_gan", "g_l1"] {
+        assert!(
+            rows.iter()
+                .any(|r| r.kind == "step"
+                    && r.values.iter().any(|(k, v)| k == part && v.is_finite())),
+            "{part} logged"
+        );
+    }
+    let (run_b, pb) = run_dir("pix2pix-resumed");
+    let stopper = FitOptions {
+        resume: false,
+        ..opts()
+    };
+    let flag = stopper.stop.clone();
+    let mut b = task(5);
+    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
+        if step == 6 {
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 6));
+    let mut c = task(77);
+    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    assert_eq!(weights(&a), weights(&c), "resumed weights differ");
+    let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
 }

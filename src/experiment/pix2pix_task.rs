@@ -1,0 +1,247 @@
+//! Pix2Pix (seed 002's first network) as a task: the U-Net generator turns the RGB image into an
+//! 8-bit-style depth image, the PatchGAN judges (image, depth image) pairs, and each training
+//! step is the original repository's `optimize_parameters` — the discriminator's update, then the
+//! generator's with the discriminator frozen — through the trainer's custom step, with both Adam
+//! optimizers' state in the resumable checkpoint.
+//!
+//! Choices of ours where the paper and the original are silent, each in a doc comment below: the
+//! depth image's encoding, the far value for invalid pixels, the generator's depth for inputs
+//! smaller than 256.
+
+use fathom_autograd::{Grads, Var};
+use fathom_data::Batch;
+use fathom_models::pix2pix::{GanNorm, NLayerDiscriminator, UnetGenerator};
+use fathom_nn::loss::gan::{gan_loss, GanMode};
+use fathom_nn::metrics::EvalOptions;
+use fathom_nn::optim::{Adam, AdamConfig, Optimizer};
+use fathom_nn::{named_parameters, set_trainable, Forward, Module};
+use fathom_tensor::{ensure, Error, Result, Rng, Tensor};
+
+use super::data::DataInfo;
+use crate::train::{LossOutput, StepOutcome, Task};
+
+/// pix2pix's `--lambda_L1`.
+pub const LAMBDA_L1: f64 = 100.0;
+
+/// The generator's levels for an `h × w` input **[ours below 256]**: `unet_256`'s 8 where both
+/// sides allow, else as many as the smaller side halves to 1 (`unet_128` has 7); the sides must
+/// be multiples of 2^levels, and at least 32.
+pub fn generator_levels(h: usize, w: usize) -> Result<usize> {
+    let side = h.min(w);
+    ensure!(
+        side >= 32,
+        "pix2pix",
+        "input {h}×{w}: both sides must be at least 32 (five U-Net levels)"
+    );
+    let levels = (usize::BITS - 1 - side.leading_zeros()).min(8) as usize;
+    let m = 1usize << levels;
+    ensure!(
+        h % m == 0 && w % m == 0,
+        "pix2pix",
+        "input {h}×{w}: its {levels}-level U-Net needs both sides to be multiples of {m}"
+    );
+    Ok(levels)
+}
+
+/// The generator and the discriminator as one module (`netG.…`, `netD.…`), so the trainer's
+/// checkpoints hold both.
+pub struct Pix2PixNets {
+    /// `netG`: `UnetGenerator`, 3 → 3 channels.
+    pub g: UnetGenerator,
+    /// `netD`: the PatchGAN on the image and the depth image (6 channels).
+    pub d: NLayerDiscriminator,
+}
+
+impl Module for Pix2PixNets {
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module)) {
+        f("netG", &self.g);
+        f("netD", &self.d);
+    }
+}
+
+/// Pix2Pix trained on (RGB, depth) pairs as the original trains its (A, B) pairs.
+pub struct Pix2PixTask {
+    nets: Pix2PixNets,
+    opt_g: Adam<f32>,
+    opt_d: Adam<f32>,
+    /// The rate both optimizers start at (the trainer's `lr_scale` multiplies it).
+    lr: f64,
+    max_depth: f32,
+    eval: EvalOptions,
+}
+
+/// pix2pix's Adam: β = (0.5, 0.999), no weight decay.
+fn gan_adam(params: Vec<fathom_nn::Param<f32>>, lr: f64) -> Adam<f32> {
+    Adam::new(
+        params,
+        AdamConfig {
+            beta1: 0.5,
+            beta2: 0.999,
+            ..AdamConfig::adam(lr)
+        },
+    )
+}
+
+impl Pix2PixTask {
+    /// A randomly initialised Pix2Pix (`init_type normal 0.02`) for `h × w` inputs, both
+    /// optimizers at `lr` (pix2pix: 2e-4), depth images spanning `0..max_depth` metres (0 = the
+    /// data's maximum depth).
+    pub fn new(
+        (h, w): (usize, usize),
+        lr: f64,
+        max_depth: f64,
+        rng: &mut Rng,
+        info: &DataInfo,
+    ) -> Result<Self> {
+        let levels = generator_levels(h, w)?;
+        let g = UnetGenerator::new(3, 3, levels, 64, GanNorm::Batch, true, rng)?;
+        let d = NLayerDiscriminator::patch_gan(6, GanNorm::Batch, rng);
+        let params = |m: &dyn Module| named_parameters(m).into_iter().map(|(_, p)| p).collect();
+        Ok(Pix2PixTask {
+            opt_g: gan_adam(params(&g), lr),
+            opt_d: gan_adam(params(&d), lr),
+            nets: Pix2PixNets { g, d },
+            lr,
+            max_depth: info.model_max_depth(max_depth)? as f32,
+            eval: info.eval.clone(),
+        })
+    }
+
+    /// The generator's input: the RGB image in [−1, 1] (pix2pix's `Normalize(0.5, 0.5)`).
+    fn input(batch: &Batch) -> Var<f32> {
+        Var::constant(batch.rgb.mul_scalar(2.0).add_scalar(-1.0))
+    }
+
+    /// The depth image B: `2·d/max_depth − 1` in three equal channels **[ours: the paper trains on
+    /// 8-bit depth images without giving their encoding; linear in depth up to the data's
+    /// maximum, an RGB image as pix2pix reads one]**; invalid pixels (sky, beyond range) at the
+    /// far value 1 **[ours: an 8-bit depth image has no hole value]**.
+    fn target(&self, batch: &Batch) -> Result<Tensor<f32>> {
+        let scale = 2.0 / self.max_depth;
+        let v: Vec<f32> = batch
+            .depth
+            .data()
+            .iter()
+            .zip(batch.mask.data())
+            .map(|(&d, &m)| {
+                if m > 0.5 {
+                    (d * scale - 1.0).clamp(-1.0, 1.0)
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let one = Tensor::from_vec(v, batch.depth.shape())?;
+        Tensor::concat(&[&one, &one, &one], 1)
+    }
+
+    /// One step of the original's `optimize_parameters` at `lr_scale` × the base rate.
+    fn gan_step(&mut self, batch: &Batch, lr_scale: f64) -> Result<StepOutcome> {
+        let lr = self.lr * lr_scale;
+        for opt in [&mut self.opt_g, &mut self.opt_d] {
+            opt.set_lr(lr);
+        }
+        let (g, d) = (&self.nets.g, &self.nets.d);
+        let a = Self::input(batch);
+        let b = Var::constant(self.target(batch)?);
+        let fake = g.forward(&a)?;
+        // The discriminator: ½ [GAN(D(A, G(A)), fake) + GAN(D(A, B), real)], G(A) detached.
+        set_trainable(d, "", true);
+        let fake_pair = Var::concat(&[&a, &Var::constant(fake.value().clone())], 1)?;
+        let real_pair = Var::concat(&[&a, &b], 1)?;
+        let d_fake = gan_loss(&d.forward(&fake_pair)?, false, GanMode::Vanilla)?;
+        let d_real = gan_loss(&d.forward(&real_pair)?, true, GanMode::Vanilla)?;
+        let loss_d = d_fake.add(&d_real)?.mul_scalar(0.5);
+        self.opt_d.step(&loss_d.backward()?)?;
+        // The generator, the discriminator's parameters frozen (`set_requires_grad(netD, False)`):
+        // GAN(D(A, G(A)), real) + λ·mean |G(A) − B|.
+        set_trainable(d, "", false);
+        let generator_step = || -> Result<(Grads<f32>, [f64; 3])> {
+            let g_gan = gan_loss(
+                &d.forward(&Var::concat(&[&a, &fake], 1)?)?,
+                true,
+                GanMode::Vanilla,
+            )?;
+            let g_l1 = fake.sub(&b)?.abs().mean_all().mul_scalar(LAMBDA_L1 as f32);
+            let loss_g = g_gan.add(&g_l1)?;
+            let parts = [&loss_d, &g_gan, &g_l1].map(|v| v.value().data()[0] as f64);
+            Ok((loss_g.backward()?, parts))
+        };
+        let result = generator_step();
+        set_trainable(d, "", true);
+        let (grads, [loss_d, g_gan, g_l1]) = result?;
+        self.opt_g.step(&grads)?;
+        Ok(StepOutcome {
+            loss: g_gan + g_l1,
+            parts: vec![
+                ("d_loss".into(), loss_d),
+                ("g_gan".into(), g_gan),
+                ("g_l1".into(), g_l1),
+            ],
+        })
+    }
+}
+
+impl Task for Pix2PixTask {
+    fn name(&self) -> String {
+        "pix2pix".into()
+    }
+    fn module(&self) -> &dyn Module<f32> {
+        &self.nets
+    }
+    /// Not used: [`Task::custom_step`] trains both networks.
+    fn loss(&mut self, _batch: &Batch) -> Result<LossOutput> {
+        Err(Error::invalid(
+            "pix2pix",
+            "trains through its own step (generator and discriminator); there is no single loss",
+        ))
+    }
+    /// Metres: the mean of the generator's three channels mapped back from [−1, 1].
+    fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
+        let y = self.nets.g.forward(&Self::input(batch))?;
+        let m = y.value().mean(&[1], true)?;
+        Ok(m.add_scalar(1.0).mul_scalar(self.max_depth / 2.0))
+    }
+    fn eval_options(&self) -> EvalOptions {
+        self.eval.clone()
+    }
+    fn custom_step(
+        &mut self,
+        batch: &Batch,
+        _step: u64,
+        lr_scale: f64,
+    ) -> Option<Result<StepOutcome>> {
+        Some(self.gan_step(batch, lr_scale))
+    }
+    /// Both Adam optimizers: `g.…` and `d.…`.
+    fn optimizer_state(&self) -> Vec<(String, Tensor<f32>)> {
+        let named = |p: &str, o: &Adam<f32>| -> Vec<(String, Tensor<f32>)> {
+            o.state()
+                .into_iter()
+                .map(|(k, t)| (format!("{p}{k}"), t))
+                .collect()
+        };
+        let mut s = named("g.", &self.opt_g);
+        s.extend(named("d.", &self.opt_d));
+        s
+    }
+    fn load_optimizer_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
+        let part = |p: &str| -> Vec<(String, Tensor<f32>)> {
+            state
+                .iter()
+                .filter_map(|(k, t)| k.strip_prefix(p).map(|k| (k.to_string(), t.clone())))
+                .collect()
+        };
+        if let Some((k, _)) = state
+            .iter()
+            .find(|(k, _)| !k.starts_with("g.") && !k.starts_with("d."))
+        {
+            return Err(Error::invalid(
+                "resume",
+                format!("pix2pix: optimizer state {k} belongs to neither network"),
+            ));
+        }
+        self.opt_g.load_state(&part("g."))?;
+        self.opt_d.load_state(&part("d."))
+    }
+}
