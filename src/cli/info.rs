@@ -264,7 +264,11 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
         .map(|(_, p)| p)
         .collect();
     let mut opt = Adam::new(params, AdamConfig::adam(1e-5));
+    // A task with its own step (a GAN: both networks' updates) is timed through it.
     let mut step = || -> Result<()> {
+        if let Some(outcome) = task.custom_step(&batch, 0, 1.0) {
+            return outcome.map(|_| ());
+        }
         let out = task.loss(&batch)?;
         let g = out.loss.backward()?;
         region("adam step", || opt.step(&g))

@@ -32,6 +32,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "fixtures"))
 from kd_nets import GuideDepth, KdStudent, UwDepth  # noqa: E402
 from make_fastdepth_fixtures import MobileNetSkipAdd  # noqa: E402
+from make_gan_fixtures import NLayerDiscriminator, UnetGenerator, norm_layer  # noqa: E402
 
 
 class UwDepthDepth(torch.nn.Module):
@@ -84,7 +85,49 @@ def unet(arch, h, w):
                              self_attention=True, y_range=(0.0, 10.0))
 
 
+class Pix2Pix(torch.nn.Module):
+    """The original's pix2pix defaults: unet_256 (as many levels as the input allows, as
+    fathom's task) with dropout, the 6-channel PatchGAN, both with batch norm. `forward` is the
+    generator (inference); `train_step` is `optimize_parameters` (D, then G with D frozen)."""
+
+    def __init__(self, h, w):
+        super().__init__()
+        levels = min(8, min(h, w).bit_length() - 1)
+        self.netG = UnetGenerator(3, 3, levels, 64, norm_layer("batch"), use_dropout=True)
+        self.netD = NLayerDiscriminator(6, 64, 3, norm_layer("batch"))
+        for m in self.modules():
+            if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+                torch.nn.init.normal_(m.weight, 0.0, 0.02)
+                if m.bias is not None:
+                    torch.nn.init.zeros_(m.bias)
+        betas = (0.5, 0.999)
+        self.opt_g = torch.optim.Adam(self.netG.parameters(), lr=2e-4, betas=betas)
+        self.opt_d = torch.optim.Adam(self.netD.parameters(), lr=2e-4, betas=betas)
+
+    def forward(self, a):
+        return self.netG(a)
+
+    def train_step(self, a, b):
+        bce = torch.nn.functional.binary_cross_entropy_with_logits
+        fake = self.netG(a)
+        for p in self.netD.parameters():
+            p.requires_grad_(True)
+        self.opt_d.zero_grad(set_to_none=True)
+        pf = self.netD(torch.cat([a, fake.detach()], 1))
+        pr = self.netD(torch.cat([a, b], 1))
+        (0.5 * (bce(pf, torch.zeros_like(pf)) + bce(pr, torch.ones_like(pr)))).backward()
+        self.opt_d.step()
+        for p in self.netD.parameters():
+            p.requires_grad_(False)
+        self.opt_g.zero_grad(set_to_none=True)
+        pf = self.netD(torch.cat([a, fake], 1))
+        (bce(pf, torch.ones_like(pf)) + 100.0 * (fake - b).abs().mean()).backward()
+        self.opt_g.step()
+
+
 def build(name, variant="", h=224, w=224):
+    if name == "pix2pix":
+        return Pix2Pix(h, w)
     if name in ("unet-resnet34", "unet-resnet50"):
         return unet(name[len("unet-"):], h, w)
     if name == "kd-student":
@@ -98,7 +141,7 @@ def build(name, variant="", h=224, w=224):
     if name == "uwdepth":
         return UwDepthDepth()
     raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
-                     "kd-student, unet-resnet34, unet-resnet50)")
+                     "kd-student, unet-resnet34, unet-resnet50, pix2pix)")
 
 
 def inputs(name, n, h, w):
@@ -176,6 +219,10 @@ def main():
     opt = torch.optim.Adam(model.parameters(), lr=1e-5)
 
     def step():
+        if a.model == "pix2pix":
+            # A: the image in [-1, 1]; B: a depth image in three channels.
+            model.train_step(batch[0] * 2 - 1, (target / 5 - 1).expand(-1, 3, -1, -1))
+            return
         opt.zero_grad(set_to_none=True)
         y = model(*batch)
         kd = 0.0
