@@ -13,7 +13,7 @@ use crate::train::TrainConfig;
 #[serde(deny_unknown_fields, default)]
 pub struct ModelConfig {
     /// Registry name (`fathom info` lists them): `fastdepth`, `guidedepth`, `guidedepth-s`,
-    /// `uwdepth`, `kd-student`, `unet-resnet34`, `unet-resnet50`, `pix2pix`.
+    /// `uwdepth`, `kd-student`, `unet-resnet34`, `unet-resnet50`, `pix2pix`, `cyclegan`.
     pub name: String,
     /// Initial weights (safetensors with the model's PyTorch names), loaded strictly; empty = none.
     pub weights: String,

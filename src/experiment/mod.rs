@@ -3,8 +3,10 @@
 //! the example binaries are thin layers over this module.
 
 pub mod config;
+pub mod cyclegan_task;
 pub mod data;
 pub mod guidedepth_task;
+pub mod image_pool;
 pub mod kd_recipe;
 pub mod kd_tasks;
 pub mod pix2pix_task;

@@ -43,6 +43,29 @@ pub fn generator_levels(h: usize, w: usize) -> Result<usize> {
     Ok(levels)
 }
 
+/// The depth image B of a batch: `2·d/max_depth − 1` in three equal channels **[ours: the paper
+/// trains on 8-bit depth images without giving their encoding; linear in depth up to the data's
+/// maximum, an RGB image as pix2pix reads one]**; invalid pixels (sky, beyond range) at the far
+/// value 1 **[ours: an 8-bit depth image has no hole value]**.
+pub fn depth_image(batch: &Batch, max_depth: f32) -> Result<Tensor<f32>> {
+    let scale = 2.0 / max_depth;
+    let v: Vec<f32> = batch
+        .depth
+        .data()
+        .iter()
+        .zip(batch.mask.data())
+        .map(|(&d, &m)| {
+            if m > 0.5 {
+                (d * scale - 1.0).clamp(-1.0, 1.0)
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let one = Tensor::from_vec(v, batch.depth.shape())?;
+    Tensor::concat(&[&one, &one, &one], 1)
+}
+
 /// The generator and the discriminator as one module (`netG.…`, `netD.…`), so the trainer's
 /// checkpoints hold both.
 pub struct Pix2PixNets {
@@ -112,27 +135,8 @@ impl Pix2PixTask {
         Var::constant(batch.rgb.mul_scalar(2.0).add_scalar(-1.0))
     }
 
-    /// The depth image B: `2·d/max_depth − 1` in three equal channels **[ours: the paper trains on
-    /// 8-bit depth images without giving their encoding; linear in depth up to the data's
-    /// maximum, an RGB image as pix2pix reads one]**; invalid pixels (sky, beyond range) at the
-    /// far value 1 **[ours: an 8-bit depth image has no hole value]**.
     fn target(&self, batch: &Batch) -> Result<Tensor<f32>> {
-        let scale = 2.0 / self.max_depth;
-        let v: Vec<f32> = batch
-            .depth
-            .data()
-            .iter()
-            .zip(batch.mask.data())
-            .map(|(&d, &m)| {
-                if m > 0.5 {
-                    (d * scale - 1.0).clamp(-1.0, 1.0)
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        let one = Tensor::from_vec(v, batch.depth.shape())?;
-        Tensor::concat(&[&one, &one, &one], 1)
+        depth_image(batch, self.max_depth)
     }
 
     /// One step of the original's `optimize_parameters` at `lr_scale` × the base rate.
@@ -214,7 +218,7 @@ impl Task for Pix2PixTask {
         Some(self.gan_step(batch, lr_scale))
     }
     /// Both Adam optimizers: `g.…` and `d.…`.
-    fn optimizer_state(&self) -> Vec<(String, Tensor<f32>)> {
+    fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
         let named = |p: &str, o: &Adam<f32>| -> Vec<(String, Tensor<f32>)> {
             o.state()
                 .into_iter()
@@ -225,7 +229,7 @@ impl Task for Pix2PixTask {
         s.extend(named("d.", &self.opt_d));
         s
     }
-    fn load_optimizer_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
+    fn load_training_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
         let part = |p: &str| -> Vec<(String, Tensor<f32>)> {
             state
                 .iter()

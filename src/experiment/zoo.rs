@@ -50,6 +50,10 @@ pub const MODELS: &[(&str, &str)] = &[
         "pix2pix",
         "Pix2Pix (seed 002): the unet_256 generator (fewer levels below 256² inputs) on RGB → depth image and the 70×70 PatchGAN, 54.4 M + 2.8 M; vanilla GAN + 100·L1, Adam β (0.5, 0.999), D then G each step",
     ),
+    (
+        "cyclegan",
+        "CycleGAN (seed 002): two resnet_9blocks generators (RGB ↔ depth image) and two instance-norm PatchGANs, 2 × 11.4 M + 2 × 2.8 M; LSGAN, cycle λ 10, identity 0.5, 50-image pools, G then D each step",
+    ),
 ];
 
 /// FastDepth trained with a masked L1 loss on metres (the original's criterion).
@@ -196,6 +200,13 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
             Box::new(UnetTask::new(depth, size, m.max_depth, &mut rng, info)?)
         }
         "pix2pix" => Box::new(super::pix2pix_task::Pix2PixTask::new(
+            (cfg.data.height, cfg.data.width),
+            cfg.train.lr,
+            m.max_depth,
+            &mut rng,
+            info,
+        )?),
+        "cyclegan" => Box::new(super::cyclegan_task::CycleGanTask::new(
             (cfg.data.height, cfg.data.width),
             cfg.train.lr,
             m.max_depth,

@@ -1,21 +1,22 @@
-//! The optimizer state a resumable checkpoint holds: the trainer's optimizer and the optimizers a
-//! task steps itself ([`Task::custom_step`](super::Task::custom_step), a GAN's generator and
-//! discriminator), as one [`Optimizer`] for `save_training` / `load_training`.
+//! The optimizer state a resumable checkpoint holds: the trainer's optimizer and the training
+//! state a task keeps itself (the optimizers it steps in
+//! [`Task::custom_step`](super::Task::custom_step), a GAN's image pool), as one [`Optimizer`]
+//! for `save_training` / `load_training`.
 
 use fathom_autograd::Grads;
 use fathom_nn::optim::{Optimizer, ParamGroup};
 use fathom_tensor::{Result, Tensor};
 
-/// Prefix of the task's own optimizer slots in the checkpoint (`optim.task.<slot>`).
+/// Prefix of the task's own state in the checkpoint (`optim.task.<name>`).
 const TASK: &str = "task.";
 
-/// The trainer's optimizer (`main`) with the task's optimizer state (`task`) under [`TASK`]:
+/// The trainer's optimizer (`main`) with the task's training state (`task`) under [`TASK`]:
 /// updates and groups are `main`'s; `state` writes both, `load_state` restores `main` and leaves
-/// the task's part in `task` for [`Task::load_optimizer_state`](super::Task::load_optimizer_state).
+/// the task's part in `task` for [`Task::load_training_state`](super::Task::load_training_state).
 pub(crate) struct Checkpointed<'a> {
     /// The trainer's optimizer.
     pub main: &'a mut dyn Optimizer<f32>,
-    /// The task's optimizer state: what [`Task::optimizer_state`](super::Task::optimizer_state)
+    /// The task's training state: what [`Task::training_state`](super::Task::training_state)
     /// returned before a save, what the checkpoint held after a load.
     pub task: Vec<(String, Tensor<f32>)>,
 }

@@ -69,16 +69,17 @@ pub trait Task {
         None
     }
 
-    /// The state of the optimizers the task steps itself in [`Task::custom_step`] (a GAN's
-    /// generator and discriminator optimizers), under names unique among them; the trainer
-    /// keeps it in the resumable checkpoint beside its own optimizer's. Empty by default.
-    fn optimizer_state(&self) -> Vec<(String, Tensor<f32>)> {
+    /// The training state the task keeps outside its module — the optimizers it steps itself in
+    /// [`Task::custom_step`] (a GAN's generator and discriminator optimizers), a GAN's image
+    /// pool — under names unique among them; the trainer keeps it in the resumable checkpoint
+    /// beside its own optimizer's state. Empty by default.
+    fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
         vec![]
     }
 
-    /// Restores what [`Task::optimizer_state`] returned when a run resumes; fails naming a
+    /// Restores what [`Task::training_state`] returned when a run resumes; fails naming a
     /// missing or mis-shaped entry. The default accepts only an empty list.
-    fn load_optimizer_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
+    fn load_training_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
         match state.first() {
             None => Ok(()),
             Some((k, _)) => Err(fathom_tensor::Error::invalid(

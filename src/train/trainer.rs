@@ -261,7 +261,7 @@ impl<'a> Fit<'a> {
             };
             self.progress = load_training(&run.last_checkpoint(), self.task.module(), &mut opts)?;
             let task_state = opts.task;
-            self.task.load_optimizer_state(&task_state)?;
+            self.task.load_training_state(&task_state)?;
             if let Ok(text) = std::fs::read_to_string(run.trainer_state()) {
                 self.state = serde_json::from_str(&text).map_err(|e| {
                     Error::invalid("resume", format!("{}: {e}", run.trainer_state().display()))
@@ -614,7 +614,7 @@ impl<'a> Fit<'a> {
             self.task.module(),
             &Checkpointed {
                 main: self.opt.as_mut(),
-                task: self.task.optimizer_state(),
+                task: self.task.training_state(),
             },
             &self.progress,
         )?;

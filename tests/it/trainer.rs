@@ -829,16 +829,8 @@ fn the_validation_loss_is_the_batch_size_weighted_mean() {
     let _ = std::fs::remove_dir_all(p);
 }
 
-/// Pix2Pix through the trainer's custom step: the discriminator's and the generator's updates
-/// each step (their losses logged), both Adam optimizers' state in the checkpoint, so a run
-/// stopped mid-way resumes to the uninterrupted run's weights (dropout generators and BatchNorm
-/// statistics included) under pix2pix's linear decay; the discriminator trains again after each
-/// generator update.
-#[test]
-fn a_pix2pix_run_resumes_exactly() {
-    use fathom::experiment::data::DataInfo;
-    use fathom::experiment::pix2pix_task::Pix2PixTask;
-    let d = TrainData {
+fn gan_data() -> TrainData {
+    TrainData {
         train: Loader::new(
             Arc::new(RedDepthAt {
                 n: 8,
@@ -860,8 +852,11 @@ fn a_pix2pix_run_resumes_exactly() {
             LoaderConfig::eval(2),
         )
         .unwrap(),
-    };
-    let info = DataInfo {
+    }
+}
+
+fn gan_info() -> fathom::experiment::data::DataInfo {
+    fathom::experiment::data::DataInfo {
         eval: EvalOptions {
             max_depth: 10.0,
             crop: fathom::nn::metrics::Crop::None,
@@ -871,8 +866,12 @@ fn a_pix2pix_run_resumes_exactly() {
         root: Default::default(),
         max_depth: 10.0,
         notes: vec![],
-    };
-    let cfg = TrainConfig {
+    }
+}
+
+/// pix2pix's schedule, validating (and so able to stop) at step 6 of 8.
+fn gan_config() -> TrainConfig {
+    TrainConfig {
         epochs: 2,
         batch_size: 2,
         lr: 2e-4,
@@ -881,13 +880,78 @@ fn a_pix2pix_run_resumes_exactly() {
         val_every_steps: 6,
         log_every_steps: 1,
         ..config()
-    };
-    let task = |seed| Pix2PixTask::new((32, 32), 2e-4, 0.0, &mut Rng::seed(seed), &info).unwrap();
-    let (run_a, pa) = run_dir("pix2pix-straight");
-    let mut a = task(5);
-    let before = weights(&a);
+    }
+}
+
+/// Runs `make()`'s task straight through and again stopped at step 6 and resumed by a fresh
+/// task; the weights must agree. Returns the straight run's task and its metric rows.
+fn gan_resume_case<T: Task>(name: &str, make: &dyn Fn(u64) -> T) -> (T, Vec<MetricRow>) {
+    let (d, cfg) = (gan_data(), gan_config());
+    let (run_a, pa) = run_dir(&format!("{name}-straight"));
+    let mut a = make(5);
     let out = fit(&mut a, &d, &cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
     assert_eq!(out.steps, 8);
+    let rows = run_a.read_metrics().unwrap();
+    let (run_b, pb) = run_dir(&format!("{name}-resumed"));
+    let stopper = FitOptions {
+        resume: false,
+        ..opts()
+    };
+    let flag = stopper.stop.clone();
+    let mut b = make(5);
+    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
+        if step == 6 {
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 6));
+    let mut c = make(77);
+    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    assert_eq!(weights(&a), weights(&c), "{name}: resumed weights differ");
+    let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
+    (a, rows)
+}
+
+fn logged(rows: &[MetricRow], part: &str) -> bool {
+    rows.iter()
+        .any(|r| r.kind == "step" && r.values.iter().any(|(k, v)| k == part && v.is_finite()))
+}
+
+/// CycleGAN through the trainer's custom step: both generators' update, then both
+/// discriminators' on pooled fakes; the optimizers and the pools (small here, so that they fill
+/// and swap within the run) in the checkpoint, so a stopped run resumes exactly.
+#[test]
+fn a_cyclegan_run_resumes_exactly() {
+    use fathom::experiment::cyclegan_task::CycleGanTask;
+    let info = gan_info();
+    let make = |seed| {
+        CycleGanTask::new((32, 32), 2e-4, 0.0, &mut Rng::seed(seed), &info)
+            .unwrap()
+            .with_pool_size(3, 11)
+    };
+    let (task, rows) = gan_resume_case("cyclegan", &make);
+    for part in ["g_a", "cycle_a", "idt_b", "d_a", "d_b"] {
+        assert!(logged(&rows, part), "{part} logged");
+    }
+    assert!(named_parameters(task.module())
+        .iter()
+        .all(|(_, p)| p.trainable()));
+}
+
+/// Pix2Pix through the trainer's custom step: the discriminator's and the generator's updates
+/// each step (their losses logged), both Adam optimizers' state in the checkpoint, so a run
+/// stopped mid-way resumes to the uninterrupted run's weights (dropout generators and BatchNorm
+/// statistics included) under pix2pix's linear decay; the discriminator trains again after each
+/// generator update.
+#[test]
+fn a_pix2pix_run_resumes_exactly() {
+    use fathom::experiment::pix2pix_task::Pix2PixTask;
+    let info = gan_info();
+    let make = |seed| Pix2PixTask::new((32, 32), 2e-4, 0.0, &mut Rng::seed(seed), &info).unwrap();
+    let before = weights(&make(5));
+    let (a, rows) = gan_resume_case("pix2pix", &make);
     let after = weights(&a);
     let moved = |prefix: &str| {
         before
@@ -902,32 +966,7 @@ fn a_pix2pix_run_resumes_exactly() {
             .all(|(_, p)| p.trainable()),
         "the discriminator is trainable again after the generator's update"
     );
-    let rows = run_a.read_metrics().unwrap();
     for part in ["d_loss", "g_gan", "g_l1"] {
-        assert!(
-            rows.iter()
-                .any(|r| r.kind == "step"
-                    && r.values.iter().any(|(k, v)| k == part && v.is_finite())),
-            "{part} logged"
-        );
+        assert!(logged(&rows, part), "{part} logged");
     }
-    let (run_b, pb) = run_dir("pix2pix-resumed");
-    let stopper = FitOptions {
-        resume: false,
-        ..opts()
-    };
-    let flag = stopper.stop.clone();
-    let mut b = task(5);
-    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
-        if step == 6 {
-            flag.store(true, std::sync::atomic::Ordering::SeqCst);
-        }
-        Ok(())
-    })
-    .unwrap();
-    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 6));
-    let mut c = task(77);
-    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
-    assert_eq!(weights(&a), weights(&c), "resumed weights differ");
-    let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
 }
