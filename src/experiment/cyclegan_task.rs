@@ -33,6 +33,9 @@ pub const LAMBDA_IDENTITY: f64 = 0.5;
 /// CycleGAN's `--pool_size`.
 pub const POOL_SIZE: usize = 50;
 
+/// A step's named loss values (logged to `metrics.csv`).
+type Parts = Vec<(String, f64)>;
+
 /// The four networks as one module (`netG_A`, `netG_B`, `netD_A`, `netD_B`, the original's
 /// names), so the trainer's checkpoints hold all of them.
 pub struct CycleGanNets {
@@ -144,7 +147,7 @@ impl CycleGanTask {
         // The generators, the discriminators frozen: LSGAN terms, cycle and identity terms.
         set_trainable(&n.d_a, "", false);
         set_trainable(&n.d_b, "", false);
-        let generators = || -> Result<(Grads<f32>, Vec<(String, f64)>)> {
+        let generators = || -> Result<(Grads<f32>, Parts)> {
             let idt_a = identity_loss(
                 &n.g_a.forward(&real_b)?,
                 &real_b,
