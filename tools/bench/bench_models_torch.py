@@ -32,7 +32,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "fixtures"))
 from kd_nets import GuideDepth, KdStudent, UwDepth  # noqa: E402
 from make_fastdepth_fixtures import MobileNetSkipAdd  # noqa: E402
-from make_gan_fixtures import NLayerDiscriminator, UnetGenerator, norm_layer  # noqa: E402
+from make_gan_fixtures import (NLayerDiscriminator, ResnetGenerator, UnetGenerator,  # noqa: E402
+                               norm_layer)
 
 
 class UwDepthDepth(torch.nn.Module):
@@ -125,9 +126,80 @@ class Pix2Pix(torch.nn.Module):
         self.opt_g.step()
 
 
+class CycleGan(torch.nn.Module):
+    """The original's CycleGAN defaults: two resnet_9blocks generators, two instance-norm
+    PatchGANs, 50-image pools. `forward` is G_A (inference); `train_step` is
+    `optimize_parameters` (G_A and G_B with the discriminators frozen, then D_A and D_B)."""
+
+    def __init__(self):
+        super().__init__()
+        inorm = norm_layer("instance")
+        self.netG_A = ResnetGenerator(3, 3, 64, inorm, n_blocks=9)
+        self.netG_B = ResnetGenerator(3, 3, 64, inorm, n_blocks=9)
+        self.netD_A = NLayerDiscriminator(3, 64, 3, inorm)
+        self.netD_B = NLayerDiscriminator(3, 64, 3, inorm)
+        for m in self.modules():
+            if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+                torch.nn.init.normal_(m.weight, 0.0, 0.02)
+                if m.bias is not None:
+                    torch.nn.init.zeros_(m.bias)
+        betas = (0.5, 0.999)
+        g = list(self.netG_A.parameters()) + list(self.netG_B.parameters())
+        d = list(self.netD_A.parameters()) + list(self.netD_B.parameters())
+        self.opt_g = torch.optim.Adam(g, lr=2e-4, betas=betas)
+        self.opt_d = torch.optim.Adam(d, lr=2e-4, betas=betas)
+        self.pools = ([], [])
+
+    def forward(self, a):
+        return self.netG_A(a)
+
+    def pool(self, i, fake):
+        out = []
+        for img in fake.detach().split(1):
+            p = self.pools[i]
+            if len(p) < 50:
+                p.append(img)
+                out.append(img)
+            elif torch.rand(1).item() > 0.5:
+                j = int(torch.randint(0, 50, (1,)).item())
+                out.append(p[j])
+                p[j] = img
+            else:
+                out.append(img)
+        return torch.cat(out)
+
+    def train_step(self, a, b):
+        mse = torch.nn.functional.mse_loss
+        l1 = torch.nn.functional.l1_loss
+        fake_b = self.netG_A(a)
+        rec_a = self.netG_B(fake_b)
+        fake_a = self.netG_B(b)
+        rec_b = self.netG_A(fake_a)
+        ds = list(self.netD_A.parameters()) + list(self.netD_B.parameters())
+        for p in ds:
+            p.requires_grad_(False)
+        self.opt_g.zero_grad(set_to_none=True)
+        pa, pb = self.netD_A(fake_b), self.netD_B(fake_a)
+        loss = (mse(pa, torch.ones_like(pa)) + mse(pb, torch.ones_like(pb))
+                + 10 * l1(rec_a, a) + 10 * l1(rec_b, b)
+                + 5 * l1(self.netG_A(b), b) + 5 * l1(self.netG_B(a), a))
+        loss.backward()
+        self.opt_g.step()
+        for p in ds:
+            p.requires_grad_(True)
+        self.opt_d.zero_grad(set_to_none=True)
+        for d, real, fake in ((self.netD_A, b, self.pool(1, fake_b)),
+                              (self.netD_B, a, self.pool(0, fake_a))):
+            pr, pf = d(real), d(fake)
+            (0.5 * (mse(pr, torch.ones_like(pr)) + mse(pf, torch.zeros_like(pf)))).backward()
+        self.opt_d.step()
+
+
 def build(name, variant="", h=224, w=224):
     if name == "pix2pix":
         return Pix2Pix(h, w)
+    if name == "cyclegan":
+        return CycleGan()
     if name in ("unet-resnet34", "unet-resnet50"):
         return unet(name[len("unet-"):], h, w)
     if name == "kd-student":
@@ -141,7 +213,7 @@ def build(name, variant="", h=224, w=224):
     if name == "uwdepth":
         return UwDepthDepth()
     raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
-                     "kd-student, unet-resnet34, unet-resnet50, pix2pix)")
+                     "kd-student, unet-resnet34, unet-resnet50, pix2pix, cyclegan)")
 
 
 def inputs(name, n, h, w):
@@ -219,7 +291,7 @@ def main():
     opt = torch.optim.Adam(model.parameters(), lr=1e-5)
 
     def step():
-        if a.model == "pix2pix":
+        if a.model in ("pix2pix", "cyclegan"):
             # A: the image in [-1, 1]; B: a depth image in three channels.
             model.train_step(batch[0] * 2 - 1, (target / 5 - 1).expand(-1, 3, -1, -1))
             return

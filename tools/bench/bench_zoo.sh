@@ -9,7 +9,7 @@
 #
 # Usage: tools/bench/bench_zoo.sh [--repeat K] [--out FILE.jsonl] [--models a,b | --kd | --unet | --gan | --all]
 #   (default: the four networks; --kd: the six KD student variants; --unet: the two U-Nets;
-#   --gan: Pix2Pix (the step: both networks' updates); --all: all of them)
+#   --gan: Pix2Pix and CycleGAN (the step: every network's update); --all: all of them)
 # Environment: FATHOM_TORCH_PY (default ~/fathom-torch/bin/python), RAYON_NUM_THREADS (default
 # nproc), FATHOM_SIMD=avx2|portable to force a lower instruction set for fathom.
 set -euo pipefail
@@ -24,7 +24,7 @@ kd_models+=",kd-student/kd-gtm-glfm-paper:224x224"
 # fastai's Dynamic U-Nets (seed 001), at the thesis's 224×224.
 unet_models="unet-resnet34:224x224,unet-resnet50:224x224"
 # Seed 002's GANs at the original's 256×256.
-gan_models="pix2pix:256x256"
+gan_models="pix2pix:256x256,cyclegan:256x256"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --repeat) repeat="$2"; shift 2 ;;
