@@ -9,6 +9,7 @@ pub mod guidedepth_task;
 pub mod image_pool;
 pub mod kd_recipe;
 pub mod kd_tasks;
+pub mod multiscale_task;
 pub mod pix2pix_task;
 pub mod run;
 pub mod unet_task;

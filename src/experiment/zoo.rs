@@ -51,6 +51,10 @@ pub const MODELS: &[(&str, &str)] = &[
         "Pix2Pix (seed 002): the unet_256 generator (fewer levels below 256² inputs) on RGB → depth image and the 70×70 PatchGAN, 54.4 M + 2.8 M; vanilla GAN + 100·L1, Adam β (0.5, 0.999), D then G each step",
     ),
     (
+        "multiscale",
+        "Eigen et al.'s multi-scale network (seed 002): coarse (5 convs + 2 FC over the whole image) and fine (3 convs on the image and the coarse map), 70.9 M at 228×304; log-depth, scale-invariant loss (eq. 8, λ 0.5); model.variant = coarse | fine | fine-dropout (the fine stages freeze the coarse net)",
+    ),
+    (
         "cyclegan",
         "CycleGAN (seed 002): two resnet_9blocks generators (RGB ↔ depth image) and two instance-norm PatchGANs, 2 × 11.4 M + 2 × 2.8 M; LSGAN, cycle λ 10, identity 0.5, 50-image pools, G then D each step",
     ),
@@ -203,6 +207,12 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
             (cfg.data.height, cfg.data.width),
             cfg.train.lr,
             m.max_depth,
+            &mut rng,
+            info,
+        )?),
+        "multiscale" => Box::new(super::multiscale_task::MultiScaleTask::new(
+            (cfg.data.height, cfg.data.width),
+            &m.variant,
             &mut rng,
             info,
         )?),

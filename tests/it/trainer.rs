@@ -970,3 +970,75 @@ fn a_pix2pix_run_resumes_exactly() {
         assert!(logged(&rows, part), "{part} logged");
     }
 }
+
+/// Eigen et al.'s two stages through the trainer: the coarse run trains only the coarse network,
+/// the fine run (from the coarse run's weights) only the fine one.
+#[test]
+fn the_multiscale_network_trains_coarse_then_fine() {
+    use fathom::experiment::multiscale_task::MultiScaleTask;
+    let info = gan_info();
+    let d = TrainData {
+        train: Loader::new(
+            Arc::new(RedDepthAt {
+                n: 4,
+                seed: 1,
+                size: 64,
+            }),
+            LoaderConfig::train(2),
+        )
+        .unwrap(),
+        val: Loader::new(
+            Arc::new(RedDepthAt {
+                n: 2,
+                seed: 2,
+                size: 64,
+            }),
+            LoaderConfig::eval(2),
+        )
+        .unwrap(),
+    };
+    let cfg = TrainConfig {
+        epochs: 1,
+        batch_size: 2,
+        lr: 1e-3,
+        ..config()
+    };
+    let changed = |before: &[(String, Vec<f32>)], after: &[(String, Vec<f32>)], prefix: &str| {
+        before
+            .iter()
+            .zip(after)
+            .filter(|((n, _), _)| n.starts_with(prefix))
+            .any(|((_, x), (_, y))| x != y)
+    };
+    let (run, p) = run_dir("multiscale-coarse");
+    let mut coarse = MultiScaleTask::new((64, 64), "coarse", &mut Rng::seed(3), &info).unwrap();
+    let before = weights(&coarse);
+    fit(&mut coarse, &d, &cfg, &run, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    let after_coarse = weights(&coarse);
+    assert!(changed(&before, &after_coarse, "coarse"));
+    assert!(
+        !changed(&before, &after_coarse, "fine"),
+        "the coarse stage leaves the fine net"
+    );
+    let mut fine = MultiScaleTask::new((64, 64), "fine", &mut Rng::seed(4), &info).unwrap();
+    fathom::nn::checkpoint::load(fine.module(), &run.best_weights(), true).unwrap();
+    let (run2, p2) = run_dir("multiscale-fine");
+    fit(&mut fine, &d, &cfg, &run2, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    let after_fine = weights(&fine);
+    let best = {
+        let t = MultiScaleTask::new((64, 64), "coarse", &mut Rng::seed(9), &info).unwrap();
+        fathom::nn::checkpoint::load(t.module(), &run.best_weights(), true).unwrap();
+        weights(&t)
+    };
+    assert!(
+        !changed(&best, &after_fine, "coarse"),
+        "the fine stage keeps the coarse net"
+    );
+    assert!(changed(&best, &after_fine, "fine"));
+    let e = MultiScaleTask::new((64, 64), "medium", &mut Rng::seed(4), &info)
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("coarse, fine or fine-dropout"), "{e}");
+    let _ = (std::fs::remove_dir_all(p), std::fs::remove_dir_all(p2));
+}
