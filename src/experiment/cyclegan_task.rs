@@ -6,7 +6,7 @@
 //! both pools in the resumable checkpoint.
 //!
 //! Choices of ours where the paper and the original are silent: the depth image's encoding
-//! (Pix2Pix's, [`super::pix2pix_task`]); B is each batch's own depth images (the data are
+//! ([`depth_image`], Pix2Pix's); B is each batch's own depth images (the data are
 //! paired; the original's unaligned loader would draw B at random).
 
 use fathom_autograd::{Grads, Var};
@@ -15,13 +15,15 @@ use fathom_models::cyclegan::ResnetGenerator;
 use fathom_models::pix2pix::{GanNorm, NLayerDiscriminator};
 use fathom_nn::loss::gan::{cycle_loss, gan_loss, identity_loss, GanMode};
 use fathom_nn::metrics::EvalOptions;
-use fathom_nn::optim::{Adam, AdamConfig, Optimizer};
+use fathom_nn::optim::{Adam, Optimizer};
 use fathom_nn::{named_parameters, set_trainable, Forward, Module, Param};
 use fathom_tensor::{ensure, Error, Result, Rng, Tensor};
 
 use super::data::DataInfo;
+use super::gan_common::{
+    check_prefixes, depth_from_image, depth_image, gan_adam, image_in_unit_range, prefixed, under,
+};
 use super::image_pool::ImagePool;
-use super::pix2pix_task::depth_image;
 use crate::train::{LossOutput, StepOutcome, Task};
 
 /// CycleGAN's `--lambda_A`, `--lambda_B` (cycle weights) and `--lambda_identity`.
@@ -76,18 +78,6 @@ fn params(ms: &[&dyn Module]) -> Vec<Param<f32>> {
         .collect()
 }
 
-/// CycleGAN's Adam: β = (0.5, 0.999), no weight decay.
-fn gan_adam(params: Vec<Param<f32>>, lr: f64) -> Adam<f32> {
-    Adam::new(
-        params,
-        AdamConfig {
-            beta1: 0.5,
-            beta2: 0.999,
-            ..AdamConfig::adam(lr)
-        },
-    )
-}
-
 impl CycleGanTask {
     /// CycleGAN's defaults (`resnet_9blocks` generators, instance-norm PatchGANs, `init_type
     /// normal 0.02`) for `h × w` inputs (multiples of 4), both optimizers at `lr` (2e-4), depth
@@ -138,7 +128,7 @@ impl CycleGanTask {
             opt.set_lr(lr);
         }
         let n = &self.nets;
-        let real_a = Var::constant(batch.rgb.mul_scalar(2.0).add_scalar(-1.0));
+        let real_a = Var::constant(image_in_unit_range(batch));
         let real_b = Var::constant(depth_image(batch, self.max_depth)?);
         let fake_b = n.g_a.forward(&real_a)?;
         let rec_a = n.g_b.forward(&fake_b)?;
@@ -226,10 +216,8 @@ impl Task for CycleGanTask {
     }
     /// Metres: the mean of G_A's three channels mapped back from [−1, 1].
     fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
-        let a = Var::constant(batch.rgb.mul_scalar(2.0).add_scalar(-1.0));
-        let y = self.nets.g_a.forward(&a)?;
-        let m = y.value().mean(&[1], true)?;
-        Ok(m.add_scalar(1.0).mul_scalar(self.max_depth / 2.0))
+        let a = Var::constant(image_in_unit_range(batch));
+        depth_from_image(self.nets.g_a.forward(&a)?.value(), self.max_depth)
     }
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
@@ -244,37 +232,16 @@ impl Task for CycleGanTask {
     }
     /// Both Adam optimizers (`g.…`, `d.…`) and both pools (`pool_a.…`, `pool_b.…`).
     fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
-        let named = |p: &str, o: &Adam<f32>| -> Vec<(String, Tensor<f32>)> {
-            o.state()
-                .into_iter()
-                .map(|(k, t)| (format!("{p}{k}"), t))
-                .collect()
-        };
-        let mut s = named("g.", &self.opt_g);
-        s.extend(named("d.", &self.opt_d));
+        let mut s = prefixed("g.", &self.opt_g);
+        s.extend(prefixed("d.", &self.opt_d));
         s.extend(self.pool_a.state("pool_a."));
         s.extend(self.pool_b.state("pool_b."));
         s
     }
     fn load_training_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
-        let known = ["g.", "d.", "pool_a.", "pool_b."];
-        if let Some((k, _)) = state
-            .iter()
-            .find(|(k, _)| !known.iter().any(|p| k.starts_with(p)))
-        {
-            return Err(Error::invalid(
-                "resume",
-                format!("cyclegan: training state {k} belongs to no network or pool"),
-            ));
-        }
-        let part = |p: &str| -> Vec<(String, Tensor<f32>)> {
-            state
-                .iter()
-                .filter_map(|(k, t)| k.strip_prefix(p).map(|k| (k.to_string(), t.clone())))
-                .collect()
-        };
-        self.opt_g.load_state(&part("g."))?;
-        self.opt_d.load_state(&part("d."))?;
+        check_prefixes("cyclegan", state, &["g.", "d.", "pool_a.", "pool_b."])?;
+        self.opt_g.load_state(&under("g.", state))?;
+        self.opt_d.load_state(&under("d.", state))?;
         self.pool_a.load_state("pool_a.", state)?;
         self.pool_b.load_state("pool_b.", state)
     }

@@ -5,6 +5,7 @@
 pub mod config;
 pub mod cyclegan_task;
 pub mod data;
+pub mod gan_common;
 pub mod guidedepth_task;
 pub mod image_pool;
 pub mod kd_recipe;

@@ -4,20 +4,23 @@
 //! generator's with the discriminator frozen — through the trainer's custom step, with both Adam
 //! optimizers' state in the resumable checkpoint.
 //!
-//! Choices of ours where the paper and the original are silent, each in a doc comment below: the
-//! depth image's encoding, the far value for invalid pixels, the generator's depth for inputs
-//! smaller than 256.
+//! Choices of ours where the paper and the original are silent, each in a doc comment: the depth
+//! image's encoding and the far value for invalid pixels ([`depth_image`]), the generator's depth
+//! for inputs smaller than 256 ([`generator_levels`]).
 
 use fathom_autograd::{Grads, Var};
 use fathom_data::Batch;
 use fathom_models::pix2pix::{GanNorm, NLayerDiscriminator, UnetGenerator};
 use fathom_nn::loss::gan::{gan_loss, GanMode};
 use fathom_nn::metrics::EvalOptions;
-use fathom_nn::optim::{Adam, AdamConfig, Optimizer};
+use fathom_nn::optim::{Adam, Optimizer};
 use fathom_nn::{named_parameters, set_trainable, Forward, Module};
 use fathom_tensor::{ensure, Error, Result, Rng, Tensor};
 
 use super::data::DataInfo;
+use super::gan_common::{
+    check_prefixes, depth_from_image, depth_image, gan_adam, image_in_unit_range, prefixed, under,
+};
 use crate::train::{LossOutput, StepOutcome, Task};
 
 /// pix2pix's `--lambda_L1`.
@@ -41,29 +44,6 @@ pub fn generator_levels(h: usize, w: usize) -> Result<usize> {
         "input {h}×{w}: its {levels}-level U-Net needs both sides to be multiples of {m}"
     );
     Ok(levels)
-}
-
-/// The depth image B of a batch: `2·d/max_depth − 1` in three equal channels **[ours: the paper
-/// trains on 8-bit depth images without giving their encoding; linear in depth up to the data's
-/// maximum, an RGB image as pix2pix reads one]**; invalid pixels (sky, beyond range) at the far
-/// value 1 **[ours: an 8-bit depth image has no hole value]**.
-pub fn depth_image(batch: &Batch, max_depth: f32) -> Result<Tensor<f32>> {
-    let scale = 2.0 / max_depth;
-    let v: Vec<f32> = batch
-        .depth
-        .data()
-        .iter()
-        .zip(batch.mask.data())
-        .map(|(&d, &m)| {
-            if m > 0.5 {
-                (d * scale - 1.0).clamp(-1.0, 1.0)
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    let one = Tensor::from_vec(v, batch.depth.shape())?;
-    Tensor::concat(&[&one, &one, &one], 1)
 }
 
 /// The generator and the discriminator as one module (`netG.…`, `netD.…`), so the trainer's
@@ -93,18 +73,6 @@ pub struct Pix2PixTask {
     eval: EvalOptions,
 }
 
-/// pix2pix's Adam: β = (0.5, 0.999), no weight decay.
-fn gan_adam(params: Vec<fathom_nn::Param<f32>>, lr: f64) -> Adam<f32> {
-    Adam::new(
-        params,
-        AdamConfig {
-            beta1: 0.5,
-            beta2: 0.999,
-            ..AdamConfig::adam(lr)
-        },
-    )
-}
-
 impl Pix2PixTask {
     /// A randomly initialised Pix2Pix (`init_type normal 0.02`) for `h × w` inputs, both
     /// optimizers at `lr` (pix2pix: 2e-4), depth images spanning `0..max_depth` metres (0 = the
@@ -130,15 +98,6 @@ impl Pix2PixTask {
         })
     }
 
-    /// The generator's input: the RGB image in [−1, 1] (pix2pix's `Normalize(0.5, 0.5)`).
-    fn input(batch: &Batch) -> Var<f32> {
-        Var::constant(batch.rgb.mul_scalar(2.0).add_scalar(-1.0))
-    }
-
-    fn target(&self, batch: &Batch) -> Result<Tensor<f32>> {
-        depth_image(batch, self.max_depth)
-    }
-
     /// One step of the original's `optimize_parameters` at `lr_scale` × the base rate.
     fn gan_step(&mut self, batch: &Batch, lr_scale: f64) -> Result<StepOutcome> {
         let lr = self.lr * lr_scale;
@@ -146,8 +105,8 @@ impl Pix2PixTask {
             opt.set_lr(lr);
         }
         let (g, d) = (&self.nets.g, &self.nets.d);
-        let a = Self::input(batch);
-        let b = Var::constant(self.target(batch)?);
+        let a = Var::constant(image_in_unit_range(batch));
+        let b = Var::constant(depth_image(batch, self.max_depth)?);
         let fake = g.forward(&a)?;
         // The discriminator: ½ [GAN(D(A, G(A)), fake) + GAN(D(A, B), real)], G(A) detached.
         set_trainable(d, "", true);
@@ -202,9 +161,8 @@ impl Task for Pix2PixTask {
     }
     /// Metres: the mean of the generator's three channels mapped back from [−1, 1].
     fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
-        let y = self.nets.g.forward(&Self::input(batch))?;
-        let m = y.value().mean(&[1], true)?;
-        Ok(m.add_scalar(1.0).mul_scalar(self.max_depth / 2.0))
+        let a = Var::constant(image_in_unit_range(batch));
+        depth_from_image(self.nets.g.forward(&a)?.value(), self.max_depth)
     }
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()
@@ -219,33 +177,13 @@ impl Task for Pix2PixTask {
     }
     /// Both Adam optimizers: `g.…` and `d.…`.
     fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
-        let named = |p: &str, o: &Adam<f32>| -> Vec<(String, Tensor<f32>)> {
-            o.state()
-                .into_iter()
-                .map(|(k, t)| (format!("{p}{k}"), t))
-                .collect()
-        };
-        let mut s = named("g.", &self.opt_g);
-        s.extend(named("d.", &self.opt_d));
+        let mut s = prefixed("g.", &self.opt_g);
+        s.extend(prefixed("d.", &self.opt_d));
         s
     }
     fn load_training_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
-        let part = |p: &str| -> Vec<(String, Tensor<f32>)> {
-            state
-                .iter()
-                .filter_map(|(k, t)| k.strip_prefix(p).map(|k| (k.to_string(), t.clone())))
-                .collect()
-        };
-        if let Some((k, _)) = state
-            .iter()
-            .find(|(k, _)| !k.starts_with("g.") && !k.starts_with("d."))
-        {
-            return Err(Error::invalid(
-                "resume",
-                format!("pix2pix: optimizer state {k} belongs to neither network"),
-            ));
-        }
-        self.opt_g.load_state(&part("g."))?;
-        self.opt_d.load_state(&part("d."))
+        check_prefixes("pix2pix", state, &["g.", "d."])?;
+        self.opt_g.load_state(&under("g.", state))?;
+        self.opt_d.load_state(&under("d.", state))
     }
 }

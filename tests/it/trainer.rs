@@ -679,7 +679,6 @@ fn fine_tune_trains_the_last_group_first() {
 /// weights: the optimizer state cleared at the unfreezing is not cleared again on resuming.
 #[test]
 fn a_fine_tune_run_resumes_exactly_inside_the_unfrozen_phase() {
-    let d = data(4);
     let cfg = TrainConfig {
         schedule: ScheduleKind::FineTune,
         freeze_epochs: 1,
@@ -687,34 +686,15 @@ fn a_fine_tune_run_resumes_exactly_inside_the_unfrozen_phase() {
         val_every_steps: 12,
         ..config()
     };
-    let grouped = |seed| {
-        let mut t = TinyTask::new(seed);
-        t.grouped = true;
-        t
-    };
-    let (run_a, pa) = run_dir("fine-tune-straight");
-    let mut a = grouped(7);
-    fit(&mut a, &d, &cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
     // Stopped at the step-12 validation (epoch 2 of 4, 8 steps an epoch, unfrozen at step 8).
-    let (run_b, pb) = run_dir("fine-tune-resumed");
-    let stopper = FitOptions {
-        resume: false,
-        ..opts()
-    };
-    let flag = stopper.stop.clone();
-    let mut b = grouped(7);
-    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
-        if step == 12 {
-            flag.store(true, std::sync::atomic::Ordering::SeqCst);
-        }
-        Ok(())
-    })
-    .unwrap();
-    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 12));
-    let mut c = grouped(98);
-    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
-    assert_eq!(weights(&a), weights(&c), "resumed weights differ");
-    let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
+    resume_case("fine-tune", &data(4), &cfg, 12, &grouped_tiny);
+}
+
+/// A [`TinyTask`] with two layer groups.
+fn grouped_tiny(seed: u64) -> TinyTask {
+    let mut t = TinyTask::new(seed);
+    t.grouped = true;
+    t
 }
 
 /// A `cycles` run (two `fit_one_cycle` calls, the second with its own rate and slice over the
@@ -737,36 +717,11 @@ fn a_cycles_run_resumes_exactly_inside_its_second_cycle() {
         val_every_steps: 20,
         ..config()
     };
-    let grouped = |seed| {
-        let mut t = TinyTask::new(seed);
-        t.grouped = true;
-        t
-    };
-    let (run_a, pa) = run_dir("cycles-straight");
-    let mut a = grouped(7);
-    fit(&mut a, &d, &cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
     // Stopped at the step-20 validation: 8 steps an epoch, the second cycle from step 16.
-    let (run_b, pb) = run_dir("cycles-resumed");
-    let stopper = FitOptions {
-        resume: false,
-        ..opts()
-    };
-    let flag = stopper.stop.clone();
-    let mut b = grouped(7);
-    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
-        if step == 20 {
-            flag.store(true, std::sync::atomic::Ordering::SeqCst);
-        }
-        Ok(())
-    })
-    .unwrap();
-    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 20));
-    let mut c = grouped(98);
-    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
-    assert_eq!(weights(&a), weights(&c), "resumed weights differ");
+    let (a, _) = resume_case("cycles", &d, &cfg, 20, &grouped_tiny);
     // One cycle over all four epochs trains to other weights.
     let (run_o, po) = run_dir("cycles-as-one");
-    let mut o = grouped(7);
+    let mut o = grouped_tiny(5);
     let one = TrainConfig {
         schedule: ScheduleKind::OneCycle,
         cycles: vec![],
@@ -774,11 +729,7 @@ fn a_cycles_run_resumes_exactly_inside_its_second_cycle() {
     };
     fit(&mut o, &d, &one, &run_o, &opts(), &mut |_, _, _| Ok(())).unwrap();
     assert_ne!(weights(&a), weights(&o));
-    let _ = (
-        std::fs::remove_dir_all(pa),
-        std::fs::remove_dir_all(pb),
-        std::fs::remove_dir_all(po),
-    );
+    let _ = std::fs::remove_dir_all(po);
 }
 
 /// fastai's `valid_loss`: the task's criterion on each validation batch, averaged weighted by
@@ -883,14 +834,19 @@ fn gan_config() -> TrainConfig {
     }
 }
 
-/// Runs `make()`'s task straight through and again stopped at step 6 and resumed by a fresh
-/// task; the weights must agree. Returns the straight run's task and its metric rows.
-fn gan_resume_case<T: Task>(name: &str, make: &dyn Fn(u64) -> T) -> (T, Vec<MetricRow>) {
-    let (d, cfg) = (gan_data(), gan_config());
+/// Runs `make(5)`'s task straight through, and again stopped at the validation of step `stop`
+/// and resumed by a fresh task (`make(77)`); the weights must agree. Returns the straight run's
+/// task and its metric rows.
+fn resume_case<T: Task>(
+    name: &str,
+    d: &TrainData,
+    cfg: &TrainConfig,
+    stop: u64,
+    make: &dyn Fn(u64) -> T,
+) -> (T, Vec<MetricRow>) {
     let (run_a, pa) = run_dir(&format!("{name}-straight"));
     let mut a = make(5);
-    let out = fit(&mut a, &d, &cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
-    assert_eq!(out.steps, 8);
+    fit(&mut a, d, cfg, &run_a, &opts(), &mut |_, _, _| Ok(())).unwrap();
     let rows = run_a.read_metrics().unwrap();
     let (run_b, pb) = run_dir(&format!("{name}-resumed"));
     let stopper = FitOptions {
@@ -899,16 +855,16 @@ fn gan_resume_case<T: Task>(name: &str, make: &dyn Fn(u64) -> T) -> (T, Vec<Metr
     };
     let flag = stopper.stop.clone();
     let mut b = make(5);
-    let first = fit(&mut b, &d, &cfg, &run_b, &stopper, &mut |_, _, step| {
-        if step == 6 {
+    let first = fit(&mut b, d, cfg, &run_b, &stopper, &mut |_, _, step| {
+        if step == stop {
             flag.store(true, std::sync::atomic::Ordering::SeqCst);
         }
         Ok(())
     })
     .unwrap();
-    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, 6));
+    assert_eq!((first.status, first.steps), (FitStatus::Interrupted, stop));
     let mut c = make(77);
-    fit(&mut c, &d, &cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
+    fit(&mut c, d, cfg, &run_b, &opts(), &mut |_, _, _| Ok(())).unwrap();
     assert_eq!(weights(&a), weights(&c), "{name}: resumed weights differ");
     let _ = (std::fs::remove_dir_all(pa), std::fs::remove_dir_all(pb));
     (a, rows)
@@ -931,7 +887,7 @@ fn a_cyclegan_run_resumes_exactly() {
             .unwrap()
             .with_pool_size(3, 11)
     };
-    let (task, rows) = gan_resume_case("cyclegan", &make);
+    let (task, rows) = resume_case("cyclegan", &gan_data(), &gan_config(), 6, &make);
     for part in ["g_a", "cycle_a", "idt_b", "d_a", "d_b"] {
         assert!(logged(&rows, part), "{part} logged");
     }
@@ -951,7 +907,12 @@ fn a_pix2pix_run_resumes_exactly() {
     let info = gan_info();
     let make = |seed| Pix2PixTask::new((32, 32), 2e-4, 0.0, &mut Rng::seed(seed), &info).unwrap();
     let before = weights(&make(5));
-    let (a, rows) = gan_resume_case("pix2pix", &make);
+    let (a, rows) = resume_case("pix2pix", &gan_data(), &gan_config(), 6, &make);
+    assert_eq!(
+        rows.iter().filter(|r| r.kind == "val").count(),
+        3,
+        "steps 4, 6, 8"
+    );
     let after = weights(&a);
     let moved = |prefix: &str| {
         before
