@@ -32,15 +32,13 @@ impl MultiScaleGeometry {
             "MultiScaleNet",
             "input {h}×{w}: both sides must be at least 64 (the coarse path pools five times)"
         );
+        // A window of k at stride s without padding: convs and poolings alike.
+        let window = |n: usize, k: usize, s: usize| (n - k) / s + 1;
         // coarse1: conv 11×11 stride 4, no padding, then 2×2 pooling; coarse2: 5×5 same, pool 2;
         // coarse3–5: 3×3 same, then a 3×3 stride-2 pool.
-        let coarse = |s: usize| {
-            let s = ((s - 11) / 4 + 1) / 2;
-            let s = s / 2;
-            (s - 3) / 2 + 1
-        };
+        let coarse = |n| window(window(window(window(n, 11, 4), 2, 2), 2, 2), 3, 2);
         // fine1: conv 9×9 stride 2, no padding, then 2×2 pooling.
-        let fine = |s: usize| ((s - 9) / 2 + 1) / 2;
+        let fine = |n| window(window(n, 9, 2), 2, 2);
         Ok(MultiScaleGeometry {
             input: (h, w),
             output: (fine(h), fine(w)),

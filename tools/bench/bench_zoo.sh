@@ -7,14 +7,16 @@
 #   python3 -m venv ~/fathom-torch && ~/fathom-torch/bin/pip install torch safetensors numpy onnx onnxruntime
 #   (and torchvision fastai for the U-Nets)
 #
-# Usage: tools/bench/bench_zoo.sh [--repeat K] [--out FILE.jsonl] [--models a,b | --kd | --unet | --gan | --all]
+# Usage: tools/bench/bench_zoo.sh [--repeat K] [--batch B] [--out FILE.jsonl] [--models a,b | --kd | --unet | --gan | --all]
 #   (default: the four networks; --kd: the six KD student variants; --unet: the two U-Nets;
-#   --gan: Pix2Pix and CycleGAN (the step: every network's update); --all: all of them)
+#   --gan: Pix2Pix and CycleGAN (the step: every network's update); --all: all of them;
+#   --batch: the training step's batch, 8 unless given — the GANs' originals train at 1)
 # Environment: FATHOM_TORCH_PY (default ~/fathom-torch/bin/python), RAYON_NUM_THREADS (default
 # nproc), FATHOM_SIMD=avx2|portable to force a lower instruction set for fathom.
 set -euo pipefail
 
 repeat=3
+batch=8
 out=/tmp/fathom_zoo.jsonl
 models="fastdepth:224x224,guidedepth:224x224,guidedepth-s:224x224,uwdepth:224x256"
 # The KD student's variants (model/variant:HxW), with --models "$kd_models" or appended to it.
@@ -28,6 +30,7 @@ gan_models="pix2pix:256x256,cyclegan:256x256"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --repeat) repeat="$2"; shift 2 ;;
+    --batch) batch="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --models) models="$2"; shift 2 ;;
     --all) models="$models,$kd_models,$unet_models,$gan_models"; shift ;;
@@ -52,10 +55,10 @@ for ((i = 1; i <= repeat; i++)); do
     m="${spec%%:*}"; hw="${spec#*:}"; h="${hw%x*}"; w="${hw#*x}"
     v=""; [[ "$m" == */* ]] && { v="${m#*/}"; m="${m%%/*}"; }
     echo "== [$i/$repeat] $m ${v:+($v) }${h}x${w}" >&2
-    ./target/release/fathom bench "$m" --variant "$v" --height "$h" --width "$w" --batch 8 \
+    ./target/release/fathom bench "$m" --variant "$v" --height "$h" --width "$w" --batch "$batch" \
       --runs 10 --json | sed 's/^{/{"framework":"fathom",/' >> "$out"
     "$py" tools/bench/bench_models_torch.py "$m" --variant "$v" --height "$h" --width "$w" \
-      --batch 8 --runs 10 --threads "$threads" --onnx >> "$out"
+      --batch "$batch" --runs 10 --threads "$threads" --onnx >> "$out"
   done
 done
 python3 tools/bench/zoo_table.py "$out"
