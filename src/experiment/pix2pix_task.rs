@@ -15,7 +15,7 @@ use fathom_nn::loss::gan::{gan_loss, GanMode};
 use fathom_nn::metrics::EvalOptions;
 use fathom_nn::optim::{Adam, Optimizer};
 use fathom_nn::{named_parameters, set_trainable, Forward, Module};
-use fathom_tensor::{ensure, Error, Result, Rng, Tensor};
+use fathom_tensor::{Error, Result, Rng, Tensor};
 
 use super::data::DataInfo;
 use super::gan_common::{
@@ -27,23 +27,17 @@ use crate::train::{LossOutput, StepOutcome, Task};
 pub const LAMBDA_L1: f64 = 100.0;
 
 /// The generator's levels for an `h × w` input **[ours below 256]**: `unet_256`'s 8 where both
-/// sides allow, else as many as the smaller side halves to 1 (`unet_128` has 7); the sides must
-/// be multiples of 2^levels, and at least 32.
+/// sides are multiples of 256, else the most levels L for which both sides are multiples of 2^L
+/// (`unet_128`'s 7 at 128); at least 5, so both sides must be multiples of 32.
 pub fn generator_levels(h: usize, w: usize) -> Result<usize> {
-    let side = h.min(w);
-    ensure!(
-        side >= 32,
-        "pix2pix",
-        "input {h}×{w}: both sides must be at least 32 (five U-Net levels)"
-    );
-    let levels = (usize::BITS - 1 - side.leading_zeros()).min(8) as usize;
-    let m = 1usize << levels;
-    ensure!(
-        h % m == 0 && w % m == 0,
-        "pix2pix",
-        "input {h}×{w}: its {levels}-level U-Net needs both sides to be multiples of {m}"
-    );
-    Ok(levels)
+    let fits = |l: usize| h % (1 << l) == 0 && w % (1 << l) == 0;
+    let levels = (5..=8).rev().find(|&l| fits(l));
+    levels.ok_or_else(|| {
+        Error::invalid(
+            "pix2pix",
+            format!("input {h}×{w}: both sides must be multiples of 32 (five U-Net levels)"),
+        )
+    })
 }
 
 /// The generator and the discriminator as one module (`netG.…`, `netD.…`), so the trainer's
