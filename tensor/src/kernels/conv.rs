@@ -806,7 +806,8 @@ fn gemm_forward_uninit<T: Float>(
 }
 
 /// Accumulates the input gradient of tiles `tiles` of image `ni`, group `gi` into `dxc`
-/// (`cig × H × W`).
+/// (`cig × H × W`); `parallel`: each tile's GEMM on all threads (for the one task of a batch-1
+/// transposed convolution on a small plane, whose GEMM streams megabytes of weights).
 #[allow(clippy::too_many_arguments)]
 fn dx_tiles<T: Float>(
     p: &ConvPlan,
@@ -818,6 +819,7 @@ fn dx_tiles<T: Float>(
     tiles: std::ops::Range<usize>,
     dxc: &mut [T],
     dcol: &mut [T],
+    parallel: bool,
 ) {
     let (k, cog, howo) = (p.k(), p.cog, p.howo());
     let dy_img = &dy[(ni * p.c_out() + gi * cog) * howo..][..cog * howo];
@@ -835,7 +837,7 @@ fn dx_tiles<T: Float>(
             MatLayout::row_major_ld(cog, plen, howo),
             T::ONE,
             false,
-            false,
+            parallel,
         );
         col2im_tile_add(p, dcol, p0, plen, dxc);
     }
@@ -921,11 +923,13 @@ pub(crate) fn gemm_backward_input<T: Float>(
     } else {
         threads.div_ceil(blocks).min(ntiles)
     };
+    // Fewer images·groups than threads and one tile each: nothing to split but the GEMM.
+    let gemm_parallel = parts <= 1 && blocks < threads;
     dx.par_chunks_mut(chunk).enumerate().for_each(|(ng, dxc)| {
         let (ni, gi) = (ng / p.groups, ng % p.groups);
         if parts <= 1 {
             with_scratch(k * tp, |dcol: &mut [T]| {
-                dx_tiles(p, dy, w, ni, gi, tp, 0..ntiles, dxc, dcol)
+                dx_tiles(p, dy, w, ni, gi, tp, 0..ntiles, dxc, dcol, gemm_parallel)
             });
             return;
         }
@@ -937,7 +941,7 @@ pub(crate) fn gemm_backward_input<T: Float>(
                 let lo = (pi * per).min(ntiles);
                 let hi = ((pi + 1) * per).min(ntiles);
                 with_scratch(k * tp, |dcol: &mut [T]| {
-                    dx_tiles(p, dy, w, ni, gi, tp, lo..hi, &mut buf, dcol)
+                    dx_tiles(p, dy, w, ni, gi, tp, lo..hi, &mut buf, dcol, false)
                 });
                 buf
             })
