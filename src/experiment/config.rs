@@ -18,7 +18,8 @@ pub struct ModelConfig {
     /// Initial weights (safetensors with the model's PyTorch names), loaded strictly; empty = none.
     pub weights: String,
     /// Model variant where the model has several (the KD student: `baseline`, `kd`, `kd-gtm`,
-    /// `kd-gtm-glfm`, and `kd-gtm-paper`, `kd-gtm-glfm-paper` with the paper's module inputs).
+    /// `kd-gtm-glfm`, and `kd-gtm-paper`, `kd-gtm-glfm-paper` with the paper's module inputs;
+    /// the multi-scale network: `coarse`, `fine`, `fine-dropout`).
     pub variant: String,
     /// Weight of the distillation term (KD student, eq. 7).
     pub alpha: f64,
