@@ -9,6 +9,7 @@
 //! budget for 2 cores, the blocks in proportion: ResNet-34 on 96×320 crops of the synthetic
 //! driving scenes (KITTI's aspect), 400 training images, batch 4, 8 epochs in blocks of 5 / 2 / 1;
 //! ResNet-50 (13× the step time) on 64×224 crops, 200 images, 4 epochs in blocks of 2 / 1 / 1.
+//! `--epochs N` trains one block of N epochs at the first block's 1e-3 instead of the three;
 //! `--data PATH` trains on a real KITTI folder (raw/ and depth/).
 
 use fathom::experiment::{metrics_table, train_run, ExperimentConfig};
@@ -64,7 +65,11 @@ fn run() -> fathom::tensor::Result<()> {
         match a.as_str() {
             "--encoder" => encoder = value()?,
             "--data" => data = value()?,
-            "--epochs" => sets.push(format!("train.epochs={}", value()?)),
+            "--epochs" => {
+                let n = value()?;
+                sets.push(format!("train.epochs={n}"));
+                sets.push(format!("train.cycles=[{{epochs={n},lr=1e-3}}]"));
+            }
             "--set" => sets.push(value()?),
             "--paper" => paper = true,
             "--quick" => quick = true,
