@@ -23,6 +23,12 @@ fn moded_by_entries(m: &dyn Module<f32>) -> usize {
 /// Switches `m` to evaluation and back, checking every mode below it each time.
 fn check(what: &str, m: &dyn Module<f32>) {
     let modes = training_modes(m);
+    // CycleGAN's networks normalise with instance norm (no running statistics) and have no
+    // dropout: nothing in them depends on the mode.
+    if what == "cyclegan" {
+        assert!(modes.is_empty() && moded_by_entries(m) == 0, "{what}: {modes:?}");
+        return;
+    }
     assert!(!modes.is_empty(), "{what}: no BatchNorm or Dropout found");
     assert_eq!(
         modes.len(),
