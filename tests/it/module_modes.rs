@@ -26,7 +26,10 @@ fn check(what: &str, m: &dyn Module<f32>) {
     // CycleGAN's networks normalise with instance norm (no running statistics) and have no
     // dropout: nothing in them depends on the mode.
     if what == "cyclegan" {
-        assert!(modes.is_empty() && moded_by_entries(m) == 0, "{what}: {modes:?}");
+        assert!(
+            modes.is_empty() && moded_by_entries(m) == 0,
+            "{what}: {modes:?}"
+        );
         return;
     }
     assert!(!modes.is_empty(), "{what}: no BatchNorm or Dropout found");
