@@ -21,7 +21,8 @@ use fathom_tensor::{ensure, Error, Result, Rng, Tensor};
 
 use super::data::DataInfo;
 use super::gan_common::{
-    check_prefixes, depth_from_image, depth_image, gan_adam, image_in_unit_range, prefixed, under,
+    depth_from_image, depth_image, gan_adam, image_in_unit_range, load_optimizers_state,
+    no_single_loss, optimizers_state,
 };
 use super::image_pool::ImagePool;
 use crate::train::{LossOutput, StepOutcome, Task};
@@ -137,7 +138,7 @@ impl CycleGanTask {
         // The generators, the discriminators frozen: LSGAN terms, cycle and identity terms.
         set_trainable(&n.d_a, "", false);
         set_trainable(&n.d_b, "", false);
-        let generators = || -> Result<(Grads<f32>, Parts)> {
+        let generators = || -> Result<(Grads<f32>, f64, Parts)> {
             let idt_a = identity_loss(
                 &n.g_a.forward(&real_b)?,
                 &real_b,
@@ -169,12 +170,13 @@ impl CycleGanTask {
             ]
             .map(|(k, v)| (k.to_string(), v.value().data()[0] as f64))
             .to_vec();
-            Ok((total.backward()?, parts))
+            let value = total.value().data()[0] as f64;
+            Ok((total.backward()?, value, parts))
         };
         let result = generators();
         set_trainable(&n.d_a, "", true);
         set_trainable(&n.d_b, "", true);
-        let (grads, mut parts) = result?;
+        let (grads, loss, mut parts) = result?;
         self.opt_g.step(&grads)?;
         // The discriminators on real images and pooled, detached fakes: ½ (real + fake) each.
         let pooled_b = Var::constant(self.pool_b.query(fake_b.value())?);
@@ -192,10 +194,6 @@ impl CycleGanTask {
         // D_A's and D_B's losses touch disjoint parameters: one backward of their sum gives
         // each its own gradient, as the original's two backward passes do.
         self.opt_d.step(&d_a.add(&d_b)?.backward()?)?;
-        let loss = parts
-            .iter()
-            .find(|(k, _)| k == "g_loss")
-            .map_or(0.0, |p| p.1);
         Ok(StepOutcome { loss, parts })
     }
 }
@@ -209,10 +207,7 @@ impl Task for CycleGanTask {
     }
     /// Not used: [`Task::custom_step`] trains all four networks.
     fn loss(&mut self, _batch: &Batch) -> Result<LossOutput> {
-        Err(Error::invalid(
-            "cyclegan",
-            "trains through its own step (generators and discriminators); there is no single loss",
-        ))
+        Err(no_single_loss("cyclegan"))
     }
     /// Metres: the mean of G_A's three channels mapped back from [−1, 1].
     fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
@@ -232,16 +227,14 @@ impl Task for CycleGanTask {
     }
     /// Both Adam optimizers (`g.…`, `d.…`) and both pools (`pool_a.…`, `pool_b.…`).
     fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
-        let mut s = prefixed("g.", &self.opt_g);
-        s.extend(prefixed("d.", &self.opt_d));
+        let mut s = optimizers_state(&self.opt_g, &self.opt_d);
         s.extend(self.pool_a.state("pool_a."));
         s.extend(self.pool_b.state("pool_b."));
         s
     }
     fn load_training_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
-        check_prefixes("cyclegan", state, &["g.", "d.", "pool_a.", "pool_b."])?;
-        self.opt_g.load_state(&under("g.", state))?;
-        self.opt_d.load_state(&under("d.", state))?;
+        let pools = ["pool_a.", "pool_b."];
+        load_optimizers_state("cyclegan", &mut self.opt_g, &mut self.opt_d, state, &pools)?;
         self.pool_a.load_state("pool_a.", state)?;
         self.pool_b.load_state("pool_b.", state)
     }

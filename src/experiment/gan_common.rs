@@ -55,8 +55,39 @@ pub fn depth_from_image(image: &Tensor<f32>, max_depth: f32) -> Result<Tensor<f3
     Ok(m.add_scalar(1.0).mul_scalar(max_depth / 2.0))
 }
 
+/// A GAN task's generator and discriminator optimizers' state, under `g.` and `d.`.
+pub fn optimizers_state(opt_g: &dyn Optimizer<f32>, opt_d: &dyn Optimizer<f32>) -> State {
+    let mut s = prefixed("g.", opt_g);
+    s.extend(prefixed("d.", opt_d));
+    s
+}
+
+/// Restores [`optimizers_state`]; `others` are the further prefixes the task keeps (pools), any
+/// other entry is an error naming it.
+pub fn load_optimizers_state(
+    task: &str,
+    opt_g: &mut dyn Optimizer<f32>,
+    opt_d: &mut dyn Optimizer<f32>,
+    state: &[(String, Tensor<f32>)],
+    others: &[&str],
+) -> Result<()> {
+    let mut prefixes = vec!["g.", "d."];
+    prefixes.extend_from_slice(others);
+    check_prefixes(task, state, &prefixes)?;
+    opt_g.load_state(&under("g.", state))?;
+    opt_d.load_state(&under("d.", state))
+}
+
+/// The error of a GAN task's `Task::loss`: it trains through its own step.
+pub fn no_single_loss(task: &'static str) -> Error {
+    Error::invalid(
+        task,
+        "trains through its own step (generators and discriminators); there is no single loss",
+    )
+}
+
 /// `opt`'s state with every name under `prefix`.
-pub fn prefixed(prefix: &str, opt: &dyn Optimizer<f32>) -> State {
+fn prefixed(prefix: &str, opt: &dyn Optimizer<f32>) -> State {
     opt.state()
         .into_iter()
         .map(|(k, t)| (format!("{prefix}{k}"), t))
@@ -64,7 +95,7 @@ pub fn prefixed(prefix: &str, opt: &dyn Optimizer<f32>) -> State {
 }
 
 /// The entries of `state` under `prefix`, the prefix removed.
-pub fn under(prefix: &str, state: &[(String, Tensor<f32>)]) -> State {
+fn under(prefix: &str, state: &[(String, Tensor<f32>)]) -> State {
     state
         .iter()
         .filter_map(|(k, t)| k.strip_prefix(prefix).map(|k| (k.to_string(), t.clone())))
@@ -72,11 +103,7 @@ pub fn under(prefix: &str, state: &[(String, Tensor<f32>)]) -> State {
 }
 
 /// An error naming the first entry of `state` under none of `prefixes`.
-pub fn check_prefixes(
-    task: &str,
-    state: &[(String, Tensor<f32>)],
-    prefixes: &[&str],
-) -> Result<()> {
+fn check_prefixes(task: &str, state: &[(String, Tensor<f32>)], prefixes: &[&str]) -> Result<()> {
     match state
         .iter()
         .find(|(k, _)| !prefixes.iter().any(|p| k.starts_with(p)))

@@ -19,7 +19,8 @@ use fathom_tensor::{Error, Result, Rng, Tensor};
 
 use super::data::DataInfo;
 use super::gan_common::{
-    check_prefixes, depth_from_image, depth_image, gan_adam, image_in_unit_range, prefixed, under,
+    depth_from_image, depth_image, gan_adam, image_in_unit_range, load_optimizers_state,
+    no_single_loss, optimizers_state,
 };
 use crate::train::{LossOutput, StepOutcome, Task};
 
@@ -148,10 +149,7 @@ impl Task for Pix2PixTask {
     }
     /// Not used: [`Task::custom_step`] trains both networks.
     fn loss(&mut self, _batch: &Batch) -> Result<LossOutput> {
-        Err(Error::invalid(
-            "pix2pix",
-            "trains through its own step (generator and discriminator); there is no single loss",
-        ))
+        Err(no_single_loss("pix2pix"))
     }
     /// Metres: the mean of the generator's three channels mapped back from [−1, 1].
     fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
@@ -171,13 +169,9 @@ impl Task for Pix2PixTask {
     }
     /// Both Adam optimizers: `g.…` and `d.…`.
     fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
-        let mut s = prefixed("g.", &self.opt_g);
-        s.extend(prefixed("d.", &self.opt_d));
-        s
+        optimizers_state(&self.opt_g, &self.opt_d)
     }
     fn load_training_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
-        check_prefixes("pix2pix", state, &["g.", "d."])?;
-        self.opt_g.load_state(&under("g.", state))?;
-        self.opt_d.load_state(&under("d.", state))
+        load_optimizers_state("pix2pix", &mut self.opt_g, &mut self.opt_d, state, &[])
     }
 }

@@ -86,6 +86,15 @@ def unet(arch, h, w):
                              self_attention=True, y_range=(0.0, 10.0))
 
 
+def gan_init(net):
+    """The original's `init_weights(net, 'normal', 0.02)` on the convolutions."""
+    for m in net.modules():
+        if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+            torch.nn.init.normal_(m.weight, 0.0, 0.02)
+            if m.bias is not None:
+                torch.nn.init.zeros_(m.bias)
+
+
 class Pix2Pix(torch.nn.Module):
     """The original's pix2pix defaults: unet_256 (as many levels as the input allows, as
     fathom's task) with dropout, the 6-channel PatchGAN, both with batch norm. `forward` is the
@@ -96,11 +105,7 @@ class Pix2Pix(torch.nn.Module):
         levels = min(8, min(h, w).bit_length() - 1)
         self.netG = UnetGenerator(3, 3, levels, 64, norm_layer("batch"), use_dropout=True)
         self.netD = NLayerDiscriminator(6, 64, 3, norm_layer("batch"))
-        for m in self.modules():
-            if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
-                torch.nn.init.normal_(m.weight, 0.0, 0.02)
-                if m.bias is not None:
-                    torch.nn.init.zeros_(m.bias)
+        gan_init(self)
         betas = (0.5, 0.999)
         self.opt_g = torch.optim.Adam(self.netG.parameters(), lr=2e-4, betas=betas)
         self.opt_d = torch.optim.Adam(self.netD.parameters(), lr=2e-4, betas=betas)
@@ -138,11 +143,7 @@ class CycleGan(torch.nn.Module):
         self.netG_B = ResnetGenerator(3, 3, 64, inorm, n_blocks=9)
         self.netD_A = NLayerDiscriminator(3, 64, 3, inorm)
         self.netD_B = NLayerDiscriminator(3, 64, 3, inorm)
-        for m in self.modules():
-            if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
-                torch.nn.init.normal_(m.weight, 0.0, 0.02)
-                if m.bias is not None:
-                    torch.nn.init.zeros_(m.bias)
+        gan_init(self)
         betas = (0.5, 0.999)
         g = list(self.netG_A.parameters()) + list(self.netG_B.parameters())
         d = list(self.netD_A.parameters()) + list(self.netD_B.parameters())

@@ -9,24 +9,14 @@ use std::collections::HashMap;
 use fathom_autograd::Var;
 use fathom_models::cyclegan::ResnetGenerator;
 use fathom_models::pix2pix::{GanNorm, NLayerDiscriminator, UnetGenerator};
-use fathom_nn::{named_parameters, parameter_count, Entry, Forward, Module};
+use fathom_nn::{named_parameters, parameter_count, Forward, Module};
 use fathom_tensor::{Rng, Tensor};
 
+use super::param_counts::keys;
 use super::parity::{assert_close, det, fill, Fixture};
 
 fn fixture() -> Fixture {
     Fixture::open("gan_nets.safetensors")
-}
-
-/// State keys in visiting order, as `state_dict()` lists them (dropout generators left out).
-fn keys(m: &dyn Module) -> Vec<String> {
-    let mut out = vec![];
-    m.visit("", &mut |n, e| {
-        if !matches!(e, Entry::Rng(_)) {
-            out.push(n.to_string());
-        }
-    });
-    out
 }
 
 #[test]

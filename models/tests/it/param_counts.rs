@@ -6,7 +6,8 @@ use fathom_models::uwdepth::UwDepth;
 use fathom_nn::{named_parameters, parameter_count, Entry, Module};
 use fathom_tensor::Rng;
 
-fn keys(m: &dyn Module) -> Vec<String> {
+/// State keys in visiting order, as `state_dict()` lists them (dropout generators left out).
+pub(crate) fn keys(m: &dyn Module) -> Vec<String> {
     let mut out = vec![];
     m.visit("", &mut |n, e| {
         if !matches!(e, Entry::Rng(_)) {
