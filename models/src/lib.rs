@@ -39,5 +39,6 @@ pub mod kd_student;
 pub mod multiscale;
 pub mod pix2pix;
 pub mod resnet;
+pub mod style_transfer;
 pub mod unet;
 pub mod uwdepth;

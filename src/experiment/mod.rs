@@ -13,6 +13,7 @@ pub mod kd_tasks;
 pub mod multiscale_task;
 pub mod pix2pix_task;
 pub mod run;
+pub mod style_transfer_task;
 pub mod unet_task;
 pub mod zoo;
 

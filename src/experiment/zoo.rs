@@ -52,11 +52,15 @@ pub const MODELS: &[(&str, &str)] = &[
     ),
     (
         "multiscale",
-        "Eigen et al.'s multi-scale network (seed 002): coarse (5 convs + 2 FC over the whole image) and fine (3 convs on the image and the coarse map), 70.9 M at 228×304; log-depth, scale-invariant loss (eq. 8, λ 0.5); model.variant = coarse | fine | fine-dropout (the fine stages freeze the coarse net)",
+        "Eigen et al.'s multi-scale network (seed 002): coarse (5 convs + 2 FC over the whole image) and fine (3 convs on the image and the coarse map), 70.9 M at 228×304; log-depth, scale-invariant loss (eq. 8, λ 0.5); model.variant = coarse | fine | fine-dropout (the fine stages freeze the coarse net), each with -difference for Table 3's loss without the logarithm",
     ),
     (
         "cyclegan",
         "CycleGAN (seed 002): two resnet_9blocks generators (RGB ↔ depth image) and two instance-norm PatchGANs, 2 × 11.4 M + 2 × 2.8 M; LSGAN, cycle λ 10, identity 0.5, 50-image pools, G then D each step",
+    ),
+    (
+        "style-transfer",
+        "seed 002's style-transfer CNN: a depth auto-encoder and a transfer network of one encoder–decoder (3.45 M each); model.variant = autoencoder (eq. 9: L2 + 0.1·feature loss) | transfer (eq. 11: L2 + 0.01·feature loss against the frozen auto-encoder's features, its decoder from model.teacher)",
     ),
 ];
 
@@ -213,6 +217,15 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
         "multiscale" => Box::new(super::multiscale_task::MultiScaleTask::new(
             (cfg.data.height, cfg.data.width),
             &m.variant,
+            m.max_depth,
+            &mut rng,
+            info,
+        )?),
+        "style-transfer" => Box::new(super::style_transfer_task::StyleTransferTask::new(
+            (cfg.data.height, cfg.data.width),
+            &m.variant,
+            &m.teacher,
+            m.max_depth,
             &mut rng,
             info,
         )?),

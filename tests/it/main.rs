@@ -7,4 +7,5 @@ mod configs;
 mod fused_paths;
 mod guidedepth_original;
 mod module_modes;
+mod seed002_stages;
 mod trainer;

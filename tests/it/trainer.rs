@@ -33,10 +33,10 @@ impl Dataset for RedDepth {
 }
 
 /// [`RedDepth`] at `size × size` (32 for Pix2Pix's smallest U-Net).
-struct RedDepthAt {
-    n: usize,
-    seed: u64,
-    size: usize,
+pub(crate) struct RedDepthAt {
+    pub(crate) n: usize,
+    pub(crate) seed: u64,
+    pub(crate) size: usize,
 }
 
 impl Dataset for RedDepthAt {
@@ -164,13 +164,13 @@ fn data(batch: usize) -> TrainData {
     }
 }
 
-fn run_dir(name: &str) -> (RunDir, PathBuf) {
+pub(crate) fn run_dir(name: &str) -> (RunDir, PathBuf) {
     let p = std::env::temp_dir().join(format!("fathom-trainer-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&p);
     (RunDir::create(&p).unwrap(), p)
 }
 
-fn config() -> TrainConfig {
+pub(crate) fn config() -> TrainConfig {
     TrainConfig {
         epochs: 4,
         batch_size: 4,
@@ -181,7 +181,7 @@ fn config() -> TrainConfig {
     }
 }
 
-fn opts() -> FitOptions {
+pub(crate) fn opts() -> FitOptions {
     FitOptions {
         resume: true,
         output: OutputMode::Quiet,
@@ -190,7 +190,7 @@ fn opts() -> FitOptions {
     }
 }
 
-fn weights(t: &dyn Task) -> Vec<(String, Vec<f32>)> {
+pub(crate) fn weights(t: &dyn Task) -> Vec<(String, Vec<f32>)> {
     named_parameters(t.module())
         .into_iter()
         .map(|(n, p)| (n, p.value().data().to_vec()))
@@ -806,7 +806,7 @@ fn gan_data() -> TrainData {
     }
 }
 
-fn gan_info() -> fathom::experiment::data::DataInfo {
+pub(crate) fn gan_info() -> fathom::experiment::data::DataInfo {
     fathom::experiment::data::DataInfo {
         eval: EvalOptions {
             max_depth: 10.0,
@@ -870,7 +870,7 @@ fn resume_case<T: Task>(
     (a, rows)
 }
 
-fn logged(rows: &[MetricRow], part: &str) -> bool {
+pub(crate) fn logged(rows: &[MetricRow], part: &str) -> bool {
     rows.iter()
         .any(|r| r.kind == "step" && r.values.iter().any(|(k, v)| k == part && v.is_finite()))
 }
@@ -930,76 +930,4 @@ fn a_pix2pix_run_resumes_exactly() {
     for part in ["d_loss", "g_gan", "g_l1"] {
         assert!(logged(&rows, part), "{part} logged");
     }
-}
-
-/// Eigen et al.'s two stages through the trainer: the coarse run trains only the coarse network,
-/// the fine run (from the coarse run's weights) only the fine one.
-#[test]
-fn the_multiscale_network_trains_coarse_then_fine() {
-    use fathom::experiment::multiscale_task::MultiScaleTask;
-    let info = gan_info();
-    let d = TrainData {
-        train: Loader::new(
-            Arc::new(RedDepthAt {
-                n: 4,
-                seed: 1,
-                size: 64,
-            }),
-            LoaderConfig::train(2),
-        )
-        .unwrap(),
-        val: Loader::new(
-            Arc::new(RedDepthAt {
-                n: 2,
-                seed: 2,
-                size: 64,
-            }),
-            LoaderConfig::eval(2),
-        )
-        .unwrap(),
-    };
-    let cfg = TrainConfig {
-        epochs: 1,
-        batch_size: 2,
-        lr: 1e-3,
-        ..config()
-    };
-    let changed = |before: &[(String, Vec<f32>)], after: &[(String, Vec<f32>)], prefix: &str| {
-        before
-            .iter()
-            .zip(after)
-            .filter(|((n, _), _)| n.starts_with(prefix))
-            .any(|((_, x), (_, y))| x != y)
-    };
-    let (run, p) = run_dir("multiscale-coarse");
-    let mut coarse = MultiScaleTask::new((64, 64), "coarse", &mut Rng::seed(3), &info).unwrap();
-    let before = weights(&coarse);
-    fit(&mut coarse, &d, &cfg, &run, &opts(), &mut |_, _, _| Ok(())).unwrap();
-    let after_coarse = weights(&coarse);
-    assert!(changed(&before, &after_coarse, "coarse"));
-    assert!(
-        !changed(&before, &after_coarse, "fine"),
-        "the coarse stage leaves the fine net"
-    );
-    let mut fine = MultiScaleTask::new((64, 64), "fine", &mut Rng::seed(4), &info).unwrap();
-    fathom::nn::checkpoint::load(fine.module(), &run.best_weights(), true).unwrap();
-    let (run2, p2) = run_dir("multiscale-fine");
-    fit(&mut fine, &d, &cfg, &run2, &opts(), &mut |_, _, _| Ok(())).unwrap();
-    let after_fine = weights(&fine);
-    let best = {
-        let t = MultiScaleTask::new((64, 64), "coarse", &mut Rng::seed(9), &info).unwrap();
-        fathom::nn::checkpoint::load(t.module(), &run.best_weights(), true).unwrap();
-        weights(&t)
-    };
-    assert!(
-        !changed(&best, &after_fine, "coarse"),
-        "the fine stage keeps the coarse net"
-    );
-    assert!(changed(&best, &after_fine, "fine"));
-    let e = MultiScaleTask::new((64, 64), "medium", &mut Rng::seed(4), &info)
-        .map(|_| ())
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("coarse, fine or fine-dropout"), "{e}");
-    let _ = (std::fs::remove_dir_all(p), std::fs::remove_dir_all(p2));
 }

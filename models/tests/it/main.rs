@@ -9,4 +9,5 @@ mod multiscale;
 mod param_counts;
 mod parity;
 mod resnet;
+mod style_transfer;
 mod unet;
