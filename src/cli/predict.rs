@@ -1,5 +1,6 @@
 //! `fathom predict`: depth from tensors (`rgb` in, `depth` out, safetensors) or from image files
-//! (16-bit depth PNG in the dataset's scale plus a colourised PNG).
+//! (16-bit depth PNG in the dataset's scale plus a colourised PNG). Seed 002's networks also give
+//! their depth in the paper's 8-bit units (`depth_8bit`, `_8bit.png`).
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +10,12 @@ use fathom::data::viz::{colorize_depth, ColorMap};
 use fathom::tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom::tensor::{Error, Result};
 
-use super::common::{model_names, rgb_batch, task_for};
+use fathom::experiment::config::ModelConfig;
+use fathom::experiment::uav_eval::depth_to_8bit;
+use fathom::experiment::zoo::task_for_model;
+use fathom::tensor::Tensor;
+
+use super::common::{model_names, rgb_batch};
 use super::tensors::{write_tensors, TensorFile};
 
 /// Arguments of `fathom predict`.
@@ -32,14 +38,34 @@ pub struct Args {
     /// Metres per unit of the 16-bit PNG (default 1/1000: millimetres; KITTI uses 1/256).
     #[arg(long, default_value_t = 1e-3)]
     png_scale: f32,
+    /// Model variant (`model.variant`), as the weights were trained: e.g. `fine-difference` for
+    /// the multi-scale network trained with the difference loss.
+    #[arg(long, default_value = "")]
+    variant: String,
     /// GuideDepth / GuideDepth-S: the depth scale D of their inverse-depth output, metres
     /// (`clamp(D/out, D/100, D)`): 10 for NYU weights, 80 for KITTI weights. The U-Nets: the
-    /// top of their `y_range` (0, D), as the weights were trained with.
-    #[arg(long, default_value_t = 10.0)]
-    max_depth: f64,
+    /// top of their `y_range` (0, D), as the weights were trained with. Seed 002's networks:
+    /// the full scale of their depth images. Default: 200 for seed 002's networks (the AirSim
+    /// protocol's range, what `fathom train` on aerial scenes uses), 10 for the others.
+    #[arg(long)]
+    max_depth: Option<f64>,
     /// Print one JSON object (the files written, the depth's shape and range) instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// Seed 002's networks, whose depth is also written in the paper's 8-bit units.
+const SEED_002: [&str; 4] = ["pix2pix", "cyclegan", "multiscale", "style-transfer"];
+
+/// The paper's 8-bit depth image of `depth` (metres) at full scale `max_depth`: 255 at the
+/// camera, 0 at `max_depth` and beyond (`fathom::experiment::uav_eval`).
+fn depth_8bit(depth: &Tensor<f32>, max_depth: f64) -> Result<Tensor<f32>> {
+    let v = depth
+        .data()
+        .iter()
+        .map(|&z| depth_to_8bit(z.max(f32::MIN_POSITIVE), true, max_depth as f32) as f32)
+        .collect();
+    Tensor::from_vec(v, depth.shape())
 }
 
 /// What `fathom predict` reports: the files written and the predicted depth's shape and range.
@@ -71,6 +97,18 @@ fn report(json_out: bool, files: &[&Path], depth: &fathom::tensor::Tensor<f32>) 
 /// Runs `fathom predict`.
 pub fn run(a: Args) -> Result<()> {
     let weights = a.weights.to_string_lossy().into_owned();
+    let seed_002 = SEED_002.contains(&a.model.as_str());
+    let max_depth = a.max_depth.unwrap_or(if seed_002 { 200.0 } else { 10.0 });
+    let task_for = |h: usize, w: usize| {
+        let model = ModelConfig {
+            name: a.model.clone(),
+            weights: weights.clone(),
+            variant: a.variant.clone(),
+            max_depth,
+            ..ModelConfig::default()
+        };
+        task_for_model(&model, h, w)
+    };
     let is_tensor = a.input.extension().is_some_and(|e| e == "safetensors");
     if is_tensor {
         let input = TensorFile::open(&a.input)?;
@@ -86,7 +124,7 @@ pub fn run(a: Args) -> Result<()> {
             ));
         }
         let (h, w) = (rgb.shape()[2], rgb.shape()[3]);
-        let task = task_for(&a.model, Some(&weights), h, w, a.max_depth)?;
+        let task = task_for(h, w)?;
         let prior = if input.has("prior") {
             Some(input.get("prior")?)
         } else {
@@ -94,7 +132,12 @@ pub fn run(a: Args) -> Result<()> {
         };
         task.module().set_training(false);
         let depth = no_grad(|| task.predict(&rgb_batch(rgb, prior)?))?;
-        write_tensors(&a.output, &[("depth", &depth)])?;
+        if seed_002 {
+            let d8 = depth_8bit(&depth, max_depth)?;
+            write_tensors(&a.output, &[("depth", &depth), ("depth_8bit", &d8)])?;
+        } else {
+            write_tensors(&a.output, &[("depth", &depth)])?;
+        }
         report(a.json, &[&a.output], &depth);
         return Ok(());
     }
@@ -103,7 +146,7 @@ pub fn run(a: Args) -> Result<()> {
     // Networks take multiples of 32: resize to the nearest such size, and back afterwards.
     let round = |v: usize| ((v as f64 / 32.0).round() as usize).max(1) * 32;
     let (mh, mw) = (round(h), round(w));
-    let task = task_for(&a.model, Some(&weights), mh, mw, a.max_depth)?;
+    let task = task_for(mh, mw)?;
     let x = img.reshape(&[1, 3, h, w])?;
     let x = if (mh, mw) != (h, w) {
         x.interpolate(
@@ -134,14 +177,27 @@ pub fn run(a: Args) -> Result<()> {
         &color_path,
         &colorize_depth(&depth, None, None, ColorMap::Turbo)?,
     )?;
-    report(a.json, &[&a.output, &color_path], &depth);
+    if seed_002 {
+        // The paper's grayscale depth image, duplicated into RGB as the paper converts it.
+        let path = suffixed(&a.output, "_8bit");
+        let d8 = depth_8bit(&depth, max_depth)?.mul_scalar(1.0 / 255.0);
+        write_rgb_png(&path, &Tensor::concat(&[&d8, &d8, &d8], 0)?)?;
+        report(a.json, &[&a.output, &color_path, &path], &depth);
+    } else {
+        report(a.json, &[&a.output, &color_path], &depth);
+    }
     Ok(())
 }
 
 fn color_path(p: &Path) -> PathBuf {
+    suffixed(p, "_color")
+}
+
+/// `p` with `suffix` after its stem, as a PNG.
+fn suffixed(p: &Path, suffix: &str) -> PathBuf {
     let stem = p
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    p.with_file_name(format!("{stem}_color.png"))
+    p.with_file_name(format!("{stem}{suffix}.png"))
 }

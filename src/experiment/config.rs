@@ -13,21 +13,28 @@ use crate::train::TrainConfig;
 #[serde(deny_unknown_fields, default)]
 pub struct ModelConfig {
     /// Registry name (`fathom info` lists them): `fastdepth`, `guidedepth`, `guidedepth-s`,
-    /// `uwdepth`, `kd-student`, `unet-resnet34`, `unet-resnet50`, `pix2pix`, `cyclegan`.
+    /// `uwdepth`, `kd-student`, `unet-resnet34`, `unet-resnet50`, `pix2pix`, `cyclegan`,
+    /// `multiscale`, `style-transfer`.
     pub name: String,
     /// Initial weights (safetensors with the model's PyTorch names), loaded strictly; empty = none.
     pub weights: String,
     /// Model variant where the model has several (the KD student: `baseline`, `kd`, `kd-gtm`,
     /// `kd-gtm-glfm`, and `kd-gtm-paper`, `kd-gtm-glfm-paper` with the paper's module inputs;
-    /// the multi-scale network: `coarse`, `fine`, `fine-dropout`).
+    /// the multi-scale network: `coarse`, `fine`, `fine-dropout`, each with `-difference`; the
+    /// style-transfer CNN: `autoencoder`, `transfer`).
     pub variant: String,
     /// Weight of the distillation term (KD student, eq. 7).
     pub alpha: f64,
-    /// Teacher weights for distillation (safetensors); empty = none.
+    /// Teacher weights for distillation (safetensors; for the style-transfer CNN's transfer
+    /// stage, the auto-encoder run's weights); empty = none.
     pub teacher: String,
     /// GuideDepth / GuideDepth-S: the depth scale D of the inverse-depth output (`D/d`), metres;
     /// 0 = the data's maximum depth (10 m under the NYU protocol, 80 m under KITTI's).
     pub max_depth: f64,
+    /// CycleGAN: the cycle weight λ_A of X → Y → X (the original's `--lambda_A`, 10).
+    pub lambda_a: f64,
+    /// CycleGAN: the cycle weight λ_B of Y → X → Y (the original's `--lambda_B`, 10).
+    pub lambda_b: f64,
 }
 
 impl Default for ModelConfig {
@@ -39,6 +46,8 @@ impl Default for ModelConfig {
             alpha: 0.2,
             teacher: String::new(),
             max_depth: 0.0,
+            lambda_a: 10.0,
+            lambda_b: 10.0,
         }
     }
 }

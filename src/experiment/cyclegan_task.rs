@@ -27,7 +27,8 @@ use super::gan_common::{
 use super::image_pool::ImagePool;
 use crate::train::{LossOutput, StepOutcome, Task};
 
-/// CycleGAN's `--lambda_A`, `--lambda_B` (cycle weights) and `--lambda_identity`.
+/// CycleGAN's default `--lambda_A`, `--lambda_B` (cycle weights; `model.lambda_a`,
+/// `model.lambda_b` set others, seed 002's Table 2) and `--lambda_identity`.
 pub const LAMBDA_A: f64 = 10.0;
 /// See [`LAMBDA_A`].
 pub const LAMBDA_B: f64 = 10.0;
@@ -69,6 +70,8 @@ pub struct CycleGanTask {
     pool_a: ImagePool,
     pool_b: ImagePool,
     lr: f64,
+    /// The cycle weights (λ_A, λ_B).
+    lambda: (f64, f64),
     max_depth: f32,
     eval: EvalOptions,
 }
@@ -109,9 +112,28 @@ impl CycleGanTask {
             pool_a: ImagePool::new(POOL_SIZE, sa),
             pool_b: ImagePool::new(POOL_SIZE, sb),
             lr,
+            lambda: (LAMBDA_A, LAMBDA_B),
             max_depth: info.model_max_depth(max_depth)? as f32,
             eval: info.eval.clone(),
         })
+    }
+
+    /// Cycle weights λ_A (X → Y → X) and λ_B (Y → X → Y) instead of [`LAMBDA_A`], [`LAMBDA_B`];
+    /// the identity terms follow them (`λ_idt · λ`, as in the original). An error unless both
+    /// are finite and non-negative.
+    pub fn with_cycle_weights(mut self, lambda_a: f64, lambda_b: f64) -> Result<Self> {
+        ensure!(
+            [lambda_a, lambda_b].iter().all(|l| l.is_finite() && *l >= 0.0),
+            "cyclegan",
+            "model.lambda_a and model.lambda_b must be finite and non-negative, got {lambda_a} and {lambda_b}"
+        );
+        self.lambda = (lambda_a, lambda_b);
+        Ok(self)
+    }
+
+    /// The cycle weights (λ_A, λ_B).
+    pub fn cycle_weights(&self) -> (f64, f64) {
+        self.lambda
     }
 
     /// Pools of `size` images instead of [`POOL_SIZE`] (the original's `--pool_size`), freshly
@@ -142,17 +164,17 @@ impl CycleGanTask {
             let idt_a = identity_loss(
                 &n.g_a.forward(&real_b)?,
                 &real_b,
-                LAMBDA_B * LAMBDA_IDENTITY,
+                self.lambda.1 * LAMBDA_IDENTITY,
             )?;
             let idt_b = identity_loss(
                 &n.g_b.forward(&real_a)?,
                 &real_a,
-                LAMBDA_A * LAMBDA_IDENTITY,
+                self.lambda.0 * LAMBDA_IDENTITY,
             )?;
             let g_a = gan_loss(&n.d_a.forward(&fake_b)?, true, GanMode::Lsgan)?;
             let g_b = gan_loss(&n.d_b.forward(&fake_a)?, true, GanMode::Lsgan)?;
-            let cyc_a = cycle_loss(&rec_a, &real_a, LAMBDA_A)?;
-            let cyc_b = cycle_loss(&rec_b, &real_b, LAMBDA_B)?;
+            let cyc_a = cycle_loss(&rec_a, &real_a, self.lambda.0)?;
+            let cyc_b = cycle_loss(&rec_b, &real_b, self.lambda.1)?;
             let total = g_a
                 .add(&g_b)?
                 .add(&cyc_a)?

@@ -14,6 +14,7 @@ pub mod multiscale_task;
 pub mod pix2pix_task;
 pub mod run;
 pub mod style_transfer_task;
+pub mod uav_eval;
 pub mod unet_task;
 pub mod zoo;
 

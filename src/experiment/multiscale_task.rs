@@ -183,7 +183,10 @@ impl Task for MultiScaleTask {
         let out = self.output(batch)?.value().clone();
         Ok(match self.loss {
             MultiScaleLoss::LogDifference => out.exp(),
-            MultiScaleLoss::Difference => out.mul_scalar(self.max_depth),
+            // A linear output can go below zero; depth cannot (the protocol's minimum depth).
+            MultiScaleLoss::Difference => out
+                .mul_scalar(self.max_depth)
+                .clamp(Some(self.eval.min_depth as f32), None),
         })
     }
     fn eval_options(&self) -> EvalOptions {

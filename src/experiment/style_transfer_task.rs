@@ -103,17 +103,18 @@ impl StyleTransferTask {
         info: &DataInfo,
     ) -> Result<Self> {
         StyleTransferNet::check_input(&[1, 3, h, w])?;
-        let stage =
-            match variant {
-                "autoencoder" => StyleTransferStage::AutoEncoder,
-                "" | "transfer" => StyleTransferStage::Transfer,
-                other => return Err(Error::invalid(
+        let stage = match variant {
+            "autoencoder" => StyleTransferStage::AutoEncoder,
+            "" | "transfer" => StyleTransferStage::Transfer,
+            other => {
+                return Err(Error::invalid(
                     "model",
                     format!(
                         "style-transfer: unknown variant {other:?}; use autoencoder or transfer"
                     ),
-                )),
-            };
+                ))
+            }
+        };
         let nets = StyleTransferNets {
             autoencoder: StyleTransferNet::new(rng),
             transfer: StyleTransferNet::new(rng),
@@ -219,10 +220,7 @@ impl Task for StyleTransferTask {
                 .transfer
                 .forward(&Var::constant(image_in_unit_range(batch)))?,
         };
-        Ok(depth_from_image(
-            &image.value().clamp(Some(-1.0), Some(1.0)),
-            self.max_depth,
-        )?)
+        depth_from_image(&image.value().clamp(Some(-1.0), Some(1.0)), self.max_depth)
     }
     fn eval_options(&self) -> EvalOptions {
         self.eval.clone()

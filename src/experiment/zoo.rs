@@ -229,13 +229,16 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
             &mut rng,
             info,
         )?),
-        "cyclegan" => Box::new(super::cyclegan_task::CycleGanTask::new(
-            (cfg.data.height, cfg.data.width),
-            cfg.train.lr,
-            m.max_depth,
-            &mut rng,
-            info,
-        )?),
+        "cyclegan" => Box::new(
+            super::cyclegan_task::CycleGanTask::new(
+                (cfg.data.height, cfg.data.width),
+                cfg.train.lr,
+                m.max_depth,
+                &mut rng,
+                info,
+            )?
+            .with_cycle_weights(m.lambda_a, m.lambda_b)?,
+        ),
         other => {
             let names: Vec<&str> = MODELS.iter().map(|(n, _)| *n).collect();
             return Err(Error::invalid(

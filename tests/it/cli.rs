@@ -20,6 +20,15 @@ fn text(o: &Output) -> String {
     )
 }
 
+/// Writes `rgb` (a 1×3×64×64 image, row-major) as tensor `rgb` of a safetensors file.
+fn write_rgb_tensor(path: &Path, rgb: &[f32]) {
+    let bytes: Vec<u8> = rgb.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let view =
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![1, 3, 64, 64], &bytes)
+            .unwrap();
+    std::fs::write(path, safetensors::serialize([("rgb", view)], None).unwrap()).unwrap();
+}
+
 fn workdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fathom-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -138,15 +147,7 @@ fn synth_train_eval_predict() {
 
     // Tensor in, tensor out; then score that prediction against itself.
     let rgb: Vec<f32> = (0..3 * 64 * 64).map(|i| (i % 97) as f32 / 97.0).collect();
-    let bytes: Vec<u8> = rgb.iter().flat_map(|v| v.to_le_bytes()).collect();
-    let view =
-        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![1, 3, 64, 64], &bytes)
-            .unwrap();
-    std::fs::write(
-        dir.join("x.safetensors"),
-        safetensors::serialize([("rgb", view)], None).unwrap(),
-    )
-    .unwrap();
+    write_rgb_tensor(&dir.join("x.safetensors"), &rgb);
     let o = fathom(
         &[
             "predict",
@@ -643,4 +644,105 @@ fn lr_find_writes_its_plot_and_a_suggestion() {
     );
     assert!(dir.join("lr2.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Seed 002's networks predict through `fathom predict` with their variant: metres in `depth`,
+/// the paper's 8-bit units in `depth_8bit` (tensor input) and an `_8bit.png` beside the depth
+/// PNG (image input); the metres match the task's own prediction.
+#[test]
+fn predict_gives_seed_002_depth_in_metres_and_8_bit_units() {
+    use fathom::experiment::multiscale_task::MultiScaleTask;
+    use fathom::experiment::uav_eval::depth_to_8bit;
+    use fathom::train::Task;
+    let dir = workdir("predict-seed002");
+    let info = crate::trainer::gan_info();
+    let task = MultiScaleTask::new(
+        (64, 64),
+        "coarse-difference",
+        20.0,
+        &mut fathom::tensor::Rng::seed(2),
+        &info,
+    )
+    .unwrap();
+    let weights = dir.join("w.safetensors");
+    fathom::nn::checkpoint::save(
+        task.module(),
+        &weights,
+        fathom::nn::checkpoint::DiskDtype::F32,
+    )
+    .unwrap();
+    let rgb: Vec<f32> = (0..3 * 64 * 64).map(|i| (i % 89) as f32 / 89.0).collect();
+    let x = fathom::tensor::Tensor::from_vec(rgb.clone(), &[1, 3, 64, 64]).unwrap();
+    write_rgb_tensor(&dir.join("x.safetensors"), &rgb);
+    let args = |input: &str, output: &str| {
+        let mut v = vec![
+            "predict",
+            "--model",
+            "multiscale",
+            "--variant",
+            "coarse-difference",
+        ];
+        v.extend([
+            "--max-depth",
+            "20",
+            "--weights",
+            "w.safetensors",
+            "--input",
+            input,
+        ]);
+        v.extend(["--output", output]);
+        v.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let run = |a: Vec<String>| {
+        let a: Vec<&str> = a.iter().map(|s| s.as_str()).collect();
+        let o = fathom(&a, &dir);
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    run(args("x.safetensors", "y.safetensors"));
+    let y = std::fs::read(dir.join("y.safetensors")).unwrap();
+    let y = safetensors::SafeTensors::deserialize(&y).unwrap();
+    let floats = |name: &str| -> Vec<f32> {
+        let t = y.tensor(name).unwrap_or_else(|_| panic!("{name} written"));
+        assert_eq!(t.shape(), &[1, 1, 64, 64], "{name}");
+        t.data()
+            .chunks(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    };
+    let (depth, d8) = (floats("depth"), floats("depth_8bit"));
+    task.module().set_training(false);
+    let map = fathom::tensor::Tensor::zeros(&[1, 1, 64, 64]);
+    let batch = fathom::data::Batch {
+        indices: vec![0],
+        names: vec!["x".into()],
+        rgb: x.clone(),
+        depth: map.clone(),
+        mask: map,
+        sparse: None,
+        raw_depth: None,
+        object_mask: None,
+        intrinsics: vec![None],
+    };
+    let want = fathom::autograd::no_grad(|| task.predict(&batch)).unwrap();
+    for (i, (a, b)) in depth.iter().zip(want.data()).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+            "depth {i}: {a} vs {b}"
+        );
+    }
+    for (i, (&z, &v)) in depth.iter().zip(&d8).enumerate() {
+        assert_eq!(
+            v,
+            depth_to_8bit(z, true, 20.0) as f32,
+            "depth_8bit {i} of {z} m"
+        );
+    }
+
+    let png = x.reshape(&[3, 64, 64]).unwrap();
+    fathom::data::io::write_rgb_png(dir.join("x.png"), &png).unwrap();
+    run(args("x.png", "y.png"));
+    for f in ["y.png", "y_color.png", "y_8bit.png"] {
+        assert!(dir.join(f).is_file(), "{f} written");
+    }
+    let _ = std::fs::remove_dir_all(dir);
 }

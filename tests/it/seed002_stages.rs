@@ -270,3 +270,84 @@ fn the_style_transfer_cnn_trains_autoencoder_then_transfer() {
     assert!(e.contains("multiples of 16"), "{e}");
     let _ = (std::fs::remove_dir_all(p), std::fs::remove_dir_all(p2));
 }
+
+/// Eqs. 14–16 on four pixels by hand (D = 10 m): 5 m vs 5 m (128 vs 128); no ground truth vs
+/// 10 m (both far, 0); 2 m vs 4 m (204 vs 153); 12 m, beyond D, vs −1 m clamped to the camera
+/// (0 vs 255).
+#[test]
+fn the_uav_metrics_of_eqs_14_to_16() {
+    use fathom::experiment::uav_eval::{depth_to_8bit, UavAccumulator};
+    let t = |v: Vec<f32>| Tensor::from_vec(v, &[1, 1, 2, 2]).unwrap();
+    let pred = t(vec![5.0, 10.0, 4.0, -1.0]);
+    let depth = t(vec![5.0, 0.0, 2.0, 12.0]);
+    let mask = t(vec![1.0, 0.0, 1.0, 1.0]);
+    let mut acc = UavAccumulator::new(10.0).unwrap();
+    acc.add(&pred, &depth, &mask).unwrap();
+    let s = acc.finish().unwrap();
+    assert_eq!(s.pixels, 4);
+    assert!((s.ae - 306.0 / 4.0).abs() < 1e-9, "AE {}", s.ae);
+    assert!(
+        (s.mse - (51.0f64.powi(2) + 255.0f64.powi(2)) / 4.0).abs() < 1e-9,
+        "MSE {}",
+        s.mse
+    );
+    let want = (((52.0f64 / 103.0).ln().powi(2) + 256.0f64.ln().powi(2)) / 4.0).sqrt();
+    assert!(
+        (s.rmsle - want).abs() < 1e-12,
+        "RMSLE {} vs {want}",
+        s.rmsle
+    );
+    assert_eq!(depth_to_8bit(f32::NAN, true, 10.0), 0);
+    assert_eq!(depth_to_8bit(0.0, true, 10.0), 0, "zero depth is a hole");
+
+    let mut acc = UavAccumulator::new(10.0).unwrap();
+    let e = acc.finish().unwrap_err().to_string();
+    assert!(e.contains("no pixel"), "{e}");
+    let e = acc
+        .add(&t(vec![1.0, f32::NAN, 1.0, 1.0]), &depth, &mask)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("element 1"), "{e}");
+    let e = acc
+        .add(&Tensor::zeros(&[1, 1, 1, 4]), &depth, &mask)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("one shape"), "{e}");
+    assert!(UavAccumulator::new(0.0).is_err());
+}
+
+/// Table 2's sweep sets CycleGAN's cycle weights: from the same networks and batch, the first
+/// step's cycle terms scale with λ_A and λ_B, and negative weights are refused.
+#[test]
+fn cyclegan_cycle_weights_are_settable() {
+    use fathom::experiment::cyclegan_task::CycleGanTask;
+    let info = gan_info();
+    let batch = tiny_data(32).train.epoch(0).next().unwrap().unwrap();
+    let first_step = |a: f64, b: f64| {
+        let mut t = CycleGanTask::new((32, 32), 2e-4, 0.0, &mut Rng::seed(8), &info)
+            .unwrap()
+            .with_cycle_weights(a, b)
+            .unwrap();
+        assert_eq!(t.cycle_weights(), (a, b));
+        let out = t.custom_step(&batch, 0, 1.0).unwrap().unwrap();
+        let part = |n: &str| out.parts.iter().find(|(k, _)| k == n).unwrap().1;
+        (part("cycle_a"), part("cycle_b"))
+    };
+    let (a10, b10) = first_step(10.0, 10.0);
+    let (a5, b1) = first_step(5.0, 1.0);
+    assert!(
+        (a5 - a10 / 2.0).abs() < 1e-6 * a10,
+        "cycle_a {a5} vs {a10}/2"
+    );
+    assert!(
+        (b1 - b10 / 10.0).abs() < 1e-6 * b10,
+        "cycle_b {b1} vs {b10}/10"
+    );
+    let e = CycleGanTask::new((32, 32), 2e-4, 0.0, &mut Rng::seed(8), &info)
+        .unwrap()
+        .with_cycle_weights(-1.0, 10.0)
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("model.lambda_a"), "{e}");
+}

@@ -34,6 +34,7 @@ from kd_nets import GuideDepth, KdStudent, UwDepth  # noqa: E402
 from make_fastdepth_fixtures import MobileNetSkipAdd  # noqa: E402
 from make_gan_fixtures import (NLayerDiscriminator, ResnetGenerator, UnetGenerator,  # noqa: E402
                                norm_layer)
+from seed002_nets import MultiScaleFineStage, StyleTransferStage  # noqa: E402
 
 
 class UwDepthDepth(torch.nn.Module):
@@ -201,6 +202,10 @@ def build(name, variant="", h=224, w=224):
         return Pix2Pix(h, w)
     if name == "cyclegan":
         return CycleGan()
+    if name == "multiscale":
+        return MultiScaleFineStage(h, w)
+    if name == "style-transfer":
+        return StyleTransferStage()
     if name in ("unet-resnet34", "unet-resnet50"):
         return unet(name[len("unet-"):], h, w)
     if name == "kd-student":
@@ -214,7 +219,8 @@ def build(name, variant="", h=224, w=224):
     if name == "uwdepth":
         return UwDepthDepth()
     raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
-                     "kd-student, unet-resnet34, unet-resnet50, pix2pix, cyclegan)")
+                     "kd-student, unet-resnet34, unet-resnet50, pix2pix, cyclegan, multiscale, "
+                     "style-transfer)")
 
 
 def inputs(name, n, h, w):
@@ -295,6 +301,11 @@ def main():
         if a.model in ("pix2pix", "cyclegan"):
             # A: the image in [-1, 1]; B: a depth image in three channels.
             model.train_step(batch[0] * 2 - 1, (target / 5 - 1).expand(-1, 3, -1, -1))
+            return
+        if a.model in ("multiscale", "style-transfer"):
+            # Their own losses and optimizers (tools/fixtures/seed002_nets.py), as `fathom bench`
+            # times each task's own loss.
+            model.train_step(batch[0], target)
             return
         opt.zero_grad(set_to_none=True)
         y = model(*batch)

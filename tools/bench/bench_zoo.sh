@@ -9,7 +9,8 @@
 #
 # Usage: tools/bench/bench_zoo.sh [--repeat K] [--batch B] [--out FILE.jsonl] [--models a,b | --kd | --unet | --gan | --all]
 #   (default: the four networks; --kd: the six KD student variants; --unet: the two U-Nets;
-#   --gan: Pix2Pix and CycleGAN (the step: every network's update); --all: all of them;
+#   --gan: seed 002's Pix2Pix, CycleGAN (the step: every network's update), multi-scale
+#   network (the fine stage) and style-transfer CNN (the transfer stage); --all: all of them;
 #   --batch: the training step's batch, 8 unless given — the GANs' originals train at 1)
 # Environment: FATHOM_TORCH_PY (default ~/fathom-torch/bin/python), RAYON_NUM_THREADS (default
 # nproc), FATHOM_SIMD=avx2|portable to force a lower instruction set for fathom.
@@ -25,8 +26,9 @@ kd_models+=",kd-student/kd-gtm-glfm:224x224,kd-student/kd-gtm-paper:224x224"
 kd_models+=",kd-student/kd-gtm-glfm-paper:224x224"
 # fastai's Dynamic U-Nets (seed 001), at the thesis's 224×224.
 unet_models="unet-resnet34:224x224,unet-resnet50:224x224"
-# Seed 002's GANs at the original's 256×256.
-gan_models="pix2pix:256x256,cyclegan:256x256"
+# Seed 002's networks: the GANs at the original's 256×256, the multi-scale network at Eigen et
+# al.'s 228×304, the style-transfer CNN at 256×256.
+gan_models="pix2pix:256x256,cyclegan:256x256,multiscale:228x304,style-transfer:256x256"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --repeat) repeat="$2"; shift 2 ;;

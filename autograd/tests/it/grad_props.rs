@@ -199,6 +199,26 @@ proptest! {
         let (a, b) = (rand(&sa, -1.0, 1.0, seed), rand(&sb, -1.0, 1.0, seed ^ 1));
         check(&format!("matmul {sa:?} {sb:?}"), |v| v[0].matmul(&v[1]), &[a, b]);
     }
+
+    /// `x·Wᵀ` with W read transposed in place: the same values as `matmul` of the copied
+    /// transpose, and gradients checked numerically, for x of rank 1 to 3.
+    #[test]
+    fn matmul_nt_is_matmul_of_the_transpose(m in 1usize..5, k in 1usize..5, n in 1usize..5, rank in 1usize..4, seed in any::<u64>()) {
+        let sx: Vec<usize> = match rank {
+            1 => vec![k],
+            2 => vec![m, k],
+            _ => vec![2, m, k],
+        };
+        let (x, w) = (rand(&sx, -1.0, 1.0, seed), rand(&[n, k], -1.0, 1.0, seed ^ 1));
+        let (vx, vw) = (Var::constant(x.clone()), Var::constant(w.clone()));
+        let want = vx.matmul(&vw.transpose(0, 1).unwrap()).unwrap();
+        let got = vx.matmul_nt(&vw).unwrap();
+        prop_assert_eq!(got.shape(), want.shape());
+        for (a, b) in got.value().data().iter().zip(want.value().data()) {
+            prop_assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{} vs {}", a, b);
+        }
+        check(&format!("matmul_nt {sx:?} [{n}, {k}]"), |v| v[0].matmul_nt(&v[1]), &[x, w]);
+    }
 }
 
 /// `1/x` written as a division by a constant-free path, to exercise div's second operand.

@@ -38,7 +38,7 @@ impl EncoderLayer {
         let h = a.heads;
         let d = e / h;
         let qkv = x
-            .matmul(&a.in_proj_weight.var().transpose(0, 1)?)?
+            .matmul_nt(&a.in_proj_weight.var())?
             .add(&a.in_proj_bias.var())?;
         let parts = qkv.split(2, &[e, e, e])?;
         let heads = |t: &Var<f32>| t.reshape(&[l, n * h, d])?.permute(&[1, 0, 2]);

@@ -4,16 +4,14 @@
 //! order, parameter counts of the full-size networks, eval- and training-mode outputs, and
 //! gradients, weights from the shared formula on both sides.
 
-use std::collections::HashMap;
-
 use fathom_autograd::Var;
 use fathom_models::cyclegan::ResnetGenerator;
 use fathom_models::pix2pix::{GanNorm, NLayerDiscriminator, UnetGenerator};
-use fathom_nn::{named_parameters, parameter_count, Forward, Module};
+use fathom_nn::{parameter_count, Forward, Module};
 use fathom_tensor::{Rng, Tensor};
 
 use super::param_counts::keys;
-use super::parity::{assert_close, det, fill, Fixture};
+use super::parity::{det, network_case, Fixture};
 
 fn fixture() -> Fixture {
     Fixture::open("gan_nets.safetensors")
@@ -72,38 +70,9 @@ fn full_size_networks_have_the_original_counts_and_keys() {
     );
 }
 
-/// One case of the fixture: keys, eval output, gradients (when listed) and training output.
+/// One case of the fixture (see [`network_case`]).
 fn case(name: &str, m: &dyn Forward, x: Tensor<f32>) {
-    let fx = fixture();
-    assert_eq!(fill(m), fx.keys(&format!("{name}.keys")), "{name}: keys");
-    m.set_training(false);
-    let x = Var::constant(x);
-    let y = m.forward(&x).unwrap();
-    assert_close(
-        &format!("{name} eval"),
-        y.value(),
-        &fx.get(&format!("{name}.eval.y")),
-        1e-4,
-    );
-    let Some(grads) = fx.try_keys(&format!("{name}.grads")) else {
-        return;
-    };
-    let r = Var::constant(det(y.shape(), 0.41, 0.3, 1.0, 0.0));
-    let g = y.mul(&r).unwrap().sum_all().backward().unwrap();
-    let params: HashMap<String, _> = named_parameters(m).into_iter().collect();
-    for k in grads {
-        let got = params[&k].grad(&g).unwrap();
-        let want = fx.get(&format!("{name}.eval.grad.{k}"));
-        assert_close(&format!("{name} grad {k}"), got, &want, 1e-4);
-    }
-    m.set_training(true);
-    let y = m.forward(&x).unwrap();
-    assert_close(
-        &format!("{name} train"),
-        y.value(),
-        &fx.get(&format!("{name}.train.y")),
-        1e-4,
-    );
+    network_case(&fixture(), name, m, x);
 }
 
 fn small_generator(norm: GanNorm) -> UnetGenerator {

@@ -9,5 +9,6 @@ mod multiscale;
 mod param_counts;
 mod parity;
 mod resnet;
+mod seed002_parity;
 mod style_transfer;
 mod unet;

@@ -50,6 +50,13 @@ impl Fixture {
             .get(case)
             .map(|s| serde_json::from_str(s).unwrap())
     }
+    /// Whether the fixture holds tensor `name`.
+    pub(crate) fn has(&self, name: &str) -> bool {
+        SafeTensors::deserialize(&self.bytes)
+            .unwrap()
+            .names()
+            .contains(&name)
+    }
     /// The metadata entry `key`.
     pub(crate) fn meta(&self, key: &str) -> String {
         self.meta[key].clone()
@@ -137,6 +144,34 @@ pub(crate) fn fill(m: &dyn Module) -> Vec<String> {
         Entry::Rng(_) => {}
     });
     keys
+}
+
+/// One network case of a fixture file: the state keys in order, the eval output, the gradients
+/// of `sum(y · r)` in eval mode for the keys the fixture lists under `<name>.grads` (if any), and
+/// the training-mode output where the fixture holds one (`<name>.train.y`).
+pub(crate) fn network_case(fx: &Fixture, name: &str, m: &dyn Forward, x: Tensor<f32>) {
+    assert_eq!(fill(m), fx.keys(&format!("{name}.keys")), "{name}: keys");
+    m.set_training(false);
+    let x = Var::constant(x);
+    let y = m.forward(&x).unwrap();
+    let want = fx.get(&format!("{name}.eval.y"));
+    assert_close(&format!("{name} eval"), y.value(), &want, 1e-4);
+    if let Some(grads) = fx.try_keys(&format!("{name}.grads")) {
+        let r = Var::constant(det(y.shape(), 0.41, 0.3, 1.0, 0.0));
+        let g = y.mul(&r).unwrap().sum_all().backward().unwrap();
+        let params: HashMap<String, _> = fathom_nn::named_parameters(m).into_iter().collect();
+        for k in grads {
+            let got = params[&k].grad(&g).unwrap();
+            let want = fx.get(&format!("{name}.eval.grad.{k}"));
+            assert_close(&format!("{name} grad {k}"), got, &want, 1e-4);
+        }
+    }
+    let train = format!("{name}.train.y");
+    if fx.has(&train) {
+        m.set_training(true);
+        let y = m.forward(&x).unwrap();
+        assert_close(&format!("{name} train"), y.value(), &fx.get(&train), 1e-4);
+    }
 }
 
 pub(crate) fn assert_close(what: &str, got: &Tensor<f32>, want: &Tensor<f32>, rel: f32) {

@@ -55,7 +55,7 @@ impl<T: Float> MultiheadAttention<T> {
         );
         let d = e / h;
         let qkv = x
-            .matmul(&self.in_proj_weight.var().transpose(0, 1)?)?
+            .matmul_nt(&self.in_proj_weight.var())?
             .add(&self.in_proj_bias.var())?;
         let parts = qkv.split(2, &[e, e, e])?;
         let heads =

@@ -36,7 +36,7 @@ impl<T: Float> Module<T> for Linear<T> {
 impl<T: Float> Forward<T> for Linear<T> {
     /// `x` is `[…, in]`; the output is `[…, out]`.
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
-        let y = x.matmul(&self.weight.var().transpose(0, 1)?)?;
+        let y = x.matmul_nt(&self.weight.var())?;
         match &self.bias {
             Some(b) => y.add(&b.var()),
             None => Ok(y),
