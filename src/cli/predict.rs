@@ -11,7 +11,7 @@ use fathom::tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom::tensor::{Error, Result};
 
 use fathom::experiment::config::ModelConfig;
-use fathom::experiment::uav_eval::depth_to_8bit;
+use fathom::experiment::uav_eval::prediction_image_8bit;
 use fathom::experiment::zoo::task_for_model;
 use fathom::tensor::Tensor;
 
@@ -56,17 +56,6 @@ pub struct Args {
 
 /// Seed 002's networks, whose depth is also written in the paper's 8-bit units.
 const SEED_002: [&str; 4] = ["pix2pix", "cyclegan", "multiscale", "style-transfer"];
-
-/// The paper's 8-bit depth image of `depth` (metres) at full scale `max_depth`: 255 at the
-/// camera, 0 at `max_depth` and beyond (`fathom::experiment::uav_eval`).
-fn depth_8bit(depth: &Tensor<f32>, max_depth: f64) -> Result<Tensor<f32>> {
-    let v = depth
-        .data()
-        .iter()
-        .map(|&z| depth_to_8bit(z.max(f32::MIN_POSITIVE), true, max_depth as f32) as f32)
-        .collect();
-    Tensor::from_vec(v, depth.shape())
-}
 
 /// What `fathom predict` reports: the files written and the predicted depth's shape and range.
 fn report(json_out: bool, files: &[&Path], depth: &fathom::tensor::Tensor<f32>) {
@@ -133,7 +122,7 @@ pub fn run(a: Args) -> Result<()> {
         task.module().set_training(false);
         let depth = no_grad(|| task.predict(&rgb_batch(rgb, prior)?))?;
         if seed_002 {
-            let d8 = depth_8bit(&depth, max_depth)?;
+            let d8 = prediction_image_8bit(&depth, max_depth)?;
             write_tensors(&a.output, &[("depth", &depth), ("depth_8bit", &d8)])?;
         } else {
             write_tensors(&a.output, &[("depth", &depth)])?;
@@ -180,7 +169,7 @@ pub fn run(a: Args) -> Result<()> {
     if seed_002 {
         // The paper's grayscale depth image, duplicated into RGB as the paper converts it.
         let path = suffixed(&a.output, "_8bit");
-        let d8 = depth_8bit(&depth, max_depth)?.mul_scalar(1.0 / 255.0);
+        let d8 = prediction_image_8bit(&depth, max_depth)?.mul_scalar(1.0 / 255.0);
         write_rgb_png(&path, &Tensor::concat(&[&d8, &d8, &d8], 0)?)?;
         report(a.json, &[&a.output, &color_path, &path], &depth);
     } else {

@@ -31,12 +31,24 @@ pub fn depth_to_8bit(z: f32, valid: bool, max_depth: f32) -> u8 {
     if !valid || !z.is_finite() || z <= 0.0 {
         return 0;
     }
-    encode(z, max_depth)
+    prediction_to_8bit(z, max_depth)
 }
 
-/// `round(255 · (1 − clamp(z, 0, D) / D))`.
-fn encode(z: f32, max_depth: f32) -> u8 {
+/// The 8-bit value of a predicted depth `z` (metres): `round(255 · (1 − clamp(z, 0, D) / D))`;
+/// a prediction always has a value (at or below 0 m it is at the camera, 255).
+pub fn prediction_to_8bit(z: f32, max_depth: f32) -> u8 {
     (255.0 * (1.0 - z.clamp(0.0, max_depth) / max_depth)).round() as u8
+}
+
+/// A predicted depth map (metres) as the paper's 8-bit depth image, values 0–255 as floats
+/// ([`prediction_to_8bit`] per pixel), same shape.
+pub fn prediction_image_8bit(depth: &Tensor<f32>, max_depth: f64) -> Result<Tensor<f32>> {
+    let v = depth
+        .data()
+        .iter()
+        .map(|&z| prediction_to_8bit(z, max_depth as f32) as f32)
+        .collect();
+    Tensor::from_vec(v, depth.shape())
 }
 
 /// Sums of eqs. 14–16 over the pixels seen so far.
@@ -47,6 +59,8 @@ pub struct UavAccumulator {
     sq: f64,
     sq_log: f64,
     pixels: u64,
+    /// `ln(256 − d)` for every 8-bit value d.
+    ln_table: [f64; 256],
 }
 
 impl UavAccumulator {
@@ -64,6 +78,7 @@ impl UavAccumulator {
             sq: 0.0,
             sq_log: 0.0,
             pixels: 0,
+            ln_table: std::array::from_fn(|d| (256.0 - d as f64).ln()),
         })
     }
 
@@ -101,12 +116,12 @@ impl UavAccumulator {
                     ),
                 ));
             }
-            let real = depth_to_8bit(g, m > 0.0, self.max_depth) as f64;
-            let network = encode(p, self.max_depth) as f64;
-            let d = real - network;
+            let real = depth_to_8bit(g, m > 0.0, self.max_depth);
+            let network = prediction_to_8bit(p, self.max_depth);
+            let d = real as f64 - network as f64;
             self.abs += d.abs();
             self.sq += d * d;
-            let dl = (256.0 - real).ln() - (256.0 - network).ln();
+            let dl = self.ln_table[real as usize] - self.ln_table[network as usize];
             self.sq_log += dl * dl;
             self.pixels += 1;
         }

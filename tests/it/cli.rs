@@ -652,7 +652,7 @@ fn lr_find_writes_its_plot_and_a_suggestion() {
 #[test]
 fn predict_gives_seed_002_depth_in_metres_and_8_bit_units() {
     use fathom::experiment::multiscale_task::MultiScaleTask;
-    use fathom::experiment::uav_eval::depth_to_8bit;
+    use fathom::experiment::uav_eval::prediction_to_8bit;
     use fathom::train::Task;
     let dir = workdir("predict-seed002");
     let info = crate::trainer::gan_info();
@@ -733,7 +733,7 @@ fn predict_gives_seed_002_depth_in_metres_and_8_bit_units() {
     for (i, (&z, &v)) in depth.iter().zip(&d8).enumerate() {
         assert_eq!(
             v,
-            depth_to_8bit(z, true, 20.0) as f32,
+            prediction_to_8bit(z, 20.0) as f32,
             "depth_8bit {i} of {z} m"
         );
     }
