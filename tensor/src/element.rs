@@ -349,7 +349,14 @@ macro_rules! impl_float {
                             elem, dst, d, lhs, l, rhs, r, alpha, accumulate, parallel,
                         )
                     };
-                    crate::kernels::simd::clear_upper_state_everywhere();
+                    // As after faer's kernels below: a sequential product (one task of a parallel
+                    // kernel) cleans its own thread only; broadcasting to every thread from inside
+                    // a task would make it wait for all the others' tasks.
+                    if parallel {
+                        crate::kernels::simd::clear_upper_state_everywhere();
+                    } else {
+                        crate::kernels::simd::clear_upper_state();
+                    }
                     return;
                 }
                 // SAFETY: `check_gemm` verified that every element each view addresses lies inside

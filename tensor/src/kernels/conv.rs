@@ -82,7 +82,8 @@ pub use super::activation::Activation;
 /// when `C_in/g ≥ 16`, `C_out/g ≥ 16`, the output is at least 4×4 and the batch has at least 200
 /// 2×2 output tiles (of the conv itself, or of the forward conv that computes a stride-1 input
 /// gradient); among those, the forward runs on F(4×4, 3×3) when the batch has at least 64 4×4
-/// tiles and `C_in/g + C_out/g ≤ 512`, else on F(2×2, 3×3) (`docs/conv_algorithms.md`). The weight
+/// tiles and `C_in/g + C_out/g ≤ 512`, else on F(2×2, 3×3) — except that at AVX-512 a conv of
+/// more than 512 input plus output channels per group stays on im2col (`docs/conv_algorithms.md`). The weight
 /// gradient follows the forward, except that a conv whose forward runs on F(4×4, 3×3) computes
 /// its weight gradient on F(2×2, 3×3) when its output is less than 29 wide or it has more than
 /// 384 input plus output channels per group.

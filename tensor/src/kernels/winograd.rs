@@ -27,6 +27,7 @@
 use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan, SendPtr};
+use super::simd::{level, SimdLevel};
 use super::winograd_driver::Variant;
 use crate::Float;
 
@@ -46,16 +47,26 @@ pub(crate) fn applicable(p: &ConvPlan) -> bool {
 /// 224 or more faster (`docs/conv_algorithms.md`).
 pub(crate) const MIN_TILES: usize = 200;
 
+/// Most `C_in/g + C_out/g` for which the automatic choice picks Winograd when the kernels run
+/// at AVX-512. There faer's GEMM is about twice as fast as at AVX2 while the transforms gain
+/// less, and im2col won every wider conv measured (multi-scale network 256→384, 384→384 and
+/// 384→256 at 13×18, the ResNet-34 U-Net's 512→512 at 14×14, batch 8), where Winograd won them
+/// all at AVX2 (`docs/conv_algorithms.md`). Below AVX-512 there is no such cap.
+pub(crate) const MAX_CHANNELS_AVX512: usize = 512;
+
 /// The automatic rule: applicable, at least [`MIN_CHANNELS`] input and output channels per group,
-/// an output of at least 4×4 (otherwise most tiles are partial) and at least [`MIN_TILES`] tiles.
+/// an output of at least 4×4 (otherwise most tiles are partial), at least [`MIN_TILES`] tiles, and
+/// at AVX-512 at most [`MAX_CHANNELS_AVX512`] input plus output channels per group.
 pub(crate) fn preferred(p: &ConvPlan) -> bool {
     let tiles = p.n * p.ho.div_ceil(2) * p.wo.div_ceil(2);
+    let wide_ok = level() != SimdLevel::Avx512 || p.cig + p.cog <= MAX_CHANNELS_AVX512;
     applicable(p)
         && p.cig >= MIN_CHANNELS
         && p.cog >= MIN_CHANNELS
         && p.ho >= 4
         && p.wo >= 4
         && tiles >= MIN_TILES
+        && wide_ok
 }
 
 /// Scratch elements of one task: `V`, `M` and the row buffers.

@@ -6,6 +6,7 @@
 
 use fathom_tensor::kernels::conv::*;
 use fathom_tensor::kernels::conv_reference::*;
+use fathom_tensor::kernels::simd::{level, SimdLevel};
 use fathom_tensor::{Float, Rng};
 use fathom_testkit::{assert_close, config, max_abs};
 use proptest::prelude::*;
@@ -219,6 +220,31 @@ fn auto_rule_picks_winograd_for_wide_3x3_stride_1() {
 
 /// Among the convs on Winograd, the automatic rule runs the forward on F(4×4, 3×3) with at least
 /// 64 4×4 tiles and at most 512 input plus output channels per group, else on F(2×2, 3×3); the
+/// At AVX-512 the automatic rule keeps convs of more than 512 input plus output channels on
+/// im2col (the multi-scale network's 13×18 convs, the U-Net's 512→512 at 14×14, batch 8); below
+/// it they run on F(2×2, 3×3). 512 channels stay on Winograd at every level.
+#[test]
+fn auto_rule_caps_winograd_channels_at_avx512() {
+    let a = ConvAlgo::Auto;
+    let k = |g: Conv2dGeometry| g.forward_kernel(a);
+    let at512 = level() == SimdLevel::Avx512;
+    for g in [
+        geo(8, 256, (13, 18), 384, 1),
+        geo(8, 384, (13, 18), 384, 1),
+        geo(8, 512, (14, 14), 512, 1),
+        geo(8, 2 * 384, (13, 18), 2 * 384, 2),
+    ] {
+        let want = if at512 {
+            ConvKernel::Im2col
+        } else {
+            ConvKernel::WinogradF2
+        };
+        assert_eq!(k(g), want, "{}", g.describe());
+    }
+    assert!(geo(8, 256, (13, 18), 256, 1).uses_winograd(a));
+    assert_eq!(k(geo(8, 256, (56, 56), 256, 1)), ConvKernel::WinogradF4);
+}
+
 /// forced choices run their own kernel wherever Winograd applies.
 #[test]
 fn auto_rule_picks_winograd4_for_many_tiles_and_moderate_channels() {
@@ -231,10 +257,16 @@ fn auto_rule_picks_winograd4_for_many_tiles_and_moderate_channels() {
     // F(2×2, 3×3).
     assert_eq!(k(geo(1, 226, (28, 32), 96, 1), a), ConvKernel::WinogradF2);
     assert_eq!(k(geo(1, 32, (32, 32), 32, 1), a), ConvKernel::WinogradF4);
-    // 450 + 192 channels: F(2×2, 3×3) even with 128 4×4 tiles.
-    assert_eq!(k(geo(8, 450, (14, 16), 192, 1), a), ConvKernel::WinogradF2);
+    // 450 + 192 channels: F(2×2, 3×3) even with 128 4×4 tiles — below AVX-512; at AVX-512 more
+    // than 512 channels leave Winograd for im2col.
+    let wide = if level() == SimdLevel::Avx512 {
+        ConvKernel::Im2col
+    } else {
+        ConvKernel::WinogradF2
+    };
+    assert_eq!(k(geo(8, 450, (14, 16), 192, 1), a), wide);
     assert_eq!(k(geo(8, 256, (14, 16), 256, 1), a), ConvKernel::WinogradF4);
-    assert_eq!(k(geo(8, 257, (14, 16), 256, 1), a), ConvKernel::WinogradF2);
+    assert_eq!(k(geo(8, 257, (14, 16), 256, 1), a), wide);
     // Below F(2×2, 3×3)'s own rule neither runs.
     assert_eq!(k(geo(1, 64, (28, 28), 64, 1), a), ConvKernel::Im2col);
     assert_eq!(k(geo(1, 8, (56, 56), 8, 1), a), ConvKernel::Im2col);
@@ -529,8 +561,14 @@ fn weight_gradient_kernel_follows_the_forward() {
     assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF4);
     let g = geo(8, 64, (28, 28), 64, 1);
     assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
+    // More than 512 channels: im2col at AVX-512 (forward and weight gradient alike).
     let g = geo(8, 450, (14, 16), 192, 1);
-    assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF2);
+    let wide = if level() == SimdLevel::Avx512 {
+        ConvKernel::Im2col
+    } else {
+        ConvKernel::WinogradF2
+    };
+    assert_eq!(g.weight_kernel(a), wide);
     let g = geo(8, 226, (28, 32), 96, 1);
     assert_eq!(g.weight_kernel(a), ConvKernel::WinogradF4);
     let g = geo(8, 256, (32, 32), 128, 1);
