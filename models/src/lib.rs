@@ -22,6 +22,7 @@
 //! | Dynamic U-Net (seed 001, fastai's) | `DynamicUnet::new(ResNetDepth, img_size, UnetOptions)` | `Forward::forward(x)` | N×n_out×H×W |
 //! | Pix2Pix `unet_256` generator, PatchGAN (seed 002) | `UnetGenerator::unet_256`, `NLayerDiscriminator::patch_gan` | `Forward::forward(x)` | N×out×H×W in (−1, 1); N×1×(H/8−2)×(W/8−2) logits |
 //! | CycleGAN `resnet_9blocks` generator (seed 002) | `ResnetGenerator::resnet_9blocks` | `Forward::forward(x)` | N×out×H×W in (−1, 1) |
+//! | MiDaS v2.1 small (seed 003's comparison) | `MidasSmall::new` | `Forward::forward(x)` | N×1×H×W relative inverse depth |
 //! | Eigen et al.'s multi-scale network (seed 002) | `MultiScaleNet::new(h, w, fine_dropout)` | `Forward::forward(x)`, `forward_coarse(x)` | N×1×(H/4)×(W/4)-ish log-depth (`MultiScaleGeometry`) |
 
 #![warn(missing_docs)]
@@ -36,6 +37,7 @@ pub mod ddrnet23_slim;
 pub mod guidedepth;
 pub mod kd_blocks;
 pub mod kd_student;
+pub mod midas_small;
 pub mod multiscale;
 pub mod pix2pix;
 pub mod resnet;

@@ -5,6 +5,7 @@
 mod fastdepth;
 mod gan_nets;
 mod kd_models;
+mod midas_small;
 mod multiscale;
 mod param_counts;
 mod parity;
