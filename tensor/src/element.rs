@@ -349,14 +349,7 @@ macro_rules! impl_float {
                             elem, dst, d, lhs, l, rhs, r, alpha, accumulate, parallel,
                         )
                     };
-                    // As after faer's kernels below: a sequential product (one task of a parallel
-                    // kernel) cleans its own thread only; broadcasting to every thread from inside
-                    // a task would make it wait for all the others' tasks.
-                    if parallel {
-                        crate::kernels::simd::clear_upper_state_everywhere();
-                    } else {
-                        crate::kernels::simd::clear_upper_state();
-                    }
+                    crate::kernels::simd::clear_upper_state_after_gemm(parallel);
                     return;
                 }
                 // SAFETY: `check_gemm` verified that every element each view addresses lies inside
@@ -395,11 +388,7 @@ macro_rules! impl_float {
                 faer::linalg::matmul::matmul(dm, beta, lm, rm, alpha, par);
                 // faer's kernels leave the vector registers' upper state dirty, which slows every
                 // later SSE instruction on the threads that ran them (see `clear_upper_state`).
-                if parallel {
-                    crate::kernels::simd::clear_upper_state_everywhere();
-                } else {
-                    crate::kernels::simd::clear_upper_state();
-                }
+                crate::kernels::simd::clear_upper_state_after_gemm(parallel);
             }
         }
     };

@@ -112,6 +112,18 @@ pub fn clear_upper_state_everywhere() {
     clear_upper_state();
 }
 
+/// Cleans the upper register state after a GEMM ran with `parallel` (faer's kernels and the
+/// capped AVX2 ones leave it dirty): on every thread of the pool after a parallel product, on
+/// the calling thread only after a sequential one — that is one task of a parallel kernel, and
+/// broadcasting from inside it would make it wait for every other thread's task.
+pub fn clear_upper_state_after_gemm(parallel: bool) {
+    if parallel {
+        clear_upper_state_everywhere();
+    } else {
+        clear_upper_state();
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 unsafe fn zero_upper() {
