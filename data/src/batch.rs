@@ -38,6 +38,44 @@ impl Batch {
         self.names.is_empty()
     }
 
+    /// A batch of `N` maps that come from no dataset (a user's input, a test): indices `0..N`,
+    /// names `input0`, `input1`, …, no sparse or raw depth, object mask or intrinsics. `rgb` is
+    /// `N×3×H×W`, `depth` and `mask` `N×1×H×W`; the error names a map whose batch size or size
+    /// differs from the RGB's.
+    pub fn from_maps(rgb: Tensor<f32>, depth: Tensor<f32>, mask: Tensor<f32>) -> Result<Batch> {
+        let s = rgb.shape().to_vec();
+        if s.len() != 4 {
+            return Err(Error::invalid(
+                "Batch::from_maps",
+                format!("rgb must be N×C×H×W, got {s:?}"),
+            ));
+        }
+        let want = [s[0], 1, s[2], s[3]];
+        for (name, t) in [("depth", &depth), ("mask", &mask)] {
+            if t.shape() != want {
+                return Err(Error::invalid(
+                    "Batch::from_maps",
+                    format!(
+                        "{name} must be {want:?} to go with rgb {s:?}, got {:?}",
+                        t.shape()
+                    ),
+                ));
+            }
+        }
+        let n = s[0];
+        Ok(Batch {
+            indices: (0..n).collect(),
+            names: (0..n).map(|i| format!("input{i}")).collect(),
+            rgb,
+            depth,
+            mask,
+            sparse: None,
+            raw_depth: None,
+            object_mask: None,
+            intrinsics: vec![None; n],
+        })
+    }
+
     /// Stacks samples (with their dataset indices). All must have the same height and width; the
     /// error names the first sample that differs. An optional map is kept only if every sample has
     /// it.

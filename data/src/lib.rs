@@ -4,7 +4,8 @@
 //! fathom's embedded default data, augmentation and batching. Filled by the data issue.
 //!
 //! [`io`] reads and writes the file formats those datasets use: 8-bit RGB and 16-bit depth PNG,
-//! 8-bit RGB and float32 depth TIFF, PFM, sparse-point CSV and `.npy` intrinsics.
+//! 8-bit RGB and float32 depth TIFF, PFM, sparse-point CSV and `.npy` intrinsics. [`fill`] fills a
+//! depth map's holes guided by its RGB image (the NYU toolbox's colorization fill).
 
 #![warn(missing_docs)]
 
@@ -15,6 +16,7 @@ pub mod batch;
 pub mod dataset;
 pub mod datasets;
 pub mod export;
+pub mod fill;
 pub mod io;
 pub mod loader;
 pub mod sample;

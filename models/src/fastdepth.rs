@@ -96,6 +96,25 @@ impl ConvBnAct {
         }
     }
 
+    /// A `k×k` conv `c_in → c_out` **with a bias** (PyTorch's `nn.Conv2d` default), `stride`,
+    /// padding `(k-1)/2`, PyTorch's default initialisation, a fresh BatchNorm and `act` — the
+    /// `nn.Sequential(Conv2d, BatchNorm2d, ReLU)` of networks that keep the conv's bias (DFNet).
+    pub fn biased(
+        c_in: usize,
+        c_out: usize,
+        k: usize,
+        stride: usize,
+        act: Activation,
+        rng: &mut Rng,
+    ) -> Self {
+        let options = Conv2dOptions::new().stride(stride).padding((k - 1) / 2);
+        ConvBnAct {
+            conv: Conv2d::new(c_in, c_out, k, options, true, rng),
+            bn: BatchNorm2d::new(c_out),
+            act,
+        }
+    }
+
     /// Re-initialises the conv weight as the original `weights_init`: `N(0, 2/(k·k·c_out))`.
     fn fastdepth_init(&self, rng: &mut Rng) -> Result<()> {
         let s = self.conv.weight.shape();

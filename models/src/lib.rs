@@ -23,6 +23,7 @@
 //! | Pix2Pix `unet_256` generator, PatchGAN (seed 002) | `UnetGenerator::unet_256`, `NLayerDiscriminator::patch_gan` | `Forward::forward(x)` | N×out×H×W in (−1, 1); N×1×(H/8−2)×(W/8−2) logits |
 //! | CycleGAN `resnet_9blocks` generator (seed 002) | `ResnetGenerator::resnet_9blocks` | `Forward::forward(x)` | N×out×H×W in (−1, 1) |
 //! | MiDaS v2.1 small (seed 003's comparison) | `MidasSmall::new` | `Forward::forward(x)` | N×1×H×W relative inverse depth |
+//! | DFNet (TransCG's baseline, seed 004's comparison) | `DfNet::new` | `Forward::forward(x)` on cat(RGB, depth) | N×1×H×W depth |
 //! | Eigen et al.'s multi-scale network (seed 002) | `MultiScaleNet::new(h, w, fine_dropout)` | `Forward::forward(x)`, `forward_coarse(x)` | N×1×(H/4)×(W/4)-ish log-depth (`MultiScaleGeometry`) |
 
 #![warn(missing_docs)]
@@ -34,6 +35,7 @@ pub use fathom_tensor as tensor;
 
 pub mod cyclegan;
 pub mod ddrnet23_slim;
+pub mod dfnet;
 pub mod guidedepth;
 pub mod kd_blocks;
 pub mod kd_student;

@@ -40,17 +40,8 @@ pub fn task_for(
 /// A batch holding only `rgb` (`N×3×H×W`; depth and mask are zero), optionally with sparse depth.
 pub fn rgb_batch(rgb: Tensor<f32>, sparse: Option<Tensor<f32>>) -> Result<Batch> {
     let s = rgb.shape().to_vec();
-    let n = s[0];
-    let map = Tensor::zeros(&[n, 1, s[2], s[3]]);
-    Ok(Batch {
-        indices: (0..n).collect(),
-        names: (0..n).map(|i| format!("input{i}")).collect(),
-        rgb,
-        depth: map.clone(),
-        mask: map,
-        sparse,
-        raw_depth: None,
-        object_mask: None,
-        intrinsics: vec![None; n],
-    })
+    let map = Tensor::zeros(&[s[0], 1, s[2], s[3]]);
+    let mut batch = Batch::from_maps(rgb, map.clone(), map)?;
+    batch.sparse = sparse;
+    Ok(batch)
 }

@@ -7,7 +7,9 @@ use fathom::data::io::read_depth_png;
 use fathom::data::Split;
 use fathom::experiment::data::{crop_of, protocol, CROPS, PROTOCOLS};
 use fathom::experiment::{evaluate_run, evaluate_weights, ExperimentConfig};
-use fathom::nn::metrics::{EvalOptions, MetricAccumulator, MetricSummary};
+use fathom::nn::metrics::{
+    align_disparity_to_depth, EvalOptions, MetricAccumulator, MetricSummary,
+};
 use fathom::tensor::{Error, Result, Tensor};
 use serde_json::json;
 
@@ -39,6 +41,16 @@ pub struct Args {
     /// Ground truth for --pred, same formats.
     #[arg(long)]
     gt: Option<PathBuf>,
+    /// Score after per-image scale-and-shift alignment to the ground truth's disparity, floored
+    /// at 1/cap and inverted to metres — how seed 003 scores MiDaS. With --pred, the prediction
+    /// is relative inverse depth (MiDaS's output; safetensors `disparity` or `depth`); with
+    /// --run/--weights, the model's metric prediction is aligned (`model.align`).
+    #[arg(long)]
+    align: bool,
+    /// The depth cap of --align with --pred, metres (default: the protocol's maximum depth, 80
+    /// for kitti; with --run/--weights the cap is always the protocol's).
+    #[arg(long, requires_all = ["align", "pred"])]
+    depth_cap: Option<f64>,
     /// Optional validity mask (safetensors `mask` or PNG, non-zero = valid).
     #[arg(long)]
     mask: Option<PathBuf>,
@@ -180,7 +192,7 @@ pub fn run(a: Args) -> Result<()> {
         } else {
             1e-3
         });
-        let p = read_map(pred, "depth", scale)?;
+        let p = read_map(pred, if a.align { "disparity" } else { "depth" }, scale)?;
         let g = read_map(gt, "depth", scale)?;
         let m = match &a.mask {
             Some(mp) => Some(read_map(mp, "mask", 1.0)?.map(|v| if v != 0.0 { 1.0 } else { 0.0 })),
@@ -196,6 +208,13 @@ pub fn run(a: Args) -> Result<()> {
                 ),
             ));
         }
+        let p = if a.align {
+            let cap = a.depth_cap.unwrap_or(opts.max_depth);
+            align_disparity_to_depth(&p, &g, m.as_ref(), cap)
+                .map_err(|e| Error::invalid("eval", format!("{}: {e}", pred.display())))?
+        } else {
+            p
+        };
         let opts_crop = opts.crop.name();
         let mut summaries = vec![];
         for below in std::iter::once(None).chain(a.ranges.iter().map(|&r| Some(r))) {
@@ -215,7 +234,15 @@ pub fn run(a: Args) -> Result<()> {
             })
             .collect();
         print_metrics(
-            &format!("{} protocol", a.protocol),
+            &format!(
+                "{} protocol{}",
+                a.protocol,
+                if a.align {
+                    ", scale-and-shift aligned"
+                } else {
+                    ""
+                }
+            ),
             opts_crop,
             &blocks,
             a.median,
@@ -227,6 +254,9 @@ pub fn run(a: Args) -> Result<()> {
     let mut set = a.set.clone();
     if let Some(c) = &a.crop {
         set.push(format!("data.crop={c}"));
+    }
+    if a.align {
+        set.push("model.align=true".into());
     }
     let r = match (&a.run, &a.weights) {
         (Some(dir), _) => evaluate_run(dir, split, &set, &a.ranges, &say)?,
@@ -254,8 +284,16 @@ pub fn run(a: Args) -> Result<()> {
     }));
     print_metrics(
         &format!(
-            "{} on {} {} ({} protocol)",
-            r.config.model.name, r.config.data.dataset, a.split, r.protocol
+            "{} on {} {} ({} protocol{})",
+            r.config.model.name,
+            r.config.data.dataset,
+            a.split,
+            r.protocol,
+            if r.config.model.align || r.config.model.name == "midas-small" {
+                ", scale-and-shift aligned"
+            } else {
+                ""
+            }
         ),
         &r.crop,
         &blocks,

@@ -4,6 +4,7 @@
 mod bench_convs;
 mod common;
 mod eval;
+mod fill;
 mod info;
 mod predict;
 mod synth;
@@ -39,6 +40,8 @@ enum Command {
     LrFind(train::LrFindArgs),
     /// Training-step and inference timings of a model at a size.
     Bench(info::BenchArgs),
+    /// Fill a depth map's holes guided by its RGB image (the NYU toolbox's colorization fill).
+    Fill(fill::Args),
 }
 
 /// Runs the parsed command; the exit status of a command that succeeded (`train` exits 130 when a
@@ -53,5 +56,6 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Info(a) => done(info::run(a)),
         Command::LrFind(a) => done(train::lr_find(a)),
         Command::Bench(a) => done(info::bench(a)),
+        Command::Fill(a) => done(fill::run(a)),
     }
 }

@@ -32,7 +32,9 @@ pub struct Args {
     #[arg(long)]
     input: PathBuf,
     /// Output: `.safetensors` (tensor `depth`, metres) for tensor input; for an image, the 16-bit
-    /// depth PNG (a `_color.png` beside it is written too).
+    /// depth PNG (a `_color.png` beside it is written too). A relative model (`midas-small`)
+    /// writes its relative inverse depth instead: tensor `disparity`, or a 16-bit PNG of it
+    /// stretched over 0–65535 per image, as MiDaS writes its output.
     #[arg(long)]
     output: PathBuf,
     /// Metres per unit of the 16-bit PNG (default 1/1000: millimetres; KITTI uses 1/256).
@@ -57,14 +59,41 @@ pub struct Args {
 /// Seed 002's networks, whose depth is also written in the paper's 8-bit units.
 const SEED_002: [&str; 4] = ["pix2pix", "cyclegan", "multiscale", "style-transfer"];
 
-/// What `fathom predict` reports: the files written and the predicted depth's shape and range.
-fn report(json_out: bool, files: &[&Path], depth: &fathom::tensor::Tensor<f32>) {
-    let (lo, hi) = depth
-        .data()
+/// The smallest and largest value of `t`.
+fn range(t: &Tensor<f32>) -> (f32, f32) {
+    t.data()
         .iter()
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
             (lo.min(v), hi.max(v))
+        })
+}
+
+/// What `fathom predict` reports for a relative model (MiDaS): the files and the relative
+/// inverse depth's shape and range.
+fn report_relative(json_out: bool, files: &[&Path], disparity: &Tensor<f32>) {
+    let (lo, hi) = range(disparity);
+    let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    if json_out {
+        let v = serde_json::json!({
+            "files": names,
+            "shape": disparity.shape(),
+            "relative": true,
+            "min_disparity": lo,
+            "max_disparity": hi,
         });
+        println!("{v}");
+    } else {
+        println!(
+            "wrote {} (relative inverse depth {:?}, {lo:.4}–{hi:.4}; scale and shift unknown: `fathom eval` aligns it to ground truth)",
+            names.join(" and "),
+            disparity.shape()
+        );
+    }
+}
+
+/// What `fathom predict` reports: the files written and the predicted depth's shape and range.
+fn report(json_out: bool, files: &[&Path], depth: &fathom::tensor::Tensor<f32>) {
+    let (lo, hi) = range(depth);
     if json_out {
         let v = serde_json::json!({
             "files": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
@@ -120,7 +149,14 @@ pub fn run(a: Args) -> Result<()> {
             None
         };
         task.module().set_training(false);
-        let depth = no_grad(|| task.predict(&rgb_batch(rgb, prior)?))?;
+        let batch = rgb_batch(rgb, prior)?;
+        if let Some(disparity) = no_grad(|| task.relative_prediction(&batch)) {
+            let disparity = disparity?;
+            write_tensors(&a.output, &[("disparity", &disparity)])?;
+            report_relative(a.json, &[&a.output], &disparity);
+            return Ok(());
+        }
+        let depth = no_grad(|| task.predict(&batch))?;
         if seed_002 {
             let d8 = prediction_image_8bit(&depth, max_depth)?;
             write_tensors(&a.output, &[("depth", &depth), ("depth_8bit", &d8)])?;
@@ -148,7 +184,12 @@ pub fn run(a: Args) -> Result<()> {
         x
     };
     task.module().set_training(false);
-    let depth = no_grad(|| task.predict(&rgb_batch(x, None)?))?;
+    let batch = rgb_batch(x, None)?;
+    let relative = no_grad(|| task.relative_prediction(&batch)).transpose()?;
+    let depth = match &relative {
+        Some(disparity) => disparity.clone(),
+        None => no_grad(|| task.predict(&batch))?,
+    };
     let depth = if (mh, mw) != (h, w) {
         depth.interpolate(
             InterpTarget::Size(h, w),
@@ -160,6 +201,20 @@ pub fn run(a: Args) -> Result<()> {
         depth
     };
     let depth = depth.reshape(&[1, h, w])?;
+    if relative.is_some() {
+        // MiDaS's own output image: the relative inverse depth stretched over 0–65535.
+        let (lo, hi) = range(&depth);
+        let span = if hi > lo { hi - lo } else { 1.0 };
+        let stretched = depth.map(|v| (v - lo) / span * 65535.0);
+        write_depth_png(&a.output, &stretched, 1.0)?;
+        let color_path = color_path(&a.output);
+        write_rgb_png(
+            &color_path,
+            &colorize_depth(&depth, None, None, ColorMap::Turbo)?,
+        )?;
+        report_relative(a.json, &[&a.output, &color_path], &depth);
+        return Ok(());
+    }
     write_depth_png(&a.output, &depth, a.png_scale)?;
     let color_path = color_path(&a.output);
     write_rgb_png(

@@ -14,7 +14,7 @@ use crate::train::TrainConfig;
 pub struct ModelConfig {
     /// Registry name (`fathom info` lists them): `fastdepth`, `guidedepth`, `guidedepth-s`,
     /// `uwdepth`, `kd-student`, `unet-resnet34`, `unet-resnet50`, `pix2pix`, `cyclegan`,
-    /// `multiscale`, `style-transfer`.
+    /// `multiscale`, `style-transfer`, `midas-small`.
     pub name: String,
     /// Initial weights (safetensors with the model's PyTorch names), loaded strictly; empty = none.
     pub weights: String,
@@ -35,6 +35,10 @@ pub struct ModelConfig {
     pub lambda_a: f64,
     /// CycleGAN: the cycle weight λ_B of Y → X → Y (the original's `--lambda_B`, 10).
     pub lambda_b: f64,
+    /// Score the predictions after per-image scale-and-shift alignment in disparity to the
+    /// ground truth, capped at the protocol's maximum depth (MiDaS's evaluation; `fathom eval
+    /// --align`). A relative model (`midas-small`) is always scored so.
+    pub align: bool,
 }
 
 impl Default for ModelConfig {
@@ -48,6 +52,7 @@ impl Default for ModelConfig {
             max_depth: 0.0,
             lambda_a: 10.0,
             lambda_b: 10.0,
+            align: false,
         }
     }
 }

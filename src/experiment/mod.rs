@@ -2,6 +2,7 @@
 //! ([`data`]), the model registry ([`zoo`]) and a whole training run ([`train_run`]). The CLI and
 //! the example binaries are thin layers over this module.
 
+pub mod aligned;
 pub mod config;
 pub mod cyclegan_task;
 pub mod data;
@@ -10,6 +11,7 @@ pub mod guidedepth_task;
 pub mod image_pool;
 pub mod kd_recipe;
 pub mod kd_tasks;
+pub mod midas_task;
 pub mod multiscale_task;
 pub mod pix2pix_task;
 pub mod run;

@@ -39,6 +39,10 @@ pub const MODELS: &[(&str, &str)] = &[
         "GuideDepth-S, the small decoder [32, 8, 4] of GuidedDecoding, 5.72 M; otherwise as guidedepth",
     ),
     (
+        "midas-small",
+        "MiDaS v2.1 small (seed 003's comparison): EfficientNet-Lite3 + MiDaS's refinement decoder, 21.3 M, relative inverse depth out, inputs multiples of 32; MiDaS's scale-and-shift-invariant loss; scored after per-image scale-and-shift alignment in disparity, capped at model.max_depth (0 = the protocol's: 80 m KITTI, 10 m NYU)",
+    ),
+    (
         "unet-resnet34",
         "fastai's Dynamic U-Net (seed 001) on ResNet-34 as the thesis's learner (blur, weight norm, self-attention, y_range (0, model.max_depth)), 41.4 M; ImageNet-normalised input; scale-invariant loss",
     ),
@@ -187,6 +191,12 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
             })
         }
         "uwdepth" => Box::new(super::kd_tasks::UwDepthTask::new(&mut rng, info)?),
+        "midas-small" => Box::new(super::midas_task::MidasTask::new(
+            (cfg.data.height, cfg.data.width),
+            m.max_depth,
+            &mut rng,
+            info,
+        )?),
         "kd-student" => Box::new(super::kd_tasks::StudentTask::new(
             &m.variant, m.alpha, &m.teacher, &mut rng, info,
         )?),
@@ -252,6 +262,13 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
     };
     if !m.weights.is_empty() {
         load_weights(task.module(), &m.weights, &m.name)?;
+    }
+    // A relative model aligns its own output already.
+    if m.align && m.name != "midas-small" {
+        return Ok(Box::new(super::aligned::Aligned::new(
+            task,
+            info.eval.max_depth,
+        )));
     }
     Ok(task)
 }

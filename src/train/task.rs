@@ -44,6 +44,14 @@ pub trait Task {
     /// The evaluation protocol (depth caps, clipping, δ thresholds) of the task's dataset.
     fn eval_options(&self) -> EvalOptions;
 
+    /// For a model whose output is defined only up to a scale and shift (MiDaS), that raw output
+    /// (relative inverse depth, `N×1×H×W`): its [`Task::predict`] aligns it to the batch's ground
+    /// truth, which an input without ground truth does not have, so `fathom predict` writes this
+    /// instead. Called like `predict`. `None` (the default): `predict` gives metres on its own.
+    fn relative_prediction(&self, _batch: &Batch) -> Option<Result<Tensor<f32>>> {
+        None
+    }
+
     /// Data-dependent initialisation of the output layer, called once at the start of a fresh run
     /// (not on resume, not over loaded weights) with the training depth's mean and standard
     /// deviation — fastai's practice of starting the last layer at the target's statistics, so

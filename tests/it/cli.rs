@@ -712,17 +712,7 @@ fn predict_gives_seed_002_depth_in_metres_and_8_bit_units() {
     let (depth, d8) = (floats("depth"), floats("depth_8bit"));
     task.module().set_training(false);
     let map = fathom::tensor::Tensor::zeros(&[1, 1, 64, 64]);
-    let batch = fathom::data::Batch {
-        indices: vec![0],
-        names: vec!["x".into()],
-        rgb: x.clone(),
-        depth: map.clone(),
-        mask: map,
-        sparse: None,
-        raw_depth: None,
-        object_mask: None,
-        intrinsics: vec![None],
-    };
+    let batch = fathom::data::Batch::from_maps(x.clone(), map.clone(), map).unwrap();
     let want = fathom::autograd::no_grad(|| task.predict(&batch)).unwrap();
     for (i, (a, b)) in depth.iter().zip(want.data()).enumerate() {
         assert!(
@@ -744,5 +734,192 @@ fn predict_gives_seed_002_depth_in_metres_and_8_bit_units() {
     for f in ["y.png", "y_color.png", "y_8bit.png"] {
         assert!(dir.join(f).is_file(), "{f} written");
     }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A relative model (MiDaS) predicts relative inverse depth (`disparity`), and `fathom eval
+/// --align` scores such a prediction after the per-image scale-and-shift alignment: a ground
+/// truth whose disparity is affine in the prediction scores perfectly, the unaligned reading
+/// does not.
+#[test]
+fn midas_predicts_disparity_and_eval_aligns_it() {
+    let dir = workdir("predict-midas");
+    let model = fathom::experiment::ModelConfig {
+        name: "midas-small".into(),
+        ..Default::default()
+    };
+    let task = fathom::experiment::task_for_model(&model, 64, 64).unwrap();
+    let weights = dir.join("w.safetensors");
+    fathom::nn::checkpoint::save(
+        task.module(),
+        &weights,
+        fathom::nn::checkpoint::DiskDtype::F32,
+    )
+    .unwrap();
+    let rgb: Vec<f32> = (0..3 * 64 * 64).map(|i| (i % 97) as f32 / 97.0).collect();
+    write_rgb_tensor(&dir.join("x.safetensors"), &rgb);
+    let o = fathom(
+        &[
+            "predict",
+            "--model",
+            "midas-small",
+            "--weights",
+            "w.safetensors",
+            "--input",
+            "x.safetensors",
+            "--output",
+            "y.safetensors",
+            "--json",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("\"relative\":true"), "{}", text(&o));
+    let y = std::fs::read(dir.join("y.safetensors")).unwrap();
+    let y = safetensors::SafeTensors::deserialize(&y).unwrap();
+    let t = y.tensor("disparity").expect("disparity written");
+    assert_eq!(t.shape(), &[1, 1, 64, 64]);
+    let disp: Vec<f32> = t
+        .data()
+        .chunks(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    // Ground truth with 1/d = 3·disparity + 0.1 (so d ≤ 10 m), in a tensor file.
+    let gt: Vec<f32> = disp.iter().map(|v| 1.0 / (3.0 * v + 0.1)).collect();
+    let bytes: Vec<u8> = gt.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let view =
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![1, 1, 64, 64], &bytes)
+            .unwrap();
+    std::fs::write(
+        dir.join("g.safetensors"),
+        safetensors::serialize([("depth", view)], None).unwrap(),
+    )
+    .unwrap();
+    let score = |extra: &[&str]| -> serde_json::Value {
+        let mut a = vec![
+            "eval",
+            "--pred",
+            "y.safetensors",
+            "--gt",
+            "g.safetensors",
+            "--protocol",
+            "kitti",
+            "--crop",
+            "none",
+            "--json",
+        ];
+        a.extend(extra);
+        let o = fathom(&a, &dir);
+        assert!(o.status.success(), "{}", text(&o));
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap()
+    };
+    let aligned = score(&["--align"]);
+    let abs_rel = aligned["metrics"]["abs_rel"].as_f64().unwrap();
+    assert!(abs_rel < 1e-4, "aligned abs_rel {abs_rel}");
+    assert_eq!(aligned["metrics"]["delta1"].as_f64().unwrap(), 1.0);
+    // A cap at half the nearest ground truth binds everywhere: abs rel = mean(1 − cap/g) ≥ 0.5.
+    let nearest = gt.iter().fold(f32::INFINITY, |m, &v| m.min(v));
+    let cap = format!("{}", nearest / 2.0);
+    let capped = score(&["--align", "--depth-cap", &cap]);
+    assert!(capped["metrics"]["abs_rel"].as_f64().unwrap() >= 0.5);
+    let o = fathom(
+        &[
+            "eval",
+            "--pred",
+            "y.safetensors",
+            "--gt",
+            "g.safetensors",
+            "--depth-cap",
+            "5",
+        ],
+        &dir,
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "--depth-cap without --align: {}",
+        text(&o)
+    );
+    // An image in: MiDaS's 16-bit PNG of the stretched disparity (0 at its minimum, 65535 at its
+    // maximum) and the colourised view.
+    let img = fathom::tensor::Tensor::from_vec(rgb, &[3, 64, 64]).unwrap();
+    fathom::data::io::write_rgb_png(dir.join("x.png"), &img).unwrap();
+    let o = fathom(
+        &[
+            "predict",
+            "--model",
+            "midas-small",
+            "--weights",
+            "w.safetensors",
+            "--input",
+            "x.png",
+            "--output",
+            "y.png",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(dir.join("y_color.png").is_file());
+    let (raw, _) = fathom::data::io::read_gray_png(dir.join("y.png")).unwrap();
+    let (lo, hi) = raw
+        .data()
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(l, h), &v| (l.min(v), h.max(v)));
+    assert_eq!((lo, hi), (0.0, 65535.0), "stretched over the 16-bit range");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// `fathom fill` reads an RGB image and a 16-bit depth PNG with holes, writes the filled PNG and
+/// its colourised view, and names the file when the sizes differ.
+#[test]
+fn fill_fills_the_holes_of_a_depth_png() {
+    let dir = workdir("fill");
+    let (h, w) = (12, 20);
+    let rgb = fathom::tensor::Tensor::<f32>::full(&[3, h, w], 0.4);
+    fathom::data::io::write_rgb_png(dir.join("rgb.png"), &rgb).unwrap();
+    // 3 m measured on every other column: the holes fill with 3 m.
+    let depth: Vec<f32> = (0..h * w)
+        .map(|i| if i % 2 == 0 { 3.0 } else { 0.0 })
+        .collect();
+    let depth = fathom::tensor::Tensor::from_vec(depth, &[1, h, w]).unwrap();
+    fathom::data::io::write_depth_png(dir.join("d.png"), &depth, 1e-3).unwrap();
+    let o = fathom(
+        &[
+            "fill", "--rgb", "rgb.png", "--depth", "d.png", "--output", "f.png", "--json",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
+    assert_eq!(v["holes"].as_u64(), Some((h * w / 2) as u64));
+    assert!(dir.join("f_color.png").is_file());
+    let (filled, valid) = fathom::data::io::read_depth_png(dir.join("f.png"), 1e-3).unwrap();
+    assert!(valid.data().iter().all(|&m| m == 1.0), "every pixel filled");
+    assert!(
+        filled.data().iter().all(|&d| (d - 3.0).abs() < 2e-3),
+        "{:?}",
+        &filled.data()[..4]
+    );
+    fathom::data::io::write_depth_png(dir.join("small.png"), &depth.narrow(1, 0, 6).unwrap(), 1e-3)
+        .unwrap();
+    let o = fathom(
+        &[
+            "fill",
+            "--rgb",
+            "rgb.png",
+            "--depth",
+            "small.png",
+            "--output",
+            "g.png",
+        ],
+        &dir,
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("small.png") && text(&o).contains("differ in size"),
+        "{}",
+        text(&o)
+    );
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -23,17 +23,8 @@ fn task(name: &str, variant: &str, teacher: &str, h: usize, w: usize) -> Box<dyn
 fn batch(n: usize, h: usize, w: usize, seed: u64) -> Batch {
     let mut rng = Rng::seed(seed);
     let depth = Tensor::rand_uniform(&[n, 1, h, w], 0.5, 8.0, &mut rng);
-    Batch {
-        indices: (0..n).collect(),
-        names: (0..n).map(|i| format!("b{i}")).collect(),
-        rgb: Tensor::rand_uniform(&[n, 3, h, w], 0.0, 1.0, &mut rng),
-        mask: Tensor::ones(&[n, 1, h, w]),
-        sparse: None,
-        depth,
-        raw_depth: None,
-        object_mask: None,
-        intrinsics: vec![None; n],
-    }
+    let rgb = Tensor::rand_uniform(&[n, 3, h, w], 0.0, 1.0, &mut rng);
+    Batch::from_maps(rgb, depth, Tensor::ones(&[n, 1, h, w])).unwrap()
 }
 
 /// Every buffer (running statistics) of `m` with its name.
@@ -149,4 +140,9 @@ fn kd_students_fused_equal_unfused() {
         check("kd-student", variant, teacher, 224, 224);
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn midas_small_fused_equals_unfused() {
+    check("midas-small", "", "", 64, 64);
 }

@@ -22,20 +22,8 @@ fn dir(name: &str) -> PathBuf {
 }
 
 fn batch(rgb: Tensor<f32>, depth: Tensor<f32>) -> Batch {
-    let s = rgb.shape().to_vec();
-    let n = s[0];
     let mask = depth.map(|d| if d > 0.0 { 1.0 } else { 0.0 });
-    Batch {
-        indices: (0..n).collect(),
-        names: (0..n).map(|i| format!("s{i}")).collect(),
-        rgb,
-        depth,
-        mask,
-        sparse: None,
-        raw_depth: None,
-        object_mask: None,
-        intrinsics: vec![None; n],
-    }
+    Batch::from_maps(rgb, depth, mask).unwrap()
 }
 
 fn model(name: &str, weights: &str, max_depth: f64) -> ModelConfig {

@@ -6,6 +6,7 @@ mod cli;
 mod configs;
 mod fused_paths;
 mod guidedepth_original;
+mod midas_task;
 mod module_modes;
 mod seed002_stages;
 mod trainer;

@@ -218,9 +218,14 @@ def build(name, variant="", h=224, w=224):
         return GuideDepth((32, 8, 4), (32, 8, 4))
     if name == "uwdepth":
         return UwDepthDepth()
+    if name == "midas-small":
+        # MiDaS's module tree on timm's tf_efficientnet_lite3 (needs `pip install timm`). Its
+        # step here is L1 on the output; `fathom bench midas-small` times MiDaS's SSI loss.
+        from make_midas_fixtures import MidasSmall
+        return MidasSmall()
     raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
                      "kd-student, unet-resnet34, unet-resnet50, pix2pix, cyclegan, multiscale, "
-                     "style-transfer)")
+                     "style-transfer, midas-small)")
 
 
 def inputs(name, n, h, w):

@@ -202,3 +202,27 @@ fn non_finite_depth_becomes_invalid_pixels_and_is_named() {
     assert_eq!(s.mask.data(), &[0.0, 1.0, 0.0, 1.0]);
     assert_eq!(s.sparse.unwrap().data(), &[0.0, 0.0, 1.0, 0.0]);
 }
+
+#[test]
+fn a_batch_from_maps_checks_their_shapes() {
+    use fathom_data::Batch;
+    let rgb = Tensor::<f32>::zeros(&[2, 3, 4, 5]);
+    let b = Batch::from_maps(
+        rgb.clone(),
+        Tensor::ones(&[2, 1, 4, 5]),
+        Tensor::ones(&[2, 1, 4, 5]),
+    )
+    .unwrap();
+    assert_eq!(
+        (b.len(), b.names[1].as_str(), b.indices.clone()),
+        (2, "input1", vec![0, 1])
+    );
+    let e = Batch::from_maps(
+        rgb,
+        Tensor::ones(&[2, 1, 4, 6]),
+        Tensor::ones(&[2, 1, 4, 5]),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("depth") && e.contains("[2, 1, 4, 6]"), "{e}");
+}

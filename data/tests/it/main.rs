@@ -5,6 +5,7 @@
 mod augment;
 mod datasets;
 mod export;
+mod fill;
 mod io_roundtrip;
 mod loader;
 #[cfg(feature = "hdf5")]

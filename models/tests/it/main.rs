@@ -2,6 +2,7 @@
 //! (one link of the dependency tree instead of one per file). `cargo test -p fathom-models --test it
 //! MODULE::` runs one file's tests.
 
+mod dfnet;
 mod fastdepth;
 mod gan_nets;
 mod kd_models;

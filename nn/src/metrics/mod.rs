@@ -31,6 +31,10 @@
 //! UAV paper: "n is the total number of pixels in the test set"). Images with no evaluated pixel
 //! are skipped and counted in [`MetricSummary::skipped`].
 
+pub mod align;
+
+pub use align::{align_disparity_to_depth, fit_scale_shift};
+
 use fathom_tensor::{ensure, Error, Float, Result, Tensor};
 
 /// Evaluation settings.

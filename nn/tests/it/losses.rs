@@ -117,6 +117,13 @@ fn check_case<T: Float>(fx: &Fixture, case: &str, q: &Value) {
             };
             bins_chamfer_loss(&p_in("c"), &get("g"), Some(&get("m")), &o)
         }
+        "ssi" => {
+            let o = SsiOptions {
+                alpha: f(q, "alpha"),
+                scales: f(q, "scales") as usize,
+            };
+            ssi_loss(&p_in("p"), &get("g"), Some(&get("m")), &o)
+        }
         other => panic!("{case}: unknown kind {other}"),
     }
     .unwrap_or_else(|e| panic!("{case}: {e}"));
@@ -155,14 +162,14 @@ fn losses_match_pytorch_in_f64_and_f32() {
     let fx = loss_fixture();
     let mut n = 0;
     for (case, q) in &fx.cases {
-        if s(q, "kind") == "metrics" {
+        if matches!(s(q, "kind"), "metrics" | "align") {
             continue;
         }
         check_case::<f64>(&fx, case, q);
         check_case::<f32>(&fx, case, q);
         n += 1;
     }
-    assert!(n >= 55, "only {n} loss cases in the fixture");
+    assert!(n >= 59, "only {n} loss cases in the fixture");
 }
 
 /// Every masked depth loss, evaluated on `p` and `g` with mask `m`.
@@ -374,6 +381,9 @@ proptest! {
         check("grad_l1", |v| gradient_l1_loss(&v[0], &g, Some(&m)), std::slice::from_ref(&p));
         check("smooth", |v| edge_aware_smoothness(&v[0], &img, Some(&m)), std::slice::from_ref(&p));
         check("normal", |v| normal_cosine_loss(&v[0], &g, Some(&m)), std::slice::from_ref(&p));
+        // Through the per-image least-squares scale and shift, at every level of the gradient term.
+        let disp = g.map(|v| 1.0 / v);
+        check("ssi", |v| ssi_loss(&v[0], &disp, Some(&m), &SsiOptions { alpha: 0.5, scales: 2 }), std::slice::from_ref(&p));
     }
 
     #[test]

@@ -282,3 +282,45 @@ fn image_median_and_depth_ranges() {
     let mut none = MetricAccumulator::new(o.below(1.0));
     assert!(none.add(&g, &g, None).unwrap().is_none());
 }
+
+#[test]
+fn scale_shift_alignment_matches_numpy_reference() {
+    let fx = loss_fixture();
+    let mut n = 0;
+    for (case, q) in &fx.cases {
+        if q["kind"] != "align" {
+            continue;
+        }
+        n += 1;
+        let cap = q["cap"].as_f64().unwrap();
+        let got = align_disparity_to_depth(
+            &fx.get::<f64>(case, "disp"),
+            &fx.get::<f64>(case, "gt"),
+            Some(&fx.get::<f64>(case, "m")),
+            cap,
+        )
+        .unwrap();
+        assert_close(case, &got, &fx.get::<f64>(case, "depth"), 1e-10, 1e-12);
+    }
+    assert_eq!(n, 2, "alignment cases in the fixture");
+}
+
+#[test]
+fn scale_shift_alignment_recovers_an_affine_disparity_and_caps_it() {
+    // disparity = 4·(1/g) − 0.1: the alignment must give g back, except where g is beyond the
+    // cap (there the cap), and a NaN must stay NaN.
+    let g = Tensor::<f64>::from_vec(vec![1.0, 2.0, 5.0, 10.0, 40.0, 100.0], &[1, 1, 2, 3]).unwrap();
+    let mut disp = g.map(|d| 4.0 / d - 0.1);
+    let got = align_disparity_to_depth(&disp, &g, None, 50.0).unwrap();
+    let want = Tensor::from_vec(vec![1.0, 2.0, 5.0, 10.0, 40.0, 50.0], &[1, 1, 2, 3]).unwrap();
+    assert_close("affine", &got, &want, 1e-9, 1e-12);
+    disp.data_mut()[0] = f64::NAN;
+    let mask = Tensor::from_vec(vec![0.0, 1.0, 1.0, 1.0, 1.0, 1.0], &[1, 1, 2, 3]).unwrap();
+    let got = align_disparity_to_depth(&disp, &g, Some(&mask), 50.0).unwrap();
+    assert!(got.data()[0].is_nan(), "a NaN prediction stays NaN");
+    assert!((got.data()[1] - 2.0).abs() < 1e-9);
+    assert!(align_disparity_to_depth(&disp, &g, None, 0.0).is_err());
+    assert!(
+        align_disparity_to_depth(&disp, &g.reshape(&[1, 1, 3, 2]).unwrap(), None, 80.0).is_err()
+    );
+}
