@@ -40,7 +40,7 @@ impl Batch {
 
     /// A batch of `N` maps that come from no dataset (a user's input, a test): indices `0..N`,
     /// names `input0`, `input1`, …, no sparse or raw depth, object mask or intrinsics. `rgb` is
-    /// `N×3×H×W`, `depth` and `mask` `N×1×H×W`; the error names a map whose batch size or size
+    /// `N×C×H×W` (C = 3 for RGB), `depth` and `mask` `N×1×H×W`; the error names a map whose batch size or size
     /// differs from the RGB's.
     pub fn from_maps(rgb: Tensor<f32>, depth: Tensor<f32>, mask: Tensor<f32>) -> Result<Batch> {
         let s = rgb.shape().to_vec();

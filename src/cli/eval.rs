@@ -48,7 +48,8 @@ pub struct Args {
     #[arg(long)]
     align: bool,
     /// The depth cap of --align with --pred, metres (default: the protocol's maximum depth, 80
-    /// for kitti; with --run/--weights the cap is always the protocol's).
+    /// for kitti). With --run/--weights the cap is the protocol's maximum depth (for
+    /// midas-small, its model.max_depth when set).
     #[arg(long, requires_all = ["align", "pred"])]
     depth_cap: Option<f64>,
     /// Optional validity mask (safetensors `mask` or PNG, non-zero = valid).

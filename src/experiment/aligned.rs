@@ -7,7 +7,7 @@
 use fathom_data::Batch;
 use fathom_nn::metrics::{align_disparity_to_depth, EvalOptions};
 use fathom_nn::Module;
-use fathom_tensor::{Result, Tensor};
+use fathom_tensor::{Error, Result, Tensor};
 
 use crate::train::{DepthStats, LossOutput, StepOutcome, Task};
 
@@ -49,8 +49,19 @@ impl Task for Aligned {
     fn layer_group(&self, name: &str) -> Option<usize> {
         self.inner.layer_group(name)
     }
+    /// The wrapped task's criterion on its own (unaligned) prediction, not on the aligned one
+    /// the metrics see.
     fn val_loss(&self, batch: &Batch, pred: &Tensor<f32>) -> Option<Result<f64>> {
-        self.inner.val_loss(batch, pred)
+        // Only a task with a criterion pays for the second, unaligned prediction.
+        let _has_criterion = self.inner.val_loss(batch, pred)?;
+        Some(self.inner.predict(batch).and_then(|raw| {
+            self.inner.val_loss(batch, &raw).unwrap_or_else(|| {
+                Err(Error::invalid(
+                    "val_loss",
+                    format!("{} stopped reporting a validation loss", self.inner.name()),
+                ))
+            })
+        }))
     }
     fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
         self.inner.training_state()

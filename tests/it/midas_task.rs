@@ -120,7 +120,7 @@ fn a_metric_model_scored_aligned_gets_an_affine_disparity_back() {
     let d = no_grad(|| plain.predict(&batch(rgb.clone(), zeros.clone(), zeros))).unwrap();
     assert!(
         d.data().iter().all(|&v| v > 0.0),
-        "FastDepth's output is positive here"
+        "GuideDepth's output is positive"
     );
     let gt = d.map(|v| 1.0 / (2.0 / v + 0.05));
     let got =
@@ -128,4 +128,34 @@ fn a_metric_model_scored_aligned_gets_an_affine_disparity_back() {
     for (i, (&a, &b)) in got.data().iter().zip(gt.data()).enumerate() {
         assert!((a - b).abs() <= 1e-3 * b, "pixel {i}: {a} vs {b}");
     }
+}
+
+#[test]
+fn an_aligned_task_reports_the_criterion_of_its_own_prediction() {
+    // fastai's valid_loss of the U-Net under model.align is its SILog on the unaligned depth.
+    let config = |align| ModelConfig {
+        name: "unet-resnet34".into(),
+        align,
+        ..ModelConfig::default()
+    };
+    let aligned = task_for_model(&config(true), 64, 64).unwrap();
+    let plain = task_for_model(&config(false), 64, 64).unwrap();
+    aligned.module().set_training(false);
+    plain.module().set_training(false);
+    let mut rng = Rng::seed(6);
+    let rgb = Tensor::rand_uniform(&[2, 3, 64, 64], 0.0, 1.0, &mut rng);
+    let depth = Tensor::rand_uniform(&[2, 1, 64, 64], 1.0, 9.0, &mut rng);
+    let b = batch(rgb, depth, Tensor::ones(&[2, 1, 64, 64]));
+    no_grad(|| {
+        let shown = aligned.predict(&b).unwrap();
+        let raw = plain.predict(&b).unwrap();
+        let got = aligned.val_loss(&b, &shown).unwrap().unwrap();
+        let want = plain.val_loss(&b, &raw).unwrap().unwrap();
+        assert!((got - want).abs() <= 1e-9 * want.abs(), "{got} vs {want}");
+        let on_aligned = plain.val_loss(&b, &shown).unwrap().unwrap();
+        assert!(
+            (on_aligned - want).abs() > 1e-6,
+            "the aligned prediction scores differently"
+        );
+    });
 }

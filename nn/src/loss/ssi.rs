@@ -12,8 +12,8 @@
 //! the second sum over `scales` levels `k` of the residual `R = m·(s·p + t − g)` subsampled by
 //! `2^k` (every `2^k`-th row and column, as `x[:, ::step, ::step]`), its forward differences
 //! counted where both pixels are valid. Both sums run over the whole batch ("batch-based"
-//! reduction). An image whose system is singular (no valid pixel, or a constant prediction) gets
-//! `s = t = 0`, as the original.
+//! reduction). An image whose normal equations have a determinant of exactly 0 (no valid pixel,
+//! one valid pixel) gets `s = t = 0`, as the original.
 
 use fathom_autograd::{where_, Var};
 use fathom_tensor::ops::nn::nchw;
@@ -42,7 +42,8 @@ impl Default for SsiOptions {
 
 /// Per-image least-squares scale and shift (`N×1×1×1` each) that bring `pred` closest to `target`
 /// over the pixels where `mask` is 1: the solution of the 2×2 normal equations of
-/// `min Σ m·(s·p + t − g)²`, and `s = t = 0` where their determinant is 0. `pred`, `target` and
+/// `min Σ m·(s·p + t − g)²`, and `s = t = 0` where their determinant is exactly 0 (as MiDaS's
+/// code: a constant prediction whose sums do not round exactly gets an ill-determined fit). `pred`, `target` and
 /// `mask` are `N×C×H×W` with invalid entries already finite (the mask 0/1).
 pub fn scale_and_shift<T: Float>(
     pred: &Var<T>,

@@ -8,8 +8,10 @@
 use fathom_tensor::{Error, Float, Result, Tensor};
 
 /// The least-squares `(s, t)` minimising `Σ (s·p + t − y)²` over the pairs given, in f64, and
-/// `(0, 0)` when the normal equations are singular (no pair, or a constant prediction) — what
-/// MiDaS's `compute_scale_and_shift` returns there.
+/// `(0, 0)` when the determinant of the normal equations is exactly 0 (no pair, one pair, or a
+/// constant prediction whose sums round exactly) — what MiDaS's `compute_scale_and_shift`
+/// returns there. A constant prediction whose sums do not round exactly gets an ill-determined
+/// fit, as in MiDaS's code.
 pub fn fit_scale_shift(pairs: impl Iterator<Item = (f64, f64)>) -> (f64, f64) {
     let (mut a00, mut a01, mut a11, mut b0, mut b1) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for (p, y) in pairs {
@@ -30,8 +32,8 @@ pub fn fit_scale_shift(pairs: impl Iterator<Item = (f64, f64)>) -> (f64, f64) {
 /// to the ground truth `gt_depth` (metres, same shape) over the pixels where `gt_depth` is finite
 /// and positive and `mask` (if any, broadcastable) is non-zero; the aligned disparity is floored
 /// at `1/depth_cap`, so no depth exceeds the cap (MiDaS's evaluation: 80 m for KITTI, 10 m for
-/// NYU). An image without a valid pixel gets `s = t = 0`, so the cap everywhere; a NaN in the
-/// prediction stays NaN.
+/// NYU). An image without a valid pixel gets `s = t = 0`, so the cap everywhere; a non-finite
+/// prediction takes no part in the fit and its pixel is NaN.
 pub fn align_disparity_to_depth<T: Float>(
     disparity: &Tensor<T>,
     gt_depth: &Tensor<T>,
@@ -70,19 +72,25 @@ pub fn align_disparity_to_depth<T: Float>(
     let mut out = Vec::with_capacity(p.len());
     for i in 0..shape[0] {
         let r = i * plane..(i + 1) * plane;
+        // A non-finite prediction takes no part in the fit (it would make the whole image's
+        // scale and shift NaN); its own pixel stays NaN below.
         let valid = |j: &usize| {
             let d = g[*j].to_f64();
-            m[*j] != T::ZERO && d.is_finite() && d > 0.0
+            m[*j] != T::ZERO && d.is_finite() && d > 0.0 && p[*j].to_f64().is_finite()
         };
         let (s, t) = fit_scale_shift(
             r.clone()
                 .filter(valid)
                 .map(|j| (p[j].to_f64(), 1.0 / g[j].to_f64())),
         );
-        // `f64::max` would turn a NaN into the floor; a NaN prediction stays NaN.
+        // `f64::max` would turn a NaN into the floor: a non-finite prediction gives NaN.
         out.extend(r.map(|j| {
             let a = s * p[j].to_f64() + t;
-            T::from_f64(if a.is_nan() { a } else { 1.0 / a.max(floor) })
+            T::from_f64(if a.is_finite() {
+                1.0 / a.max(floor)
+            } else {
+                f64::NAN
+            })
         }));
     }
     Tensor::from_vec(out, shape)

@@ -318,6 +318,10 @@ fn scale_shift_alignment_recovers_an_affine_disparity_and_caps_it() {
     let mask = Tensor::from_vec(vec![0.0, 1.0, 1.0, 1.0, 1.0, 1.0], &[1, 1, 2, 3]).unwrap();
     let got = align_disparity_to_depth(&disp, &g, Some(&mask), 50.0).unwrap();
     assert!(got.data()[0].is_nan(), "a NaN prediction stays NaN");
+    // Unmasked, the NaN takes no part in the fit: the other pixels are still recovered.
+    let got = align_disparity_to_depth(&disp, &g, None, 50.0).unwrap();
+    assert!(got.data()[0].is_nan());
+    assert!((got.data()[1] - 2.0).abs() < 1e-9, "{:?}", got.data());
     assert!((got.data()[1] - 2.0).abs() < 1e-9);
     assert!(align_disparity_to_depth(&disp, &g, None, 0.0).is_err());
     assert!(
