@@ -76,36 +76,47 @@ pub fn gray(rgb: &Tensor<f32>) -> Result<Vec<f64>> {
 }
 
 /// The normalised affinity weights of pixel `(i, j)` to its neighbours in the 3×3 window
-/// (clipped at the image border), as `(neighbour index, weight)`, the weights summing to 1:
-/// `exp(−(Y_n − Y_p)² / σ²)` with `σ² = max(0.6·var, min_n (Y_n − Y_p)² / ln 100, 2e-6)`, the
-/// variance over the window including the centre (the toolbox's `csig`).
-pub fn window_weights(gray: &[f64], h: usize, w: usize, i: usize, j: usize) -> Vec<(usize, f64)> {
+/// (clipped at the image border): `(neighbour index, weight)` in the first `n` entries of the
+/// array, the weights summing to 1: `exp(−(Y_n − Y_p)² / σ²)` with
+/// `σ² = max(0.6·var, min_n (Y_n − Y_p)² / ln 100, 2e-6)`, the variance over the window including
+/// the centre (the toolbox's `csig`).
+pub fn window_weights(
+    gray: &[f64],
+    h: usize,
+    w: usize,
+    i: usize,
+    j: usize,
+) -> ([(usize, f64); 8], usize) {
     let centre = gray[i * w + j];
-    let mut out: Vec<(usize, f64)> = Vec::with_capacity(8);
+    let mut out = [(0usize, 0.0f64); 8];
+    let mut n = 0;
     for ii in i.saturating_sub(1)..(i + 2).min(h) {
         for jj in j.saturating_sub(1)..(j + 2).min(w) {
             if (ii, jj) != (i, j) {
-                out.push((ii * w + jj, gray[ii * w + jj]));
+                out[n] = (ii * w + jj, gray[ii * w + jj]);
+                n += 1;
             }
         }
     }
-    let n = out.len() as f64 + 1.0;
-    let mean = (out.iter().map(|(_, g)| g).sum::<f64>() + centre) / n;
-    let var =
-        (out.iter().map(|(_, g)| (g - mean).powi(2)).sum::<f64>() + (centre - mean).powi(2)) / n;
-    let nearest = out
+    let window = &mut out[..n];
+    let count = n as f64 + 1.0;
+    let mean = (window.iter().map(|(_, g)| g).sum::<f64>() + centre) / count;
+    let var = (window.iter().map(|(_, g)| (g - mean).powi(2)).sum::<f64>()
+        + (centre - mean).powi(2))
+        / count;
+    let nearest = window
         .iter()
         .map(|(_, g)| (g - centre).powi(2))
         .fold(f64::INFINITY, f64::min);
     let sigma2 = (0.6 * var).max(nearest / 100f64.ln()).max(2e-6);
-    for (_, g) in &mut out {
+    for (_, g) in window.iter_mut() {
         *g = (-(*g - centre).powi(2) / sigma2).exp();
     }
-    let sum: f64 = out.iter().map(|(_, g)| g).sum();
-    for (_, g) in &mut out {
+    let sum: f64 = window.iter().map(|(_, g)| g).sum();
+    for (_, g) in window.iter_mut() {
         *g /= sum;
     }
-    out
+    (out, n)
 }
 
 /// The system `(A + α·K) x = b` of the fill as triplets of the `n × n` matrix (row, column,
@@ -125,9 +136,8 @@ pub fn fill_system(
     for i in 0..h {
         for j in 0..w {
             let p = i * w + j;
-            for (q, wq) in window_weights(gray, h, w, i, j) {
-                triplets.push((p, q, -wq));
-            }
+            let (weights, n) = window_weights(gray, h, w, i, j);
+            triplets.extend(weights[..n].iter().map(|&(q, wq)| (p, q, -wq)));
             let g = if known[p] { alpha } else { 0.0 };
             triplets.push((p, p, 1.0 + g));
             rhs[p] = g * depth[p];

@@ -24,9 +24,10 @@ use fathom_nn::layers::{conv_bn_act, BatchNorm2d, Conv2d};
 use fathom_nn::{Forward, Module};
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::ops::nn::Conv2dOptions;
-use fathom_tensor::{ensure, Result, Rng, Tensor};
+use fathom_tensor::{Result, Rng, Tensor};
 
 use crate::fastdepth::ConvBnAct;
+use crate::kd_blocks::check_size;
 
 /// The parameter count of the default DFNet (64 hidden channels, L = 5, k = 12).
 pub const DFNET_PARAMETERS: usize = 1_251_197;
@@ -256,28 +257,14 @@ impl DfNet {
 
 /// Checks that `shape` is an N×4×H×W batch with H and W positive multiples of 16.
 pub fn check_input(shape: &[usize]) -> Result<()> {
-    let m = DFNET_SIZE_MULTIPLE;
-    ensure!(
-        shape.len() == 4 && shape[1] == 4,
-        "dfnet",
-        "input must be N×4×H×W (RGB and depth), got {shape:?}"
-    );
-    ensure!(
-        shape[2] > 0 && shape[3] > 0 && shape[2] % m == 0 && shape[3] % m == 0,
-        "dfnet",
-        "input height and width must be positive multiples of {m}, got {}×{}",
-        shape[2],
-        shape[3]
-    );
-    Ok(())
+    check_size("dfnet", shape, 4, "RGB and depth", DFNET_SIZE_MULTIPLE)
 }
 
 /// Every other row and column: `F.interpolate(x, scale_factor=0.5, mode="nearest")`, which reads
-/// source index `2·i`.
+/// source index `2·i` (the sizes are even here).
 fn half_nearest(x: &Var) -> Result<Var> {
-    let rows: Vec<usize> = (0..x.shape()[2] / 2).map(|i| 2 * i).collect();
-    let cols: Vec<usize> = (0..x.shape()[3] / 2).map(|i| 2 * i).collect();
-    x.index_select(2, &rows)?.index_select(3, &cols)
+    let (h, w) = (x.shape()[2], x.shape()[3]);
+    x.slice(2, 0, h, 2)?.slice(3, 0, w, 2)
 }
 
 impl Module for DfNet {

@@ -59,6 +59,31 @@ pub fn check_input(model: &'static str, x: &Var<f32>, c: usize) -> Result<(usize
     Ok((s[0], s[2], s[3]))
 }
 
+/// Checks that `shape` is an `N×channels×H×W` batch (`what`: the channels' meaning, for the
+/// message) with H and W positive multiples of `multiple`, naming `model` and the size at fault.
+pub fn check_size(
+    model: &'static str,
+    shape: &[usize],
+    channels: usize,
+    what: &str,
+    multiple: usize,
+) -> Result<()> {
+    if shape.len() != 4 || shape[1] != channels {
+        return Err(Error::invalid(
+            model,
+            format!("input must be N×{channels}×H×W ({what}), got {shape:?}"),
+        ));
+    }
+    let (h, w) = (shape[2], shape[3]);
+    if h == 0 || w == 0 || h % multiple != 0 || w % multiple != 0 {
+        return Err(Error::invalid(
+            model,
+            format!("input height and width must be positive multiples of {multiple}, got {h}×{w}"),
+        ));
+    }
+    Ok(())
+}
+
 /// A plain-text table of parameter counts grouped by the first `depth` components of the names
 /// (e.g. depth 1: `feature_extractor`, `up_1`, …), in visiting order, with the total, as the
 /// paper's "# Params" column counts them (`sum(p.numel() for p in model.parameters())`).

@@ -45,7 +45,9 @@ use fathom_nn::layers::{conv_bn_act, BatchNorm2d, Conv2d, Sequential};
 use fathom_nn::{Forward, Module};
 use fathom_tensor::kernels::conv::Activation;
 use fathom_tensor::ops::nn::{Conv2dOptions, InterpMode, InterpTarget};
-use fathom_tensor::{ensure, Result, Rng};
+use fathom_tensor::{Result, Rng};
+
+use crate::kd_blocks::check_size;
 
 /// The total number of parameters of MiDaS v2.1 small.
 pub const MIDAS_SMALL_PARAMETERS: usize = 21_320_545;
@@ -493,20 +495,7 @@ impl MidasSmall {
 
 /// Checks that `shape` is an N×3×H×W batch with H and W positive multiples of 32.
 pub fn check_input(shape: &[usize]) -> Result<()> {
-    let m = MIDAS_SMALL_SIZE_MULTIPLE;
-    ensure!(
-        shape.len() == 4 && shape[1] == 3,
-        "midas-small",
-        "input must be N×3×H×W, got {shape:?}"
-    );
-    ensure!(
-        shape[2] > 0 && shape[3] > 0 && shape[2] % m == 0 && shape[3] % m == 0,
-        "midas-small",
-        "input height and width must be positive multiples of {m}, got {}×{}",
-        shape[2],
-        shape[3]
-    );
-    Ok(())
+    check_size("midas-small", shape, 3, "RGB", MIDAS_SMALL_SIZE_MULTIPLE)
 }
 
 impl Module for MidasSmall {

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use fathom::data::io::read_depth_png;
 use fathom::data::Split;
 use fathom::experiment::data::{crop_of, protocol, CROPS, PROTOCOLS};
+use fathom::experiment::zoo::scores_aligned;
 use fathom::experiment::{evaluate_run, evaluate_weights, ExperimentConfig};
 use fathom::nn::metrics::{
     align_disparity_to_depth, EvalOptions, MetricAccumulator, MetricSummary,
@@ -290,7 +291,7 @@ pub fn run(a: Args) -> Result<()> {
             r.config.data.dataset,
             a.split,
             r.protocol,
-            if r.config.model.align || r.config.model.name == "midas-small" {
+            if scores_aligned(&r.config.model) {
                 ", scale-and-shift aligned"
             } else {
                 ""

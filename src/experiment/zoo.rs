@@ -68,6 +68,16 @@ pub const MODELS: &[(&str, &str)] = &[
     ),
 ];
 
+/// The models whose output is relative (scale and shift unknown): their tasks align it to the
+/// ground truth themselves, so `model.align` adds nothing to them.
+pub const RELATIVE_MODELS: &[&str] = &["midas-small"];
+
+/// True when `model` is scored after scale-and-shift alignment: `model.align`, or a relative
+/// model.
+pub fn scores_aligned(model: &ModelConfig) -> bool {
+    model.align || RELATIVE_MODELS.contains(&model.name.as_str())
+}
+
 /// FastDepth trained with a masked L1 loss on metres (the original's criterion).
 pub struct FastDepthTask {
     net: FastDepth,
@@ -263,8 +273,7 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
     if !m.weights.is_empty() {
         load_weights(task.module(), &m.weights, &m.name)?;
     }
-    // A relative model aligns its own output already.
-    if m.align && m.name != "midas-small" {
+    if m.align && !RELATIVE_MODELS.contains(&m.name.as_str()) {
         return Ok(Box::new(super::aligned::Aligned::new(
             task,
             info.eval.max_depth,

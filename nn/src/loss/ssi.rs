@@ -117,10 +117,8 @@ pub fn ssi_loss<T: Float>(
 /// column of the masked residual `residual` and of the 0/1 `mask`.
 fn gradient_matching<T: Float>(residual: &Var<T>, mask: &Tensor<T>, step: usize) -> Result<Var<T>> {
     let (h, w) = (mask.shape()[2], mask.shape()[3]);
-    let rows: Vec<usize> = (0..h).step_by(step).collect();
-    let cols: Vec<usize> = (0..w).step_by(step).collect();
-    let r = residual.index_select(2, &rows)?.index_select(3, &cols)?;
-    let m = mask.index_select(2, &rows)?.index_select(3, &cols)?;
+    let r = residual.slice(2, 0, h, step)?.slice(3, 0, w, step)?;
+    let m = mask.slice(2, 0, h, step)?.slice(3, 0, w, step)?;
     let valid = m.sum_all().to_f64();
     let mut sum = Var::constant(Tensor::scalar(T::ZERO));
     for axis in [2, 3] {
