@@ -2,7 +2,7 @@
 
 use fathom_tensor::{Error, Result, Tensor};
 
-use crate::sample::{Intrinsics, Sample};
+use crate::sample::{Intrinsics, Sample, SceneMeta};
 
 /// A batch of samples of one size, stacked along a new leading axis.
 #[derive(Clone, Debug)]
@@ -25,6 +25,8 @@ pub struct Batch {
     pub object_mask: Option<Tensor<f32>>,
     /// Each sample's intrinsics.
     pub intrinsics: Vec<Option<Intrinsics>>,
+    /// Each sample's scene facts ([`Sample::scene`]).
+    pub scene: Vec<Option<SceneMeta>>,
 }
 
 impl Batch {
@@ -73,6 +75,7 @@ impl Batch {
             raw_depth: None,
             object_mask: None,
             intrinsics: vec![None; n],
+            scene: vec![None; n],
         })
     }
 
@@ -116,6 +119,7 @@ impl Batch {
             raw_depth: stack(&|s| s.raw_depth.as_ref())?,
             object_mask: stack(&|s| s.object_mask.as_ref())?,
             intrinsics: samples.iter().map(|(_, s)| s.intrinsics).collect(),
+            scene: samples.iter().map(|(_, s)| s.scene).collect(),
             indices: samples.iter().map(|(i, _)| *i).collect(),
             names: samples.into_iter().map(|(_, s)| s.name).collect(),
         })

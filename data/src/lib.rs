@@ -17,13 +17,15 @@ pub mod dataset;
 pub mod datasets;
 pub mod export;
 pub mod fill;
+pub mod inpaint;
 pub mod io;
 pub mod loader;
 pub mod sample;
 pub mod synth;
+pub mod transcg_prep;
 pub mod viz;
 
 pub use batch::Batch;
 pub use dataset::{Dataset, Split};
 pub use loader::{scan, Loader, LoaderConfig, NonFiniteDepth, SampleTransform, SkippedSample};
-pub use sample::{Intrinsics, Sample};
+pub use sample::{Intrinsics, Sample, SceneMeta};

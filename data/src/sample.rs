@@ -73,6 +73,19 @@ pub struct Sample {
     pub object_mask: Option<Tensor<f32>>,
     /// Camera intrinsics of `rgb`.
     pub intrinsics: Option<Intrinsics>,
+    /// What a depth-completion layout says about the sample's scene (TransCG's scene type and
+    /// its clipping rule), when it says it.
+    pub scene: Option<SceneMeta>,
+}
+
+/// TransCG's per-sample facts beyond the maps (`datasets/transcg.py`, docs/models/dfnet.md).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SceneMeta {
+    /// An isolated scene (TransCG trains on every valid pixel there, not only on the objects).
+    pub isolated: bool,
+    /// c of the μ ± c·σ clipping of the raw depth: `1 + ⌊p/20⌋/12` for perspective p of the
+    /// D435, 1 for the L515.
+    pub raw_sigma: f64,
 }
 
 impl Sample {
@@ -92,6 +105,7 @@ impl Sample {
             raw_depth: None,
             object_mask: None,
             intrinsics: None,
+            scene: None,
         }
     }
 

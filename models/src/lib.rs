@@ -24,6 +24,7 @@
 //! | CycleGAN `resnet_9blocks` generator (seed 002) | `ResnetGenerator::resnet_9blocks` | `Forward::forward(x)` | N×out×H×W in (−1, 1) |
 //! | MiDaS v2.1 small (seed 003's comparison) | `MidasSmall::new` | `Forward::forward(x)` | N×1×H×W relative inverse depth |
 //! | DFNet (TransCG's baseline, seed 004's comparison) | `DfNet::new` | `Forward::forward(x)` on cat(RGB, depth) | N×1×H×W depth |
+//! | SRNet-Trans (seed 004) | `SrnetTrans::new(SrnetTransConfig)` | `forward(rgb, sparse, rays)` | N×1×H×W depth per stage and fused, confidences |
 //! | Eigen et al.'s multi-scale network (seed 002) | `MultiScaleNet::new(h, w, fine_dropout)` | `Forward::forward(x)`, `forward_coarse(x)` | N×1×(H/4)×(W/4)-ish log-depth (`MultiScaleGeometry`) |
 
 #![warn(missing_docs)]
@@ -43,6 +44,7 @@ pub mod midas_small;
 pub mod multiscale;
 pub mod pix2pix;
 pub mod resnet;
+pub mod srnet_trans;
 pub mod style_transfer;
 pub mod unet;
 pub mod uwdepth;

@@ -4,7 +4,8 @@ use std::time::Instant;
 
 use fathom::autograd::no_grad;
 use fathom::autograd::profile::{profile, region, Profile};
-use fathom::data::Batch;
+use fathom::data::{Batch, Intrinsics};
+use fathom::experiment::zoo::COMPLETION_MODELS;
 use fathom::experiment::{task_for_benchmark, ModelConfig};
 use fathom::nn::optim::{Adam, AdamConfig, Optimizer};
 use fathom::nn::{named_parameters, parameter_count};
@@ -61,10 +62,13 @@ pub fn run(a: Args) -> Result<()> {
     }
     task.module().set_training(false);
     let x = Tensor::<f32>::zeros(&[1, 3, a.height, a.width]);
+    let mut batch = rgb_batch(x, None)?;
+    if COMPLETION_MODELS.contains(&name.as_str()) {
+        with_completion_inputs(&mut batch, &mut Rng::seed(0))?;
+    }
     let t = Instant::now();
     fathom::tensor::flops::reset();
-    let (y, ops) =
-        fathom::autograd::trace::trace(|| no_grad(|| task.predict(&rgb_batch(x, None)?)));
+    let (y, ops) = fathom::autograd::trace::trace(|| no_grad(|| task.predict(&batch)));
     let y = y?;
     let forward_ms = t.elapsed().as_secs_f64() * 1e3;
     let flops = fathom::tensor::flops::read() as f64;
@@ -201,7 +205,8 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     }
 }
 
-/// The benchmark's training batch: random RGB, a constant 2 m depth, every pixel valid.
+/// The benchmark's training batch: random RGB, a constant 2 m depth, every pixel valid; for a
+/// depth-completion model the inputs of [`with_completion_inputs`].
 fn training_batch(a: &BenchArgs, rng: &mut Rng) -> Result<Batch> {
     let mut batch = rgb_batch(
         Tensor::rand_uniform(&[a.batch, 3, a.height, a.width], 0.0, 1.0, rng),
@@ -209,7 +214,34 @@ fn training_batch(a: &BenchArgs, rng: &mut Rng) -> Result<Batch> {
     )?;
     batch.depth = Tensor::full(&[a.batch, 1, a.height, a.width], 2.0);
     batch.mask = Tensor::ones(&[a.batch, 1, a.height, a.width]);
+    if COMPLETION_MODELS.contains(&a.model.as_str()) {
+        with_completion_inputs(&mut batch, rng)?;
+    }
     Ok(batch)
+}
+
+/// A tabletop-like completion problem on `batch`: ground truth uniform in 0.4–0.9 m, the raw
+/// depth equal to it but missing on a fifth of the pixels, the left third of the image an
+/// object, and intrinsics of a 60° horizontal field of view.
+fn with_completion_inputs(batch: &mut Batch, rng: &mut Rng) -> Result<()> {
+    let shape = batch.depth.shape().to_vec();
+    let (h, w) = (shape[2], shape[3]);
+    batch.depth = Tensor::rand_uniform(&shape, 0.4, 0.9, rng);
+    let holes = Tensor::<f32>::rand_uniform(&shape, 0.0, 1.0, rng);
+    let raw = batch.depth.data().iter().zip(holes.data());
+    let raw = raw.map(|(&d, &u)| if u < 0.2 { 0.0 } else { d }).collect();
+    batch.raw_depth = Some(Tensor::from_vec(raw, &shape)?);
+    let objects = (0..shape.iter().product::<usize>()).map(|i| ((i % w) < w / 3) as u8 as f32);
+    batch.object_mask = Some(Tensor::from_vec(objects.collect(), &shape)?);
+    let f = w as f64 / (2.0 * (30f64).to_radians().tan());
+    let k = Intrinsics {
+        fx: f,
+        fy: f,
+        cx: (w as f64 - 1.0) / 2.0,
+        cy: (h as f64 - 1.0) / 2.0,
+    };
+    batch.intrinsics = vec![Some(k); shape[0]];
+    Ok(())
 }
 
 /// The timings and profiles of `fathom bench`.
@@ -223,10 +255,13 @@ fn bench_timed(a: BenchArgs) -> Result<()> {
     let mut rng = Rng::seed(0);
     let runs = a.runs.max(1);
     task.module().set_training(false);
-    let one = rgb_batch(
+    let mut one = rgb_batch(
         Tensor::rand_uniform(&[1, 3, a.height, a.width], 0.0, 1.0, &mut rng),
         None,
     )?;
+    if COMPLETION_MODELS.contains(&a.model.as_str()) {
+        with_completion_inputs(&mut one, &mut rng)?;
+    }
     if a.convs {
         let batch = training_batch(&a, &mut rng)?;
         let task = std::cell::RefCell::new(task);

@@ -10,9 +10,10 @@ use fathom::data::viz::{colorize_depth, ColorMap};
 use fathom::tensor::ops::nn::{InterpMode, InterpTarget};
 use fathom::tensor::{Error, Result};
 
+use fathom::data::Intrinsics;
 use fathom::experiment::config::ModelConfig;
 use fathom::experiment::uav_eval::prediction_image_8bit;
-use fathom::experiment::zoo::task_for_model;
+use fathom::experiment::zoo::{task_for_model, COMPLETION_MODELS};
 use fathom::tensor::Tensor;
 
 use super::common::{model_names, rgb_batch};
@@ -27,7 +28,9 @@ pub struct Args {
     /// Weights (safetensors with the model's PyTorch names).
     #[arg(long)]
     weights: PathBuf,
-    /// Input: a safetensors file with `rgb` (N×3×H×W in [0,1]; UwDepth also `prior`), or an image
+    /// Input: a safetensors file with `rgb` (N×3×H×W in [0,1]; UwDepth also `prior`; DFNet and
+    /// SRNet-Trans also `depth`, the raw sensor depth with holes as 0, N×1×H×W metres, and
+    /// SRNet-Trans `intrinsics`, N×4 `fx, fy, cx, cy` in pixels of this size), or an image
     /// (.png, .jpg, .tif).
     #[arg(long)]
     input: PathBuf,
@@ -149,7 +152,34 @@ pub fn run(a: Args) -> Result<()> {
             None
         };
         task.module().set_training(false);
-        let batch = rgb_batch(rgb, prior)?;
+        let mut batch = rgb_batch(rgb, prior)?;
+        if input.has("depth") {
+            let raw = input.get("depth")?;
+            if raw.shape() != batch.depth.shape() {
+                return Err(Error::invalid(
+                    "predict",
+                    format!(
+                        "{}: `depth` (the raw depth) must be {:?} to match `rgb`, got {:?}",
+                        a.input.display(),
+                        batch.depth.shape(),
+                        raw.shape()
+                    ),
+                ));
+            }
+            batch.raw_depth = Some(raw);
+        } else if COMPLETION_MODELS.contains(&a.model.as_str()) {
+            return Err(Error::invalid(
+                "predict",
+                format!(
+                    "{}: {} completes a raw depth map: the file needs `depth` (N×1×H×W metres, holes 0) beside `rgb`",
+                    a.input.display(),
+                    a.model
+                ),
+            ));
+        }
+        if input.has("intrinsics") {
+            batch.intrinsics = read_intrinsics(&input.get("intrinsics")?, batch.len(), &a.input)?;
+        }
         if let Some(disparity) = no_grad(|| task.relative_prediction(&batch)) {
             let disparity = disparity?;
             write_tensors(&a.output, &[("disparity", &disparity)])?;
@@ -165,6 +195,16 @@ pub fn run(a: Args) -> Result<()> {
         }
         report(a.json, &[&a.output], &depth);
         return Ok(());
+    }
+    if COMPLETION_MODELS.contains(&a.model.as_str()) {
+        return Err(Error::invalid(
+            "predict",
+            format!(
+                "{}: {} completes a raw depth map, which an image does not carry: give a .safetensors file with `rgb` and `depth`",
+                a.input.display(),
+                a.model
+            ),
+        ));
     }
     let img = read_rgb(&a.input)?;
     let (h, w) = (img.shape()[1], img.shape()[2]);
@@ -231,6 +271,35 @@ pub fn run(a: Args) -> Result<()> {
         report(a.json, &[&a.output, &color_path], &depth);
     }
     Ok(())
+}
+
+/// Per-image intrinsics from an `N×4` tensor of `fx, fy, cx, cy`; the error names the file.
+fn read_intrinsics(
+    t: &fathom::tensor::Tensor<f32>,
+    n: usize,
+    file: &Path,
+) -> Result<Vec<Option<Intrinsics>>> {
+    if t.shape() != [n, 4] {
+        return Err(Error::invalid(
+            "predict",
+            format!(
+                "{}: `intrinsics` must be {n}×4 (fx, fy, cx, cy per image), got {:?}",
+                file.display(),
+                t.shape()
+            ),
+        ));
+    }
+    Ok(t.data()
+        .chunks(4)
+        .map(|k| {
+            Some(Intrinsics {
+                fx: k[0] as f64,
+                fy: k[1] as f64,
+                cx: k[2] as f64,
+                cy: k[3] as f64,
+            })
+        })
+        .collect())
 }
 
 fn color_path(p: &Path) -> PathBuf {

@@ -43,6 +43,9 @@ impl Task for Aligned {
     fn eval_options(&self) -> EvalOptions {
         self.inner.eval_options()
     }
+    fn eval_mask(&self, batch: &Batch) -> Option<Result<Tensor<f32>>> {
+        self.inner.eval_mask(batch)
+    }
     fn init_output(&mut self, depth: DepthStats) -> Result<()> {
         self.inner.init_output(depth)
     }

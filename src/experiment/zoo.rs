@@ -43,6 +43,14 @@ pub const MODELS: &[(&str, &str)] = &[
         "MiDaS v2.1 small (seed 003's comparison): EfficientNet-Lite3 + MiDaS's refinement decoder, 21.3 M, relative inverse depth out, inputs multiples of 32; MiDaS's scale-and-shift-invariant loss; scored after per-image scale-and-shift alignment in disparity, capped at model.max_depth (0 = the protocol's: 80 m KITTI, 10 m NYU)",
     ),
     (
+        "dfnet",
+        "DFNet (TransCG's baseline, seed 004's comparison): dense blocks and DUC upsampling on RGB + raw depth, 1.25 M, inputs multiples of 16; TransCG's preparation (model.depth_min, depth_max, raw_sigma), masked MSE + 0.001·normal loss on the transparent objects",
+    ),
+    (
+        "srnet-trans",
+        "SRNet-Trans (seed 004): a semantic stage of spectrally normalised gated-conv bottlenecks with SAGAN attention and a geometric stage on XYZ maps of the min-pooled sparse depth, confidence-fused, inputs padded to multiples of 32; model.variant = \"\" | no-attention; loss SI + 0.1·SSIM + 0.01·smoothness on all valid pixels and on the transparent objects",
+    ),
+    (
         "unet-resnet34",
         "fastai's Dynamic U-Net (seed 001) on ResNet-34 as the thesis's learner (blur, weight norm, self-attention, y_range (0, model.max_depth)), 41.4 M; ImageNet-normalised input; scale-invariant loss",
     ),
@@ -71,6 +79,10 @@ pub const MODELS: &[(&str, &str)] = &[
 /// The models whose output is relative (scale and shift unknown): their tasks align it to the
 /// ground truth themselves, so `model.align` adds nothing to them.
 pub const RELATIVE_MODELS: &[&str] = &["midas-small"];
+
+/// The depth-completion models: besides RGB they read the raw sensor depth (`Batch::raw_depth`),
+/// and train on the transparent objects (`object_mask`) with the camera intrinsics.
+pub const COMPLETION_MODELS: &[&str] = &["dfnet", "srnet-trans"];
 
 /// True when `model` is scored after scale-and-shift alignment: `model.align`, or a relative
 /// model.
@@ -188,6 +200,15 @@ fn config_outside_run(
     Ok((cfg, info))
 }
 
+/// TransCG's sample preparation with `model.depth_min`, `depth_max` and `raw_sigma`.
+fn transcg_prep(m: &ModelConfig) -> fathom_data::transcg_prep::TranscgPrep {
+    fathom_data::transcg_prep::TranscgPrep {
+        depth_min: m.depth_min as f32,
+        depth_max: m.depth_max as f32,
+        raw_sigma: m.raw_sigma,
+    }
+}
+
 /// Builds the task `cfg.model.name` for data described by `info`.
 pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Task>> {
     let mut rng = Rng::seed(cfg.train.seed ^ 0x5EED);
@@ -204,6 +225,19 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
         "midas-small" => Box::new(super::midas_task::MidasTask::new(
             (cfg.data.height, cfg.data.width),
             m.max_depth,
+            &mut rng,
+            info,
+        )?),
+        "dfnet" => Box::new(super::dfnet_task::DfnetTask::new(
+            (cfg.data.height, cfg.data.width),
+            transcg_prep(m),
+            &mut rng,
+            info,
+        )?),
+        "srnet-trans" => Box::new(super::srnet_task::SrnetTask::new(
+            (cfg.data.height, cfg.data.width),
+            &m.variant,
+            transcg_prep(m),
             &mut rng,
             info,
         )?),

@@ -26,6 +26,9 @@ pub enum ScheduleKind {
     OneCycle,
     /// `StepLR`: multiply by `gamma` every `step_epochs` epochs.
     Step,
+    /// `MultiStepLR`: multiply by `gamma` at each epoch of `milestones` (TransCG: 5, 15, 25, 35
+    /// with γ 0.2).
+    MultiStep,
     /// Cosine annealing from `lr` to 0 over the run.
     Cosine,
     /// fastai's `fine_tune`: the first `freeze_epochs` epochs with every layer group but the
@@ -109,8 +112,11 @@ pub struct TrainConfig {
     pub decay_epochs: usize,
     /// Step schedule: period in epochs.
     pub step_epochs: usize,
-    /// Step schedule: factor.
+    /// Step and multi-step schedules: factor.
     pub gamma: f64,
+    /// Multi-step schedule: the epochs (counted from 0) from which the rate is multiplied by
+    /// `gamma` once more.
+    pub milestones: Vec<usize>,
     /// Clip the global gradient norm to this (0 = off).
     pub clip_grad_norm: f64,
     /// Validate every this many epochs (0 = only at the end).
@@ -164,6 +170,7 @@ impl Default for TrainConfig {
             cycles: vec![],
             decay_epochs: 0,
             step_epochs: 15,
+            milestones: vec![],
             gamma: 0.1,
             clip_grad_norm: 0.0,
             val_every_epochs: 1,

@@ -16,6 +16,9 @@ pub struct Evaluation {
     /// The task's [`Task::val_loss`] averaged over the batches weighted by their sizes (fastai's
     /// `valid_loss`), when the task has one.
     pub loss: Option<f64>,
+    /// The same metrics on the transparent objects alone (the scored pixels inside the batch's
+    /// `object_mask`; TransCG's "masked" metrics), when the data has object masks.
+    pub objects: Option<MetricSummary>,
 }
 
 impl Evaluation {
@@ -27,8 +30,9 @@ impl Evaluation {
             .ok_or_else(|| Error::invalid("evaluate", "no image had a valid ground-truth pixel"))
     }
 
-    /// `(name, value)` of the per-image means (empty if there were no images), then
-    /// `valid_loss` when the task has one.
+    /// `(name, value)` of the per-image means (empty if there were no images), then those on
+    /// the objects prefixed `masked_` (when there are objects), then `valid_loss` when the task
+    /// has one.
     pub fn named(&self) -> Vec<(String, f64)> {
         let mut named = self
             .summary
@@ -36,6 +40,13 @@ impl Evaluation {
             .as_ref()
             .map(|m| m.named())
             .unwrap_or_default();
+        if let Some(m) = self.objects.as_ref().and_then(|o| o.image_mean.as_ref()) {
+            named.extend(
+                m.named()
+                    .into_iter()
+                    .map(|(k, v)| (format!("masked_{k}"), v)),
+            );
+        }
         named.extend(self.loss.map(|l| ("valid_loss".to_string(), l)));
         named
     }
@@ -69,6 +80,8 @@ pub fn evaluate_each(
             .iter()
             .map(|o| MetricAccumulator::new(o.clone()))
             .collect();
+        // On the objects alone, once a batch has an object mask (all or none do).
+        let mut object_accs: Option<Vec<MetricAccumulator>> = None;
         // Σ loss · batch size and Σ batch size; None once a batch has no loss.
         let mut loss: Option<(f64, usize)> = Some((0.0, 0));
         for batch in loader.epoch(0) {
@@ -85,8 +98,23 @@ pub fn evaluate_each(
                     ),
                 ));
             }
+            let scored = match no_grad(|| task.eval_mask(&batch)) {
+                Some(m) => m?,
+                None => batch.mask.clone(),
+            };
             for acc in &mut accs {
-                acc.add_batch(&pred, &batch.depth, Some(&batch.mask))?;
+                acc.add_batch(&pred, &batch.depth, Some(&scored))?;
+            }
+            if let Some(objects) = &batch.object_mask {
+                let on_objects = scored.mul(objects)?;
+                let object_accs = object_accs.get_or_insert_with(|| {
+                    opts.iter()
+                        .map(|o| MetricAccumulator::new(o.clone()))
+                        .collect()
+                });
+                for acc in object_accs {
+                    acc.add_batch(&pred, &batch.depth, Some(&on_objects))?;
+                }
             }
             loss = match (loss, task.val_loss(&batch, &pred)) {
                 (Some((sum, n)), Some(l)) => Some((sum + l? * batch.len() as f64, n + batch.len())),
@@ -97,9 +125,11 @@ pub fn evaluate_each(
         let loss = loss.and_then(|(sum, n)| (n > 0).then(|| sum / n as f64));
         Ok(accs
             .iter()
-            .map(|a| Evaluation {
+            .enumerate()
+            .map(|(i, a)| Evaluation {
                 summary: a.summary(),
                 loss,
+                objects: object_accs.as_ref().map(|o| o[i].summary()),
             })
             .collect())
     })();
@@ -118,6 +148,7 @@ pub fn constant_baseline(depth: f32, loader: &Loader, opts: &EvalOptions) -> Res
     Ok(Evaluation {
         summary: acc.summary(),
         loss: None,
+        objects: None,
     })
 }
 

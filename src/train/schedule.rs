@@ -51,6 +51,15 @@ pub(crate) fn schedule_at(
     match cfg.schedule {
         ScheduleKind::Constant => (cfg.lr, None),
         ScheduleKind::OneCycle => cycled(one_cycle(cfg, cfg.lr, total, cfg.pct_start), step),
+        ScheduleKind::MultiStep => {
+            let epoch = step / steps_per_epoch.max(1);
+            let passed = cfg
+                .milestones
+                .iter()
+                .filter(|&&m| m as u64 <= epoch)
+                .count();
+            (cfg.lr * cfg.gamma.powi(passed as i32), None)
+        }
         ScheduleKind::Step => {
             let epoch = step / steps_per_epoch.max(1);
             (
@@ -183,6 +192,15 @@ mod tests {
         c.step_epochs = 2;
         assert_eq!(schedule_at(&c, 39, 100, 10).0, 0.1 * 0.5);
         assert_eq!(schedule_at(&c, 40, 100, 10).0, 0.1 * 0.25);
+        // MultiStepLR(milestones=[1, 3], gamma=0.2), stepped once an epoch: epoch 0 at lr,
+        // epochs 1–2 at 0.2·lr, from epoch 3 at 0.04·lr.
+        c.schedule = ScheduleKind::MultiStep;
+        c.gamma = 0.2;
+        c.milestones = vec![3, 1];
+        assert_eq!(schedule_at(&c, 9, 100, 10).0, 0.1);
+        assert_eq!(schedule_at(&c, 10, 100, 10).0, 0.1 * 0.2);
+        assert_eq!(schedule_at(&c, 29, 100, 10).0, 0.1 * 0.2);
+        assert!((schedule_at(&c, 30, 100, 10).0 - 0.1 * 0.2 * 0.2).abs() < 1e-15);
     }
 
     /// fastai's `fine_tune(3, base_lr=1e-3, freeze_epochs=1)` over 10 steps an epoch: one cycle

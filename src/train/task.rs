@@ -52,6 +52,13 @@ pub trait Task {
         None
     }
 
+    /// The pixels the protocol scores, `N×1×H×W` 0/1, when the task's protocol decides them from
+    /// the batch (TransCG's: the ground truth inside the depth range and within μ ± c·σ of the
+    /// raw depth). `None` (the default): the batch's `mask`. Called like `predict`.
+    fn eval_mask(&self, _batch: &Batch) -> Option<Result<Tensor<f32>>> {
+        None
+    }
+
     /// Data-dependent initialisation of the output layer, called once at the start of a fresh run
     /// (not on resume, not over loaded weights) with the training depth's mean and standard
     /// deviation — fastai's practice of starting the last layer at the target's statistics, so

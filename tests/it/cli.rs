@@ -923,3 +923,118 @@ fn fill_fills_the_holes_of_a_depth_png() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Writes f32 tensors `(name, shape, data)` into one safetensors file.
+fn write_f32_tensors(path: &Path, tensors: &[(&str, Vec<usize>, &[f32])]) {
+    let bytes: Vec<Vec<u8>> = tensors
+        .iter()
+        .map(|(_, _, d)| d.iter().flat_map(|v| v.to_le_bytes()).collect())
+        .collect();
+    let views: Vec<(&str, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .zip(&bytes)
+        .map(|((n, s, _), b)| {
+            let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b);
+            (*n, v.unwrap())
+        })
+        .collect();
+    std::fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
+}
+
+#[test]
+fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
+    use fathom::experiment::{task_for_model, ModelConfig};
+    let dir = workdir("predict-completion");
+    let b = crate::dfnet_task::transparent_batch(1, 64, 64, 9);
+    let k = b.intrinsics[0].unwrap();
+    let kv = [k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32];
+    let raw = b.raw_depth.clone().unwrap();
+    write_f32_tensors(
+        &dir.join("x.safetensors"),
+        &[
+            ("rgb", vec![1, 3, 64, 64], b.rgb.data()),
+            ("depth", vec![1, 1, 64, 64], raw.data()),
+            ("intrinsics", vec![1, 4], &kv),
+        ],
+    );
+    write_f32_tensors(
+        &dir.join("rgb_only.safetensors"),
+        &[("rgb", vec![1, 3, 64, 64], b.rgb.data())],
+    );
+    for name in ["dfnet", "srnet-trans"] {
+        let model = ModelConfig {
+            name: name.into(),
+            ..ModelConfig::default()
+        };
+        let task = task_for_model(&model, 64, 64).unwrap();
+        // One training-mode forward first, as any trained checkpoint has had: spectral norm's
+        // u and v start random (PyTorch's `spectral_norm`), and an evaluation forward with them
+        // unrefined divides SRNet-Trans's weights by a σ near zero.
+        fathom::autograd::no_grad(|| task.predict(&b)).unwrap();
+        let weights = dir.join(format!("{name}.safetensors"));
+        fathom::nn::checkpoint::save(
+            task.module(),
+            &weights,
+            fathom::nn::checkpoint::DiskDtype::F32,
+        )
+        .unwrap();
+        task.module().set_training(false);
+        let mut input =
+            fathom::data::Batch::from_maps(b.rgb.clone(), b.depth.clone(), b.mask.clone()).unwrap();
+        input.raw_depth = b.raw_depth.clone();
+        input.intrinsics = b.intrinsics.clone();
+        let want = fathom::autograd::no_grad(|| task.predict(&input)).unwrap();
+        let w = weights.to_string_lossy().into_owned();
+        let o = fathom(
+            &[
+                "predict",
+                "--model",
+                name,
+                "--weights",
+                &w,
+                "--input",
+                "x.safetensors",
+                "--output",
+                "y.safetensors",
+            ],
+            &dir,
+        );
+        assert!(o.status.success(), "{name}: {}", text(&o));
+        let y = std::fs::read(dir.join("y.safetensors")).unwrap();
+        let y = safetensors::SafeTensors::deserialize(&y).unwrap();
+        let got: Vec<f32> = y
+            .tensor("depth")
+            .unwrap()
+            .data()
+            .chunks(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        assert_eq!(got.len(), want.data().len());
+        for (g, w) in got.iter().zip(want.data()) {
+            assert!(
+                (g - w).abs() <= 1e-5 * w.abs().max(1e-3),
+                "{name}: {g} vs {w}"
+            );
+        }
+        // Without the raw depth: one clear line naming what is missing.
+        let o = fathom(
+            &[
+                "predict",
+                "--model",
+                name,
+                "--weights",
+                &w,
+                "--input",
+                "rgb_only.safetensors",
+                "--output",
+                "z.safetensors",
+            ],
+            &dir,
+        );
+        assert!(
+            !o.status.success() && text(&o).contains("`depth`"),
+            "{name}: {}",
+            text(&o)
+        );
+    }
+}

@@ -55,10 +55,15 @@ fn rel_diff(a: &Tensor<f32>, b: &Tensor<f32>) -> f64 {
 /// One training step (loss + gradients) and one eval-mode prediction, fused and unfused, from the
 /// same weights; the running statistics the training step updates are compared as well.
 fn check(name: &str, variant: &str, teacher: &str, h: usize, w: usize) {
+    check_on(name, variant, teacher, &batch(2, h, w, 5));
+}
+
+/// [`check`] on the batch `b`.
+fn check_on(name: &str, variant: &str, teacher: &str, b: &Batch) {
+    let (h, w) = (b.depth.shape()[2], b.depth.shape()[3]);
     let what = format!("{name} {variant}");
     let mut fused = task(name, variant, teacher, h, w);
     let mut plain = task(name, variant, teacher, h, w);
-    let b = batch(2, h, w, 5);
 
     let lf = fused.loss(&b).unwrap();
     let lp = unfused(|| plain.loss(&b)).unwrap();
@@ -145,4 +150,21 @@ fn kd_students_fused_equal_unfused() {
 #[test]
 fn midas_small_fused_equals_unfused() {
     check("midas-small", "", "", 64, 64);
+}
+
+#[test]
+fn dfnet_fused_equals_unfused() {
+    check_on(
+        "dfnet",
+        "",
+        "",
+        &crate::dfnet_task::transparent_batch(2, 32, 48, 5),
+    );
+}
+
+#[test]
+fn srnet_trans_fused_equals_unfused() {
+    let b = crate::dfnet_task::transparent_batch(2, 32, 64, 5);
+    check_on("srnet-trans", "", "", &b);
+    check_on("srnet-trans", "no-attention", "", &b);
 }

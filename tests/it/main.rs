@@ -4,9 +4,11 @@
 
 mod cli;
 mod configs;
+mod dfnet_task;
 mod fused_paths;
 mod guidedepth_original;
 mod midas_task;
 mod module_modes;
 mod seed002_stages;
+mod srnet_task;
 mod trainer;

@@ -223,9 +223,15 @@ def build(name, variant="", h=224, w=224):
         # step here is L1 on the output; `fathom bench midas-small` times MiDaS's SSI loss.
         from make_midas_fixtures import MidasSmall
         return MidasSmall()
+    if name == "dfnet":
+        # TransCG's DFNet on cat(RGB, normalised raw depth). Its step here is L1 on the output;
+        # `fathom bench dfnet` times TransCG's preparation and loss too (TransCG prepares samples
+        # in its data loader's workers).
+        from make_dfnet_fixtures import DFNet
+        return DFNet()
     raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
                      "kd-student, unet-resnet34, unet-resnet50, pix2pix, cyclegan, multiscale, "
-                     "style-transfer, midas-small)")
+                     "style-transfer, midas-small, dfnet)")
 
 
 def inputs(name, n, h, w):
@@ -234,6 +240,8 @@ def inputs(name, n, h, w):
     if name == "uwdepth":
         # The all-zero "no priors" map, as `fathom bench` feeds a batch without sparse depth.
         return (rgb, torch.zeros(n, 2, h // 2, w // 2))
+    if name == "dfnet":
+        return (torch.cat((rgb, torch.rand(n, 1, h, w, generator=g)), 1),)
     return (rgb,)
 
 

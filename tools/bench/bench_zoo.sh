@@ -7,13 +7,14 @@
 #   python3 -m venv ~/fathom-torch && ~/fathom-torch/bin/pip install torch safetensors numpy onnx onnxruntime
 #   (and torchvision fastai for the U-Nets)
 #
-# Usage: tools/bench/bench_zoo.sh [--repeat K] [--batch B] [--out FILE.jsonl] [--models a,b | --kd | --unet | --gan | --midas | --all]
+# Usage: tools/bench/bench_zoo.sh [--repeat K] [--batch B] [--out FILE.jsonl] [--models a,b | --kd | --unet | --gan | --midas | --transparent | --all]
 #   (default: the four networks; --kd: the six KD student variants; --unet: the two U-Nets;
 #   --gan: seed 002's Pix2Pix, CycleGAN (the step: every network's update), multi-scale
 #   network (the fine stage) and style-transfer CNN (the transfer stage); --all: all of them;
 #   --midas: seed 003's comparison, MiDaS v2.1 small at its 256×256, at the 64×256 its resize
 #   gives a 375×1242 KITTI image and at the full 384×1248, FastDepth at its 224×224 and at
-#   384×1248 (needs timm in the venv);
+#   384×1248 (needs timm in the venv); --transparent: seed 004's comparison DFNet at TransCG's
+#   240×320;
 #   --batch: the training step's batch, 8 unless given — the GANs' originals train at 1)
 # Environment: FATHOM_TORCH_PY (default ~/fathom-torch/bin/python), RAYON_NUM_THREADS (default
 # nproc), FATHOM_SIMD=avx2|portable to force a lower instruction set for fathom.
@@ -34,13 +35,16 @@ unet_models="unet-resnet34:224x224,unet-resnet50:224x224"
 gan_models="pix2pix:256x256,cyclegan:256x256,multiscale:228x304,style-transfer:256x256"
 # Seed 003's MiDaS v2.1 small (docs/models/midas_small.md, "Inference size").
 midas_models="midas-small:256x256,midas-small:64x256,midas-small:384x1248,fastdepth:224x224,fastdepth:384x1248"
+# Seed 004's transparent-object depth completion, at TransCG's training size.
+transparent_models="dfnet:240x320"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --repeat) repeat="$2"; shift 2 ;;
     --batch) batch="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --models) models="$2"; shift 2 ;;
-    --all) models="$models,$kd_models,$unet_models,$gan_models,$midas_models"; shift ;;
+    --all) models="$models,$kd_models,$unet_models,$gan_models,$midas_models,$transparent_models"; shift ;;
+    --transparent) models="$transparent_models"; shift ;;
     --midas) models="$midas_models"; shift ;;
     --gan) models="$gan_models"; shift ;;
     --kd) models="$kd_models"; shift ;;

@@ -11,7 +11,8 @@
 //! - `camera_intrinsics/camIntrinsics-{D435,L515}.npy` (also accepted with a `1-` / `2-`
 //!   prefix): 3×3 K at the native 1280×720, rescaled here to the image size.
 //!
-//! A sample's `depth` is the ground truth, valid where it is ≥ 0.01 m (TransCG's `zero_mask`);
+//! A sample's `scene` carries its scene's type and TransCG's clipping coefficient of its
+//! perspective. A sample's `depth` is the ground truth, valid where it is ≥ 0.01 m (TransCG's `zero_mask`);
 //! `raw_depth` is the sensor's; `object_mask` the transparent objects. `Val` and `Test` are both
 //! the test scenes.
 
@@ -26,7 +27,7 @@ use crate::io::{
     read_depth_png, read_intrinsics_npy, read_mask_png, read_rgb_png, write_depth_png,
     write_gray8_png, write_npy_f64, write_rgb_png,
 };
-use crate::sample::{Intrinsics, Sample};
+use crate::sample::{Intrinsics, Sample, SceneMeta};
 
 /// Native TransCG resolution (height, width) the intrinsics refer to.
 pub const NATIVE_HW: (f64, f64) = (720.0, 1280.0);
@@ -69,6 +70,7 @@ impl Camera {
 struct Entry {
     dir: PathBuf,
     camera: Camera,
+    scene: SceneMeta,
 }
 
 /// The TransCG dataset.
@@ -139,12 +141,34 @@ impl TransCg {
             let scene_dir = root.join(format!("scene{id}"));
             let scene_meta_path = scene_dir.join("metadata.json");
             let scene_meta = read_json(&scene_meta_path)?;
+            let isolated = match scene_meta.get("type").and_then(Value::as_str) {
+                Some("isolated") => true,
+                Some("cluttered") => false,
+                other => {
+                    return Err(Error::invalid(
+                        "TransCg::open",
+                        format!(
+                            "{}: `type` must be \"cluttered\" or \"isolated\", got {other:?}",
+                            scene_meta_path.display()
+                        ),
+                    ))
+                }
+            };
             for camera in [Camera::D435, Camera::L515] {
                 let list_key = format!("{}_valid_perspective_list", camera.name());
                 for pid in int_list(&scene_meta, &list_key, &scene_meta_path)? {
+                    // TransCG's `depth_coeff` (datasets/transcg.py).
+                    let raw_sigma = match camera {
+                        Camera::D435 => 1.0 + (pid / 20) as f64 / 12.0,
+                        Camera::L515 => 1.0,
+                    };
                     entries.push(Entry {
                         dir: scene_dir.join(pid.to_string()),
                         camera,
+                        scene: SceneMeta {
+                            isolated,
+                            raw_sigma,
+                        },
                     });
                 }
             }
@@ -207,6 +231,7 @@ impl Dataset for TransCg {
         s.raw_depth = Some(raw);
         s.object_mask = Some(objects);
         s.intrinsics = Some(k.scaled(w / NATIVE_HW.1, h / NATIVE_HW.0));
+        s.scene = Some(e.scene);
         Ok(s)
     }
 

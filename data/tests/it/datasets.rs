@@ -337,6 +337,20 @@ fn transcg_reads_metadata_scales_and_masks() {
         (k.fx - 100.0).abs() < 1e-9 && (k.cx - 8.0).abs() < 1e-9,
         "{k:?}"
     );
+    // The scene type and TransCG's D435 clipping coefficient of perspective 1 (1 + ⌊1/20⌋/12).
+    let meta = s.scene.unwrap();
+    assert!(meta.isolated && meta.raw_sigma == 1.0, "{meta:?}");
+    assert!(!train.get(0).unwrap().scene.unwrap().isolated);
+    // A scene type other than cluttered / isolated is an error naming the file.
+    let scene_meta = dir.path().join("scene1/metadata.json");
+    let good = std::fs::read_to_string(&scene_meta).unwrap();
+    std::fs::write(&scene_meta, good.replace("\"cluttered\"", "\"messy\"")).unwrap();
+    let err = transcg::TransCg::open(dir.path(), Split::Train)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("scene1") && err.contains("messy"), "{err}");
+    std::fs::write(&scene_meta, good).unwrap();
     // A sample count in metadata.json that disagrees with the scenes is an error.
     let meta = dir.path().join("metadata.json");
     let text = std::fs::read_to_string(&meta)

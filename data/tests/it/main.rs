@@ -6,9 +6,11 @@ mod augment;
 mod datasets;
 mod export;
 mod fill;
+mod inpaint;
 mod io_roundtrip;
 mod loader;
 #[cfg(feature = "hdf5")]
 mod nyu_h5;
 mod synth;
+mod transcg_prep;
 mod viz;

@@ -12,5 +12,6 @@ mod param_counts;
 mod parity;
 mod resnet;
 mod seed002_parity;
+mod srnet_trans;
 mod style_transfer;
 mod unet;

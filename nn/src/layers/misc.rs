@@ -4,7 +4,7 @@ use fathom_autograd::Var;
 use fathom_tensor::ops::nn::{Conv2dOptions, ConvTranspose2dOptions};
 use fathom_tensor::{Float, Result, Rng, Tensor};
 
-use super::{Conv2d, Linear};
+use super::{Conv2d, Linear, SpectralNormConv2d};
 use crate::init;
 use crate::module::{Entry, Forward, Module};
 use crate::param::Param;
@@ -154,6 +154,43 @@ impl<T: Float> Module<T> for GatedConv2d<T> {
     fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
         f("feature", &self.feature);
         f("gate", &self.gate);
+    }
+}
+
+/// [`GatedConv2d`] with both branches spectrally normalised (SRNet-Trans's eq. for its stage-1
+/// convolutions: `ELU(SN(conv_f)(x)) ⊙ σ(SN(conv_g)(x))`); state names `feature.weight_orig`,
+/// `feature.weight_u`, …, as `spectral_norm(nn.Conv2d(…))` children named `feature` and `gate`.
+pub struct SpectralGatedConv2d<T: Float = f32> {
+    /// The feature branch.
+    pub feature: SpectralNormConv2d<T>,
+    /// The gating branch.
+    pub gate: SpectralNormConv2d<T>,
+}
+
+impl<T: Float> SpectralGatedConv2d<T> {
+    /// A spectrally normalised gated conv `c_in → c_out` with a square kernel and biases.
+    pub fn new(c_in: usize, c_out: usize, k: usize, options: Conv2dOptions, rng: &mut Rng) -> Self {
+        let feature = Conv2d::new(c_in, c_out, k, options, true, rng);
+        let feature = SpectralNormConv2d::new(feature, rng);
+        let gate = Conv2d::new(c_in, c_out, k, options, true, rng);
+        let gate = SpectralNormConv2d::new(gate, rng);
+        SpectralGatedConv2d { feature, gate }
+    }
+}
+
+impl<T: Float> Module<T> for SpectralGatedConv2d<T> {
+    fn children(&self, f: &mut dyn FnMut(&str, &dyn Module<T>)) {
+        f("feature", &self.feature);
+        f("gate", &self.gate);
+    }
+}
+
+impl<T: Float> Forward<T> for SpectralGatedConv2d<T> {
+    fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
+        self.feature
+            .forward(x)?
+            .elu(T::ONE)
+            .mul(&self.gate.forward(x)?.sigmoid())
     }
 }
 

@@ -23,7 +23,7 @@ pub use conv::Conv2d;
 pub use conv_bn::conv_bn_act;
 pub use dropout::Dropout;
 pub use linear::Linear;
-pub use misc::{ConvTranspose2d, GatedConv2d, PRelu, SqueezeExcitation};
+pub use misc::{ConvTranspose2d, GatedConv2d, PRelu, SpectralGatedConv2d, SqueezeExcitation};
 pub use norm::{GroupNorm, InstanceNorm2d, LayerNorm};
 pub use self_attention::SelfAttention;
 pub use sequential::Sequential;

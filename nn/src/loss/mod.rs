@@ -32,13 +32,15 @@
 //!
 //! Families: [`depth`] (SILog, RMSE, L1, MSE, BerHu), [`structure`] (SSIM, image-gradient L1,
 //! edge-aware smoothness, surface-normal cosine), [`kd`] (MAE-KD, perceptual feature loss),
-//! [`gan`] (BCE-with-logits, least squares, cycle/identity L1), [`bins`] (adaptive-bins chamfer)
-//! and [`ssi`] (MiDaS's scale-and-shift-invariant loss).
+//! [`gan`] (BCE-with-logits, least squares, cycle/identity L1), [`bins`] (adaptive-bins chamfer),
+//! [`ssi`] (MiDaS's scale-and-shift-invariant loss) and [`normals`] (TransCG's surface-normal
+//! loss of back-projected depth).
 
 pub mod bins;
 pub mod depth;
 pub mod gan;
 pub mod kd;
+pub mod normals;
 pub mod ssi;
 pub mod structure;
 
@@ -46,6 +48,7 @@ pub use bins::{bins_chamfer_loss, ChamferOptions};
 pub use depth::{berhu, berhu_with_threshold, l1, mse, rmse, silog, silog_eigen, SilogOptions};
 pub use gan::{bce_with_logits, cycle_loss, gan_loss, identity_loss, GanMode};
 pub use kd::{feature_loss, mae_kd_loss, FeatureDistance, KdOptions};
+pub use normals::{camera_rays, xyz_normal_loss};
 pub use ssi::{scale_and_shift, ssi_loss, SsiOptions};
 pub use structure::{
     edge_aware_smoothness, gradient_l1_loss, normal_cosine_loss, ssim, ssim_loss, SsimLossForm,

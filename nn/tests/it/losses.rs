@@ -124,6 +124,27 @@ fn check_case<T: Float>(fx: &Fixture, case: &str, q: &Value) {
             };
             ssi_loss(&p_in("p"), &get("g"), Some(&get("m")), &o)
         }
+        "xyz_normal" => {
+            let (p, g) = (p_in("p"), get("g"));
+            let [n, _, h, w] = [0, 1, 2, 3].map(|i| g.shape()[i]);
+            let rays: Vec<Tensor<T>> = q["k"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .take(n)
+                .map(|k| {
+                    let k: Vec<f64> = k
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|v| v.as_f64().unwrap())
+                        .collect();
+                    camera_rays(k[0], k[1], k[2], k[3], h, w)
+                })
+                .collect();
+            let rays = Tensor::stack(&rays.iter().collect::<Vec<_>>(), 0).unwrap();
+            xyz_normal_loss(&p, &g, &rays, &get("m"))
+        }
         other => panic!("{case}: unknown kind {other}"),
     }
     .unwrap_or_else(|e| panic!("{case}: {e}"));
@@ -384,6 +405,9 @@ proptest! {
         // Through the per-image least-squares scale and shift, at every level of the gradient term.
         let disp = g.map(|v| 1.0 / v);
         check("ssi", |v| ssi_loss(&v[0], &disp, Some(&m), &SsiOptions { alpha: 0.5, scales: 2 }), std::slice::from_ref(&p));
+        // Through the back-projection, the cross product and both normalisations.
+        let rays = Tensor::stack(&[&camera_rays(4.0, 3.5, 2.0, 1.5, 4, 5), &camera_rays(5.0, 5.0, 1.7, 2.2, 4, 5)], 0).unwrap();
+        check("xyz_normal", |v| xyz_normal_loss(&v[0], &g, &rays, &m), std::slice::from_ref(&p));
     }
 
     #[test]
