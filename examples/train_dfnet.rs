@@ -91,12 +91,14 @@ fn common_sets(args: &[String], example: &'static str) -> fathom::tensor::Result
             )),
             "--set" => sets.push(it.next().cloned().unwrap_or_default()),
             "--quick" => quick = true,
-            other => return Err(fathom::tensor::Error::invalid(
-                example,
-                format!(
+            other => {
+                return Err(fathom::tensor::Error::invalid(
+                    example,
+                    format!(
                     "unknown argument {other:?}; use --data PATH, --epochs N, --set k=v, --quick"
                 ),
-            )),
+                ))
+            }
         }
     }
     if quick {

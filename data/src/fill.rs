@@ -130,6 +130,19 @@ pub fn fill_system(
     (h, w): (usize, usize),
     alpha: f64,
 ) -> (Vec<(usize, usize, f64)>, Vec<f64>) {
+    let pull: Vec<f64> = known.iter().map(|&k| if k { alpha } else { 0.0 }).collect();
+    anchored_system(gray, &pull, depth, (h, w))
+}
+
+/// The fill's system with a pull of its own at every pixel: `(A + diag(g)) x = g ∘ t` for the
+/// pulls `g ≥ 0` and targets `t` (both `h·w`, row-major). [`fill_system`] is the case
+/// `g = α·K`, `t = d`; [`crate::refine`] pulls every pixel, the measured ones harder.
+pub fn anchored_system(
+    gray: &[f64],
+    pull: &[f64],
+    target: &[f64],
+    (h, w): (usize, usize),
+) -> (Vec<(usize, usize, f64)>, Vec<f64>) {
     let n = h * w;
     let mut triplets = Vec::with_capacity(n * 9);
     let mut rhs = vec![0.0; n];
@@ -138,9 +151,8 @@ pub fn fill_system(
             let p = i * w + j;
             let (weights, n) = window_weights(gray, h, w, i, j);
             triplets.extend(weights[..n].iter().map(|&(q, wq)| (p, q, -wq)));
-            let g = if known[p] { alpha } else { 0.0 };
-            triplets.push((p, p, 1.0 + g));
-            rhs[p] = g * depth[p];
+            triplets.push((p, p, 1.0 + pull[p]));
+            rhs[p] = pull[p] * target[p];
         }
     }
     (triplets, rhs)

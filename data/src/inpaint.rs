@@ -29,7 +29,12 @@ pub fn nearest_fill(values: &mut [f32], valid: &[bool], h: usize, w: usize) {
 
 /// For every pixel of an `h × w` mask with at least one valid pixel, the flat index of a valid
 /// pixel at the smallest Euclidean distance (a valid pixel is its own).
+/// Panics when no pixel is valid (callers check first, as [`nearest_fill`] does).
 pub fn nearest_valid_index(valid: &[bool], h: usize, w: usize) -> Vec<usize> {
+    assert!(
+        valid.contains(&true),
+        "nearest_valid_index: the mask has no valid pixel"
+    );
     // Pass 1, per column: the row of the nearest valid pixel in the same column (None if the
     // column has none).
     let mut col_row: Vec<Option<usize>> = vec![None; h * w];

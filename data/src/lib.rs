@@ -20,6 +20,7 @@ pub mod fill;
 pub mod inpaint;
 pub mod io;
 pub mod loader;
+pub mod refine;
 pub mod sample;
 pub mod synth;
 pub mod transcg_prep;

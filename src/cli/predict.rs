@@ -54,9 +54,34 @@ pub struct Args {
     /// protocol's range, what `fathom train` on aerial scenes uses), 10 for the others.
     #[arg(long)]
     max_depth: Option<f64>,
+    /// DFNet and SRNet-Trans: refine the completed depth with the raw depth by the global
+    /// system of `fathom_data::refine` (`model.refine`, SRNet-Trans's "Re").
+    #[arg(long)]
+    refine: bool,
     /// Print one JSON object (the files written, the depth's shape and range) instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// Each image of a completion model's raw depth (`N×1×H×W`) must keep a pixel inside TransCG's
+/// range `[model.depth_min, model.depth_max]` (the default ones, which `predict` uses): with
+/// none there is nothing to complete from (TransCG's code would answer about 0 m).
+fn check_completable(raw: &Tensor<f32>, file: &Path) -> Result<()> {
+    let m = ModelConfig::default();
+    let (lo, hi) = (m.depth_min as f32, m.depth_max as f32);
+    let plane = raw.shape()[1..].iter().product::<usize>().max(1);
+    for (i, image) in raw.data().chunks(plane).enumerate() {
+        if !image.iter().any(|&d| d.is_finite() && d >= lo && d <= hi) {
+            return Err(Error::invalid(
+                "predict",
+                format!(
+                    "{}: image {i} of `depth` has no pixel in [{lo}, {hi}] m; there is nothing to complete from",
+                    file.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Seed 002's networks, whose depth is also written in the paper's 8-bit units.
@@ -126,6 +151,7 @@ pub fn run(a: Args) -> Result<()> {
             weights: weights.clone(),
             variant: a.variant.clone(),
             max_depth,
+            refine: a.refine,
             ..ModelConfig::default()
         };
         task_for_model(&model, h, w)
@@ -165,6 +191,9 @@ pub fn run(a: Args) -> Result<()> {
                         raw.shape()
                     ),
                 ));
+            }
+            if COMPLETION_MODELS.contains(&a.model.as_str()) {
+                check_completable(&raw, &a.input)?;
             }
             batch.raw_depth = Some(raw);
         } else if COMPLETION_MODELS.contains(&a.model.as_str()) {

@@ -14,7 +14,7 @@ use crate::train::TrainConfig;
 pub struct ModelConfig {
     /// Registry name (`fathom info` lists them): `fastdepth`, `guidedepth`, `guidedepth-s`,
     /// `uwdepth`, `kd-student`, `unet-resnet34`, `unet-resnet50`, `pix2pix`, `cyclegan`,
-    /// `multiscale`, `style-transfer`, `midas-small`, `dfnet`.
+    /// `multiscale`, `style-transfer`, `midas-small`, `dfnet`, `srnet-trans`.
     pub name: String,
     /// Initial weights (safetensors with the model's PyTorch names), loaded strictly; empty = none.
     pub weights: String,
@@ -39,13 +39,19 @@ pub struct ModelConfig {
     /// ground truth, capped at the protocol's maximum depth (MiDaS's evaluation; `fathom eval
     /// --align`). A relative model (`midas-small`) is always scored so.
     pub align: bool,
-    /// DFNet (TransCG's preparation): depths outside `[depth_min, depth_max]` metres are missing,
+    /// Completion models: refine each prediction with the raw depth by the global
+    /// colorization-style system of `fathom_data::refine` (beyond SRNet-Trans's paper; its
+    /// ablation's "Re"). Needs the batch's raw depth.
+    pub refine: bool,
+    /// DFNet, SRNet-Trans (TransCG's preparation): depths outside `[depth_min, depth_max]`
+    /// metres are missing,
     /// in the raw input and in the ground truth (TransCG's 0.3 and 1.0).
     pub depth_min: f64,
     /// See [`ModelConfig::depth_min`].
     pub depth_max: f64,
-    /// DFNet: c of the μ ± c·σ clipping of the raw depth (TransCG: 1–1.92 by perspective on its
-    /// D435, 1 on its L515; 1.5 by default).
+    /// DFNet, SRNet-Trans: c of the μ ± c·σ clipping of the raw depth for samples without their
+    /// own (`SceneMeta`; the TransCG loader sets it per scene as TransCG: 1–1.92 by perspective
+    /// on its D435, 1 on its L515); 1.5 by default.
     pub raw_sigma: f64,
 }
 
@@ -61,6 +67,7 @@ impl Default for ModelConfig {
             lambda_a: 10.0,
             lambda_b: 10.0,
             align: false,
+            refine: false,
             depth_min: 0.3,
             depth_max: 1.0,
             raw_sigma: 1.5,

@@ -71,14 +71,16 @@ pub fn batch_rays_extended(batch: &Batch, rows: usize, cols: usize) -> Result<Te
     for (k, name) in batch.intrinsics.iter().zip(&batch.names) {
         let k = k.ok_or_else(|| {
             Error::invalid(
-                "dfnet",
-                format!("sample {name} has no camera intrinsics (the normal loss needs them)"),
+                "intrinsics",
+                format!(
+                    "sample {name} has no camera intrinsics (the model's camera geometry needs them)"
+                ),
             )
         })?;
         let inside = |c: f64, n: usize| (-0.5..=n as f64 - 0.5).contains(&c);
         if !(k.fx > 0.0 && k.fy > 0.0 && inside(k.cx, w) && inside(k.cy, h)) {
             return Err(Error::invalid(
-                "dfnet",
+                "intrinsics",
                 format!(
                     "sample {name}: intrinsics fx {} fy {} cx {} cy {} do not fit its {h}×{w} image (focal lengths must be positive, the principal point inside the image)",
                     k.fx, k.fy, k.cx, k.cy
@@ -123,19 +125,11 @@ impl Task for DfnetTask {
         })
     }
     /// The completed depth in metres: the output de-normalised with the input's range. An image
-    /// whose raw depth has no usable pixel is an error naming it (there is nothing to complete
-    /// from; TransCG's code would answer about 0 m everywhere).
+    /// whose raw depth keeps no pixel gets what TransCG's code gives it, about 0 m everywhere
+    /// (its normalisation range collapses to ±10⁻⁶ m); it is scored so, and `fathom predict`
+    /// refuses such an input before it gets here.
     fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
         let (p, out) = self.forward(batch)?;
-        if let Some(&i) = p.empty_inputs.first() {
-            return Err(Error::invalid(
-                "dfnet",
-                format!(
-                    "sample {}: the raw depth has no pixel in [{}, {}] m; there is nothing to complete from",
-                    batch.names[i], self.prep.depth_min, self.prep.depth_max
-                ),
-            ));
-        }
         p.denormalise(out.value())
     }
     /// TransCG's `zero_mask`: the ground truth the preparation keeps.

@@ -30,10 +30,46 @@ pub struct SrnetTask {
     eval: EvalOptions,
 }
 
+/// The network of `model.variant`: `""` the full SRNet-Trans (M4 + SA); the ablation's
+/// backbones without the attention mechanism (§4.3): `"no-attention"` (= `"m4"`: both inputs),
+/// `"m1"` (stage 1 without the sparse depth, stage 2 without `D₁`), `"m2"` (stage 1 with the
+/// sparse depth, stage 2 without `D₁`), `"m3"` (stage 1 without the sparse depth, stage 2 with
+/// `D₁`), `"m5"` (M4 and stage 1's guidance map into stage 2) **[ours: the paper names the two
+/// switches of M1–M4, not which of M2 and M3 is which]**.
+pub fn srnet_variant(variant: &str) -> Result<SrnetTransConfig> {
+    let backbone = SrnetTransConfig {
+        attention: false,
+        ..SrnetTransConfig::default()
+    };
+    let switches = |stage1_sparse, stage2_dense| SrnetTransConfig {
+        stage1_sparse,
+        stage2_dense,
+        ..backbone
+    };
+    Ok(match variant {
+        "" => SrnetTransConfig::default(),
+        "no-attention" | "m4" => backbone,
+        "m1" => switches(false, false),
+        "m2" => switches(true, false),
+        "m3" => switches(false, true),
+        "m5" => SrnetTransConfig {
+            guidance: true,
+            ..backbone
+        },
+        other => {
+            return Err(Error::invalid(
+                "srnet-trans",
+                format!(
+                    "unknown model.variant {other:?}; use \"\", no-attention, m1, m2, m3, m4 or m5"
+                ),
+            ))
+        }
+    })
+}
+
 impl SrnetTask {
     /// A randomly initialised network for `h × w` inputs (any size: the task pads them to
-    /// multiples of 32, see [`SrnetTask::forward`]); `variant` is `""` (the full network) or
-    /// `"no-attention"` (stage 1 with plain convs and no SAGAN block).
+    /// multiples of 32, see [`SrnetTask::forward`]); `variant` as [`srnet_variant`] reads it.
     pub fn new(
         (h, w): (usize, usize),
         variant: &str,
@@ -44,20 +80,7 @@ impl SrnetTask {
         if h == 0 || w == 0 {
             return Err(Error::invalid("srnet-trans", format!("input size {h}×{w}")));
         }
-        let attention = match variant {
-            "" => true,
-            "no-attention" => false,
-            other => {
-                return Err(Error::invalid(
-                    "srnet-trans",
-                    format!("unknown model.variant {other:?}; use \"\" or \"no-attention\""),
-                ))
-            }
-        };
-        let config = SrnetTransConfig {
-            attention,
-            ..SrnetTransConfig::default()
-        };
+        let config = srnet_variant(variant)?;
         Ok(SrnetTask {
             net: SrnetTrans::new(config, rng),
             prep,
@@ -155,7 +178,11 @@ impl Task for SrnetTask {
     }
     /// [`srnet_loss`] of the fused depth on every valid pixel plus the same on the transparent
     /// objects **[ours: the two regions weighted equally]**; parts `si`, `ssim`, `smooth` (all
-    /// pixels) and `object_si`, `object_ssim`, `object_smooth`.
+    /// pixels) and `object_si`, `object_ssim`, `object_smooth`. "Valid" is what the metrics
+    /// score: TransCG's preparation's `zero_mask` (ground truth inside `[depth_min,
+    /// depth_max]` and the raw depth's μ ± c·σ); the target is its clipped ground truth,
+    /// nearest-inpainted, so SSIM windows beside a hole compare against a neighbour's depth
+    /// rather than 0.
     fn loss(&mut self, batch: &Batch) -> Result<LossOutput> {
         let out = self.forward(batch)?;
         let objects = batch.object_mask.as_ref().ok_or_else(|| {
@@ -164,10 +191,12 @@ impl Task for SrnetTask {
                 "the batch has no object_mask (the loss's second region)",
             )
         })?;
+        let prep = self.prep.prepare(batch)?;
         let range = self.prep.depth_max as f64;
-        let (all, p_all) = srnet_loss(&out.fused, &batch.depth, &batch.mask, &batch.rgb, range)?;
-        let on_objects = batch.mask.mul(objects)?;
-        let (obj, p_obj) = srnet_loss(&out.fused, &batch.depth, &on_objects, &batch.rgb, range)?;
+        let (gt, valid) = (&prep.target, &prep.valid);
+        let (all, p_all) = srnet_loss(&out.fused, gt, valid, &batch.rgb, range)?;
+        let on_objects = valid.mul(objects)?;
+        let (obj, p_obj) = srnet_loss(&out.fused, gt, &on_objects, &batch.rgb, range)?;
         let names = ["si", "ssim", "smooth"];
         let mut parts: Vec<(String, f64)> = names
             .iter()

@@ -13,7 +13,9 @@ pub const COLUMNS: &[(&str, &str, f64)] = &[
 ];
 
 /// A markdown table of `rows` (a label and a run's metrics, as `RunSummary::metrics`): for each
-/// run one line on all scored pixels and one on the objects; a missing metric prints as `–`.
+/// run one line on all scored pixels and one on the objects; a missing metric prints as `–`. A
+/// row without any object metric (`masked_*`), such as a published one whose pixel set its
+/// source does not state, gets one line with `–` as its pixels.
 pub fn transcg_table(rows: &[(String, Vec<(String, f64)>)]) -> String {
     let heading: Vec<&str> = COLUMNS.iter().map(|c| c.1).collect();
     let mut out = format!(
@@ -22,7 +24,13 @@ pub fn transcg_table(rows: &[(String, Vec<(String, f64)>)]) -> String {
         "---:|".repeat(COLUMNS.len())
     );
     for (label, metrics) in rows {
-        for (region, prefix) in [("all", ""), ("objects", "masked_")] {
+        let has_objects = metrics.iter().any(|(k, _)| k.starts_with("masked_"));
+        let regions: &[(&str, &str)] = if has_objects {
+            &[("all", ""), ("objects", "masked_")]
+        } else {
+            &[("–", "")]
+        };
+        for &(region, prefix) in regions {
             let cells: Vec<String> = COLUMNS
                 .iter()
                 .map(|(name, _, factor)| {
@@ -55,5 +63,10 @@ mod tests {
         assert_eq!(lines.len(), 4);
         assert_eq!(lines[2], "| net | all | 0.5000 | – | – | – | – | 25.0000 |");
         assert_eq!(lines[3], "| net | objects | 0.1250 | – | – | – | – | – |");
+        let published = vec![("rmse".to_string(), 0.018)];
+        let t = transcg_table(&[("paper".to_string(), published)]);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert_eq!(lines[2], "| paper | – | 0.0180 | – | – | – | – | – |");
     }
 }

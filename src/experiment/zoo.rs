@@ -2,6 +2,7 @@
 //! Adding a model means adding one arm to [`build_task`] and a small `Task` impl here.
 
 use fathom_autograd::Var;
+use fathom_data::refine::RefineOptions;
 use fathom_data::Batch;
 use fathom_models::FastDepth;
 use fathom_nn::loss::depth::l1;
@@ -48,7 +49,7 @@ pub const MODELS: &[(&str, &str)] = &[
     ),
     (
         "srnet-trans",
-        "SRNet-Trans (seed 004): a semantic stage of spectrally normalised gated-conv bottlenecks with SAGAN attention and a geometric stage on XYZ maps of the min-pooled sparse depth, confidence-fused, inputs padded to multiples of 32; model.variant = \"\" | no-attention; loss SI + 0.1·SSIM + 0.01·smoothness on all valid pixels and on the transparent objects",
+        "SRNet-Trans (seed 004): a semantic stage of spectrally normalised gated-conv bottlenecks with SAGAN attention and a geometric stage on XYZ maps of the min-pooled sparse depth, confidence-fused, inputs padded to multiples of 32; model.variant = \"\" | no-attention | m1 … m5 (the ablation's backbones, without attention); loss SI + 0.1·SSIM + 0.01·smoothness on all valid pixels and on the transparent objects",
     ),
     (
         "unet-resnet34",
@@ -213,7 +214,7 @@ fn transcg_prep(m: &ModelConfig) -> fathom_data::transcg_prep::TranscgPrep {
 pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Task>> {
     let mut rng = Rng::seed(cfg.train.seed ^ 0x5EED);
     let m = &cfg.model;
-    let task: Box<dyn Task> = match m.name.as_str() {
+    let mut task: Box<dyn Task> = match m.name.as_str() {
         "fastdepth" => {
             fathom_models::fastdepth::check_input(&[1, 3, cfg.data.height, cfg.data.width])?;
             Box::new(FastDepthTask {
@@ -306,6 +307,13 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
     };
     if !m.weights.is_empty() {
         load_weights(task.module(), &m.weights, &m.name)?;
+    }
+    if m.refine {
+        task = Box::new(super::refined::Refined::new(
+            task,
+            RefineOptions::default(),
+            (m.depth_min, m.depth_max),
+        ));
     }
     if m.align && !RELATIVE_MODELS.contains(&m.name.as_str()) {
         return Ok(Box::new(super::aligned::Aligned::new(

@@ -957,6 +957,15 @@ fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
             ("intrinsics", vec![1, 4], &kv),
         ],
     );
+    let far = vec![5.0f32; 64 * 64];
+    write_f32_tensors(
+        &dir.join("empty.safetensors"),
+        &[
+            ("rgb", vec![1, 3, 64, 64], b.rgb.data()),
+            ("depth", vec![1, 1, 64, 64], &far),
+            ("intrinsics", vec![1, 4], &kv),
+        ],
+    );
     write_f32_tensors(
         &dir.join("rgb_only.safetensors"),
         &[("rgb", vec![1, 3, 64, 64], b.rgb.data())],
@@ -1016,6 +1025,40 @@ fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
                 "{name}: {g} vs {w}"
             );
         }
+        // --refine: the same prediction through the refinement.
+        let o = fathom(
+            &[
+                "predict",
+                "--model",
+                name,
+                "--weights",
+                &w,
+                "--input",
+                "x.safetensors",
+                "--output",
+                "r.safetensors",
+                "--refine",
+            ],
+            &dir,
+        );
+        assert!(o.status.success(), "{name} --refine: {}", text(&o));
+        let refined = fathom::experiment::refined::refine_batch(
+            &input,
+            &want,
+            &Default::default(),
+            (0.3, 1.0),
+        )
+        .unwrap();
+        let y = std::fs::read(dir.join("r.safetensors")).unwrap();
+        let y = safetensors::SafeTensors::deserialize(&y).unwrap();
+        let bytes = y.tensor("depth").unwrap();
+        for (c, r) in bytes.data().chunks(4).zip(refined.data()) {
+            let g = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            assert!(
+                (g - r).abs() <= 1e-4 * r.abs().max(1e-3),
+                "{name} --refine: {g} vs {r}"
+            );
+        }
         // Without the raw depth: one clear line naming what is missing.
         let o = fathom(
             &[
@@ -1033,6 +1076,26 @@ fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
         );
         assert!(
             !o.status.success() && text(&o).contains("`depth`"),
+            "{name}: {}",
+            text(&o)
+        );
+        // A raw depth with nothing in TransCG's range: a clear error naming the image.
+        let o = fathom(
+            &[
+                "predict",
+                "--model",
+                name,
+                "--weights",
+                &w,
+                "--input",
+                "empty.safetensors",
+                "--output",
+                "z.safetensors",
+            ],
+            &dir,
+        );
+        assert!(
+            !o.status.success() && text(&o).contains("image 0 of `depth` has no pixel"),
             "{name}: {}",
             text(&o)
         );

@@ -110,11 +110,17 @@ fn missing_inputs_are_errors_naming_them() {
     data[plane..].iter_mut().for_each(|v| *v = 0.0);
     raw = Tensor::from_vec(data, raw.shape()).unwrap();
     b.raw_depth = Some(raw);
-    let e = no_grad(|| task.predict(&b)).unwrap_err().to_string();
+    // An image with nothing to complete from gets TransCG's answer, about 0 m; the other is
+    // unaffected.
+    let p = no_grad(|| task.predict(&b)).unwrap();
     assert!(
-        e.contains(&b.names[1]) && e.contains("nothing to complete"),
-        "{e}"
+        p.data()[plane..].iter().all(|v| v.abs() <= 1e-5),
+        "{:?}",
+        &p.data()[plane..plane + 4]
     );
+    assert!(p.data()[..plane]
+        .iter()
+        .all(|v| v.is_finite() && v.abs() > 1e-3));
 
     let mut task = dfnet(32, 48);
     let mut b = transparent_batch(2, 32, 48, 3);
@@ -147,4 +153,52 @@ fn missing_inputs_are_errors_naming_them() {
         .expect("30 rows")
         .to_string();
     assert!(e.contains("16"), "{e}");
+}
+
+#[test]
+fn model_refine_refines_the_prediction_with_the_raw_depth() {
+    use fathom::experiment::refined::refine_batch;
+    let (h, w) = (32, 48);
+    let refined = task_for_model(
+        &ModelConfig {
+            name: "dfnet".into(),
+            refine: true,
+            ..ModelConfig::default()
+        },
+        h,
+        w,
+    )
+    .unwrap();
+    let plain = task_for_model(
+        &ModelConfig {
+            name: "dfnet".into(),
+            ..ModelConfig::default()
+        },
+        h,
+        w,
+    )
+    .unwrap();
+    let b = transparent_batch(2, h, w, 4);
+    for t in [&refined, &plain] {
+        t.module().set_training(false);
+    }
+    let p = no_grad(|| plain.predict(&b)).unwrap();
+    let r = no_grad(|| refined.predict(&b)).unwrap();
+    let want = refine_batch(&b, &p, &Default::default(), (0.3, 1.0)).unwrap();
+    assert_eq!(r.shape(), p.shape());
+    assert_eq!(r.data(), want.data());
+    assert!(r
+        .data()
+        .iter()
+        .zip(p.data())
+        .any(|(a, b)| (a - b).abs() > 1e-4));
+    // The loss is the wrapped task's, on the unrefined network.
+    let mut refined = refined;
+    assert!(refined.loss(&b).is_ok());
+    let mut no_raw = b.clone();
+    no_raw.raw_depth = None;
+    let e = refine_batch(&no_raw, &p, &Default::default(), (0.3, 1.0))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("raw depth"), "{e}");
 }

@@ -118,3 +118,21 @@ fn sizes_that_are_not_multiples_of_32_are_padded_and_cropped() {
         assert!((a - c).abs() <= 1e-5 * c.abs(), "{a} vs {c}");
     }
 }
+
+#[test]
+fn each_ablation_variant_sets_its_switches() {
+    use fathom::experiment::srnet_task::srnet_variant;
+    let get = |v: &str| {
+        let c = srnet_variant(v).unwrap();
+        (c.attention, c.stage1_sparse, c.stage2_dense, c.guidance)
+    };
+    assert_eq!(get(""), (true, true, true, false));
+    assert_eq!(get("no-attention"), (false, true, true, false));
+    assert_eq!(get("m4"), get("no-attention"));
+    assert_eq!(get("m1"), (false, false, false, false));
+    assert_eq!(get("m2"), (false, true, false, false));
+    assert_eq!(get("m3"), (false, false, true, false));
+    assert_eq!(get("m5"), (false, true, true, true));
+    let e = srnet_variant("m6").unwrap_err().to_string();
+    assert!(e.contains("m6") && e.contains("m5"), "{e}");
+}

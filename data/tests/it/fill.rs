@@ -9,7 +9,7 @@ use proptest::prelude::*;
 
 /// The toolbox's matrix `A + G` and right-hand side, dense, from its loops as written (1-based
 /// MATLAB indices become 0-based; the pixel order is column-major, `p = j·H + i`).
-fn toolbox_system(
+pub(crate) fn toolbox_system(
     gray: &[f64],
     known: &[bool],
     depth: &[f64],
@@ -72,7 +72,7 @@ fn toolbox_system(
 }
 
 /// Gaussian elimination with partial pivoting.
-fn dense_solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+pub(crate) fn dense_solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
     let n = b.len();
     for k in 0..n {
         let piv = (k..n)

@@ -11,6 +11,7 @@ mod io_roundtrip;
 mod loader;
 #[cfg(feature = "hdf5")]
 mod nyu_h5;
+mod refine;
 mod synth;
 mod transcg_prep;
 mod viz;

@@ -13,6 +13,9 @@
 //! - **Fusion** (§3.2.2): `D = (e^{C₁}D₁ + e^{C₂}D₂)/(e^{C₁} + e^{C₂} + ε)` with confidences
 //!   `Cᵢ = σ(conv₁ₓ₁(·))` of each stage's last decoder features.
 //!
+//! [`SrnetTransConfig`] switches the ablation's variants (§4.3): without the attention
+//! mechanism, stage 1 without the sparse depth, stage 2 without `D₁`, and M5's guidance map.
+//!
 //! Input sizes are multiples of 32. The layout of both stages follows PENet's ENet (Hu et al.,
 //! ICRA 2021), the network the paper's description matches; every width and every placement
 //! the paper leaves open is marked **[ours]** where it is made.
@@ -42,6 +45,16 @@ pub struct SrnetTransConfig {
     /// The attention mechanism of stage 1 (gated convs with spectral norm, and the SAGAN block);
     /// off = plain convs, the ablation's backbone without "SA".
     pub attention: bool,
+    /// Stage 1 reads the sparse depth beside the RGB image (`cat(RGB, sparse)`); off = RGB only.
+    /// One of the two switches of the ablation's backbone variants M1–M4 (§4.3).
+    pub stage1_sparse: bool,
+    /// Stage 2 reads stage 1's depth `D₁` beside the sparse depth; off = the sparse depth only.
+    /// The other switch of M1–M4.
+    pub stage2_dense: bool,
+    /// Variant M5 (§4.3, after FusionNet and DeepLiDAR): stage 1 also predicts a guidance map
+    /// that stage 2 reads as one more input channel **[ours: a 3×3 conv `b → 1` of stage 1's
+    /// last decoder features, no activation; the paper does not give its form]**.
+    pub guidance: bool,
 }
 
 impl Default for SrnetTransConfig {
@@ -49,6 +62,9 @@ impl Default for SrnetTransConfig {
         SrnetTransConfig {
             base: 16,
             attention: true,
+            stage1_sparse: true,
+            stage2_dense: true,
+            guidance: false,
         }
     }
 }
@@ -69,6 +85,8 @@ pub struct Stage {
     pub out: Conv2d,
     /// 1×1 conv `b → 1` (with bias): the stage's confidence logit, through a sigmoid.
     pub confidence: Conv2d,
+    /// Stage 1 of variant M5 only: the 3×3 conv `b → 1` of its guidance map.
+    pub guidance: Option<Conv2d>,
 }
 
 /// The channel widths of the encoder: the input unit, then each block's output.
@@ -105,6 +123,7 @@ impl Stage {
             decoder,
             out: Conv2d::new(b, 1, 3, o3, true, rng),
             confidence: Conv2d::new(b, 1, 1, Conv2dOptions::new(), true, rng),
+            guidance: (semantic && cfg.guidance).then(|| Conv2d::new(b, 1, 3, o3, true, rng)),
         }
     }
 }
@@ -123,6 +142,9 @@ impl Module for Stage {
         }
         f("out", &self.out);
         f("confidence", &self.confidence);
+        if let Some(g) = &self.guidance {
+            f("guidance", g);
+        }
     }
 }
 
@@ -168,8 +190,13 @@ impl SrnetTrans {
     /// A randomly initialised network (PyTorch's default initialisation everywhere).
     pub fn new(config: SrnetTransConfig, rng: &mut Rng) -> Self {
         SrnetTrans {
-            stage1: Stage::new(4, &config, true, rng),
-            stage2: Stage::new(2, &config, false, rng),
+            stage1: Stage::new(3 + config.stage1_sparse as usize, &config, true, rng),
+            stage2: Stage::new(
+                1 + config.stage2_dense as usize + config.guidance as usize,
+                &config,
+                false,
+                rng,
+            ),
             config,
         }
     }
@@ -198,9 +225,12 @@ impl SrnetTrans {
         let d = Var::constant(sparse.clone());
         // Stage 1.
         let st = &self.stage1;
-        let f0 = st
-            .init
-            .forward_act(&Var::concat(&[rgb, &d], 1)?, Activation::Relu)?;
+        let x1 = if self.config.stage1_sparse {
+            Var::concat(&[rgb, &d], 1)?
+        } else {
+            rgb.clone()
+        };
+        let f0 = st.init.forward_act(&x1, Activation::Relu)?;
         let mut f = vec![f0];
         for b in &st.blocks {
             let x = b.forward_geo(f.last().expect("one feature"), None)?;
@@ -223,9 +253,17 @@ impl SrnetTrans {
         // Stage 2 with geometry: XYZ at full resolution and at ½ … 1/32.
         let geo = xyz_pyramid(sparse, rays, 6)?;
         let st2 = &self.stage2;
+        let mut x2 = vec![d.clone()];
+        if self.config.stage2_dense {
+            x2.push(d1.clone());
+        }
+        if let Some(g) = &st.guidance {
+            x2.push(g.forward(&h)?);
+        }
+        let x2: Vec<&Var> = x2.iter().collect();
         let g0 = st2
             .init
-            .forward_act(&Var::concat(&[&d, &d1], 1)?, Activation::Relu)?;
+            .forward_act(&Var::concat(&x2, 1)?, Activation::Relu)?;
         let mut e = vec![g0];
         for (i, b) in st2.blocks.iter().enumerate() {
             let (scale_in, scale_out) = (i.div_ceil(2), i / 2 + 1);

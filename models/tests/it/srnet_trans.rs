@@ -64,12 +64,23 @@ fn outputs_are_positive_depths_and_the_fusion_lies_between_the_stages() {
         out.depth_guided.value(),
         out.fused.value(),
     );
+    let (c1, c2) = (
+        out.semantic_confidence.value(),
+        out.depth_confidence.value(),
+    );
     for i in 0..d.data().len() {
         let (a, b, f) = (d1.data()[i], d2.data()[i], d.data()[i]);
         assert!(a > 0.0 && b > 0.0);
         assert!(
             f >= a.min(b) * (1.0 - 1e-5) && f <= a.max(b) * (1.0 + 1e-5),
             "{a} {b} {f}"
+        );
+        // The fusion equation itself, in f64.
+        let (w1, w2) = ((c1.data()[i] as f64).exp(), (c2.data()[i] as f64).exp());
+        let want = (w1 * a as f64 + w2 * b as f64) / (w1 + w2 + 1e-6);
+        assert!(
+            (f as f64 - want).abs() <= 1e-5 * want,
+            "pixel {i}: {f} vs {want}"
         );
     }
     assert!(out
@@ -194,4 +205,55 @@ fn sizes_that_do_not_halve_five_times_are_errors() {
         .expect("size")
         .to_string();
     assert!(e.contains("sparse"), "{e}");
+}
+
+#[test]
+fn the_ablation_switches_change_what_each_stage_reads() {
+    let (rgb, sparse, rays) = inputs(1, 32, 64, 4);
+    let full = SrnetTransConfig {
+        attention: false,
+        ..SrnetTransConfig::default()
+    };
+    let in_channels = |cfg: SrnetTransConfig| {
+        let net = SrnetTrans::new(cfg, &mut Rng::seed(1));
+        let shape = |prefix: &str| {
+            named_parameters(&net)
+                .into_iter()
+                .find(|(n, _)| n.starts_with(prefix) && n.ends_with("weight"))
+                .map(|(_, p)| p.value().shape()[1])
+                .unwrap()
+        };
+        let out = net.forward(&rgb, &sparse, &rays).unwrap();
+        assert_eq!(out.fused.shape(), &[1, 1, 32, 64]);
+        let guidance = named_parameters(&net)
+            .iter()
+            .any(|(n, _)| n.starts_with("stage1.guidance."));
+        (
+            shape("stage1.init."),
+            shape("stage2.init."),
+            guidance,
+            out.fused.value().clone(),
+        )
+    };
+    let (s1, s2, g, m4) = in_channels(full);
+    assert_eq!((s1, s2, g), (4, 2, false));
+    let (s1, s2, g, m1) = in_channels(SrnetTransConfig {
+        stage1_sparse: false,
+        stage2_dense: false,
+        ..full
+    });
+    assert_eq!((s1, s2, g), (3, 1, false));
+    let (s1, s2, g, m5) = in_channels(SrnetTransConfig {
+        guidance: true,
+        ..full
+    });
+    assert_eq!((s1, s2, g), (4, 3, true));
+    // Different inputs, different outputs (same seed).
+    for other in [&m1, &m5] {
+        assert!(m4
+            .data()
+            .iter()
+            .zip(other.data())
+            .any(|(a, b)| (a - b).abs() > 1e-6));
+    }
 }
