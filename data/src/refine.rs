@@ -86,9 +86,8 @@ pub fn refine_depth(
         ));
     }
     let positive = |v: f64| v.is_finite() && v > 0.0;
-    if !(positive(opts.anchor_pull) && positive(opts.prior_pull))
-        || !(opts.tolerance.is_finite() && opts.tolerance >= 0.0)
-    {
+    let tolerance_ok = opts.tolerance.is_finite() && opts.tolerance >= 0.0;
+    if !(positive(opts.anchor_pull) && positive(opts.prior_pull) && tolerance_ok) {
         return Err(Error::invalid(
             "refine_depth",
             format!("the pulls must be positive and τ non-negative, got {opts:?}"),

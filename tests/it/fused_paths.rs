@@ -65,8 +65,8 @@ fn check_on(name: &str, variant: &str, teacher: &str, b: &Batch) {
     let mut fused = task(name, variant, teacher, h, w);
     let mut plain = task(name, variant, teacher, h, w);
 
-    let lf = fused.loss(&b).unwrap();
-    let lp = unfused(|| plain.loss(&b)).unwrap();
+    let lf = fused.loss(b).unwrap();
+    let lp = unfused(|| plain.loss(b)).unwrap();
     let (vf, vp) = (
         lf.loss.value().item().unwrap(),
         lp.loss.value().item().unwrap(),
@@ -106,8 +106,8 @@ fn check_on(name: &str, variant: &str, teacher: &str, b: &Batch) {
 
     fused.module().set_training(false);
     plain.module().set_training(false);
-    let yf = no_grad(|| fused.predict(&b)).unwrap();
-    let yp = unfused(|| no_grad(|| plain.predict(&b))).unwrap();
+    let yf = no_grad(|| fused.predict(b)).unwrap();
+    let yp = unfused(|| no_grad(|| plain.predict(b))).unwrap();
     let r = rel_diff(&yf, &yp);
     assert!(r <= 1e-5, "{what}: prediction differs by {r:.2e}");
 }
