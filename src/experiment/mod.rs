@@ -15,6 +15,7 @@ pub mod kd_tasks;
 pub mod midas_task;
 pub mod multiscale_task;
 pub mod pix2pix_task;
+pub mod post_processed;
 pub mod refined;
 pub mod run;
 pub mod srnet_task;

@@ -1,34 +1,39 @@
 //! Any completion task with its predictions refined by the raw depth (`model.refine`): each
 //! image's prediction and raw depth through the global system of `fathom_data::refine`, guided
 //! by the image (SRNet-Trans's "Re" row, docs/models/srnet_trans.md). Training is the wrapped
-//! task's; only what is scored changes.
+//! task's; only what is scored changes ([`PostProcessed`]).
 
 use fathom_data::refine::{refine_depth, RefineOptions};
 use fathom_data::Batch;
-use fathom_nn::metrics::EvalOptions;
-use fathom_nn::Module;
 use fathom_tensor::{Error, Result, Tensor};
 use rayon::prelude::*;
 
-use crate::train::{DepthStats, LossOutput, StepOutcome, Task};
+use super::post_processed::{PostProcess, PostProcessed};
+use crate::train::Task;
 
-/// A completion task whose predictions are refined before they are scored or written.
-pub struct Refined {
+/// The refinement of a completion model's prediction with the batch's raw depth.
+pub struct Refine {
+    /// The system's settings.
+    pub opts: RefineOptions,
+    /// Raw depths outside this range, metres (TransCG's `[depth_min, depth_max]`, what the
+    /// network reads as holes), anchor nothing.
+    pub raw_range: (f64, f64),
+}
+
+impl PostProcess for Refine {
+    /// The prediction refined image by image ([`refine_batch`]).
+    fn apply(&self, batch: &Batch, prediction: Tensor<f32>) -> Result<Tensor<f32>> {
+        refine_batch(batch, &prediction, &self.opts, self.raw_range)
+    }
+}
+
+/// `inner` with its predictions refined with `opts`, raw depths outside `raw_range` ignored.
+pub fn refined(
     inner: Box<dyn Task>,
     opts: RefineOptions,
     raw_range: (f64, f64),
-}
-
-impl Refined {
-    /// `inner` with its predictions refined with `opts`; raw depths outside `raw_range` metres
-    /// (TransCG's `[depth_min, depth_max]`, what the network reads as holes) anchor nothing.
-    pub fn new(inner: Box<dyn Task>, opts: RefineOptions, raw_range: (f64, f64)) -> Self {
-        Refined {
-            inner,
-            opts,
-            raw_range,
-        }
-    }
+) -> PostProcessed<Refine> {
+    PostProcessed::new(inner, Refine { opts, raw_range })
 }
 
 /// Image `n` of an `N×C×H×W` tensor as `C×H×W`.
@@ -87,63 +92,4 @@ pub fn refine_batch(
         .flat_map(|t| t.data().iter().copied())
         .collect();
     Tensor::from_vec(data, &s)
-}
-
-impl Task for Refined {
-    fn name(&self) -> String {
-        self.inner.name()
-    }
-    fn module(&self) -> &dyn Module<f32> {
-        self.inner.module()
-    }
-    fn loss(&mut self, batch: &Batch) -> Result<LossOutput> {
-        self.inner.loss(batch)
-    }
-    /// The wrapped prediction, refined image by image.
-    fn predict(&self, batch: &Batch) -> Result<Tensor<f32>> {
-        refine_batch(
-            batch,
-            &self.inner.predict(batch)?,
-            &self.opts,
-            self.raw_range,
-        )
-    }
-    fn eval_options(&self) -> EvalOptions {
-        self.inner.eval_options()
-    }
-    fn eval_mask(&self, batch: &Batch) -> Option<Result<Tensor<f32>>> {
-        self.inner.eval_mask(batch)
-    }
-    fn init_output(&mut self, depth: DepthStats) -> Result<()> {
-        self.inner.init_output(depth)
-    }
-    fn layer_group(&self, name: &str) -> Option<usize> {
-        self.inner.layer_group(name)
-    }
-    /// The wrapped task's criterion on its own (unrefined) prediction.
-    fn val_loss(&self, batch: &Batch, pred: &Tensor<f32>) -> Option<Result<f64>> {
-        let _has_criterion = self.inner.val_loss(batch, pred)?;
-        Some(self.inner.predict(batch).and_then(|raw| {
-            self.inner.val_loss(batch, &raw).unwrap_or_else(|| {
-                Err(Error::invalid(
-                    "val_loss",
-                    format!("{} stopped reporting a validation loss", self.inner.name()),
-                ))
-            })
-        }))
-    }
-    fn training_state(&self) -> Vec<(String, Tensor<f32>)> {
-        self.inner.training_state()
-    }
-    fn load_training_state(&mut self, state: &[(String, Tensor<f32>)]) -> Result<()> {
-        self.inner.load_training_state(state)
-    }
-    fn custom_step(
-        &mut self,
-        batch: &Batch,
-        step: u64,
-        lr_scale: f64,
-    ) -> Option<Result<StepOutcome>> {
-        self.inner.custom_step(batch, step, lr_scale)
-    }
 }

@@ -309,17 +309,14 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
         load_weights(task.module(), &m.weights, &m.name)?;
     }
     if m.refine {
-        task = Box::new(super::refined::Refined::new(
+        task = Box::new(super::refined::refined(
             task,
             RefineOptions::default(),
             (m.depth_min, m.depth_max),
         ));
     }
     if m.align && !RELATIVE_MODELS.contains(&m.name.as_str()) {
-        return Ok(Box::new(super::aligned::Aligned::new(
-            task,
-            info.eval.max_depth,
-        )));
+        return Ok(Box::new(super::aligned::aligned(task, info.eval.max_depth)));
     }
     Ok(task)
 }

@@ -994,30 +994,33 @@ fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
         input.intrinsics = b.intrinsics.clone();
         let want = fathom::autograd::no_grad(|| task.predict(&input)).unwrap();
         let w = weights.to_string_lossy().into_owned();
-        let o = fathom(
-            &[
+        let predict = |input: &str, output: &str, extra: &[&str]| {
+            let mut args = vec![
                 "predict",
                 "--model",
                 name,
                 "--weights",
                 &w,
                 "--input",
-                "x.safetensors",
+                input,
                 "--output",
-                "y.safetensors",
-            ],
-            &dir,
-        );
+                output,
+            ];
+            args.extend(extra);
+            fathom(&args, &dir)
+        };
+        let read_depth = |file: &str| -> Vec<f32> {
+            let y = std::fs::read(dir.join(file)).unwrap();
+            let y = safetensors::SafeTensors::deserialize(&y).unwrap();
+            let t = y.tensor("depth").unwrap();
+            t.data()
+                .chunks(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
+        let o = predict("x.safetensors", "y.safetensors", &[]);
         assert!(o.status.success(), "{name}: {}", text(&o));
-        let y = std::fs::read(dir.join("y.safetensors")).unwrap();
-        let y = safetensors::SafeTensors::deserialize(&y).unwrap();
-        let got: Vec<f32> = y
-            .tensor("depth")
-            .unwrap()
-            .data()
-            .chunks(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let got = read_depth("y.safetensors");
         assert_eq!(got.len(), want.data().len());
         for (g, w) in got.iter().zip(want.data()) {
             assert!(
@@ -1026,21 +1029,7 @@ fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
             );
         }
         // --refine: the same prediction through the refinement.
-        let o = fathom(
-            &[
-                "predict",
-                "--model",
-                name,
-                "--weights",
-                &w,
-                "--input",
-                "x.safetensors",
-                "--output",
-                "r.safetensors",
-                "--refine",
-            ],
-            &dir,
-        );
+        let o = predict("x.safetensors", "r.safetensors", &["--refine"]);
         assert!(o.status.success(), "{name} --refine: {}", text(&o));
         let refined = fathom::experiment::refined::refine_batch(
             &input,
@@ -1049,51 +1038,21 @@ fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
             (0.3, 1.0),
         )
         .unwrap();
-        let y = std::fs::read(dir.join("r.safetensors")).unwrap();
-        let y = safetensors::SafeTensors::deserialize(&y).unwrap();
-        let bytes = y.tensor("depth").unwrap();
-        for (c, r) in bytes.data().chunks(4).zip(refined.data()) {
-            let g = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+        for (g, r) in read_depth("r.safetensors").iter().zip(refined.data()) {
             assert!(
                 (g - r).abs() <= 1e-4 * r.abs().max(1e-3),
                 "{name} --refine: {g} vs {r}"
             );
         }
         // Without the raw depth: one clear line naming what is missing.
-        let o = fathom(
-            &[
-                "predict",
-                "--model",
-                name,
-                "--weights",
-                &w,
-                "--input",
-                "rgb_only.safetensors",
-                "--output",
-                "z.safetensors",
-            ],
-            &dir,
-        );
+        let o = predict("rgb_only.safetensors", "z.safetensors", &[]);
         assert!(
             !o.status.success() && text(&o).contains("`depth`"),
             "{name}: {}",
             text(&o)
         );
         // A raw depth with nothing in TransCG's range: a clear error naming the image.
-        let o = fathom(
-            &[
-                "predict",
-                "--model",
-                name,
-                "--weights",
-                &w,
-                "--input",
-                "empty.safetensors",
-                "--output",
-                "z.safetensors",
-            ],
-            &dir,
-        );
+        let o = predict("empty.safetensors", "z.safetensors", &[]);
         assert!(
             !o.status.success() && text(&o).contains("image 0 of `depth` has no pixel"),
             "{name}: {}",
