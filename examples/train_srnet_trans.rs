@@ -184,8 +184,18 @@ fn run() -> fathom::tensor::Result<()> {
         }
         let say = |m: &str| eprintln!("{m}");
         let (dir, metrics) = if tables_only {
-            // The runs already trained: their best weights scored again on the validation split.
+            // The runs already trained: their best weights scored again on the validation split;
+            // a network not trained yet is left out of the tables, with a line saying so.
             let dir = cfg.run_dir();
+            let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap_or_default();
+            if !summary.contains("\"status\": \"Finished\"") {
+                eprintln!(
+                    "{}: no finished run in {}; left out",
+                    job.label,
+                    dir.display()
+                );
+                continue;
+            }
             let r = evaluate_run(&dir, Split::Val, &[], &[], &say)?;
             (dir, r.evaluation.named())
         } else {
