@@ -103,6 +103,16 @@ impl Prepared {
 }
 
 impl TranscgPrep {
+    /// True when `d` is a usable depth: finite and inside `[depth_min, depth_max]` (step 1).
+    pub fn in_range(&self, d: f32) -> bool {
+        d.is_finite() && d >= self.depth_min && d <= self.depth_max
+    }
+
+    /// `t` with every depth outside the range (or not finite) set to 0, a hole.
+    pub fn range_clip(&self, t: &Tensor<f32>) -> Tensor<f32> {
+        t.map(|d| if self.in_range(d) { d } else { 0.0 })
+    }
+
     /// Prepares `batch`, which needs `raw_depth` (the TransCG layout and the synthetic
     /// transparent scenes have it, with the `object_mask` the loss masks need); the error names
     /// what is missing or mis-sized.
@@ -154,10 +164,9 @@ impl TranscgPrep {
         let mut empty_inputs = vec![];
         for i in 0..shape[0] {
             let span = i * plane..(i + 1) * plane;
-            let in_range = |d: f32| d.is_finite() && d >= self.depth_min && d <= self.depth_max;
             let mut r: Vec<f32> = raw.data()[span.clone()]
                 .iter()
-                .map(|&d| if in_range(d) { d } else { 0.0 })
+                .map(|&d| if self.in_range(d) { d } else { 0.0 })
                 .collect();
             let (mu, sigma) =
                 mean_std(r.iter().copied().filter(|&d| d > 0.0)).unwrap_or((0.0, 1.0));
@@ -180,7 +189,7 @@ impl TranscgPrep {
                 .iter()
                 .zip(&batch.mask.data()[span.clone()])
                 .map(|(&d, &m)| {
-                    if m != 0.0 && in_range(d) && keep(d) {
+                    if m != 0.0 && self.in_range(d) && keep(d) {
                         d
                     } else {
                         0.0

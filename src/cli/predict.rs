@@ -13,7 +13,7 @@ use fathom::tensor::{Error, Result};
 use fathom::data::Intrinsics;
 use fathom::experiment::config::ModelConfig;
 use fathom::experiment::uav_eval::prediction_image_8bit;
-use fathom::experiment::zoo::{task_for_model, COMPLETION_MODELS};
+use fathom::experiment::zoo::{task_for_model, transcg_prep, COMPLETION_MODELS};
 use fathom::tensor::Tensor;
 
 use super::common::{model_names, rgb_batch};
@@ -67,11 +67,11 @@ pub struct Args {
 /// range `[model.depth_min, model.depth_max]` (the default ones, which `predict` uses): with
 /// none there is nothing to complete from (TransCG's code would answer about 0 m).
 fn check_completable(raw: &Tensor<f32>, file: &Path) -> Result<()> {
-    let m = ModelConfig::default();
-    let (lo, hi) = (m.depth_min as f32, m.depth_max as f32);
+    let prep = transcg_prep(&ModelConfig::default());
+    let (lo, hi) = (prep.depth_min, prep.depth_max);
     let plane = raw.shape()[1..].iter().product::<usize>().max(1);
     for (i, image) in raw.data().chunks(plane).enumerate() {
-        if !image.iter().any(|&d| d.is_finite() && d >= lo && d <= hi) {
+        if !image.iter().any(|&d| prep.in_range(d)) {
             return Err(Error::invalid(
                 "predict",
                 format!(

@@ -4,6 +4,7 @@
 //! task's; only what is scored changes ([`PostProcessed`]).
 
 use fathom_data::refine::{refine_depth, RefineOptions};
+use fathom_data::transcg_prep::TranscgPrep;
 use fathom_data::Batch;
 use fathom_tensor::{Error, Result, Tensor};
 use rayon::prelude::*;
@@ -15,25 +16,25 @@ use crate::train::Task;
 pub struct Refine {
     /// The system's settings.
     pub opts: RefineOptions,
-    /// Raw depths outside this range, metres (TransCG's `[depth_min, depth_max]`, what the
-    /// network reads as holes), anchor nothing.
-    pub raw_range: (f64, f64),
+    /// The preparation whose range test the raw depth passes first (outside
+    /// `[depth_min, depth_max]`, what the network reads as holes, anchors nothing).
+    pub prep: TranscgPrep,
 }
 
 impl PostProcess for Refine {
     /// The prediction refined image by image ([`refine_batch`]).
     fn apply(&self, batch: &Batch, prediction: Tensor<f32>) -> Result<Tensor<f32>> {
-        refine_batch(batch, &prediction, &self.opts, self.raw_range)
+        refine_batch(batch, &prediction, &self.opts, &self.prep)
     }
 }
 
-/// `inner` with its predictions refined with `opts`, raw depths outside `raw_range` ignored.
+/// `inner` with its predictions refined with `opts`, raw depths outside `prep`'s range ignored.
 pub fn refined(
     inner: Box<dyn Task>,
     opts: RefineOptions,
-    raw_range: (f64, f64),
+    prep: TranscgPrep,
 ) -> PostProcessed<Refine> {
-    PostProcessed::new(inner, Refine { opts, raw_range })
+    PostProcessed::new(inner, Refine { opts, prep })
 }
 
 /// Image `n` of an `N×C×H×W` tensor as `C×H×W`.
@@ -43,14 +44,14 @@ fn image(t: &Tensor<f32>, n: usize) -> Result<Tensor<f32>> {
     Tensor::from_vec(t.data()[n * len..(n + 1) * len].to_vec(), &s[1..])
 }
 
-/// Refines each image of `pred` (`N×1×H×W`) with the batch's raw depth inside `raw_range`
-/// metres (outside it a hole) and RGB, the images in parallel. An error names the batch's
+/// Refines each image of `pred` (`N×1×H×W`) with the batch's raw depth inside `prep`'s range
+/// (outside it a hole) and RGB, the images in parallel. An error names the batch's
 /// missing raw depth or the image at fault.
 pub fn refine_batch(
     batch: &Batch,
     pred: &Tensor<f32>,
     opts: &RefineOptions,
-    raw_range: (f64, f64),
+    prep: &TranscgPrep,
 ) -> Result<Tensor<f32>> {
     let raw = batch.raw_depth.as_ref().ok_or_else(|| {
         Error::invalid(
@@ -69,8 +70,7 @@ pub fn refine_batch(
             ),
         ));
     }
-    let (lo, hi) = (raw_range.0 as f32, raw_range.1 as f32);
-    let raw = raw.map(|d| if d >= lo && d <= hi { d } else { 0.0 });
+    let raw = prep.range_clip(raw);
     let refined: Vec<Tensor<f32>> = (0..s[0])
         .into_par_iter()
         .map(|n| {

@@ -106,14 +106,7 @@ impl SrnetTask {
                 "raw_depth",
             ));
         }
-        let (lo, hi) = (self.prep.depth_min, self.prep.depth_max);
-        Ok(raw.map(|d| {
-            if d.is_finite() && d >= lo && d <= hi {
-                d
-            } else {
-                0.0
-            }
-        }))
+        Ok(self.prep.range_clip(raw))
     }
 
     /// The network on `batch`, its every output cropped back to the batch's size. The inputs

@@ -202,7 +202,7 @@ fn config_outside_run(
 }
 
 /// TransCG's sample preparation with `model.depth_min`, `depth_max` and `raw_sigma`.
-fn transcg_prep(m: &ModelConfig) -> fathom_data::transcg_prep::TranscgPrep {
+pub fn transcg_prep(m: &ModelConfig) -> fathom_data::transcg_prep::TranscgPrep {
     fathom_data::transcg_prep::TranscgPrep {
         depth_min: m.depth_min as f32,
         depth_max: m.depth_max as f32,
@@ -312,7 +312,7 @@ pub fn build_task(cfg: &ExperimentConfig, info: &DataInfo) -> Result<Box<dyn Tas
         task = Box::new(super::refined::refined(
             task,
             RefineOptions::default(),
-            (m.depth_min, m.depth_max),
+            transcg_prep(m),
         ));
     }
     if m.align && !RELATIVE_MODELS.contains(&m.name.as_str()) {

@@ -1035,7 +1035,7 @@ fn completion_models_predict_from_rgb_raw_depth_and_intrinsics() {
             &input,
             &want,
             &Default::default(),
-            (0.3, 1.0),
+            &Default::default(),
         )
         .unwrap();
         for (g, r) in read_depth("r.safetensors").iter().zip(refined.data()) {

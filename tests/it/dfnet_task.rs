@@ -184,7 +184,7 @@ fn model_refine_refines_the_prediction_with_the_raw_depth() {
     }
     let p = no_grad(|| plain.predict(&b)).unwrap();
     let r = no_grad(|| refined.predict(&b)).unwrap();
-    let want = refine_batch(&b, &p, &Default::default(), (0.3, 1.0)).unwrap();
+    let want = refine_batch(&b, &p, &Default::default(), &Default::default()).unwrap();
     assert_eq!(r.shape(), p.shape());
     assert_eq!(r.data(), want.data());
     assert!(r
@@ -197,7 +197,7 @@ fn model_refine_refines_the_prediction_with_the_raw_depth() {
     assert!(refined.loss(&b).is_ok());
     let mut no_raw = b.clone();
     no_raw.raw_depth = None;
-    let e = refine_batch(&no_raw, &p, &Default::default(), (0.3, 1.0))
+    let e = refine_batch(&no_raw, &p, &Default::default(), &Default::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("raw depth"), "{e}");

@@ -99,17 +99,23 @@ pub(crate) fn dense_solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
     x
 }
 
+/// MATLAB's `rgb2gray` of a `3×H×W` image, row-major.
+pub(crate) fn reference_gray(rgb: &Tensor<f32>) -> Vec<f64> {
+    let plane = rgb.shape()[1] * rgb.shape()[2];
+    let c = rgb.data();
+    (0..plane)
+        .map(|i| {
+            0.2989 * c[i] as f64 + 0.5870 * c[plane + i] as f64 + 0.1140 * c[2 * plane + i] as f64
+        })
+        .collect()
+}
+
 /// The toolbox's fill by the dense reference: normalise by the measured maximum, solve, scale
 /// back; row-major `1×H×W` like the fill's output.
 fn reference_fill(rgb: &Tensor<f32>, depth: &Tensor<f32>, alpha: f64) -> Vec<f64> {
     let (h, w) = (depth.shape()[1], depth.shape()[2]);
     let plane = h * w;
-    let c = rgb.data();
-    let gray: Vec<f64> = (0..plane)
-        .map(|i| {
-            0.2989 * c[i] as f64 + 0.5870 * c[plane + i] as f64 + 0.1140 * c[2 * plane + i] as f64
-        })
-        .collect();
+    let gray = reference_gray(rgb);
     let d = depth.data();
     let known: Vec<bool> = d.iter().map(|&v| v != 0.0).collect();
     let max = d.iter().map(|&v| v as f64).fold(0.0, f64::max);

@@ -7,7 +7,7 @@ use fathom_data::refine::{anchors, refine_depth, RefineOptions};
 use fathom_tensor::{Rng, Tensor};
 use proptest::prelude::*;
 
-use crate::fill::{dense_solve, toolbox_system};
+use crate::fill::{dense_solve, reference_gray, toolbox_system};
 
 /// The refinement by the dense reference: anchors by their definition, the toolbox's `A` (no
 /// pixel measured) plus the pulls on its diagonal; row-major `H·W` out.
@@ -20,12 +20,7 @@ fn reference_refine(
     o: &RefineOptions,
 ) -> Vec<f64> {
     let plane = h * w;
-    let c = rgb.data();
-    let gray: Vec<f64> = (0..plane)
-        .map(|i| {
-            0.2989 * c[i] as f64 + 0.5870 * c[plane + i] as f64 + 0.1140 * c[2 * plane + i] as f64
-        })
-        .collect();
+    let gray = reference_gray(rgb);
     let (mut a, _) = toolbox_system(&gray, &vec![false; plane], &vec![0.0; plane], h, w, 1.0);
     let mut b = vec![0.0; plane];
     for r in 0..plane {
