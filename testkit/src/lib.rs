@@ -86,6 +86,14 @@ pub fn distinct(shape: &[usize], seed: u64) -> Tensor<f64> {
     Tensor::from_vec(v, shape).unwrap()
 }
 
+/// Offsets for a second input of an L1-type loss: `distinct` values pushed 0.05 further from
+/// zero, so every offset is at least 0.04 from zero and from every other. Added to one input
+/// they keep the difference of the two, and its differences between pixels, clear of |·|'s
+/// kink, where a finite difference across the kink would not match any one-sided derivative.
+pub fn kink_free_offsets(shape: &[usize], seed: u64) -> Tensor<f64> {
+    distinct(shape, seed).map(|v| if v < 0.0 { v - 0.05 } else { v + 0.05 })
+}
+
 /// Runs gradcheck with PyTorch's defaults and fails the test with the report if it does not pass.
 pub fn check(what: &str, f: impl Fn(&[Var<f64>]) -> Result<Var<f64>>, inputs: &[Tensor<f64>]) {
     let r = gradcheck(f, inputs, &GradcheckOptions::default())

@@ -7,7 +7,9 @@ use fathom_nn::loss::{self, *};
 use fathom_tensor::ops::nn::Pool2dOptions;
 use fathom_tensor::{Float, Tensor};
 use fathom_testkit::fixtures::Fixture;
-use fathom_testkit::{assert_tensor_close as assert_close, check, config, distinct, rand};
+use fathom_testkit::{
+    assert_tensor_close as assert_close, check, config, distinct, kink_free_offsets, rand,
+};
 use proptest::prelude::*;
 use serde_json::Value;
 
@@ -388,8 +390,9 @@ proptest! {
     #[test]
     fn depth_losses_pass_gradcheck(seed in 0u64..1_000_000) {
         let shape = [2, 1, 4, 5];
-        let g = rand(&shape, 0.5, 5.0, seed);
-        let p = rand(&shape, 0.5, 5.0, seed + 1);
+        // p − g and its spatial differences stay clear of |·|'s kink (L1, gradient-L1).
+        let g = rand(&shape, 1.5, 5.0, seed);
+        let p = g.add(&kink_free_offsets(&shape, seed + 1)).unwrap();
         let m = mask(&shape, seed + 2);
         let img = rand(&[2, 3, 4, 5], 0.0, 1.0, seed + 3);
         check("silog_eigen", |v| silog_eigen(&v[0], &g, Some(&m), 0.5), std::slice::from_ref(&p));
@@ -413,7 +416,8 @@ proptest! {
     #[test]
     fn structure_and_adversarial_losses_pass_gradcheck(seed in 0u64..1_000_000) {
         let x = rand(&[1, 2, 6, 6], 0.0, 1.0, seed);
-        let y = rand(&[1, 2, 6, 6], 0.0, 1.0, seed + 1);
+        // Off x everywhere, so the cycle and identity L1 terms never sit on |·|'s kink.
+        let y = x.add(&kink_free_offsets(&[1, 2, 6, 6], seed + 1)).unwrap();
         let yc = Var::constant(y.clone());
         check("ssim gaussian", |v| ssim_loss(&v[0], &yc, None, &SsimOptions::gaussian(1.0)), std::slice::from_ref(&x));
         check("ssim box3", |v| ssim_loss(&v[0], &yc, None, &SsimOptions::box3(1.0)), std::slice::from_ref(&x));
