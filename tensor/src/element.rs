@@ -116,6 +116,14 @@ pub trait Float:
     /// [`exp_f32_in_place`](crate::special::exp_f32_in_place) (relative error < 2·2⁻²³, 0 below
     /// −87.33), `f64` through the library `exp` (exact to the last bit, for gradient checks).
     fn exp_in_place(v: &mut [Self]);
+    /// The logistic sigmoid of every element of `v`, in place: `f32` through the vectorised
+    /// [`sigmoid_f32_in_place`](crate::special::sigmoid_f32_in_place) (relative error
+    /// < 4·2⁻²³), `f64` through the library `exp`.
+    fn sigmoid_in_place(v: &mut [Self]);
+    /// ELU (`x` for `x > 0`, else `α·(eˣ − 1)`) of every element of `v`, in place: `f32`
+    /// through the vectorised [`elu_f32_in_place`](crate::special::elu_f32_in_place), `f64`
+    /// through the library `exp_m1`.
+    fn elu_in_place(v: &mut [Self], alpha: Self);
     /// Natural logarithm.
     fn ln(self) -> Self;
     /// Square root.
@@ -227,8 +235,21 @@ fn exp_f64_in_place(v: &mut [f64]) {
     v.iter_mut().for_each(|x| *x = x.exp());
 }
 
+/// The sigmoid of every element by the library `exp`, in place (the scalar
+/// [`sigmoid`](crate::ops::elementwise::sigmoid)).
+fn sigmoid_f64_in_place(v: &mut [f64]) {
+    v.iter_mut()
+        .for_each(|x| *x = crate::ops::elementwise::sigmoid(*x));
+}
+
+/// ELU of every element by the library `exp_m1`, in place.
+fn elu_f64_in_place(v: &mut [f64], alpha: f64) {
+    v.iter_mut()
+        .for_each(|x| *x = if *x > 0.0 { *x } else { alpha * x.exp_m1() });
+}
+
 macro_rules! impl_float {
-    ($t:ty, $name:literal, $erf:path, $exp_slice:path) => {
+    ($t:ty, $name:literal, $erf:path, $exp_slice:path, $sigmoid_slice:path, $elu_slice:path) => {
         impl Float for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -259,6 +280,12 @@ macro_rules! impl_float {
             }
             fn exp_in_place(v: &mut [Self]) {
                 $exp_slice(v)
+            }
+            fn sigmoid_in_place(v: &mut [Self]) {
+                $sigmoid_slice(v)
+            }
+            fn elu_in_place(v: &mut [Self], alpha: Self) {
+                $elu_slice(v, alpha)
             }
             #[inline(always)]
             fn ln(self) -> Self {
@@ -398,6 +425,15 @@ impl_float!(
     f32,
     "f32",
     crate::special::erf_f32,
-    crate::special::exp_f32_in_place
+    crate::special::exp_f32_in_place,
+    crate::special::sigmoid_f32_in_place,
+    crate::special::elu_f32_in_place
 );
-impl_float!(f64, "f64", crate::special::erf_f64, exp_f64_in_place);
+impl_float!(
+    f64,
+    "f64",
+    crate::special::erf_f64,
+    exp_f64_in_place,
+    sigmoid_f64_in_place,
+    elu_f64_in_place
+);

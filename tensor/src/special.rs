@@ -120,6 +120,27 @@ const LN2_LO: f32 = -2.121_944_4e-4;
 /// (ties to even) in the default rounding mode, in any vector width.
 const ROUND_MAGIC: f32 = 12_582_912.0;
 
+/// The range reduction of the vector `exp`: `x = n·ln 2 + r` with `n = round(x / ln 2)` (ties to
+/// even) and `|r| ≤ ln 2 / 2`, `r` from the two-part ln 2; for `|x| < 2²¹·ln 2`.
+#[inline(always)]
+fn exp_reduce(x: f32) -> (i32, f32) {
+    let t = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
+    let n = t - ROUND_MAGIC;
+    let ni = t.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    (ni, (x - n * LN2_HI) - n * LN2_LO)
+}
+
+/// `e^r − 1` for `|r| ≤ ln 2 / 2` by its degree-7 Taylor polynomial (truncation below 2⁻²⁶
+/// relative), without the cancellation of `e^r − 1` near 0.
+#[inline(always)]
+fn expm1_taylor(r: f32) -> f32 {
+    r * (1.0
+        + r * (1.0 / 2.0
+            + r * (1.0 / 6.0
+                + r * (1.0 / 24.0
+                    + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))))
+}
+
 /// `e^x` of one f32 without branches, so that loops of it vectorise: `2ⁿ · p(r)` with
 /// `n = round(x / ln 2)`, `r = x − n·ln 2` (two-part ln 2) and a degree-7 Taylor polynomial on
 /// `|r| ≤ ln 2 / 2`. Relative error below 2·2⁻²³ for normal results (tested against
@@ -128,16 +149,8 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 #[inline(always)]
 pub fn exp_f32_branchless(x: f32) -> f32 {
     let xc = x.clamp(EXP_F32_LO, EXP_F32_HI);
-    let t = xc * std::f32::consts::LOG2_E + ROUND_MAGIC;
-    let n = t - ROUND_MAGIC;
-    let ni = t.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
-    let r = (xc - n * LN2_HI) - n * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (1.0 / 2.0
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let (ni, r) = exp_reduce(xc);
+    let p = 1.0 + expm1_taylor(r);
     // 2ⁿ for n ∈ [−126, 128]; n = 128 only for x near 88.7, split as 2·2¹²⁷.
     let half = ni >> 1;
     let scale_a = f32::from_bits(((half + 127) as u32) << 23);
@@ -169,6 +182,66 @@ pub fn exp_f32_in_place(v: &mut [f32]) {
     )
 }
 
+/// The logistic sigmoid `1/(1 + e^{−x})` of one f32 without branches, on the vector `exp`:
+/// `e = e^{−|x|} ≤ 1` never overflows, and `σ = 1/(1 + e)` for `x ≥ 0`, `e/(1 + e)` below.
+/// Relative error below 4·2⁻²³ (tested against `f64`); 0 below −87.33, where the exact value is
+/// subnormal; NaN stays NaN.
+#[inline(always)]
+pub fn sigmoid_f32_branchless(x: f32) -> f32 {
+    let e = exp_f32_branchless(-x.abs());
+    let s = 1.0 / (1.0 + e);
+    if x >= 0.0 {
+        s
+    } else {
+        e * s
+    }
+}
+
+/// ELU `x` for `x > 0`, else `α·(eˣ − 1)`, of one f32 without branches. `eˣ − 1` comes from the
+/// vector `exp`'s reduction as `2ⁿ·(e^r − 1) + (2ⁿ − 1)`, with `e^r − 1` from its own
+/// polynomial, so it keeps full relative precision near 0 (where `eˣ − 1` would cancel); below
+/// −30 it is −1 to f32 precision and the argument is clamped there. Relative error of `eˣ − 1`
+/// below 4·2⁻²³ (tested against `f64::exp_m1`); NaN stays NaN.
+#[inline(always)]
+pub fn elu_f32_branchless(x: f32, alpha: f32) -> f32 {
+    let xc = x.clamp(-30.0, 0.0);
+    let (ni, r) = exp_reduce(xc);
+    // 2ⁿ for n ∈ [−44, 0]: normal, and 2ⁿ − 1 exact down to n = −24, within 2⁻²⁵ below.
+    let scale = f32::from_bits(((ni + 127) as u32) << 23);
+    let em1 = scale * expm1_taylor(r) + (scale - 1.0);
+    if x > 0.0 {
+        x
+    } else if x.is_nan() {
+        x + x
+    } else {
+        alpha * em1
+    }
+}
+
+/// [`sigmoid_f32_branchless`] of every element of `v`, in place, for the CPU's widest vectors.
+pub fn sigmoid_f32_in_place(v: &mut [f32]) {
+    crate::kernels::simd::dispatch(
+        #[inline(always)]
+        || {
+            for x in v.iter_mut() {
+                *x = sigmoid_f32_branchless(*x);
+            }
+        },
+    )
+}
+
+/// [`elu_f32_branchless`] of every element of `v`, in place, for the CPU's widest vectors.
+pub fn elu_f32_in_place(v: &mut [f32], alpha: f32) {
+    crate::kernels::simd::dispatch(
+        #[inline(always)]
+        || {
+            for x in v.iter_mut() {
+                *x = elu_f32_branchless(*x, alpha);
+            }
+        },
+    )
+}
+
 #[cfg(test)]
 mod exp_tests {
     use super::*;
@@ -186,6 +259,50 @@ mod exp_tests {
             let got = exp_f32_branchless(x);
             let want = (x as f64).exp();
             prop_assert!(ulps(got, want) <= 2.0, "exp({x}) = {got}, exact {want}");
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #[test]
+        fn branchless_sigmoid_is_within_four_ulp(x in -87.0f32..87.0) {
+            let got = sigmoid_f32_branchless(x);
+            let want = 1.0 / (1.0 + (-(x as f64)).exp());
+            prop_assert!(ulps(got, want) <= 4.0, "sigmoid({x}) = {got}, exact {want}");
+        }
+
+        #[test]
+        fn branchless_elu_is_within_four_ulp(x in -40.0f32..5.0, small in -1e-3f32..1e-3) {
+            for x in [x, small, x * 1e-6] {
+                let got = elu_f32_branchless(x, 1.3);
+                let want = if x > 0.0 { x as f64 } else { 1.3 * (x as f64).exp_m1() };
+                // α·(eˣ − 1): one more rounding than eˣ − 1 itself.
+                prop_assert!(got as f64 == want || ulps(got, want) <= 4.5, "elu({x}) = {got}, exact {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn sigmoid_and_elu_edges_and_their_slice_versions_agree() {
+        assert_eq!(sigmoid_f32_branchless(0.0), 0.5);
+        assert_eq!(sigmoid_f32_branchless(-0.0), 0.5);
+        assert_eq!(sigmoid_f32_branchless(f32::INFINITY), 1.0);
+        assert_eq!(sigmoid_f32_branchless(f32::NEG_INFINITY), 0.0);
+        assert_eq!(sigmoid_f32_branchless(200.0), 1.0);
+        assert!(sigmoid_f32_branchless(f32::NAN).is_nan());
+        assert_eq!(elu_f32_branchless(0.0, 1.0), 0.0);
+        assert_eq!(elu_f32_branchless(2.5, 1.0), 2.5);
+        assert_eq!(elu_f32_branchless(f32::INFINITY, 1.0), f32::INFINITY);
+        assert_eq!(elu_f32_branchless(f32::NEG_INFINITY, 0.5), -0.5);
+        assert_eq!(elu_f32_branchless(-1000.0, 1.0), -1.0);
+        assert!(elu_f32_branchless(f32::NAN, 1.0).is_nan());
+        let xs: Vec<f32> = (0..20_001).map(|i| -100.0 + i as f32 * 0.01).collect();
+        let (mut s, mut e) = (xs.clone(), xs.clone());
+        sigmoid_f32_in_place(&mut s);
+        elu_f32_in_place(&mut e, 0.7);
+        for (i, &x) in xs.iter().enumerate() {
+            assert_eq!(s[i].to_bits(), sigmoid_f32_branchless(x).to_bits(), "x = {x}");
+            assert_eq!(e[i].to_bits(), elu_f32_branchless(x, 0.7).to_bits(), "x = {x}");
         }
     }
 

@@ -18,6 +18,7 @@ tools/bench/bench_zoo.sh alternates this script with `fathom bench` and prints t
 
 import argparse
 import json
+import math
 import os
 import statistics
 import sys
@@ -229,9 +230,25 @@ def build(name, variant="", h=224, w=224):
         # in its data loader's workers).
         from make_dfnet_fixtures import DFNet
         return DFNet()
+    if name == "srnet-trans":
+        # The transliteration of fathom's SRNet-Trans, returning the fused depth. Its step here
+        # is L1 on it; `fathom bench srnet-trans` times its own loss (SI + SSIM + smoothness on
+        # both masks, both stages) and TransCG's preparation too.
+        from srnet_trans_net import SrnetTrans
+
+        class Fused(SrnetTrans):
+            """Pads as fathom's task does (bottom and right to multiples of 32: RGB by its edge,
+            the sparse depth with holes; `rays` come at the padded size) and crops back."""
+
+            def forward(self, rgb, sparse, rays):
+                (h, w), (ph, pw) = rgb.shape[-2:], rays.shape[-2:]
+                rgb = F.pad(rgb, (0, pw - w, 0, ph - h), mode="replicate")
+                sparse = F.pad(sparse, (0, pw - w, 0, ph - h))
+                return super().forward(rgb, sparse, rays)[2][..., :h, :w]
+        return Fused()
     raise SystemExit(f"unknown model {name!r} (fastdepth, guidedepth, guidedepth-s, uwdepth, "
                      "kd-student, unet-resnet34, unet-resnet50, pix2pix, cyclegan, multiscale, "
-                     "style-transfer, midas-small, dfnet)")
+                     "style-transfer, midas-small, dfnet, srnet-trans)")
 
 
 def inputs(name, n, h, w):
@@ -242,6 +259,16 @@ def inputs(name, n, h, w):
         return (rgb, torch.zeros(n, 2, h // 2, w // 2))
     if name == "dfnet":
         return (torch.cat((rgb, torch.rand(n, 1, h, w, generator=g)), 1),)
+    if name == "srnet-trans":
+        # As `fathom bench`: depth in 0.4–0.9 m missing on a fifth of the pixels, a 60° camera.
+        depth = 0.4 + 0.5 * torch.rand(n, 1, h, w, generator=g)
+        holes = torch.rand(n, 1, h, w, generator=g) < 0.2
+        ph, pw = -(-h // 32) * 32, -(-w // 32) * 32
+        f = w / (2 * math.tan(math.radians(30)))
+        u = (torch.arange(pw, dtype=torch.float32) - (w - 1) / 2) / f
+        v = (torch.arange(ph, dtype=torch.float32) - (h - 1) / 2) / f
+        rays = torch.stack((u.expand(ph, pw), v[:, None].expand(ph, pw))).expand(n, 2, ph, pw)
+        return (rgb, torch.where(holes, torch.zeros_like(depth), depth), rays.contiguous())
     return (rgb,)
 
 
@@ -293,7 +320,8 @@ def main():
         import onnxruntime as ort
         with tempfile.TemporaryDirectory() as d:
             path = os.path.join(d, "m.onnx")
-            names = ["rgb", "prior"][: len(one)]
+            names = (["rgb", "sparse", "rays"] if a.model == "srnet-trans"
+                     else ["rgb", "prior"])[: len(one)]
             torch.onnx.export(model, one, path, opset_version=17, input_names=names,
                               dynamo=False)
             so = ort.SessionOptions()

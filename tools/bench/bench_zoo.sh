@@ -13,7 +13,7 @@
 #   network (the fine stage) and style-transfer CNN (the transfer stage); --all: all of them;
 #   --midas: seed 003's comparison, MiDaS v2.1 small at its 256×256, at the 64×256 its resize
 #   gives a 375×1242 KITTI image and at the full 384×1248, FastDepth at its 224×224 and at
-#   384×1248 (needs timm in the venv); --transparent: seed 004's comparison DFNet at TransCG's
+#   384×1248 (needs timm in the venv); --transparent: seed 004's SRNet-Trans and DFNet at TransCG's
 #   240×320;
 #   --batch: the training step's batch, 8 unless given — the GANs' originals train at 1)
 # Environment: FATHOM_TORCH_PY (default ~/fathom-torch/bin/python), RAYON_NUM_THREADS (default
@@ -36,7 +36,7 @@ gan_models="pix2pix:256x256,cyclegan:256x256,multiscale:228x304,style-transfer:2
 # Seed 003's MiDaS v2.1 small (docs/models/midas_small.md, "Inference size").
 midas_models="midas-small:256x256,midas-small:64x256,midas-small:384x1248,fastdepth:224x224,fastdepth:384x1248"
 # Seed 004's transparent-object depth completion, at TransCG's training size.
-transparent_models="dfnet:240x320"
+transparent_models="dfnet:240x320,srnet-trans:240x320"
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --repeat) repeat="$2"; shift 2 ;;

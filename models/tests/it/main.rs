@@ -13,5 +13,6 @@ mod parity;
 mod resnet;
 mod seed002_parity;
 mod srnet_trans;
+mod srnet_trans_parity;
 mod style_transfer;
 mod unet;

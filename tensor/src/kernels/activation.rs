@@ -3,7 +3,7 @@
 //! depthwise outputs, batch norm): every variant in the forward epilogues of convolutions, the
 //! ReLU family alone where a fused backward needs its mask ([`Activation::fusable`]).
 
-use crate::ops::elementwise::{gelu, sigmoid, softplus};
+use crate::ops::elementwise::{gelu, softplus};
 use crate::Float;
 
 /// An elementwise activation, with PyTorch's definitions.
@@ -69,15 +69,18 @@ impl Activation {
                     x * T::from_f64(s)
                 }
             }
+            // One-element slices: the same (vectorised for f32) functions as the epilogue.
             Activation::Elu(a) => {
-                if x > T::ZERO {
-                    x
-                } else {
-                    T::from_f64(a) * x.exp_m1()
-                }
+                let mut v = [x];
+                T::elu_in_place(&mut v, T::from_f64(a));
+                v[0]
             }
             Activation::Gelu => gelu(x),
-            Activation::Sigmoid => sigmoid(x),
+            Activation::Sigmoid => {
+                let mut v = [x];
+                T::sigmoid_in_place(&mut v);
+                v[0]
+            }
             Activation::Tanh => x.tanh(),
             Activation::Softplus => softplus(x, T::ONE, T::from_f64(20.0)),
         }
@@ -107,8 +110,24 @@ impl Activation {
                 let a = if a < T::ZERO { T::ZERO } else { a };
                 *x = if a > six { six } else { a };
             }),
+            Activation::Elu(a) => {
+                add_bias(v, bias);
+                T::elu_in_place(v, T::from_f64(a));
+            }
+            Activation::Sigmoid => {
+                add_bias(v, bias);
+                T::sigmoid_in_place(v);
+            }
             other => v.iter_mut().for_each(|x| *x = other.of(*x + bias)),
         }
+    }
+}
+
+/// `v ← v + bias`, skipped for a zero bias.
+#[inline]
+fn add_bias<T: Float>(v: &mut [T], bias: T) {
+    if bias != T::ZERO {
+        v.iter_mut().for_each(|x| *x += bias);
     }
 }
 

@@ -329,6 +329,23 @@ impl<T: Float> Tensor<T> {
 pub fn where_<T: Float>(mask: &Tensor<T>, a: &Tensor<T>, b: &Tensor<T>) -> Result<Tensor<T>> {
     let s = broadcast_shape("where", mask.shape(), a.shape())?;
     let s = broadcast_shape("where", &s, b.shape())?;
+    // Operands of the full shape or single values (a masked fill): read in place, in parallel.
+    fn source<'t, T: Float>(t: &'t Tensor<T>, s: &[usize]) -> Option<Source<'t, T>> {
+        match t.numel() {
+            1 => Some(Source::Scalar(t.data()[0])),
+            _ if t.shape() == s => Some(Source::Full(t.data())),
+            _ => None,
+        }
+    }
+    if let (Some(m), Some(x), Some(y)) = (source(mask, &s), source(a, &s), source(b, &s)) {
+        let data = super::fill_chunks(numel(&s), |i, out| {
+            for (j, o) in out.iter_mut().enumerate() {
+                let k = i + j;
+                o.write(if m.at(k) != T::ZERO { x.at(k) } else { y.at(k) });
+            }
+        });
+        return Ok(Tensor::from_parts(data, s));
+    }
     let (m, a, b) = (
         broadcast_to(mask, &s)?,
         broadcast_to(a, &s)?,
@@ -342,6 +359,23 @@ pub fn where_<T: Float>(mask: &Tensor<T>, a: &Tensor<T>, b: &Tensor<T>) -> Resul
         .map(|((&m, &x), &y)| if m != T::ZERO { x } else { y })
         .collect();
     Ok(Tensor::from_parts(data, s))
+}
+
+/// An operand of [`where_`] read in place: data of the output's shape, or one value.
+#[derive(Clone, Copy)]
+enum Source<'a, T> {
+    Full(&'a [T]),
+    Scalar(T),
+}
+
+impl<T: Float> Source<'_, T> {
+    #[inline(always)]
+    fn at(self, i: usize) -> T {
+        match self {
+            Source::Full(v) => v[i],
+            Source::Scalar(s) => s,
+        }
+    }
 }
 
 impl<T: Float> Tensor<T> {
@@ -395,9 +429,11 @@ impl<T: Float> Tensor<T> {
     pub fn recip(&self) -> Self {
         self.map(|v| T::ONE / v)
     }
-    /// Logistic sigmoid `1 / (1 + e^-x)`, computed without overflow for large |x|.
+    /// Logistic sigmoid `1 / (1 + e^-x)`, computed without overflow for large |x|; vectorised
+    /// for `f32` ([`Float::sigmoid_in_place`]).
     pub fn sigmoid(&self) -> Self {
-        self.map(sigmoid)
+        let v = super::par_copy_apply(self.data(), T::sigmoid_in_place);
+        Tensor::from_parts(v, self.shape().to_vec())
     }
     /// Hyperbolic tangent.
     pub fn tanh(&self) -> Self {
@@ -423,9 +459,10 @@ impl<T: Float> Tensor<T> {
     pub fn leaky_relu(&self, slope: T) -> Self {
         self.map(move |v| if v > T::ZERO { v } else { v * slope })
     }
-    /// `x` for `x > 0`, else `alpha·(e^x − 1)`.
+    /// `x` for `x > 0`, else `alpha·(e^x − 1)`; vectorised for `f32` ([`Float::elu_in_place`]).
     pub fn elu(&self, alpha: T) -> Self {
-        self.map(move |v| if v > T::ZERO { v } else { alpha * v.exp_m1() })
+        let v = super::par_copy_apply(self.data(), |v| T::elu_in_place(v, alpha));
+        Tensor::from_parts(v, self.shape().to_vec())
     }
     /// Exact GELU `x·Φ(x) = x/2·(1 + erf(x/√2))` (PyTorch's default `approximate='none'`).
     pub fn gelu(&self) -> Self {

@@ -68,6 +68,29 @@ proptest! {
     }
 
     #[test]
+    fn where_matches_index_reference((sm, sa) in broadcast_pair(), pick_b in 0usize..3, big in any::<bool>(), seed in any::<u64>()) {
+        // Masks with zeros; `b` a single value (the masked fill), the mask's shape or `a`'s.
+        let (sm, sa) = if big { (vec![3, 40_000], vec![40_000]) } else { (sm, sa) };
+        let sb = [vec![], sm.clone(), sa.clone()][pick_b].clone();
+        let m = rand_t(&sm, seed).map(|v| if v > 0.0 { 1.0 } else { 0.0 });
+        let (a, b) = (rand_t(&sa, seed ^ 1), rand_t(&sb, seed ^ 2));
+        let got = fathom_tensor::where_(&m, &a, &b).unwrap();
+        let out = got.shape().to_vec();
+        let nd = out.len();
+        for k in 0..got.numel() {
+            let idx = unravel(k, &out);
+            let at = |t: &Tensor<f64>| {
+                let s = t.shape();
+                let off = nd - s.len();
+                let i: Vec<usize> = s.iter().enumerate().map(|(i, &n)| if n == 1 { 0 } else { idx[off + i] }).collect();
+                t.data()[ravel(&i, s)]
+            };
+            let want = if at(&m) != 0.0 { at(&a) } else { at(&b) };
+            prop_assert_eq!(got.data()[k], want, "at {:?} of {:?}", idx, out);
+        }
+    }
+
+    #[test]
     fn broadcast_to_matches_index_reference((sa, sb) in broadcast_pair(), seed in any::<u64>()) {
         let a = rand_t(&sa, seed);
         let out = fathom_tensor::ops::elementwise::broadcast_shape("t", &sa, &sb).unwrap();
