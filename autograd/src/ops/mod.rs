@@ -2,6 +2,7 @@
 
 pub mod conv;
 pub mod elementwise;
+pub mod gated;
 pub mod matmul;
 pub mod movement;
 pub mod norm;

@@ -243,3 +243,37 @@ fn where_routes_gradients_by_mask() {
         &[a, b],
     );
 }
+
+proptest! {
+    #![proptest_config(config(24))]
+
+    /// The fused gated activation against its composition (`narrow`, `elu`, `sigmoid`, `mul`):
+    /// equal values and input gradients in f32, bit for bit (the same vector functions, the same
+    /// products in the same order), over odd sizes and a few block lengths; and its gradient in
+    /// f64 by finite differences.
+    #[test]
+    fn gated_elu_is_its_composition_and_passes_gradcheck(n in 1usize..3, c in 1usize..4, hw in 1usize..1500, alpha in 0.5f64..1.5, seed in 0u64..1_000_000) {
+        let shape = [n, 2 * c, hw];
+        let x = Var::param(fathom_tensor::Tensor::<f32>::rand_uniform(&shape, -4.0, 4.0, &mut Rng::seed(seed)));
+        let r = fathom_tensor::Tensor::<f32>::rand_uniform(&[n, c, hw], -1.0, 1.0, &mut Rng::seed(seed + 1));
+        let a = alpha as f32;
+        let fused = x.gated_elu(a).unwrap();
+        let plain = x.narrow(1, 0, c).unwrap().elu(a)
+            .mul(&x.narrow(1, c, c).unwrap().sigmoid()).unwrap();
+        prop_assert_eq!(fused.shape(), plain.shape());
+        prop_assert_eq!(fused.value().data(), plain.value().data());
+        let gf = fused.mul(&Var::constant(r.clone())).unwrap().sum_all().backward().unwrap();
+        let gp = plain.mul(&Var::constant(r)).unwrap().sum_all().backward().unwrap();
+        prop_assert_eq!(gf.get(&x).unwrap().data(), gp.get(&x).unwrap().data());
+        // f64, small: away from ELU's kink at 0 (for α ≠ 1 its slope jumps there).
+        let x64 = rand(&[n, 2 * c, 1 + hw % 7], -3.0, 3.0, seed).map(|v| if v.abs() < 0.05 { v + 0.1 } else { v });
+        check("gated_elu", |v| v[0].gated_elu(alpha), std::slice::from_ref(&x64));
+    }
+}
+
+#[test]
+fn gated_elu_names_the_shape_it_needs() {
+    let x = Var::constant(fathom_tensor::Tensor::<f32>::zeros(&[1, 3, 4, 4]));
+    let e = x.gated_elu(1.0).unwrap_err().to_string();
+    assert!(e.contains("gated_elu") && e.contains("[1, 3, 4, 4]"), "{e}");
+}

@@ -187,18 +187,46 @@ impl<T: Float> Module<T> for SpectralGatedConv2d<T> {
 
 impl<T: Float> Forward<T> for SpectralGatedConv2d<T> {
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
-        self.feature
-            .forward(x)?
-            .elu(T::ONE)
-            .mul(&self.gate.forward(x)?.sigmoid())
+        let (f, g) = (&self.feature.conv, &self.gate.conv);
+        gated_forward(
+            x,
+            (&self.feature.weight()?, &self.gate.weight()?),
+            (f.bias.as_ref(), g.bias.as_ref()),
+            (&f.options, &g.options),
+        )
     }
 }
 
 impl<T: Float> Forward<T> for GatedConv2d<T> {
     fn forward(&self, x: &Var<T>) -> Result<Var<T>> {
-        self.feature
-            .forward(x)?
-            .elu(T::ONE)
-            .mul(&self.gate.forward(x)?.sigmoid())
+        let (f, g) = (&self.feature, &self.gate);
+        gated_forward(
+            x,
+            (&f.weight.var(), &g.weight.var()),
+            (f.bias.as_ref(), g.bias.as_ref()),
+            (&f.options, &g.options),
+        )
     }
+}
+
+/// `ELU(conv_f(x)) ⊙ σ(conv_g(x))`. Ungrouped branches of one geometry run as one convolution
+/// with both weights stacked (one im2col of `x`, one GEMM), followed by the fused gated
+/// activation ([`Var::gated_elu`]); otherwise as two convolutions.
+fn gated_forward<T: Float>(
+    x: &Var<T>,
+    (wf, wg): (&Var<T>, &Var<T>),
+    (bf, bg): (Option<&Param<T>>, Option<&Param<T>>),
+    (of, og): (&Conv2dOptions, &Conv2dOptions),
+) -> Result<Var<T>> {
+    let (bf, bg) = (bf.map(|b| b.var()), bg.map(|b| b.var()));
+    if of == og && of.groups == 1 && wf.shape() == wg.shape() && bf.is_some() == bg.is_some() {
+        let w = Var::concat(&[wf, wg], 0)?;
+        let b = match (&bf, &bg) {
+            (Some(f), Some(g)) => Some(Var::concat(&[f, g], 0)?),
+            _ => None,
+        };
+        return x.conv2d(&w, b.as_ref(), of)?.gated_elu(T::ONE);
+    }
+    let f = x.conv2d(wf, bf.as_ref(), of)?.elu(T::ONE);
+    f.mul(&x.conv2d(wg, bg.as_ref(), og)?.sigmoid())
 }

@@ -147,3 +147,36 @@ fn spectral_norm_matches_pytorch_power_iteration() {
         "gradient through σ(W) to weight_orig"
     );
 }
+
+/// The gated convs' one stacked convolution + fused gate against their two branches run
+/// separately (`ELU(feature(x)) ⊙ σ(gate(x))`): outputs and every parameter's gradient, for
+/// the plain and the spectrally normalised (evaluation mode: fixed u, v) versions, strided and
+/// padded.
+#[test]
+fn gated_convs_equal_their_two_branches() {
+    use fathom_nn::layers::{GatedConv2d, SpectralGatedConv2d};
+    let mut rng = Rng::seed(17);
+    let x = Var::constant(Tensor::<f64>::rand_uniform(&[2, 3, 9, 7], -1.0, 1.0, &mut rng));
+    let r = Var::constant(Tensor::<f64>::rand_uniform(&[2, 4, 5, 4], -1.0, 1.0, &mut rng));
+    let o = Conv2dOptions::new().stride(2).padding(1);
+    let compare = |m: &dyn Forward<f64>, fused: Var<f64>, plain: Var<f64>| {
+        assert_eq!(fused.shape(), plain.shape());
+        assert!(fused.value().all_close(plain.value(), 1e-12, 1e-12));
+        let gf = fused.mul(&r).unwrap().sum_all().backward().unwrap();
+        let gp = plain.mul(&r).unwrap().sum_all().backward().unwrap();
+        for (name, p) in fathom_nn::named_parameters(m) {
+            let (a, b) = (p.grad(&gf).unwrap(), p.grad(&gp).unwrap());
+            assert!(a.all_close(b, 1e-10, 1e-12), "{name}");
+            assert!(a.data().iter().any(|&v| v != 0.0), "{name}: zero gradient");
+        }
+    };
+    let g = GatedConv2d::<f64>::new(3, 4, 3, o, &mut rng);
+    let plain = g.feature.forward(&x).unwrap().elu(1.0)
+        .mul(&g.gate.forward(&x).unwrap().sigmoid()).unwrap();
+    compare(&g, g.forward(&x).unwrap(), plain);
+    let s = SpectralGatedConv2d::<f64>::new(3, 4, 3, o, &mut rng);
+    s.set_training(false);
+    let plain = s.feature.forward(&x).unwrap().elu(1.0)
+        .mul(&s.gate.forward(&x).unwrap().sigmoid()).unwrap();
+    compare(&s, s.forward(&x).unwrap(), plain);
+}

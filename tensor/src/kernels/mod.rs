@@ -9,6 +9,7 @@ pub mod conv;
 pub mod conv_reference;
 mod depthwise;
 mod depthwise_rows;
+pub mod gated;
 mod im2col;
 pub mod interp;
 pub mod interp_reference;
