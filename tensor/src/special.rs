@@ -137,8 +137,7 @@ fn expm1_taylor(r: f32) -> f32 {
     r * (1.0
         + r * (1.0 / 2.0
             + r * (1.0 / 6.0
-                + r * (1.0 / 24.0
-                    + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))))
+                + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))))
 }
 
 /// `e^x` of one f32 without branches, so that loops of it vectorise: `2ⁿ · p(r)` with
@@ -301,8 +300,16 @@ mod exp_tests {
         sigmoid_f32_in_place(&mut s);
         elu_f32_in_place(&mut e, 0.7);
         for (i, &x) in xs.iter().enumerate() {
-            assert_eq!(s[i].to_bits(), sigmoid_f32_branchless(x).to_bits(), "x = {x}");
-            assert_eq!(e[i].to_bits(), elu_f32_branchless(x, 0.7).to_bits(), "x = {x}");
+            assert_eq!(
+                s[i].to_bits(),
+                sigmoid_f32_branchless(x).to_bits(),
+                "x = {x}"
+            );
+            assert_eq!(
+                e[i].to_bits(),
+                elu_f32_branchless(x, 0.7).to_bits(),
+                "x = {x}"
+            );
         }
     }
 

@@ -25,7 +25,9 @@ impl Forward for Packed {
     fn forward(&self, x: &Var) -> Result<Var> {
         let x = x.value();
         let rgb = Var::constant(x.narrow(1, 0, 3)?);
-        let out = self.0.forward(&rgb, &x.narrow(1, 3, 1)?, &x.narrow(1, 4, 2)?)?;
+        let out = self
+            .0
+            .forward(&rgb, &x.narrow(1, 3, 1)?, &x.narrow(1, 4, 2)?)?;
         Var::concat(&[&out.semantic, &out.depth_guided, &out.fused], 1)
     }
 }

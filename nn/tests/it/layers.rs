@@ -156,8 +156,18 @@ fn spectral_norm_matches_pytorch_power_iteration() {
 fn gated_convs_equal_their_two_branches() {
     use fathom_nn::layers::{GatedConv2d, SpectralGatedConv2d};
     let mut rng = Rng::seed(17);
-    let x = Var::constant(Tensor::<f64>::rand_uniform(&[2, 3, 9, 7], -1.0, 1.0, &mut rng));
-    let r = Var::constant(Tensor::<f64>::rand_uniform(&[2, 4, 5, 4], -1.0, 1.0, &mut rng));
+    let x = Var::constant(Tensor::<f64>::rand_uniform(
+        &[2, 3, 9, 7],
+        -1.0,
+        1.0,
+        &mut rng,
+    ));
+    let r = Var::constant(Tensor::<f64>::rand_uniform(
+        &[2, 4, 5, 4],
+        -1.0,
+        1.0,
+        &mut rng,
+    ));
     let o = Conv2dOptions::new().stride(2).padding(1);
     let compare = |m: &dyn Forward<f64>, fused: Var<f64>, plain: Var<f64>| {
         assert_eq!(fused.shape(), plain.shape());
@@ -171,12 +181,22 @@ fn gated_convs_equal_their_two_branches() {
         }
     };
     let g = GatedConv2d::<f64>::new(3, 4, 3, o, &mut rng);
-    let plain = g.feature.forward(&x).unwrap().elu(1.0)
-        .mul(&g.gate.forward(&x).unwrap().sigmoid()).unwrap();
+    let plain = g
+        .feature
+        .forward(&x)
+        .unwrap()
+        .elu(1.0)
+        .mul(&g.gate.forward(&x).unwrap().sigmoid())
+        .unwrap();
     compare(&g, g.forward(&x).unwrap(), plain);
     let s = SpectralGatedConv2d::<f64>::new(3, 4, 3, o, &mut rng);
     s.set_training(false);
-    let plain = s.feature.forward(&x).unwrap().elu(1.0)
-        .mul(&s.gate.forward(&x).unwrap().sigmoid()).unwrap();
+    let plain = s
+        .feature
+        .forward(&x)
+        .unwrap()
+        .elu(1.0)
+        .mul(&s.gate.forward(&x).unwrap().sigmoid())
+        .unwrap();
     compare(&s, s.forward(&x).unwrap(), plain);
 }
