@@ -19,11 +19,11 @@
 //! Real data and the paper's size: `--set 'data.dataset="flsea"' --set 'data.root="DIR"'
 //! --height 480 --width 640 --paper-recipe`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use fathom::data::Split;
 use fathom::experiment::kd_recipe::{KdBudget, BUDGET_FLAGS};
-use fathom::experiment::{evaluate_run, train_run, ExperimentConfig};
+use fathom::experiment::{evaluate_run, read_summary, run_completed, train_run, ExperimentConfig};
 use fathom::tensor::{Error, Result};
 use fathom::train::{FitStatus, OutputMode};
 use serde_json::Value;
@@ -66,19 +66,9 @@ fn parse() -> Result<Opts> {
     Ok(o)
 }
 
-fn summary(dir: &Path) -> Option<Value> {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).ok()?).ok()
-}
-
-/// A run counts as trained when its summary says it ran to the end (an interrupted run's
-/// summary does not: it resumes).
-fn finished(s: &Value) -> bool {
-    matches!(s["status"].as_str(), Some("Finished" | "EarlyStopped"))
-}
-
 fn train(cfg: &ExperimentConfig) -> Result<Value> {
     let dir = cfg.run_dir();
-    if let Some(s) = summary(&dir).filter(finished) {
+    if let Some(s) = read_summary(&dir).filter(run_completed) {
         eprintln!(
             "{}: already trained (delete {} to retrain)",
             cfg.name,
@@ -97,7 +87,7 @@ fn train(cfg: &ExperimentConfig) -> Result<Value> {
             ),
         ));
     }
-    summary(&dir).ok_or_else(|| {
+    read_summary(&dir).ok_or_else(|| {
         Error::invalid(
             "kd_ablation",
             format!("{}: no summary.json after training", dir.display()),
@@ -109,7 +99,7 @@ fn train(cfg: &ExperimentConfig) -> Result<Value> {
 /// checkpoint on the validation split (parameter count and training time kept).
 fn evaluate_checkpoint(cfg: &ExperimentConfig) -> Result<Value> {
     let dir = cfg.run_dir();
-    let mut s = summary(&dir).ok_or_else(|| {
+    let mut s = read_summary(&dir).ok_or_else(|| {
         Error::invalid(
             "kd_ablation",
             format!("{}: not trained yet (no summary.json)", dir.display()),

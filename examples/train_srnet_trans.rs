@@ -21,7 +21,7 @@
 
 use fathom::data::Split;
 use fathom::experiment::transcg_table::transcg_table;
-use fathom::experiment::{evaluate_run, train_run, ExperimentConfig};
+use fathom::experiment::{evaluate_run, read_summary, run_completed, train_run, ExperimentConfig};
 use fathom::train::OutputMode;
 
 /// Keeps freed tensor buffers for reuse (see `fathom::tensor::memory`).
@@ -185,12 +185,11 @@ fn run() -> fathom::tensor::Result<()> {
         let say = |m: &str| eprintln!("{m}");
         let (dir, metrics) = if tables_only {
             // The runs already trained: their best weights scored again on the validation split;
-            // a network not trained yet is left out of the tables, with a line saying so.
+            // a network without a completed run is left out of the tables, with a line saying so.
             let dir = cfg.run_dir();
-            let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap_or_default();
-            if !summary.contains("\"status\": \"Finished\"") {
+            if !read_summary(&dir).is_some_and(|s| run_completed(&s)) {
                 eprintln!(
-                    "{}: no finished run in {}; left out",
+                    "{}: no completed run in {}; left out",
                     job.label,
                     dir.display()
                 );

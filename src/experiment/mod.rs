@@ -27,7 +27,7 @@ pub mod zoo;
 
 pub use config::{DataConfig, ExperimentConfig, ModelConfig, OutputConfig};
 pub use run::{
-    evaluate_run, evaluate_weights, metrics_table, train_run, write_panel, RunEvaluation,
-    RunSummary,
+    evaluate_run, evaluate_weights, metrics_table, read_summary, run_completed, train_run,
+    write_panel, RunEvaluation, RunSummary,
 };
 pub use zoo::{build_task, task_for_benchmark, task_for_model, MODELS};

@@ -38,6 +38,20 @@ pub struct RunSummary {
     pub summary: serde_json::Value,
 }
 
+/// The `summary.json` of the run in `dir`, if it has one that parses.
+pub fn read_summary(dir: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).ok()?).ok()
+}
+
+/// True when `summary` (as [`train_run`] writes it) is of a run that ran to its end: finished or
+/// early-stopped. An interrupted run's summary is not: the run resumes.
+pub fn run_completed(summary: &serde_json::Value) -> bool {
+    let status = summary["status"].as_str();
+    [FitStatus::Finished, FitStatus::EarlyStopped]
+        .iter()
+        .any(|s| status == Some(format!("{s:?}").as_str()))
+}
+
 /// Draws the first `n` validation images as RGB | prediction | ground truth | error rows.
 pub fn write_panel(task: &dyn Task, data: &TrainData, n: usize, path: &Path) -> Result<()> {
     if n == 0 {
@@ -259,4 +273,22 @@ pub fn evaluate_weights(
         evaluation,
         ranges: ranges.iter().copied().zip(all).collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finished_and_early_stopped_runs_are_complete_interrupted_ones_not() {
+        for (status, complete) in [
+            (FitStatus::Finished, true),
+            (FitStatus::EarlyStopped, true),
+            (FitStatus::Interrupted, false),
+        ] {
+            let s = json!({ "status": format!("{status:?}") });
+            assert_eq!(run_completed(&s), complete, "{status:?}");
+        }
+        assert!(!run_completed(&json!({})));
+    }
 }

@@ -169,7 +169,11 @@ fn gated_convs_equal_their_two_branches() {
         &mut rng,
     ));
     let o = Conv2dOptions::new().stride(2).padding(1);
-    let compare = |m: &dyn Forward<f64>, fused: Var<f64>, plain: Var<f64>| {
+    // The layer `m` against its branches run one after the other.
+    let compare = |m: &dyn Forward<f64>, feature: &dyn Forward<f64>, gate: &dyn Forward<f64>| {
+        let fused = m.forward(&x).unwrap();
+        let f = feature.forward(&x).unwrap().elu(1.0);
+        let plain = f.mul(&gate.forward(&x).unwrap().sigmoid()).unwrap();
         assert_eq!(fused.shape(), plain.shape());
         assert!(fused.value().all_close(plain.value(), 1e-12, 1e-12));
         let gf = fused.mul(&r).unwrap().sum_all().backward().unwrap();
@@ -181,22 +185,8 @@ fn gated_convs_equal_their_two_branches() {
         }
     };
     let g = GatedConv2d::<f64>::new(3, 4, 3, o, &mut rng);
-    let plain = g
-        .feature
-        .forward(&x)
-        .unwrap()
-        .elu(1.0)
-        .mul(&g.gate.forward(&x).unwrap().sigmoid())
-        .unwrap();
-    compare(&g, g.forward(&x).unwrap(), plain);
+    compare(&g, &g.feature, &g.gate);
     let s = SpectralGatedConv2d::<f64>::new(3, 4, 3, o, &mut rng);
     s.set_training(false);
-    let plain = s
-        .feature
-        .forward(&x)
-        .unwrap()
-        .elu(1.0)
-        .mul(&s.gate.forward(&x).unwrap().sigmoid())
-        .unwrap();
-    compare(&s, s.forward(&x).unwrap(), plain);
+    compare(&s, &s.feature, &s.gate);
 }

@@ -99,8 +99,7 @@ impl Activation {
     pub fn apply_with_bias<T: Float>(self, v: &mut [T], bias: T) {
         let six = T::from_f64(6.0);
         match self {
-            Activation::None if bias == T::ZERO => {}
-            Activation::None => v.iter_mut().for_each(|x| *x += bias),
+            Activation::None => add_bias(v, bias),
             Activation::Relu => v.iter_mut().for_each(|x| {
                 let a = *x + bias;
                 *x = if a < T::ZERO { T::ZERO } else { a };
