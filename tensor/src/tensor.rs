@@ -1,19 +1,46 @@
 //! The [`Tensor`] type: contiguous row-major storage shared behind an `Arc`, plus a shape.
 //!
-//! Storage is always contiguous and row-major, so every kernel sees a plain slice. `reshape` and
+//! Storage is contiguous and row-major, so every kernel sees a plain slice. `reshape` and
 //! `clone` are free (they share the storage); ops that move data (`permute`, `narrow`, …) write a new
 //! contiguous buffer. Writing through [`Tensor::data_mut`] copies the buffer first if it is shared.
+//!
+//! **Channels-last storage.** A 4-D tensor may instead hold its elements in NHWC order (PyTorch's
+//! `channels_last` memory format; the shape stays `N × C × H × W`): the inference kernels that
+//! vectorise across channels (depthwise convolution, see `kernels::channels_last`) produce it and
+//! read it without transposing. Every other op reads [`Tensor::data`], which is always row-major
+//! NCHW: for a channels-last tensor it is transposed once, on first use, and kept beside the
+//! NHWC data, so code that does not know the format sees the same values as ever.
 
 use std::fmt;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use crate::{ensure, Error, Float, Result, Rng};
 
-/// An n-dimensional array of `T` (`f32` by default), contiguous and row-major.
+/// An n-dimensional array of `T` (`f32` by default), contiguous and row-major (a 4-D one may be
+/// stored channels-last; its [`Tensor::data`] is still row-major NCHW).
 #[derive(Clone)]
 pub struct Tensor<T: Float = f32> {
-    data: Arc<Vec<T>>,
+    data: Storage<T>,
     shape: Vec<usize>,
+}
+
+/// Where a tensor's elements live: row-major, or NHWC with its row-major copy made on demand.
+#[derive(Clone)]
+enum Storage<T> {
+    RowMajor(Arc<Vec<T>>),
+    ChannelsLast(Arc<ChannelsLast<T>>),
+}
+
+/// NHWC elements of an `N × C × H × W` tensor and, once asked for, their NCHW transpose.
+struct ChannelsLast<T> {
+    nhwc: Vec<T>,
+    nchw: OnceLock<Arc<Vec<T>>>,
+}
+
+impl<T> From<Vec<T>> for Storage<T> {
+    fn from(v: Vec<T>) -> Self {
+        Storage::RowMajor(Arc::new(v))
+    }
 }
 
 /// Number of elements of a shape (1 for a scalar's empty shape).
@@ -41,7 +68,7 @@ impl<T: Float> Tensor<T> {
             numel(shape)
         );
         Ok(Tensor {
-            data: Arc::new(data),
+            data: Storage::from(data),
             shape: shape.to_vec(),
         })
     }
@@ -54,7 +81,7 @@ impl<T: Float> Tensor<T> {
     /// A 0-dimensional tensor holding `v`.
     pub fn scalar(v: T) -> Self {
         Tensor {
-            data: Arc::new(vec![v]),
+            data: Storage::from(vec![v]),
             shape: vec![],
         }
     }
@@ -62,7 +89,7 @@ impl<T: Float> Tensor<T> {
     /// A tensor of `shape` filled with `v`.
     pub fn full(shape: &[usize], v: T) -> Self {
         Tensor {
-            data: Arc::new(vec![v; numel(shape)]),
+            data: Storage::from(vec![v; numel(shape)]),
             shape: shape.to_vec(),
         }
     }
@@ -96,14 +123,14 @@ impl<T: Float> Tensor<T> {
             .collect::<Vec<_>>();
         Ok(Tensor {
             shape: vec![data.len()],
-            data: Arc::new(data),
+            data: Storage::from(data),
         })
     }
 
     /// Uniform samples in `[lo, hi)` from `rng`.
     pub fn rand_uniform(shape: &[usize], lo: f64, hi: f64, rng: &mut Rng) -> Self {
         Tensor {
-            data: Arc::new(rng.uniform_vec(numel(shape), lo, hi)),
+            data: Storage::from(rng.uniform_vec(numel(shape), lo, hi)),
             shape: shape.to_vec(),
         }
     }
@@ -111,7 +138,7 @@ impl<T: Float> Tensor<T> {
     /// Normal samples with `mean` and `std` from `rng`.
     pub fn randn(shape: &[usize], mean: f64, std: f64, rng: &mut Rng) -> Self {
         Tensor {
-            data: Arc::new(rng.normal_vec(numel(shape), mean, std)),
+            data: Storage::from(rng.normal_vec(numel(shape), mean, std)),
             shape: shape.to_vec(),
         }
     }
@@ -128,7 +155,7 @@ impl<T: Float> Tensor<T> {
 
     /// Number of elements.
     pub fn numel(&self) -> usize {
-        self.data.len()
+        numel(&self.shape)
     }
 
     /// Size of dimension `d` (negative counts from the end).
@@ -149,29 +176,129 @@ impl<T: Float> Tensor<T> {
         Ok(a as usize)
     }
 
-    /// The elements, row-major.
+    /// The row-major buffer (for channels-last storage, its NCHW transpose, made on first use, on
+    /// the calling thread: see `kernels::channels_last::nhwc_to_nchw_serial`).
+    fn buf(&self) -> &Arc<Vec<T>> {
+        match &self.data {
+            Storage::RowMajor(b) => b,
+            Storage::ChannelsLast(cl) => cl.nchw.get_or_init(|| {
+                let [n, c, h, w] = self.nchw_dims();
+                Arc::new(crate::kernels::channels_last::nhwc_to_nchw_serial(
+                    &cl.nhwc,
+                    n,
+                    c,
+                    h * w,
+                ))
+            }),
+        }
+    }
+
+    /// The dims of a 4-D tensor (only called on channels-last storage, which is always 4-D).
+    fn nchw_dims(&self) -> [usize; 4] {
+        [self.shape[0], self.shape[1], self.shape[2], self.shape[3]]
+    }
+
+    /// Turns channels-last storage into row-major storage (the NCHW buffer it shares).
+    fn make_row_major(&mut self) {
+        if let Storage::ChannelsLast(_) = self.data {
+            self.data = Storage::RowMajor(self.buf().clone());
+        }
+    }
+
+    /// The elements, row-major (NCHW for a 4-D tensor, whatever its storage).
     pub fn data(&self) -> &[T] {
-        &self.data
+        self.buf()
     }
 
     /// Mutable access to the elements (copies the storage first if another tensor shares it).
     pub fn data_mut(&mut self) -> &mut [T] {
-        Arc::make_mut(&mut self.data).as_mut_slice()
+        self.make_row_major();
+        match &mut self.data {
+            Storage::RowMajor(b) => Arc::make_mut(b).as_mut_slice(),
+            Storage::ChannelsLast(_) => unreachable!("made row-major above"),
+        }
     }
 
     /// Mutable access to the elements when no other tensor shares the storage, `None` otherwise.
     pub fn data_mut_unshared(&mut self) -> Option<&mut [T]> {
-        Arc::get_mut(&mut self.data).map(|v| v.as_mut_slice())
+        self.make_row_major();
+        match &mut self.data {
+            Storage::RowMajor(b) => Arc::get_mut(b).map(|v| v.as_mut_slice()),
+            Storage::ChannelsLast(_) => None,
+        }
     }
 
     /// The elements as a new `Vec`.
     pub fn to_vec(&self) -> Vec<T> {
-        self.data.to_vec()
+        self.buf().to_vec()
     }
 
     /// Consumes the tensor, returning its elements (no copy when unshared).
-    pub fn into_vec(self) -> Vec<T> {
-        Arc::try_unwrap(self.data).unwrap_or_else(|a| (*a).clone())
+    pub fn into_vec(mut self) -> Vec<T> {
+        self.make_row_major();
+        match self.data {
+            Storage::RowMajor(b) => Arc::try_unwrap(b).unwrap_or_else(|a| (*a).clone()),
+            Storage::ChannelsLast(_) => unreachable!("made row-major above"),
+        }
+    }
+
+    /// An `N × C × H × W` tensor from its elements in NHWC order (channels-last storage; a tensor
+    /// with one channel or one pixel, whose two orders agree, is stored row-major).
+    pub fn from_channels_last(nhwc: Vec<T>, shape: &[usize]) -> Result<Self> {
+        ensure!(
+            shape.len() == 4 && nhwc.len() == numel(shape),
+            "from_channels_last",
+            "{} NHWC elements cannot have the N×C×H×W shape {shape:?}",
+            nhwc.len()
+        );
+        if shape[1] == 1 || shape[2] * shape[3] == 1 {
+            return Self::from_vec(nhwc, shape);
+        }
+        Ok(Tensor {
+            data: Storage::ChannelsLast(Arc::new(ChannelsLast {
+                nhwc,
+                nchw: OnceLock::new(),
+            })),
+            shape: shape.to_vec(),
+        })
+    }
+
+    /// The NHWC elements when the tensor is stored channels-last, `None` when row-major.
+    pub fn channels_last_data(&self) -> Option<&[T]> {
+        match &self.data {
+            Storage::ChannelsLast(cl) => Some(&cl.nhwc),
+            Storage::RowMajor(_) => None,
+        }
+    }
+
+    /// The same values with channels-last storage (PyTorch's `x.to(memory_format=
+    /// torch.channels_last)`): a transpose, or a clone when already stored so.
+    pub fn to_channels_last(&self) -> Result<Self> {
+        if self.channels_last_data().is_some() {
+            return Ok(self.clone());
+        }
+        Self::from_channels_last(self.nhwc_data()?.into_owned(), &self.shape)
+    }
+
+    /// The elements of a 4-D tensor in NHWC order: the stored ones when channels-last, a
+    /// transpose of the row-major ones otherwise (and for 1 channel or 1 pixel, the same slice).
+    pub fn nhwc_data(&self) -> Result<std::borrow::Cow<'_, [T]>> {
+        ensure!(
+            self.ndim() == 4,
+            "nhwc_data",
+            "NHWC order needs an N×C×H×W tensor, got shape {:?}",
+            self.shape
+        );
+        if let Some(d) = self.channels_last_data() {
+            return Ok(std::borrow::Cow::Borrowed(d));
+        }
+        let [n, c, h, w] = self.nchw_dims();
+        if c == 1 || h * w == 1 {
+            return Ok(std::borrow::Cow::Borrowed(self.data()));
+        }
+        Ok(std::borrow::Cow::Owned(
+            crate::kernels::channels_last::nchw_to_nhwc(self.data(), n, c, h * w),
+        ))
     }
 
     /// The single element of a one-element tensor.
@@ -183,7 +310,7 @@ impl<T: Float> Tensor<T> {
             self.shape,
             self.numel()
         );
-        Ok(self.data[0])
+        Ok(self.data()[0])
     }
 
     /// The element at a multi-index.
@@ -205,12 +332,15 @@ impl<T: Float> Tensor<T> {
             );
             off += i * st[d];
         }
-        Ok(self.data[off])
+        Ok(self.data()[off])
     }
 
     /// True when both tensors share one storage buffer.
     pub fn shares_storage(&self, other: &Self) -> bool {
-        Arc::ptr_eq(&self.data, &other.data)
+        match (&self.data, &other.data) {
+            (Storage::ChannelsLast(a), Storage::ChannelsLast(b)) => Arc::ptr_eq(a, b),
+            _ => Arc::ptr_eq(self.buf(), other.buf()),
+        }
     }
 
     /// Same elements, new shape (free: the storage is shared). One dimension may be `usize::MAX`
@@ -249,7 +379,7 @@ impl<T: Float> Tensor<T> {
             numel(&shape)
         );
         Ok(Tensor {
-            data: self.data.clone(),
+            data: Storage::RowMajor(self.buf().clone()),
             shape,
         })
     }
@@ -257,7 +387,7 @@ impl<T: Float> Tensor<T> {
     /// Flattens to 1-D (free).
     pub fn flatten(&self) -> Self {
         Tensor {
-            data: self.data.clone(),
+            data: Storage::RowMajor(self.buf().clone()),
             shape: vec![self.numel()],
         }
     }
@@ -291,16 +421,20 @@ impl<T: Float> Tensor<T> {
     /// Applies `f` to every element, producing a new tensor (parallel for large tensors).
     pub fn map(&self, f: impl Fn(T) -> T + Sync + Send) -> Self {
         Tensor {
-            data: Arc::new(crate::ops::par_map(&self.data, f)),
+            data: Storage::from(crate::ops::par_map(self.data(), f)),
             shape: self.shape.clone(),
         }
     }
 
     /// Converts the element type (`f32` ↔ `f64`).
     pub fn cast<U: Float>(&self) -> Tensor<U> {
-        let data = self.data.iter().map(|&v| U::from_f64(v.to_f64())).collect();
+        let data: Vec<U> = self
+            .data()
+            .iter()
+            .map(|&v| U::from_f64(v.to_f64()))
+            .collect();
         Tensor {
-            data: Arc::new(data),
+            data: Storage::from(data),
             shape: self.shape.clone(),
         }
     }
@@ -309,7 +443,7 @@ impl<T: Float> Tensor<T> {
     pub(crate) fn from_parts(data: Vec<T>, shape: Vec<usize>) -> Self {
         debug_assert_eq!(data.len(), numel(&shape));
         Tensor {
-            data: Arc::new(data),
+            data: Storage::from(data),
             shape,
         }
     }
@@ -317,7 +451,7 @@ impl<T: Float> Tensor<T> {
     /// True when shapes are equal and every element differs by at most `atol + rtol·|other|`.
     pub fn all_close(&self, other: &Self, rtol: f64, atol: f64) -> bool {
         self.shape == other.shape
-            && self.data.iter().zip(other.data.iter()).all(|(&a, &b)| {
+            && self.data().iter().zip(other.data().iter()).all(|(&a, &b)| {
                 let (a, b) = (a.to_f64(), b.to_f64());
                 (a - b).abs() <= atol + rtol * b.abs() || (a.is_nan() && b.is_nan())
             })
@@ -337,7 +471,7 @@ impl<T: Float> Tensor<T> {
 
 impl<T: Float> fmt::Debug for Tensor<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let shown: Vec<T> = self.data.iter().take(8).copied().collect();
+        let shown: Vec<T> = self.data().iter().take(8).copied().collect();
         write!(
             f,
             "Tensor<{}>{:?} {:?}{}",
@@ -351,6 +485,6 @@ impl<T: Float> fmt::Debug for Tensor<T> {
 
 impl<T: Float> PartialEq for Tensor<T> {
     fn eq(&self, other: &Self) -> bool {
-        self.shape == other.shape && self.data == other.data
+        self.shape == other.shape && self.data() == other.data()
     }
 }

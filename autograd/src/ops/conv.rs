@@ -213,7 +213,7 @@ impl<T: Float> Var<T> {
             self.shape()
         );
         let g = self.value().conv2d_geometry(w, o)?;
-        let y = self.value().conv2d_fused(w, bias, o, act)?;
+        let y = self.value().conv2d_inference(w, bias, o, act)?;
         Ok(Var::from_op(
             ConvInferenceOp(inference_name(&g, folded_bn)),
             &[self],

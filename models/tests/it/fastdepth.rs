@@ -10,6 +10,7 @@ use fathom_autograd::{no_grad, Var};
 use fathom_models::fastdepth::{FastDepth, FASTDEPTH_PARAMETERS};
 use fathom_nn::layers::unfused;
 use fathom_nn::{named_parameters, parameter_count, Entry, Forward, Module};
+use fathom_tensor::kernels::conv::with_channels_last;
 use fathom_tensor::{Rng, Tensor};
 use safetensors::SafeTensors;
 
@@ -246,6 +247,28 @@ fn folded_inference_matches_unfused_eval_forward() {
             );
         }
     }
+}
+
+#[test]
+fn channels_last_inference_matches_unfused_eval_forward() {
+    // The depthwise-separable chain kept channels-last (depthwise and 1×1 kernels over NHWC,
+    // nearest upsampling and skip additions on NHWC storage) computes the same network.
+    let m = model(5);
+    let mut rng = Rng::seed(12);
+    randomise_bn(&m, &mut rng);
+    let x = Tensor::from_vec(rng.uniform_vec(2 * 3 * 64 * 96, 0.0, 1.0), &[2, 3, 64, 96]).unwrap();
+    let want = eval_forward(&m, &x);
+    let (got, block_out) = with_channels_last(true, || {
+        let b = Tensor::<f32>::ones(&[1, 32, 16, 16]);
+        let block = no_grad(|| m.blocks[0].forward(&Var::constant(b)).unwrap());
+        (inference(&m, &x), block.value().clone())
+    });
+    // The first block's depthwise conv went channels-last and its 1×1 conv stayed so.
+    assert!(block_out.channels_last_data().is_some());
+    let e = rel_err(got.data(), want.data());
+    assert!(e <= 1e-5, "channels-last vs unfused relative error {e:e}");
+    let nchw = with_channels_last(false, || inference(&m, &x));
+    assert!(rel_err(nchw.data(), got.data()) <= 1e-5);
 }
 
 #[test]

@@ -33,10 +33,10 @@ use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
-use super::depthwise;
 use super::im2col::{col2im_tile_add, im2col_tile, im2col_tile_parallel, with_scratch};
 use super::winograd::F2;
 use super::winograd4::F4;
+use super::{channels_last, depthwise};
 use super::{winograd, winograd4, winograd_driver};
 use crate::{ensure, Float, MatLayout, Result};
 
@@ -411,6 +411,24 @@ fn check_len<T>(op: &'static str, what: &str, s: &[T], want: usize, geo: &str) -
     Ok(())
 }
 
+/// The checks every forward entry makes: a valid geometry and operands of its lengths.
+fn check_forward<T: Float>(
+    op: &'static str,
+    g: &Conv2dGeometry,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+) -> Result<()> {
+    g.validate()?;
+    let d = g.describe();
+    check_len(op, "x", x, g.input_len(), &d)?;
+    check_len(op, "weight", w, g.weight_len(), &d)?;
+    if let Some(b) = bias {
+        check_len(op, "bias", b, g.c_out, &d)?;
+    }
+    Ok(())
+}
+
 /// Forward pass of a 2-D convolution: `y = conv(x, w) + bias`, output `N × C_out × Ho × Wo`.
 ///
 /// `x` is `N × C_in × H × W`, `w` is `C_out × (C_in/groups) × kh × kw`, `bias` has `C_out` elements.
@@ -444,14 +462,7 @@ pub fn conv2d_forward_with_algo<T: Float>(
     act: Activation,
     algo: ConvAlgo,
 ) -> Result<Vec<T>> {
-    let op = "conv2d_forward";
-    g.validate()?;
-    let d = g.describe();
-    check_len(op, "x", x, g.input_len(), &d)?;
-    check_len(op, "weight", w, g.weight_len(), &d)?;
-    if let Some(b) = bias {
-        check_len(op, "bias", b, g.c_out, &d)?;
-    }
+    check_forward("conv2d_forward", g, x, w, bias)?;
     let plan = g.plan();
     record(g);
     if g.is_depthwise() {
@@ -475,14 +486,8 @@ pub fn conv2d_forward_into<T: Float>(
     y: &mut [T],
 ) -> Result<()> {
     let op = "conv2d_forward_into";
-    g.validate()?;
-    let d = g.describe();
-    check_len(op, "x", x, g.input_len(), &d)?;
-    check_len(op, "weight", w, g.weight_len(), &d)?;
-    check_len(op, "y", y, g.output_len(), &d)?;
-    if let Some(b) = bias {
-        check_len(op, "bias", b, g.c_out, &d)?;
-    }
+    check_forward(op, g, x, w, bias)?;
+    check_len(op, "y", y, g.output_len(), &g.describe())?;
     let plan = g.plan();
     // SAFETY: the kernels write only initialised values.
     let y = unsafe { crate::ops::as_uninit_mut(y) };
@@ -492,6 +497,100 @@ pub fn conv2d_forward_into<T: Float>(
         forward_plan_uninit(&plan, x, w, bias, act, algo, y);
     }
     Ok(())
+}
+
+/// Whether inference convolutions keep their activations channels-last
+/// ([`conv2d_forward_channels_last`], through [`Tensor::conv2d_inference`](crate::Tensor::conv2d_inference)):
+/// only when the environment variable `FATHOM_CHANNELS_LAST=1` asks for it (read once). It is
+/// off by default because it does not pay yet: the depthwise kernel wins on small planes, but
+/// faer's GEMM over NHWC tiles is slower than over NCHW for the 1×1 convs between them
+/// (`docs/conv_algorithms.md`, "Channels-last inference").
+/// [`with_channels_last`] overrides the environment on its thread.
+pub fn channels_last_enabled() -> bool {
+    static ENV: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    CHANNELS_LAST.with(|c| c.get()).unwrap_or_else(|| {
+        *ENV.get_or_init(|| std::env::var("FATHOM_CHANNELS_LAST").as_deref() == Ok("1"))
+    })
+}
+
+thread_local! {
+    static CHANNELS_LAST: std::cell::Cell<Option<bool>> = const { std::cell::Cell::new(None) };
+}
+
+/// Runs `f` with channels-last inference convolutions switched on or off on this thread (the
+/// layout is chosen on the thread that calls the op), whatever the environment says; the
+/// previous setting is restored afterwards.
+pub fn with_channels_last<R>(on: bool, f: impl FnOnce() -> R) -> R {
+    struct Restore(Option<bool>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            CHANNELS_LAST.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(CHANNELS_LAST.with(|c| c.replace(Some(on))));
+    f()
+}
+
+/// Which channels-last kernel, if any, runs a convolution of geometry `g`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChannelsLastKernel {
+    /// Depthwise with channel multiplier 1 (`groups == C_in == C_out`): reads NHWC or NCHW
+    /// (transposed band by band as it is read) and writes NHWC.
+    Depthwise,
+    /// 1×1, stride 1, no padding, one group: one GEMM per pixel tile from NHWC to NHWC.
+    Pointwise,
+}
+
+impl Conv2dGeometry {
+    /// The channels-last kernel for this geometry, `None` when only the NCHW kernels run it.
+    pub fn channels_last_kernel(&self) -> Option<ChannelsLastKernel> {
+        let p = self.plan();
+        if self.is_depthwise() && self.c_out == self.c_in {
+            Some(ChannelsLastKernel::Depthwise)
+        } else if p.is_pointwise() && self.groups == 1 {
+            Some(ChannelsLastKernel::Pointwise)
+        } else {
+            None
+        }
+    }
+}
+
+/// A convolution into channels-last activations: `x` holds the input in NHWC order (in NCHW
+/// order when `x_nchw`, which only the depthwise kernel reads) and the result is the output in
+/// NHWC order (`N × Ho × Wo × C_out`), with `bias` and `act` applied as in
+/// [`conv2d_forward_fused`]. `w` is the usual `C_out × C_in/groups × kh × kw`. Only the
+/// geometries of [`Conv2dGeometry::channels_last_kernel`] run here; others are an error.
+pub fn conv2d_forward_channels_last<T: Float>(
+    g: &Conv2dGeometry,
+    x: &[T],
+    x_nchw: bool,
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Result<Vec<T>> {
+    let op = "conv2d_forward_channels_last";
+    check_forward(op, g, x, w, bias)?;
+    let d = g.describe();
+    let kernel = g.channels_last_kernel().ok_or_else(|| {
+        crate::Error::invalid(
+            op,
+            format!("{d} has no channels-last kernel (depthwise with multiplier 1, or 1×1 only)"),
+        )
+    })?;
+    ensure!(
+        !x_nchw || kernel == ChannelsLastKernel::Depthwise,
+        op,
+        "{d}: only the depthwise kernel reads an NCHW input"
+    );
+    crate::flops::add(g.flops());
+    record(g);
+    let p = g.plan();
+    Ok(match kernel {
+        ChannelsLastKernel::Depthwise => {
+            channels_last::depthwise_forward(&p, x, x_nchw, w, bias, act)
+        }
+        ChannelsLastKernel::Pointwise => channels_last::pointwise_forward(&p, x, w, bias, act),
+    })
 }
 
 thread_local! {

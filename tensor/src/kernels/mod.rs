@@ -5,6 +5,7 @@
 
 pub mod activation;
 pub mod batch_norm;
+pub mod channels_last;
 pub mod conv;
 pub mod conv_reference;
 mod depthwise;

@@ -112,6 +112,10 @@ pub fn zip_broadcast<T: Float>(
     f: impl Fn(T, T) -> T + Sync + Send,
 ) -> Result<Tensor<T>> {
     if a.shape() == b.shape() {
+        if let (Some(x), Some(y)) = (a.channels_last_data(), b.channels_last_data()) {
+            // Both channels-last: the same element order, so the result keeps it.
+            return Tensor::from_channels_last(par_zip(x, y, f), a.shape());
+        }
         return Ok(Tensor::from_parts(
             par_zip(a.data(), b.data(), f),
             a.shape().to_vec(),

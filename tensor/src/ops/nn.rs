@@ -392,6 +392,42 @@ impl<T: Float> Tensor<T> {
         )
     }
 
+    /// [`Tensor::conv2d_fused`] for inference, in the memory layout its kernel is fastest in,
+    /// when [`conv::channels_last_enabled`]: a depthwise conv (multiplier 1) writes channels-last
+    /// storage (from either layout), a 1×1 conv of a channels-last input stays channels-last
+    /// ([`conv::conv2d_forward_channels_last`]), every other conv runs over NCHW. Otherwise, and
+    /// for every other conv, this is [`Tensor::conv2d_fused`]. The values are those of
+    /// [`Tensor::conv2d_fused`] up to the summation order of the 1×1 GEMM; only the storage
+    /// differs, which [`Tensor::data`] hides.
+    pub fn conv2d_inference(
+        &self,
+        w: &Tensor<T>,
+        bias: Option<&Tensor<T>>,
+        o: &Conv2dOptions,
+        act: Activation,
+    ) -> Result<Tensor<T>> {
+        let g = self.conv2d_geometry(w, o)?;
+        let kernel = g
+            .channels_last_kernel()
+            .filter(|_| conv::channels_last_enabled());
+        let cl = self.channels_last_data();
+        let (x, x_nchw) = match (kernel, cl) {
+            (Some(_), Some(x)) => (x, false),
+            (Some(conv::ChannelsLastKernel::Depthwise), None) => (self.data(), true),
+            _ => return self.conv2d_fused(w, bias, o, act),
+        };
+        let y = conv::conv2d_forward_channels_last(
+            &g,
+            x,
+            x_nchw,
+            w.data(),
+            bias.map(|b| b.data()),
+            act,
+        )?;
+        let (ho, wo) = g.out_hw();
+        Tensor::from_channels_last(y, &[g.n, g.c_out, ho, wo])
+    }
+
     /// The interpolation geometry of this N×C×H×W tensor.
     pub fn interp_geometry(&self, target: InterpTarget) -> Result<InterpGeometry> {
         let [n, c, h, w] = nchw("interpolate", "input", self)?;
@@ -406,6 +442,24 @@ impl<T: Float> Tensor<T> {
     /// Resampling (`F.interpolate`) with `mode` to `target`.
     pub fn interpolate(&self, target: InterpTarget, mode: InterpMode) -> Result<Tensor<T>> {
         let g = self.interp_geometry(target)?;
+        if let (InterpMode::Nearest, Some(x)) = (mode, self.channels_last_data()) {
+            // Channels-last in, channels-last out: whole pixels copied.
+            let rows: Vec<usize> = (0..g.out_h)
+                .map(|i| interp::nearest_source_index(i, g.h, g.out_h, g.scale_h))
+                .collect();
+            let cols: Vec<usize> = (0..g.out_w)
+                .map(|j| interp::nearest_source_index(j, g.w, g.out_w, g.scale_w))
+                .collect();
+            let y = crate::kernels::channels_last::nearest_forward(
+                x,
+                g.n,
+                g.c,
+                (g.h, g.w),
+                &rows,
+                &cols,
+            );
+            return Tensor::from_channels_last(y, &[g.n, g.c, g.out_h, g.out_w]);
+        }
         let y = match mode {
             InterpMode::Nearest => interp::upsample_nearest2d_forward(&g, self.data())?,
             InterpMode::Bilinear { align_corners } => {

@@ -2,6 +2,7 @@
 //! (one link of the dependency tree instead of one per file). `cargo test -p fathom-tensor --test it
 //! MODULE::` runs one file's tests.
 
+mod channels_last;
 mod conv_into;
 mod conv_props;
 mod interp_props;
