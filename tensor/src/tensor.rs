@@ -9,7 +9,9 @@
 //! vectorise across channels (depthwise convolution, see `kernels::channels_last`) produce it and
 //! read it without transposing. Every other op reads [`Tensor::data`], which is always row-major
 //! NCHW: for a channels-last tensor it is transposed once, on first use, and kept beside the
-//! NHWC data, so code that does not know the format sees the same values as ever.
+//! NHWC data, so code that does not know the format sees the same values as ever. `reshape`,
+//! `flatten`, `unsqueeze` and `squeeze` of such a tensor share that row-major copy (so they cost
+//! its transpose once) and are row-major.
 
 use std::fmt;
 use std::sync::{Arc, OnceLock};
@@ -338,8 +340,14 @@ impl<T: Float> Tensor<T> {
     /// True when both tensors share one storage buffer.
     pub fn shares_storage(&self, other: &Self) -> bool {
         match (&self.data, &other.data) {
+            (Storage::RowMajor(a), Storage::RowMajor(b)) => Arc::ptr_eq(a, b),
             (Storage::ChannelsLast(a), Storage::ChannelsLast(b)) => Arc::ptr_eq(a, b),
-            _ => Arc::ptr_eq(self.buf(), other.buf()),
+            // A row-major tensor shares a channels-last one's storage only if it was made from
+            // its row-major copy (which is then already there: no transpose to find out).
+            (Storage::ChannelsLast(cl), Storage::RowMajor(b))
+            | (Storage::RowMajor(b), Storage::ChannelsLast(cl)) => {
+                cl.nchw.get().is_some_and(|a| Arc::ptr_eq(a, b))
+            }
         }
     }
 

@@ -325,6 +325,10 @@ fn fill_band<T: Float>(
         };
         dst[..p.pl.min(wp) * cn].fill(T::ZERO);
         dst[(p.pl + cols).min(wp) * cn..].fill(T::ZERO);
+        if cols == 0 {
+            // The left padding covers every column the band reads (a wide stride).
+            continue;
+        }
         if nchw {
             for j in 0..cn {
                 let src = &x[(c_base + j) * p.hw() + iy * p.w..][..cols];
@@ -382,8 +386,9 @@ pub(crate) fn depthwise_forward<T: Float>(
     let l = lanes::<T>();
     let threads = rayon::current_num_threads().max(1);
     let wp = (p.wo - 1) * p.sw + (p.kw - 1) * p.dw + 1;
-    // Channel chunks of whole vectors and bands of rows: a band's padded input within about
-    // 256 KiB, and enough tasks for every thread to get several.
+    // Channel chunks of whole vectors and bands of rows: about 256 KiB of padded input per
+    // band at stride 1 (a band of `b` output rows reads `(b − 1)·sh + (kh − 1)·dh + 1` input
+    // rows), and enough tasks for every thread to get several.
     let mut chunks = 1;
     while p.n * p.ho * chunks < 4 * threads && c / (2 * chunks) >= 4 * l {
         chunks *= 2;

@@ -394,7 +394,8 @@ impl<T: Float> Tensor<T> {
 
     /// [`Tensor::conv2d_fused`] for inference, in the memory layout its kernel is fastest in,
     /// when [`conv::channels_last_enabled`]: a depthwise conv (multiplier 1) writes channels-last
-    /// storage (from either layout), a 1×1 conv of a channels-last input stays channels-last
+    /// storage (from either layout; row-major when its output has one channel or one pixel, where
+    /// the two orders agree), a 1×1 conv of a channels-last input stays channels-last
     /// ([`conv::conv2d_forward_channels_last`]), every other conv runs over NCHW. Otherwise, and
     /// for every other conv, this is [`Tensor::conv2d_fused`]. The values are those of
     /// [`Tensor::conv2d_fused`] up to the summation order of the 1×1 GEMM; only the storage

@@ -20,14 +20,16 @@ struct Case {
     seed: u64,
 }
 
-/// Depthwise convs (multiplier 1) with every kernel size, stride, dilation and padding the
-/// kernel handles, and channel counts that exercise its 16-, 8- and 1-lane blocks; and 1×1
-/// convs.
+/// Depthwise convs (multiplier 1) with kernel sizes up to 5×5, strides up to 3, dilations up
+/// to 2 and paddings up to 3; channel counts that exercise the 16-, 8- and 1-lane blocks and,
+/// from 64 on, the split into channel chunks (and of 1×1 convs into output-channel blocks) that
+/// small planes get; and 1×1 convs.
 fn case() -> impl Strategy<Value = Case> {
+    let channels = || prop_oneof![3 => 1usize..=40, 1 => 64usize..=160];
     let geo = (
         1usize..=2,
-        1usize..=40,
-        1usize..=40,
+        channels(),
+        channels(),
         1usize..=18,
         1usize..=18,
         any::<bool>(),
@@ -262,6 +264,62 @@ fn inference_layouts() {
         1e-6,
         "depthwise → 1×1, channels-last",
     );
+}
+
+#[test]
+fn depthwise_with_a_stride_past_the_input_reads_only_padding() {
+    // w = 1, stride 3, left padding 2: the one output column's only tap is in the padding.
+    let g = Conv2dGeometry {
+        n: 1,
+        c_in: 4,
+        h: 1,
+        w: 1,
+        c_out: 4,
+        kh: 1,
+        kw: 1,
+        stride: (3, 3),
+        padding: [0, 0, 2, 0],
+        dilation: (1, 1),
+        groups: 4,
+    };
+    let b = [0.5f32, -1.0, 2.0, 3.0];
+    for nchw in [false, true] {
+        let y = conv2d_forward_channels_last(
+            &g,
+            &[9.0; 4],
+            nchw,
+            &[1.0; 4],
+            Some(&b),
+            Activation::None,
+        )
+        .unwrap();
+        assert_eq!(y, b);
+        assert_eq!(
+            conv2d_forward_fused(&g, &[9.0; 4], &[1.0; 4], Some(&b), Activation::None).unwrap(),
+            b
+        );
+    }
+}
+
+#[test]
+fn storage_sharing_is_seen_through_either_layout() {
+    let x = Tensor::<f32>::rand_uniform(&[1, 3, 4, 5], -1.0, 1.0, &mut Rng::seed(9));
+    let cl = x.to_channels_last().unwrap();
+    assert!(cl.shares_storage(&cl.clone()));
+    assert!(!cl.shares_storage(&x));
+    // A reshape reads the row-major copy, which it then shares.
+    let flat = cl.flatten();
+    assert!(flat.shares_storage(&cl) && cl.shares_storage(&flat));
+    assert!(flat.channels_last_data().is_none());
+    // Writing to a clone leaves the original untouched, before and after its copy exists.
+    let mut m = x.to_channels_last().unwrap();
+    let keep = m.clone();
+    m.data_mut()[1] = 4.0;
+    assert_eq!(keep.data(), x.data());
+    assert_eq!(m.data()[1], 4.0);
+    let mut u = x.to_channels_last().unwrap();
+    assert_eq!(u.data_mut_unshared().map(|d| d.len()), Some(60));
+    assert_eq!(u.map(|v| v * 2.0).data()[0], 2.0 * x.data()[0]);
 }
 
 #[test]
