@@ -200,10 +200,15 @@ impl<T: Float> Tensor<T> {
         [self.shape[0], self.shape[1], self.shape[2], self.shape[3]]
     }
 
-    /// Turns channels-last storage into row-major storage (the NCHW buffer it shares).
-    fn make_row_major(&mut self) {
+    /// Turns channels-last storage into row-major storage (the NCHW buffer it shares) and returns
+    /// that buffer.
+    fn make_row_major(&mut self) -> &mut Arc<Vec<T>> {
         if let Storage::ChannelsLast(_) = self.data {
             self.data = Storage::RowMajor(self.buf().clone());
+        }
+        match &mut self.data {
+            Storage::RowMajor(b) => b,
+            Storage::ChannelsLast(_) => unreachable!("made row-major above"),
         }
     }
 
@@ -214,20 +219,12 @@ impl<T: Float> Tensor<T> {
 
     /// Mutable access to the elements (copies the storage first if another tensor shares it).
     pub fn data_mut(&mut self) -> &mut [T] {
-        self.make_row_major();
-        match &mut self.data {
-            Storage::RowMajor(b) => Arc::make_mut(b).as_mut_slice(),
-            Storage::ChannelsLast(_) => unreachable!("made row-major above"),
-        }
+        Arc::make_mut(self.make_row_major()).as_mut_slice()
     }
 
     /// Mutable access to the elements when no other tensor shares the storage, `None` otherwise.
     pub fn data_mut_unshared(&mut self) -> Option<&mut [T]> {
-        self.make_row_major();
-        match &mut self.data {
-            Storage::RowMajor(b) => Arc::get_mut(b).map(|v| v.as_mut_slice()),
-            Storage::ChannelsLast(_) => None,
-        }
+        Arc::get_mut(self.make_row_major()).map(|v| v.as_mut_slice())
     }
 
     /// The elements as a new `Vec`.

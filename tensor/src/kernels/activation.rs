@@ -46,22 +46,8 @@ impl Activation {
     pub fn of<T: Float>(self, x: T) -> T {
         match self {
             Activation::None => x,
-            Activation::Relu => {
-                if x < T::ZERO {
-                    T::ZERO
-                } else {
-                    x
-                }
-            }
-            Activation::Relu6 => {
-                let six = T::from_f64(6.0);
-                let a = if x < T::ZERO { T::ZERO } else { x };
-                if a > six {
-                    six
-                } else {
-                    a
-                }
-            }
+            Activation::Relu => relu(x),
+            Activation::Relu6 => relu6(x),
             Activation::LeakyRelu(s) => {
                 if x > T::ZERO {
                     x
@@ -97,18 +83,10 @@ impl Activation {
     /// the time on activations, where this loop vectorises to compare-and-blend. NaN stays NaN.
     #[inline]
     pub fn apply_with_bias<T: Float>(self, v: &mut [T], bias: T) {
-        let six = T::from_f64(6.0);
         match self {
             Activation::None => add_bias(v, bias),
-            Activation::Relu => v.iter_mut().for_each(|x| {
-                let a = *x + bias;
-                *x = if a < T::ZERO { T::ZERO } else { a };
-            }),
-            Activation::Relu6 => v.iter_mut().for_each(|x| {
-                let a = *x + bias;
-                let a = if a < T::ZERO { T::ZERO } else { a };
-                *x = if a > six { six } else { a };
-            }),
+            Activation::Relu => v.iter_mut().for_each(|x| *x = relu(*x + bias)),
+            Activation::Relu6 => v.iter_mut().for_each(|x| *x = relu6(*x + bias)),
             Activation::Elu(a) => {
                 add_bias(v, bias);
                 T::elu_in_place(v, T::from_f64(a));
@@ -119,6 +97,41 @@ impl Activation {
             }
             other => v.iter_mut().for_each(|x| *x = other.of(*x + bias)),
         }
+    }
+
+    /// [`Activation::apply`] on one register-sized block, always inlined: ReLU and ReLU6 stay in
+    /// the caller's registers (and its instruction set, inside [`super::simd::dispatch`]); the
+    /// others call [`Activation::apply`].
+    #[inline(always)]
+    pub fn apply_lanes<T: Float, const L: usize>(self, v: &mut [T; L]) {
+        match self {
+            Activation::None => {}
+            Activation::Relu => v.iter_mut().for_each(|x| *x = relu(*x)),
+            Activation::Relu6 => v.iter_mut().for_each(|x| *x = relu6(*x)),
+            other => other.apply(v),
+        }
+    }
+}
+
+/// `max(x, 0)`, NaN kept (a compare and a blend when vectorised).
+#[inline(always)]
+fn relu<T: Float>(x: T) -> T {
+    if x < T::ZERO {
+        T::ZERO
+    } else {
+        x
+    }
+}
+
+/// `min(max(x, 0), 6)`, NaN kept.
+#[inline(always)]
+fn relu6<T: Float>(x: T) -> T {
+    let six = T::from_f64(6.0);
+    let a = relu(x);
+    if a > six {
+        six
+    } else {
+        a
     }
 }
 

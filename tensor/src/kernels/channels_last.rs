@@ -23,7 +23,8 @@ use rayon::prelude::*;
 use super::activation::Activation;
 use super::conv::{ConvPlan, SendPtr};
 use super::im2col::with_scratch;
-use super::simd::dispatch;
+use super::interp::InterpGeometry;
+use super::simd::{dispatch, lanes, load_lanes};
 use crate::{Float, MatLayout};
 
 /// Elements per transpose tile side.
@@ -120,11 +121,6 @@ pub(crate) fn nhwc_to_nchw_serial<T: Float>(x: &[T], n: usize, c: usize, hw: usi
     out
 }
 
-/// Lanes of one vector of `T` (64 bytes).
-const fn lanes<T>() -> usize {
-    64 / std::mem::size_of::<T>()
-}
-
 /// One depthwise task's band: a zero-padded copy of the input rows and columns its output
 /// rows read, for its chunk of channels, the transposed taps (`wt[tap·c + ch]`) and bias, and
 /// where its outputs go.
@@ -150,24 +146,6 @@ struct DwBand<'a, T> {
 fn mac<T: Float, const L: usize>(acc: &mut [T; L], w: &[T; L], x: &[T; L]) {
     for ((a, &w), &x) in acc.iter_mut().zip(w).zip(x) {
         *a += w * x;
-    }
-}
-
-/// Applies `act` to one vector of outputs: ReLU and ReLU6 in registers, the others through
-/// [`Activation::apply`].
-#[inline(always)]
-fn activate<T: Float, const L: usize>(act: Activation, v: &mut [T; L]) {
-    let six = T::from_f64(6.0);
-    match act {
-        Activation::None => {}
-        Activation::Relu => v.iter_mut().for_each(|x| {
-            *x = if *x < T::ZERO { T::ZERO } else { *x };
-        }),
-        Activation::Relu6 => v.iter_mut().for_each(|x| {
-            let a = if *x < T::ZERO { T::ZERO } else { *x };
-            *x = if a > six { six } else { a };
-        }),
-        other => other.apply(v),
     }
 }
 
@@ -207,52 +185,40 @@ fn dw_pixels<T: Float, const L: usize, const R: usize>(
             // load ends at most at tap + (R − 1)·px + L ≤ base + far ≤ s.len() (ky < kh,
             // kx < kw), both asserted above: pixel i loads only when i < R.
             unsafe {
-                let wv = load::<T, L>(wt, (ky * p.kw + kx) * t.c);
-                mac(&mut a0, &wv, &load::<T, L>(t.s, tap));
+                let wv = load_lanes::<T, L>(wt, (ky * p.kw + kx) * t.c);
+                mac(&mut a0, &wv, &load_lanes::<T, L>(t.s, tap));
                 if R > 1 {
-                    mac(&mut a1, &wv, &load::<T, L>(t.s, tap + px));
+                    mac(&mut a1, &wv, &load_lanes::<T, L>(t.s, tap + px));
                 }
                 if R > 2 {
-                    mac(&mut a2, &wv, &load::<T, L>(t.s, tap + 2 * px));
+                    mac(&mut a2, &wv, &load_lanes::<T, L>(t.s, tap + 2 * px));
                 }
                 if R > 3 {
-                    mac(&mut a3, &wv, &load::<T, L>(t.s, tap + 3 * px));
+                    mac(&mut a3, &wv, &load_lanes::<T, L>(t.s, tap + 3 * px));
                 }
                 if R > 4 {
-                    mac(&mut a4, &wv, &load::<T, L>(t.s, tap + 4 * px));
+                    mac(&mut a4, &wv, &load_lanes::<T, L>(t.s, tap + 4 * px));
                 }
                 if R > 5 {
-                    mac(&mut a5, &wv, &load::<T, L>(t.s, tap + 5 * px));
+                    mac(&mut a5, &wv, &load_lanes::<T, L>(t.s, tap + 5 * px));
                 }
                 if R > 6 {
-                    mac(&mut a6, &wv, &load::<T, L>(t.s, tap + 6 * px));
+                    mac(&mut a6, &wv, &load_lanes::<T, L>(t.s, tap + 6 * px));
                 }
                 if R > 7 {
-                    mac(&mut a7, &wv, &load::<T, L>(t.s, tap + 7 * px));
+                    mac(&mut a7, &wv, &load_lanes::<T, L>(t.s, tap + 7 * px));
                 }
             }
         }
     }
     let mut acc = [a0, a1, a2, a3, a4, a5, a6, a7];
     for (i, a) in acc.iter_mut().enumerate().take(R) {
-        activate(t.act, a);
+        t.act.apply_lanes(a);
         let at = t.y0 + ((r * p.wo) + ox0 + i) * t.c + j0;
         // SAFETY: output pixel (band row r, column ox0 + i)'s channels c_base + j0 .. + L lie
         // inside the output and belong to this task's (image, band, chunk) alone.
         unsafe { std::ptr::copy_nonoverlapping(a.as_ptr(), t.y.get().add(at), L) };
     }
-}
-
-/// The `L` elements of `s` from `at`, without a bounds check.
-///
-/// # Safety
-/// `at + L <= s.len()`.
-#[inline(always)]
-unsafe fn load<T: Float, const L: usize>(s: &[T], at: usize) -> [T; L] {
-    debug_assert!(at + L <= s.len());
-    // SAFETY: the caller guarantees the range is inside `s`; `read_unaligned` needs no
-    // alignment.
-    unsafe { (s.as_ptr().add(at) as *const [T; L]).read_unaligned() }
 }
 
 /// `R` pixels from `ox0` of band row `r`, every channel of the chunk: vectors of 16, then 8,
@@ -516,25 +482,19 @@ pub(crate) fn pointwise_forward<T: Float>(
     unsafe { crate::ops::written_vec(pixels * co, fill) }
 }
 
-/// Nearest resampling of NHWC `x` (`n × h × w × c`) to `n × oh × ow × c`, with the source
-/// rows and columns of each output row and column (`interp::nearest_source_index`).
-pub(crate) fn nearest_forward<T: Float>(
-    x: &[T],
-    n: usize,
-    c: usize,
-    (h, w): (usize, usize),
-    rows: &[usize],
-    cols: &[usize],
-) -> Vec<T> {
-    let (oh, ow) = (rows.len(), cols.len());
-    assert_eq!(x.len(), n * h * w * c, "channels-last nearest: input");
+/// Nearest resampling of NHWC `x` (`n × h × w × c`) to `n × out_h × out_w × c`, with PyTorch's
+/// source indices ([`InterpGeometry::nearest_sources`]).
+pub(crate) fn nearest_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Vec<T> {
+    let (rows, cols) = g.nearest_sources();
+    let (c, oh, ow, w) = (g.c, g.out_h, g.out_w, g.w);
+    assert_eq!(x.len(), g.input_len(), "channels-last nearest: input");
     let fill = |y: &mut [MaybeUninit<T>]| {
         y.par_chunks_mut((ow * c).max(1))
             .enumerate()
             .for_each(|(r, out)| {
                 let (ni, oy) = (r / oh, r % oh);
-                let src = &x[(ni * h + rows[oy]) * w * c..][..w * c];
-                for (o, &ix) in out.chunks_exact_mut(c).zip(cols) {
+                let src = &x[(ni * g.h + rows[oy]) * w * c..][..w * c];
+                for (o, &ix) in out.chunks_exact_mut(c).zip(&cols) {
                     for (d, &v) in o.iter_mut().zip(&src[ix * c..][..c]) {
                         d.write(v);
                     }
@@ -542,5 +502,5 @@ pub(crate) fn nearest_forward<T: Float>(
             });
     };
     // SAFETY: every output row (`ow · c` elements) is written in full.
-    unsafe { crate::ops::written_vec(n * oh * ow * c, fill) }
+    unsafe { crate::ops::written_vec(g.output_len(), fill) }
 }

@@ -33,7 +33,7 @@ use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan};
 use super::im2col::{input_row, valid_range, with_scratch};
-use super::simd::dispatch;
+use super::simd::{dispatch, lanes};
 use crate::Float;
 
 /// `y[i] += a · x[i]`.
@@ -143,11 +143,6 @@ fn backward_input_direct<T: Float>(p: &ConvPlan, dy: &[T], w: &[T]) -> Vec<T> {
 // loaded once per `R` pixels. Results are transposed back to NCHW one output row at a time.
 // Channels past the last full block are lanes whose results are dropped.
 // ---------------------------------------------------------------------------------------------
-
-/// Lanes per channel block for `T`: 64 bytes.
-const fn lanes<T>() -> usize {
-    64 / std::mem::size_of::<T>()
-}
 
 /// True when the AVX2 transposes may run (the CPU has AVX2 and `FATHOM_SIMD` is not
 /// `portable`).

@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use super::conv::{Activation, ConvPlan};
 use super::im2col::with_scratch;
-use super::simd::{dispatch, level, SimdLevel};
+use super::simd::{dispatch, level, load_lanes, SimdLevel};
 use crate::Float;
 
 /// Scratch geometry of one plane: rows, phases (the stride), phase width, padded output width.
@@ -123,19 +123,6 @@ fn col_offsets(p: &ConvPlan, lay: &Layout) -> Vec<usize> {
         .collect()
 }
 
-/// The `L` elements of `s` from `at`, without a bounds check: the tap loops check their whole
-/// window once instead of every load, which kept LLVM from scheduling the loads and adds.
-///
-/// # Safety
-/// `at + L <= s.len()`.
-#[inline(always)]
-unsafe fn load<T: Float, const L: usize>(s: &[T], at: usize) -> [T; L] {
-    debug_assert!(at + L <= s.len());
-    // SAFETY: the caller guarantees the range is inside `s`; `[T; L]` has `T`'s alignment,
-    // and `read_unaligned` asks for none.
-    unsafe { (s.as_ptr().add(at) as *const [T; L]).read_unaligned() }
-}
-
 /// `V·L` output pixels starting at `x0` of each of the `RW` output rows whose first kernel rows
 /// start at scratch offsets `row0`, `row0 + row_gap`, …, into `out[r·out_step + x0..][..V·L]`.
 /// `KH × KW` is the kernel: called with constants it unrolls the tap loops and keeps the `V·RW`
@@ -178,7 +165,7 @@ fn chunk_grid<
                 for (j, a) in ar.iter_mut().enumerate() {
                     // SAFETY: off + j·L + L ≤ base + far + L·V ≤ s.len(), asserted above
                     // (cols[kx] ≤ max(cols), r < RW, ky < KH, j < V).
-                    let v = unsafe { load::<T, L>(s, off + j * L) };
+                    let v = unsafe { load_lanes::<T, L>(s, off + j * L) };
                     for (a, &v) in a.iter_mut().zip(&v) {
                         *a += wv * v;
                     }

@@ -125,6 +125,18 @@ impl InterpGeometry {
         self.n * self.c * self.h * self.w
     }
 
+    /// For nearest resampling, the source row of every output row and the source column of
+    /// every output column ([`nearest_source_index`]).
+    pub fn nearest_sources(&self) -> (Vec<usize>, Vec<usize>) {
+        let rows = (0..self.out_h)
+            .map(|i| nearest_source_index(i, self.h, self.out_h, self.scale_h))
+            .collect();
+        let cols = (0..self.out_w)
+            .map(|j| nearest_source_index(j, self.w, self.out_w, self.scale_w))
+            .collect();
+        (rows, cols)
+    }
+
     /// Number of output elements.
     pub fn output_len(&self) -> usize {
         self.n * self.c * self.out_h * self.out_w
@@ -257,12 +269,7 @@ pub fn upsample_nearest2d_forward<T: Float>(g: &InterpGeometry, x: &[T]) -> Resu
     const OP: &str = "upsample_nearest2d";
     g.validate_for(OP)?;
     check_len(OP, "input", x.len(), g.input_len())?;
-    let rows: Vec<usize> = (0..g.out_h)
-        .map(|i| nearest_source_index(i, g.h, g.out_h, g.scale_h))
-        .collect();
-    let cols: Vec<usize> = (0..g.out_w)
-        .map(|j| nearest_source_index(j, g.w, g.out_w, g.scale_w))
-        .collect();
+    let (rows, cols) = g.nearest_sources();
     if g.output_len() == 0 {
         return Ok(Vec::new());
     }
@@ -340,12 +347,7 @@ pub fn upsample_nearest2d_backward<T: Float>(g: &InterpGeometry, dy: &[T]) -> Re
     const OP: &str = "upsample_nearest2d_backward";
     g.validate_for(OP)?;
     check_len(OP, "grad_output", dy.len(), g.output_len())?;
-    let rows: Vec<usize> = (0..g.out_h)
-        .map(|i| nearest_source_index(i, g.h, g.out_h, g.scale_h))
-        .collect();
-    let cols: Vec<usize> = (0..g.out_w)
-        .map(|j| nearest_source_index(j, g.w, g.out_w, g.scale_w))
-        .collect();
+    let (rows, cols) = g.nearest_sources();
     let mut dx = vec![T::ZERO; g.input_len()];
     if dx.is_empty() {
         return Ok(dx);

@@ -14,13 +14,8 @@
 use rayon::prelude::*;
 
 use super::conv::Activation;
-use super::simd::{dispatch, level, SimdLevel};
+use super::simd::{dispatch, lanes, level, SimdLevel};
 use crate::{ensure, Float, Result};
-
-/// Lanes per vector for `T`: 64 bytes.
-const fn lanes<T>() -> usize {
-    64 / std::mem::size_of::<T>()
-}
 
 /// Pixels per cache tile (a `C_in × TILE` slab of the input stays in L2 across channel blocks).
 const TILE: usize = 1024;

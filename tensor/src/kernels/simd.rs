@@ -59,6 +59,26 @@ fn detect() -> SimdLevel {
     SimdLevel::Portable
 }
 
+/// Lanes of one 64-byte vector of `T` (16 `f32`, 8 `f64`): the width the direct kernels block
+/// their loops by, whatever the level (narrower levels split each block into two or four
+/// registers).
+pub(crate) const fn lanes<T>() -> usize {
+    64 / std::mem::size_of::<T>()
+}
+
+/// The `L` elements of `s` from `at`, without a bounds check: kernels check the whole window a
+/// block reads once instead of every load, which keeps LLVM free to schedule the loads.
+///
+/// # Safety
+/// `at + L <= s.len()`.
+#[inline(always)]
+pub(crate) unsafe fn load_lanes<T: Copy, const L: usize>(s: &[T], at: usize) -> [T; L] {
+    debug_assert!(at + L <= s.len());
+    // SAFETY: the caller guarantees the range is inside `s`; `read_unaligned` asks for no
+    // alignment.
+    unsafe { (s.as_ptr().add(at) as *const [T; L]).read_unaligned() }
+}
+
 /// Runs `f` compiled for the best instruction set of this CPU (see the module docs).
 ///
 /// Mark the closure `#[inline(always)]` and have it call `#[inline(always)]` kernels, so that the

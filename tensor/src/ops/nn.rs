@@ -445,20 +445,7 @@ impl<T: Float> Tensor<T> {
         let g = self.interp_geometry(target)?;
         if let (InterpMode::Nearest, Some(x)) = (mode, self.channels_last_data()) {
             // Channels-last in, channels-last out: whole pixels copied.
-            let rows: Vec<usize> = (0..g.out_h)
-                .map(|i| interp::nearest_source_index(i, g.h, g.out_h, g.scale_h))
-                .collect();
-            let cols: Vec<usize> = (0..g.out_w)
-                .map(|j| interp::nearest_source_index(j, g.w, g.out_w, g.scale_w))
-                .collect();
-            let y = crate::kernels::channels_last::nearest_forward(
-                x,
-                g.n,
-                g.c,
-                (g.h, g.w),
-                &rows,
-                &cols,
-            );
+            let y = crate::kernels::channels_last::nearest_forward(&g, x);
             return Tensor::from_channels_last(y, &[g.n, g.c, g.out_h, g.out_w]);
         }
         let y = match mode {
